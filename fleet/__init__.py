@@ -1,0 +1,1 @@
+"""Shared library of the encirclement fleet: control math, scenarios, metrics, evaluation."""

@@ -1,0 +1,1 @@
+"""Motion-capture bridge process; arrives with the Zenoh runtime."""

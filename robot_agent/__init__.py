@@ -1,0 +1,1 @@
+"""Robot agent process (one per robot); arrives with the Zenoh runtime."""

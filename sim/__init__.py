@@ -1,0 +1,1 @@
+"""Kinematic simulator process; arrives with the Zenoh runtime."""
