@@ -1,0 +1,155 @@
+"""One agent's control step: frame in, unicycle command out (Fig. 2 of the paper).
+
+The step composes the pure pieces: target hull and its center q_c, the team rotation R from
+the Kabsch alignment, the exit point g_i and scale s_i, the error u_i, the PID and the unicycle
+mapping. It is a pure function of (PID state, frame): the lockstep evaluator and the
+robot-agent process call exactly this code, each agent with its own s_i and PID state and the
+R it computes from the same frame as every other agent.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fleet.formation import (
+    Aligner,
+    center_scale,
+    configuration_error,
+    desired_position,
+    hull_scale,
+    reference_positions,
+)
+from fleet.geometry import Point, convex_hull, hull_center, ray_exit
+from fleet.pid import PidGains, PidState, PidTerms, pid_step
+from fleet.robots import WAFFLE_PI
+from fleet.unicycle import unicycle_command
+
+FloatArray = NDArray[np.float64]
+Method = Literal["hull", "center"]
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Controller gains; the defaults are the project's tuned values (see docs/tuning.md)."""
+
+    kp: float = 1.2  # 1/s, proportional gain on u_i
+    ki: float = 0.12  # 1/s^2, integral gain
+    kd: float = 0.0  # derivative gain
+    kv: float = 1.0  # linear mapping gain of eq. 13
+    kw: float = 4.0  # 1/m, angular mapping gain of eq. 13
+    i_max: float = 0.25  # m*s, anti-windup bound on the integral's norm
+    d_tau: float = 0.1  # s, derivative filter time constant
+
+
+DEFAULT_GAINS = Gains()
+
+
+@dataclass(frozen=True)
+class ControlParams:
+    """Everything one agent's step needs besides its state and the frame."""
+
+    d: float  # m, social safety distance to the target hull
+    method: Method = "hull"
+    d0: float = 1.0  # m, reference circle radius
+    center_radius: float = 1.5  # m, formation radius of the "center" baseline
+    gains: Gains = DEFAULT_GAINS
+    v_max: float = WAFFLE_PI.v_max  # m/s
+    w_max: float = WAFFLE_PI.w_max  # rad/s
+
+    def __post_init__(self) -> None:
+        for name in ("d", "d0", "center_radius", "v_max", "w_max"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"ControlParams.{name} must be finite and > 0, got {value}")
+        if self.method not in ("hull", "center"):
+            raise ValueError(
+                f"ControlParams.method must be 'hull' or 'center', got {self.method!r}"
+            )
+
+
+class StepResult(NamedTuple):
+    """The command and the internals of one step, all in world coordinates (m, rad, m/s)."""
+
+    v: float
+    w: float
+    velocity: Point  # v_i of eq. 11, before the unicycle mapping
+    u: Point  # u_i, eq. 3
+    s: float  # s_i, eq. 10
+    g: Point  # g_i, exit point of the ray q_c -> robot
+    desired: Point  # q_c - s_i R (q*_c - q*_i)
+    center: Point  # q_c
+    a_rot: float  # eq. 8
+    pid: PidTerms
+
+
+AgentStep = Callable[[PidState, float, FloatArray, FloatArray], tuple[StepResult, PidState]]
+
+
+def surface_point(hull: list[Point], center: Point, robot: Point, fallback: Point) -> Point:
+    """g_i along q_c -> robot; along ``fallback`` when the robot sits exactly on q_c."""
+    direction = (robot[0] - center[0], robot[1] - center[1])
+    if direction == (0.0, 0.0):
+        direction = fallback
+    return ray_exit(hull, center, direction)
+
+
+def make_agent_step(params: ControlParams, n_robots: int, index: int) -> AgentStep:
+    """Bind parameters, team size and this robot's place (0-based) in the ordered robot list.
+
+    The returned step takes (state, frame stamp s, robot poses (n_robots, 3) as x, y, theta in
+    the robot-list order, target positions (n_t, 2)) and returns (result, next state).
+    """
+    if n_robots < 3:
+        raise ValueError(f"make_agent_step: the formation needs at least 3 robots, got {n_robots}")
+    if not 0 <= index < n_robots:
+        raise ValueError(f"make_agent_step: index must be in [0, {n_robots}), got {index}")
+    reference = reference_positions(n_robots, params.d0)
+    aligner = Aligner(reference)
+    ref_center = reference.mean(axis=0)
+    offset: Point = (
+        float(ref_center[0] - reference[index, 0]),
+        float(ref_center[1] - reference[index, 1]),
+    )  # q*_c - q*_i
+    ref_norm = math.hypot(*offset)
+    g = params.gains
+    pid_gains = PidGains(g.kp, g.ki, g.kd, g.i_max, g.d_tau)
+    use_hull = params.method == "hull"
+    fixed_scale = center_scale(params.center_radius, ref_norm)
+    d, kv, kw, v_max, w_max = params.d, g.kv, g.kw, params.v_max, params.w_max
+
+    def step(
+        state: PidState, stamp: float, robots: FloatArray, targets: FloatArray
+    ) -> tuple[StepResult, PidState]:
+        if robots.shape != (n_robots, 3):
+            raise ValueError(
+                f"agent step: robots must have shape ({n_robots}, 3), got {robots.shape}"
+            )
+        if targets.ndim != 2 or targets.shape[1] != 2 or len(targets) == 0:
+            raise ValueError(
+                f"agent step: targets must have shape (n_t >= 1, 2), got {targets.shape}"
+            )
+        hull = convex_hull(targets.tolist())
+        center = hull_center(hull)
+        a_rot = aligner.angle(robots[:, :2])
+        x, y, theta = robots[index].tolist()
+        robot = (x, y)
+        # Fallback direction at q_c: toward this robot's own goal, R (q*_i - q*_c).
+        goal_dir = desired_position((0.0, 0.0), 1.0, a_rot, offset)
+        g_i = surface_point(hull, center, robot, goal_dir)
+        s = hull_scale(center, g_i, d, ref_norm) if use_hull else fixed_scale
+        u = configuration_error(center, robot, s, a_rot, offset)
+        velocity, terms, next_state = pid_step(pid_gains, state, u, stamp)
+        v, w = unicycle_command(velocity, theta, kv, kw, v_max, w_max)
+        desired = (u[0] + x, u[1] + y)
+        return (
+            StepResult(v, w, velocity, u, s, g_i, desired, center, a_rot, terms),
+            next_state,
+        )
+
+    return step

@@ -1,0 +1,109 @@
+"""Deterministic lockstep evaluation of a scenario in one process.
+
+Each frame: targets move along their paths, every agent runs the same step the robot-agent
+process runs, then every robot holds its command for one frame period and is integrated
+exactly with the unicycle kinematics the simulator uses. Same file, same numbers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fleet.agent import DEFAULT_GAINS, ControlParams, Gains, StepResult, make_agent_step
+from fleet.formation import reference_positions
+from fleet.metrics import FrameMeter, FrameMetrics, Report, RunRecord, record_run, summarize
+from fleet.pid import PidState
+from fleet.scenario import Control, Scenario, TargetPaths, frame_count, frame_times, robot_poses
+from fleet.unicycle import Pose, integrate
+
+FloatArray = NDArray[np.float64]
+
+
+def control_params(control: Control) -> ControlParams:
+    """The step's parameters from a scenario's [control] table; absent gains take defaults."""
+    given = {
+        f.name: getattr(control, f.name)
+        for f in dataclasses.fields(Gains)
+        if getattr(control, f.name, None) is not None
+    }
+    return ControlParams(
+        d=control.d,
+        method=control.method,
+        d0=control.d0,
+        center_radius=control.center_radius,
+        gains=dataclasses.replace(DEFAULT_GAINS, **given),
+        v_max=control.v_max,
+        w_max=control.w_max,
+    )
+
+
+class Trace(NamedTuple):
+    """Everything that happened in a lockstep run, frame by frame (for recordings and plots)."""
+
+    times: FloatArray  # (steps,) s
+    robots: FloatArray  # (steps, n_r, 3) poses at each frame, before its command acts
+    targets: FloatArray  # (steps, n_t, 2)
+    commands: FloatArray  # (steps, n_r, 2) v, w
+    steps: list[list[StepResult]]  # [frame][robot] agent internals
+    frames: list[FrameMetrics]
+
+
+class Evaluation(NamedTuple):
+    report: Report
+    trace: Trace
+    record: RunRecord
+
+
+def evaluate(scenario: Scenario) -> Evaluation:
+    """Run ``scenario`` in lockstep and measure it."""
+    params = control_params(scenario.control)
+    n_r = len(scenario.robots)
+    steps = frame_count(scenario)
+    dt = 1.0 / scenario.rate
+    agents = [make_agent_step(params, n_r, k) for k in range(n_r)]
+    states = [PidState() for _ in range(n_r)]
+    meter = FrameMeter(reference_positions(n_r, params.d0), params.d)
+    paths = TargetPaths.of(scenario)
+
+    poses = robot_poses(scenario).copy()
+    times = frame_times(scenario)
+    robots_log = np.empty((steps, n_r, 3))
+    targets_log = np.empty((steps, len(scenario.targets), 2))
+    commands = np.empty((steps, n_r, 2))
+    internals: list[list[StepResult]] = []
+    frames: list[FrameMetrics] = []
+    for k in range(steps):
+        t = float(times[k])
+        targets = paths.at(t)
+        robots_log[k] = poses
+        targets_log[k] = targets
+        frames.append(meter(poses, targets))
+        results = []
+        for i, agent in enumerate(agents):
+            result, states[i] = agent(states[i], t, poses, targets)
+            results.append(result)
+            commands[k, i] = (result.v, result.w)
+        internals.append(results)
+        poses = np.array(
+            [
+                integrate(Pose(*poses[i].tolist()), float(v), float(w), dt)
+                for i, (v, w) in enumerate(commands[k])
+            ]
+        )
+    record = record_run(frames, commands, scenario.rate)
+    report = summarize(
+        record,
+        scenario=scenario.name,
+        method=params.method,
+        robot_ids=[r.id for r in scenario.robots],
+        n_t=len(scenario.targets),
+        d=params.d,
+        duration=scenario.duration,
+        gains=dataclasses.asdict(params.gains),
+    )
+    trace = Trace(times, robots_log, targets_log, commands, internals, frames)
+    return Evaluation(report, trace, record)

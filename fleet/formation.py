@@ -1,0 +1,93 @@
+"""The formation terms of the control law: reference circle, Kabsch rotation, scale, error.
+
+Each function is one equation of the paper (Sec. IV) and can be checked against it.
+Positions are NumPy arrays of shape (n, 2) for the team and plain (x, y) tuples for one robot.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fleet.geometry import Point
+
+FloatArray = NDArray[np.float64]
+
+
+def reference_positions(n_robots: int, d0: float) -> FloatArray:
+    """q*_i = d0 (cos 2 pi i / n, sin 2 pi i / n), i = 1..n (eq. 4); shape (n, 2)."""
+    if n_robots < 1:
+        raise ValueError(f"reference_positions: need at least one robot, got {n_robots}")
+    if not d0 > 0.0:
+        raise ValueError(f"reference_positions: d0 must be > 0, got {d0}")
+    angles = 2.0 * np.pi * np.arange(1, n_robots + 1) / n_robots
+    return d0 * np.column_stack((np.cos(angles), np.sin(angles)))
+
+
+def _check_team(name: str, positions: FloatArray, n: int | None = None) -> None:
+    if positions.ndim != 2 or positions.shape[1] != 2 or (n is not None and len(positions) != n):
+        want = f"({n}, 2)" if n is not None else "(n, 2)"
+        raise ValueError(f"{name}: expected shape {want}, got {positions.shape}")
+
+
+class Aligner:
+    """The 2-D Kabsch alignment of eqs. 5-8, with the reference part computed once.
+
+    ``C_b`` (the centered reference) and its perpendicular ``C_b^perp`` are fixed for a team,
+    so each call costs two dot products over the robots.
+    """
+
+    def __init__(self, reference: FloatArray) -> None:
+        _check_team("Aligner", reference)
+        self.reference = np.array(reference, dtype=np.float64)
+        c_b = self.reference - self.reference.mean(axis=0)  # eq. 5, C_b = [q*] K_b
+        self._c_b = c_b.ravel()
+        self._c_b_perp = np.column_stack((-c_b[:, 1], c_b[:, 0])).ravel()  # [[0,-1],[1,0]] c
+
+    def angle(self, positions: FloatArray) -> float:
+        """a_rot = atan2(p_perp, p) (eqs. 7-8) for the team's current positions, shape (n, 2).
+
+        p = sum q_b . c_b and p_perp = sum q_b . c_b^perp, with Q_b = [q] K_b. (C_b has zero
+        mean, so centering Q changes the sums only by rounding, but it makes a team standing
+        at one point give exactly p = p_perp = 0.) Returns 0 then, where any R is optimal.
+        """
+        _check_team("Aligner.angle", positions, len(self.reference))
+        flat = (positions - positions.mean(axis=0)).ravel()
+        p = float(np.dot(flat, self._c_b))
+        p_perp = float(np.dot(flat, self._c_b_perp))
+        return math.atan2(p_perp, p)
+
+
+def rotation(a_rot: float) -> tuple[float, float, float, float]:
+    """rot_2D(a_rot) as row-major (r11, r12, r21, r22)."""
+    c, s = math.cos(a_rot), math.sin(a_rot)
+    return (c, -s, s, c)
+
+
+def hull_scale(center: Point, g: Point, d: float, reference_norm: float) -> float:
+    """s_i = (||q_c - g_i|| + d) / ||q*_c - q*_i|| (eqs. 9-10)."""
+    return (math.hypot(center[0] - g[0], center[1] - g[1]) + d) / reference_norm
+
+
+def center_scale(center_radius: float, reference_norm: float) -> float:
+    """The fixed-scale baseline of refs. [1], [18]: s_i = center_radius / ||q*_i||."""
+    return center_radius / reference_norm
+
+
+def desired_position(center: Point, s: float, a_rot: float, offset: Point) -> Point:
+    """The robot's goal q_c - s_i R (q*_c - q*_i), where ``offset`` is q*_c - q*_i."""
+    r11, r12, r21, r22 = rotation(a_rot)
+    return (
+        center[0] - s * (r11 * offset[0] + r12 * offset[1]),
+        center[1] - s * (r21 * offset[0] + r22 * offset[1]),
+    )
+
+
+def configuration_error(
+    center: Point, robot: Point, s: float, a_rot: float, offset: Point
+) -> Point:
+    """u_i = (q_c - q_ri) - s_i R (q*_c - q*_i) (eq. 3): the goal minus the robot's position."""
+    gx, gy = desired_position(center, s, a_rot, offset)
+    return (gx - robot[0], gy - robot[1])

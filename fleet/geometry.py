@@ -1,0 +1,167 @@
+"""Planar geometry of the target surface: convex hull, its center, ray exit point, clearance.
+
+The target surface of the paper (Sec. III, IV-C) is the convex hull of the target positions.
+Everything here works on plain ``(x, y)`` float tuples: for the 3 to 100 vertices a target
+group has, Python arithmetic beats NumPy's per-call overhead (measured in ``fleet bench
+control``), and the step of one agent stays in the tens of microseconds.
+
+Degenerate groups are first-class: one target (or several at the same spot) gives a
+one-vertex hull, collinear targets give the two end points of their segment.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+
+Point = tuple[float, float]
+
+# A hull whose area is below this fraction of its squared extent is treated as a segment, so
+# that the decision does not depend on the units.
+_COLLINEAR_RTOL = 1e-12
+
+
+def _cross(o: Point, a: Point, b: Point) -> float:
+    """z-component of (a - o) x (b - o): > 0 when o, a, b turn counter-clockwise."""
+    return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+
+def convex_hull(points: Iterable[Sequence[float]]) -> list[Point]:
+    """Convex hull of planar points, counter-clockwise, without repeated or collinear vertices.
+
+    Andrew's monotone chain, O(n log n). Returns one vertex for coincident points and the two
+    end points for collinear ones. Chosen over ``scipy.spatial.ConvexHull`` (Qhull's
+    QuickHull) because it is about 10x faster for the 3-10 targets of a group, handles the
+    degenerate cases Qhull rejects, and is still 2x within budget for 100 targets.
+
+    Raises:
+        ValueError: when there are no points or a coordinate is not finite.
+    """
+    pts = sorted({(float(p[0]), float(p[1])) for p in points})
+    if not pts:
+        raise ValueError("convex_hull: need at least one point, got none")
+    if not all(math.isfinite(x) and math.isfinite(y) for x, y in pts):
+        raise ValueError("convex_hull: coordinates must be finite")
+    if len(pts) <= 2:
+        return pts
+    span = max(pts[-1][0] - pts[0][0], max(p[1] for p in pts) - min(p[1] for p in pts))
+    tol = _COLLINEAR_RTOL * span * span
+
+    lower: list[Point] = []
+    for p in pts:
+        while len(lower) >= 2 and _cross(lower[-2], lower[-1], p) <= 0.0:
+            lower.pop()
+        lower.append(p)
+    upper: list[Point] = []
+    for p in reversed(pts):
+        while len(upper) >= 2 and _cross(upper[-2], upper[-1], p) <= 0.0:
+            upper.pop()
+        upper.append(p)
+    hull = lower[:-1] + upper[:-1]
+    if len(hull) == 2 or (len(hull) > 2 and polygon_area(hull) <= tol):
+        # Collinear input: the segment's two ends are the points farthest apart. With
+        # near-collinear input they are not always the lexicographic extremes.
+        a = max(pts, key=lambda p: (p[0] - pts[0][0]) ** 2 + (p[1] - pts[0][1]) ** 2)
+        b = max(pts, key=lambda p: (p[0] - a[0]) ** 2 + (p[1] - a[1]) ** 2)
+        return sorted([a, b])
+    return hull
+
+
+def polygon_area(vertices: Sequence[Point]) -> float:
+    """Signed area (shoelace), positive for counter-clockwise vertices."""
+    n = len(vertices)
+    acc = 0.0
+    for k in range(n):
+        x0, y0 = vertices[k]
+        x1, y1 = vertices[(k + 1) % n]
+        acc += x0 * y1 - x1 * y0
+    return 0.5 * acc
+
+
+def hull_center(vertices: Sequence[Point]) -> Point:
+    """q_c: the mean of the hull vertices (paper Sec. IV-C, not the area centroid)."""
+    n = len(vertices)
+    if n == 0:
+        raise ValueError("hull_center: the hull has no vertices")
+    return (sum(v[0] for v in vertices) / n, sum(v[1] for v in vertices) / n)
+
+
+def _halfplanes(vertices: Sequence[Point]) -> list[tuple[float, float, float]]:
+    """Outward half-planes (nx, ny, c) with n . x <= c inside, for a hull of 2+ vertices.
+
+    A segment (two vertices) is the zero-width strip of its two sides closed by two end caps,
+    so the same ray test serves polygons and segments.
+    """
+    if len(vertices) == 2:
+        (ax, ay), (bx, by) = vertices
+        ex, ey = bx - ax, by - ay
+        nx, ny = ey, -ex
+        return [
+            (nx, ny, nx * ax + ny * ay),
+            (-nx, -ny, -(nx * ax + ny * ay)),
+            (ex, ey, ex * bx + ey * by),
+            (-ex, -ey, -(ex * ax + ey * ay)),
+        ]
+    planes = []
+    n = len(vertices)
+    for k in range(n):
+        ax, ay = vertices[k]
+        bx, by = vertices[(k + 1) % n]
+        nx, ny = by - ay, ax - bx  # outward normal of a counter-clockwise edge
+        planes.append((nx, ny, nx * ax + ny * ay))
+    return planes
+
+
+def ray_exit(vertices: Sequence[Point], origin: Point, direction: Point) -> Point:
+    """g_i: where the ray from ``origin`` along ``direction`` leaves the hull (Sec. IV-F).
+
+    ``origin`` must lie in the hull (q_c always does). The exit point is found exactly as the
+    nearest crossing of the ray with the hull's outward half-planes. For a one-vertex hull
+    it is that vertex; for a segment hit off its axis it is the origin itself (the segment
+    has no width there).
+
+    Raises:
+        ValueError: when ``direction`` is the zero vector (the caller picks a fallback).
+    """
+    if len(vertices) == 1:
+        return vertices[0]
+    dx, dy = direction
+    if dx == 0.0 and dy == 0.0:
+        raise ValueError("ray_exit: direction is the zero vector")
+    ox, oy = origin
+    t_exit = math.inf
+    for nx, ny, c in _halfplanes(vertices):
+        rate = nx * dx + ny * dy
+        if rate > 0.0:
+            # Clamp at 0: an origin a rounding error outside a face still exits at itself.
+            t = max((c - (nx * ox + ny * oy)) / rate, 0.0)
+            t_exit = min(t_exit, t)
+    if not math.isfinite(t_exit):
+        return origin
+    return (ox + t_exit * dx, oy + t_exit * dy)
+
+
+def _segment_distance(p: Point, a: Point, b: Point) -> float:
+    ex, ey = b[0] - a[0], b[1] - a[1]
+    px, py = p[0] - a[0], p[1] - a[1]
+    length2 = ex * ex + ey * ey
+    t = 0.0 if length2 == 0.0 else min(max((px * ex + py * ey) / length2, 0.0), 1.0)
+    return math.hypot(px - t * ex, py - t * ey)
+
+
+def distance_to_hull(vertices: Sequence[Point], point: Point) -> float:
+    """Euclidean distance from ``point`` to the hull polygon: 0 on or inside it."""
+    n = len(vertices)
+    if n == 1:
+        return math.hypot(point[0] - vertices[0][0], point[1] - vertices[0][1])
+    if n == 2:
+        return _segment_distance(point, vertices[0], vertices[1])
+    inside = True
+    best = math.inf
+    for k in range(n):
+        a = vertices[k]
+        b = vertices[(k + 1) % n]
+        if _cross(a, b, point) < 0.0:
+            inside = False
+        best = min(best, _segment_distance(point, a, b))
+    return 0.0 if inside else best
