@@ -38,12 +38,12 @@ Method = Literal["hull", "center"]
 class Gains:
     """Controller gains; the defaults are the project's tuned values (see docs/tuning.md)."""
 
-    kp: float = 1.2  # 1/s, proportional gain on u_i
-    ki: float = 0.12  # 1/s^2, integral gain
-    kd: float = 0.0  # derivative gain
+    kp: float = 3.0  # 1/s, proportional gain on u_i
+    ki: float = 0.5  # 1/s^2, integral gain
+    kd: float = 0.3  # derivative gain (on the filtered du_i/dt)
     kv: float = 1.0  # linear mapping gain of eq. 13
-    kw: float = 4.0  # 1/m, angular mapping gain of eq. 13
-    i_max: float = 0.25  # m*s, anti-windup bound on the integral's norm
+    kw: float = 16.0  # 1/m, angular mapping gain of eq. 13
+    i_max: float = 0.35  # m*s, anti-windup bound on the integral's norm
     d_tau: float = 0.1  # s, derivative filter time constant
 
 

@@ -43,20 +43,20 @@ class Aligner:
         _check_team("Aligner", reference)
         self.reference = np.array(reference, dtype=np.float64)
         c_b = self.reference - self.reference.mean(axis=0)  # eq. 5, C_b = [q*] K_b
-        self._c_b = c_b.ravel()
-        self._c_b_perp = np.column_stack((-c_b[:, 1], c_b[:, 0])).ravel()  # [[0,-1],[1,0]] c
+        c_b_perp = np.column_stack((-c_b[:, 1], c_b[:, 0]))  # [[0, -1], [1, 0]] c_b
+        self._rows = np.vstack((c_b.ravel(), c_b_perp.ravel()))  # (2, 2n): one product
 
     def angle(self, positions: FloatArray) -> float:
         """a_rot = atan2(p_perp, p) (eqs. 7-8) for the team's current positions, shape (n, 2).
 
-        p = sum q_b . c_b and p_perp = sum q_b . c_b^perp, with Q_b = [q] K_b. (C_b has zero
-        mean, so centering Q changes the sums only by rounding, but it makes a team standing
-        at one point give exactly p = p_perp = 0.) Returns 0 then, where any R is optimal.
+        p = sum q_b . c_b and p_perp = sum q_b . c_b^perp with Q_b = [q] K_b. Because C_b has
+        zero mean, any shift of the q's leaves both sums unchanged, so the positions are taken
+        relative to the first robot instead of their mean: cheaper, better conditioned far
+        from the origin, and exactly p = p_perp = 0 for a team standing at one point, where
+        any R is optimal and 0 is returned.
         """
         _check_team("Aligner.angle", positions, len(self.reference))
-        flat = (positions - positions.mean(axis=0)).ravel()
-        p = float(np.dot(flat, self._c_b))
-        p_perp = float(np.dot(flat, self._c_b_perp))
+        p, p_perp = (self._rows @ (positions - positions[0]).ravel()).tolist()
         return math.atan2(p_perp, p)
 
 

@@ -37,7 +37,7 @@ def convex_hull(points: Iterable[Sequence[float]]) -> list[Point]:
     Raises:
         ValueError: when there are no points or a coordinate is not finite.
     """
-    pts = sorted({(float(p[0]), float(p[1])) for p in points})
+    pts: list[Point] = sorted({(p[0], p[1]) for p in points})
     if not pts:
         raise ValueError("convex_hull: need at least one point, got none")
     if not all(math.isfinite(x) and math.isfinite(y) for x, y in pts):

@@ -1,0 +1,36 @@
+# Two commands do everything on a fresh machine with Python >= 3.11:
+#   make run    set up, then run the main job (fleet eval on the paper's scenarios)
+#   make test   set up, then run the whole test suite (ruff, mypy --strict, pytest)
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+
+.PHONY: setup run test lint bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+run: $(STAMP)
+	$(BIN)/fleet eval deploy/scenarios/paper-*.toml --out out/eval
+	$(BIN)/fleet eval deploy/scenarios/paper-test4.toml deploy/scenarios/paper-test5.toml \
+		--method center --out out/eval-center
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/mypy
+
+test: lint
+	$(BIN)/python -m pytest -q
+
+bench: $(STAMP)
+	$(BIN)/fleet bench control
+
+clean:
+	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache .hypothesis

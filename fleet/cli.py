@@ -1,0 +1,138 @@
+"""The ``fleet`` command: ``fleet eval`` runs scenarios in lockstep, ``fleet bench`` measures."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import msgspec
+
+from fleet.bench import bench_control
+from fleet.evaluate import evaluate
+from fleet.metrics import Report
+from fleet.paper import TABLE_II
+from fleet.scenario import Scenario, ScenarioError, load_scenario
+
+_COLUMNS = (
+    ("scenario", 14, "{}"),
+    ("method", 6, "{}"),
+    ("n_t", 3, "{}"),
+    ("n_r", 3, "{}"),
+    ("d", 4, "{:.1f}"),
+    ("e_At", 7, "{:.4f}"),
+    ("paper", 7, "{}"),
+    ("e_g", 7, "{:.4f}"),
+    ("paper", 7, "{}"),
+    ("e_A set", 7, "{:.4f}"),
+    ("e_g set", 7, "{:.4f}"),
+    ("clear", 5, "{:.2f}"),
+    ("coll", 4, "{}"),
+)
+
+
+def format_row(report: Report) -> str:
+    """One Table II-style row: ours, and the paper's published value beside it when known."""
+    paper = TABLE_II.get((report.scenario, report.method))
+    values = (
+        report.scenario,
+        report.method,
+        report.n_t,
+        report.n_r,
+        report.d,
+        report.e_At,
+        f"{paper.e_At:.4f}" if paper else "-",
+        report.e_g,
+        f"{paper.e_g:.4f}" if paper else "-",
+        report.e_A_settled,
+        report.e_g_settled,
+        report.min_clearance_settled,
+        report.collisions,
+    )
+    cells = (
+        fmt.format(v).rjust(width) for (_, width, fmt), v in zip(_COLUMNS, values, strict=True)
+    )
+    return "  ".join(cells)
+
+
+def format_header() -> str:
+    return "  ".join(name.rjust(width) for name, width, _ in _COLUMNS)
+
+
+def write_report(report: Report, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(msgspec.json.format(msgspec.json.encode(report), indent=2) + b"\n")
+
+
+def _load_all(paths: Sequence[str], overrides: Sequence[str]) -> list[Scenario]:
+    scenarios = [load_scenario(p, overrides) for p in paths]
+    seen: dict[str, str] = {}
+    for path, s in zip(paths, scenarios, strict=True):
+        if s.name in seen:
+            raise ScenarioError(path, "name", f"{s.name!r} is also the name of {seen[s.name]}")
+        seen[s.name] = path
+    return scenarios
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    overrides = list(args.set)
+    if args.method is not None:
+        overrides.append(f"control.method={args.method}")
+    scenarios = _load_all(args.scenarios, overrides)
+    print(format_header(), flush=True)
+    for s in scenarios:
+        report = evaluate(s).report
+        print(format_row(report), flush=True)
+        if args.out is not None:
+            out = Path(args.out) if len(scenarios) == 1 else Path(args.out) / s.name
+            write_report(report, out / "report.json")
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    print(json.dumps(bench_control(iterations=args.iterations), indent=2))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="fleet", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    ev = sub.add_parser("eval", help="run scenarios in lockstep and report Table II metrics")
+    ev.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario TOML files")
+    ev.add_argument("--method", choices=("hull", "center"), help="override control.method")
+    ev.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario value, e.g. --set control.kp=2 (repeatable)",
+    )
+    ev.add_argument(
+        "--out", metavar="DIR", help="write DIR/report.json (DIR/<name>/report.json for several)"
+    )
+    ev.set_defaults(func=cmd_eval)
+
+    bench = sub.add_parser("bench", help="benchmarks that print JSON figures")
+    bench.add_argument("what", choices=("control",), help="control: one agent's full step")
+    bench.add_argument("--iterations", type=int, default=5000, help="timed steps per case")
+    bench.set_defaults(func=cmd_bench)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        code: int = args.func(args)
+    except ScenarioError as err:
+        print(f"fleet {args.command}: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,87 @@
+"""The ``fleet`` command as a user runs it."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from fleet.cli import main
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "deploy" / "scenarios"
+REQUIRED = {
+    "scenario", "method", "n_r", "n_t", "d", "duration", "steps", "e_At", "e_Amax", "e_g",
+    "e_A_settled", "e_g_settled", "min_clearance", "min_clearance_settled",
+    "min_robot_distance", "min_target_distance", "collisions", "mean_V", "per_robot",
+}  # fmt: skip
+
+
+def test_eval_writes_report_json_with_the_required_fields(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code = main(["eval", str(SCENARIOS / "paper-test6a.toml"), "--set", "duration=6",
+                 "--out", str(tmp_path)])  # fmt: skip
+    assert code == 0
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert set(report) >= REQUIRED
+    assert report["steps"] == 300
+    assert set(report["per_robot"]["r1"]) >= {"e_g", "mean_V", "min_clearance"}
+    out = capsys.readouterr().out.splitlines()
+    assert out[1].split()[:2] == ["paper-test6a", "hull"]
+    assert "0.0487" in out[1]  # the paper's e_At for Test 6A stands beside ours
+
+
+def test_eval_of_several_scenarios_writes_one_directory_each(tmp_path: Path) -> None:
+    files = [str(SCENARIOS / f"paper-test{k}.toml") for k in ("4", "5")]
+    assert main(["eval", *files, "--method", "center", "--set", "duration=2",
+                 "--out", str(tmp_path)]) == 0  # fmt: skip
+    for name in ("paper-test4", "paper-test5"):
+        assert json.loads((tmp_path / name / "report.json").read_text())["method"] == "center"
+
+
+def test_bad_scenario_exits_2_with_one_line_naming_file_and_field(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    text = (SCENARIOS / "paper-test1.toml").read_text().replace("d = 1.5", "d = -1.0")
+    bad.write_text(text)
+    proc = subprocess.run(
+        [sys.executable, "-m", "fleet", "eval", str(bad)],
+        capture_output=True, text=True, timeout=60, check=False,
+    )  # fmt: skip
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert "bad.toml" in lines[0]
+    assert "control.d" in lines[0]
+    assert "Traceback" not in proc.stderr
+    assert proc.stdout == ""
+
+
+def test_bad_override_is_reported_before_anything_runs(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    code = main(["eval", str(SCENARIOS / "paper-test1.toml"), "--set", "control.kpp=1"])
+    assert code == 2
+    captured = capsys.readouterr()
+    assert "control.kpp" in captured.err
+    assert captured.out == ""
+
+
+def test_missing_file_exits_2(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["eval", "no/such/file.toml"]) == 2
+    assert "no/such/file.toml" in capsys.readouterr().err
+
+
+def test_two_scenarios_with_one_name_are_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    path = str(SCENARIOS / "pair.toml")
+    assert main(["eval", path, path]) == 2
+    assert "name" in capsys.readouterr().err
+
+
+def test_bench_control_prints_the_documented_json(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["bench", "control", "--iterations", "20"]) == 0
+    cases = json.loads(capsys.readouterr().out)["cases"]
+    assert {(c["n_r"], c["n_t"]) for c in cases} >= {(7, 5), (100, 100)}
+    assert all(0 < c["p50_us"] <= c["p99_us"] for c in cases)
