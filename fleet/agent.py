@@ -21,9 +21,9 @@ from fleet.formation import (
     Aligner,
     center_scale,
     configuration_error,
-    desired_position,
     hull_scale,
     reference_positions,
+    rotate,
 )
 from fleet.geometry import Point, convex_hull, hull_center, ray_exit
 from fleet.pid import PidGains, PidState, PidTerms, pid_step
@@ -139,14 +139,14 @@ def make_agent_step(params: ControlParams, n_robots: int, index: int) -> AgentSt
         a_rot = aligner.angle(robots[:, :2])
         x, y, theta = robots[index].tolist()
         robot = (x, y)
+        rotated = rotate(a_rot, offset)  # R (q*_c - q*_i)
         # Fallback direction at q_c: toward this robot's own goal, R (q*_i - q*_c).
-        goal_dir = desired_position((0.0, 0.0), 1.0, a_rot, offset)
-        g_i = surface_point(hull, center, robot, goal_dir)
+        g_i = surface_point(hull, center, robot, (-rotated[0], -rotated[1]))
         s = hull_scale(center, g_i, d, ref_norm) if use_hull else fixed_scale
-        u = configuration_error(center, robot, s, a_rot, offset)
+        u = configuration_error(center, robot, s, rotated)
         velocity, terms, next_state = pid_step(pid_gains, state, u, stamp)
         v, w = unicycle_command(velocity, theta, kv, kw, v_max, w_max)
-        desired = (u[0] + x, u[1] + y)
+        desired = (x + u[0], y + u[1])
         return (
             StepResult(v, w, velocity, u, s, g_i, desired, center, a_rot, terms),
             next_state,

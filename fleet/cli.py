@@ -117,7 +117,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="benchmarks that print JSON figures")
     bench.add_argument("what", choices=("control",), help="control: one agent's full step")
-    bench.add_argument("--iterations", type=int, default=5000, help="timed steps per case")
+    bench.add_argument(
+        "--iterations", type=int, default=3000, help="frames per case (each timed 3 times)"
+    )
     bench.set_defaults(func=cmd_bench)
     return parser
 

@@ -66,6 +66,12 @@ def rotation(a_rot: float) -> tuple[float, float, float, float]:
     return (c, -s, s, c)
 
 
+def rotate(a_rot: float, v: Point) -> Point:
+    """R v with R = rot_2D(a_rot)."""
+    c, s = math.cos(a_rot), math.sin(a_rot)
+    return (c * v[0] - s * v[1], s * v[0] + c * v[1])
+
+
 def hull_scale(center: Point, g: Point, d: float, reference_norm: float) -> float:
     """s_i = (||q_c - g_i|| + d) / ||q*_c - q*_i|| (eqs. 9-10)."""
     return (math.hypot(center[0] - g[0], center[1] - g[1]) + d) / reference_norm
@@ -76,18 +82,14 @@ def center_scale(center_radius: float, reference_norm: float) -> float:
     return center_radius / reference_norm
 
 
-def desired_position(center: Point, s: float, a_rot: float, offset: Point) -> Point:
-    """The robot's goal q_c - s_i R (q*_c - q*_i), where ``offset`` is q*_c - q*_i."""
-    r11, r12, r21, r22 = rotation(a_rot)
-    return (
-        center[0] - s * (r11 * offset[0] + r12 * offset[1]),
-        center[1] - s * (r21 * offset[0] + r22 * offset[1]),
-    )
+def desired_position(center: Point, s: float, rotated_offset: Point) -> Point:
+    """The robot's goal q_c - s_i R (q*_c - q*_i); ``rotated_offset`` is R (q*_c - q*_i)."""
+    return (center[0] - s * rotated_offset[0], center[1] - s * rotated_offset[1])
 
 
-def configuration_error(
-    center: Point, robot: Point, s: float, a_rot: float, offset: Point
-) -> Point:
+def configuration_error(center: Point, robot: Point, s: float, rotated_offset: Point) -> Point:
     """u_i = (q_c - q_ri) - s_i R (q*_c - q*_i) (eq. 3): the goal minus the robot's position."""
-    gx, gy = desired_position(center, s, a_rot, offset)
-    return (gx - robot[0], gy - robot[1])
+    return (
+        center[0] - robot[0] - s * rotated_offset[0],
+        center[1] - robot[1] - s * rotated_offset[1],
+    )

@@ -50,7 +50,9 @@ def convex_hull(points: Iterable[Sequence[float]]) -> list[Point]:
     pts: list[Point] = sorted({(p[0], p[1]) for p in points})
     if not pts:
         raise ValueError("convex_hull: need at least one point, got none")
-    if not all(math.isfinite(x) and math.isfinite(y) for x, y in pts):
+    # One sum instead of a test per coordinate: any NaN or infinity makes it non-finite.
+    # (So do finite coordinates beyond 1e307 m, which no group has.)
+    if not math.isfinite(sum(map(sum, pts))):
         raise ValueError("convex_hull: coordinates must be finite")
     if len(pts) <= 2:
         return pts
@@ -73,7 +75,11 @@ def hull_center(vertices: Sequence[Point]) -> Point:
     n = len(vertices)
     if n == 0:
         raise ValueError("hull_center: the hull has no vertices")
-    return (sum(v[0] for v in vertices) / n, sum(v[1] for v in vertices) / n)
+    sx = sy = 0.0
+    for x, y in vertices:
+        sx += x
+        sy += y
+    return (sx / n, sy / n)
 
 
 def _halfplanes(vertices: Sequence[Point]) -> list[tuple[float, float, float]]:
@@ -120,12 +126,21 @@ def ray_exit(vertices: Sequence[Point], origin: Point, direction: Point) -> Poin
         raise ValueError("ray_exit: direction is the zero vector")
     ox, oy = origin
     t_exit = math.inf
-    for nx, ny, c in _halfplanes(vertices):
-        rate = nx * dx + ny * dy
-        if rate > 0.0:
-            # Clamp at 0: an origin a rounding error outside a face still exits at itself.
-            t = max((c - (nx * ox + ny * oy)) / rate, 0.0)
-            t_exit = min(t_exit, t)
+    if len(vertices) == 2:
+        for nx, ny, c in _halfplanes(vertices):
+            rate = nx * dx + ny * dy
+            if rate > 0.0:
+                # Clamp at 0: an origin a rounding error outside a face exits at itself.
+                t_exit = min(t_exit, max((c - (nx * ox + ny * oy)) / rate, 0.0))
+    else:
+        # The same test for a polygon's edges, inlined: this runs once per agent step.
+        ax, ay = vertices[-1]
+        for bx, by in vertices:
+            nx, ny = by - ay, ax - bx  # outward normal of the counter-clockwise edge a -> b
+            rate = nx * dx + ny * dy
+            if rate > 0.0:
+                t_exit = min(t_exit, max((nx * (ax - ox) + ny * (ay - oy)) / rate, 0.0))
+            ax, ay = bx, by
     if not math.isfinite(t_exit):
         return origin
     return (ox + t_exit * dx, oy + t_exit * dy)

@@ -40,49 +40,36 @@ class PidTerms(NamedTuple):
     d: Point
 
 
-def _clamp_norm(v: Point, bound: float) -> Point:
-    norm = math.hypot(v[0], v[1])
-    if norm <= bound:
-        return v
-    k = bound / norm
-    return (v[0] * k, v[1] * k)
-
-
 def pid_step(
     gains: PidGains, state: PidState, error: Point, stamp: float
 ) -> tuple[Point, PidTerms, PidState]:
     """One PID update: returns v_i, its P/I/D terms and the next state.
 
     The time step is ``stamp - state.stamp``. The first call, or a frame that is not newer
-    than the last (a duplicate or reordered frame), integrates and differentiates nothing.
+    than the last (a duplicate or reordered frame), integrates and differentiates nothing
+    and leaves the state as it was.
     """
-    integral = state.integral
-    derivative = state.derivative
-    dt = 0.0 if state.stamp is None else stamp - state.stamp
-    if dt > 0.0:
-        integral = _clamp_norm(
-            (integral[0] + error[0] * dt, integral[1] + error[1] * dt), gains.i_max
-        )
-        raw = ((error[0] - state.error[0]) / dt, (error[1] - state.error[1]) / dt)
-        alpha = dt / (gains.d_tau + dt)
-        derivative = (
-            derivative[0] + alpha * (raw[0] - derivative[0]),
-            derivative[1] + alpha * (raw[1] - derivative[1]),
-        )
-    terms = PidTerms(
-        p=(gains.kp * error[0], gains.kp * error[1]),
-        i=(gains.ki * integral[0], gains.ki * integral[1]),
-        d=(gains.kd * derivative[0], gains.kd * derivative[1]),
-    )
-    output = (
-        terms.p[0] + terms.i[0] + terms.d[0],
-        terms.p[1] + terms.i[1] + terms.d[1],
-    )
-    newer = state.stamp is None or dt > 0.0
-    next_state = PidState(
-        stamp=stamp if newer else state.stamp,
-        error=error if newer else state.error,
-        integral=integral,
-        derivative=derivative,
-    )
-    return output, terms, next_state
+    ex, ey = error
+    ix, iy = state.integral
+    dx, dy = state.derivative
+    newer = state.stamp is None
+    if state.stamp is not None:
+        dt = stamp - state.stamp
+        if dt > 0.0:
+            newer = True
+            ix += ex * dt
+            iy += ey * dt
+            norm = math.hypot(ix, iy)
+            if norm > gains.i_max:  # anti-windup: bound the norm, keep the direction
+                ix *= gains.i_max / norm
+                iy *= gains.i_max / norm
+            alpha = dt / (gains.d_tau + dt)  # first-order low-pass of the raw difference
+            px, py = state.error
+            dx += alpha * ((ex - px) / dt - dx)
+            dy += alpha * ((ey - py) / dt - dy)
+    kp, ki, kd = gains.kp, gains.ki, gains.kd
+    terms = PidTerms((kp * ex, kp * ey), (ki * ix, ki * iy), (kd * dx, kd * dy))
+    output = (kp * ex + ki * ix + kd * dx, kp * ey + ki * iy + kd * dy)
+    if not newer:
+        return output, terms, state
+    return output, terms, PidState(stamp, error, (ix, iy), (dx, dy))

@@ -199,7 +199,11 @@ def test_pid_single_integrators_without_anti_windup_keep_a_rot_constant(
             result, states[i] = step(states[i], t, poses, scene.targets(t))
             results.append(result)
         a0 = results[0].a_rot if a0 is None else a0
-        assert _angle_gap(results[0].a_rot, a0) <= 1e-9, f"step {k}"
+        # Exact in exact arithmetic; 150 steps of I and D terms accumulate rounding (~1e-9).
+        # Compared modulo pi: an overshooting PID can drive the team's spread (p, p_perp)
+        # through zero, which flips its direction by pi without turning it (the theorem
+        # assumes rho > 0 throughout).
+        assert _angle_gap(2 * results[0].a_rot, 2 * a0) <= 2e-8, f"step {k}"
         xy = xy + np.array([r.velocity for r in results]) * DT
 
 

@@ -16,6 +16,7 @@ from fleet.formation import (
     desired_position,
     hull_scale,
     reference_positions,
+    rotate,
     rotation,
 )
 
@@ -66,7 +67,9 @@ def test_configuration_error_points_from_robot_to_rotated_scaled_reference() -> 
     # q*_c - q*_i = (-1, 0) (robot i at (1, 0) in the reference), R = 90 deg, s = 2:
     # the goal is q_c + 2 * (0, 1).
     center, offset = (10.0, 20.0), (-1.0, 0.0)
-    goal = desired_position(center, 2.0, math.pi / 2, offset)
+    rotated = rotate(math.pi / 2, offset)
+    assert rotated == pytest.approx((0.0, -1.0))
+    goal = desired_position(center, 2.0, rotated)
     assert goal == pytest.approx((10.0, 22.0))
-    u = configuration_error(center, (9.0, 21.0), 2.0, math.pi / 2, offset)
+    u = configuration_error(center, (9.0, 21.0), 2.0, rotated)
     assert u == pytest.approx((1.0, 1.0))
