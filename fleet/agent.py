@@ -10,9 +10,8 @@ R it computes from the same frame as every other agent.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal, NamedTuple
+from typing import Literal, NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -88,7 +87,15 @@ class StepResult(NamedTuple):
     pid: PidTerms
 
 
-AgentStep = Callable[[PidState, float, FloatArray, FloatArray], tuple[StepResult, PidState]]
+class AgentStep(Protocol):
+    def __call__(
+        self,
+        state: PidState,
+        stamp: float,
+        robots: FloatArray,
+        targets: FloatArray,
+        present: NDArray[np.bool_] | None = None,
+    ) -> tuple[StepResult, PidState]: ...
 
 
 def surface_point(hull: list[Point], center: Point, robot: Point, fallback: Point) -> Point:
@@ -103,7 +110,9 @@ def make_agent_step(params: ControlParams, n_robots: int, index: int) -> AgentSt
     """Bind parameters, team size and this robot's place (0-based) in the ordered robot list.
 
     The returned step takes (state, frame stamp s, robot poses (n_robots, 3) as x, y, theta in
-    the robot-list order, target positions (n_t, 2)) and returns (result, next state).
+    the robot-list order, target positions (n_t, 2), and optionally which robots the frame
+    has: the rows of absent ones are ignored) and returns (result, next state). This robot
+    itself must be present.
     """
     if n_robots < 3:
         raise ValueError(f"make_agent_step: the formation needs at least 3 robots, got {n_robots}")
@@ -124,7 +133,11 @@ def make_agent_step(params: ControlParams, n_robots: int, index: int) -> AgentSt
     d, kv, kw, v_max, w_max = params.d, g.kv, g.kw, params.v_max, params.w_max
 
     def step(
-        state: PidState, stamp: float, robots: FloatArray, targets: FloatArray
+        state: PidState,
+        stamp: float,
+        robots: FloatArray,
+        targets: FloatArray,
+        present: NDArray[np.bool_] | None = None,
     ) -> tuple[StepResult, PidState]:
         if robots.shape != (n_robots, 3):
             raise ValueError(
@@ -136,7 +149,10 @@ def make_agent_step(params: ControlParams, n_robots: int, index: int) -> AgentSt
             )
         hull = convex_hull(targets.tolist())
         center = hull_center(hull)
-        a_rot = aligner.angle(robots[:, :2])
+        if present is None:
+            a_rot = aligner.angle(robots[:, :2])
+        else:  # some robots are not in this frame: align the visible ones
+            a_rot = aligner.angle_of_subset(robots[:, :2], present)
         x, y, theta = robots[index].tolist()
         robot = (x, y)
         rotated = rotate(a_rot, offset)  # R (q*_c - q*_i)

@@ -59,6 +59,29 @@ class Aligner:
         p, p_perp = (self._rows @ (positions - positions[0]).ravel()).tolist()
         return math.atan2(p_perp, p)
 
+    def angle_of_subset(self, positions: FloatArray, present: NDArray[np.bool_]) -> float:
+        """a_rot from the robots marked present only (eqs. 5-8 on that sub-team).
+
+        Used when the mocap frame lacks some robots: the alignment of the visible ones, with
+        both configurations centered on the visible robots. Every agent that sees the same
+        frame gets the same angle. Returns 0 with fewer than two robots present.
+        """
+        _check_team("Aligner.angle_of_subset", positions, len(self.reference))
+        if present.shape != (len(self.reference),):
+            raise ValueError(
+                f"Aligner.angle_of_subset: expected present of shape ({len(self.reference)},),"
+                f" got {present.shape}"
+            )
+        if int(present.sum()) < 2:
+            return 0.0
+        q = positions[present]
+        c = self.reference[present]
+        q_b = q - q.mean(axis=0)
+        c_b = c - c.mean(axis=0)
+        p = float(np.sum(q_b * c_b))
+        p_perp = float(np.sum(q_b[:, 1] * c_b[:, 0] - q_b[:, 0] * c_b[:, 1]))
+        return math.atan2(p_perp, p)
+
 
 def rotation(a_rot: float) -> tuple[float, float, float, float]:
     """rot_2D(a_rot) as row-major (r11, r12, r21, r22)."""

@@ -73,3 +73,17 @@ def test_configuration_error_points_from_robot_to_rotated_scaled_reference() -> 
     assert goal == pytest.approx((10.0, 22.0))
     u = configuration_error(center, (9.0, 21.0), 2.0, rotated)
     assert u == pytest.approx((1.0, 1.0))
+
+
+def test_subset_alignment_matches_full_alignment_and_ignores_absent_rows() -> None:
+    ref = reference_positions(6, 1.0)
+    r11, r12, r21, r22 = rotation(0.7)
+    team = 2.0 * ref @ np.array([[r11, r12], [r21, r22]]).T + 5.0
+    aligner = Aligner(ref)
+    everyone = np.ones(6, dtype=bool)
+    assert aligner.angle_of_subset(team, everyone) == pytest.approx(aligner.angle(team))
+    some = np.array([True, False, True, True, False, True])
+    garbage = team.copy()
+    garbage[~some] = 1e6
+    assert aligner.angle_of_subset(garbage, some) == pytest.approx(0.7)
+    assert aligner.angle_of_subset(team, np.eye(6, dtype=bool)[0]) == 0.0

@@ -1,0 +1,77 @@
+"""Key expressions of the fleet protocol, built in one place (see docs/protocol.md).
+
+Everything of one fleet lives under ``fleet/{fleet}/``:
+
+- ``mocap/frame``: one frame per mocap tick with every body (the bridge publishes it)
+- ``sim/truth``: the simulator's ground truth, which the bridge's ``sim`` source reads
+- ``robots/{id}/cmd``: the unicycle command an agent computed from a frame
+- ``robots/{id}/telemetry``: the agent's internals for that frame
+- ``robots/{id}/alive``: liveliness token held while the agent runs
+"""
+
+from __future__ import annotations
+
+import re
+
+ROOT = "fleet"
+
+# One key chunk: no separators, wildcards or the characters Zenoh reserves in key expressions.
+_CHUNK = re.compile(r"^[A-Za-z0-9_.\-]+$")
+
+
+def check_name(kind: str, name: str) -> str:
+    """Return ``name`` if it can be one chunk of a key expression, else raise ValueError."""
+    if not _CHUNK.match(name):
+        raise ValueError(
+            f"{kind} {name!r} must be letters, digits, '_', '-' or '.' (it becomes a key chunk)"
+        )
+    return name
+
+
+def prefix(fleet: str) -> str:
+    return f"{ROOT}/{check_name('fleet name', fleet)}"
+
+
+def everything(fleet: str) -> str:
+    """Every key of one fleet, for recorders and outside tools."""
+    return f"{prefix(fleet)}/**"
+
+
+def frame(fleet: str) -> str:
+    return f"{prefix(fleet)}/mocap/frame"
+
+
+def truth(fleet: str) -> str:
+    return f"{prefix(fleet)}/sim/truth"
+
+
+def cmd(fleet: str, robot: str) -> str:
+    return f"{prefix(fleet)}/robots/{check_name('robot id', robot)}/cmd"
+
+
+def telemetry(fleet: str, robot: str) -> str:
+    return f"{prefix(fleet)}/robots/{check_name('robot id', robot)}/telemetry"
+
+
+def alive(fleet: str, robot: str) -> str:
+    return f"{prefix(fleet)}/robots/{check_name('robot id', robot)}/alive"
+
+
+def all_cmds(fleet: str) -> str:
+    return f"{prefix(fleet)}/robots/*/cmd"
+
+
+def all_telemetry(fleet: str) -> str:
+    return f"{prefix(fleet)}/robots/*/telemetry"
+
+
+def all_alive(fleet: str) -> str:
+    return f"{prefix(fleet)}/robots/*/alive"
+
+
+def robot_of(key: str) -> str | None:
+    """The robot id in ``fleet/{fleet}/robots/{id}/...``, or None for another key."""
+    parts = key.split("/")
+    if len(parts) >= 5 and parts[0] == ROOT and parts[2] == "robots":
+        return parts[3]
+    return None

@@ -1,0 +1,129 @@
+"""Messages of the fleet protocol: msgspec Structs, encoded as msgpack maps.
+
+Field names travel on the wire, so any msgpack client can read them; every message carries
+``schema`` (the protocol version) and new fields get defaults, so that old and new processes
+still talk. Decoding validates: a frame with a non-finite coordinate in a body marked valid, a
+command with a non-finite velocity or an unknown body kind is a ``msgspec.ValidationError``,
+which receivers count and drop (``Inbox``) instead of acting on it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import Generic, Literal, TypeVar
+
+import msgspec
+
+SCHEMA = 1
+ENCODING = "application/msgpack"  # stated in each sample's Zenoh encoding field
+
+Kind = Literal["robot", "target"]
+Status = Literal["ok", "stale", "missing", "invalid", "no_targets", "fault", "stopped"]
+
+
+def _finite(owner: str, **values: float) -> None:
+    for name, value in values.items():
+        if not math.isfinite(value):
+            raise ValueError(f"{owner}.{name} must be finite, got {value}")
+
+
+class Body(msgspec.Struct, frozen=True, kw_only=True):
+    """One tracked body; an occluded body is ``valid = false`` (its numbers may be NaN)."""
+
+    id: str
+    kind: Kind
+    x: float  # m, world frame
+    y: float  # m
+    yaw: float = 0.0  # rad, heading from +x
+    valid: bool = True
+
+    def __post_init__(self) -> None:
+        if self.valid:
+            _finite("body", x=self.x, y=self.y, yaw=self.yaw)
+
+
+class Frame(msgspec.Struct, frozen=True, kw_only=True):
+    """``fleet/{fleet}/mocap/frame`` (and ``sim/truth``): every body at one mocap tick."""
+
+    seq: int
+    stamp: float  # s, mocap (or simulation) time of the tick
+    bodies: list[Body]
+    sent: float = 0.0  # s, wall clock (time.time()) when published: latency measurements
+    schema: int = SCHEMA
+
+    def __post_init__(self) -> None:
+        _finite("frame", stamp=self.stamp, sent=self.sent)
+
+
+class Command(msgspec.Struct, frozen=True, kw_only=True):
+    """``fleet/{fleet}/robots/{id}/cmd``: the unicycle command computed from ``frame_seq``."""
+
+    seq: int
+    stamp: float  # s, the stamp of the frame it was computed from
+    frame_seq: int  # -1 for a stop sent without a frame (stale inputs, shutdown)
+    v: float  # m/s
+    w: float  # rad/s
+    sent: float = 0.0  # s, wall clock when published
+    schema: int = SCHEMA
+
+    def __post_init__(self) -> None:
+        _finite("cmd", stamp=self.stamp, v=self.v, w=self.w, sent=self.sent)
+
+
+class Telemetry(msgspec.Struct, frozen=True, kw_only=True):
+    """``fleet/{fleet}/robots/{id}/telemetry``: the agent's internals for one frame."""
+
+    robot: str
+    seq: int
+    frame_seq: int
+    stamp: float
+    status: Status
+    reason: str = ""
+    v: float = 0.0
+    w: float = 0.0
+    u: tuple[float, float] = (0.0, 0.0)
+    s: float = 0.0
+    g: tuple[float, float] = (0.0, 0.0)
+    desired: tuple[float, float] = (0.0, 0.0)
+    center: tuple[float, float] = (0.0, 0.0)
+    a_rot: float = 0.0
+    pid_p: tuple[float, float] = (0.0, 0.0)
+    pid_i: tuple[float, float] = (0.0, 0.0)
+    pid_d: tuple[float, float] = (0.0, 0.0)
+    compute_us: float = 0.0
+    dropped: int = 0  # malformed messages this agent has dropped so far
+    sent: float = 0.0
+    schema: int = SCHEMA
+
+
+M = TypeVar("M", Frame, Command, Telemetry)
+LogFn = Callable[[str], None]
+
+_ENCODER = msgspec.msgpack.Encoder()
+
+
+def encode(message: Frame | Command | Telemetry) -> bytes:
+    return _ENCODER.encode(message)
+
+
+class Inbox(Generic[M]):
+    """Decodes one message type; counts what fails and says so at most once per key per second."""
+
+    def __init__(self, kind: type[M], log: LogFn | None = None) -> None:
+        self._decoder: msgspec.msgpack.Decoder[M] = msgspec.msgpack.Decoder(kind)
+        self.dropped = 0
+        self._log = log
+        self._last_said: dict[str, float] = {}
+
+    def decode(self, key: str, payload: bytes) -> M | None:
+        try:
+            return self._decoder.decode(payload)
+        except (msgspec.DecodeError, msgspec.ValidationError) as err:
+            self.dropped += 1
+            now = time.monotonic()
+            if self._log is not None and now - self._last_said.get(key, -math.inf) >= 1.0:
+                self._last_said[key] = now
+                self._log(f"dropped malformed message on {key} ({self.dropped} so far): {err}")
+            return None

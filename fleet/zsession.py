@@ -1,0 +1,87 @@
+"""The one way every process configures its Zenoh session: shared flags, one builder.
+
+Flags (as zenoh-python's examples/common.py): ``--mode``, ``--connect``, ``--listen``,
+``--config FILE`` (JSON5), ``--no-multicast-scouting``, and the fleet's ``--fleet NAME``.
+With no flags a process is a Zenoh peer with Zenoh's defaults, which finds the others on the
+same machine by multicast scouting; ``fleet up`` instead starts a router and connects every
+child to it in client mode with scouting off.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Sequence
+
+import zenoh
+
+from fleet.keys import check_name
+
+DEFAULT_FLEET = "default"
+DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+
+
+def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("zenoh")
+    group.add_argument(
+        "--mode", choices=("peer", "client", "router"), help="zenoh session mode (default: peer)"
+    )
+    group.add_argument(
+        "--connect", "-e", action="append", default=[], metavar="ENDPOINT",
+        help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
+    )  # fmt: skip
+    group.add_argument(
+        "--listen", "-l", action="append", default=[], metavar="ENDPOINT",
+        help="endpoint to listen on (repeatable)",
+    )  # fmt: skip
+    group.add_argument("--config", metavar="FILE", help="zenoh JSON5 configuration file")
+    group.add_argument(
+        "--no-multicast-scouting", action="store_true", help="disable multicast scouting"
+    )
+    group.add_argument(
+        "--fleet", default=DEFAULT_FLEET, type=_fleet_name,
+        help=f"fleet name, the key prefix fleet/NAME/ (default: {DEFAULT_FLEET})",
+    )  # fmt: skip
+
+
+def _fleet_name(text: str) -> str:
+    try:
+        return check_name("fleet name", text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
+def zenoh_config(
+    *,
+    mode: str | None = None,
+    connect: Sequence[str] = (),
+    listen: Sequence[str] = (),
+    config_file: str | None = None,
+    multicast_scouting: bool = True,
+) -> zenoh.Config:
+    """A zenoh.Config from the shared flags (the file first, then the flags on top)."""
+    config = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
+    if mode is not None:
+        config.insert_json5("mode", json.dumps(mode))
+    if connect:
+        config.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    if listen:
+        config.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if not multicast_scouting:
+        config.insert_json5("scouting/multicast/enabled", "false")
+    return config
+
+
+def config_from_args(args: argparse.Namespace) -> zenoh.Config:
+    return zenoh_config(
+        mode=args.mode,
+        connect=args.connect,
+        listen=args.listen,
+        config_file=args.config,
+        multicast_scouting=not args.no_multicast_scouting,
+    )
+
+
+def child_args(endpoint: str, fleet: str) -> list[str]:
+    """Flags ``fleet up`` gives each child: a client of its router, no scouting."""
+    return ["--mode", "client", "--connect", endpoint, "--no-multicast-scouting", "--fleet", fleet]
