@@ -10,11 +10,15 @@ from pathlib import Path
 
 import msgspec
 
+from fleet import router as fleet_router
 from fleet.bench import bench_control
+from fleet.bench_transport import bench_transport
 from fleet.evaluate import evaluate
 from fleet.metrics import Report
 from fleet.paper import TABLE_II
 from fleet.scenario import Scenario, ScenarioError, load_scenario
+from fleet.up import up
+from fleet.zsession import DEFAULT_FLEET, DEFAULT_ROUTER, add_zenoh_args
 
 _COLUMNS = (
     ("scenario", 14, "{}"),
@@ -91,8 +95,17 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_up(args: argparse.Namespace) -> int:
+    return up(args.scenario, speed=args.speed, out=Path(args.out), listen=args.listen,
+              fleet_name=args.fleet, restart=args.restart)  # fmt: skip
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
-    print(json.dumps(bench_control(iterations=args.iterations), indent=2))
+    if args.what == "transport":
+        result = bench_transport(duration=args.duration)
+    else:
+        result = bench_control(iterations=args.iterations)
+    print(json.dumps(result, indent=2))
     return 0
 
 
@@ -115,8 +128,35 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ev.set_defaults(func=cmd_eval)
 
+    live = sub.add_parser(
+        "up", help="run a scenario live: router, sim, bridge, one agent per robot"
+    )
+    live.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
+    live.add_argument("--speed", type=float, default=1.0, help="times faster than real time")
+    live.add_argument("--out", metavar="DIR", default="out/up", help="where report.json goes")
+    live.add_argument(
+        "--listen", default=DEFAULT_ROUTER, metavar="ENDPOINT",
+        help=f"where the router listens; outside clients connect here (default {DEFAULT_ROUTER})",
+    )  # fmt: skip
+    live.add_argument("--fleet", default=DEFAULT_FLEET, help="fleet name (key prefix fleet/NAME/)")
+    live.add_argument(
+        "--restart", choices=("never", "on-failure"), default="never",
+        help="restart an agent that dies (after a short back-off)",
+    )  # fmt: skip
+    live.set_defaults(func=cmd_up)
+
+    router = sub.add_parser("router", help="run a Zenoh router alone (multi-machine setups)")
+    add_zenoh_args(router)
+    router.set_defaults(func=fleet_router.main)
+
     bench = sub.add_parser("bench", help="benchmarks that print JSON figures")
-    bench.add_argument("what", choices=("control",), help="control: one agent's full step")
+    bench.add_argument(
+        "what", choices=("control", "transport"),
+        help="control: one agent's full step; transport: latency and scale of the live fleet",
+    )  # fmt: skip
+    bench.add_argument(
+        "--duration", type=float, default=20.0, help="transport: seconds of each live run"
+    )
     bench.add_argument(
         "--iterations", type=int, default=3000, help="frames per case (each timed 3 times)"
     )

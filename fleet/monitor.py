@@ -1,0 +1,156 @@
+"""What actually flowed through a live run, and the report computed from it.
+
+``FlowLog`` is fed by Zenoh callbacks (frames, commands, telemetry) in the process that runs
+``fleet up``; ``live_report`` turns it into the same metrics as ``fleet eval`` plus transport
+figures: latency from a frame's publication by the bridge (its ``sent`` stamp) to the moment
+the last agent's command for that frame arrives here, and frames each agent missed.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+
+import msgspec
+import numpy as np
+
+from fleet.formation import reference_positions
+from fleet.messages import Command, Frame, Inbox, Telemetry
+from fleet.metrics import FrameMeter, FrameMetrics, Report, record_run, summarize
+from fleet.scenario import Scenario
+
+
+class LiveReport(Report, frozen=True, kw_only=True):
+    """``fleet up``'s report.json: the evaluator's metrics from what flowed, and transport."""
+
+    speed: float
+    frames_received: int
+    latency_ms_p50: float
+    latency_ms_p99: float
+    latency_ms_max: float
+    frames_missed: dict[str, int]
+    a_rot_mismatch_frames: int
+    dropped_messages: int
+    agents_restarted: dict[str, int]
+
+
+@dataclass
+class FlowLog:
+    """Thread-safe enough for Zenoh callbacks: appends only, read after the run."""
+
+    frames: dict[int, tuple[float, Frame]] = field(default_factory=dict)
+    commands: dict[tuple[int, str], tuple[float, Command]] = field(default_factory=dict)
+    a_rot: dict[int, dict[str, float]] = field(default_factory=dict)
+    frame_inbox: Inbox[Frame] = field(default_factory=lambda: Inbox(Frame))
+    cmd_inbox: Inbox[Command] = field(default_factory=lambda: Inbox(Command))
+    telemetry_inbox: Inbox[Telemetry] = field(default_factory=lambda: Inbox(Telemetry))
+    _lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def on_frame(self, key: str, payload: bytes) -> None:
+        now = time.time()
+        frame = self.frame_inbox.decode(key, payload)
+        if frame is not None:
+            with self._lock:
+                self.frames.setdefault(frame.seq, (now, frame))
+
+    def on_command(self, robot: str, key: str, payload: bytes) -> None:
+        now = time.time()
+        cmd = self.cmd_inbox.decode(key, payload)
+        if cmd is not None and cmd.frame_seq >= 0:
+            with self._lock:
+                self.commands.setdefault((cmd.frame_seq, robot), (now, cmd))
+
+    def on_telemetry(self, robot: str, key: str, payload: bytes) -> None:
+        tel = self.telemetry_inbox.decode(key, payload)
+        if tel is not None and tel.status == "ok":
+            with self._lock:
+                self.a_rot.setdefault(tel.frame_seq, {})[robot] = tel.a_rot
+
+    @property
+    def dropped(self) -> int:
+        return self.frame_inbox.dropped + self.cmd_inbox.dropped + self.telemetry_inbox.dropped
+
+
+def _percentile_ms(values: list[float], q: float) -> float:
+    return float(np.percentile(values, q)) * 1e3 if values else math.nan
+
+
+def live_report(
+    scenario: Scenario,
+    params_gains: dict[str, float],
+    flow: FlowLog,
+    *,
+    speed: float,
+    restarts: dict[str, int],
+) -> LiveReport:
+    """Metrics of the frames that flowed, with the commands each agent sent for them."""
+    ids = [r.id for r in scenario.robots]
+    index = {rid: k for k, rid in enumerate(ids)}
+    with flow._lock:
+        frames = sorted(flow.frames.items())
+        commands = dict(flow.commands)
+        a_rot = {k: dict(v) for k, v in flow.a_rot.items()}
+    if not frames:
+        raise RuntimeError("no frame reached the monitor: nothing to report")
+    meter = FrameMeter(reference_positions(len(ids), scenario.control.d0), scenario.control.d)
+    metrics: list[FrameMetrics] = []
+    applied = np.zeros((len(frames), len(ids), 2))
+    latencies: list[float] = []
+    missed = dict.fromkeys(ids, 0)
+    kept = 0
+    for seq, (_, frame) in frames:
+        robots = np.full((len(ids), 3), np.nan)
+        targets = []
+        for body in frame.bodies:
+            if body.kind == "robot" and body.id in index and body.valid:
+                robots[index[body.id]] = (body.x, body.y, body.yaw)
+            elif body.kind == "target" and body.valid:
+                targets.append((body.x, body.y))
+        if np.isnan(robots).any() or not targets:
+            continue  # a frame without every robot or any target is not measured
+        metrics.append(meter(robots, np.array(targets)))
+        arrivals = []
+        for rid in ids:
+            got = commands.get((seq, rid))
+            if got is None:
+                missed[rid] += 1
+                continue
+            arrivals.append(got[0])
+            applied[kept, index[rid]] = (got[1].v, got[1].w)
+        if len(arrivals) == len(ids) and frame.sent > 0.0:
+            latencies.append(max(arrivals) - frame.sent)
+        kept += 1
+    if not metrics:
+        raise RuntimeError("no complete frame (every robot and a target) reached the monitor")
+    mismatched = sum(
+        1 for values in a_rot.values() if len(values) > 1 and _spread(list(values.values())) > 1e-9
+    )
+    base = summarize(
+        record_run(metrics, applied[:kept], scenario.rate),
+        scenario=scenario.name,
+        method=scenario.control.method,
+        robot_ids=ids,
+        n_t=len(scenario.targets),
+        d=scenario.control.d,
+        duration=scenario.duration,
+        gains=params_gains,
+    )
+    return LiveReport(
+        **msgspec.structs.asdict(base),
+        speed=speed,
+        frames_received=len(frames),
+        latency_ms_p50=_percentile_ms(latencies, 50),
+        latency_ms_p99=_percentile_ms(latencies, 99),
+        latency_ms_max=max(latencies) * 1e3 if latencies else math.nan,
+        frames_missed=missed,
+        a_rot_mismatch_frames=mismatched,
+        dropped_messages=flow.dropped,
+        agents_restarted=restarts,
+    )
+
+
+def _spread(angles: list[float]) -> float:
+    ref = angles[0]
+    return max(abs(math.remainder(a - ref, 2 * math.pi)) for a in angles)
