@@ -61,25 +61,25 @@ def bench_pingpong(samples: int = 1000, rate: float = 50.0, bodies: int = 12) ->
         config = zenoh_config(mode="client", connect=[endpoint], multicast_scouting=False)
         got = threading.Event()
         rtts: list[float] = []
-        with zenoh.open(config) as session:
-            with (
-                session.declare_publisher(ping_key(name)) as pub,
-                session.declare_subscriber(pong_key(name), lambda _s: got.set()),
-            ):
-                deadline = time.monotonic() + 30.0
-                while not pub.matching_status.matching:  # type: ignore[attr-defined]
-                    if time.monotonic() > deadline:
-                        raise RuntimeError("the echo process did not subscribe in 30 s")
-                    time.sleep(0.05)
-                time.sleep(0.5)
-                period = 1.0 / rate
-                for _ in range(samples + 20):
-                    got.clear()
-                    t0 = time.perf_counter()
-                    pub.put(payload)
-                    if got.wait(1.0):
-                        rtts.append(time.perf_counter() - t0)
-                    time.sleep(max(period - (time.perf_counter() - t0), 0.0))
+        with (
+            zenoh.open(config) as session,
+            session.declare_publisher(ping_key(name)) as pub,
+            session.declare_subscriber(pong_key(name), lambda _s: got.set()),
+        ):
+            deadline = time.monotonic() + 30.0
+            while not pub.matching_status.matching:  # type: ignore[attr-defined]
+                if time.monotonic() > deadline:
+                    raise RuntimeError("the echo process did not subscribe in 30 s")
+                time.sleep(0.05)
+            time.sleep(0.5)
+            period = 1.0 / rate
+            for _ in range(samples + 20):
+                got.clear()
+                t0 = time.perf_counter()
+                pub.put(payload)
+                if got.wait(1.0):
+                    rtts.append(time.perf_counter() - t0)
+                time.sleep(max(period - (time.perf_counter() - t0), 0.0))
         rtts = rtts[20:]  # warm-up
         return {
             "samples": len(rtts),
@@ -106,11 +106,16 @@ def team_scenario(n_robots: int, duration: float, rate: float = 50.0) -> str:
     radius = max(3.2, 0.5 * n_robots / math.pi)
     for k in range(n_robots):
         a = 2 * math.pi * k / n_robots + 0.1
-        lines += ["[[robots]]", f'id = "r{k + 1}"',
-                  f"pose = [{radius * math.cos(a):.3f}, {radius * math.sin(a):.3f}, {a:.3f}]"]  # fmt: skip
-    for k, (x, y) in enumerate([(-0.7, -0.3), (0.2, -0.8), (0.9, -0.1), (0.5, 0.8), (-0.5, 0.6)]):
-        lines += ["[[targets]]", f'id = "t{k + 1}"',
-                  f"path = [[0.0, {x}, {y}], [{duration}, {x + 0.04 * duration}, {y}]]"]  # fmt: skip
+        x, y = radius * math.cos(a), radius * math.sin(a)
+        lines += ["[[robots]]", f'id = "r{k + 1}"', f"pose = [{x:.3f}, {y:.3f}, {a:.3f}]"]
+    group = [(-0.7, -0.3), (0.2, -0.8), (0.9, -0.1), (0.5, 0.8), (-0.5, 0.6)]
+    for k, (tx, ty) in enumerate(group):
+        end = tx + 0.04 * duration
+        lines += [
+            "[[targets]]",
+            f'id = "t{k + 1}"',
+            f"path = [[0.0, {tx}, {ty}], [{duration}, {end}, {ty}]]",
+        ]
     return "\n".join(lines) + "\n"
 
 

@@ -1,5 +1,9 @@
 """Scenario files: robots' initial poses, targets' paths and controller settings, as TOML.
 
+A fleet file (:class:`FleetFile`, ``docs/fleet-file.md``) is the same schema without the targets
+and the duration: the robots and controller settings of a live team. :func:`load_team` reads the
+:class:`Team` from either kind of file.
+
 A scenario is decoded with :mod:`msgspec` into frozen structs and validated as it is built, so a
 :class:`Scenario` value that exists is always usable. Every problem with a file, whether a TOML
 syntax error, an unknown or missing field, a wrong type or an out-of-range value, is raised as
@@ -17,7 +21,7 @@ import os
 import re
 import tomllib
 from collections.abc import Sequence
-from typing import Any, Final, Literal, get_args, get_type_hints
+from typing import Any, Final, Literal, NamedTuple, TypeVar, get_args, get_type_hints
 
 import msgspec
 import numpy as np
@@ -25,17 +29,21 @@ import numpy.typing as npt
 
 __all__ = [
     "Control",
+    "FleetFile",
     "Method",
     "Robot",
     "Scenario",
     "ScenarioError",
     "Target",
     "TargetPaths",
+    "Team",
     "apply_overrides",
     "decode_scenario",
+    "decode_team",
     "frame_count",
     "frame_times",
     "load_scenario",
+    "load_team",
     "robot_poses",
     "target_positions",
 ]
@@ -215,6 +223,41 @@ class Scenario(
         _unique_ids("targets", [t.id for t in self.targets], taken)
 
 
+class FleetFile(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """A fleet file: a scenario without targets and duration, the team that runs live."""
+
+    name: str
+    description: str = ""
+    rate: float
+    """Mocap frame and control rate, Hz (> 0)."""
+    control: Control
+    robots: tuple[Robot, ...]
+
+    def __post_init__(self) -> None:
+        _non_empty("name", self.name)
+        _positive("rate", self.rate)
+        if len(self.robots) < 3:
+            raise _FieldError("robots", f"need at least 3 robots, got {len(self.robots)}")
+        _unique_ids("robots", [r.id for r in self.robots], {})
+
+
+class Team(NamedTuple):
+    """What a live process needs of a scenario or fleet file: the robots, in file order."""
+
+    name: str
+    rate: float  # Hz, mocap frame and control rate
+    control: Control
+    robots: tuple[Robot, ...]
+
+    @property
+    def ids(self) -> tuple[str, ...]:
+        return tuple(r.id for r in self.robots)
+
+    @classmethod
+    def of(cls, spec: Scenario | FleetFile) -> Team:
+        return cls(spec.name, spec.rate, spec.control, spec.robots)
+
+
 # ---------------------------------------------------------------------------------------------
 # Decoding.
 
@@ -222,29 +265,62 @@ class Scenario(
 def load_scenario(path: str | os.PathLike[str], overrides: Sequence[str] = ()) -> Scenario:
     """Read, override (``--set`` strings, see :func:`apply_overrides`) and validate a file."""
     source = os.fspath(path)
+    return decode_scenario(_read_text(source), source, overrides)
+
+
+def load_team(path: str | os.PathLike[str], overrides: Sequence[str] = ()) -> Team:
+    """The team of a scenario file or a fleet file, overridden and validated.
+
+    A file with ``targets`` or ``duration`` is a scenario and is validated as a whole
+    :class:`Scenario`; any other file is a :class:`FleetFile`. The kind is decided by the file,
+    before the overrides apply.
+    """
+    source = os.fspath(path)
+    return decode_team(_read_text(source), source, overrides)
+
+
+def _read_text(source: str) -> str:
     try:
         with open(source, "rb") as f:
             data = f.read()
     except OSError as e:
         raise ScenarioError(source, None, f"cannot read file: {e.strerror or e}") from e
     try:
-        text = data.decode("utf-8")
+        return data.decode("utf-8")
     except UnicodeDecodeError as e:
         raise ScenarioError(source, None, f"not UTF-8 text: {e.reason} at byte {e.start}") from e
-    return decode_scenario(text, source, overrides)
 
 
 def decode_scenario(text: str, source: str = "<string>", overrides: Sequence[str] = ()) -> Scenario:
     """Parse and validate scenario TOML ``text``; ``source`` names it in error messages."""
+    return _convert(_parse_toml(text, source), Scenario, source, overrides)
+
+
+def decode_team(text: str, source: str = "<string>", overrides: Sequence[str] = ()) -> Team:
+    """Parse and validate a scenario or fleet file's TOML ``text`` into its :class:`Team`."""
+    raw = _parse_toml(text, source)
+    if "targets" in raw or "duration" in raw:
+        return Team.of(_convert(raw, Scenario, source, overrides))
+    return Team.of(_convert(raw, FleetFile, source, overrides))
+
+
+def _parse_toml(text: str, source: str) -> dict[str, Any]:
     try:
-        raw = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(source, None, f"TOML syntax error: {e}") from e
+
+
+_Spec = Scenario | FleetFile
+_S = TypeVar("_S", Scenario, FleetFile)
+
+
+def _convert(raw: dict[str, Any], kind: type[_S], source: str, overrides: Sequence[str]) -> _S:
     raw = apply_overrides(raw, overrides, source=source)
     try:
-        return msgspec.convert(raw, Scenario)
+        return msgspec.convert(raw, kind)
     except msgspec.ValidationError as e:
-        field, problem = _explain(e, raw)
+        field, problem = _explain(e, raw, kind)
         note = _override_note(field, overrides)
         if note:
             problem = f"{problem} ({note})"
@@ -327,7 +403,9 @@ def _join(base: str, sub: str) -> str:
     return f"{base}.{sub}" if base else sub
 
 
-def _explain(err: msgspec.ValidationError, raw: dict[str, Any]) -> tuple[str, str]:
+def _explain(
+    err: msgspec.ValidationError, raw: dict[str, Any], root: type[_Spec] = Scenario
+) -> tuple[str, str]:
     """Turn msgspec's error into ``(field path, problem)``, e.g. ``("control.d", "must be...")``."""
     m = _AT.match(str(err))
     assert m is not None  # the pattern matches any string
@@ -337,13 +415,13 @@ def _explain(err: msgspec.ValidationError, raw: dict[str, Any]) -> tuple[str, st
     if isinstance(cause, _FieldError):  # raised by a __post_init__; path is the struct's
         return _join(path, cause.field), cause.problem
     if mm := _UNKNOWN.match(msg):
-        known = [f.name for f in _struct_fields(dollar_path)]
+        known = [f.name for f in _struct_fields(dollar_path, root)]
         hint = f" (known: {', '.join(known)})" if known else ""
         return _join(path, mm["name"]), f"unknown field{hint}"
     if mm := _MISSING.match(msg):
         return _join(path, mm["name"]), "missing required field"
     if mm := _ENUM.match(msg):
-        choices = _literal_values(dollar_path)
+        choices = _literal_values(dollar_path, root)
         if choices:
             return path, f"expected one of {', '.join(map(repr, choices))}, got {mm['value']}"
         return path, f"invalid value {mm['value']}"
@@ -368,9 +446,9 @@ def _segments(dollar_path: str) -> list[str | int]:
     ]
 
 
-def _type_at(dollar_path: str) -> msgspec.inspect.Type | None:
-    """The msgspec type of the value at ``$.a[0].b`` in a :class:`Scenario`, if it exists."""
-    t: msgspec.inspect.Type = msgspec.inspect.type_info(Scenario)
+def _type_at(dollar_path: str, root: type[_Spec] = Scenario) -> msgspec.inspect.Type | None:
+    """The msgspec type of the value at ``$.a[0].b`` in a ``root`` struct, if it exists."""
+    t: msgspec.inspect.Type = msgspec.inspect.type_info(root)
     for seg in _segments(dollar_path):
         if isinstance(t, msgspec.inspect.UnionType):
             t = next(u for u in t.types if not isinstance(u, msgspec.inspect.NoneType))
@@ -390,15 +468,17 @@ def _type_at(dollar_path: str) -> msgspec.inspect.Type | None:
     return t
 
 
-def _struct_fields(dollar_path: str) -> tuple[msgspec.inspect.Field, ...]:
-    t = _type_at(dollar_path)
+def _struct_fields(
+    dollar_path: str, root: type[_Spec] = Scenario
+) -> tuple[msgspec.inspect.Field, ...]:
+    t = _type_at(dollar_path, root)
     return t.fields if isinstance(t, msgspec.inspect.StructType) else ()
 
 
-def _literal_values(dollar_path: str) -> tuple[Any, ...]:
+def _literal_values(dollar_path: str, root: type[_Spec] = Scenario) -> tuple[Any, ...]:
     """The choices of a ``Literal`` field, in declaration order (msgspec.inspect sorts them)."""
     parent_path, _, name = dollar_path.rpartition(".")
-    parent = _type_at(parent_path)
+    parent = _type_at(parent_path, root)
     if not isinstance(parent, msgspec.inspect.StructType):
         return ()
     for f in parent.fields:

@@ -62,20 +62,22 @@ class Child:
 class Fleet:
     children: list[Child] = field(default_factory=list)
 
-    def stop(self, order: list[Child] | None = None) -> None:
-        """SIGINT to each child (sim first, router last), then SIGKILL what is left."""
-        for child in order or self.children:
-            child.signal(signal.SIGINT)
-        deadline = time.monotonic() + _STOP_GRACE
-        for child in self.children:
-            if child.proc is None:
-                continue
-            try:
-                child.proc.wait(max(deadline - time.monotonic(), 0.05))
-            except subprocess.TimeoutExpired:
-                say(NAME, f"{child.name} did not stop in {_STOP_GRACE:.0f} s: killing it")
-                child.signal(signal.SIGKILL)
-                child.proc.wait(5.0)
+    def stop(self, waves: list[list[Child]]) -> None:
+        """End the children wave by wave (sim, then bridge and agents, then the router):
+        SIGINT to each child of a wave, then SIGKILL what is left of it after the grace."""
+        for wave in waves:
+            for child in wave:
+                child.signal(signal.SIGINT)
+            deadline = time.monotonic() + _STOP_GRACE
+            for child in wave:
+                if child.proc is None:
+                    continue
+                try:
+                    child.proc.wait(max(deadline - time.monotonic(), 0.05))
+                except subprocess.TimeoutExpired:
+                    say(NAME, f"{child.name} did not stop in {_STOP_GRACE:.0f} s: killing it")
+                    child.signal(signal.SIGKILL)
+                    child.proc.wait(5.0)
 
 
 def _python(module: str, *args: str) -> list[str]:
@@ -83,7 +85,9 @@ def _python(module: str, *args: str) -> list[str]:
 
 
 def _open_monitor(endpoint: str, timeout: float) -> zenoh.Session:
-    config = zenoh_config(mode="client", connect=[endpoint], multicast_scouting=False)
+    config = zenoh_config(
+        mode="peer", connect=[endpoint], listen=["tcp/127.0.0.1:0"], multicast_scouting=False
+    )
     deadline = time.monotonic() + timeout
     while True:
         try:
@@ -147,7 +151,7 @@ def up(
         say(NAME, f"cannot reach the router at {listen}: {err}")
         status = 1
     finally:
-        fleet.stop([sim, bridge, *agents.values(), router])
+        fleet.stop([[sim], [bridge, *agents.values()], [router]])
     if flow.frames and out is not None:
         report = live_report(
             scenario,

@@ -1,0 +1,77 @@
+"""The ``sim`` source: frames of the simulator's ground truth, from ``fleet/{fleet}/sim/truth``."""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+from types import TracebackType
+from typing import Self
+
+import zenoh
+
+from fleet import keys
+from fleet.messages import Frame, Inbox, LogFn
+from mocap_bridge.source import FrameCallback
+
+
+class SimSource:
+    """Subscribes ``keys.truth(fleet)`` on ``session``; hands each valid frame on, in order.
+
+    The callback runs on the subscriber's thread; malformed payloads are counted in
+    :attr:`dropped` and never reach it. Zenoh keeps delivering samples already queued for an
+    indirect callback after ``undeclare``, so a lock and a flag make :meth:`close` wait for a
+    callback in progress and keep any later one from reaching ``on_frame``.
+    """
+
+    name = "sim"
+
+    def __init__(self, session: zenoh.Session, fleet: str, log: LogFn | None = None) -> None:
+        self._session = session
+        self._key = keys.truth(fleet)
+        self._inbox = Inbox(Frame, log=log)
+        self._resources = contextlib.ExitStack()  # the subscriber, once started
+        self._started = False
+        self._lock = threading.Lock()
+        self._closed = False
+
+    @property
+    def key(self) -> str:
+        return self._key
+
+    @property
+    def dropped(self) -> int:
+        return self._inbox.dropped
+
+    def start(self, on_frame: FrameCallback) -> None:
+        if self._started or self._closed:
+            raise RuntimeError("SimSource: already started or closed")
+        inbox = self._inbox
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            if sample.kind != zenoh.SampleKind.PUT:
+                return
+            frame = inbox.decode(str(sample.key_expr), sample.payload.to_bytes())
+            if frame is None:
+                return
+            with self._lock:
+                if not self._closed:
+                    on_frame(frame)
+
+        self._resources.enter_context(self._session.declare_subscriber(self._key, on_sample))
+        self._started = True
+
+    def close(self) -> None:
+        with self._lock:  # waits for a callback in progress
+            self._closed = True
+        self._resources.close()  # undeclares the subscriber; a no-op the second time
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()

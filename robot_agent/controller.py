@@ -1,0 +1,224 @@
+"""One robot's controller between frames and commands: pure apart from reading the clocks.
+
+:class:`Controller` owns this robot's control step (fleet.agent, the code the lockstep evaluator
+runs) and its PID state. The process hands it every new frame and asks it for a zero command
+whenever the inputs are stale; every call returns the :class:`Command` to publish and the
+:class:`Telemetry` that explains it. Nothing non-finite ever comes out: a step that yields a
+non-finite number gives a zero command with status ``"fault"``.
+
+Times: ``now`` arguments are the process's monotonic clock (s), used only to tell staleness;
+``sent`` fields are the wall clock (``time.time()``); command and telemetry stamps are frame
+stamps. After any interruption (stale inputs, an unusable frame, a fault) the PID restarts from
+its initial state, so no integral or derivative is carried across the gap.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import NamedTuple
+
+from fleet.agent import AgentStep, StepResult, make_agent_step
+from fleet.evaluate import control_params
+from fleet.messages import Command, Frame, Status, Telemetry
+from fleet.pid import PidState
+from fleet.scenario import Team
+from robot_agent.frames import FrameReader, Rejected
+
+STALE_PERIODS = 3  # a frame older than this many frame periods is stale
+
+
+class Output(NamedTuple):
+    command: Command
+    telemetry: Telemetry
+
+
+class Controller:
+    """Frames in, commands out, for robot ``robot_id`` of ``team``.
+
+    ``speed`` is the simulation's time factor: frames come ``team.rate * speed`` times per
+    wall-clock second, so the frame period (and the staleness window) is measured in wall
+    time. ``start`` is the monotonic time the agent started, from which it waits for the
+    first frame. ``step`` replaces the agent step (tests); ``wall`` and ``timer`` are the clocks
+    for ``sent`` and for the step's compute time.
+    """
+
+    def __init__(
+        self,
+        team: Team,
+        robot_id: str,
+        *,
+        speed: float = 1.0,
+        start: float = 0.0,
+        step: AgentStep | None = None,
+        wall: Callable[[], float] = time.time,
+        timer: Callable[[], float] = time.perf_counter,
+    ) -> None:
+        if not (math.isfinite(speed) and speed > 0.0):
+            raise ValueError(f"Controller: speed must be finite and > 0, got {speed}")
+        self.reader = FrameReader(team.ids, robot_id)
+        self.robot = robot_id
+        self.period = 1.0 / (team.rate * speed)  # s of wall time between frames
+        self.stale_after = STALE_PERIODS * self.period
+        self._step = step or make_agent_step(
+            control_params(team.control), len(team.robots), self.reader.index
+        )
+        self._wall = wall
+        self._timer = timer
+        self._pid = PidState()
+        self._last_seq: int | None = None
+        self._last_stamp = 0.0
+        self._last_arrival = start
+        self._restart_pid = False
+        self._stale = False
+        self._seq = -1
+        self.frames = 0  # frames handled, usable or not
+        self.stale_periods = 0  # times the inputs went stale
+        self.faults = 0  # steps that failed or gave a non-finite number
+
+    @property
+    def pid(self) -> PidState:
+        return self._pid
+
+    @property
+    def last_arrival(self) -> float:
+        """Monotonic time the last frame was handled (the start, before any)."""
+        return self._last_arrival
+
+    def accepts(self, frame: Frame) -> bool:
+        """Whether ``frame`` is newer than the last one handled.
+
+        While stale, any frame is taken: a sequence number that went back after a gap means the
+        frame source restarted, and refusing it would stop this robot for good.
+        """
+        return self._last_seq is None or frame.seq > self._last_seq or self._stale
+
+    def is_stale(self, now: float) -> bool:
+        """Whether the newest frame (or the start, before any) is older than the window."""
+        return now - self._last_arrival > self.stale_after
+
+    def on_frame(self, frame: Frame, now: float, dropped: int = 0) -> Output:
+        """Run the step on ``frame`` (received at monotonic time ``now``)."""
+        self._last_seq = frame.seq
+        self._last_stamp = frame.stamp
+        self._last_arrival = now
+        self._stale = False
+        self.frames += 1
+        inputs = self.reader.read(frame)
+        if isinstance(inputs, Rejected):
+            self._restart_pid = True
+            return self._zero(frame.seq, frame.stamp, inputs.status, inputs.reason, dropped)
+        if self._restart_pid:
+            self._pid = PidState()
+            self._restart_pid = False
+        started = self._timer()
+        try:
+            result, state = self._step(
+                self._pid, frame.stamp, inputs.robots, inputs.targets, inputs.present
+            )
+        except (ValueError, ArithmeticError) as err:
+            return self._fault(frame, f"step failed: {err}", dropped)
+        compute_us = (self._timer() - started) * 1e6
+        bad = _non_finite(result, state, compute_us)
+        if bad:
+            return self._fault(frame, f"non-finite {', '.join(bad)}", dropped)
+        self._pid = state
+        seq, sent = self._next_seq(), self._wall()
+        v, w, pid = float(result.v), float(result.w), result.pid
+        return Output(
+            Command(seq=seq, stamp=frame.stamp, frame_seq=frame.seq, v=v, w=w, sent=sent),
+            Telemetry(
+                robot=self.robot,
+                seq=seq,
+                frame_seq=frame.seq,
+                stamp=frame.stamp,
+                status="ok",
+                v=v,
+                w=w,
+                u=_pair(result.u),
+                s=float(result.s),
+                g=_pair(result.g),
+                desired=_pair(result.desired),
+                center=_pair(result.center),
+                a_rot=float(result.a_rot),
+                pid_p=_pair(pid.p),
+                pid_i=_pair(pid.i),
+                pid_d=_pair(pid.d),
+                compute_us=compute_us,
+                dropped=dropped,
+                sent=sent,
+            ),
+        )
+
+    def on_stale(self, now: float, dropped: int = 0) -> Output:
+        """A zero command because no new frame came within the window (``now`` monotonic)."""
+        if not self._stale:
+            self._stale = True
+            self.stale_periods += 1
+            self._restart_pid = True
+        age = now - self._last_arrival
+        if self._last_seq is None:
+            reason = f"no frame yet after {age:.3f} s"
+        else:
+            reason = (
+                f"no new frame for {age:.3f} s since frame {self._last_seq}"
+                f" (stale after {self.stale_after:.3f} s)"
+            )
+        return self._zero(-1, self._last_stamp, "stale", reason, dropped)
+
+    def on_stop(self, dropped: int = 0) -> Output:
+        """The last command of a stopping agent: zero."""
+        return self._zero(-1, self._last_stamp, "stopped", "agent stopping", dropped)
+
+    def _fault(self, frame: Frame, reason: str, dropped: int) -> Output:
+        self.faults += 1
+        self._restart_pid = True
+        return self._zero(frame.seq, frame.stamp, "fault", f"frame {frame.seq}: {reason}", dropped)
+
+    def _zero(
+        self, frame_seq: int, stamp: float, status: Status, reason: str, dropped: int
+    ) -> Output:
+        seq, sent = self._next_seq(), self._wall()
+        return Output(
+            Command(seq=seq, stamp=stamp, frame_seq=frame_seq, v=0.0, w=0.0, sent=sent),
+            Telemetry(
+                robot=self.robot,
+                seq=seq,
+                frame_seq=frame_seq,
+                stamp=stamp,
+                status=status,
+                reason=reason,
+                dropped=dropped,
+                sent=sent,
+            ),
+        )
+
+    def _next_seq(self) -> int:
+        self._seq += 1
+        return self._seq
+
+
+def _non_finite(result: StepResult, state: PidState, compute_us: float) -> list[str]:
+    """Names of the numbers of one step that are not finite (the PID state's included)."""
+    values: dict[str, tuple[float, ...]] = {
+        "v": (result.v,),
+        "w": (result.w,),
+        "u": result.u,
+        "s": (result.s,),
+        "g": result.g,
+        "desired": result.desired,
+        "center": result.center,
+        "a_rot": (result.a_rot,),
+        "pid_p": result.pid.p,
+        "pid_i": result.pid.i,
+        "pid_d": result.pid.d,
+        "pid state": (*state.error, *state.integral, *state.derivative),
+        "compute_us": (compute_us,),
+    }
+    return [name for name, xs in values.items() if not all(math.isfinite(x) for x in xs)]
+
+
+def _pair(p: tuple[float, float]) -> tuple[float, float]:
+    """As plain floats: msgspec encodes ``float`` only, not NumPy scalars."""
+    return (float(p[0]), float(p[1]))

@@ -1,0 +1,200 @@
+"""The robot-agent process: mocap frames in over Zenoh, this robot's commands out.
+
+``robot-agent FILE --robot ID [--speed K] [zenoh flags]``. FILE is a fleet file or a scenario
+(only its team is used). The agent subscribes to ``fleet/{fleet}/mocap/frame``, keeps only the
+newest frame, runs this robot's control step on it and publishes the command on
+``robots/{id}/cmd`` and its internals on ``robots/{id}/telemetry``, while holding the
+liveliness token ``robots/{id}/alive``. Without usable frames it publishes zero commands at
+the frame rate, saying why. SIGINT and SIGTERM stop it after one last zero command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import threading
+import time
+from collections.abc import Callable, Sequence
+from typing import NamedTuple
+
+import zenoh
+
+from fleet import keys
+from fleet.messages import ENCODING, Frame, Inbox, encode
+from fleet.runtime import LatestSlot, StopFlag, Ticker, say
+from fleet.scenario import ScenarioError, Team, load_team
+from fleet.zsession import add_zenoh_args, config_from_args
+from robot_agent.controller import Controller, Output
+
+MAX_WAIT = 0.05  # s, longest the loop blocks before it looks at the stop flag again
+
+
+class Summary(NamedTuple):
+    frames: int  # frames handled
+    stale_periods: int  # times the inputs went stale
+    dropped: int  # malformed frames dropped
+    faults: int  # steps that gave a non-finite number or failed
+    skipped: int  # frames overwritten by a newer one before the loop took them
+    commands: int  # commands published, the final zero included
+
+    def line(self) -> str:
+        return (
+            f"{self.frames} frames handled, {self.stale_periods} stale periods, "
+            f"{self.dropped} malformed dropped, {self.faults} faults, "
+            f"{self.skipped} skipped for a newer frame, {self.commands} commands sent"
+        )
+
+
+def main(
+    team: Team,
+    robot_id: str,
+    config: zenoh.Config,
+    *,
+    fleet: str,
+    speed: float = 1.0,
+    stop: StopFlag | None = None,
+) -> Summary:
+    """Run the agent of ``robot_id`` until ``stop`` is set (by default, SIGINT or SIGTERM)."""
+    name = f"robot-agent {robot_id}"
+    stop = stop if stop is not None else StopFlag()
+    controller = Controller(team, robot_id, speed=speed, start=time.monotonic())
+    inbox: Inbox[Frame] = Inbox(Frame, log=lambda message: say(name, message))
+    inbox_lock = threading.Lock()
+    slot: LatestSlot[Frame] = LatestSlot()
+    encoding = zenoh.Encoding(ENCODING)
+    commands = 0
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        if sample.kind != zenoh.SampleKind.PUT:
+            return
+        with inbox_lock:
+            frame = inbox.decode(str(sample.key_expr), sample.payload.to_bytes())
+        if frame is not None:
+            slot.put(frame)
+
+    say(
+        name,
+        f"robot {controller.reader.index + 1} of {len(team.robots)} of team {team.name!r}, "
+        f"fleet {fleet!r}, frames every {controller.period * 1e3:.1f} ms "
+        f"(stale after {controller.stale_after * 1e3:.1f} ms)",
+    )
+    with (
+        zenoh.open(config) as session,
+        session.declare_publisher(keys.cmd(fleet, robot_id), encoding=encoding) as cmd_pub,
+        session.declare_publisher(keys.telemetry(fleet, robot_id), encoding=encoding) as tel_pub,
+        session.declare_subscriber(keys.frame(fleet), on_sample),
+        session.liveliness().declare_token(keys.alive(fleet, robot_id)),
+    ):
+
+        def publish(out: Output) -> None:
+            nonlocal commands
+            cmd_pub.put(encode(out.command))
+            tel_pub.put(encode(out.telemetry))
+            commands += 1
+
+        try:
+            _loop(controller, slot, inbox, stop, publish)
+        except KeyboardInterrupt:  # SIGINT before the StopFlag was installed
+            pass
+        finally:
+            publish(controller.on_stop(inbox.dropped))  # the one final zero command
+    summary = Summary(
+        controller.frames,
+        controller.stale_periods,
+        inbox.dropped,
+        controller.faults,
+        slot.overwritten,
+        commands,
+    )
+    say(name, f"stopped: {summary.line()}")
+    return summary
+
+
+def _loop(
+    controller: Controller,
+    slot: LatestSlot[Frame],
+    inbox: Inbox[Frame],
+    stop: StopFlag,
+    publish: Callable[[Output], None],
+) -> None:
+    """Handle new frames as they come; while stale, send zero commands at the frame rate.
+
+    While stale the loop sleeps on the ticker and looks for a frame at each tick, so the first
+    frame after a gap is handled at most one frame period late.
+    """
+    ticker: Ticker | None = None  # runs while the inputs are stale
+    while not stop.is_set():
+        if ticker is None:
+            deadline = controller.stale_after - (time.monotonic() - controller.last_arrival)
+            frame = slot.take(min(max(deadline, 0.0), MAX_WAIT))
+        else:
+            if ticker.wait(stop):
+                break
+            frame = slot.take(0.0)
+        now = time.monotonic()
+        if frame is not None and controller.accepts(frame):
+            publish(controller.on_frame(frame, now, inbox.dropped))
+            ticker = None
+        elif controller.is_stale(now):
+            if ticker is None:
+                ticker = Ticker(controller.period)
+            publish(controller.on_stale(now, inbox.dropped))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="robot-agent",
+        description="One robot's encirclement controller: mocap frames in, commands out.",
+    )
+    parser.add_argument("file", metavar="FILE", help="fleet file or scenario file (TOML)")
+    parser.add_argument("--robot", required=True, metavar="ID", help="this robot's id in FILE")
+    parser.add_argument(
+        "--speed", type=_speed, default=1.0, metavar="K",
+        help="simulation time factor: frames come at rate * K per wall second (default: 1)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        help="override a field of FILE, e.g. control.d=1.2 (repeatable)",
+    )  # fmt: skip
+    add_zenoh_args(parser)
+    return parser
+
+
+def _speed(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"must be finite and > 0, got {text}")
+    return value
+
+
+def cli(argv: Sequence[str] | None = None) -> int:
+    """``robot-agent``: exit 0 after a clean stop, 2 for bad arguments, 1 if Zenoh fails."""
+    name = "robot-agent"
+    try:
+        args = build_parser().parse_args(argv)
+        name = f"robot-agent {args.robot}"
+        try:
+            team = load_team(args.file, args.overrides)
+        except ScenarioError as err:
+            say(name, str(err))
+            return 2
+        if args.robot not in team.ids:
+            say(name, f"{args.file}: no robot {args.robot!r} (robots: {', '.join(team.ids)})")
+            return 2
+        try:
+            keys.check_name("robot id", args.robot)
+            config = config_from_args(args)
+        except (ValueError, zenoh.ZError) as err:
+            say(name, f"{args.file}: {err}")
+            return 2
+        stop = StopFlag()  # from here on SIGINT and SIGTERM stop the agent cleanly
+        main(team, args.robot, config, fleet=args.fleet, speed=args.speed, stop=stop)
+    except zenoh.ZError as err:
+        say(name, f"zenoh: {err}")
+        return 1
+    except KeyboardInterrupt:  # Ctrl-C before the StopFlag was installed
+        return 0
+    return 0

@@ -1,0 +1,147 @@
+"""The simulator's world, pure: robots' poses under held commands, targets on their paths.
+
+Time here is simulation time only; the process decides how fast it runs against the wall clock.
+Each robot holds its newest command (zero-order hold) and is integrated exactly with
+:func:`fleet.unicycle.integrate`; :func:`applied_command` is the one place a received command
+becomes motion (clamping and the command timeout today, a robot model's quantization later).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import NamedTuple
+
+from fleet.messages import Body
+from fleet.scenario import Scenario, TargetPaths
+from fleet.unicycle import Pose, integrate
+
+DEFAULT_CMD_TIMEOUT = 0.5  # s of simulation time a command is held before the robot stops
+
+
+class Limits(NamedTuple):
+    """A robot's speed limits; commands beyond them are clamped."""
+
+    v_max: float  # m/s
+    w_max: float  # rad/s
+
+
+class Held(NamedTuple):
+    """A robot's newest command and the simulation time it arrived."""
+
+    v: float  # m/s
+    w: float  # rad/s
+    received: float  # s, simulation time
+
+
+def _clamp(value: float, limit: float) -> float:
+    return min(max(value, -limit), limit)
+
+
+def applied_command(
+    held: Held | None, now: float, limits: Limits, cmd_timeout: float
+) -> tuple[float, float]:
+    """The ``(v, w)`` a robot executes from simulation time ``now`` on.
+
+    Nothing received, or the newest command older than ``cmd_timeout``: stand still.
+    Otherwise the command, each speed clamped to its limit.
+    """
+    if held is None or now - held.received > cmd_timeout:
+        return (0.0, 0.0)
+    return (_clamp(held.v, limits.v_max), _clamp(held.w, limits.w_max))
+
+
+def _check_positive(name: str, value: float) -> None:
+    if not (math.isfinite(value) and value > 0.0):
+        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+
+
+class SimWorld:
+    """Robot poses, their held commands, and the targets' paths, at one simulation time.
+
+    Not thread-safe: a process that feeds commands from another thread holds a lock around
+    :meth:`command`, :meth:`step` and :meth:`bodies`.
+    """
+
+    def __init__(
+        self,
+        robots: Sequence[tuple[str, Pose]],
+        paths: TargetPaths,
+        limits: Limits,
+        cmd_timeout: float = DEFAULT_CMD_TIMEOUT,
+    ) -> None:
+        _check_positive("v_max", limits.v_max)
+        _check_positive("w_max", limits.w_max)
+        _check_positive("cmd_timeout", cmd_timeout)
+        ids = [robot for robot, _ in robots]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"robot ids must be unique, got {ids}")
+        self.robot_ids: tuple[str, ...] = tuple(ids)
+        self.limits = limits
+        self.cmd_timeout = cmd_timeout
+        self.timeouts = 0  # how many times a robot was stopped because its command went stale
+        self._poses: dict[str, Pose] = {robot: Pose(*pose) for robot, pose in robots}
+        self._held: dict[str, Held] = {}
+        self._paths = paths
+        self._time = 0.0
+
+    @classmethod
+    def from_scenario(cls, s: Scenario, cmd_timeout: float = DEFAULT_CMD_TIMEOUT) -> SimWorld:
+        """The world at t = 0: robots at their initial poses, nothing commanded yet."""
+        return cls(
+            [(r.id, Pose(*r.pose)) for r in s.robots],
+            TargetPaths.of(s),
+            Limits(s.control.v_max, s.control.w_max),
+            cmd_timeout,
+        )
+
+    @property
+    def time(self) -> float:
+        """Simulation time, s."""
+        return self._time
+
+    def pose(self, robot: str) -> Pose:
+        return self._poses[robot]
+
+    def held(self, robot: str) -> Held | None:
+        """The command ``robot`` holds, or None (never commanded, or stopped by the timeout)."""
+        return self._held.get(robot)
+
+    def command(self, robot: str, v: float, w: float) -> bool:
+        """Hold ``(v, w)`` for ``robot`` from now on; False (and ignored) for an unknown id."""
+        if robot not in self._poses:
+            return False
+        self._held[robot] = Held(v, w, self._time)
+        return True
+
+    def step(self, dt: float) -> None:
+        """Advance ``dt`` s: every robot moves under the command it holds at the start."""
+        _check_positive("dt", dt)
+        now = self._time
+        for robot, pose in self._poses.items():
+            held = self._held.get(robot)
+            if held is not None and now - held.received > self.cmd_timeout:
+                del self._held[robot]
+                self.timeouts += 1
+                held = None
+            v, w = applied_command(held, now, self.limits, self.cmd_timeout)
+            if v != 0.0 or w != 0.0:
+                self._poses[robot] = integrate(pose, v, w, dt)
+        self._time = now + dt
+
+    def targets(self, t: float | None = None) -> list[tuple[str, float, float]]:
+        """``(id, x, y)`` of every target at ``t`` (default: now), in scenario order."""
+        xy: list[list[float]] = self._paths.at(self._time if t is None else t).tolist()
+        return [(tid, x, y) for tid, (x, y) in zip(self._paths.ids, xy, strict=True)]
+
+    def bodies(self, t: float | None = None) -> list[Body]:
+        """Robots (in scenario order) at their current poses, then targets at ``t``."""
+        robots = [
+            Body(id=robot, kind="robot", x=p.x, y=p.y, yaw=p.theta, valid=True)
+            for robot, p in self._poses.items()
+        ]
+        targets = [
+            Body(id=tid, kind="target", x=x, y=y, yaw=0.0, valid=True)
+            for tid, x, y in self.targets(t)
+        ]
+        return robots + targets

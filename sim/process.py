@@ -1,0 +1,309 @@
+"""``fleet-sim``: the kinematic simulator as a Zenoh process.
+
+It publishes the scenario's ground truth, one :class:`~fleet.messages.Frame` per frame tick on
+``fleet/{fleet}/sim/truth``, and moves each robot under the newest command it received on
+``fleet/{fleet}/robots/{id}/cmd``. Simulation time runs at ``--speed`` times the wall clock;
+every result depends on simulation time only, so a faster run gives the same trajectories for
+the same commands at the same simulation times.
+
+Exit status: 0 after the last frame or on SIGINT/SIGTERM, 1 when the Zenoh session cannot be
+opened, 2 for a bad scenario or flags, 3 when ``--start-when-alive`` gives up waiting.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import zenoh
+
+from fleet import keys
+from fleet.messages import ENCODING, Command, Frame, Inbox, encode
+from fleet.runtime import StopFlag, Ticker, say
+from fleet.scenario import Scenario, ScenarioError, frame_count, load_scenario
+from fleet.zsession import add_zenoh_args, config_from_args
+from sim.kinematics import DEFAULT_CMD_TIMEOUT, SimWorld
+
+NAME = "fleet-sim"
+DEFAULT_SUBSTEPS = 4
+DEFAULT_ALIVE_TIMEOUT = 30.0  # s of wall time
+
+EXIT_OK = 0
+EXIT_ZENOH = 1
+EXIT_USAGE = 2
+EXIT_NOT_ALIVE = 3
+
+_POLL = 0.02  # s, how often the liveliness wait looks at what arrived
+
+
+def _log(message: str) -> None:
+    say(NAME, message)
+
+
+@dataclass
+class SimStats:
+    frames: int = 0  # frames published
+    commands: int = 0  # commands applied to a scenario robot
+    unknown: int = 0  # well-formed commands for a robot the scenario does not have
+    malformed: int = 0  # dropped by the Inbox
+    timeouts: int = 0  # robots stopped because their newest command went stale
+
+    def summary(self) -> str:
+        return (
+            f"published {self.frames} frames, received {self.commands} commands, "
+            f"dropped {self.malformed} malformed, ignored {self.unknown} for unknown robots, "
+            f"stopped {self.timeouts} robots by timeout"
+        )
+
+
+class _CommandSink:
+    """The ``robots/*/cmd`` callback: decode, then hold the command at the current sim time."""
+
+    def __init__(self, world: SimWorld, lock: threading.Lock, stats: SimStats) -> None:
+        self._world = world
+        self._lock = lock
+        self._stats = stats
+        self._inbox = Inbox(Command, log=_log)
+        self._unknown_said: set[str] = set()
+
+    @property
+    def malformed(self) -> int:
+        return self._inbox.dropped
+
+    def __call__(self, sample: zenoh.Sample) -> None:
+        if sample.kind != zenoh.SampleKind.PUT:
+            return
+        key = str(sample.key_expr)
+        command = self._inbox.decode(key, sample.payload.to_bytes())
+        if command is None:
+            return
+        robot = keys.robot_of(key)
+        with self._lock:
+            known = robot is not None and self._world.command(robot, command.v, command.w)
+            if known:
+                self._stats.commands += 1
+            else:
+                self._stats.unknown += 1
+        if not known and key not in self._unknown_said:
+            self._unknown_said.add(key)
+            _log(f"ignoring commands on {key}: not a robot of this scenario")
+
+
+def wait_alive(
+    session: zenoh.Session, fleet: str, robots: Sequence[str], timeout: float, stop: StopFlag
+) -> list[str]:
+    """Wait until every robot's liveliness token exists; the robots still missing, in order.
+
+    Returns an empty list when all are alive, the missing ones after ``timeout`` s (wall) or
+    when ``stop`` is set.
+    """
+    wanted = set(robots)
+    alive: set[str] = set()
+    lock = threading.Lock()
+
+    def on_token(sample: zenoh.Sample) -> None:
+        robot = keys.robot_of(str(sample.key_expr))
+        if robot not in wanted:
+            return
+        with lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                alive.add(robot)
+            else:
+                alive.discard(robot)
+
+    deadline = time.monotonic() + timeout
+    with session.liveliness().declare_subscriber(keys.all_alive(fleet), on_token, history=True):
+        _log(f"waiting up to {timeout:g} s for the agents of {', '.join(robots)}")
+        said = list(robots)
+        while True:
+            with lock:
+                missing = [r for r in robots if r not in alive]
+            if not missing:
+                _log(f"all {len(robots)} agents alive")
+                return []
+            if missing != said:
+                n = len(robots) - len(missing)
+                _log(f"{n}/{len(robots)} agents alive, missing: {', '.join(missing)}")
+                said = missing
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0 or stop.wait(min(_POLL, remaining)):
+                return missing
+
+
+def run(
+    world: SimWorld,
+    publisher: zenoh.Publisher,
+    lock: threading.Lock,
+    *,
+    rate: float,
+    steps: int,
+    substeps: int,
+    speed: float,
+    stop: StopFlag,
+    stats: SimStats,
+) -> None:
+    """Publish frames 0 .. steps-1, integrating ``substeps`` steps between frames."""
+    dt = 1.0 / (rate * substeps)  # s of simulation time per tick
+    ticker: Ticker | None = None
+    for k in range(steps):
+        stamp = k / rate
+        with lock:
+            bodies = world.bodies(stamp)
+        publisher.put(encode(Frame(seq=k, stamp=stamp, bodies=bodies, sent=time.time())))
+        stats.frames += 1
+        if k == steps - 1:
+            return
+        if ticker is None:  # the clock starts with frame 0
+            ticker = Ticker(dt / speed)
+        for _ in range(substeps):
+            if ticker.wait(stop):
+                return
+            with lock:
+                world.step(dt)
+
+
+def main(
+    scenario: Scenario,
+    config: zenoh.Config,
+    fleet: str,
+    *,
+    speed: float = 1.0,
+    substeps: int = DEFAULT_SUBSTEPS,
+    cmd_timeout: float = DEFAULT_CMD_TIMEOUT,
+    start_when_alive: bool = False,
+    alive_timeout: float = DEFAULT_ALIVE_TIMEOUT,
+    stop: StopFlag | None = None,
+) -> int:
+    """Run ``scenario`` over a session opened from ``config``; the process's exit status."""
+    if not (math.isfinite(speed) and speed > 0.0):
+        raise ValueError(f"speed must be finite and > 0, got {speed!r}")
+    if substeps < 1:
+        raise ValueError(f"substeps must be >= 1, got {substeps!r}")
+    if stop is None:
+        stop = StopFlag()
+    world = SimWorld.from_scenario(scenario, cmd_timeout)
+    lock = threading.Lock()
+    stats = SimStats()
+    sink = _CommandSink(world, lock, stats)
+    try:
+        session = zenoh.open(config)
+    except zenoh.ZError as err:
+        _log(f"cannot open the zenoh session: {err}")
+        return EXIT_ZENOH
+    status = EXIT_OK
+    with (
+        session,
+        session.declare_subscriber(keys.all_cmds(fleet), sink),
+        session.declare_publisher(keys.truth(fleet), encoding=zenoh.Encoding(ENCODING)) as pub,
+    ):
+        if start_when_alive:
+            missing = wait_alive(session, fleet, world.robot_ids, alive_timeout, stop)
+            if missing and not stop.is_set():
+                _log(f"gave up after {alive_timeout:g} s: no agent alive for {', '.join(missing)}")
+                status = EXIT_NOT_ALIVE
+        if status == EXIT_OK and not stop.is_set():
+            steps = frame_count(scenario)
+            _log(
+                f"running {scenario.name!r}: {steps} frames at {scenario.rate:g} Hz, "
+                f"speed x{speed:g}, on {keys.truth(fleet)}"
+            )
+            run(
+                world,
+                pub,
+                lock,
+                rate=scenario.rate,
+                steps=steps,
+                substeps=substeps,
+                speed=speed,
+                stop=stop,
+                stats=stats,
+            )
+    if status == EXIT_OK:
+        with lock:
+            stats.malformed = sink.malformed
+            stats.timeouts = world.timeouts
+        _log(stats.summary())
+    return status
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
+    return value
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog=NAME,
+        description="Kinematic simulator: publishes a scenario's ground truth on "
+        "fleet/NAME/sim/truth and moves the robots under their commands.",
+    )
+    p.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
+    p.add_argument(
+        "--speed", type=_positive, default=1.0, metavar="K",
+        help="simulation time per wall-clock time (default: 1)",
+    )  # fmt: skip
+    p.add_argument(
+        "--substeps", type=_count, default=DEFAULT_SUBSTEPS, metavar="N",
+        help=f"integration steps per frame (default: {DEFAULT_SUBSTEPS})",
+    )  # fmt: skip
+    p.add_argument(
+        "--cmd-timeout", type=_positive, default=DEFAULT_CMD_TIMEOUT, metavar="S",
+        help="a robot stops when its newest command is older than S s of simulation time "
+        f"(default: {DEFAULT_CMD_TIMEOUT:g})",
+    )  # fmt: skip
+    p.add_argument(
+        "--start-when-alive", action="store_true",
+        help="start the clock only once every robot's agent holds its liveliness token",
+    )  # fmt: skip
+    p.add_argument(
+        "--alive-timeout", type=_positive, default=DEFAULT_ALIVE_TIMEOUT, metavar="S",
+        help="with --start-when-alive, give up (exit 3) after S s of wall time "
+        f"(default: {DEFAULT_ALIVE_TIMEOUT:g})",
+    )  # fmt: skip
+    add_zenoh_args(p)
+    return p
+
+
+def cli(argv: Sequence[str] | None = None) -> int:
+    stop = StopFlag()  # first, so that Ctrl-C while loading is a clean stop too
+    args = parser().parse_args(argv)
+    try:
+        scenario = load_scenario(args.scenario)
+    except ScenarioError as err:
+        _log(str(err))
+        return EXIT_USAGE
+    try:
+        config = config_from_args(args)
+    except zenoh.ZError as err:
+        _log(f"bad zenoh configuration: {err}")
+        return EXIT_USAGE
+    return main(
+        scenario,
+        config,
+        args.fleet,
+        speed=args.speed,
+        substeps=args.substeps,
+        cmd_timeout=args.cmd_timeout,
+        start_when_alive=args.start_when_alive,
+        alive_timeout=args.alive_timeout,
+        stop=stop,
+    )

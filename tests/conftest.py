@@ -1,0 +1,209 @@
+"""Shared helpers for tests that run real processes over Zenoh, on loopback only.
+
+- :func:`free_port`, :func:`wait_until` (a bounded wait on a condition, never a bare sleep);
+- ``zenoh_router`` (one per test session): a Zenoh router opened in the test process, listening
+  on ``tcp/127.0.0.1:<free port>`` with multicast scouting off; ``router`` is its endpoint and
+  ``bus`` its session, from which a test publishes and subscribes;
+- ``fleet_name``: a fresh ``test-<hex>`` fleet per test, so tests sharing the router never see
+  each other's keys;
+- ``spawn(args)``: ``python ARGS...`` in a new process group with its output in a file; at
+  teardown every process group it started is killed by pid, and the output is printed if the
+  test failed;
+- :class:`Recorder`: everything published on a key expression, with arrival times.
+
+Children connect with :func:`fleet.zsession.child_args` (client of the router, no scouting).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from collections.abc import Callable, Generator, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Self, TypeVar
+
+import msgspec
+import pytest
+import zenoh
+
+ROOT = Path(__file__).resolve().parents[1]
+T = TypeVar("T")
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def wait_until(condition: Callable[[], bool], timeout: float, what: str) -> None:
+    """Poll ``condition`` until it holds; AssertionError naming ``what`` after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+        time.sleep(0.01)
+
+
+def router_config(endpoint: str) -> zenoh.Config:
+    config = zenoh.Config()
+    config.insert_json5("mode", json.dumps("router"))
+    config.insert_json5("listen/endpoints", json.dumps([endpoint]))
+    config.insert_json5("scouting/multicast/enabled", "false")
+    return config
+
+
+@dataclass(frozen=True)
+class Router:
+    endpoint: str
+    session: zenoh.Session
+
+
+@pytest.fixture(scope="session")
+def zenoh_router() -> Iterator[Router]:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with zenoh.open(router_config(endpoint)) as session:
+        yield Router(endpoint, session)
+
+
+@pytest.fixture
+def router(zenoh_router: Router) -> str:
+    """The endpoint of the test router, e.g. ``tcp/127.0.0.1:40123``."""
+    return zenoh_router.endpoint
+
+
+@pytest.fixture
+def bus(zenoh_router: Router) -> zenoh.Session:
+    """The test router's own session: publish and subscribe from the test with it."""
+    return zenoh_router.session
+
+
+@pytest.fixture
+def fleet_name() -> str:
+    return f"test-{uuid.uuid4().hex[:12]}"
+
+
+class Spawned(subprocess.Popen[bytes]):
+    """A child process in its own process group, stdout and stderr together in ``log``."""
+
+    def __init__(self, args: Sequence[str], log: Path) -> None:
+        self.log = log
+        self.argv = [sys.executable, *args]
+        with log.open("wb") as out:
+            super().__init__(
+                self.argv, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT, start_new_session=True
+            )
+
+    def output(self) -> str:
+        return self.log.read_text(errors="replace")
+
+    def signal_group(self, signum: int) -> None:
+        """Send ``signum`` to the child's process group (its pgid is its pid)."""
+        if self.poll() is None:
+            os.killpg(self.pid, signum)
+
+    def stop(self, signum: int = signal.SIGINT, timeout: float = 10.0) -> int:
+        """Signal the group and wait for the exit status."""
+        self.signal_group(signum)
+        return self.wait(timeout)
+
+    def kill_group(self) -> None:
+        """SIGKILL the group if the child still runs (not yet reaped, so its pid is still its)."""
+        if self.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(self.pid, signal.SIGKILL)
+            self.wait(10.0)
+
+
+Spawn = Callable[[Sequence[str]], Spawned]
+
+_REPORTS = pytest.StashKey[dict[str, pytest.TestReport]]()
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(
+    item: pytest.Item, call: pytest.CallInfo[None]
+) -> Generator[None, pytest.TestReport, pytest.TestReport]:
+    """Keep each phase's report on the item, so that ``spawn`` knows whether the test failed."""
+    report = yield
+    item.stash.setdefault(_REPORTS, {})[report.when] = report
+    return report
+
+
+@pytest.fixture
+def spawn(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Spawn]:
+    """``spawn(["-m", "sim", ...])`` starts ``python -m sim ...``; all are killed at teardown."""
+    started: list[Spawned] = []
+
+    def start(args: Sequence[str]) -> Spawned:
+        child = Spawned(args, tmp_path / f"child-{len(started)}.log")
+        started.append(child)
+        return child
+
+    yield start
+    for child in started:
+        child.kill_group()
+    reports = request.node.stash.get(_REPORTS, {})
+    if any(r.failed for r in reports.values()):
+        for child in started:
+            print(f"----- {' '.join(child.argv)} (exit {child.returncode})\n{child.output()}")
+
+
+@dataclass(frozen=True)
+class Received:
+    at: float  # s, time.time() on arrival
+    key: str
+    payload: bytes
+    encoding: str
+
+
+class Recorder:
+    """Records every sample on ``key``; thread-safe; a context manager that undeclares."""
+
+    def __init__(self, session: zenoh.Session, key: str) -> None:
+        self._lock = threading.Lock()
+        self._samples: list[Received] = []
+        self._resources = contextlib.ExitStack()
+        self._resources.enter_context(session.declare_subscriber(key, self._on_sample))
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        item = Received(
+            time.time(), str(sample.key_expr), sample.payload.to_bytes(), str(sample.encoding)
+        )
+        with self._lock:
+            self._samples.append(item)
+
+    def samples(self) -> list[Received]:
+        with self._lock:
+            return list(self._samples)
+
+    def decoded(self, kind: type[T]) -> list[T]:
+        """Every sample decoded as ``kind`` (msgpack); fails on one that does not decode."""
+        decoder = msgspec.msgpack.Decoder(kind)
+        return [decoder.decode(s.payload) for s in self.samples()]
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._samples)
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self._resources.close()

@@ -1,0 +1,278 @@
+"""The controller: the same numbers as fleet.agent's step, zero commands and why, PID restarts."""
+
+from __future__ import annotations
+
+import itertools
+import math
+from typing import Any, ClassVar
+
+import msgspec
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+from fleet.agent import AgentStep, StepResult, make_agent_step
+from fleet.evaluate import control_params
+from fleet.messages import Command, Frame, Telemetry, encode
+from fleet.pid import PidState
+from robot_agent.controller import Controller, Output
+from tests.robot_agent.helpers import Run, make_frame
+
+LATE = 400  # a frame of the run where the robots are near the formation: commands not saturated
+WALL = 1.7e9  # s, the fake wall clock
+
+
+def controller(run: Run, robot: str = "r1", step: AgentStep | None = None) -> Controller:
+    ticks = itertools.count(0.0, 1e-5)  # each reading of the timer 10 us after the last
+    return Controller(
+        run.team, robot, start=0.0, step=step, wall=lambda: WALL, timer=lambda: float(next(ticks))
+    )
+
+
+def agent_step(run: Run, robot: str = "r1") -> AgentStep:
+    return make_agent_step(control_params(run.team.control), 5, run.team.ids.index(robot))
+
+
+def step_on(
+    run: Run, step: AgentStep, state: PidState, k: int, present: NDArray[np.bool_] | None = None
+) -> tuple[StepResult, PidState]:
+    return step(state, float(run.times[k]), run.robots[k], run.targets[k], present)
+
+
+def assert_same(out: Output, result: StepResult, frame: Frame) -> None:
+    cmd, tel = out
+    assert (cmd.v, cmd.w) == (result.v, result.w)
+    assert (cmd.frame_seq, cmd.stamp) == (frame.seq, frame.stamp)
+    assert tel.status == "ok"
+    assert (tel.v, tel.w, tel.s, tel.a_rot) == (result.v, result.w, result.s, result.a_rot)
+    assert (tel.u, tel.g, tel.desired, tel.center) == (
+        result.u,
+        result.g,
+        result.desired,
+        result.center,
+    )
+    assert (tel.pid_p, tel.pid_i, tel.pid_d) == result.pid
+
+
+def assert_zero(out: Output, status: str, frame_seq: int) -> None:
+    cmd, tel = out
+    assert (cmd.v, cmd.w, cmd.frame_seq) == (0.0, 0.0, frame_seq)
+    assert (tel.status, tel.frame_seq, tel.v, tel.w) == (status, frame_seq, 0.0, 0.0)
+    assert tel.seq == cmd.seq
+    assert tel.reason
+
+
+@pytest.mark.parametrize("robot", ["r1", "r4"])
+def test_commands_equal_the_agent_step_frame_after_frame(run: Run, robot: str) -> None:
+    ctl, step, state = controller(run, robot), agent_step(run, robot), PidState()
+    for k in range(LATE, LATE + 10):
+        frame = make_frame(run, k)
+        assert ctl.accepts(frame)
+        out = ctl.on_frame(frame, now=0.0)
+        result, state = step_on(run, step, state, k)
+        assert_same(out, result, frame)
+        assert abs(result.v) < run.team.control.v_max  # not saturated: the numbers say something
+    assert ctl.pid == state
+    assert state.integral != (0.0, 0.0)
+
+
+def test_each_robot_gets_its_own_command(run: Run) -> None:
+    frame = make_frame(run, LATE)
+    commands = {controller(run, r).on_frame(frame, 0.0).command.v for r in run.team.ids}
+    assert len(commands) == 5
+
+
+def test_absent_robots_reach_the_step_as_the_present_mask(run: Run) -> None:
+    frame = make_frame(run, LATE, absent={"r3"})
+    present = np.array([True, True, False, True, True])
+    result, _ = step_on(run, agent_step(run), PidState(), LATE, present)
+    full, _ = step_on(run, agent_step(run), PidState(), LATE)
+    assert_same(controller(run).on_frame(frame, 0.0), result, frame)
+    assert result.a_rot != full.a_rot
+
+
+def test_frames_not_newer_than_the_last_handled_are_refused(run: Run) -> None:
+    ctl = controller(run)
+    assert ctl.accepts(make_frame(run, 5, seq=5))
+    ctl.on_frame(make_frame(run, 5, seq=5), 0.0)
+    assert not ctl.accepts(make_frame(run, 5, seq=5))
+    assert not ctl.accepts(make_frame(run, 4, seq=4))
+    assert ctl.accepts(make_frame(run, 6, seq=6))
+
+
+def test_inputs_are_stale_after_three_frame_periods_of_wall_time(run: Run) -> None:
+    ctl = Controller(run.team, "r1", speed=2.0, start=100.0)  # 50 Hz at 2x: 10 ms periods
+    assert ctl.stale_after == pytest.approx(0.03)
+    assert not ctl.is_stale(100.029)
+    assert ctl.is_stale(100.031)
+    ctl.on_frame(make_frame(run, 0), now=200.0)
+    assert not ctl.is_stale(200.029)
+    assert ctl.is_stale(200.031)
+
+
+def test_stale_inputs_give_a_zero_command_without_a_frame(run: Run) -> None:
+    ctl = controller(run)
+    first = ctl.on_stale(now=1.0)
+    assert_zero(first, "stale", -1)
+    assert "no frame yet" in first.telemetry.reason
+    frame = make_frame(run, LATE)
+    ctl.on_frame(frame, now=2.0)
+    later = ctl.on_stale(now=2.5)
+    assert_zero(later, "stale", -1)
+    assert later.command.stamp == frame.stamp
+    assert later.command.sent == WALL
+    assert f"since frame {frame.seq}" in later.telemetry.reason
+
+
+def test_stale_periods_count_each_gap_once(run: Run) -> None:
+    ctl = controller(run)
+    ctl.on_stale(1.0)
+    ctl.on_stale(1.02)
+    assert ctl.stale_periods == 1
+    ctl.on_frame(make_frame(run, 1), 2.0)
+    ctl.on_stale(3.0)
+    assert ctl.stale_periods == 2
+
+
+def test_resuming_after_staleness_restarts_the_pid(run: Run) -> None:
+    ctl, step, state = controller(run), agent_step(run), PidState()
+    for k in range(LATE, LATE + 5):
+        ctl.on_frame(make_frame(run, k), 0.0)
+        _, state = step_on(run, step, state, k)
+    ctl.on_stale(1.0)
+    frame = make_frame(run, LATE + 5)
+    out = ctl.on_frame(frame, 2.0)
+    fresh, _ = step_on(run, step, PidState(), LATE + 5)
+    carried, _ = step_on(run, step, state, LATE + 5)
+    assert_same(out, fresh, frame)
+    assert (carried.v, carried.w) != (fresh.v, fresh.w)
+
+
+@pytest.mark.parametrize(
+    ("status", "absent", "invalid"),
+    [
+        ("missing", {"r1"}, set()),
+        ("invalid", set(), {"r1"}),
+        ("no_targets", {"t1", "t2"}, {"t3", "t4"}),
+    ],
+)
+def test_an_unusable_frame_gives_zero_with_its_seq_then_a_fresh_pid(
+    run: Run, status: str, absent: set[str], invalid: set[str]
+) -> None:
+    ctl, step = controller(run), agent_step(run)
+    for k in range(LATE, LATE + 5):
+        ctl.on_frame(make_frame(run, k), 0.0)
+    out = ctl.on_frame(make_frame(run, LATE + 5, absent=absent, invalid=invalid), 0.0)
+    assert_zero(out, status, LATE + 5)
+    frame = make_frame(run, LATE + 6)
+    fresh, _ = step_on(run, step, PidState(), LATE + 6)
+    assert_same(ctl.on_frame(frame, 0.0), fresh, frame)
+
+
+def test_a_lower_seq_after_staleness_is_taken_as_a_restarted_source(run: Run) -> None:
+    ctl = controller(run)
+    ctl.on_frame(make_frame(run, 0, seq=500), 0.0)
+    restarted = make_frame(run, 1, seq=1)
+    assert not ctl.accepts(restarted)
+    ctl.on_stale(1.0)
+    assert ctl.accepts(restarted)
+    assert ctl.on_frame(restarted, 1.1).telemetry.status == "ok"
+    assert not ctl.accepts(make_frame(run, 1, seq=1))
+
+
+class Spoiled:
+    """The real step of r1, with one field of its result made non-finite while ``field`` is set."""
+
+    BAD: ClassVar[dict[str, Any]] = {
+        "v": math.nan,
+        "w": math.nan,
+        "s": math.nan,
+        "u": (0.0, math.nan),
+        "a_rot": math.inf,
+    }
+
+    def __init__(self, run: Run, field: str | None) -> None:
+        self.real = agent_step(run)
+        self.field = field
+
+    def __call__(
+        self,
+        state: PidState,
+        stamp: float,
+        robots: NDArray[np.float64],
+        targets: NDArray[np.float64],
+        present: NDArray[np.bool_] | None = None,
+    ) -> tuple[StepResult, PidState]:
+        result, next_state = self.real(state, stamp, robots, targets, present)
+        if self.field is None:
+            return result, next_state
+        return result._replace(**{self.field: self.BAD[self.field]}), next_state
+
+
+@pytest.mark.parametrize("field", sorted(Spoiled.BAD))
+def test_a_non_finite_number_gives_a_zero_fault(run: Run, field: str) -> None:
+    ctl = controller(run, step=Spoiled(run, field))
+    out = ctl.on_frame(make_frame(run, LATE), 0.0)
+    assert_zero(out, "fault", LATE)
+    assert field in out.telemetry.reason
+    numbers = msgspec.structs.asdict(out.telemetry)
+    flat = [x for v in numbers.values() if isinstance(v, float | tuple) for x in np.ravel(v)]
+    assert all(math.isfinite(x) for x in flat)
+    assert ctl.faults == 1
+
+
+def test_a_fault_restarts_the_pid(run: Run) -> None:
+    spoiled = Spoiled(run, None)
+    ctl, step = controller(run, step=spoiled), agent_step(run)
+    for k in range(LATE, LATE + 5):
+        ctl.on_frame(make_frame(run, k), 0.0)
+    spoiled.field = "w"
+    assert_zero(ctl.on_frame(make_frame(run, LATE + 5), 0.0), "fault", LATE + 5)
+    spoiled.field = None
+    frame = make_frame(run, LATE + 6)
+    fresh, _ = step_on(run, step, PidState(), LATE + 6)
+    assert_same(ctl.on_frame(frame, 0.0), fresh, frame)
+
+
+def test_the_agent_step_is_the_one_guarded(run: Run, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Monkeypatching fleet.agent's factory reaches the process's controller too."""
+    monkeypatch.setattr("robot_agent.controller.make_agent_step", lambda *args: Spoiled(run, "v"))
+    out = Controller(run.team, "r1").on_frame(make_frame(run, LATE), 0.0)
+    assert_zero(out, "fault", LATE)
+
+
+def test_a_step_that_raises_gives_a_zero_fault(run: Run) -> None:
+    def broken(*args: object, **kwargs: object) -> tuple[StepResult, PidState]:
+        raise ValueError("degenerate hull")
+
+    out = controller(run, step=broken).on_frame(make_frame(run, LATE), 0.0)
+    assert_zero(out, "fault", LATE)
+    assert "degenerate hull" in out.telemetry.reason
+
+
+def test_stopping_gives_a_zero_command_without_a_frame(run: Run) -> None:
+    ctl = controller(run)
+    ctl.on_frame(make_frame(run, LATE), 0.0)
+    assert_zero(ctl.on_stop(), "stopped", -1)
+
+
+def test_every_command_has_the_next_seq_and_its_telemetry_the_same(run: Run) -> None:
+    ctl = controller(run)
+    outs = [
+        ctl.on_stale(1.0),
+        ctl.on_frame(make_frame(run, 1), 2.0),
+        ctl.on_frame(make_frame(run, 2, absent={"r1"}), 2.0),
+        ctl.on_stop(),
+    ]
+    assert [o.command.seq for o in outs] == [0, 1, 2, 3]
+    assert [o.telemetry.seq for o in outs] == [0, 1, 2, 3]
+
+
+def test_outputs_survive_the_wire(run: Run) -> None:
+    ctl = controller(run)
+    out = ctl.on_frame(make_frame(run, LATE, absent={"r2"}), 0.0, dropped=3)
+    assert msgspec.msgpack.decode(encode(out.command), type=Command) == out.command
+    telemetry = msgspec.msgpack.decode(encode(out.telemetry), type=Telemetry)
+    assert telemetry == out.telemetry
+    assert telemetry.dropped == 3
+    assert telemetry.compute_us > 0.0

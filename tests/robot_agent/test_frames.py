@@ -1,0 +1,113 @@
+"""Frames to step inputs: team order, the present mask, valid targets, unusable frames."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fleet.messages import Body, Frame
+from robot_agent.frames import FrameReader, Inputs, Rejected
+from tests.robot_agent.helpers import Run, make_frame
+
+IDS = ("r1", "r2", "r3", "r4", "r5")
+
+
+def robot(ident: str, x: float, y: float = 0.0, yaw: float = 0.0) -> Body:
+    return Body(id=ident, kind="robot", x=x, y=y, yaw=yaw)
+
+
+def target(ident: str, x: float, y: float = 0.0, valid: bool = True) -> Body:
+    if not valid:
+        return Body(id=ident, kind="target", x=float("nan"), y=float("nan"), valid=False)
+    return Body(id=ident, kind="target", x=x, y=y)
+
+
+def inputs_of(reader: FrameReader, frame: Frame) -> Inputs:
+    got = reader.read(frame)
+    assert isinstance(got, Inputs), got
+    return got
+
+
+def test_robots_come_in_team_order_whatever_the_frame_order() -> None:
+    bodies = [target("t1", 0.5, 0.25)]
+    bodies += [
+        robot(ident, float(k), 10.0 + k, 0.1 * k) for k, ident in reversed(list(enumerate(IDS)))
+    ]
+    bodies.insert(3, target("t2", -0.5, 0.75))
+    got = inputs_of(FrameReader(IDS, "r3"), Frame(seq=1, stamp=0.0, bodies=bodies))
+    expected = np.array([[k, 10.0 + k, 0.1 * k] for k in range(5)])
+    np.testing.assert_array_equal(got.robots, expected)
+    assert got.present is None
+    np.testing.assert_array_equal(got.targets, [[0.5, 0.25], [-0.5, 0.75]])
+
+
+def test_frame_of_a_scenario_gives_its_poses_and_targets(run: Run) -> None:
+    got = inputs_of(FrameReader(IDS, "r1"), make_frame(run, 100))
+    np.testing.assert_array_equal(got.robots, run.robots[100])
+    np.testing.assert_array_equal(got.targets, run.targets[100])
+    assert got.present is None
+
+
+def test_own_robot_missing_is_rejected_as_missing(run: Run) -> None:
+    got = FrameReader(IDS, "r2").read(make_frame(run, 0, seq=7, absent={"r2"}))
+    assert isinstance(got, Rejected)
+    assert got.status == "missing"
+    assert "r2" in got.reason
+    assert "7" in got.reason
+
+
+def test_own_robot_not_valid_is_rejected_as_invalid(run: Run) -> None:
+    got = FrameReader(IDS, "r2").read(make_frame(run, 0, invalid={"r2"}))
+    assert isinstance(got, Rejected)
+    assert got.status == "invalid"
+
+
+def test_absent_and_invalid_other_robots_are_left_out_by_the_mask(run: Run) -> None:
+    got = inputs_of(FrameReader(IDS, "r1"), make_frame(run, 10, absent={"r3"}, invalid={"r4"}))
+    assert got.present is not None
+    np.testing.assert_array_equal(got.present, [True, True, False, False, True])
+    np.testing.assert_array_equal(got.robots[[0, 1, 4]], run.robots[10][[0, 1, 4]])
+    assert np.isnan(got.robots[[2, 3]]).all()
+
+
+def test_invalid_targets_are_ignored(run: Run) -> None:
+    got = inputs_of(FrameReader(IDS, "r1"), make_frame(run, 10, invalid={"t2"}, absent={"t4"}))
+    np.testing.assert_array_equal(got.targets, run.targets[10][[0, 2]])
+
+
+def test_no_valid_target_is_rejected_as_no_targets(run: Run) -> None:
+    got = FrameReader(IDS, "r1").read(make_frame(run, 0, invalid={"t1", "t2"}, absent={"t3", "t4"}))
+    assert isinstance(got, Rejected)
+    assert got.status == "no_targets"
+
+
+def test_own_robot_missing_takes_precedence_over_no_targets(run: Run) -> None:
+    frame = make_frame(run, 0, absent={"r1", "t1", "t2", "t3", "t4"})
+    got = FrameReader(IDS, "r1").read(frame)
+    assert isinstance(got, Rejected)
+    assert got.status == "missing"
+
+
+def test_bodies_outside_the_team_and_repeated_ids_are_ignored() -> None:
+    bodies = [robot(ident, float(k)) for k, ident in enumerate(IDS)]
+    bodies += [robot("r9", 99.0), robot("r2", 42.0), target("t1", 0.0)]
+    got = inputs_of(FrameReader(IDS, "r1"), Frame(seq=0, stamp=0.0, bodies=bodies))
+    np.testing.assert_array_equal(got.robots[:, 0], [0.0, 1.0, 2.0, 3.0, 4.0])
+
+
+def test_a_target_body_never_counts_as_a_robot() -> None:
+    bodies = [robot(ident, float(k)) for k, ident in enumerate(IDS) if ident != "r1"]
+    bodies.append(target("r1", 0.0))
+    got = FrameReader(IDS, "r1").read(Frame(seq=0, stamp=0.0, bodies=bodies))
+    assert isinstance(got, Rejected)
+    assert got.status == "missing"
+
+
+def test_reader_refuses_a_robot_outside_the_team() -> None:
+    with pytest.raises(ValueError, match="r9"):
+        FrameReader(IDS, "r9")
+
+
+def test_reader_refuses_repeated_team_ids() -> None:
+    with pytest.raises(ValueError, match="unique"):
+        FrameReader(("r1", "r2", "r1"), "r1")

@@ -1,0 +1,130 @@
+"""The team an agent reads: fleet files and scenario files (fleet.scenario.load_team)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from fleet.scenario import FleetFile, ScenarioError, decode_team, load_scenario, load_team
+from tests.robot_agent.helpers import ROOT, SCENARIO
+
+LAB = ROOT / "deploy" / "fleets" / "lab.toml"
+
+FLEET = """\
+name = "small"
+rate = 20.0
+
+[control]
+d = 1.0
+
+[[robots]]
+id = "a"
+pose = [1.0, 0.0, 0.0]
+[[robots]]
+id = "b"
+pose = [-1.0, 1.0, 0.0]
+[[robots]]
+id = "c"
+pose = [-1.0, -1.0, 0.0]
+"""
+
+
+def error_of(text: str, overrides: tuple[str, ...] = ()) -> str:
+    with pytest.raises(ScenarioError) as info:
+        decode_team(text, "x.toml", overrides)
+    return str(info.value)
+
+
+def test_lab_fleet_is_five_waffle_pis_at_d_0_9() -> None:
+    team = load_team(LAB)
+    assert team.name == "lab"
+    assert team.ids == ("r1", "r2", "r3", "r4", "r5")
+    assert team.rate == 50.0
+    assert team.control.d == 0.9
+    assert (team.control.v_max, team.control.w_max) == (0.26, 1.82)
+
+
+def test_a_scenario_file_gives_its_team() -> None:
+    scenario = load_scenario(SCENARIO)
+    team = load_team(SCENARIO)
+    assert (team.name, team.rate, team.control, team.robots) == (
+        scenario.name,
+        scenario.rate,
+        scenario.control,
+        scenario.robots,
+    )
+
+
+def test_a_fleet_file_keeps_the_robot_order() -> None:
+    team = decode_team(FLEET)
+    assert team.ids == ("a", "b", "c")
+    assert team.robots[1].pose == (-1.0, 1.0, 0.0)
+    assert team.control.method == "hull"
+
+
+def test_overrides_apply_to_a_fleet_file() -> None:
+    assert decode_team(FLEET, overrides=["control.d=1.2", "rate=10"]).control.d == 1.2
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (
+            lambda t: t.split('[[robots]]\nid = "c"')[0],
+            "x.toml: robots: need at least 3 robots, got 2",
+        ),
+        (
+            lambda t: t.replace('id = "c"', 'id = "a"'),
+            "x.toml: robots[2].id: duplicate id 'a', already used by robots[0].id",
+        ),
+        (
+            lambda t: t.replace("[-1.0, 1.0, 0.0]", "[-1.0, inf, 0.0]"),
+            "x.toml: robots[1].pose[1]: must be finite, got inf",
+        ),
+        (lambda t: t.replace("rate = 20.0", "rate = -1"), "x.toml: rate: must be > 0, got -1.0"),
+        (
+            lambda t: t.replace("rate = 20.0\n", ""),
+            "x.toml: rate: missing required field",
+        ),
+        (
+            lambda t: t.replace("rate = 20.0", "rate = 20.0\nspeed = 2"),
+            "x.toml: speed: unknown field (known: name, description, rate, control, robots)",
+        ),
+        (
+            lambda t: t.replace("d = 1.0", "d = 0"),
+            "x.toml: control.d: must be > 0, got 0.0",
+        ),
+        (lambda t: t.replace("rate = 20.0", "rate = "), "x.toml: TOML syntax error"),
+    ],
+)
+def test_a_bad_fleet_file_is_one_line_naming_the_field(
+    edit: Callable[[str], str], message: str
+) -> None:
+    got = error_of(edit(FLEET))
+    assert got.startswith(message)
+    assert "\n" not in got
+
+
+def test_a_file_with_a_duration_is_checked_as_a_whole_scenario() -> None:
+    text = FLEET.replace("rate = 20.0", "rate = 20.0\nduration = 10.0")
+    assert error_of(text) == "x.toml: targets: missing required field"
+
+
+def test_an_override_cannot_turn_a_fleet_file_into_a_scenario() -> None:
+    got = error_of(FLEET, ("duration=10",))
+    assert got == (
+        "x.toml: duration: unknown field (known: name, description, rate, control, robots)"
+        " (from --set duration=10)"
+    )
+
+
+def test_an_unreadable_file_is_a_scenario_error(tmp_path: Path) -> None:
+    with pytest.raises(ScenarioError, match="cannot read file"):
+        load_team(tmp_path / "nope.toml")
+
+
+def test_fleet_file_struct_validates_when_built_directly() -> None:
+    with pytest.raises(ValueError, match="at least 3 robots"):
+        FleetFile(name="x", rate=1.0, control=decode_team(FLEET).control, robots=())

@@ -1,0 +1,246 @@
+"""fleet-sim over real Zenoh: a router in the test process, the simulator as a child process."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import signal
+import time
+from collections.abc import Iterator
+from contextlib import ExitStack
+from pathlib import Path
+
+import msgspec
+import pytest
+import zenoh
+
+from fleet import keys
+from fleet.messages import ENCODING, Command, Frame, encode
+from fleet.unicycle import Pose, integrate
+from fleet.zsession import child_args
+from tests.conftest import Recorder, Spawn, Spawned, wait_until
+
+RATE = 20.0  # Hz
+SPEED = 4.0
+SUBSTEPS = 4
+DT = 1.0 / (RATE * SUBSTEPS)  # s of sim time per integration step
+
+SCENARIO = """
+name = "sim-test"
+duration = {duration}
+rate = {rate}
+
+[control]
+d = 1.0
+v_max = 0.26
+w_max = 1.82
+
+[[robots]]
+id = "r1"
+pose = [2.0, 0.0, 1.5707963267948966]
+[[robots]]
+id = "r2"
+pose = [-1.0, 1.7, -0.5]
+[[robots]]
+id = "r3"
+pose = [-1.0, -1.7, 0.5]
+
+[[targets]]
+id = "t1"
+path = [[0.0, 0.0, 0.0], [{duration}, 0.2, 0.1]]
+"""
+ROBOTS = ("r1", "r2", "r3")
+
+
+def _scenario(tmp_path: Path, duration: float) -> Path:
+    path = tmp_path / f"sim-{duration:g}.toml"
+    path.write_text(SCENARIO.format(duration=duration, rate=RATE))
+    return path
+
+
+def _sim(spawn: Spawn, scenario: Path, router: str, fleet: str, *extra: str) -> Spawned:
+    return spawn(
+        ["-m", "sim", str(scenario), "--speed", str(SPEED), *extra, *child_args(router, fleet)]
+    )
+
+
+def _pose(frame: Frame, robot: str) -> Pose:
+    body = next(b for b in frame.bodies if b.id == robot)
+    return Pose(body.x, body.y, body.yaw)
+
+
+def _wrap(angle: float) -> float:
+    return math.atan2(math.sin(angle), math.cos(angle))
+
+
+@pytest.fixture
+def alive_tokens() -> Iterator[ExitStack]:
+    """Declare liveliness tokens with ``stack.enter_context(...)``; undeclared at teardown."""
+    with ExitStack() as stack:
+        yield stack
+
+
+def _declare_alive(stack: ExitStack, bus: zenoh.Session, fleet: str, robot: str) -> None:
+    stack.enter_context(bus.liveliness().declare_token(keys.alive(fleet, robot)))
+
+
+def test_publishes_every_frame_at_the_scenario_rate_then_exits(
+    spawn: Spawn, router: str, bus: zenoh.Session, fleet_name: str, tmp_path: Path
+) -> None:
+    with Recorder(bus, keys.truth(fleet_name)) as truth:
+        sim = _sim(spawn, _scenario(tmp_path, 2.0), router, fleet_name)
+        assert sim.wait(20.0) == 0
+        wait_until(lambda: len(truth) > 0 and truth.decoded(Frame)[-1].seq == 39, 5.0, "seq 39")
+        frames = truth.decoded(Frame)
+        encodings = {s.encoding for s in truth.samples()}
+    seqs = [f.seq for f in frames]
+    assert seqs == sorted(set(seqs)), "seq strictly increasing"
+    assert len(frames) >= 38, f"lost frames: {sorted(set(range(40)) - set(seqs))}"
+    assert encodings == {ENCODING}
+    for f in frames:
+        assert f.stamp == f.seq / RATE
+        assert [(b.id, b.kind) for b in f.bodies] == [(r, "robot") for r in ROBOTS] + [
+            ("t1", "target")
+        ]
+    # one frame every 1 / (rate * speed) s of wall time, measured with the sim's own clock
+    period = (frames[-1].sent - frames[0].sent) / (frames[-1].seq - frames[0].seq)
+    assert 0.8 / (RATE * SPEED) < period < 1.6 / (RATE * SPEED)
+    # the target moves along its path; nothing commanded, so the robots stand still
+    assert frames[-1].bodies[3].x == pytest.approx(0.2 * frames[-1].stamp / 2.0)
+    assert all(f.bodies[:3] == frames[0].bodies[:3] for f in frames)
+    assert "published 40 frames" in sim.output()
+
+
+def test_a_command_moves_the_robot_as_integrate_predicts_until_it_times_out(
+    spawn: Spawn, router: str, bus: zenoh.Session, fleet_name: str, tmp_path: Path
+) -> None:
+    v, w, timeout = 0.2, 0.5, 0.5
+    with Recorder(bus, keys.truth(fleet_name)) as truth:
+        sim = _sim(
+            spawn, _scenario(tmp_path, 3.0), router, fleet_name, "--cmd-timeout", str(timeout)
+        )
+        wait_until(lambda: len(truth) >= 3, 10.0, "three frames")
+        first = truth.decoded(Frame)[-1]
+        command = Command(seq=0, stamp=first.stamp, frame_seq=first.seq, v=v, w=w, sent=time.time())
+        bus.put(keys.cmd(fleet_name, "r1"), encode(command), encoding=zenoh.Encoding(ENCODING))
+        assert sim.wait(20.0) == 0
+        wait_until(lambda: truth.decoded(Frame)[-1].seq == 59, 5.0, "the last frame")
+        frames = truth.decoded(Frame)
+    start = _pose(frames[0], "r1")
+    assert _pose(first, "r1") == start
+    final = _pose(frames[-1], "r1")
+    # every frame lies on the arc of (v, w) from the start, at tau = turned angle / w
+    for f in frames:
+        tau = _wrap(_pose(f, "r1").theta - start.theta) / w
+        expected = integrate(start, v, w, tau)
+        assert _pose(f, "r1")[:2] == pytest.approx(expected[:2], abs=1e-9), f.seq
+    # held for the steps starting within the timeout of its arrival, then stopped
+    held = _wrap(final.theta - start.theta) / w
+    assert timeout - 1e-9 <= held <= timeout + DT + 1e-9
+    moving = [f.seq for f in frames if _pose(f, "r1") != start]
+    stopped = [f for f in frames if f.seq > moving[0] + (timeout + 2 * DT) * RATE]
+    assert len(stopped) > 20
+    # while it moves, it turns w / rate per frame: the sim integrates 1 / rate s between frames
+    turned = [_pose(b, "r1").theta - _pose(a, "r1").theta for a, b in itertools.pairwise(frames)]
+    full = [d for d in turned if d != 0.0][1:-1]  # leave out the partial first and last frames
+    assert len(full) >= timeout * RATE - 2
+    assert full == pytest.approx([w / RATE] * len(full), abs=1e-9)
+    assert all(_pose(f, "r1") == final for f in stopped)
+    assert all(f.bodies[1:3] == frames[0].bodies[1:3] for f in frames)  # r2, r3 untouched
+    out = sim.output()
+    assert "received 1 commands" in out
+    assert "stopped 1 robots by timeout" in out
+
+
+def test_malformed_commands_are_dropped_and_the_sim_carries_on(
+    spawn: Spawn, router: str, bus: zenoh.Session, fleet_name: str, tmp_path: Path
+) -> None:
+    key = keys.cmd(fleet_name, "r1")
+    with Recorder(bus, keys.truth(fleet_name)) as truth:
+        sim = _sim(spawn, _scenario(tmp_path, 2.0), router, fleet_name)
+        wait_until(lambda: len(truth) >= 2, 10.0, "two frames")
+        bus.put(key, b"\xc1 not msgpack")
+        bad_type = {"seq": 0, "stamp": 0.0, "frame_seq": 0, "v": "fast", "w": 0.0}
+        bus.put(key, msgspec.msgpack.encode(bad_type))
+        bus.put(keys.cmd(fleet_name, "r9"), encode(Command(seq=0, stamp=0, frame_seq=0, v=1, w=0)))
+        bus.put(key, encode(Command(seq=1, stamp=0.0, frame_seq=0, v=0.2, w=0.0)))
+        start = _pose(truth.decoded(Frame)[0], "r1")
+        wait_until(
+            lambda: _pose(truth.decoded(Frame)[-1], "r1") != start, 5.0, "r1 to move after the junk"
+        )
+        assert sim.wait(20.0) == 0
+    out = sim.output()
+    assert "dropped 2 malformed" in out
+    assert "ignored 1 for unknown robots" in out
+    assert "received 1 commands" in out
+
+
+def test_start_when_alive_waits_for_every_agents_token(
+    spawn: Spawn,
+    router: str,
+    bus: zenoh.Session,
+    fleet_name: str,
+    tmp_path: Path,
+    alive_tokens: ExitStack,
+) -> None:
+    for robot in ("r1", "r2"):
+        _declare_alive(alive_tokens, bus, fleet_name, robot)
+    with Recorder(bus, keys.truth(fleet_name)) as truth:
+        sim = _sim(spawn, _scenario(tmp_path, 1.0), router, fleet_name, "--start-when-alive")
+        wait_until(lambda: "2/3 agents alive, missing: r3" in sim.output(), 10.0, "a wait for r3")
+        declared = time.time()
+        _declare_alive(alive_tokens, bus, fleet_name, "r3")
+        assert sim.wait(20.0) == 0
+        wait_until(lambda: len(truth) > 0 and truth.decoded(Frame)[-1].seq == 19, 5.0, "seq 19")
+        frames = truth.decoded(Frame)
+    assert [f.seq for f in frames] == list(range(20))  # every subscription was up beforehand
+    assert all(f.sent >= declared for f in frames)
+
+
+def test_start_when_alive_gives_up_naming_the_missing_agents(
+    spawn: Spawn,
+    router: str,
+    bus: zenoh.Session,
+    fleet_name: str,
+    tmp_path: Path,
+    alive_tokens: ExitStack,
+) -> None:
+    _declare_alive(alive_tokens, bus, fleet_name, "r2")
+    with Recorder(bus, keys.truth(fleet_name)) as truth:
+        sim = _sim(
+            spawn,
+            _scenario(tmp_path, 1.0),
+            router,
+            fleet_name,
+            "--start-when-alive",
+            "--alive-timeout",
+            "0.5",
+        )
+        assert sim.wait(20.0) == 3
+        assert len(truth) == 0
+    last = sim.output().strip().splitlines()[-1]
+    assert "r1, r3" in last
+    assert "r2" not in last
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_stops_the_sim_cleanly(
+    spawn: Spawn, router: str, bus: zenoh.Session, fleet_name: str, tmp_path: Path, signum: int
+) -> None:
+    with Recorder(bus, keys.truth(fleet_name)) as truth:
+        sim = _sim(spawn, _scenario(tmp_path, 60.0), router, fleet_name)
+        wait_until(lambda: len(truth) >= 2, 10.0, "two frames")
+        assert sim.stop(signum) == 0
+    assert "published" in sim.output().strip().splitlines()[-1]
+
+
+def test_a_bad_scenario_is_one_line_and_exit_2(
+    spawn: Spawn, router: str, fleet_name: str, tmp_path: Path
+) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text(SCENARIO.format(duration=2.0, rate=-1.0))
+    sim = _sim(spawn, bad, router, fleet_name)
+    assert sim.wait(20.0) == 2
+    lines = sim.output().strip().splitlines()
+    assert len(lines) == 1
+    assert "bad.toml: rate: must be > 0" in lines[0]
