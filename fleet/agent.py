@@ -18,6 +18,8 @@ from numpy.typing import NDArray
 
 from fleet.formation import (
     Aligner,
+    Mask,
+    Rows,
     center_scale,
     configuration_error,
     hull_scale,
@@ -92,9 +94,9 @@ class AgentStep(Protocol):
         self,
         state: PidState,
         stamp: float,
-        robots: FloatArray,
-        targets: FloatArray,
-        present: NDArray[np.bool_] | None = None,
+        robots: FloatArray | Rows,
+        targets: FloatArray | Rows,
+        present: Mask | None = None,
     ) -> tuple[StepResult, PidState]: ...
 
 
@@ -104,6 +106,21 @@ def surface_point(hull: list[Point], center: Point, robot: Point, fallback: Poin
     if direction == (0.0, 0.0):
         direction = fallback
     return ray_exit(hull, center, direction)
+
+
+def _as_rows(name: str, data: FloatArray | Rows, width: int, n: int | None) -> Rows:
+    """``data`` as Python rows of ``width`` numbers (n of them, or at least one)."""
+    want = f"({n if n is not None else 'n_t >= 1'}, {width})"
+    if isinstance(data, np.ndarray):
+        if data.ndim != 2 or data.shape[1] != width or (n is not None and len(data) != n):
+            raise ValueError(f"agent step: {name} must have shape {want}, got {data.shape}")
+        if len(data) == 0:
+            raise ValueError(f"agent step: {name} must have shape {want}, got {data.shape}")
+        rows: Rows = data.tolist()
+        return rows
+    if (n is not None and len(data) != n) or len(data) == 0 or len(data[0]) != width:
+        raise ValueError(f"agent step: {name} must have shape {want}, got {len(data)} rows")
+    return data
 
 
 def make_agent_step(params: ControlParams, n_robots: int, index: int) -> AgentStep:
@@ -135,25 +152,19 @@ def make_agent_step(params: ControlParams, n_robots: int, index: int) -> AgentSt
     def step(
         state: PidState,
         stamp: float,
-        robots: FloatArray,
-        targets: FloatArray,
-        present: NDArray[np.bool_] | None = None,
+        robots: FloatArray | Rows,
+        targets: FloatArray | Rows,
+        present: Mask | None = None,
     ) -> tuple[StepResult, PidState]:
-        if robots.shape != (n_robots, 3):
-            raise ValueError(
-                f"agent step: robots must have shape ({n_robots}, 3), got {robots.shape}"
-            )
-        if targets.ndim != 2 or targets.shape[1] != 2 or len(targets) == 0:
-            raise ValueError(
-                f"agent step: targets must have shape (n_t >= 1, 2), got {targets.shape}"
-            )
-        hull = convex_hull(targets.tolist())
+        robot_rows = _as_rows("robots", robots, 3, n_robots)
+        target_rows = _as_rows("targets", targets, 2, None)
+        hull = convex_hull(target_rows)
         center = hull_center(hull)
         if present is None:
-            a_rot = aligner.angle(robots[:, :2])
+            a_rot = aligner.angle(robot_rows)
         else:  # some robots are not in this frame: align the visible ones
-            a_rot = aligner.angle_of_subset(robots[:, :2], present)
-        x, y, theta = robots[index].tolist()
+            a_rot = aligner.angle_of_subset(robot_rows, present)
+        x, y, theta = robot_rows[index][:3]
         robot = (x, y)
         rotated = rotate(a_rot, offset)  # R (q*_c - q*_i)
         # Fallback direction at q_c: toward this robot's own goal, R (q*_i - q*_c).

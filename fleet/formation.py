@@ -7,6 +7,7 @@ Positions are NumPy arrays of shape (n, 2) for the team and plain (x, y) tuples 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,54 +33,83 @@ def _check_team(name: str, positions: FloatArray, n: int | None = None) -> None:
         raise ValueError(f"{name}: expected shape {want}, got {positions.shape}")
 
 
+Rows = Sequence[Sequence[float]]  # a team as rows (x, y, ...): a list of lists, or an array
+Mask = Sequence[bool] | NDArray[np.bool_]  # which robots a frame has
+
+
+def _rows(name: str, positions: FloatArray | Rows, n: int) -> Rows:
+    """The team as Python rows; arrays are checked for shape (n, 2 or more) and converted."""
+    if isinstance(positions, np.ndarray):
+        if positions.ndim != 2 or positions.shape[1] < 2 or len(positions) != n:
+            raise ValueError(f"{name}: expected shape ({n}, 2), got {positions.shape}")
+        rows: Rows = positions.tolist()
+        return rows
+    if len(positions) != n:
+        raise ValueError(f"{name}: expected {n} rows (x, y), got {len(positions)}")
+    return positions
+
+
 class Aligner:
     """The 2-D Kabsch alignment of eqs. 5-8, with the reference part computed once.
 
-    ``C_b`` (the centered reference) and its perpendicular ``C_b^perp`` are fixed for a team,
-    so each call costs two dot products over the robots.
+    ``C_b`` (the centered reference) is fixed for a team, so each call costs two sums over the
+    robots. The sums run in plain Python over rows: for the 3-20 robots of a team that beats
+    NumPy's per-call overhead, by far so on a machine whose caches go cold between frames
+    (measured in ``fleet bench control`` and docs/control.md).
     """
 
     def __init__(self, reference: FloatArray) -> None:
         _check_team("Aligner", reference)
         self.reference = np.array(reference, dtype=np.float64)
         c_b = self.reference - self.reference.mean(axis=0)  # eq. 5, C_b = [q*] K_b
-        c_b_perp = np.column_stack((-c_b[:, 1], c_b[:, 0]))  # [[0, -1], [1, 0]] c_b
-        self._rows = np.vstack((c_b.ravel(), c_b_perp.ravel()))  # (2, 2n): one product
+        self._c_b: list[tuple[float, float]] = [(float(x), float(y)) for x, y in c_b]
 
-    def angle(self, positions: FloatArray) -> float:
-        """a_rot = atan2(p_perp, p) (eqs. 7-8) for the team's current positions, shape (n, 2).
+    def angle(self, positions: FloatArray | Rows) -> float:
+        """a_rot = atan2(p_perp, p) (eqs. 7-8) for the team's current positions (n rows x, y).
 
-        p = sum q_b . c_b and p_perp = sum q_b . c_b^perp with Q_b = [q] K_b. Because C_b has
-        zero mean, any shift of the q's leaves both sums unchanged, so the positions are taken
-        relative to the first robot instead of their mean: cheaper, better conditioned far
-        from the origin, and exactly p = p_perp = 0 for a team standing at one point, where
-        any R is optimal and 0 is returned.
+        p = sum q_b . c_b and p_perp = sum q_b . c_b^perp with Q_b = [q] K_b and
+        c^perp = [[0, -1], [1, 0]] c. Because C_b has zero mean, any shift of the q's leaves
+        both sums unchanged, so the positions are taken relative to the first robot instead
+        of their mean: cheaper, better conditioned far from the origin, and exactly
+        p = p_perp = 0 for a team standing at one point, where any R is optimal and 0 is
+        returned.
         """
-        _check_team("Aligner.angle", positions, len(self.reference))
-        p, p_perp = (self._rows @ (positions - positions[0]).ravel()).tolist()
+        rows = _rows("Aligner.angle", positions, len(self._c_b))
+        x0, y0 = rows[0][0], rows[0][1]
+        p = p_perp = 0.0
+        for q, (cx, cy) in zip(rows, self._c_b, strict=True):
+            qx, qy = q[0] - x0, q[1] - y0
+            p += qx * cx + qy * cy
+            p_perp += qy * cx - qx * cy
         return math.atan2(p_perp, p)
 
-    def angle_of_subset(self, positions: FloatArray, present: NDArray[np.bool_]) -> float:
+    def angle_of_subset(self, positions: FloatArray | Rows, present: Mask) -> float:
         """a_rot from the robots marked present only (eqs. 5-8 on that sub-team).
 
         Used when the mocap frame lacks some robots: the alignment of the visible ones, with
         both configurations centered on the visible robots. Every agent that sees the same
         frame gets the same angle. Returns 0 with fewer than two robots present.
         """
-        _check_team("Aligner.angle_of_subset", positions, len(self.reference))
-        if present.shape != (len(self.reference),):
+        n = len(self._c_b)
+        rows = _rows("Aligner.angle_of_subset", positions, n)
+        if len(present) != n:
             raise ValueError(
-                f"Aligner.angle_of_subset: expected present of shape ({len(self.reference)},),"
-                f" got {present.shape}"
+                f"Aligner.angle_of_subset: expected present of shape ({n},), got {len(present)}"
             )
-        if int(present.sum()) < 2:
+        ref = self.reference.tolist()
+        picked = [(rows[k], ref[k]) for k in range(n) if present[k]]
+        if len(picked) < 2:
             return 0.0
-        q = positions[present]
-        c = self.reference[present]
-        q_b = q - q.mean(axis=0)
-        c_b = c - c.mean(axis=0)
-        p = float(np.sum(q_b * c_b))
-        p_perp = float(np.sum(q_b[:, 1] * c_b[:, 0] - q_b[:, 0] * c_b[:, 1]))
+        m = len(picked)
+        qx0 = sum(q[0] for q, _ in picked) / m
+        qy0 = sum(q[1] for q, _ in picked) / m
+        cx0 = sum(c[0] for _, c in picked) / m
+        cy0 = sum(c[1] for _, c in picked) / m
+        p = p_perp = 0.0
+        for q, c in picked:
+            qx, qy, cx, cy = q[0] - qx0, q[1] - qy0, c[0] - cx0, c[1] - cy0
+            p += qx * cx + qy * cy
+            p_perp += qy * cx - qx * cy
         return math.atan2(p_perp, p)
 
 

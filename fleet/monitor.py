@@ -38,7 +38,9 @@ class LiveReport(Report, frozen=True, kw_only=True):
 
 @dataclass
 class FlowLog:
-    """Thread-safe enough for Zenoh callbacks: appends only, read after the run."""
+    """Fed by Zenoh callbacks, which only note the arrival time and the payload: decoding
+    waits for ``settle``, after the run, so that the monitor takes as little CPU as possible
+    from the agents it measures."""
 
     frames: dict[int, tuple[float, Frame]] = field(default_factory=dict)
     commands: dict[tuple[int, str], tuple[float, Command]] = field(default_factory=dict)
@@ -46,27 +48,35 @@ class FlowLog:
     frame_inbox: Inbox[Frame] = field(default_factory=lambda: Inbox(Frame))
     cmd_inbox: Inbox[Command] = field(default_factory=lambda: Inbox(Command))
     telemetry_inbox: Inbox[Telemetry] = field(default_factory=lambda: Inbox(Telemetry))
+    _raw: list[tuple[str, float, str, str, bytes]] = field(default_factory=list)
     _lock: threading.Lock = field(default_factory=threading.Lock)
 
     def on_frame(self, key: str, payload: bytes) -> None:
-        now = time.time()
-        frame = self.frame_inbox.decode(key, payload)
-        if frame is not None:
-            with self._lock:
-                self.frames.setdefault(frame.seq, (now, frame))
+        self._raw.append(("frame", time.time(), "", key, payload))
 
     def on_command(self, robot: str, key: str, payload: bytes) -> None:
-        now = time.time()
-        cmd = self.cmd_inbox.decode(key, payload)
-        if cmd is not None and cmd.frame_seq >= 0:
-            with self._lock:
-                self.commands.setdefault((cmd.frame_seq, robot), (now, cmd))
+        self._raw.append(("cmd", time.time(), robot, key, payload))
 
     def on_telemetry(self, robot: str, key: str, payload: bytes) -> None:
-        tel = self.telemetry_inbox.decode(key, payload)
-        if tel is not None and tel.status == "ok":
-            with self._lock:
-                self.a_rot.setdefault(tel.frame_seq, {})[robot] = tel.a_rot
+        self._raw.append(("telemetry", time.time(), robot, key, payload))
+
+    def settle(self) -> None:
+        """Decode what arrived (list.append is atomic, so callbacks may still be running)."""
+        with self._lock:
+            raw, self._raw = self._raw, []
+            for kind, at, robot, key, payload in raw:
+                if kind == "frame":
+                    frame = self.frame_inbox.decode(key, payload)
+                    if frame is not None:
+                        self.frames.setdefault(frame.seq, (at, frame))
+                elif kind == "cmd":
+                    cmd = self.cmd_inbox.decode(key, payload)
+                    if cmd is not None and cmd.frame_seq >= 0:
+                        self.commands.setdefault((cmd.frame_seq, robot), (at, cmd))
+                else:
+                    tel = self.telemetry_inbox.decode(key, payload)
+                    if tel is not None and tel.status == "ok":
+                        self.a_rot.setdefault(tel.frame_seq, {})[robot] = tel.a_rot
 
     @property
     def dropped(self) -> int:
@@ -88,6 +98,7 @@ def live_report(
     """Metrics of the frames that flowed, with the commands each agent sent for them."""
     ids = [r.id for r in scenario.robots]
     index = {rid: k for k, rid in enumerate(ids)}
+    flow.settle()
     with flow._lock:
         frames = sorted(flow.frames.items())
         commands = dict(flow.commands)

@@ -152,6 +152,7 @@ def up(
         status = 1
     finally:
         fleet.stop([[sim], [bridge, *agents.values()], [router]])
+    flow.settle()
     if flow.frames and out is not None:
         report = live_report(
             scenario,

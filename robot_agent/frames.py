@@ -11,22 +11,22 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Literal, NamedTuple
 
-import numpy as np
-from numpy.typing import NDArray
-
 from fleet.messages import Frame
 
-FloatArray = NDArray[np.float64]
-BoolArray = NDArray[np.bool_]
+_ABSENT = (float("nan"), float("nan"), float("nan"))
 Unusable = Literal["missing", "invalid", "no_targets"]
 
 
 class Inputs(NamedTuple):
-    """The step's arguments taken from one frame."""
+    """The step's arguments taken from one frame, as plain Python rows.
 
-    robots: FloatArray  # (n, 3) x m, y m, yaw rad in team order; NaN rows for absent robots
-    present: BoolArray | None  # (n,) which robots the frame has; None when it has all of them
-    targets: FloatArray  # (m >= 1, 2) x, y of the valid targets
+    Rows rather than arrays: the step runs in plain Python, and NumPy's per-call cost is
+    what dominates a 20 ms-idle agent whose caches went cold (docs/control.md).
+    """
+
+    robots: list[tuple[float, float, float]]  # x m, y m, yaw rad in team order; NaN if absent
+    present: tuple[bool, ...] | None  # which robots the frame has; None when it has all
+    targets: list[tuple[float, float]]  # x, y of the valid targets, at least one
 
 
 class Rejected(NamedTuple):
@@ -52,8 +52,8 @@ class FrameReader:
 
     def read(self, frame: Frame) -> Inputs | Rejected:
         n = len(self.ids)
-        robots = np.full((n, 3), np.nan)
-        present = np.zeros(n, dtype=np.bool_)
+        robots: list[tuple[float, float, float]] = [_ABSENT] * n
+        present = [False] * n
         seen: set[str] = set()
         own_seen = False
         targets: list[tuple[float, float]] = []
@@ -77,8 +77,4 @@ class FrameReader:
             return Rejected("invalid", f"frame {frame.seq}: body {self.own!r} is not valid")
         if not targets:
             return Rejected("no_targets", f"frame {frame.seq} has no valid target")
-        return Inputs(
-            robots,
-            None if bool(present.all()) else present,
-            np.array(targets, dtype=np.float64).reshape(len(targets), 2),
-        )
+        return Inputs(robots, None if all(present) else tuple(present), targets)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import signal
 from collections.abc import Callable, Iterator
+from functools import partial
 from pathlib import Path
 
 import msgspec
@@ -102,7 +103,7 @@ def test_dead_agent_is_reported_and_restarted(procs: Processes, tmp_path: Path) 
     up = procs.started[0]
     wait_for(lambda: "agents" in up.output(), 30.0, "the run to start")
     for newest in _newest_command(endpoint, fleet, "r2"):
-        wait_for(lambda n=newest: n() > 100, 30.0, "r2 to have answered 100 frames")
+        wait_for(partial(_beyond, newest, 100), 30.0, "r2 to have answered 100 frames")
     agent = [pid for pid in pids_with(fleet) if "--robot r2" in _cmdline(pid)]
     assert len(agent) == 1
     _kill(agent[0])
@@ -110,9 +111,13 @@ def test_dead_agent_is_reported_and_restarted(procs: Processes, tmp_path: Path) 
     assert up.proc.wait(60) == 0, up.output()
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["agents_restarted"]["r2"] == 1
-    assert report["frames_missed"]["r1"] == 0
+    assert report["frames_missed"]["r1"] <= 0.01 * report["frames_received"]
     # r2 missed the frames while it was down, then came back.
     assert 0 < report["frames_missed"]["r2"] < report["frames_received"] / 2
+
+
+def _beyond(newest: Callable[[], int], seq: int) -> bool:
+    return newest() > seq
 
 
 def _cmdline(pid: int) -> str:

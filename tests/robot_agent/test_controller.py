@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 
 from fleet.agent import AgentStep, StepResult, make_agent_step
 from fleet.evaluate import control_params
+from fleet.formation import FloatArray, Mask, Rows
 from fleet.messages import Command, Frame, Telemetry, encode
 from fleet.pid import PidState
 from robot_agent.controller import Controller, Output
@@ -199,9 +200,9 @@ class Spoiled:
         self,
         state: PidState,
         stamp: float,
-        robots: NDArray[np.float64],
-        targets: NDArray[np.float64],
-        present: NDArray[np.bool_] | None = None,
+        robots: FloatArray | Rows,
+        targets: FloatArray | Rows,
+        present: Mask | None = None,
     ) -> tuple[StepResult, PidState]:
         result, next_state = self.real(state, stamp, robots, targets, present)
         if self.field is None:

@@ -66,8 +66,9 @@ def test_absent_and_invalid_other_robots_are_left_out_by_the_mask(run: Run) -> N
     got = inputs_of(FrameReader(IDS, "r1"), make_frame(run, 10, absent={"r3"}, invalid={"r4"}))
     assert got.present is not None
     np.testing.assert_array_equal(got.present, [True, True, False, False, True])
-    np.testing.assert_array_equal(got.robots[[0, 1, 4]], run.robots[10][[0, 1, 4]])
-    assert np.isnan(got.robots[[2, 3]]).all()
+    robots = np.asarray(got.robots)
+    np.testing.assert_array_equal(robots[[0, 1, 4]], run.robots[10][[0, 1, 4]])
+    assert np.isnan(robots[[2, 3]]).all()
 
 
 def test_invalid_targets_are_ignored(run: Run) -> None:
@@ -92,7 +93,7 @@ def test_bodies_outside_the_team_and_repeated_ids_are_ignored() -> None:
     bodies = [robot(ident, float(k)) for k, ident in enumerate(IDS)]
     bodies += [robot("r9", 99.0), robot("r2", 42.0), target("t1", 0.0)]
     got = inputs_of(FrameReader(IDS, "r1"), Frame(seq=0, stamp=0.0, bodies=bodies))
-    np.testing.assert_array_equal(got.robots[:, 0], [0.0, 1.0, 2.0, 3.0, 4.0])
+    np.testing.assert_array_equal(np.asarray(got.robots)[:, 0], [0.0, 1.0, 2.0, 3.0, 4.0])
 
 
 def test_a_target_body_never_counts_as_a_robot() -> None:
