@@ -9,7 +9,9 @@ non-finite number gives a zero command with status ``"fault"``.
 Times: ``now`` arguments are the process's monotonic clock (s), used only to tell staleness;
 ``sent`` fields are the wall clock (``time.time()``); command and telemetry stamps are frame
 stamps. After any interruption (stale inputs, an unusable frame, a fault) the PID restarts from
-its initial state, so no integral or derivative is carried across the gap.
+its initial state, so no integral or derivative is carried across the gap; a stream that was
+only late by the wall clock (its stamps show no lost frame, as when a loaded machine runs a
+sped-up simulation) keeps its PID state: the robot was stopped meanwhile, nothing was missed.
 """
 
 from __future__ import annotations
@@ -61,6 +63,9 @@ class Controller:
         self.robot = robot_id
         self.period = 1.0 / (team.rate * speed)  # s of wall time between frames
         self.stale_after = STALE_PERIODS * self.period
+        # The same window in frame time (s of mocap/sim time): a resumed stream whose stamps
+        # jumped further than this lost frames, and the PID restarts.
+        self.stale_frame_time = STALE_PERIODS / team.rate
         self._step = step or make_agent_step(
             control_params(team.control), len(team.robots), self.reader.index
         )
@@ -100,6 +105,11 @@ class Controller:
 
     def on_frame(self, frame: Frame, now: float, dropped: int = 0) -> Output:
         """Run the step on ``frame`` (received at monotonic time ``now``)."""
+        gap = frame.stamp - self._last_stamp
+        if self._stale and not 0.0 < gap <= self.stale_frame_time:
+            # Frames were really lost (a gap in frame time, not only late by the wall clock),
+            # or the source restarted (time went back): the PID starts over.
+            self._restart_pid = True
         self._last_seq = frame.seq
         self._last_stamp = frame.stamp
         self._last_arrival = now
@@ -156,7 +166,6 @@ class Controller:
         if not self._stale:
             self._stale = True
             self.stale_periods += 1
-            self._restart_pid = True
         age = now - self._last_arrival
         if self._last_seq is None:
             reason = f"no frame yet after {age:.3f} s"

@@ -135,18 +135,29 @@ def test_stale_periods_count_each_gap_once(run: Run) -> None:
     assert ctl.stale_periods == 2
 
 
-def test_resuming_after_staleness_restarts_the_pid(run: Run) -> None:
+def test_resuming_after_lost_frames_restarts_the_pid(run: Run) -> None:
     ctl, step, state = controller(run), agent_step(run), PidState()
     for k in range(LATE, LATE + 5):
         ctl.on_frame(make_frame(run, k), 0.0)
         _, state = step_on(run, step, state, k)
     ctl.on_stale(1.0)
-    frame = make_frame(run, LATE + 5)
+    frame = make_frame(run, LATE + 10)  # frames LATE + 5 .. LATE + 9 never came
     out = ctl.on_frame(frame, 2.0)
-    fresh, _ = step_on(run, step, PidState(), LATE + 5)
-    carried, _ = step_on(run, step, state, LATE + 5)
+    fresh, _ = step_on(run, step, PidState(), LATE + 10)
+    carried, _ = step_on(run, step, state, LATE + 10)
     assert_same(out, fresh, frame)
     assert (carried.v, carried.w) != (fresh.v, fresh.w)
+
+
+def test_a_stream_only_late_by_the_wall_clock_keeps_the_pid(run: Run) -> None:
+    ctl, step, state = controller(run), agent_step(run), PidState()
+    for k in range(LATE, LATE + 5):
+        ctl.on_frame(make_frame(run, k), 0.0)
+        _, state = step_on(run, step, state, k)
+    assert ctl.on_stale(1.0).telemetry.status == "stale"  # the robot is stopped meanwhile
+    frame = make_frame(run, LATE + 5)  # the next frame after all: nothing was lost
+    carried, _ = step_on(run, step, state, LATE + 5)
+    assert_same(ctl.on_frame(frame, 2.0), carried, frame)
 
 
 @pytest.mark.parametrize(
