@@ -1,5 +1,6 @@
 # Two commands do everything on a fresh machine with Python >= 3.11:
-#   make run    set up, then run the main job (fleet eval on the paper's scenarios)
+#   make run    set up, then the main job: fleet eval on the paper's scenarios, then the live
+#               fleet (router, sim, bridge, one agent per robot) on paper-test5
 #   make test   set up, then run the whole test suite (ruff, mypy --strict, pytest)
 PYTHON ?= python3
 VENV   := .venv
@@ -20,6 +21,7 @@ run: $(STAMP)
 	$(BIN)/fleet eval deploy/scenarios/paper-*.toml --out out/eval
 	$(BIN)/fleet eval deploy/scenarios/paper-test4.toml deploy/scenarios/paper-test5.toml \
 		--method center --out out/eval-center
+	$(BIN)/fleet up deploy/scenarios/paper-test5.toml --out out/up
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

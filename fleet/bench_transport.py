@@ -1,8 +1,8 @@
 """``fleet bench transport``: the fleet's latency and scale, against bare zenoh-python.
 
-In one run: (1) a ping-pong between this process and an echo process through a router, with a
-frame-sized payload at the frame rate: the transport's own round trip (4 link traversals via
-the router, like frame -> agent -> command); (2) ``fleet up`` with 7 agents at 50 Hz and (3)
+In one run: (1) a ping-pong between this process and an echo process, peers that joined
+through a router like the fleet's processes, with a frame-sized payload at the frame rate: the
+transport's own round trip, the same two links as frame -> agent -> command; (2) ``fleet up`` with 7 agents at 50 Hz and (3)
 with 20 agents at 50 Hz, whose report gives frame-to-command latency and frames missed.
 """
 
@@ -58,7 +58,10 @@ def bench_pingpong(samples: int = 1000, rate: float = 50.0, bodies: int = 12) ->
             [sys.executable, "-m", "fleet.pingpong", *child_args(endpoint, name)],
             start_new_session=True,
         )
-        config = zenoh_config(mode="client", connect=[endpoint], multicast_scouting=False)
+        # The same topology as the fleet: peers that joined through the router (child_args).
+        config = zenoh_config(
+            mode="peer", connect=[endpoint], listen=["tcp/127.0.0.1:0"], multicast_scouting=False
+        )
         got = threading.Event()
         rtts: list[float] = []
         with (
