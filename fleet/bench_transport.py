@@ -2,8 +2,9 @@
 
 In one run: (1) a ping-pong between this process and an echo process, peers that joined
 through a router like the fleet's processes, with a frame-sized payload at the frame rate: the
-transport's own round trip, the same two links as frame -> agent -> command; (2) ``fleet up`` with 7 agents at 50 Hz and (3)
-with 20 agents at 50 Hz, whose report gives frame-to-command latency and frames missed.
+transport's own round trip, the same two links as frame -> agent -> command; (2) ``fleet up``
+with 7 agents at 50 Hz and (3) with 20 agents at 50 Hz, whose report gives frame-to-command
+latency and frames missed.
 """
 
 from __future__ import annotations
