@@ -11,6 +11,7 @@ from pathlib import Path
 import msgspec
 
 from fleet import router as fleet_router
+from fleet.argtypes import positive_float
 from fleet.bench import bench_control
 from fleet.bench_transport import bench_transport
 from fleet.evaluate import evaluate
@@ -132,7 +133,9 @@ def build_parser() -> argparse.ArgumentParser:
         "up", help="run a scenario live: router, sim, bridge, one agent per robot"
     )
     live.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
-    live.add_argument("--speed", type=float, default=1.0, help="times faster than real time")
+    live.add_argument(
+        "--speed", type=positive_float, default=1.0, help="times faster than real time"
+    )
     live.add_argument("--out", metavar="DIR", default="out/up", help="where report.json goes")
     live.add_argument(
         "--listen", default=DEFAULT_ROUTER, metavar="ENDPOINT",

@@ -11,7 +11,6 @@ the frame rate, saying why. SIGINT and SIGTERM stop it after one last zero comma
 from __future__ import annotations
 
 import argparse
-import math
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -20,6 +19,7 @@ from typing import NamedTuple
 import zenoh
 
 from fleet import keys
+from fleet.argtypes import positive_float
 from fleet.messages import ENCODING, Frame, Inbox, encode
 from fleet.runtime import LatestSlot, StopFlag, Ticker, say
 from fleet.scenario import ScenarioError, Team, load_team
@@ -149,7 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("file", metavar="FILE", help="fleet file or scenario file (TOML)")
     parser.add_argument("--robot", required=True, metavar="ID", help="this robot's id in FILE")
     parser.add_argument(
-        "--speed", type=_speed, default=1.0, metavar="K",
+        "--speed", type=positive_float, default=1.0, metavar="K",
         help="simulation time factor: frames come at rate * K per wall second (default: 1)",
     )  # fmt: skip
     parser.add_argument(
@@ -158,16 +158,6 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     add_zenoh_args(parser)
     return parser
-
-
-def _speed(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (math.isfinite(value) and value > 0.0):
-        raise argparse.ArgumentTypeError(f"must be finite and > 0, got {text}")
-    return value
 
 
 def cli(argv: Sequence[str] | None = None) -> int:

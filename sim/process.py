@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import zenoh
 
 from fleet import keys
+from fleet.argtypes import positive_float, positive_int
 from fleet.messages import ENCODING, Command, Frame, Inbox, encode
 from fleet.runtime import StopFlag, Ticker, say
 from fleet.scenario import Scenario, ScenarioError, frame_count, load_scenario
@@ -230,26 +231,6 @@ def main(
     return status
 
 
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0.0):
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return value
-
-
-def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
-    return value
-
-
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog=NAME,
@@ -258,15 +239,15 @@ def parser() -> argparse.ArgumentParser:
     )
     p.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
     p.add_argument(
-        "--speed", type=_positive, default=1.0, metavar="K",
+        "--speed", type=positive_float, default=1.0, metavar="K",
         help="simulation time per wall-clock time (default: 1)",
     )  # fmt: skip
     p.add_argument(
-        "--substeps", type=_count, default=DEFAULT_SUBSTEPS, metavar="N",
+        "--substeps", type=positive_int, default=DEFAULT_SUBSTEPS, metavar="N",
         help=f"integration steps per frame (default: {DEFAULT_SUBSTEPS})",
     )  # fmt: skip
     p.add_argument(
-        "--cmd-timeout", type=_positive, default=DEFAULT_CMD_TIMEOUT, metavar="S",
+        "--cmd-timeout", type=positive_float, default=DEFAULT_CMD_TIMEOUT, metavar="S",
         help="a robot stops when its newest command is older than S s of simulation time "
         f"(default: {DEFAULT_CMD_TIMEOUT:g})",
     )  # fmt: skip
@@ -275,7 +256,7 @@ def parser() -> argparse.ArgumentParser:
         help="start the clock only once every robot's agent holds its liveliness token",
     )  # fmt: skip
     p.add_argument(
-        "--alive-timeout", type=_positive, default=DEFAULT_ALIVE_TIMEOUT, metavar="S",
+        "--alive-timeout", type=positive_float, default=DEFAULT_ALIVE_TIMEOUT, metavar="S",
         help="with --start-when-alive, give up (exit 3) after S s of wall time "
         f"(default: {DEFAULT_ALIVE_TIMEOUT:g})",
     )  # fmt: skip
