@@ -4,23 +4,21 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
-import time
 import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
+from fleet.bench_transport import free_port
+from tests.conftest import wait_until
+
 ROOT = Path(__file__).resolve().parents[2]
 
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+__all__ = ["ROOT", "Process", "Processes", "free_port", "pids_with", "unique_fleet", "wait_for"]
+wait_for = wait_until
 
 
 def unique_fleet(tag: str) -> str:
@@ -41,16 +39,6 @@ def pids_with(marker: str) -> list[int]:
         if marker in cmdline and state != "Z":
             found.append(int(entry.name))
     return found
-
-
-def wait_for(condition: Callable[[], bool], timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if condition():
-            return
-        time.sleep(0.02)
-    if not condition():
-        raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
 
 
 class Process:
