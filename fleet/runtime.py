@@ -3,6 +3,8 @@ latest-value slot between a Zenoh callback and the main loop, and one-line loggi
 
 from __future__ import annotations
 
+import contextlib
+import os
 import signal
 import sys
 import threading
@@ -19,16 +21,31 @@ def say(name: str, message: str) -> None:
 
 
 class StopFlag:
-    """Set by SIGINT or SIGTERM (both handled like Ctrl-C), or by ``set()``; idempotent."""
+    """Set by SIGINT or SIGTERM (both handled like Ctrl-C), or by ``set()``; idempotent.
+
+    The signal handler takes no lock: it only writes a byte to a pipe, and a watcher thread
+    sets the event. (Setting a ``threading.Event`` from the handler deadlocks when the signal
+    lands while the main thread holds that event's own lock inside ``wait``.)
+    """
 
     def __init__(self, install: bool = True) -> None:
         self._event = threading.Event()
         if install:
+            read_fd, self._wake_fd = os.pipe()
+            os.set_blocking(self._wake_fd, False)
+            threading.Thread(
+                target=self._watch, args=(read_fd,), name="stop-flag", daemon=True
+            ).start()
             signal.signal(signal.SIGINT, self._handle)
             signal.signal(signal.SIGTERM, self._handle)
 
-    def _handle(self, signum: int, frame: FrameType | None) -> None:
+    def _watch(self, read_fd: int) -> None:
+        os.read(read_fd, 1)
         self._event.set()
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        with contextlib.suppress(BlockingIOError):  # a byte is already waiting
+            os.write(self._wake_fd, b"\0")
 
     def set(self) -> None:
         self._event.set()
