@@ -39,6 +39,7 @@ EXIT_USAGE = 2
 EXIT_NOT_ALIVE = 3
 
 _POLL = 0.02  # s, how often the liveliness wait looks at what arrived
+_SUBSCRIBER_WAIT = 5.0  # s of wall time the clock waits for a first subscriber of the truth
 
 
 def _log(message: str) -> None:
@@ -135,6 +136,19 @@ def wait_alive(
                 return missing
 
 
+def _wait_for_subscriber(publisher: zenoh.Publisher, timeout: float, stop: StopFlag) -> None:
+    """Hold frame 0 until some subscriber matches the truth publisher (at most ``timeout`` s):
+    a frame published before its subscribers' declarations arrived would be lost to them."""
+    deadline = time.monotonic() + timeout
+    while not publisher.matching_status.matching:  # type: ignore[attr-defined]
+        remaining = deadline - time.monotonic()
+        if remaining <= 0.0:
+            _log(f"nobody subscribes to the truth after {timeout:g} s: starting anyway")
+            return
+        if stop.wait(min(_POLL, remaining)):
+            return
+
+
 def run(
     world: SimWorld,
     publisher: zenoh.Publisher,
@@ -207,6 +221,7 @@ def main(
                 _log(f"gave up after {alive_timeout:g} s: no agent alive for {', '.join(missing)}")
                 status = EXIT_NOT_ALIVE
         if status == EXIT_OK and not stop.is_set():
+            _wait_for_subscriber(pub, _SUBSCRIBER_WAIT, stop)
             steps = frame_count(scenario)
             _log(
                 f"running {scenario.name!r}: {steps} frames at {scenario.rate:g} Hz, "
