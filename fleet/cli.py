@@ -1,25 +1,37 @@
-"""The ``fleet`` command: ``fleet eval`` runs scenarios in lockstep, ``fleet bench`` measures."""
+"""The ``fleet`` command: eval (lockstep), up (live), record, view, compare, router, bench."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import subprocess
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
 import msgspec
+import zenoh
 
 from fleet import router as fleet_router
 from fleet.argtypes import positive_float
 from fleet.bench import bench_control
+from fleet.bench_record import bench_record
 from fleet.bench_transport import bench_transport
-from fleet.evaluate import evaluate
+from fleet.evaluate import Evaluation, evaluate
 from fleet.metrics import Report
 from fleet.paper import TABLE_II
-from fleet.scenario import Scenario, ScenarioError, load_scenario
-from fleet.up import up
-from fleet.zsession import DEFAULT_FLEET, DEFAULT_ROUTER, add_zenoh_args
+from fleet.plots import compare_figure, summary_figure
+from fleet.record import add_args as add_record_args
+from fleet.record import main as record_main
+from fleet.record import split_connect
+from fleet.recording import RunLogger, log_trace, open_recording
+from fleet.scenario import Scenario, ScenarioError, load_scenario, load_team
+from fleet.series import FILE_NAME as SERIES_NAME
+from fleet.series import SUMMARY_NAME, RunSeries, from_trace
+from fleet.up import RRD_NAME, up
+from fleet.zsession import DEFAULT_FLEET, DEFAULT_ROUTER, add_zenoh_args, config_from_args
 
 _COLUMNS = (
     ("scenario", 14, "{}"),
@@ -88,22 +100,87 @@ def cmd_eval(args: argparse.Namespace) -> int:
     scenarios = _load_all(args.scenarios, overrides)
     print(format_header(), flush=True)
     for s in scenarios:
-        report = evaluate(s).report
-        print(format_row(report), flush=True)
+        evaluation = evaluate(s)
+        print(format_row(evaluation.report), flush=True)
         if args.out is not None:
             out = Path(args.out) if len(scenarios) == 1 else Path(args.out) / s.name
-            write_report(report, out / "report.json")
+            write_run(s, evaluation, out)
+    return 0
+
+
+def write_run(scenario: Scenario, evaluation: Evaluation, out: Path) -> None:
+    """DIR/report.json, DIR/run.rrd, DIR/series.npz and DIR/summary.png of a lockstep run."""
+    ids = [r.id for r in scenario.robots]
+    write_report(evaluation.report, out / "report.json")
+    rec = open_recording(scenario.name, ids, out=out / RRD_NAME,
+                         recording_id=f"{scenario.name}-eval-{time.time_ns()}")  # fmt: skip
+    log_trace(RunLogger(rec, ids, d=scenario.control.d, d0=scenario.control.d0), evaluation.trace)
+    rec.disconnect()
+    series = from_trace(evaluation.trace, scenario=scenario.name, method=scenario.control.method,
+                        d=scenario.control.d, robot_ids=ids)  # fmt: skip
+    series.save(out / SERIES_NAME)
+    summary_figure(series, out / SUMMARY_NAME)
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    team = load_team(args.team) if args.team is not None else None
+    try:
+        args.connect, viewer = split_connect(args.connect)
+        if viewer is not None and args.spawn:
+            raise ValueError("--spawn and --connect URL: choose one viewer")
+        if args.out is None and viewer is None and not args.spawn:
+            raise ValueError("nowhere to record: give --out FILE.rrd, --spawn or --connect URL")
+        config = config_from_args(args)
+    except (ValueError, zenoh.ZError) as err:
+        print(f"fleet record: {err}", file=sys.stderr)
+        return 2
+    record_main(config, args.fleet, out=Path(args.out) if args.out else None, spawn=args.spawn,
+                connect=viewer, team=team,
+                stats_path=Path(args.stats) if args.stats else None)  # fmt: skip
+    return 0
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    path = Path(args.recording)
+    if not path.is_file():
+        print(f"fleet view: {path}: no such file", file=sys.stderr)
+        return 2
+    if sys.platform.startswith("linux") and not (
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    ):
+        print(
+            f"fleet view: no display here. Copy {path} to a machine with one and run "
+            f"`rerun {path.name}` (pip install rerun-sdk==0.41.*), or serve it to a browser "
+            f"from here with `rerun --web-viewer {path}` and open the address it prints.",
+            file=sys.stderr,
+        )
+        return 1
+    return subprocess.call([sys.executable, "-m", "rerun", str(path)])
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    try:
+        a, b = RunSeries.load(Path(args.run_a)), RunSeries.load(Path(args.run_b))
+    except (FileNotFoundError, KeyError, ValueError) as err:
+        print(f"fleet compare: {err}", file=sys.stderr)
+        return 2
+    labels = (args.label_a, args.label_b) if args.label_a and args.label_b else None
+    compare_figure(a, b, Path(args.out), labels=labels)
+    print(f"fleet compare: wrote {args.out}", file=sys.stderr)
     return 0
 
 
 def cmd_up(args: argparse.Namespace) -> int:
+    viewer = ["--spawn"] if args.spawn else ["--connect", args.connect] if args.connect else []
     return up(args.scenario, speed=args.speed, out=Path(args.out), listen=args.listen,
-              fleet_name=args.fleet, restart=args.restart)  # fmt: skip
+              fleet_name=args.fleet, restart=args.restart, viewer=viewer)  # fmt: skip
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "transport":
         result = bench_transport(duration=args.duration)
+    elif args.what == "record":
+        result = bench_record(duration=args.duration)
     else:
         result = bench_control(iterations=args.iterations)
     print(json.dumps(result, indent=2))
@@ -125,8 +202,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="override a scenario value, e.g. --set control.kp=2 (repeatable)",
     )
     ev.add_argument(
-        "--out", metavar="DIR", help="write DIR/report.json (DIR/<name>/report.json for several)"
-    )
+        "--out", metavar="DIR",
+        help="write report.json, run.rrd, series.npz and summary.png to DIR (DIR/<name>/ for "
+        "several scenarios)",
+    )  # fmt: skip
     ev.set_defaults(func=cmd_eval)
 
     live = sub.add_parser(
@@ -136,7 +215,13 @@ def build_parser() -> argparse.ArgumentParser:
     live.add_argument(
         "--speed", type=positive_float, default=1.0, help="times faster than real time"
     )
-    live.add_argument("--out", metavar="DIR", default="out/up", help="where report.json goes")
+    live.add_argument(
+        "--out", metavar="DIR", default="out/up",
+        help="where run.rrd, report.json, series.npz and summary.png go (default out/up)",
+    )  # fmt: skip
+    view = live.add_mutually_exclusive_group()
+    view.add_argument("--spawn", action="store_true", help="also open a live rerun viewer")
+    view.add_argument("--connect", metavar="URL", help="also stream to a running rerun viewer")
     live.add_argument(
         "--listen", default=DEFAULT_ROUTER, metavar="ENDPOINT",
         help=f"where the router listens; outside clients connect here (default {DEFAULT_ROUTER})",
@@ -148,17 +233,35 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     live.set_defaults(func=cmd_up)
 
+    rec = sub.add_parser("record", help="record a live fleet into rerun (file, viewer or both)")
+    add_record_args(rec)
+    add_zenoh_args(rec)
+    rec.set_defaults(func=cmd_record)
+
+    view_p = sub.add_parser("view", help="open the rerun viewer on a recording")
+    view_p.add_argument("recording", metavar="RUN.rrd")
+    view_p.set_defaults(func=cmd_view)
+
+    cmp = sub.add_parser("compare", help="overlay two runs (their --out directories) in a PNG")
+    cmp.add_argument("run_a", metavar="RUN_A", help="a run directory (or its series.npz)")
+    cmp.add_argument("run_b", metavar="RUN_B")
+    cmp.add_argument("--out", metavar="FILE.png", required=True)
+    cmp.add_argument("--label-a", metavar="TEXT", help="legend of RUN_A")
+    cmp.add_argument("--label-b", metavar="TEXT", help="legend of RUN_B")
+    cmp.set_defaults(func=cmd_compare)
+
     router = sub.add_parser("router", help="run a Zenoh router alone (multi-machine setups)")
     add_zenoh_args(router)
     router.set_defaults(func=fleet_router.main)
 
     bench = sub.add_parser("bench", help="benchmarks that print JSON figures")
     bench.add_argument(
-        "what", choices=("control", "transport"),
-        help="control: one agent's full step; transport: latency and scale of the live fleet",
+        "what", choices=("control", "transport", "record"),
+        help="control: one agent's full step; transport: latency and scale of the live fleet; "
+        "record: the recorder's CPU share and completeness with 7 agents at 50 Hz",
     )  # fmt: skip
     bench.add_argument(
-        "--duration", type=float, default=20.0, help="transport: seconds of each live run"
+        "--duration", type=float, default=20.0, help="transport, record: s of each live run"
     )
     bench.add_argument(
         "--iterations", type=int, default=3000, help="frames per case (each timed 3 times)"

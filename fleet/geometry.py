@@ -170,3 +170,43 @@ def distance_to_hull(vertices: Sequence[Point], point: Point) -> float:
             inside = False
         best = min(best, _segment_distance(point, a, b))
     return 0.0 if inside else best
+
+
+def offset_curve(
+    vertices: Sequence[Point], d: float, max_step: float = math.pi / 18
+) -> list[Point]:
+    """The closed curve at distance ``d`` > 0 around the hull (its Minkowski sum with a disk).
+
+    Straight pieces parallel to each edge, joined by arcs of radius ``d`` around each vertex,
+    sampled every ``max_step`` rad at most; a point gives a circle and a segment a stadium. The
+    first point is repeated at the end so that the strip closes.
+    """
+    if not d > 0.0:
+        raise ValueError(f"offset_curve: d must be > 0, got {d}")
+    n = len(vertices)
+    if n == 0:
+        return []
+    if n == 1:
+        (cx, cy), steps = vertices[0], max(math.ceil(2 * math.pi / max_step), 8)
+        circle = [
+            (cx + d * math.cos(2 * math.pi * k / steps), cy + d * math.sin(2 * math.pi * k / steps))
+            for k in range(steps)
+        ]
+        return [*circle, circle[0]]
+    # A segment is walked there and back, a 2-gon whose two edges face away from each other.
+    normals = []
+    for k in range(n):
+        (ax, ay), (bx, by) = vertices[k], vertices[(k + 1) % n]
+        length = math.hypot(bx - ax, by - ay)
+        normals.append(math.atan2(-(bx - ax) / length, (by - ay) / length))  # outward, CCW hull
+    curve: list[Point] = []
+    for k in range(n):
+        vx, vy = vertices[k]
+        start = normals[k - 1]
+        sweep = (normals[k] - start) % (2 * math.pi)  # counter-clockwise from edge k-1 to edge k
+        steps = max(math.ceil(sweep / max_step), 1)
+        for j in range(steps + 1):
+            a = start + sweep * j / steps
+            curve.append((vx + d * math.cos(a), vy + d * math.sin(a)))
+    curve.append(curve[0])
+    return curve

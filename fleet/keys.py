@@ -7,6 +7,7 @@ Everything of one fleet lives under ``fleet/{fleet}/``:
 - ``robots/{id}/cmd``: the unicycle command an agent computed from a frame
 - ``robots/{id}/telemetry``: the agent's internals for that frame
 - ``robots/{id}/alive``: liveliness token held while the agent runs
+- ``recorder/alive``: liveliness token held by ``fleet record`` once it subscribes
 """
 
 from __future__ import annotations
@@ -55,6 +56,10 @@ def telemetry(fleet: str, robot: str) -> str:
 
 def alive(fleet: str, robot: str) -> str:
     return f"{prefix(fleet)}/robots/{check_name('robot id', robot)}/alive"
+
+
+def recorder_alive(fleet: str) -> str:
+    return f"{prefix(fleet)}/recorder/alive"
 
 
 def all_cmds(fleet: str) -> str:

@@ -22,13 +22,15 @@ from fleet.robots import COLLISION_DISTANCE, WAFFLE_PI
 FloatArray = NDArray[np.float64]
 
 
-def pair_angles(vectors: FloatArray) -> FloatArray:
+def pair_angles(
+    vectors: FloatArray, pairs: tuple[NDArray[np.intp], NDArray[np.intp]] | None = None
+) -> FloatArray:
     """Angles in [0, pi] between every pair i < j of 2-D vectors (eqs. 1-2), shape (n(n-1)/2,).
 
     Computed as atan2(|a x b|, a . b), which equals the paper's arccos form but keeps full
     precision near 0 and pi and is 0 (not NaN) for a zero vector.
     """
-    i, j = np.triu_indices(len(vectors), k=1)
+    i, j = np.triu_indices(len(vectors), k=1) if pairs is None else pairs
     a, b = vectors[i], vectors[j]
     cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
     dot = a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]
@@ -48,7 +50,8 @@ class FrameMeter:
     """Computes FrameMetrics for one team against its reference configuration."""
 
     def __init__(self, reference: FloatArray, d: float) -> None:
-        self.alpha = pair_angles(reference - reference.mean(axis=0))
+        self.pairs = np.triu_indices(len(reference), k=1)
+        self.alpha = pair_angles(reference - reference.mean(axis=0), self.pairs)
         self.d = d
 
     def __call__(self, robots: FloatArray, targets: FloatArray) -> FrameMetrics:
@@ -56,7 +59,7 @@ class FrameMeter:
         xy = robots[:, :2]
         hull = convex_hull(targets.tolist())
         center = hull_center(hull)
-        angle_err = np.abs(pair_angles(xy - np.asarray(center)) - self.alpha)
+        angle_err = np.abs(pair_angles(xy - np.asarray(center), self.pairs) - self.alpha)
         g_error = np.empty(len(xy))
         clearance = np.empty(len(xy))
         for k, (x, y) in enumerate(xy.tolist()):
@@ -70,7 +73,7 @@ class FrameMeter:
             e_Amax=float(angle_err.max()),
             g_error=g_error,
             clearance=clearance,
-            min_robot_distance=float(rr[np.triu_indices(len(xy), k=1)].min()),
+            min_robot_distance=float(rr[self.pairs].min()) if len(xy) > 1 else math.inf,
             min_target_distance=float(rt.min()),
         )
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import msgspec
@@ -20,6 +21,7 @@ from fleet.formation import reference_positions
 from fleet.messages import Command, Frame, Inbox, Telemetry
 from fleet.metrics import FrameMeter, FrameMetrics, Report, record_run, summarize
 from fleet.scenario import Scenario
+from fleet.series import FloatArray, RunSeries, velocity_norm
 
 
 class LiveReport(Report, frozen=True, kw_only=True):
@@ -87,6 +89,21 @@ def _percentile_ms(values: list[float], q: float) -> float:
     return float(np.percentile(values, q)) * 1e3 if values else math.nan
 
 
+def frame_arrays(frame: Frame, ids: Sequence[str]) -> tuple[FloatArray, FloatArray]:
+    """(robots (n_r, 3) in ``ids`` order, NaN rows for robots not seen; seen targets (n, 2))."""
+    index = {rid: k for k, rid in enumerate(ids)}
+    robots = np.full((len(ids), 3), np.nan)
+    targets = []
+    for body in frame.bodies:
+        if not body.valid:
+            continue
+        if body.kind == "robot" and body.id in index:
+            robots[index[body.id]] = (body.x, body.y, body.yaw)
+        elif body.kind == "target":
+            targets.append((body.x, body.y))
+    return robots, np.asarray(targets, dtype=np.float64).reshape(-1, 2)
+
+
 def live_report(
     scenario: Scenario,
     params_gains: dict[str, float],
@@ -94,8 +111,9 @@ def live_report(
     *,
     speed: float,
     restarts: dict[str, int],
-) -> LiveReport:
-    """Metrics of the frames that flowed, with the commands each agent sent for them."""
+) -> tuple[LiveReport, RunSeries]:
+    """Metrics of the frames that flowed, with the commands each agent sent for them, and the
+    per-frame series of the measured frames (every robot and a target seen)."""
     ids = [r.id for r in scenario.robots]
     index = {rid: k for k, rid in enumerate(ids)}
     flow.settle()
@@ -108,20 +126,19 @@ def live_report(
     meter = FrameMeter(reference_positions(len(ids), scenario.control.d0), scenario.control.d)
     metrics: list[FrameMetrics] = []
     applied = np.zeros((len(frames), len(ids), 2))
+    kept_robots: list[FloatArray] = []
+    kept_targets: list[FloatArray] = []
+    times: list[float] = []
+    rotations: list[float] = []
     latencies: list[float] = []
     missed = dict.fromkeys(ids, 0)
-    kept = 0
+    n_t = len(scenario.targets)
     for seq, (_, frame) in frames:
-        robots = np.full((len(ids), 3), np.nan)
-        targets = []
-        for body in frame.bodies:
-            if body.kind == "robot" and body.id in index and body.valid:
-                robots[index[body.id]] = (body.x, body.y, body.yaw)
-            elif body.kind == "target" and body.valid:
-                targets.append((body.x, body.y))
-        if np.isnan(robots).any() or not targets:
+        robots, targets = frame_arrays(frame, ids)
+        if np.isnan(robots).any() or len(targets) == 0:
             continue  # a frame without every robot or any target is not measured
-        metrics.append(meter(robots, np.array(targets)))
+        kept = len(metrics)
+        metrics.append(meter(robots, targets))
         arrivals = []
         for rid in ids:
             got = commands.get((seq, rid))
@@ -132,23 +149,29 @@ def live_report(
             applied[kept, index[rid]] = (got[1].v, got[1].w)
         if len(arrivals) == len(ids) and frame.sent > 0.0:
             latencies.append(max(arrivals) - frame.sent)
-        kept += 1
+        times.append(frame.stamp)
+        kept_robots.append(robots)
+        padded = np.full((n_t, 2), np.nan)
+        padded[: min(len(targets), n_t)] = targets[:n_t]
+        kept_targets.append(padded)
+        rotations.append(next(iter(a_rot[seq].values())) if a_rot.get(seq) else math.nan)
     if not metrics:
         raise RuntimeError("no complete frame (every robot and a target) reached the monitor")
     mismatched = sum(
         1 for values in a_rot.values() if len(values) > 1 and _spread(list(values.values())) > 1e-9
     )
+    record = record_run(metrics, applied[: len(metrics)], scenario.rate)
     base = summarize(
-        record_run(metrics, applied[:kept], scenario.rate),
+        record,
         scenario=scenario.name,
         method=scenario.control.method,
         robot_ids=ids,
-        n_t=len(scenario.targets),
+        n_t=n_t,
         d=scenario.control.d,
         duration=scenario.duration,
         gains=params_gains,
     )
-    return LiveReport(
+    report = LiveReport(
         **msgspec.structs.asdict(base),
         speed=speed,
         frames_received=len(frames),
@@ -160,6 +183,22 @@ def live_report(
         dropped_messages=flow.dropped,
         agents_restarted=restarts,
     )
+    series = RunSeries(
+        scenario=scenario.name,
+        method=scenario.control.method,
+        d=scenario.control.d,
+        robot_ids=ids,
+        times=np.asarray(times),
+        robots=np.asarray(kept_robots),
+        targets=np.asarray(kept_targets),
+        commands=record.commands,
+        e_A=record.e_A,
+        e_Amax=record.e_Amax,
+        a_rot=np.asarray(rotations),
+        clearance=record.clearance,
+        V=velocity_norm(record.commands),
+    )
+    return report, series
 
 
 def _spread(angles: list[float]) -> float:

@@ -1,10 +1,11 @@
 """``fleet up``: the whole fleet as separate processes on one machine, for one scenario.
 
-Starts a Zenoh router, the mocap bridge, one robot agent per robot and the kinematic
-simulator, each its own process talking only over Zenoh (clients of the router, scouting
-off); watches them; ends everything cleanly when the scenario is over, on Ctrl-C or SIGTERM,
-or when the router, sim or bridge dies (exit 1, naming it); reports an agent that dies (and
-restarts it with ``--restart on-failure``); and writes ``DIR/report.json`` from what flowed.
+Starts a Zenoh router, the recorder (``fleet record``), the mocap bridge, one robot agent per
+robot and the kinematic simulator, each its own process talking only over Zenoh (peers that
+join through the router, scouting off); watches them; ends everything cleanly when the
+scenario is over, on Ctrl-C or SIGTERM, or when the router, sim, bridge or recorder dies (exit
+1, naming it); reports an agent that dies (and restarts it with ``--restart on-failure``); and
+writes ``DIR/run.rrd``, ``DIR/report.json``, ``DIR/series.npz`` and ``DIR/summary.png``.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,12 +27,17 @@ import zenoh
 from fleet import keys
 from fleet.evaluate import control_params
 from fleet.monitor import FlowLog, LiveReport, live_report
+from fleet.plots import summary_figure
 from fleet.runtime import StopFlag, say
 from fleet.scenario import Scenario, load_scenario
+from fleet.series import FILE_NAME as SERIES_NAME
+from fleet.series import SUMMARY_NAME
 from fleet.zsession import child_args, zenoh_config
 
 NAME = "fleet up"
-_STOP_GRACE = 3.0  # s a child gets to exit after SIGINT before it is killed
+_RECORDER_GRACE = 20.0  # s the recorder gets to write the end of its file
+RRD_NAME = "run.rrd"
+RECORD_STATS_NAME = "record.json"  # what the recorder recorded, and its CPU share
 _BACKOFF = (0.5, 1.0, 2.0, 5.0)  # s before each restart of a failed agent
 
 
@@ -42,6 +48,7 @@ class Child:
     name: str
     argv: list[str]
     essential: bool  # its death ends the run
+    grace: float = 3.0  # s it gets to exit after SIGINT before it is killed
     proc: subprocess.Popen[bytes] | None = None
     restarts: int = 0
     restart_at: float | None = None
@@ -63,19 +70,19 @@ class Fleet:
     children: list[Child] = field(default_factory=list)
 
     def stop(self, waves: list[list[Child]]) -> None:
-        """End the children wave by wave (sim, then bridge and agents, then the router):
-        SIGINT to each child of a wave, then SIGKILL what is left of it after the grace."""
+        """End the children wave by wave (sim; bridge and agents; recorder; router): SIGINT to
+        each child of a wave, then SIGKILL what is left of it after its grace."""
         for wave in waves:
             for child in wave:
                 child.signal(signal.SIGINT)
-            deadline = time.monotonic() + _STOP_GRACE
+            start = time.monotonic()
             for child in wave:
                 if child.proc is None:
                     continue
                 try:
-                    child.proc.wait(max(deadline - time.monotonic(), 0.05))
+                    child.proc.wait(max(start + child.grace - time.monotonic(), 0.05))
                 except subprocess.TimeoutExpired:
-                    say(NAME, f"{child.name} did not stop in {_STOP_GRACE:.0f} s: killing it")
+                    say(NAME, f"{child.name} did not stop in {child.grace:.0f} s: killing it")
                     child.signal(signal.SIGKILL)
                     child.proc.wait(5.0)
 
@@ -121,8 +128,14 @@ def up(
     listen: str = "tcp/127.0.0.1:7447",
     fleet_name: str = "default",
     restart: str = "never",
+    viewer: Sequence[str] = (),
 ) -> int:
-    """Run ``scenario_path`` live; returns the exit status (0 ok, 1 crash, 130 interrupted)."""
+    """Run ``scenario_path`` live; returns the exit status (0 ok, 1 crash, 130 interrupted).
+
+    With ``out``, a recorder writes ``out/run.rrd`` (``viewer`` adds ``--spawn`` or
+    ``--connect URL`` to it), and the run ends with ``report.json``, ``series.npz`` and
+    ``summary.png`` there.
+    """
     scenario = load_scenario(scenario_path)
     if not speed > 0.0:
         raise ValueError(f"--speed must be > 0, got {speed}")
@@ -138,23 +151,30 @@ def up(
     }  # fmt: skip
     sim = Child("sim", _python("sim", scenario_path, "--speed", str(speed),
                                "--start-when-alive", *common), essential=True)  # fmt: skip
+    recorder = None
+    if out is not None:
+        recorder = Child("recorder", _python("fleet", "record", "--team", scenario_path, "--out",
+                                             str(out / RRD_NAME), "--stats",
+                                             str(out / RECORD_STATS_NAME), *viewer, *common),
+                         essential=True, grace=_RECORDER_GRACE)  # fmt: skip
     fleet = Fleet([router])
     flow = FlowLog()
     status = 0
     router.start()
     try:
         with _open_monitor(listen, timeout=15.0) as session:
-            status = _run(scenario, session, flow, fleet, bridge, agents, sim, stop, fleet_name,
-                          speed, restart)  # fmt: skip
+            status = _run(scenario, session, flow, fleet, bridge, agents, sim, recorder, stop,
+                          fleet_name, speed, restart)  # fmt: skip
             time.sleep(0.2)  # the last commands in flight
     except zenoh.ZError as err:
         say(NAME, f"cannot reach the router at {listen}: {err}")
         status = 1
     finally:
-        fleet.stop([[sim], [bridge, *agents.values()], [router]])
+        last = [recorder] if recorder is not None else []
+        fleet.stop([[sim], [bridge, *agents.values()], last, [router]])
     flow.settle()
     if flow.frames and out is not None:
-        report = live_report(
+        report, series = live_report(
             scenario,
             dataclasses.asdict(control_params(scenario.control).gains),
             flow,
@@ -162,10 +182,13 @@ def up(
             restarts={rid: a.restarts for rid, a in agents.items()},
         )
         _write(report, out / "report.json")
+        series.save(out / SERIES_NAME)
+        summary_figure(series, out / SUMMARY_NAME)
         say(
             NAME,
             f"wrote {out / 'report.json'}: e_g settled {report.e_g_settled:.4f} m, latency "
-            f"p50 {report.latency_ms_p50:.2f} ms, p99 {report.latency_ms_p99:.2f} ms",
+            f"p50 {report.latency_ms_p50:.2f} ms, p99 {report.latency_ms_p99:.2f} ms; "
+            f"{out / RRD_NAME}, {out / SUMMARY_NAME}",
         )
     return status
 
@@ -183,17 +206,22 @@ def _run(
     bridge: Child,
     agents: dict[str, Child],
     sim: Child,
+    recorder: Child | None,
     stop: StopFlag,
     fleet_name: str,
     speed: float,
     restart: str,
 ) -> int:
     alive: set[str] = set()
+    recording: list[bool] = []
 
     def on_alive(sample: zenoh.Sample) -> None:
         robot = keys.robot_of(str(sample.key_expr))
         if robot is not None:
             (alive.add if sample.kind == zenoh.SampleKind.PUT else alive.discard)(robot)
+
+    def on_recorder(sample: zenoh.Sample) -> None:
+        recording.append(sample.kind == zenoh.SampleKind.PUT)
 
     def on_cmd(sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
@@ -215,9 +243,13 @@ def _run(
         session.declare_subscriber(keys.all_cmds(fleet_name), on_cmd),
         session.declare_subscriber(keys.all_telemetry(fleet_name), on_telemetry),
         session.liveliness().declare_subscriber(keys.all_alive(fleet_name), on_alive, history=True),
+        session.liveliness().declare_subscriber(
+            keys.recorder_alive(fleet_name), on_recorder, history=True
+        ),
         session.declare_publisher(keys.truth(fleet_name)) as truth_probe,
     ):
-        for child in (bridge, *agents.values()):
+        first = [recorder] if recorder is not None else []
+        for child in (*first, bridge, *agents.values()):
             fleet.children.append(child)
             child.start()
         if not _wait(lambda: _matching(truth_probe), 20.0, stop):
@@ -226,6 +258,10 @@ def _run(
         if not _wait(lambda: alive >= set(agents), 30.0, stop):
             missing = ", ".join(sorted(set(agents) - alive))
             say(NAME, f"agents not alive after 30 s: {missing}")
+            return 130 if stop.is_set() else 1
+        if recorder is not None and not _wait(lambda: bool(recording and recording[-1]), 30.0,
+                                              stop):  # fmt: skip
+            say(NAME, "the recorder did not subscribe in 30 s")
             return 130 if stop.is_set() else 1
         fleet.children.append(sim)
         sim.start()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -15,6 +16,7 @@ from fleet.geometry import (
     convex_hull,
     distance_to_hull,
     hull_center,
+    offset_curve,
     polygon_area,
     ray_exit,
 )
@@ -135,3 +137,33 @@ def test_exit_point_lies_on_the_hull_boundary_along_the_ray(
     offset = (g[0] - center[0], g[1] - center[1])
     assert abs(offset[0] * direction[1] - offset[1] * direction[0]) <= 1e-7 * scale * length
     assert offset[0] * direction[0] + offset[1] * direction[1] >= -1e-9 * scale * length
+
+
+@given(clouds, st.floats(min_value=0.05, max_value=5.0))
+def test_offset_curve_is_at_distance_d_from_the_hull_and_closed(
+    cloud: list[Point], d: float
+) -> None:
+    hull = convex_hull(cloud)
+    curve = offset_curve(hull, d)
+    assert curve[0] == curve[-1]
+    for p in curve:
+        assert distance_to_hull(hull, p) == pytest.approx(d, rel=1e-9, abs=1e-9)
+
+
+def test_offset_curve_of_a_square_has_the_rounded_perimeter() -> None:
+    curve = offset_curve(SQUARE, 0.5, max_step=math.pi / 720)
+    length = sum(math.dist(a, b) for a, b in itertools.pairwise(curve))
+    assert length == pytest.approx(8.0 + 2 * math.pi * 0.5, rel=1e-5)
+
+
+def test_offset_curve_of_a_point_is_a_circle_and_of_a_segment_a_stadium() -> None:
+    circle = offset_curve([(1.0, 2.0)], 0.3)
+    assert all(math.dist(p, (1.0, 2.0)) == pytest.approx(0.3) for p in circle)
+    stadium = offset_curve([(0.0, 0.0), (2.0, 0.0)], 1.0, max_step=math.pi / 720)
+    length = sum(math.dist(a, b) for a, b in itertools.pairwise(stadium))
+    assert length == pytest.approx(4.0 + 2 * math.pi, rel=1e-5)
+
+
+def test_offset_curve_rejects_a_non_positive_distance() -> None:
+    with pytest.raises(ValueError, match="d must be > 0"):
+        offset_curve(SQUARE, 0.0)
