@@ -39,6 +39,10 @@ from fleet.scenario import Team
 NAME = "fleet record"
 DEFAULT_D = 1.5  # m, the social distance assumed when no --team file says it
 DEFAULT_NICENESS = 10  # added to the recorder's niceness: it yields the CPU to the agents
+ONE_THREAD_RUNTIME = (
+    "(rx: (handover: app), acc: (handover: app), tx: (handover: app), net: (handover: app), "
+    "app: (worker_threads: 1))"
+)
 _DRAIN = 0.2  # s between two drains: batches run warm (a cold wake-up costs 6-10x here)
 _CAPACITY = 100_000  # samples each channel holds: minutes of a large fleet at 50 Hz
 _KEEP = 1000  # frames whose ``sent`` is kept to compute latencies
@@ -172,6 +176,10 @@ def main(
 ) -> RecordStats:
     """Record until ``stop`` is set (by default, SIGINT or SIGTERM)."""
     stop = stop if stop is not None else StopFlag()
+    # Before the first session: every Zenoh task on one worker thread. The recorder needs no
+    # low latency, and on the 2-core test VM the hand-offs between Zenoh's threads were most
+    # of its receive cost (``fleet bench record``: 14.6 -> 11.9 % of a core).
+    os.environ.setdefault("ZENOH_RUNTIME", ONE_THREAD_RUNTIME)
     if niceness:
         os.nice(niceness)  # the control loop comes first; the channels wait for us meanwhile
     feed = _Feed(team, d, out, spawn, connect)

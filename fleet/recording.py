@@ -94,73 +94,81 @@ def blueprint(robot_ids: Sequence[str]) -> rrb.Blueprint:
     )  # fmt: skip
 
 
-class _Scalars:
-    """Rows of one Scalars entity waiting for send_columns; every row has ``width`` values."""
+_F32 = pa.float32()
+_XY = pa.list_(pa.field("item", _F32, nullable=False), 2)
+_TYPES = {
+    "scalars": pa.list_(pa.float64()),
+    "positions": pa.list_(_XY),
+    "vectors": pa.list_(_XY),
+    "origins": pa.list_(_XY),
+    "strips": pa.list_(pa.field("item", pa.list_(pa.field("item", _XY, nullable=False)))),
+    "colors": pa.list_(pa.uint32()),
+    "radii": pa.list_(_F32),
+    "labels": pa.list_(pa.string()),
+}
+_COMPONENT_TYPES = {"scalars": "Scalar", "positions": "Position2D", "origins": "Position2D",
+                    "vectors": "Vector2D",
+                    "strips": "LineStrip2D", "colors": "Color", "radii": "Radius",
+                    "labels": "Text"}  # fmt: skip
 
-    def __init__(self, width: int) -> None:
-        self.width = width
-        self.seqs: list[int] = []
-        self.stamps: list[float] = []
-        self.values: list[float] = []
 
-    def add(self, seq: int, stamp: float, *values: float) -> None:
-        self.seqs.append(seq)
-        self.stamps.append(stamp)
-        self.values.extend(values)
+def _rgba(c: tuple[int, int, int]) -> int:
+    return (c[0] << 24) | (c[1] << 16) | (c[2] << 8) | 0xFF
 
 
-class _Shapes:
-    """Rows of one Points2D / Arrows2D / LineStrips2D entity waiting for send_columns."""
+class _Table:
+    """Rows waiting to be sent: one Arrow record batch for every entity at once.
+
+    ``rr.log`` costs tens of microseconds per call and ``rr.send_columns`` about as much per
+    entity and batch; a record batch whose columns name their entity (the ``rerun:*`` field
+    metadata) reaches rerun in one call, which splits it per entity. A cell is one row of one
+    component; an entity without a row at some seq gets a null cell there.
+    """
 
     def __init__(self) -> None:
-        self.seqs: list[int] = []
-        self.stamps: list[float] = []
-        self.lengths: list[int] = []
-        self.items: list[object] = []  # points (x, y) or strips [(x, y), ...]
-        self.labels: list[str] = []
-        self.colors: list[tuple[int, int, int]] = []
-        self.vectors: list[tuple[float, float]] = []  # heading arrows (world/robots)
+        self.stamps: dict[int, float] = {}
+        self.cells: dict[tuple[str, str, str], dict[int, object]] = {}
 
-    def add(
-        self,
-        seq: int,
-        stamp: float,
-        items: Sequence[object],
-        labels: Sequence[str] = (),
-        colors: Sequence[tuple[int, int, int]] = (),
-        vectors: Sequence[tuple[float, float]] = (),
-    ) -> None:
-        self.seqs.append(seq)
-        self.stamps.append(stamp)
-        self.lengths.append(len(items))
-        self.items.extend(items)
-        self.labels.extend(labels)
-        self.colors.extend(colors)
-        self.vectors.extend(vectors)
+    def put(self, path: str, archetype: str, component: str, seq: int, stamp: float,
+            cell: object) -> None:  # fmt: skip
+        self.stamps[seq] = stamp
+        column = self.cells.get((path, archetype, component))
+        if column is None:
+            column = self.cells[(path, archetype, component)] = {}
+        column[seq] = cell
 
-
-_SCALAR_LIST = pa.list_(pa.float64())
+    def send(self, rec: rr.RecordingStream) -> None:
+        if not self.cells:
+            return
+        rows = sorted(self.stamps)
+        nanos = np.round(np.asarray([self.stamps[q] for q in rows]) * 1e9).astype(np.int64)
+        fields = [
+            pa.field(FRAME, pa.int64(), metadata=_index_meta(FRAME)),
+            pa.field(SIM_TIME, pa.duration("ns"), metadata=_index_meta(SIM_TIME)),
+        ]
+        arrays: list[pa.Array] = [pa.array(rows, pa.int64()), pa.array(nanos, pa.duration("ns"))]
+        for (path, archetype, component), column in self.cells.items():
+            kind = _TYPES[component]
+            meta = _component_meta(path, archetype, component)
+            fields.append(pa.field(f"/{path}:{archetype}:{component}", kind, metadata=meta))
+            arrays.append(pa.array([column.get(q) for q in rows], kind))
+        rr.send_record_batch(pa.RecordBatch.from_arrays(arrays, schema=pa.schema(fields)),
+                             recording=rec)  # fmt: skip
+        self.stamps, self.cells = {}, {}
 
 
 def _index_meta(name: str) -> dict[bytes, bytes]:
     return {b"rerun:kind": b"index", b"rerun:index_name": name.encode()}
 
 
-def _scalar_meta(path: str) -> dict[bytes, bytes]:
+def _component_meta(path: str, archetype: str, component: str) -> dict[bytes, bytes]:
     return {
         b"rerun:kind": b"data",
         b"rerun:entity_path": f"/{path}".encode(),
-        b"rerun:archetype": b"rerun.archetypes.Scalars",
-        b"rerun:component": b"Scalars:scalars",
-        b"rerun:component_type": b"rerun.components.Scalar",
+        b"rerun:archetype": f"rerun.archetypes.{archetype}".encode(),
+        b"rerun:component": f"{archetype}:{component}".encode(),
+        b"rerun:component_type": f"rerun.components.{_COMPONENT_TYPES[component]}".encode(),
     }
-
-
-def _indexes(seqs: list[int], stamps: list[float]) -> list[rr.TimeColumn]:
-    return [
-        rr.TimeColumn(FRAME, sequence=np.asarray(seqs, dtype=np.int64)),
-        rr.TimeColumn(SIM_TIME, duration=np.asarray(stamps, dtype=np.float64)),
-    ]
 
 
 class RunLogger:
@@ -188,8 +196,7 @@ class RunLogger:
         self.flush_every = flush_every
         self.meter = FrameMeter(reference_positions(len(self.ids), d0), d)
         self.frames = 0  # frames logged
-        self._scalars: dict[str, _Scalars] = {}
-        self._shapes: dict[str, _Shapes] = {}
+        self._table = _Table()
         self._stamps: dict[int, float] = {}  # seq -> stamp of recent frames
         self._newest: tuple[int, float] = (0, 0.0)
         self._goals: dict[int, dict[str, tuple[Point, Point]]] = {}  # seq -> robot -> (g, desired)
@@ -217,28 +224,28 @@ class RunLogger:
             (HEADING_LENGTH * math.cos(robots[k, 2]), HEADING_LENGTH * math.sin(robots[k, 2]))
             for k in seen
         ]
-        self._shape("world/robots").add(seq, stamp, xy, [self.ids[k] for k in seen],
-                                        [color(k) for k in seen], heading)  # fmt: skip
+        self._put_points("world/robots", seq, stamp, xy, [color(k) for k in seen],
+                         [self.ids[k] for k in seen], ROBOT_RADIUS, heading)  # fmt: skip
         t_xy = [(float(x), float(y)) for x, y in targets]
-        self._shape("world/targets").add(seq, stamp, t_xy, colors=[_TARGET] * len(t_xy))
+        self._put_points("world/targets", seq, stamp, t_xy, [_TARGET] * len(t_xy),
+                         radius=ROBOT_RADIUS)  # fmt: skip
         if t_xy:
             hull = convex_hull(t_xy)
             center = hull_center(hull)
-            self._shape("world/hull").add(seq, stamp, [[*hull, hull[0]]], colors=[_HULL])
-            self._shape("world/safety").add(seq, stamp, [offset_curve(hull, self.d)],
-                                            colors=[_SAFETY])  # fmt: skip
-            self._shape("world/center").add(seq, stamp, [center], colors=[_HULL])
+            self._put_strips("world/hull", seq, stamp, [[*hull, hull[0]]], [_HULL])
+            self._put_strips("world/safety", seq, stamp, [offset_curve(hull, self.d)], [_SAFETY])
+            self._put_points("world/center", seq, stamp, [center], [_HULL])
         self._trail(seq, stamp, robots)
         if len(seen) == len(self.ids) and t_xy:
             m = self.meter(robots, np.asarray(targets, dtype=np.float64))
             for k, rid in enumerate(self.ids):
-                self._scalar(f"robots/{rid}/e_g").add(seq, stamp, float(m.g_error[k]))
-                self._scalar(f"robots/{rid}/clearance").add(seq, stamp, float(m.clearance[k]))
-            self._scalar("metrics/e_A").add(seq, stamp, m.e_A)
-            self._scalar("metrics/e_Amax").add(seq, stamp, m.e_Amax)
-            self._scalar("metrics/min_clearance").add(seq, stamp, float(m.clearance.min()))
+                self._put_scalars(f"robots/{rid}/e_g", seq, stamp, float(m.g_error[k]))
+                self._put_scalars(f"robots/{rid}/clearance", seq, stamp, float(m.clearance[k]))
+            self._put_scalars("metrics/e_A", seq, stamp, m.e_A)
+            self._put_scalars("metrics/e_Amax", seq, stamp, m.e_Amax)
+            self._put_scalars("metrics/min_clearance", seq, stamp, float(m.clearance.min()))
             if len(self.ids) > 1:
-                self._scalar("metrics/min_robot_distance").add(seq, stamp, m.min_robot_distance)
+                self._put_scalars("metrics/min_robot_distance", seq, stamp, m.min_robot_distance)
         self.frames += 1
         self._since_flush += 1
         if self._since_flush >= self.flush_every:
@@ -248,11 +255,11 @@ class RunLogger:
         if robot not in self.index:
             return
         seq, stamp = self._at(frame_seq)
-        self._scalar(f"robots/{robot}/cmd/v").add(seq, stamp, v)
-        self._scalar(f"robots/{robot}/cmd/w").add(seq, stamp, w)
-        self._scalar(f"robots/{robot}/V").add(seq, stamp, math.hypot(v, ROBOT_RADIUS * w))
+        self._put_scalars(f"robots/{robot}/cmd/v", seq, stamp, v)
+        self._put_scalars(f"robots/{robot}/cmd/w", seq, stamp, w)
+        self._put_scalars(f"robots/{robot}/V", seq, stamp, math.hypot(v, ROBOT_RADIUS * w))
         if math.isfinite(latency_ms):
-            self._scalar(f"robots/{robot}/latency_ms").add(seq, stamp, latency_ms)
+            self._put_scalars(f"robots/{robot}/latency_ms", seq, stamp, latency_ms)
 
     def telemetry(
         self,
@@ -274,16 +281,16 @@ class RunLogger:
         self.status(robot, status if not reason else f"{status}: {reason}", seq, stamp)
         if status != "ok":
             return
-        self._scalar(f"robots/{robot}/s").add(seq, stamp, s)
-        self._scalar(f"robots/{robot}/u", 2).add(seq, stamp, *u)
+        self._put_scalars(f"robots/{robot}/s", seq, stamp, s)
+        self._put_scalars(f"robots/{robot}/u", seq, stamp, *u)
         for name, term in zip(("p", "i", "d"), pid, strict=True):
-            self._scalar(f"robots/{robot}/pid/{name}", 2).add(seq, stamp, *term)
+            self._put_scalars(f"robots/{robot}/pid/{name}", seq, stamp, *term)
         self._goals.setdefault(seq, {})[robot] = (g, desired)
         if len(self._goals[seq]) == len(self.ids):
             self._emit_goals(seq)
         if seq not in self._a_rot_seen:  # every agent reports the same a_rot for a frame
             self._a_rot_seen.add(seq)
-            self._scalar("metrics/a_rot").add(seq, stamp, a_rot)
+            self._put_scalars("metrics/a_rot", seq, stamp, a_rot)
 
     def status(self, robot: str, text: str, seq: int | None = None, stamp: float = 0.0) -> None:
         """``robots/{id}/status``, logged when it changes (alive, ok, stale: ..., stopped)."""
@@ -300,16 +307,12 @@ class RunLogger:
     # -- output ---------------------------------------------------------------------------
 
     def flush(self, final: bool = False) -> None:
-        """Send every buffered row (one send_columns per entity)."""
+        """Send every buffered row, all entities in one record batch."""
         newest = self._newest[0]
         for seq in sorted(self._goals):
             if final or seq < newest - 10:  # agents that never answered: log what came
                 self._emit_goals(seq)
-        self._send_scalars()
-        for path, sh in self._shapes.items():
-            if sh.seqs:
-                self._send_shapes(path, sh)
-                self._shapes[path] = _Shapes()
+        self._table.send(self.rec)
         for old in [s for s in self._stamps if s < newest - 500]:
             del self._stamps[old]
         self._a_rot_seen = {s for s in self._a_rot_seen if s >= newest - 500}
@@ -323,17 +326,41 @@ class RunLogger:
         stamp = self._stamps.get(frame_seq)
         return (frame_seq, stamp) if stamp is not None else self._newest
 
-    def _scalar(self, path: str, width: int = 1) -> _Scalars:
-        sc = self._scalars.get(path)
-        if sc is None:
-            sc = self._scalars[path] = _Scalars(width)
-        return sc
+    def _put_scalars(self, path: str, seq: int, stamp: float, *values: float) -> None:
+        self._table.put(path, "Scalars", "scalars", seq, stamp, values)
 
-    def _shape(self, path: str) -> _Shapes:
-        sh = self._shapes.get(path)
-        if sh is None:
-            sh = self._shapes[path] = _Shapes()
-        return sh
+    def _put_points(
+        self,
+        path: str,
+        seq: int,
+        stamp: float,
+        xy: Sequence[Point],
+        colors: Sequence[tuple[int, int, int]],
+        labels: Sequence[str] = (),
+        radius: float = 0.06,
+        heading: Sequence[tuple[float, float]] = (),
+    ) -> None:
+        put, rgba = self._table.put, [_rgba(c) for c in colors]
+        put(path, "Points2D", "positions", seq, stamp, xy)
+        put(path, "Points2D", "colors", seq, stamp, rgba)
+        put(path, "Points2D", "radii", seq, stamp, [radius] * len(xy))
+        if labels:
+            put(path, "Points2D", "labels", seq, stamp, labels)
+        if heading:
+            put(path, "Arrows2D", "origins", seq, stamp, xy)
+            put(path, "Arrows2D", "vectors", seq, stamp, heading)
+            put(path, "Arrows2D", "colors", seq, stamp, rgba)
+
+    def _put_strips(
+        self,
+        path: str,
+        seq: int,
+        stamp: float,
+        strips: Sequence[Sequence[Point]],
+        colors: Sequence[tuple[int, int, int]],
+    ) -> None:
+        self._table.put(path, "LineStrips2D", "strips", seq, stamp, strips)
+        self._table.put(path, "LineStrips2D", "colors", seq, stamp, [_rgba(c) for c in colors])
 
     def _emit_goals(self, seq: int) -> None:
         goals = self._goals.pop(seq, None)
@@ -342,8 +369,8 @@ class RunLogger:
         stamp = self._stamps.get(seq, self._newest[1])
         order = [rid for rid in self.ids if rid in goals]
         colors = [color(self.index[rid]) for rid in order]
-        self._shape("world/g").add(seq, stamp, [goals[r][0] for r in order], order, colors)
-        self._shape("world/desired").add(seq, stamp, [goals[r][1] for r in order], order, colors)
+        self._put_points("world/g", seq, stamp, [goals[r][0] for r in order], colors, order)
+        self._put_points("world/desired", seq, stamp, [goals[r][1] for r in order], colors, order)
 
     def _trail(self, seq: int, stamp: float, robots: FloatArray) -> None:
         if stamp - self._trail_stamp < 0.2 - 1e-9:  # trails keep a point every 0.2 s
@@ -355,57 +382,7 @@ class RunLogger:
         if self.frames % TRAIL_EVERY == 0 or len(self._trails[0]) <= 1:
             strips = [list(t) for t in self._trails]
             colors = [color(k) for k in range(len(strips))]
-            self._shape("world/trails").add(seq, stamp, strips, colors=colors)
-
-    def _send_scalars(self) -> None:
-        """Every buffered scalar row in one Arrow record batch: one call for all the scalar
-        entities (rerun splits it per entity), a null cell where an entity has no row."""
-        buffers = [(path, sc) for path, sc in self._scalars.items() if sc.seqs]
-        if not buffers:
-            return
-        stamp_of: dict[int, float] = {}
-        for _, sc in buffers:
-            stamp_of.update(zip(sc.seqs, sc.stamps, strict=True))
-        rows = sorted(stamp_of)
-        where = {seq: i for i, seq in enumerate(rows)}
-        nanos = np.round(np.asarray([stamp_of[q] for q in rows]) * 1e9).astype(np.int64)
-        fields = [
-            pa.field(FRAME, pa.int64(), metadata=_index_meta(FRAME)),
-            pa.field(SIM_TIME, pa.duration("ns"), metadata=_index_meta(SIM_TIME)),
-        ]
-        arrays: list[pa.Array] = [pa.array(rows, pa.int64()), pa.array(nanos, pa.duration("ns"))]
-        for path, sc in buffers:
-            cells: list[list[float] | None] = [None] * len(rows)
-            w = sc.width
-            for j, seq in enumerate(sc.seqs):
-                cells[where[seq]] = sc.values[j * w : (j + 1) * w]
-            fields.append(pa.field(f"{path}:Scalars:scalars", _SCALAR_LIST,
-                                   metadata=_scalar_meta(path)))  # fmt: skip
-            arrays.append(pa.array(cells, _SCALAR_LIST))
-            self._scalars[path] = _Scalars(w)
-        batch = pa.RecordBatch.from_arrays(arrays, schema=pa.schema(fields))
-        rr.send_record_batch(batch, recording=self.rec)
-
-    def _send_shapes(self, path: str, sh: _Shapes) -> None:
-        lengths = np.asarray(sh.lengths)
-        indexes = _indexes(sh.seqs, sh.stamps)
-        colors = np.asarray(sh.colors, dtype=np.uint8).reshape(-1, 3) if sh.colors else None
-        if path in ("world/hull", "world/safety", "world/trails"):
-            strips = [np.asarray(s, dtype=np.float64).reshape(-1, 2) for s in sh.items]
-            lines = rr.LineStrips2D.columns(strips=strips, colors=colors).partition(lengths)
-            rr.send_columns(path, indexes, lines, recording=self.rec)
-            return
-        positions = np.asarray(sh.items, dtype=np.float64).reshape(-1, 2)
-        radii = np.full(len(positions), ROBOT_RADIUS if path in ("world/robots", "world/targets")
-                        else 0.06)  # fmt: skip
-        points = rr.Points2D.columns(positions=positions, radii=radii, colors=colors,
-                                     labels=sh.labels or None).partition(lengths)  # fmt: skip
-        columns: list[rr.ComponentColumn] = list(points)
-        if path == "world/robots":
-            vectors = np.asarray(sh.vectors, dtype=np.float64).reshape(-1, 2)
-            arrows = rr.Arrows2D.columns(origins=positions, vectors=vectors, colors=colors)
-            columns += list(arrows.partition(lengths))
-        rr.send_columns(path, indexes, columns, recording=self.rec)
+            self._put_strips("world/trails", seq, stamp, strips, colors)
 
     def _log_styles(self) -> None:
         for k, rid in enumerate(self.ids):
