@@ -20,9 +20,10 @@ from fleet.bench import bench_control
 from fleet.bench_record import bench_record
 from fleet.bench_transport import bench_transport
 from fleet.evaluate import Evaluation, evaluate
-from fleet.metrics import Report
+from fleet.metrics import FrameMetrics, Report
 from fleet.paper import TABLE_II
 from fleet.plots import compare_figure, summary_figure
+from fleet.progress import Progress
 from fleet.record import add_args as add_record_args
 from fleet.record import main as record_main
 from fleet.record import split_connect
@@ -99,8 +100,17 @@ def cmd_eval(args: argparse.Namespace) -> int:
         overrides.append(f"control.method={args.method}")
     scenarios = _load_all(args.scenarios, overrides)
     print(format_header(), flush=True)
-    for s in scenarios:
-        evaluation = evaluate(s)
+    progress = Progress()
+    for n, s in enumerate(scenarios, start=1):
+
+        def show(k: int, t: float, m: FrameMetrics, s: Scenario = s, n: int = n) -> None:
+            progress.update(
+                f"[{n}/{len(scenarios)}] {s.name}: t = {t:.1f}/{s.duration:g} s, frame {k + 1}, "
+                f"e_A {m.e_A:.4f} rad, e_g {float(m.g_error.mean()):.4f} m"
+            )
+
+        evaluation = evaluate(s, on_frame=show)
+        progress.done()
         print(format_row(evaluation.report), flush=True)
         if args.out is not None:
             out = Path(args.out) if len(scenarios) == 1 else Path(args.out) / s.name

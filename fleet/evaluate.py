@@ -8,6 +8,7 @@ exactly with the unicycle kinematics the simulator uses. Same file, same numbers
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -58,8 +59,12 @@ class Evaluation(NamedTuple):
     record: RunRecord
 
 
-def evaluate(scenario: Scenario) -> Evaluation:
-    """Run ``scenario`` in lockstep and measure it."""
+FrameHook = Callable[[int, float, FrameMetrics], None]
+
+
+def evaluate(scenario: Scenario, on_frame: FrameHook | None = None) -> Evaluation:
+    """Run ``scenario`` in lockstep and measure it; ``on_frame(k, t, metrics)`` after each
+    frame is measured (progress lines)."""
     params = control_params(scenario.control)
     n_r = len(scenario.robots)
     steps = frame_count(scenario)
@@ -82,6 +87,8 @@ def evaluate(scenario: Scenario) -> Evaluation:
         robots_log[k] = poses
         targets_log[k] = targets
         frames.append(meter(poses, targets))
+        if on_frame is not None:
+            on_frame(k, t, frames[-1])
         results = []
         for i, agent in enumerate(agents):
             result, states[i] = agent(states[i], t, poses, targets)

@@ -23,6 +23,8 @@ from fleet.metrics import FrameMeter, FrameMetrics, Report, record_run, summariz
 from fleet.scenario import Scenario
 from fleet.series import FloatArray, RunSeries, velocity_norm
 
+_PEEK = msgspec.msgpack.Decoder(Frame)
+
 
 class LiveReport(Report, frozen=True, kw_only=True):
     """``fleet up``'s report.json: the evaluator's metrics from what flowed, and transport."""
@@ -61,6 +63,16 @@ class FlowLog:
 
     def on_telemetry(self, robot: str, key: str, payload: bytes) -> None:
         self._raw.append(("telemetry", time.time(), robot, key, payload))
+
+    def newest_frame(self) -> Frame | None:
+        """The last frame that arrived, decoded apart from the run's counts (progress lines)."""
+        for kind, _, _, _, payload in reversed(self._raw[-200:]):
+            if kind == "frame":
+                try:
+                    return _PEEK.decode(payload)
+                except (msgspec.DecodeError, msgspec.ValidationError):
+                    return None
+        return None
 
     def settle(self) -> None:
         """Decode what arrived (list.append is atomic, so callbacks may still be running)."""

@@ -22,12 +22,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import msgspec
+import numpy as np
 import zenoh
 
 from fleet import keys
 from fleet.evaluate import control_params
-from fleet.monitor import FlowLog, LiveReport, live_report
+from fleet.formation import reference_positions
+from fleet.metrics import FrameMeter
+from fleet.monitor import FlowLog, LiveReport, frame_arrays, live_report
 from fleet.plots import summary_figure
+from fleet.progress import Progress
 from fleet.runtime import StopFlag, say
 from fleet.scenario import Scenario, load_scenario
 from fleet.series import FILE_NAME as SERIES_NAME
@@ -268,12 +272,19 @@ def _run(
         say(NAME, f"{scenario.name}: {len(agents)} agents, {scenario.duration:.0f} s of sim "
                   f"time at {speed:g}x")  # fmt: skip
         deadline = time.monotonic() + scenario.duration / speed + 60.0
+        progress = Progress()
+        meter = FrameMeter(reference_positions(len(agents), scenario.control.d0),
+                           scenario.control.d)  # fmt: skip
         while True:
+            if progress.enabled:
+                _show(progress, scenario, flow, meter, list(agents))
             if stop.wait(0.05):
+                progress.done()
                 say(NAME, "interrupted: stopping everything")
                 return 130
             code = sim.poll()
             if code is not None:
+                progress.done()
                 if code == 0:
                     return 0
                 say(NAME, f"sim exited with status {code}: stopping everything")
@@ -289,6 +300,21 @@ def _run(
             if time.monotonic() > deadline:
                 say(NAME, "the sim did not finish in time: stopping everything")
                 return 1
+
+
+def _show(progress: Progress, scenario: Scenario, flow: FlowLog, meter: FrameMeter,
+          ids: list[str]) -> None:  # fmt: skip
+    """The progress line: sim time, frames, and e_A / e_g of the newest frame."""
+    frame = flow.newest_frame()
+    if frame is None:
+        return
+    robots, targets = frame_arrays(frame, ids)
+    quality = ""
+    if not np.isnan(robots).any() and len(targets):
+        m = meter(robots, targets)
+        quality = f", e_A {m.e_A:.4f} rad, e_g {float(m.g_error.mean()):.4f} m"
+    progress.update(f"{scenario.name}: t = {frame.stamp:.1f}/{scenario.duration:g} s, "
+                    f"frame {frame.seq + 1}{quality}")  # fmt: skip
 
 
 def _agent_exited(child: Child, code: int, restart: str) -> None:
