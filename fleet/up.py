@@ -41,6 +41,9 @@ from fleet.zsession import child_args, zenoh_config
 NAME = "fleet up"
 _RECORDER_GRACE = 20.0  # s the recorder gets to write the end of its file
 RRD_NAME = "run.rrd"
+# s of wall time the sim waits, per frame, for the agents' commands: faster than real time the
+# robots then act on the commands they would get in lockstep, however loaded the machine is.
+_COMMAND_WAIT = 0.05
 RECORD_STATS_NAME = "record.json"  # what the recorder recorded, and its CPU share
 _BACKOFF = (0.5, 1.0, 2.0, 5.0)  # s before each restart of a failed agent
 
@@ -153,8 +156,9 @@ def up(
                                              "--speed", str(speed), *common), essential=False)
         for r in scenario.robots
     }  # fmt: skip
-    sim = Child("sim", _python("sim", scenario_path, "--speed", str(speed),
-                               "--start-when-alive", *common), essential=True)  # fmt: skip
+    sim = Child("sim", _python("sim", scenario_path, "--speed", str(speed), "--start-when-alive",
+                               "--wait-for-commands", str(_COMMAND_WAIT), *common),
+                essential=True)  # fmt: skip
     recorder = None
     if out is not None:
         recorder = Child("recorder", _python("fleet", "record", "--team", scenario_path, "--out",

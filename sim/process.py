@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import zenoh
 
 from fleet import keys
-from fleet.argtypes import positive_float, positive_int
+from fleet.argtypes import non_negative_float, positive_float, positive_int
 from fleet.messages import ENCODING, Command, Frame, Inbox, encode
 from fleet.runtime import StopFlag, Ticker, say
 from fleet.scenario import Scenario, ScenarioError, frame_count, load_scenario
@@ -53,12 +53,16 @@ class SimStats:
     unknown: int = 0  # well-formed commands for a robot the scenario does not have
     malformed: int = 0  # dropped by the Inbox
     timeouts: int = 0  # robots stopped because their newest command went stale
+    late_frames: int = 0  # frames integrated before every active agent's command came
+    wall: float = 0.0  # s of wall time from frame 0 to the last frame
+    sim_time: float = 0.0  # s of simulation time over the same frames
 
     def summary(self) -> str:
         return (
             f"published {self.frames} frames, received {self.commands} commands, "
             f"dropped {self.malformed} malformed, ignored {self.unknown} for unknown robots, "
-            f"stopped {self.timeouts} robots by timeout"
+            f"stopped {self.timeouts} robots by timeout, {self.late_frames} frames without "
+            f"every command; ran at x{self.sim_time / max(self.wall, 1e-9):.2f} real time"
         )
 
 
@@ -69,6 +73,8 @@ class _CommandSink:
         self._world = world
         self._lock = lock
         self._stats = stats
+        self._answered = threading.Condition()
+        self._answers: dict[str, tuple[int, float]] = {}  # robot -> (newest frame_seq, wall)
         self._inbox = Inbox(Command, log=_log)
         self._unknown_said: set[str] = set()
 
@@ -90,9 +96,31 @@ class _CommandSink:
                 self._stats.commands += 1
             else:
                 self._stats.unknown += 1
+        if known and robot is not None:
+            self.answered(robot, command.frame_seq)
         if not known and key not in self._unknown_said:
             self._unknown_said.add(key)
             _log(f"ignoring commands on {key}: not a robot of this scenario")
+
+    def answered(self, robot: str, frame_seq: int) -> None:
+        """Note that ``robot``'s agent answered frame ``frame_seq`` (now, by the wall clock)."""
+        with self._answered:
+            self._answers[robot] = (frame_seq, time.monotonic())
+            self._answered.notify_all()
+
+    def wait_for(self, seq: int, timeout: float, active: float = 1.0) -> bool:
+        """Wait up to ``timeout`` s (wall) until every active robot (one that sent a command in
+        the last ``active`` s) answered frame ``seq``; True if they all did."""
+        deadline = time.monotonic() + timeout
+        with self._answered:
+            while True:
+                now = time.monotonic()
+                late = [s for s, at in self._answers.values() if now - at < active and s < seq]
+                if not late:
+                    return True
+                if now >= deadline:
+                    return False
+                self._answered.wait(deadline - now)
 
 
 def wait_alive(
@@ -160,12 +188,22 @@ def run(
     speed: float,
     stop: StopFlag,
     stats: SimStats,
+    sink: _CommandSink | None = None,
+    wait_for_commands: float = 0.0,
 ) -> None:
-    """Publish frames 0 .. steps-1, integrating ``substeps`` steps between frames."""
+    """Publish frames 0 .. steps-1, integrating ``substeps`` steps between frames.
+
+    With ``wait_for_commands`` > 0, each frame is integrated only once every active agent's
+    command for it arrived, or after that many seconds of wall time: faster than real time
+    the simulated robots then act on the same commands as in lockstep, however loaded the
+    machine is, and a dead agent costs one timeout until it counts as inactive (1 s).
+    """
     dt = 1.0 / (rate * substeps)  # s of simulation time per tick
     ticker: Ticker | None = None
+    start = time.monotonic()
     for k in range(steps):
         stamp = k / rate
+        stats.wall, stats.sim_time = time.monotonic() - start, stamp
         with lock:
             bodies = world.bodies(stamp)
         publisher.put(encode(Frame(seq=k, stamp=stamp, bodies=bodies, sent=time.time())))
@@ -174,6 +212,8 @@ def run(
             return
         if ticker is None:  # the clock starts with frame 0
             ticker = Ticker(dt / speed)
+        if sink is not None and wait_for_commands > 0.0 and not sink.wait_for(k, wait_for_commands):
+            stats.late_frames += 1
         for _ in range(substeps):
             if ticker.wait(stop):
                 return
@@ -191,6 +231,7 @@ def main(
     cmd_timeout: float = DEFAULT_CMD_TIMEOUT,
     start_when_alive: bool = False,
     alive_timeout: float = DEFAULT_ALIVE_TIMEOUT,
+    wait_for_commands: float = 0.0,
     stop: StopFlag | None = None,
 ) -> int:
     """Run ``scenario`` over a session opened from ``config``; the process's exit status."""
@@ -237,6 +278,8 @@ def main(
                 speed=speed,
                 stop=stop,
                 stats=stats,
+                sink=sink,
+                wait_for_commands=wait_for_commands,
             )
     if status == EXIT_OK:
         with lock:
@@ -275,6 +318,11 @@ def parser() -> argparse.ArgumentParser:
         help="with --start-when-alive, give up (exit 3) after S s of wall time "
         f"(default: {DEFAULT_ALIVE_TIMEOUT:g})",
     )  # fmt: skip
+    p.add_argument(
+        "--wait-for-commands", type=non_negative_float, default=0.0, metavar="S",
+        help="integrate each frame only once every active agent answered it, or after S s of "
+        "wall time (default: 0, never wait)",
+    )  # fmt: skip
     add_zenoh_args(p)
     return p
 
@@ -301,5 +349,6 @@ def cli(argv: Sequence[str] | None = None) -> int:
         cmd_timeout=args.cmd_timeout,
         start_when_alive=args.start_when_alive,
         alive_timeout=args.alive_timeout,
+        wait_for_commands=args.wait_for_commands,
         stop=stop,
     )

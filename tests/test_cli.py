@@ -85,3 +85,91 @@ def test_bench_control_prints_the_documented_json(capsys: pytest.CaptureFixture[
     cases = json.loads(capsys.readouterr().out)["cases"]
     assert {(c["n_r"], c["n_t"]) for c in cases} >= {(7, 5), (100, 100)}
     assert all(0 < c["p50_us"] <= c["p99_us"] for c in cases)
+
+
+def _png_size(path: Path) -> tuple[int, int]:
+    """(width, height) from a PNG's IHDR chunk."""
+    head = path.read_bytes()[:24]
+    assert head[:8] == b"\x89PNG\r\n\x1a\n"
+    assert head[12:16] == b"IHDR"
+    return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+
+
+def _one_line(err: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+def test_view_of_a_missing_file_exits_2_naming_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    missing = tmp_path / "nothing-here.rrd"
+    assert main(["view", str(missing)]) == 2
+    assert str(missing) in _one_line(capsys.readouterr().err)
+
+
+def test_view_without_a_display_says_how_to_view_and_opens_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    recording = tmp_path / "run.rrd"
+    recording.write_bytes(b"RRF2")  # only its existence matters here
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    opened: list[object] = []
+
+    def viewer(*args: object, **kwargs: object) -> int:
+        opened.append(args)
+        return 0
+
+    monkeypatch.setattr(subprocess, "call", viewer)  # a viewer would start through these
+    monkeypatch.setattr(subprocess, "Popen", viewer)
+    assert main(["view", str(recording)]) == 1
+    assert opened == []
+    err = _one_line(capsys.readouterr().err)
+    assert "no display" in err
+    assert f"rerun {recording.name}" in err  # where there is a display
+    assert "--web-viewer" in err  # or in a browser, from here
+
+
+def test_record_with_nowhere_to_record_exits_2_with_one_line(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    assert main(["record", "--fleet", "nowhere"]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith("fleet record: ")
+    assert all(flag in line for flag in ("--out", "--spawn", "--connect"))
+
+
+def test_compare_of_two_eval_runs_writes_an_1800x1200_png(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pair = str(SCENARIOS / "pair.toml")
+    assert main(["eval", pair, "--set", "duration=2", "--out", str(tmp_path / "hull")]) == 0
+    assert main(["eval", pair, "--set", "duration=2", "--method", "center",
+                 "--out", str(tmp_path / "center")]) == 0  # fmt: skip
+    capsys.readouterr()
+    png = tmp_path / "cmp" / "hull-vs-center.png"
+    png.parent.mkdir()
+    code = main(["compare", str(tmp_path / "hull"), str(tmp_path / "center"), "--out", str(png),
+                 "--label-a", "hull", "--label-b", "center"])  # fmt: skip
+    assert code == 0
+    assert _png_size(png) == (1800, 1200)
+    assert str(png) in capsys.readouterr().err
+
+
+def test_compare_of_a_directory_without_series_exits_2_with_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    run = tmp_path / "run"
+    assert main(["eval", str(SCENARIOS / "pair.toml"), "--set", "duration=1", "--out",
+                 str(run)]) == 0  # fmt: skip
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    capsys.readouterr()
+    png = tmp_path / "cmp.png"
+    assert main(["compare", str(run), str(empty), "--out", str(png)]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert str(empty / "series.npz") in line
+    assert not png.exists()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import math
 import signal
+import threading
 import time
 from collections.abc import Iterator
 from contextlib import ExitStack
@@ -16,8 +17,11 @@ import zenoh
 
 from fleet import keys
 from fleet.messages import ENCODING, Command, Frame, encode
+from fleet.scenario import decode_scenario
 from fleet.unicycle import Pose, integrate
 from fleet.zsession import child_args
+from sim.kinematics import SimWorld
+from sim.process import SimStats, _CommandSink
 from tests.conftest import Recorder, Spawn, Spawned, wait_until
 
 RATE = 20.0  # Hz
@@ -244,3 +248,26 @@ def test_a_bad_scenario_is_one_line_and_exit_2(
     lines = sim.output().strip().splitlines()
     assert len(lines) == 1
     assert "bad.toml: rate: must be > 0" in lines[0]
+
+
+def _sink() -> _CommandSink:
+    scenario = decode_scenario(SCENARIO.format(duration=1.0, rate=20.0), "s.toml", [])
+    return _CommandSink(SimWorld.from_scenario(scenario, 0.5), threading.Lock(), SimStats())
+
+
+def test_the_frame_wait_returns_once_every_active_agent_answered() -> None:
+    sink = _sink()
+    assert sink.wait_for(3, timeout=0.0)  # nobody active yet: nothing to wait for
+    sink.answered("r1", 2)
+    start = time.monotonic()
+    assert not sink.wait_for(3, timeout=0.05)  # r1 is active and has not answered frame 3
+    assert time.monotonic() - start >= 0.045
+    threading.Timer(0.02, sink.answered, ("r1", 3)).start()
+    assert sink.wait_for(3, timeout=5.0)
+
+
+def test_an_agent_that_went_quiet_is_not_waited_for() -> None:
+    sink = _sink()
+    sink.answered("r1", 0)
+    time.sleep(0.06)
+    assert sink.wait_for(5, timeout=0.0, active=0.05)
