@@ -98,6 +98,7 @@ class _Feed:
         self.frames = self.telemetry = 0
         self.first_seq = self.last_seq = -1
         self._sent: dict[int, float] = {}
+        self._held: list[tuple[str, Telemetry]] = []
         self._frames: Inbox[Frame] = Inbox(Frame, log=_log)
         self._tels: Inbox[Telemetry] = Inbox(Telemetry, log=_log)
 
@@ -131,6 +132,23 @@ class _Feed:
         t = self._tels.decode(key, payload)
         robot = keys.robot_of(key)
         if t is None or robot is None or self.logger is None:
+            return
+        if self.last_seq < t.frame_seq <= self.last_seq + _KEEP:  # its frame came meanwhile
+            self._held.append((robot, t))
+            return
+        self._log_telemetry(robot, t)
+
+    def release(self, everything: bool = False) -> None:
+        """Log the held telemetry whose frame has been logged since (all of it at the end)."""
+        held, self._held = self._held, []
+        for robot, t in held:
+            if everything or t.frame_seq <= self.last_seq:
+                self._log_telemetry(robot, t)
+            else:
+                self._held.append((robot, t))
+
+    def _log_telemetry(self, robot: str, t: Telemetry) -> None:
+        if self.logger is None:
             return
         sent = self._sent.get(t.frame_seq, 0.0)
         latency = (t.sent - sent) * 1e3 if sent > 0.0 and t.sent > 0.0 else math.nan
@@ -205,13 +223,16 @@ def main(
         cpu0, wall0 = time.process_time(), time.monotonic()
         while True:
             stopped = stop.wait(_DRAIN)
-            # Frames first, so that telemetry finds the frame it names.
+            # Frames first, so that telemetry finds the frame it names; telemetry for a frame
+            # that arrived meanwhile waits for the next round.
             _drain(frames.handler, feed.frame)
+            feed.release()
             _drain(tels.handler, feed.telemetry_sample)
             while liveliness:
                 feed.alive(*liveliness.pop(0))
             if stopped:
                 break
+        feed.release(everything=True)
         if feed.logger is not None:
             feed.logger.flush(final=True)
         stats = feed.stats(time.process_time() - cpu0, time.monotonic() - wall0)

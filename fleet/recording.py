@@ -174,10 +174,10 @@ def _component_meta(path: str, archetype: str, component: str) -> dict[bytes, by
 class RunLogger:
     """Logs one team's run into ``rec``; feed it frames, commands and telemetry in any order.
 
-    Commands and telemetry name the frame they were computed from (``frame_seq``); one for a
-    frame the logger has not seen, or ``-1`` (a stop without a frame), is logged at the newest
-    frame. Per-robot internals are only logged when the agent's status is ``ok``; otherwise the
-    status line says why the robot stopped.
+    Commands and telemetry name the frame they were computed from (``frame_seq``) and are
+    logged at that frame, so feed each frame before what was computed from it. A stop without
+    a frame (``frame_seq`` -1) only changes ``status``, at the newest frame. Per-robot internals
+    are only logged when the agent's status is ``ok``; otherwise the status says why.
     """
 
     def __init__(
@@ -252,9 +252,11 @@ class RunLogger:
             self.flush()
 
     def command(self, robot: str, frame_seq: int, v: float, w: float, latency_ms: float) -> None:
-        if robot not in self.index:
+        """The command computed from frame ``frame_seq``; one sent without a frame (a stop,
+        ``frame_seq`` -1) or for a frame never logged is not drawn (status says why)."""
+        if robot not in self.index or frame_seq not in self._stamps:
             return
-        seq, stamp = self._at(frame_seq)
+        seq, stamp = frame_seq, self._stamps[frame_seq]
         self._put_scalars(f"robots/{robot}/cmd/v", seq, stamp, v)
         self._put_scalars(f"robots/{robot}/cmd/w", seq, stamp, w)
         self._put_scalars(f"robots/{robot}/V", seq, stamp, math.hypot(v, ROBOT_RADIUS * w))
@@ -279,7 +281,7 @@ class RunLogger:
             return
         seq, stamp = self._at(frame_seq)
         self.status(robot, status if not reason else f"{status}: {reason}", seq, stamp)
-        if status != "ok":
+        if status != "ok" or frame_seq not in self._stamps:
             return
         self._put_scalars(f"robots/{robot}/s", seq, stamp, s)
         self._put_scalars(f"robots/{robot}/u", seq, stamp, *u)

@@ -41,9 +41,7 @@ from fleet.zsession import child_args, zenoh_config
 NAME = "fleet up"
 _RECORDER_GRACE = 20.0  # s the recorder gets to write the end of its file
 RRD_NAME = "run.rrd"
-# s of wall time the sim waits, per frame, for the agents' commands: faster than real time the
-# robots then act on the commands they would get in lockstep, however loaded the machine is.
-_COMMAND_WAIT = 0.05
+_COMMAND_WAIT = 0.05  # s of wall time the sim waits, per frame, for the agents' commands
 RECORD_STATS_NAME = "record.json"  # what the recorder recorded, and its CPU share
 _BACKOFF = (0.5, 1.0, 2.0, 5.0)  # s before each restart of a failed agent
 
@@ -156,8 +154,12 @@ def up(
                                              "--speed", str(speed), *common), essential=False)
         for r in scenario.robots
     }  # fmt: skip
+    # Measured on paper-test5 at --speed 4 (docs/runtime.md): 50 ms gave lockstep quality in
+    # every run; waits inside the agents' stale window (1 or 2 frame periods) left too many
+    # frames without every command (e_g 1.2-2x lockstep).
+    wait = _COMMAND_WAIT
     sim = Child("sim", _python("sim", scenario_path, "--speed", str(speed), "--start-when-alive",
-                               "--wait-for-commands", str(_COMMAND_WAIT), *common),
+                               "--wait-for-commands", f"{wait:.6f}", *common),
                 essential=True)  # fmt: skip
     recorder = None
     if out is not None:
