@@ -3,8 +3,7 @@
 Subscribes to the fleet's frames, commands and telemetry and the agents' liveliness, and logs
 them with :class:`fleet.recording.RunLogger`. Samples wait in FIFO channels (nothing is
 dropped, and no Python code runs per sample on Zenoh's threads); the main loop drains them
-every ``_DRAIN`` s and logs in batches, at a lower CPU priority than the agents (niceness
-+10). Once subscribed it holds the liveliness token
+every ``_DRAIN`` s and logs in batches. Once subscribed it holds the liveliness token
 ``fleet/{fleet}/recorder/alive``, which ``fleet up`` waits for before the sim starts, so the
 recording has every frame. SIGINT or SIGTERM flushes and closes the file.
 
@@ -38,7 +37,7 @@ from fleet.scenario import Team
 
 NAME = "fleet record"
 DEFAULT_D = 1.5  # m, the social distance assumed when no --team file says it
-DEFAULT_NICENESS = 10  # added to the recorder's niceness: it yields the CPU to the agents
+DEFAULT_NICENESS = 10  # added to the recorder's niceness: the agents come first
 ONE_THREAD_RUNTIME = (
     "(rx: (handover: app), acc: (handover: app), tx: (handover: app), net: (handover: app), "
     "app: (worker_threads: 1))"

@@ -291,6 +291,13 @@ def _read_text(source: str) -> str:
         raise ScenarioError(source, None, f"not UTF-8 text: {e.reason} at byte {e.start}") from e
 
 
+def load_toml(path: str | os.PathLike[str], kind: type[_S], overrides: Sequence[str] = ()) -> _S:
+    """Any of the project's TOML files (rig files too) into ``kind``, with the same one-line
+    :class:`ScenarioError` for every problem."""
+    source = os.fspath(path)
+    return _convert(_parse_toml(_read_text(source), source), kind, source, overrides)
+
+
 def decode_scenario(text: str, source: str = "<string>", overrides: Sequence[str] = ()) -> Scenario:
     """Parse and validate scenario TOML ``text``; ``source`` names it in error messages."""
     return _convert(_parse_toml(text, source), Scenario, source, overrides)
@@ -311,8 +318,7 @@ def _parse_toml(text: str, source: str) -> dict[str, Any]:
         raise ScenarioError(source, None, f"TOML syntax error: {e}") from e
 
 
-_Spec = Scenario | FleetFile
-_S = TypeVar("_S", Scenario, FleetFile)
+_S = TypeVar("_S", bound=msgspec.Struct)
 
 
 def _convert(raw: dict[str, Any], kind: type[_S], source: str, overrides: Sequence[str]) -> _S:
@@ -404,7 +410,7 @@ def _join(base: str, sub: str) -> str:
 
 
 def _explain(
-    err: msgspec.ValidationError, raw: dict[str, Any], root: type[_Spec] = Scenario
+    err: msgspec.ValidationError, raw: dict[str, Any], root: type[msgspec.Struct] = Scenario
 ) -> tuple[str, str]:
     """Turn msgspec's error into ``(field path, problem)``, e.g. ``("control.d", "must be...")``."""
     m = _AT.match(str(err))
@@ -446,7 +452,9 @@ def _segments(dollar_path: str) -> list[str | int]:
     ]
 
 
-def _type_at(dollar_path: str, root: type[_Spec] = Scenario) -> msgspec.inspect.Type | None:
+def _type_at(
+    dollar_path: str, root: type[msgspec.Struct] = Scenario
+) -> msgspec.inspect.Type | None:
     """The msgspec type of the value at ``$.a[0].b`` in a ``root`` struct, if it exists."""
     t: msgspec.inspect.Type = msgspec.inspect.type_info(root)
     for seg in _segments(dollar_path):
@@ -469,13 +477,13 @@ def _type_at(dollar_path: str, root: type[_Spec] = Scenario) -> msgspec.inspect.
 
 
 def _struct_fields(
-    dollar_path: str, root: type[_Spec] = Scenario
+    dollar_path: str, root: type[msgspec.Struct] = Scenario
 ) -> tuple[msgspec.inspect.Field, ...]:
     t = _type_at(dollar_path, root)
     return t.fields if isinstance(t, msgspec.inspect.StructType) else ()
 
 
-def _literal_values(dollar_path: str, root: type[_Spec] = Scenario) -> tuple[Any, ...]:
+def _literal_values(dollar_path: str, root: type[msgspec.Struct] = Scenario) -> tuple[Any, ...]:
     """The choices of a ``Literal`` field, in declaration order (msgspec.inspect sorts them)."""
     parent_path, _, name = dollar_path.rpartition(".")
     parent = _type_at(parent_path, root)

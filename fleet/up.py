@@ -154,10 +154,7 @@ def up(
                                              "--speed", str(speed), *common), essential=False)
         for r in scenario.robots
     }  # fmt: skip
-    # Measured on paper-test5 at --speed 4 (docs/runtime.md): 50 ms gave lockstep quality in
-    # every run; waits inside the agents' stale window (1 or 2 frame periods) left too many
-    # frames without every command (e_g 1.2-2x lockstep).
-    wait = _COMMAND_WAIT
+    wait = _COMMAND_WAIT  # docs/runtime.md: measured at --speed 4
     sim = Child("sim", _python("sim", scenario_path, "--speed", str(speed), "--start-when-alive",
                                "--wait-for-commands", f"{wait:.6f}", *common),
                 essential=True)  # fmt: skip

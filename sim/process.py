@@ -54,6 +54,7 @@ class SimStats:
     malformed: int = 0  # dropped by the Inbox
     timeouts: int = 0  # robots stopped because their newest command went stale
     late_frames: int = 0  # frames integrated before every active agent's command came
+    pause_stops: int = 0  # stops not applied: sent only because the sim held a frame
     wall: float = 0.0  # s of wall time from frame 0 to the last frame
     sim_time: float = 0.0  # s of simulation time over the same frames
 
@@ -62,7 +63,8 @@ class SimStats:
             f"published {self.frames} frames, received {self.commands} commands, "
             f"dropped {self.malformed} malformed, ignored {self.unknown} for unknown robots, "
             f"stopped {self.timeouts} robots by timeout, {self.late_frames} frames without "
-            f"every command; ran at x{self.sim_time / max(self.wall, 1e-9):.2f} real time"
+            f"every command, {self.pause_stops} stops caused by its own pauses ignored; "
+            f"ran at x{self.sim_time / max(self.wall, 1e-9):.2f} real time"
         )
 
 
@@ -75,6 +77,7 @@ class _CommandSink:
         self._stats = stats
         self._answered = threading.Condition()
         self._answers: dict[str, tuple[int, float]] = {}  # robot -> (newest frame_seq, wall)
+        self._waiting: int | None = None  # the frame wait_for is holding
         self._inbox = Inbox(Command, log=_log)
         self._unknown_said: set[str] = set()
 
@@ -90,6 +93,8 @@ class _CommandSink:
         if command is None:
             return
         robot = keys.robot_of(key)
+        if command.frame_seq < 0 and robot is not None and self._pause_stop(robot):
+            return
         with self._lock:
             known = robot is not None and self._world.command(robot, command.v, command.w)
             if known:
@@ -102,6 +107,18 @@ class _CommandSink:
             self._unknown_said.add(key)
             _log(f"ignoring commands on {key}: not a robot of this scenario")
 
+    def _pause_stop(self, robot: str) -> bool:
+        """Whether a stop without a frame from ``robot`` only answers the sim's own pause: the
+        sim is holding frame k for a late agent and ``robot`` already answered k. Its stale
+        window ran out because the sim paused the frames, which a real rig never does, so
+        the stop is counted and not applied."""
+        with self._answered:
+            waiting = self._waiting
+            if waiting is None or self._answers.get(robot, (-1, 0.0))[0] < waiting:
+                return False
+        self._stats.pause_stops += 1
+        return True
+
     def answered(self, robot: str, frame_seq: int) -> None:
         """Note that ``robot``'s agent answered frame ``frame_seq`` (now, by the wall clock)."""
         with self._answered:
@@ -113,14 +130,18 @@ class _CommandSink:
         the last ``active`` s) answered frame ``seq``; True if they all did."""
         deadline = time.monotonic() + timeout
         with self._answered:
-            while True:
-                now = time.monotonic()
-                late = [s for s, at in self._answers.values() if now - at < active and s < seq]
-                if not late:
-                    return True
-                if now >= deadline:
-                    return False
-                self._answered.wait(deadline - now)
+            self._waiting = seq
+            try:
+                while True:
+                    now = time.monotonic()
+                    late = [s for s, at in self._answers.values() if now - at < active and s < seq]
+                    if not late:
+                        return True
+                    if now >= deadline:
+                        return False
+                    self._answered.wait(deadline - now)
+            finally:
+                self._waiting = None
 
 
 def wait_alive(
@@ -196,7 +217,8 @@ def run(
     With ``wait_for_commands`` > 0, each frame is integrated only once every active agent's
     command for it arrived, or after that many seconds of wall time: faster than real time
     the simulated robots then act on the same commands as in lockstep, however loaded the
-    machine is, and a dead agent costs one timeout until it counts as inactive (1 s).
+    machine is, and a dead agent costs one timeout until it counts as inactive (1 s). A stop
+    that an agent sends only because the wait outlasted its stale window is not applied.
     """
     dt = 1.0 / (rate * substeps)  # s of simulation time per tick
     ticker: Ticker | None = None

@@ -271,3 +271,18 @@ def test_an_agent_that_went_quiet_is_not_waited_for() -> None:
     sink.answered("r1", 0)
     time.sleep(0.06)
     assert sink.wait_for(5, timeout=0.0, active=0.05)
+
+
+def test_a_stop_caused_by_the_sims_own_pause_is_not_applied() -> None:
+    sink = _sink()
+    sink.answered("r1", 3)
+    sink.answered("r2", 2)  # r2 is late: the sim holds frame 3 for it
+    assert not sink._pause_stop("r1")  # nothing is held yet: a stop is a stop
+    holder = threading.Thread(target=sink.wait_for, args=(3, 5.0))
+    holder.start()
+    wait_until(lambda: sink._waiting == 3, 5.0, "the sim holding frame 3")
+    assert sink._pause_stop("r1")  # r1 answered frame 3 and went stale during the hold
+    assert not sink._pause_stop("r2")  # r2 has not answered: its stop counts
+    sink.answered("r2", 3)
+    holder.join(5.0)
+    assert not sink._pause_stop("r1")
