@@ -13,14 +13,18 @@ import argparse
 import threading
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
 
 import msgspec
 import zenoh
 
 from fleet import keys
+from fleet.argtypes import positive_float
 from fleet.messages import ENCODING, Frame, encode
 from fleet.runtime import StopFlag, say
 from fleet.zsession import add_zenoh_args, config_from_args
+from mocap_bridge.replay_source import ReplayError, ReplaySource
 from mocap_bridge.sim_source import SimSource
 from mocap_bridge.source import Source
 
@@ -30,19 +34,49 @@ EXIT_OK = 0
 EXIT_ZENOH = 1
 EXIT_USAGE = 2
 
-SourceFactory = Callable[[zenoh.Session, str], Source]
+
+@dataclass(frozen=True)
+class SourceOptions:
+    """What ``--source NAME [ARG]`` and the source flags say, for the source factories."""
+
+    arg: str | None = None  # the file of ``--source replay FILE``
+    replay_speed: float = 1.0
+
+
+SourceFactory = Callable[[zenoh.Session, str, SourceOptions], Source]
 
 
 def _log(message: str) -> None:
     say(NAME, message)
 
 
-def _sim_source(session: zenoh.Session, fleet: str) -> Source:
+def _sim_source(session: zenoh.Session, fleet: str, options: SourceOptions) -> Source:
     return SimSource(session, fleet, log=_log)
 
 
-SOURCES: dict[str, SourceFactory] = {"sim": _sim_source}
-"""Source name (``--source``) -> how to build it from the bridge's session and fleet name."""
+def _replay_source(session: zenoh.Session, fleet: str, options: SourceOptions) -> Source:
+    if options.arg is None:
+        raise ReplayError("--source replay needs a FILE (.rrd or .csv)")
+    source = ReplaySource.of(Path(options.arg), options.replay_speed)
+    _log(f"replaying {len(source.frames)} frames of {options.arg} at x{options.replay_speed:g}")
+    return source
+
+
+SOURCES: dict[str, SourceFactory] = {"sim": _sim_source, "replay": _replay_source}
+"""Source name (``--source``) -> how to build it from the bridge's session, fleet, options."""
+
+
+_SUBSCRIBER_WAIT = 5.0  # s a replay waits for its first subscriber before frame 0
+
+
+def _wait_for_subscriber(publisher: zenoh.Publisher, timeout: float, stop: StopFlag) -> None:
+    deadline = time.monotonic() + timeout
+    while not publisher.matching_status.matching:  # type: ignore[attr-defined]
+        if time.monotonic() > deadline:
+            _log(f"nobody subscribes to the frames after {timeout:g} s: replaying anyway")
+            return
+        if stop.wait(0.02):
+            return
 
 
 class Forwarder:
@@ -65,12 +99,15 @@ def main(
     fleet: str,
     *,
     source: str = "sim",
+    options: SourceOptions | None = None,
     stop: StopFlag | None = None,
 ) -> int:
-    """Bridge frames from the named source until stopped; the process's exit status."""
+    """Bridge frames from the named source until stopped (or, for a replay, until its last
+    frame is out); the process's exit status."""
     make_source = SOURCES.get(source)
     if make_source is None:
         raise ValueError(f"unknown source {source!r}, expected one of {', '.join(SOURCES)}")
+    options = options if options is not None else SourceOptions()
     if stop is None:
         stop = StopFlag()
     try:
@@ -81,13 +118,16 @@ def main(
     with (
         session,
         session.declare_publisher(keys.frame(fleet), encoding=zenoh.Encoding(ENCODING)) as pub,
-        make_source(session, fleet) as frames,  # closed first: no forwarding after this block
+        make_source(session, fleet, options) as frames,  # closed first: no forwarding after
     ):
         forwarder = Forwarder(pub)
+        if isinstance(frames, ReplaySource):  # a recording has no second chance: wait for ears
+            _wait_for_subscriber(pub, _SUBSCRIBER_WAIT, stop)
         frames.start(forwarder)
         _log(f"forwarding frames from source {frames.name!r} to {keys.frame(fleet)}")
-        while not stop.wait(1.0):
-            pass
+        while not stop.wait(0.1):
+            if isinstance(frames, ReplaySource) and frames.finished:
+                break
     _log(f"forwarded {forwarder.forwarded} frames, dropped {frames.dropped} malformed")
     return EXIT_OK
 
@@ -99,8 +139,13 @@ def parser() -> argparse.ArgumentParser:
         "fleet/NAME/mocap/frame.",
     )
     p.add_argument(
-        "--source", choices=tuple(SOURCES), default="sim",
-        help="where frames come from (default: sim, the simulator's fleet/NAME/sim/truth)",
+        "--source", nargs="+", default=["sim"], metavar=("NAME", "FILE"),
+        help="where frames come from: sim (the simulator's fleet/NAME/sim/truth, the default) "
+        "or replay FILE (a .rrd recording or a stamp,id,kind,x,y,yaw CSV)",
+    )  # fmt: skip
+    p.add_argument(
+        "--replay-speed", type=positive_float, default=1.0, metavar="K",
+        help="replay K times faster than recorded (default: 1)",
     )  # fmt: skip
     add_zenoh_args(p)
     return p
@@ -109,9 +154,18 @@ def parser() -> argparse.ArgumentParser:
 def cli(argv: Sequence[str] | None = None) -> int:
     stop = StopFlag()  # first, so that Ctrl-C while starting is a clean stop too
     args = parser().parse_args(argv)
+    name, *rest = args.source
+    if name not in SOURCES or len(rest) > 1 or (name == "sim" and rest):
+        _log(f"--source: expected sim or replay FILE, got {' '.join(args.source)}")
+        return EXIT_USAGE
     try:
         config = config_from_args(args)
     except zenoh.ZError as err:
         _log(f"bad zenoh configuration: {err}")
         return EXIT_USAGE
-    return main(config, args.fleet, source=args.source, stop=stop)
+    options = SourceOptions(arg=rest[0] if rest else None, replay_speed=args.replay_speed)
+    try:
+        return main(config, args.fleet, source=name, options=options, stop=stop)
+    except ReplayError as err:
+        _log(str(err))
+        return EXIT_USAGE

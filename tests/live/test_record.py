@@ -28,6 +28,7 @@ from fleet.recording import entity_paths
 from fleet.scenario import Scenario, frame_count, load_scenario, robot_poses, target_positions
 from fleet.series import RunSeries
 from fleet.zsession import child_args
+from mocap_bridge.replay_source import read_rrd
 from tests import rrd
 from tests.conftest import Spawn, Spawned
 from tests.live.procs import ROOT, Processes, free_port, pids_with, unique_fleet, wait_for
@@ -282,3 +283,19 @@ def test_sigterm_while_recording_leaves_a_readable_file(
     assert (stats["gaps"], stats["first_seq"]) == (0, 0), stats
     assert rrd.frames_of(path, "world/robots") == list(range(stats["frames"]))
     assert rrd.blueprint_count(path) == 1
+
+
+def test_the_replay_source_reads_back_every_frame_of_a_live_recording(live_run: LiveRun) -> None:
+    """The bridge's ``--source replay`` on what ``fleet up`` recorded: every frame, with the
+    robots' poses the monitor saw (series.npz), to float32 precision."""
+    _ok(live_run)
+    frames = read_rrd(live_run.rrd)
+    series = RunSeries.load(live_run.out)
+    assert [f.seq for f in frames] == list(range(len(series.times)))
+    assert [f.stamp for f in frames] == pytest.approx(series.times.tolist())
+    ids = live_run.ids()
+    for f in frames[:: max(len(frames) // 7, 1)]:
+        robots = {b.id: (b.x, b.y) for b in f.bodies if b.kind == "robot"}
+        assert list(robots) == ids
+        expected = series.robots[f.seq, :, :2]
+        assert np.allclose([robots[r] for r in ids], expected, atol=1e-4)

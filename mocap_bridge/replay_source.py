@@ -1,0 +1,187 @@
+"""The ``replay`` source: the frames of a recorded session, re-published on their own clock.
+
+Two kinds of file:
+
+- a rerun recording (``.rrd``) written by ``fleet up`` or ``fleet eval`` (docs/recording.md):
+  each row of ``world/robots`` (positions, labels and heading arrows) and ``world/targets`` on
+  the ``frame`` timeline becomes one frame with that seq and the row's ``sim_time`` as stamp;
+  targets, which the recording does not label, are named ``t1``, ``t2``, ... in their order;
+- a CSV with the header ``stamp,id,kind,x,y,yaw`` (s, -, robot|target, m, m, rad): the rows
+  of one stamp make one frame, numbered from 0 in stamp order.
+
+Frames go out at their recorded spacing divided by ``speed``, on the source's own thread, and
+the source stops after the last one. A CSV row that cannot be read is counted in ``dropped``.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import threading
+import time
+from collections import defaultdict
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Self
+
+import msgspec
+import pyarrow as pa
+from rerun.chunk import RrdReader
+
+from fleet.messages import Body, Frame
+from mocap_bridge.source import FrameCallback
+
+CSV_HEADER = ["stamp", "id", "kind", "x", "y", "yaw"]
+
+
+class ReplayError(ValueError):
+    """A file that cannot be replayed; ``str()`` is one line naming the file."""
+
+
+def read_csv(path: Path) -> tuple[list[Frame], int]:
+    """The frames of a CSV session, and how many rows could not be read."""
+    rows: dict[float, list[Body]] = defaultdict(list)
+    bad = 0
+    with path.open(newline="") as f:
+        reader = csv.reader(f)
+        header = [h.strip() for h in next(reader, [])]
+        if header != CSV_HEADER:
+            raise ReplayError(f"{path}: the header must be {','.join(CSV_HEADER)}, got {header}")
+        for row in reader:
+            try:
+                stamp, ident, kind, x, y, yaw = (c.strip() for c in row)
+                body = msgspec.convert(
+                    {"id": ident, "kind": kind, "x": float(x), "y": float(y), "yaw": float(yaw)},
+                    Body,
+                )
+                rows[float(stamp)].append(body)
+            except (ValueError, msgspec.ValidationError):
+                bad += 1
+    frames = [Frame(seq=k, stamp=t, bodies=rows[t]) for k, t in enumerate(sorted(rows))]
+    return frames, bad
+
+
+def _column(batch: pa.RecordBatch, name: str) -> list[Any] | None:
+    return batch.column(name).to_pylist() if name in batch.schema.names else None
+
+
+def read_rrd(path: Path) -> list[Frame]:
+    """The frames of a rerun recording made by this project (world/robots, world/targets)."""
+
+    robots: dict[int, list[Body]] = {}
+    targets: dict[int, list[Body]] = {}
+    stamps: dict[int, float] = {}
+    try:
+        chunks = list(RrdReader(path).stream())
+    except Exception as err:  # rerun raises its own error types for unreadable files
+        raise ReplayError(f"{path}: not a readable rerun recording ({err})") from err
+    for chunk in chunks:
+        entity = chunk.entity_path
+        if entity not in ("/world/robots", "/world/targets"):
+            continue
+        batch = chunk.to_record_batch()
+        names = batch.schema.names
+        if "frame" not in names or "Points2D:positions" not in names:
+            continue
+        seqs = batch.column("frame").to_pylist()
+        times = batch.column("sim_time").cast("int64").to_pylist()
+        positions = batch.column("Points2D:positions").to_pylist()
+        labels = _column(batch, "Points2D:labels")
+        vectors = _column(batch, "Arrows2D:vectors")
+        for j, seq in enumerate(seqs):
+            if positions[j] is None:
+                continue
+            stamps[seq] = times[j] * 1e-9
+            if entity == "/world/robots":
+                ids = labels[j] if labels is not None and labels[j] else []
+                heads = vectors[j] if vectors is not None and vectors[j] else []
+                robots[seq] = [
+                    Body(id=ids[k], kind="robot", x=p[0], y=p[1],
+                         yaw=math.atan2(heads[k][1], heads[k][0]) if k < len(heads) else 0.0)
+                    for k, p in enumerate(positions[j]) if k < len(ids)
+                ]  # fmt: skip
+            else:
+                targets[seq] = [
+                    Body(id=f"t{k + 1}", kind="target", x=p[0], y=p[1])
+                    for k, p in enumerate(positions[j])
+                ]
+    if not stamps:
+        raise ReplayError(f"{path}: no world/robots or world/targets rows on the frame timeline")
+    return [
+        Frame(seq=seq, stamp=stamps[seq], bodies=robots.get(seq, []) + targets.get(seq, []))
+        for seq in sorted(stamps)
+    ]
+
+
+def read_session(path: Path) -> tuple[list[Frame], int]:
+    """The frames of a ``.rrd`` or ``.csv`` file, and the rows that could not be read."""
+    if not path.is_file():
+        raise ReplayError(f"{path}: no such file")
+    if path.suffix == ".rrd":
+        return read_rrd(path), 0
+    if path.suffix == ".csv":
+        return read_csv(path)
+    raise ReplayError(f"{path}: expected a .rrd recording or a .csv session")
+
+
+class ReplaySource:
+    """Plays ``frames`` to the callback at their recorded spacing / ``speed``; then stops."""
+
+    name = "replay"
+
+    def __init__(self, frames: list[Frame], *, speed: float = 1.0, dropped: int = 0) -> None:
+        if not (math.isfinite(speed) and speed > 0.0):
+            raise ValueError(f"replay speed must be finite and > 0, got {speed!r}")
+        self.frames = frames
+        self.speed = speed
+        self._dropped = dropped
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.played = 0
+
+    @classmethod
+    def of(cls, path: Path, speed: float = 1.0) -> ReplaySource:
+        frames, bad = read_session(path)
+        return cls(frames, speed=speed, dropped=bad)
+
+    @property
+    def dropped(self) -> int:
+        return self._dropped
+
+    @property
+    def finished(self) -> bool:
+        return self._thread is not None and not self._thread.is_alive()
+
+    def start(self, on_frame: FrameCallback) -> None:
+        if self._thread is not None or self._stop.is_set():
+            raise RuntimeError("ReplaySource: already started or closed")
+        self._thread = threading.Thread(target=self._play, args=(on_frame,), daemon=True,
+                                        name="replay")  # fmt: skip
+        self._thread.start()
+
+    def _play(self, on_frame: FrameCallback) -> None:
+        if not self.frames:
+            return
+        start, t0 = time.monotonic(), self.frames[0].stamp
+        for frame in self.frames:
+            due = start + (frame.stamp - t0) / self.speed
+            if self._stop.wait(max(due - time.monotonic(), 0.0)):
+                return
+            on_frame(frame)
+            self.played += 1
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(5.0)
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
