@@ -11,6 +11,7 @@ the frame rate, saying why. SIGINT and SIGTERM stop it after one last zero comma
 from __future__ import annotations
 
 import argparse
+import contextlib
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -21,12 +22,23 @@ import zenoh
 from fleet import keys
 from fleet.argtypes import positive_float
 from fleet.messages import ENCODING, Frame, Inbox, encode
+from fleet.ros2 import CDR_ENCODING, CmdVelStopper, KeyFormat, cmd_vel_key, encode_cmd_vel
 from fleet.runtime import LatestSlot, StopFlag, Ticker, say
 from fleet.scenario import ScenarioError, Team, load_team
 from fleet.zsession import add_zenoh_args, config_from_args
 from robot_agent.controller import Controller, Output
 
 MAX_WAIT = 0.05  # s, longest the loop blocks before it looks at the stop flag again
+
+
+class Ros2Out(NamedTuple):
+    """Where and how an agent also publishes its commands as ROS 2 cmd_vel."""
+
+    namespace: str
+    stamped: bool = False
+    key_format: KeyFormat = "bridge"
+    domain: int = 0
+    frame_id: str = ""
 
 
 class Summary(NamedTuple):
@@ -52,9 +64,14 @@ def main(
     *,
     fleet: str,
     speed: float = 1.0,
+    ros2: Ros2Out | None = None,
     stop: StopFlag | None = None,
 ) -> Summary:
-    """Run the agent of ``robot_id`` until ``stop`` is set (by default, SIGINT or SIGTERM)."""
+    """Run the agent of ``robot_id`` until ``stop`` is set (by default, SIGINT or SIGTERM).
+
+    With ``ros2``, each command also goes out as a ROS 2 cmd_vel (see :mod:`fleet.ros2`): every
+    command while the inputs are good, one zero when they go stale or the agent stops, then
+    nothing, since a TurtleBot3 base keeps its last cmd_vel."""
     name = f"robot-agent {robot_id}"
     stop = stop if stop is not None else StopFlag()
     controller = Controller(team, robot_id, speed=speed, start=time.monotonic())
@@ -84,13 +101,29 @@ def main(
         session.declare_publisher(keys.telemetry(fleet, robot_id), encoding=encoding) as tel_pub,
         session.declare_subscriber(keys.frame(fleet), on_sample),
         session.liveliness().declare_token(keys.alive(fleet, robot_id)),
+        contextlib.ExitStack() as extra,
     ):
+        ros_pub = None
+        stopper = CmdVelStopper()
+        if ros2 is not None:
+            key = cmd_vel_key(ros2.namespace, stamped=ros2.stamped, key_format=ros2.key_format,
+                              domain=ros2.domain)  # fmt: skip
+            ros_pub = extra.enter_context(
+                session.declare_publisher(key, encoding=zenoh.Encoding(CDR_ENCODING))
+            )
+            say(name, f"ROS 2 cmd_vel on {key}")
 
         def publish(out: Output) -> None:
             nonlocal commands
             cmd_pub.put(encode(out.command))
             tel_pub.put(encode(out.telemetry))
             commands += 1
+            if ros_pub is not None and ros2 is not None:
+                good = out.telemetry.status == "ok"
+                sent = stopper.next(out.command.v, out.command.w, good)
+                if sent is not None:
+                    ros_pub.put(encode_cmd_vel(*sent, stamped=ros2.stamped, stamp=time.time(),
+                                               frame_id=ros2.frame_id))  # fmt: skip
 
         try:
             _loop(controller, slot, inbox, stop, publish)
@@ -156,6 +189,21 @@ def build_parser() -> argparse.ArgumentParser:
         "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
         help="override a field of FILE, e.g. control.d=1.2 (repeatable)",
     )  # fmt: skip
+    ros = parser.add_argument_group("ROS 2 robots")
+    ros.add_argument(
+        "--ros2-namespace", metavar="NS",
+        help="also publish each command as geometry_msgs Twist on the Zenoh key of /NS/cmd_vel",
+    )  # fmt: skip
+    ros.add_argument(
+        "--ros2-stamped", action="store_true",
+        help="TwistStamped instead of Twist (TurtleBot3 on recent ROS 2 distributions)",
+    )  # fmt: skip
+    ros.add_argument(
+        "--ros2-keys", choices=("bridge", "rmw_zenoh"), default="bridge",
+        help="key format: zenoh-bridge-ros2dds (NS/cmd_vel, the default) or rmw_zenoh's",
+    )  # fmt: skip
+    ros.add_argument("--ros2-domain", type=int, default=0, metavar="N",
+                     help="ROS_DOMAIN_ID for rmw_zenoh keys (default: 0)")  # fmt: skip
     add_zenoh_args(parser)
     return parser
 
@@ -181,7 +229,11 @@ def cli(argv: Sequence[str] | None = None) -> int:
             say(name, f"{args.file}: {err}")
             return 2
         stop = StopFlag()  # from here on SIGINT and SIGTERM stop the agent cleanly
-        main(team, args.robot, config, fleet=args.fleet, speed=args.speed, stop=stop)
+        ros2 = None
+        if args.ros2_namespace is not None:
+            ros2 = Ros2Out(args.ros2_namespace, args.ros2_stamped, args.ros2_keys,
+                           args.ros2_domain)  # fmt: skip
+        main(team, args.robot, config, fleet=args.fleet, speed=args.speed, ros2=ros2, stop=stop)
     except zenoh.ZError as err:
         say(name, f"zenoh: {err}")
         return 1

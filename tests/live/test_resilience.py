@@ -177,7 +177,9 @@ def test_every_agent_reports_the_same_a_rot_for_a_frame(
     common = child_args(endpoint, fleet)
     procs.start("-m", "mocap_bridge", "--source", "sim", *common)
     _agents(procs, SCENARIO, endpoint, fleet)
-    procs.start("-m", "sim", str(SCENARIO), "--speed", "4", "--start-when-alive", *common)
+    # x2, not x4: on a loaded 2-core machine at x4 fewer than half the frames got every
+    # agent's answer in time, which says nothing about whether the answers agree
+    procs.start("-m", "sim", str(SCENARIO), "--speed", "2", "--start-when-alive", *common)
     wait_for(lambda: len(watch.truth) > 200, 30.0, "four seconds of sim time")
     with watch.lock:
         by_frame: dict[int, list[float]] = {}
