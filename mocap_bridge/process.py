@@ -22,8 +22,11 @@ import zenoh
 from fleet import keys
 from fleet.argtypes import positive_float
 from fleet.messages import ENCODING, Frame, encode
+from fleet.rig import load_rig
 from fleet.runtime import StopFlag, say
+from fleet.scenario import ScenarioError
 from fleet.zsession import add_zenoh_args, config_from_args
+from mocap_bridge.motioncapture_source import MotionCaptureSource
 from mocap_bridge.replay_source import ReplayError, ReplaySource
 from mocap_bridge.sim_source import SimSource
 from mocap_bridge.source import Source
@@ -39,8 +42,10 @@ EXIT_USAGE = 2
 class SourceOptions:
     """What ``--source NAME [ARG]`` and the source flags say, for the source factories."""
 
-    arg: str | None = None  # the file of ``--source replay FILE``
+    arg: str | None = None  # the file of ``--source replay FILE``, the TYPE of motioncapture
     replay_speed: float = 1.0
+    rig: str | None = None  # ``--rig FILE``
+    mocap_options: tuple[tuple[str, str], ...] = ()  # ``--mocap-option KEY=VALUE``
 
 
 SourceFactory = Callable[[zenoh.Session, str, SourceOptions], Source]
@@ -62,7 +67,21 @@ def _replay_source(session: zenoh.Session, fleet: str, options: SourceOptions) -
     return source
 
 
-SOURCES: dict[str, SourceFactory] = {"sim": _sim_source, "replay": _replay_source}
+def _motioncapture_source(session: zenoh.Session, fleet: str, options: SourceOptions) -> Source:
+    if options.arg is None or options.rig is None:
+        raise ReplayError("--source motioncapture needs a TYPE (vicon, optitrack, qualisys, "
+                          "vrpn, mock, ...) and --rig FILE")  # fmt: skip
+    rig = load_rig(options.rig)
+    source = MotionCaptureSource(options.arg, dict(options.mocap_options), rig, log=_log)
+    _log(f"motioncapture {options.arg!r}: {len(rig.bodies)} bodies of rig {rig.name!r}")
+    return source
+
+
+SOURCES: dict[str, SourceFactory] = {
+    "sim": _sim_source,
+    "replay": _replay_source,
+    "motioncapture": _motioncapture_source,
+}
 """Source name (``--source``) -> how to build it from the bridge's session, fleet, options."""
 
 
@@ -140,8 +159,14 @@ def parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--source", nargs="+", default=["sim"], metavar=("NAME", "FILE"),
-        help="where frames come from: sim (the simulator's fleet/NAME/sim/truth, the default) "
-        "or replay FILE (a .rrd recording or a stamp,id,kind,x,y,yaw CSV)",
+        help="where frames come from: sim (the simulator's fleet/NAME/sim/truth, the default), "
+        "replay FILE (a .rrd recording or a stamp,id,kind,x,y,yaw CSV), or motioncapture TYPE "
+        "(libmotioncapture: vicon, optitrack, qualisys, vrpn, mock, ...; needs --rig)",
+    )  # fmt: skip
+    p.add_argument("--rig", metavar="FILE", help="rig file: mocap bodies, transform, rate")
+    p.add_argument(
+        "--mocap-option", action="append", default=[], metavar="KEY=VALUE",
+        help="an option of the motioncapture connection, e.g. hostname=192.168.1.5 (repeatable)",
     )  # fmt: skip
     p.add_argument(
         "--replay-speed", type=positive_float, default=1.0, metavar="K",
@@ -156,16 +181,26 @@ def cli(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
     name, *rest = args.source
     if name not in SOURCES or len(rest) > 1 or (name == "sim" and rest):
-        _log(f"--source: expected sim or replay FILE, got {' '.join(args.source)}")
+        _log(f"--source: expected sim, replay FILE or motioncapture TYPE, got "
+             f"{' '.join(args.source)}")  # fmt: skip
+        return EXIT_USAGE
+    pairs = [o.partition("=") for o in args.mocap_option]
+    if any(not sep or not key for key, sep, _ in pairs):
+        _log(f"--mocap-option: expected KEY=VALUE, got {args.mocap_option}")
         return EXIT_USAGE
     try:
         config = config_from_args(args)
     except zenoh.ZError as err:
         _log(f"bad zenoh configuration: {err}")
         return EXIT_USAGE
-    options = SourceOptions(arg=rest[0] if rest else None, replay_speed=args.replay_speed)
+    options = SourceOptions(arg=rest[0] if rest else None, replay_speed=args.replay_speed,
+                            rig=args.rig,
+                            mocap_options=tuple((k, v) for k, _, v in pairs))  # fmt: skip
     try:
         return main(config, args.fleet, source=name, options=options, stop=stop)
-    except ReplayError as err:
+    except (ReplayError, ScenarioError) as err:
         _log(str(err))
+        return EXIT_USAGE
+    except RuntimeError as err:  # libmotioncapture: unknown type, unreachable system
+        _log(f"motioncapture: {err}")
         return EXIT_USAGE

@@ -6,8 +6,9 @@ the source's own thread, and ``close``-d at the end (idempotent; no callback run
 ``close`` returns). Sources are context managers that close on exit. ``dropped`` counts inputs
 the source could not turn into a frame.
 
-Sources today: ``sim`` (:mod:`mocap_bridge.sim_source`) and ``replay``
-(:mod:`mocap_bridge.replay_source`). Planned: ``qualisys``, ``motioncapture``.
+Sources today: ``sim`` (:mod:`mocap_bridge.sim_source`), ``replay``
+(:mod:`mocap_bridge.replay_source`) and ``motioncapture``
+(:mod:`mocap_bridge.motioncapture_source`). Planned: ``qualisys`` through qtm-rt.
 """
 
 from __future__ import annotations

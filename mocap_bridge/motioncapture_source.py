@@ -1,0 +1,117 @@
+"""The ``motioncapture`` source: Vicon, OptiTrack, VRPN, Qualisys, ... through libmotioncapture.
+
+``motioncapture.connect(TYPE, options)`` (the ``motioncapture`` package, with its ``mock`` type
+for tests) is polled on the source's own thread: each ``waitForNextFrame`` becomes one frame
+with every body of the rig file, in the rig's order, moved into the world frame by the rig's
+transform. A body the system does not report, or reports with a non-finite position, is sent
+``valid = false`` (NaN coordinates), never dropped. libmotioncapture gives no timestamps in
+Python, so ``stamp`` is the bridge's monotonic clock since the first frame; the measured rate
+is checked against the rig's band every ``_RATE_WINDOW`` s, with a warning when it leaves it.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Mapping
+from types import TracebackType
+from typing import Any, Self
+
+import motioncapture
+
+from fleet.messages import Body, Frame, LogFn
+from fleet.rig import Rig
+from mocap_bridge.source import FrameCallback
+
+_RATE_WINDOW = 2.0  # s over which the frame rate is measured
+
+
+def quaternion_yaw(w: float, x: float, y: float, z: float) -> float:
+    """Heading about the vertical axis of a rotation quaternion, rad."""
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def rig_frame(rig: Rig, seq: int, stamp: float, bodies: Mapping[str, Any]) -> Frame:
+    """One frame of the rig's bodies from libmotioncapture's ``rigidBodies`` (name -> body with
+    ``position`` (x, y, z) and ``rotation`` (w, x, y, z))."""
+    out = []
+    for spec in rig.bodies:
+        body = bodies.get(spec.name)
+        position = [float(c) for c in body.position] if body is not None else []
+        if body is None or len(position) < 2 or not all(math.isfinite(c) for c in position[:2]):
+            out.append(Body(id=spec.id, kind=spec.kind, x=math.nan, y=math.nan, yaw=math.nan,
+                            valid=False))  # fmt: skip
+            continue
+        q = body.rotation
+        yaw = quaternion_yaw(float(q.w), float(q.x), float(q.y), float(q.z))
+        if not math.isfinite(yaw):
+            yaw = 0.0
+        x, y, wyaw = rig.to_world(position[0], position[1], yaw)
+        out.append(Body(id=spec.id, kind=spec.kind, x=x, y=y, yaw=wyaw))
+    return Frame(seq=seq, stamp=stamp, bodies=out)
+
+
+class MotionCaptureSource:
+    """Polls a libmotioncapture connection on its own thread; frames of the rig's bodies."""
+
+    name = "motioncapture"
+
+    def __init__(
+        self, kind: str, options: Mapping[str, str], rig: Rig, log: LogFn | None = None
+    ) -> None:
+        self.kind = kind
+        self.rig = rig
+        self._log = log
+        self._mocap = motioncapture.connect(kind, dict(options))
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.frames = 0
+        self.rate_warnings = 0
+
+    @property
+    def dropped(self) -> int:
+        return 0  # the library hands over decoded bodies; nothing to drop
+
+    def start(self, on_frame: FrameCallback) -> None:
+        if self._thread is not None or self._stop.is_set():
+            raise RuntimeError("MotionCaptureSource: already started or closed")
+        self._thread = threading.Thread(target=self._run, args=(on_frame,), daemon=True,
+                                        name="motioncapture")  # fmt: skip
+        self._thread.start()
+
+    def _run(self, on_frame: FrameCallback) -> None:
+        start = window = time.monotonic()
+        in_window = 0
+        while not self._stop.is_set():
+            self._mocap.waitForNextFrame()
+            if self._stop.is_set():
+                return
+            now = time.monotonic()
+            on_frame(rig_frame(self.rig, self.frames, now - start, self._mocap.rigidBodies))
+            self.frames += 1
+            in_window += 1
+            if now - window >= _RATE_WINDOW:
+                rate = in_window / (now - window)
+                if not self.rig.rate_ok(rate):
+                    self.rate_warnings += 1
+                    if self._log is not None:
+                        self._log(f"{self.kind}: {rate:.1f} Hz, outside {self.rig.rate:g} Hz "
+                                  f"+- {100 * self.rig.rate_tolerance:g} %")  # fmt: skip
+                window, in_window = now, 0
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(5.0)
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()

@@ -1,0 +1,115 @@
+"""The motioncapture source through libmotioncapture's mock type, from rig file to agents."""
+
+from __future__ import annotations
+
+import math
+import threading
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+import zenoh
+
+from fleet import keys
+from fleet.messages import Frame
+from fleet.rig import load_rig
+from fleet.zsession import child_args
+from mocap_bridge.motioncapture_source import MotionCaptureSource, quaternion_yaw, rig_frame
+from tests.conftest import Recorder, Spawn, wait_until
+
+RIG = """
+name = "mock-lab"
+rate = 50.0
+[transform]
+units = "mm"
+offset = [1.0, 0.0]
+[[bodies]]
+name = "tb3_1"
+id = "r1"
+[[bodies]]
+name = "helmet_a"
+id = "t1"
+kind = "target"
+[[bodies]]
+name = "tb3_2"
+id = "r2"
+"""
+# tb3_1 at (1000, 2000) mm facing +y; helmet_a at the origin; tb3_2 is never seen (occluded)
+MOCK = {
+    "rigid_bodies": "tb3_1(1000,2000,0,0.70710678,0,0,0.70710678);helmet_a(0,0,0,1,0,0,0)",
+    "frequency": "50",
+}
+
+
+def _rig(tmp_path: Path) -> Path:
+    path = tmp_path / "rig.toml"
+    path.write_text(RIG)
+    return path
+
+
+def test_quaternion_yaw_is_the_heading_about_z() -> None:
+    half = math.pi / 8
+    assert quaternion_yaw(math.cos(half), 0.0, 0.0, math.sin(half)) == pytest.approx(math.pi / 4)
+    assert quaternion_yaw(1.0, 0.0, 0.0, 0.0) == 0.0
+
+
+def test_a_frame_has_every_rig_body_in_world_units_and_the_unseen_one_invalid(
+    tmp_path: Path,
+) -> None:
+    rig = load_rig(_rig(tmp_path))
+    turned = SimpleNamespace(w=0.70710678, x=0.0, y=0.0, z=0.70710678)  # +90 deg about z
+    level = SimpleNamespace(w=1.0, x=0.0, y=0.0, z=0.0)
+    seen = {
+        "tb3_1": SimpleNamespace(position=(1000.0, 2000.0, 0.0), rotation=turned),
+        "helmet_a": SimpleNamespace(position=(0.0, 0.0, 0.0), rotation=level),
+        "tb3_2": SimpleNamespace(position=(math.nan, math.nan, math.nan), rotation=level),
+    }
+    frame = rig_frame(rig, 7, 0.5, seen)
+    assert (frame.seq, frame.stamp) == (7, 0.5)
+    r1, t1, r2 = frame.bodies
+    assert (r1.id, r1.kind, r1.valid) == ("r1", "robot", True)
+    assert (r1.x, r1.y, r1.yaw) == pytest.approx((2.0, 2.0, math.pi / 2))
+    assert (t1.id, t1.kind, t1.x, t1.y) == ("t1", "target", 1.0, 0.0)
+    assert (r2.id, r2.valid) == ("r2", False)
+    assert rig_frame(rig, 0, 0.0, {}).bodies[0].valid is False  # not reported at all
+
+
+def test_the_mock_system_streams_frames_at_its_rate(tmp_path: Path) -> None:
+    frames: list[Frame] = []
+    got = threading.Event()
+
+    def on_frame(frame: Frame) -> None:
+        frames.append(frame)
+        if len(frames) >= 10:
+            got.set()
+
+    with MotionCaptureSource("mock", MOCK, load_rig(_rig(tmp_path))) as source:
+        source.start(on_frame)
+        assert got.wait(10.0)
+    assert [f.seq for f in frames[:10]] == list(range(10))
+    assert frames[9].stamp - frames[0].stamp == pytest.approx(9 / 50.0, rel=0.5)
+    assert [b.valid for b in frames[0].bodies] == [True, True, False]
+
+
+def test_the_bridge_publishes_the_mock_rigs_frames_to_the_fleet(
+    spawn: Spawn, router: str, bus: zenoh.Session, fleet_name: str, tmp_path: Path
+) -> None:
+    options = [arg for k, v in MOCK.items() for arg in ("--mocap-option", f"{k}={v}")]
+    with Recorder(bus, keys.frame(fleet_name)) as mocap:
+        bridge = spawn(["-m", "mocap_bridge", "--source", "motioncapture", "mock",
+                        "--rig", str(_rig(tmp_path)), *options,
+                        *child_args(router, fleet_name)])  # fmt: skip
+        wait_until(lambda: len(mocap) >= 20, 20.0, "20 frames from the mock system")
+        assert bridge.stop() == 0
+    frame = mocap.decoded(Frame)[-1]
+    assert [(b.id, b.valid) for b in frame.bodies] == [("r1", True), ("t1", True), ("r2", False)]
+    assert (frame.bodies[0].x, frame.bodies[0].y) == pytest.approx((2.0, 2.0), abs=1e-5)
+
+
+def test_motioncapture_without_a_rig_is_one_line_and_exit_2(
+    spawn: Spawn, router: str, fleet_name: str
+) -> None:
+    bridge = spawn(["-m", "mocap_bridge", "--source", "motioncapture", "mock",
+                    *child_args(router, fleet_name)])  # fmt: skip
+    assert bridge.wait(20.0) == 2
+    assert "needs a TYPE" in bridge.output()
