@@ -36,7 +36,7 @@ from fleet.runtime import StopFlag, say
 from fleet.scenario import Scenario, load_scenario
 from fleet.series import FILE_NAME as SERIES_NAME
 from fleet.series import SUMMARY_NAME
-from fleet.zsession import child_args, zenoh_config
+from fleet.zsession import child_args, matching, zenoh_config
 
 NAME = "fleet up"
 _RECORDER_GRACE = 20.0  # s the recorder gets to write the end of its file
@@ -118,11 +118,6 @@ def _wait(condition: Callable[[], bool], timeout: float, stop: StopFlag) -> bool
             return True
         stop.wait(0.02)
     return condition()
-
-
-def _matching(publisher: zenoh.Publisher) -> bool:
-    """Whether some subscriber matches the publisher (the stubs type this as bool)."""
-    return bool(publisher.matching_status.matching)  # type: ignore[attr-defined]
 
 
 def up(
@@ -259,7 +254,7 @@ def _run(
         for child in (*first, bridge, *agents.values()):
             fleet.children.append(child)
             child.start()
-        if not _wait(lambda: _matching(truth_probe), 20.0, stop):
+        if not _wait(lambda: matching(truth_probe), 20.0, stop):
             say(NAME, "the bridge did not subscribe to the sim's truth in 20 s")
             return 130 if stop.is_set() else 1
         if not _wait(lambda: alive >= set(agents), 30.0, stop):

@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
 from collections.abc import Sequence
 
 import zenoh
 
 from fleet.keys import check_name
+from fleet.runtime import StopFlag
 
 DEFAULT_FLEET = "default"
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
@@ -94,3 +96,20 @@ def child_args(endpoint: str, fleet: str) -> list[str]:
         "--mode", "peer", "--connect", endpoint, "--listen", "tcp/127.0.0.1:0",
         "--no-multicast-scouting", "--fleet", fleet,
     ]  # fmt: skip
+
+
+def matching(publisher: zenoh.Publisher) -> bool:
+    """Whether some subscriber matches the publisher (the stubs type this as bool)."""
+    return bool(publisher.matching_status.matching)  # type: ignore[attr-defined]
+
+
+def wait_for_subscriber(publisher: zenoh.Publisher, timeout: float, stop: StopFlag) -> bool:
+    """Wait up to ``timeout`` s (or until ``stop``) for a subscriber to match ``publisher``:
+    a sample published before its subscribers' declarations arrived would be lost to them.
+    True once one matches."""
+    deadline = time.monotonic() + timeout
+    while not matching(publisher):
+        remaining = deadline - time.monotonic()
+        if remaining <= 0.0 or stop.wait(min(0.02, remaining)):
+            return False
+    return True

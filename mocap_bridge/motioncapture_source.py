@@ -12,17 +12,15 @@ is checked against the rig's band every ``_RATE_WINDOW`` s, with a warning when 
 from __future__ import annotations
 
 import math
-import threading
 import time
 from collections.abc import Mapping
-from types import TracebackType
-from typing import Any, Self
+from typing import Any
 
 import motioncapture
 
 from fleet.messages import Body, Frame, LogFn
 from fleet.rig import Rig
-from mocap_bridge.source import FrameCallback
+from mocap_bridge.source import FrameCallback, ThreadSource
 
 _RATE_WINDOW = 2.0  # s over which the frame rate is measured
 
@@ -52,7 +50,7 @@ def rig_frame(rig: Rig, seq: int, stamp: float, bodies: Mapping[str, Any]) -> Fr
     return Frame(seq=seq, stamp=stamp, bodies=out)
 
 
-class MotionCaptureSource:
+class MotionCaptureSource(ThreadSource):
     """Polls a libmotioncapture connection on its own thread; frames of the rig's bodies."""
 
     name = "motioncapture"
@@ -60,25 +58,13 @@ class MotionCaptureSource:
     def __init__(
         self, kind: str, options: Mapping[str, str], rig: Rig, log: LogFn | None = None
     ) -> None:
+        super().__init__()
         self.kind = kind
         self.rig = rig
         self._log = log
         self._mocap = motioncapture.connect(kind, dict(options))
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
         self.frames = 0
         self.rate_warnings = 0
-
-    @property
-    def dropped(self) -> int:
-        return 0  # the library hands over decoded bodies; nothing to drop
-
-    def start(self, on_frame: FrameCallback) -> None:
-        if self._thread is not None or self._stop.is_set():
-            raise RuntimeError("MotionCaptureSource: already started or closed")
-        self._thread = threading.Thread(target=self._run, args=(on_frame,), daemon=True,
-                                        name="motioncapture")  # fmt: skip
-        self._thread.start()
 
     def _run(self, on_frame: FrameCallback) -> None:
         start = window = time.monotonic()
@@ -99,19 +85,3 @@ class MotionCaptureSource:
                         self._log(f"{self.kind}: {rate:.1f} Hz, outside {self.rig.rate:g} Hz "
                                   f"+- {100 * self.rig.rate_tolerance:g} %")  # fmt: skip
                 window, in_window = now, 0
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(5.0)
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()

@@ -25,7 +25,7 @@ from fleet.messages import ENCODING, Frame, encode
 from fleet.rig import load_rig
 from fleet.runtime import StopFlag, say
 from fleet.scenario import ScenarioError
-from fleet.zsession import add_zenoh_args, config_from_args
+from fleet.zsession import add_zenoh_args, config_from_args, wait_for_subscriber
 from mocap_bridge.motioncapture_source import MotionCaptureSource
 from mocap_bridge.replay_source import ReplayError, ReplaySource
 from mocap_bridge.sim_source import SimSource
@@ -88,16 +88,6 @@ SOURCES: dict[str, SourceFactory] = {
 _SUBSCRIBER_WAIT = 5.0  # s a replay waits for its first subscriber before frame 0
 
 
-def _wait_for_subscriber(publisher: zenoh.Publisher, timeout: float, stop: StopFlag) -> None:
-    deadline = time.monotonic() + timeout
-    while not publisher.matching_status.matching:  # type: ignore[attr-defined]
-        if time.monotonic() > deadline:
-            _log(f"nobody subscribes to the frames after {timeout:g} s: replaying anyway")
-            return
-        if stop.wait(0.02):
-            return
-
-
 class Forwarder:
     """The frame callback: republish each frame with ``sent`` set to now."""
 
@@ -140,8 +130,9 @@ def main(
         make_source(session, fleet, options) as frames,  # closed first: no forwarding after
     ):
         forwarder = Forwarder(pub)
-        if isinstance(frames, ReplaySource):  # a recording has no second chance: wait for ears
-            _wait_for_subscriber(pub, _SUBSCRIBER_WAIT, stop)
+        replay = isinstance(frames, ReplaySource)  # a recording has no second chance
+        if replay and not wait_for_subscriber(pub, _SUBSCRIBER_WAIT, stop) and not stop.is_set():
+            _log(f"nobody subscribes after {_SUBSCRIBER_WAIT:g} s: replaying anyway")
         frames.start(forwarder)
         _log(f"forwarding frames from source {frames.name!r} to {keys.frame(fleet)}")
         while not stop.wait(0.1):

@@ -17,19 +17,17 @@ from __future__ import annotations
 
 import csv
 import math
-import threading
 import time
 from collections import defaultdict
 from pathlib import Path
-from types import TracebackType
-from typing import Any, Self
+from typing import Any
 
 import msgspec
 import pyarrow as pa
 from rerun.chunk import RrdReader
 
 from fleet.messages import Body, Frame
-from mocap_bridge.source import FrameCallback
+from mocap_bridge.source import FrameCallback, ThreadSource
 
 CSV_HEADER = ["stamp", "id", "kind", "x", "y", "yaw"]
 
@@ -124,7 +122,7 @@ def read_session(path: Path) -> tuple[list[Frame], int]:
     raise ReplayError(f"{path}: expected a .rrd recording or a .csv session")
 
 
-class ReplaySource:
+class ReplaySource(ThreadSource):
     """Plays ``frames`` to the callback at their recorded spacing / ``speed``; then stops."""
 
     name = "replay"
@@ -132,11 +130,10 @@ class ReplaySource:
     def __init__(self, frames: list[Frame], *, speed: float = 1.0, dropped: int = 0) -> None:
         if not (math.isfinite(speed) and speed > 0.0):
             raise ValueError(f"replay speed must be finite and > 0, got {speed!r}")
+        super().__init__()
         self.frames = frames
         self.speed = speed
         self._dropped = dropped
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
         self.played = 0
 
     @classmethod
@@ -148,18 +145,7 @@ class ReplaySource:
     def dropped(self) -> int:
         return self._dropped
 
-    @property
-    def finished(self) -> bool:
-        return self._thread is not None and not self._thread.is_alive()
-
-    def start(self, on_frame: FrameCallback) -> None:
-        if self._thread is not None or self._stop.is_set():
-            raise RuntimeError("ReplaySource: already started or closed")
-        self._thread = threading.Thread(target=self._play, args=(on_frame,), daemon=True,
-                                        name="replay")  # fmt: skip
-        self._thread.start()
-
-    def _play(self, on_frame: FrameCallback) -> None:
+    def _run(self, on_frame: FrameCallback) -> None:
         if not self.frames:
             return
         start, t0 = time.monotonic(), self.frames[0].stamp
@@ -169,19 +155,3 @@ class ReplaySource:
                 return
             on_frame(frame)
             self.played += 1
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(5.0)
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()

@@ -13,6 +13,7 @@ Sources today: ``sim`` (:mod:`mocap_bridge.sim_source`), ``replay``
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from types import TracebackType
 from typing import Protocol, Self
@@ -51,3 +52,49 @@ class Source(Protocol):
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None: ...
+
+
+class ThreadSource:
+    """A source that produces frames on a thread of its own: subclasses give ``name``,
+    ``dropped`` and ``_run``, which returns when ``_stop`` is set (or when it has no more)."""
+
+    name = "thread"
+
+    def __init__(self) -> None:
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    @property
+    def dropped(self) -> int:
+        return 0
+
+    @property
+    def finished(self) -> bool:
+        """Started, and its thread has returned."""
+        return self._thread is not None and not self._thread.is_alive()
+
+    def _run(self, on_frame: FrameCallback) -> None:
+        raise NotImplementedError
+
+    def start(self, on_frame: FrameCallback) -> None:
+        if self._thread is not None or self._stop.is_set():
+            raise RuntimeError(f"{type(self).__name__}: already started or closed")
+        self._thread = threading.Thread(target=self._run, args=(on_frame,), daemon=True,
+                                        name=self.name)  # fmt: skip
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(5.0)
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()

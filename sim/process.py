@@ -26,7 +26,7 @@ from fleet.argtypes import non_negative_float, positive_float, positive_int
 from fleet.messages import ENCODING, Command, Frame, Inbox, encode
 from fleet.runtime import StopFlag, Ticker, say
 from fleet.scenario import Scenario, ScenarioError, frame_count, load_scenario
-from fleet.zsession import add_zenoh_args, config_from_args
+from fleet.zsession import add_zenoh_args, config_from_args, wait_for_subscriber
 from sim.kinematics import DEFAULT_CMD_TIMEOUT, SimWorld
 
 NAME = "fleet-sim"
@@ -185,19 +185,6 @@ def wait_alive(
                 return missing
 
 
-def _wait_for_subscriber(publisher: zenoh.Publisher, timeout: float, stop: StopFlag) -> None:
-    """Hold frame 0 until some subscriber matches the truth publisher (at most ``timeout`` s):
-    a frame published before its subscribers' declarations arrived would be lost to them."""
-    deadline = time.monotonic() + timeout
-    while not publisher.matching_status.matching:  # type: ignore[attr-defined]
-        remaining = deadline - time.monotonic()
-        if remaining <= 0.0:
-            _log(f"nobody subscribes to the truth after {timeout:g} s: starting anyway")
-            return
-        if stop.wait(min(_POLL, remaining)):
-            return
-
-
 def run(
     world: SimWorld,
     publisher: zenoh.Publisher,
@@ -284,7 +271,10 @@ def main(
                 _log(f"gave up after {alive_timeout:g} s: no agent alive for {', '.join(missing)}")
                 status = EXIT_NOT_ALIVE
         if status == EXIT_OK and not stop.is_set():
-            _wait_for_subscriber(pub, _SUBSCRIBER_WAIT, stop)
+            if not wait_for_subscriber(pub, _SUBSCRIBER_WAIT, stop) and not stop.is_set():
+                _log(
+                    f"nobody subscribes to the truth after {_SUBSCRIBER_WAIT:g} s: starting anyway"
+                )
             steps = frame_count(scenario)
             _log(
                 f"running {scenario.name!r}: {steps} frames at {scenario.rate:g} Hz, "
