@@ -130,9 +130,11 @@ class _Feed:
     def telemetry_sample(self, key: str, payload: bytes) -> None:
         t = self._tels.decode(key, payload)
         robot = keys.robot_of(key)
-        if t is None or robot is None or self.logger is None:
+        if t is None or robot is None:
             return
-        if self.last_seq < t.frame_seq <= self.last_seq + _KEEP:  # its frame came meanwhile
+        # Its frame came after this round's frame drain (perhaps the very first frame, before
+        # the logger exists): hold it until the frame is logged.
+        if self.last_seq < t.frame_seq <= self.last_seq + _KEEP:
             self._held.append((robot, t))
             return
         self._log_telemetry(robot, t)
