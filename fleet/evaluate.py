@@ -1,8 +1,10 @@
 """Deterministic lockstep evaluation of a scenario in one process.
 
 Each frame: targets move along their paths, every agent runs the same step the robot-agent
-process runs, then every robot holds its command for one frame period and is integrated
-exactly with the unicycle kinematics the simulator uses. Same file, same numbers.
+process runs, then every robot's base turns the command into what it runs (its model's 0.01
+resolution and limits, :meth:`fleet.robots.RobotModel.executed`, as the simulator does), holds
+it for one frame period, and is integrated exactly with the unicycle kinematics the simulator
+uses. Same file, same numbers.
 """
 
 from __future__ import annotations
@@ -18,14 +20,19 @@ from fleet.agent import DEFAULT_GAINS, ControlParams, Gains, StepResult, make_ag
 from fleet.formation import reference_positions
 from fleet.metrics import FrameMeter, FrameMetrics, Report, RunRecord, record_run, summarize
 from fleet.pid import PidState
+from fleet.robots import RobotModel
 from fleet.scenario import Control, Scenario, TargetPaths, frame_count, frame_times, robot_poses
 from fleet.unicycle import Pose, integrate
 
 FloatArray = NDArray[np.float64]
 
 
-def control_params(control: Control) -> ControlParams:
-    """The step's parameters from a scenario's [control] table; absent gains take defaults."""
+def control_params(control: Control, model: RobotModel | None = None) -> ControlParams:
+    """The step's parameters from a scenario's [control] table; absent gains take defaults.
+
+    With a robot's ``model``, the speed limits are the lower of [control]'s and the model's:
+    an agent never asks its base for more than the base runs.
+    """
     given = {
         f.name: getattr(control, f.name)
         for f in dataclasses.fields(Gains)
@@ -37,8 +44,8 @@ def control_params(control: Control) -> ControlParams:
         d0=control.d0,
         center_radius=control.center_radius,
         gains=dataclasses.replace(DEFAULT_GAINS, **given),
-        v_max=control.v_max,
-        w_max=control.w_max,
+        v_max=control.v_max if model is None else min(control.v_max, model.v_max),
+        w_max=control.w_max if model is None else min(control.w_max, model.w_max),
     )
 
 
@@ -69,7 +76,11 @@ def evaluate(scenario: Scenario, on_frame: FrameHook | None = None) -> Evaluatio
     n_r = len(scenario.robots)
     steps = frame_count(scenario)
     dt = 1.0 / scenario.rate
-    agents = [make_agent_step(params, n_r, k) for k in range(n_r)]
+    bases = [r.spec for r in scenario.robots]
+    agents = [
+        make_agent_step(control_params(scenario.control, base), n_r, k)
+        for k, base in enumerate(bases)
+    ]
     states = [PidState() for _ in range(n_r)]
     meter = FrameMeter(reference_positions(n_r, params.d0), params.d)
     paths = TargetPaths.of(scenario)
@@ -97,7 +108,7 @@ def evaluate(scenario: Scenario, on_frame: FrameHook | None = None) -> Evaluatio
         internals.append(results)
         poses = np.array(
             [
-                integrate(Pose(*poses[i].tolist()), float(v), float(w), dt)
+                integrate(Pose(*poses[i].tolist()), *bases[i].executed(float(v), float(w)), dt)
                 for i, (v, w) in enumerate(commands[k])
             ]
         )

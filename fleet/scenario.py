@@ -27,11 +27,14 @@ import msgspec
 import numpy as np
 import numpy.typing as npt
 
+from fleet.robots import DEFAULT_MODEL, MODELS, ModelName, RobotModel
+
 __all__ = [
     "Control",
     "FleetFile",
     "Method",
     "Robot",
+    "Ros2",
     "Scenario",
     "ScenarioError",
     "Target",
@@ -85,6 +88,10 @@ class _FieldError(ValueError):
 
 # ---------------------------------------------------------------------------------------------
 # Validation helpers used by the structs' __post_init__.
+
+
+_ROS_NAMESPACE = re.compile(r"/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
+_ENDPOINT = re.compile(r"[a-z0-9]+/\S+")
 
 
 def _finite(field: str, value: float) -> None:
@@ -158,15 +165,34 @@ class Control(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=T
 
 
 class Robot(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
-    """``[[robots]]``: a robot and its initial pose ``(x m, y m, heading rad)``."""
+    """``[[robots]]``: a robot, its initial pose ``(x m, y m, heading rad)`` and its model."""
 
     id: str
     pose: tuple[float, float, float]
+    model: ModelName = DEFAULT_MODEL
+    """The robot's base (:data:`fleet.robots.MODELS`): its limits and its 0.01 resolution."""
+    body: str | None = None
+    """Its mocap body's name (in the rig file); ``mocap-bridge --team`` checks the two agree."""
+    namespace: str | None = None
+    """ROS 2 namespace of its base: ``robot-agent`` then also sends ``/NAMESPACE/cmd_vel``."""
+
+    @property
+    def spec(self) -> RobotModel:
+        """The physical model of this robot's base."""
+        return MODELS[self.model]
 
     def __post_init__(self) -> None:
         _non_empty("id", self.id)
         for j, value in enumerate(self.pose):
             _finite(f"pose[{j}]", value)
+        if self.body is not None:
+            _non_empty("body", self.body)
+        if self.namespace is not None and not _ROS_NAMESPACE.fullmatch(self.namespace):
+            raise _FieldError(
+                "namespace",
+                f"expected a ROS 2 namespace (letters, digits, _ and /, not starting with a "
+                f"digit), got {self.namespace!r}",
+            )
 
 
 class Target(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -223,6 +249,21 @@ class Scenario(
         _unique_ids("targets", [t.id for t in self.targets], taken)
 
 
+class Ros2(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """``[ros2]``: how agents of robots with a ``namespace`` send ROS 2 cmd_vel."""
+
+    stamped: bool = False
+    """TwistStamped instead of Twist (TurtleBot3 on ROS 2 Jazzy and later)."""
+    keys: Literal["bridge", "rmw_zenoh"] = "bridge"
+    """Zenoh key format: zenoh-bridge-ros2dds's ``NS/cmd_vel`` or rmw_zenoh's."""
+    domain: int = 0
+    """ROS_DOMAIN_ID, for rmw_zenoh keys (0..232)."""
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.domain <= 232:
+            raise _FieldError("domain", f"must be in [0, 232], got {self.domain!r}")
+
+
 class FleetFile(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
     """A fleet file: a scenario without targets and duration, the team that runs live."""
 
@@ -230,15 +271,27 @@ class FleetFile(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only
     description: str = ""
     rate: float
     """Mocap frame and control rate, Hz (> 0)."""
+    router: str | None = None
+    """Zenoh endpoint of the lab's router, e.g. ``tcp/192.168.1.10:7447``: where agents and the
+    bridge connect when given no ``--connect`` or ``--config``."""
     control: Control
+    ros2: Ros2 = Ros2()
     robots: tuple[Robot, ...]
 
     def __post_init__(self) -> None:
         _non_empty("name", self.name)
         _positive("rate", self.rate)
+        if self.router is not None and not _ENDPOINT.fullmatch(self.router):
+            raise _FieldError(
+                "router", f"expected a Zenoh endpoint PROTOCOL/ADDRESS, got {self.router!r}"
+            )
         if len(self.robots) < 3:
             raise _FieldError("robots", f"need at least 3 robots, got {len(self.robots)}")
         _unique_ids("robots", [r.id for r in self.robots], {})
+        bodies = [r.body for r in self.robots if r.body is not None]
+        twice = sorted({b for b in bodies if bodies.count(b) > 1})
+        if twice:
+            raise _FieldError("robots", f"mocap body {twice[0]!r} is given to two robots")
 
 
 class Team(NamedTuple):
@@ -248,13 +301,24 @@ class Team(NamedTuple):
     rate: float  # Hz, mocap frame and control rate
     control: Control
     robots: tuple[Robot, ...]
+    router: str | None = None  # the fleet file's router endpoint (scenarios have none)
+    ros2: Ros2 = Ros2()
 
     @property
     def ids(self) -> tuple[str, ...]:
         return tuple(r.id for r in self.robots)
 
+    def robot(self, robot_id: str) -> Robot:
+        """The robot ``robot_id``; KeyError when the team has none."""
+        for r in self.robots:
+            if r.id == robot_id:
+                return r
+        raise KeyError(robot_id)
+
     @classmethod
     def of(cls, spec: Scenario | FleetFile) -> Team:
+        if isinstance(spec, FleetFile):
+            return cls(spec.name, spec.rate, spec.control, spec.robots, spec.router, spec.ros2)
         return cls(spec.name, spec.rate, spec.control, spec.robots)
 
 

@@ -66,8 +66,9 @@ class Controller:
         # The same window in frame time (s of mocap/sim time): a resumed stream whose stamps
         # jumped further than this lost frames, and the PID restarts.
         self.stale_frame_time = STALE_PERIODS / team.rate
+        base = team.robots[self.reader.index].spec
         self._step = step or make_agent_step(
-            control_params(team.control), len(team.robots), self.reader.index
+            control_params(team.control, base), len(team.robots), self.reader.index
         )
         self._wall = wall
         self._timer = timer

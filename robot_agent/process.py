@@ -189,23 +189,40 @@ def build_parser() -> argparse.ArgumentParser:
         "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
         help="override a field of FILE, e.g. control.d=1.2 (repeatable)",
     )  # fmt: skip
-    ros = parser.add_argument_group("ROS 2 robots")
+    ros = parser.add_argument_group(
+        "ROS 2 robots", "each defaults to FILE: the robot's namespace and the [ros2] table"
+    )
     ros.add_argument(
         "--ros2-namespace", metavar="NS",
         help="also publish each command as geometry_msgs Twist on the Zenoh key of /NS/cmd_vel",
     )  # fmt: skip
+    ros.add_argument("--no-ros2", action="store_true",
+                     help="no ROS 2 cmd_vel, even if FILE gives the robot a namespace")  # fmt: skip
     ros.add_argument(
-        "--ros2-stamped", action="store_true",
+        "--ros2-stamped", action=argparse.BooleanOptionalAction, default=None,
         help="TwistStamped instead of Twist (TurtleBot3 on recent ROS 2 distributions)",
     )  # fmt: skip
     ros.add_argument(
-        "--ros2-keys", choices=("bridge", "rmw_zenoh"), default="bridge",
+        "--ros2-keys", choices=("bridge", "rmw_zenoh"), default=None,
         help="key format: zenoh-bridge-ros2dds (NS/cmd_vel, the default) or rmw_zenoh's",
     )  # fmt: skip
-    ros.add_argument("--ros2-domain", type=int, default=0, metavar="N",
+    ros.add_argument("--ros2-domain", type=int, default=None, metavar="N",
                      help="ROS_DOMAIN_ID for rmw_zenoh keys (default: 0)")  # fmt: skip
     add_zenoh_args(parser)
     return parser
+
+
+def _ros2_out(args: argparse.Namespace, team: Team) -> Ros2Out | None:
+    """The ROS 2 output: the flags, else the fleet file's namespace and [ros2] table."""
+    namespace = args.ros2_namespace or team.robot(args.robot).namespace
+    if args.no_ros2 or namespace is None:
+        return None
+    return Ros2Out(
+        namespace,
+        stamped=team.ros2.stamped if args.ros2_stamped is None else args.ros2_stamped,
+        key_format=team.ros2.keys if args.ros2_keys is None else args.ros2_keys,
+        domain=team.ros2.domain if args.ros2_domain is None else args.ros2_domain,
+    )
 
 
 def cli(argv: Sequence[str] | None = None) -> int:
@@ -222,6 +239,8 @@ def cli(argv: Sequence[str] | None = None) -> int:
         if args.robot not in team.ids:
             say(name, f"{args.file}: no robot {args.robot!r} (robots: {', '.join(team.ids)})")
             return 2
+        if not args.connect and args.config is None and team.router is not None:
+            args.connect = [team.router]  # the fleet file's router, unless told otherwise
         try:
             keys.check_name("robot id", args.robot)
             config = config_from_args(args)
@@ -229,10 +248,7 @@ def cli(argv: Sequence[str] | None = None) -> int:
             say(name, f"{args.file}: {err}")
             return 2
         stop = StopFlag()  # from here on SIGINT and SIGTERM stop the agent cleanly
-        ros2 = None
-        if args.ros2_namespace is not None:
-            ros2 = Ros2Out(args.ros2_namespace, args.ros2_stamped, args.ros2_keys,
-                           args.ros2_domain)  # fmt: skip
+        ros2 = _ros2_out(args, team)
         main(team, args.robot, config, fleet=args.fleet, speed=args.speed, ros2=ros2, stop=stop)
     except zenoh.ZError as err:
         say(name, f"zenoh: {err}")

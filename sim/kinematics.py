@@ -3,7 +3,10 @@
 Time here is simulation time only; the process decides how fast it runs against the wall clock.
 Each robot holds its newest command (zero-order hold) and is integrated exactly with
 :func:`fleet.unicycle.integrate`; :func:`applied_command` is the one place a received command
-becomes motion (clamping and the command timeout today, a robot model's quantization later).
+becomes motion: the command timeout, then the robot model's base
+(:meth:`fleet.robots.RobotModel.executed`: TurtleBot3's truncation to 0.01 m/s and 0.01 rad/s
+and its per-model limits, burger 0.22 m/s and 2.84 rad/s, waffle and waffle_pi 0.26 m/s and
+1.82 rad/s), exactly as :func:`fleet.evaluate.evaluate` applies it in lockstep.
 """
 
 from __future__ import annotations
@@ -13,17 +16,11 @@ from collections.abc import Sequence
 from typing import NamedTuple
 
 from fleet.messages import Body
+from fleet.robots import RobotModel
 from fleet.scenario import Scenario, TargetPaths
 from fleet.unicycle import Pose, integrate
 
 DEFAULT_CMD_TIMEOUT = 0.5  # s of simulation time a command is held before the robot stops
-
-
-class Limits(NamedTuple):
-    """A robot's speed limits; commands beyond them are clamped."""
-
-    v_max: float  # m/s
-    w_max: float  # rad/s
 
 
 class Held(NamedTuple):
@@ -34,21 +31,17 @@ class Held(NamedTuple):
     received: float  # s, simulation time
 
 
-def _clamp(value: float, limit: float) -> float:
-    return min(max(value, -limit), limit)
-
-
 def applied_command(
-    held: Held | None, now: float, limits: Limits, cmd_timeout: float
+    held: Held | None, now: float, model: RobotModel, cmd_timeout: float
 ) -> tuple[float, float]:
     """The ``(v, w)`` a robot executes from simulation time ``now`` on.
 
     Nothing received, or the newest command older than ``cmd_timeout``: stand still.
-    Otherwise the command, each speed clamped to its limit.
+    Otherwise what the robot's base runs for the command (resolution, then limits).
     """
     if held is None or now - held.received > cmd_timeout:
         return (0.0, 0.0)
-    return (_clamp(held.v, limits.v_max), _clamp(held.w, limits.w_max))
+    return model.executed(held.v, held.w)
 
 
 def _check_positive(name: str, value: float) -> None:
@@ -65,22 +58,19 @@ class SimWorld:
 
     def __init__(
         self,
-        robots: Sequence[tuple[str, Pose]],
+        robots: Sequence[tuple[str, Pose, RobotModel]],
         paths: TargetPaths,
-        limits: Limits,
         cmd_timeout: float = DEFAULT_CMD_TIMEOUT,
     ) -> None:
-        _check_positive("v_max", limits.v_max)
-        _check_positive("w_max", limits.w_max)
         _check_positive("cmd_timeout", cmd_timeout)
-        ids = [robot for robot, _ in robots]
+        ids = [robot for robot, _, _ in robots]
         if len(set(ids)) != len(ids):
             raise ValueError(f"robot ids must be unique, got {ids}")
         self.robot_ids: tuple[str, ...] = tuple(ids)
-        self.limits = limits
+        self.models: dict[str, RobotModel] = {robot: model for robot, _, model in robots}
         self.cmd_timeout = cmd_timeout
         self.timeouts = 0  # how many times a robot was stopped because its command went stale
-        self._poses: dict[str, Pose] = {robot: Pose(*pose) for robot, pose in robots}
+        self._poses: dict[str, Pose] = {robot: Pose(*pose) for robot, pose, _ in robots}
         self._held: dict[str, Held] = {}
         self._paths = paths
         self._time = 0.0
@@ -89,10 +79,7 @@ class SimWorld:
     def from_scenario(cls, s: Scenario, cmd_timeout: float = DEFAULT_CMD_TIMEOUT) -> SimWorld:
         """The world at t = 0: robots at their initial poses, nothing commanded yet."""
         return cls(
-            [(r.id, Pose(*r.pose)) for r in s.robots],
-            TargetPaths.of(s),
-            Limits(s.control.v_max, s.control.w_max),
-            cmd_timeout,
+            [(r.id, Pose(*r.pose), r.spec) for r in s.robots], TargetPaths.of(s), cmd_timeout
         )
 
     @property
@@ -124,7 +111,7 @@ class SimWorld:
                 del self._held[robot]
                 self.timeouts += 1
                 held = None
-            v, w = applied_command(held, now, self.limits, self.cmd_timeout)
+            v, w = applied_command(held, now, self.models[robot], self.cmd_timeout)
             if v != 0.0 or w != 0.0:
                 self._poses[robot] = integrate(pose, v, w, dt)
         self._time = now + dt

@@ -9,7 +9,9 @@ import pytest
 from fleet.evaluate import control_params, evaluate
 from fleet.metrics import Report
 from fleet.paper import TABLE_II
+from fleet.robots import BURGER
 from fleet.scenario import decode_scenario, load_scenario
+from fleet.unicycle import Pose, integrate
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "deploy" / "scenarios"
 PAPER_FILES = sorted(SCENARIOS.glob("paper-*.toml"))
@@ -18,19 +20,20 @@ CASES = [(p.stem, "hull") for p in PAPER_FILES] + [
     ("paper-test5", "center"),
 ]
 
-# (e_At, e_g, e_A_settled, e_g_settled, collisions) with the default gains; regenerate and
-# review the diff when the controller or the defaults change on purpose.
+# (e_At, e_g, e_A_settled, e_g_settled, collisions) with the default gains and Waffle Pi bases
+# (0.01 resolution); regenerate and review the diff when the controller or the defaults change
+# on purpose.
 PINNED: dict[tuple[str, str], tuple[float, float, float, float, int]] = {
-    ("paper-test1", "hull"): (0.01121, 0.06258, 0.00004, 0.00011, 0),
-    ("paper-test2", "hull"): (0.01052, 0.05471, 0.00271, 0.00407, 0),
-    ("paper-test3", "hull"): (0.01029, 0.06527, 0.00058, 0.00135, 0),
-    ("paper-test4", "hull"): (0.00259, 0.05726, 0.00001, 0.00012, 0),
-    ("paper-test4", "center"): (0.00596, 0.71392, 0.00002, 0.73510, 0),
-    ("paper-test5", "hull"): (0.00323, 0.05818, 0.00084, 0.00128, 0),
-    ("paper-test5", "center"): (0.00687, 0.81645, 0.00129, 0.91719, 1592),
-    ("paper-test6a", "hull"): (0.01576, 0.01879, 0.00011, 0.00012, 0),
-    ("paper-test6b", "hull"): (0.01635, 0.01950, 0.00060, 0.00065, 0),
-    ("paper-test7", "hull"): (0.00633, 0.01092, 0.00510, 0.00464, 0),
+    ("paper-test1", "hull"): (0.01121, 0.06259, 0.00008, 0.00013, 0),
+    ("paper-test2", "hull"): (0.01072, 0.05487, 0.00295, 0.00431, 0),
+    ("paper-test3", "hull"): (0.01033, 0.06534, 0.00071, 0.00146, 0),
+    ("paper-test4", "hull"): (0.00261, 0.05733, 0.00005, 0.00020, 0),
+    ("paper-test4", "center"): (0.00595, 0.71274, 0.00010, 0.73327, 0),
+    ("paper-test5", "hull"): (0.00328, 0.05834, 0.00091, 0.00150, 0),
+    ("paper-test5", "center"): (0.00683, 0.81434, 0.00120, 0.91378, 1574),
+    ("paper-test6a", "hull"): (0.01587, 0.01896, 0.00018, 0.00023, 0),
+    ("paper-test6b", "hull"): (0.01656, 0.01980, 0.00076, 0.00090, 0),
+    ("paper-test7", "hull"): (0.00643, 0.01075, 0.00595, 0.00496, 0),
 }
 
 
@@ -136,6 +139,25 @@ def test_commands_respect_the_robot_limits() -> None:
     ev = evaluate(decode_scenario(SHORT, overrides=["control.v_max=0.1", "control.w_max=0.5"]))
     assert abs(ev.trace.commands[..., 0]).max() <= 0.1
     assert abs(ev.trace.commands[..., 1]).max() <= 0.5
+
+
+def test_each_robot_moves_by_what_its_base_runs_of_its_command() -> None:
+    s = decode_scenario(SHORT.replace('id = "b"', 'id = "b"\nmodel = "burger"'))
+    ev = evaluate(s)
+    dt = 1.0 / s.rate
+    quantized = 0
+    for k in range(ev.report.steps - 1):
+        for i, robot in enumerate(s.robots):
+            v, w = (float(c) for c in ev.trace.commands[k, i])
+            executed = robot.spec.executed(v, w)
+            quantized += executed != (v, w)
+            expected = integrate(Pose(*ev.trace.robots[k, i].tolist()), *executed, dt)
+            assert ev.trace.robots[k + 1, i].tolist() == pytest.approx(list(expected), abs=1e-12)
+    assert quantized > 0  # the commands are not already on the 0.01 grid
+    # the burger's agent saturates at the lower of [control]'s and its own limits
+    assert abs(ev.trace.commands[:, 1, 0]).max() <= BURGER.v_max
+    assert control_params(s.control, BURGER).v_max == BURGER.v_max
+    assert control_params(s.control, BURGER).w_max == s.control.w_max
 
 
 def test_scenario_gains_override_the_defaults() -> None:

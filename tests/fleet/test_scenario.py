@@ -296,6 +296,12 @@ REJECTIONS: list[Any] = [
         id="method",
     ),
     pytest.param(
+        edit('id = "r1"', 'id = "r1"\nmodel = "roomba"'),
+        "robots[0].model",
+        "expected one of 'waffle_pi', 'waffle', 'burger', got 'roomba'",
+        id="model",
+    ),
+    pytest.param(
         edit("rate = 10.0", 'rate = 10.0\ncolour = "red"'),
         "colour",
         "unknown field",

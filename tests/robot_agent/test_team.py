@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from fleet.rig import load_rig
 from fleet.scenario import FleetFile, ScenarioError, decode_team, load_scenario, load_team
 from tests.robot_agent.helpers import ROOT, SCENARIO
 
@@ -44,6 +45,27 @@ def test_lab_fleet_is_five_waffle_pis_at_d_0_9() -> None:
     assert team.rate == 50.0
     assert team.control.d == 0.9
     assert (team.control.v_max, team.control.w_max) == (0.26, 1.82)
+    assert team.router == "tcp/192.168.1.10:7447"
+    assert (team.ros2.stamped, team.ros2.keys) == (True, "bridge")
+    assert [(r.model, r.body, r.namespace) for r in team.robots] == [
+        ("waffle_pi", f"tb3_{k}", f"tb3_{k}") for k in range(1, 6)
+    ]
+
+
+def test_the_lab_fleet_files_bodies_are_the_lab_rigs() -> None:
+    rig = load_rig(ROOT / "deploy" / "rigs" / "qualisys-lab.toml")
+    for robot in load_team(LAB).robots:
+        assert robot.body is not None
+        body = rig.body(robot.body)
+        assert body is not None
+        assert (body.id, body.kind) == (robot.id, "robot")
+
+
+def test_a_fleet_file_without_the_new_fields_takes_their_defaults() -> None:
+    team = decode_team(FLEET)
+    assert team.router is None
+    assert (team.ros2.stamped, team.ros2.keys, team.ros2.domain) == (False, "bridge", 0)
+    assert {(r.model, r.body, r.namespace) for r in team.robots} == {("waffle_pi", None, None)}
 
 
 def test_a_scenario_file_gives_its_team() -> None:
@@ -90,13 +112,36 @@ def test_overrides_apply_to_a_fleet_file() -> None:
         ),
         (
             lambda t: t.replace("rate = 20.0", "rate = 20.0\nspeed = 2"),
-            "x.toml: speed: unknown field (known: name, description, rate, control, robots)",
+            "x.toml: speed: unknown field "
+            "(known: name, description, rate, router, control, ros2, robots)",
         ),
         (
             lambda t: t.replace("d = 1.0", "d = 0"),
             "x.toml: control.d: must be > 0, got 0.0",
         ),
         (lambda t: t.replace("rate = 20.0", "rate = "), "x.toml: TOML syntax error"),
+        (
+            lambda t: t.replace("rate = 20.0", 'rate = 20.0\nrouter = "192.168.1.10"'),
+            "x.toml: router: expected a Zenoh endpoint PROTOCOL/ADDRESS, got '192.168.1.10'",
+        ),
+        (
+            lambda t: t.replace('id = "b"', 'id = "b"\nnamespace = "tb3 2"'),
+            "x.toml: robots[1].namespace: expected a ROS 2 namespace",
+        ),
+        (
+            lambda t: t.replace('id = "a"', 'id = "a"\nbody = "x"').replace(
+                'id = "c"', 'id = "c"\nbody = "x"'
+            ),
+            "x.toml: robots: mocap body 'x' is given to two robots",
+        ),
+        (
+            lambda t: t.replace("[control]", '[ros2]\nkeys = "dds"\n[control]'),
+            "x.toml: ros2.keys: expected one of 'bridge', 'rmw_zenoh', got 'dds'",
+        ),
+        (
+            lambda t: t.replace("[control]", "[ros2]\ndomain = 300\n[control]"),
+            "x.toml: ros2.domain: must be in [0, 232], got 300",
+        ),
     ],
 )
 def test_a_bad_fleet_file_is_one_line_naming_the_field(
@@ -115,8 +160,8 @@ def test_a_file_with_a_duration_is_checked_as_a_whole_scenario() -> None:
 def test_an_override_cannot_turn_a_fleet_file_into_a_scenario() -> None:
     got = error_of(FLEET, ("duration=10",))
     assert got == (
-        "x.toml: duration: unknown field (known: name, description, rate, control, robots)"
-        " (from --set duration=10)"
+        "x.toml: duration: unknown field "
+        "(known: name, description, rate, router, control, ros2, robots) (from --set duration=10)"
     )
 
 

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from fleet.evaluate import evaluate
+from fleet.robots import BURGER, MODELS, WAFFLE, WAFFLE_PI
 from fleet.scenario import Scenario, decode_scenario, frame_count, load_scenario, target_positions
 from fleet.unicycle import Pose, integrate
-from sim.kinematics import Held, Limits, SimWorld, applied_command
+from sim.kinematics import Held, SimWorld, applied_command
 
 SCENARIO = """
 name = "kin"
@@ -89,9 +90,45 @@ def test_commands_beyond_the_limits_are_clamped(scenario: Scenario) -> None:
     world.command("r2", 5.0, -9.0)
     world.step(DT)
     assert world.pose("r2") == integrate(start, 0.26, -1.82, DT)
-    limits = Limits(v_max=0.26, w_max=1.82)
-    assert applied_command(Held(-1.0, 3.0, 0.0), 0.0, limits, 1.0) == (-0.26, 1.82)
-    assert applied_command(Held(0.1, -0.2, 0.0), 0.0, limits, 1.0) == (0.1, -0.2)
+    assert applied_command(Held(-1.0, 3.0, 0.0), 0.0, WAFFLE_PI, 1.0) == (-0.26, 1.82)
+    assert applied_command(Held(0.1, -0.2, 0.0), 0.0, WAFFLE_PI, 1.0) == (0.1, -0.2)
+
+
+@pytest.mark.parametrize(
+    ("v", "w", "executed"),
+    [
+        (0.009, -0.009, (0.0, 0.0)),  # below one count: nothing
+        (0.1234, -0.5678, (0.12, -0.56)),  # toward zero, not to nearest
+        (-0.019, 0.999, (-0.01, 0.99)),
+        (0.29, 1.0, (0.26, 1.0)),  # 0.29 * 100 is 28.999..., then the limit
+    ],
+)
+def test_the_base_truncates_commands_to_hundredths_toward_zero(
+    v: float, w: float, executed: tuple[float, float]
+) -> None:
+    assert WAFFLE_PI.executed(v, w) == pytest.approx(executed, abs=1e-15)
+    assert applied_command(Held(v, w, 0.0), 0.0, WAFFLE_PI, 1.0) == WAFFLE_PI.executed(v, w)
+
+
+def test_each_model_has_its_turtlebot3_limits() -> None:
+    assert BURGER.executed(1.0, -9.0) == (0.22, -2.84)
+    assert WAFFLE.executed(1.0, -9.0) == (0.26, -1.82)
+    assert WAFFLE_PI.executed(-1.0, 9.0) == (-0.26, 1.82)
+    assert sorted(MODELS) == ["burger", "waffle", "waffle_pi"]
+
+
+def test_the_sim_runs_each_robot_under_its_own_model(scenario: Scenario) -> None:
+    burger = decode_scenario(
+        SCENARIO.replace('id = "r2"', 'id = "r2"\nmodel = "burger"'), "kin.toml"
+    )
+    assert [r.model for r in burger.robots] == ["waffle_pi", "burger", "waffle_pi"]
+    world = _world(burger)
+    start = {r: world.pose(r) for r in world.robot_ids}
+    for robot in world.robot_ids:
+        world.command(robot, 0.255, 2.5)
+    world.step(DT)
+    assert world.pose("r1") == integrate(start["r1"], 0.25, 1.82, DT)
+    assert world.pose("r2") == integrate(start["r2"], 0.22, 2.5, DT)
 
 
 def test_a_command_older_than_the_timeout_stops_the_robot(scenario: Scenario) -> None:
@@ -104,7 +141,7 @@ def test_a_command_older_than_the_timeout_stops_the_robot(scenario: Scenario) ->
     assert _close(world.pose("r1"), integrate(start, 0.2, 0.5, 5 * DT))
     assert world.timeouts == 1
     assert world.held("r1") is None
-    assert applied_command(Held(0.2, 0.5, 0.0), 0.5 + 1e-9, world.limits, 0.5) == (0.0, 0.0)
+    assert applied_command(Held(0.2, 0.5, 0.0), 0.5 + 1e-9, WAFFLE_PI, 0.5) == (0.0, 0.0)
 
 
 def test_a_fresh_command_after_a_timeout_moves_the_robot_again(scenario: Scenario) -> None:
