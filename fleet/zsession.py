@@ -1,7 +1,8 @@
 """The one way every process configures its Zenoh session: shared flags, one builder.
 
 Flags (as zenoh-python's examples/common.py): ``--mode``, ``--connect``, ``--listen``,
-``--config FILE`` (JSON5), ``--no-multicast-scouting``, and the fleet's ``--fleet NAME``.
+``--config FILE`` (JSON5), ``--no-multicast-scouting``, ``--lease S`` (how soon a lost link is
+noticed), and the fleet's ``--fleet NAME``.
 With no flags a process is a Zenoh peer with Zenoh's defaults, which finds the others on the
 same machine by multicast scouting; ``fleet up`` instead starts a router and has every child
 join through it (``child_args``) with multicast scouting off.
@@ -41,6 +42,12 @@ def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
         "--no-multicast-scouting", action="store_true", help="disable multicast scouting"
     )
     group.add_argument(
+        "--lease", type=_lease, metavar="S",
+        help="seconds without a message before a link counts as lost: the router then drops "
+        "this process and its liveliness token (default: zenoh's 10 s; keep-alives go 4 times "
+        "per lease)",
+    )  # fmt: skip
+    group.add_argument(
         "--fleet", default=DEFAULT_FLEET, type=_fleet_name,
         help=f"fleet name, the key prefix fleet/NAME/ (default: {DEFAULT_FLEET})",
     )  # fmt: skip
@@ -53,6 +60,20 @@ def _fleet_name(text: str) -> str:
         raise argparse.ArgumentTypeError(str(err)) from None
 
 
+def _lease(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    if not MIN_LEASE <= value <= MAX_LEASE:
+        raise argparse.ArgumentTypeError(f"must be in [{MIN_LEASE:g}, {MAX_LEASE:g}] s, got {text}")
+    return value
+
+
+MIN_LEASE = 0.1  # s: keep-alives every 25 ms, already a load at 50 Hz links
+MAX_LEASE = 3600.0  # s
+
+
 def zenoh_config(
     *,
     mode: str | None = None,
@@ -60,8 +81,14 @@ def zenoh_config(
     listen: Sequence[str] = (),
     config_file: str | None = None,
     multicast_scouting: bool = True,
+    lease: float | None = None,
 ) -> zenoh.Config:
-    """A zenoh.Config from the shared flags (the file first, then the flags on top)."""
+    """A zenoh.Config from the shared flags (the file first, then the flags on top).
+
+    ``lease`` (s) is the link lease this process announces: a peer or router that hears
+    nothing from it for that long closes the link, and its liveliness tokens go with it.
+    Zenoh sends a keep-alive every lease / 4 on an idle link.
+    """
     config = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
     if mode is not None:
         config.insert_json5("mode", json.dumps(mode))
@@ -71,6 +98,8 @@ def zenoh_config(
         config.insert_json5("listen/endpoints", json.dumps(list(listen)))
     if not multicast_scouting:
         config.insert_json5("scouting/multicast/enabled", "false")
+    if lease is not None:
+        config.insert_json5("transport/link/tx/lease", json.dumps(round(lease * 1000)))
     return config
 
 
@@ -81,6 +110,7 @@ def config_from_args(args: argparse.Namespace) -> zenoh.Config:
         listen=args.listen,
         config_file=args.config,
         multicast_scouting=not args.no_multicast_scouting,
+        lease=args.lease,
     )
 
 

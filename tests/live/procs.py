@@ -8,7 +8,7 @@ import subprocess
 import sys
 import tempfile
 import uuid
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import IO
 
@@ -44,12 +44,13 @@ def pids_with(marker: str) -> list[int]:
 class Process:
     """A child in its own process group, output to a temp file, ended by pid."""
 
-    def __init__(self, args: list[str]) -> None:
+    def __init__(self, args: list[str], prefix: Sequence[str] = ()) -> None:
         self.args = args
         self._log: IO[bytes] = tempfile.TemporaryFile()  # noqa: SIM115 - closed by close()
+        # A prefix such as ``ip netns exec NS`` execs into Python: the pid stays the child's.
         self.proc = subprocess.Popen(
-            [sys.executable, *args], cwd=ROOT, stdout=self._log, stderr=subprocess.STDOUT,
-            start_new_session=True,
+            [*prefix, sys.executable, *args], cwd=ROOT, stdout=self._log,
+            stderr=subprocess.STDOUT, start_new_session=True,
         )  # fmt: skip
 
     @property
@@ -82,8 +83,8 @@ class Processes:
     def __init__(self) -> None:
         self.started: list[Process] = []
 
-    def start(self, *args: str) -> Process:
-        p = Process(list(args))
+    def start(self, *args: str, prefix: Sequence[str] = ()) -> Process:
+        p = Process(list(args), prefix)
         self.started.append(p)
         return p
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import signal
-import threading
 import time
 from collections.abc import Iterator
 from functools import partial
@@ -18,59 +17,13 @@ import zenoh
 from fleet import keys
 from fleet.agent import make_agent_step
 from fleet.evaluate import control_params
-from fleet.messages import Command, Frame, Telemetry
 from fleet.pid import PidState
 from fleet.scenario import load_scenario, robot_poses
 from fleet.zsession import child_args, zenoh_config
 from tests.live.procs import ROOT, Processes, free_port, unique_fleet, wait_for
+from tests.live.watch import ROBOTS, Watch
 
 SCENARIO = ROOT / "deploy" / "scenarios" / "paper-test1.toml"
-ROBOTS = [f"r{k}" for k in range(1, 6)]
-
-
-class Watch:
-    """A test's own Zenoh client: what flows on the fleet's keys, newest first."""
-
-    def __init__(self, session: zenoh.Session, fleet: str) -> None:
-        self.lock = threading.Lock()
-        self.truth: list[Frame] = []
-        self.cmds: dict[str, list[Command]] = {r: [] for r in ROBOTS}
-        self.telemetry: dict[str, list[Telemetry]] = {r: [] for r in ROBOTS}
-        self.alive: set[str] = set()
-        frames = msgspec.msgpack.Decoder(Frame)
-        cmds = msgspec.msgpack.Decoder(Command)
-        tels = msgspec.msgpack.Decoder(Telemetry)
-
-        def on_truth(s: zenoh.Sample) -> None:
-            with self.lock:
-                self.truth.append(frames.decode(s.payload.to_bytes()))
-
-        def on_cmd(s: zenoh.Sample) -> None:
-            robot = keys.robot_of(str(s.key_expr))
-            with self.lock:
-                self.cmds[str(robot)].append(cmds.decode(s.payload.to_bytes()))
-
-        def on_tel(s: zenoh.Sample) -> None:
-            robot = keys.robot_of(str(s.key_expr))
-            with self.lock:
-                self.telemetry[str(robot)].append(tels.decode(s.payload.to_bytes()))
-
-        def on_alive(s: zenoh.Sample) -> None:
-            robot = str(keys.robot_of(str(s.key_expr)))
-            with self.lock:
-                (self.alive.add if s.kind == zenoh.SampleKind.PUT else self.alive.discard)(robot)
-
-        self._subs = [
-            session.declare_subscriber(keys.truth(fleet), on_truth),
-            session.declare_subscriber(keys.all_cmds(fleet), on_cmd),
-            session.declare_subscriber(keys.all_telemetry(fleet), on_tel),
-            session.liveliness().declare_subscriber(keys.all_alive(fleet), on_alive, history=True),
-        ]
-
-    def newest_frame_seq(self, robot: str) -> int:
-        with self.lock:
-            seqs = [c.frame_seq for c in self.cmds[robot]]
-        return max(seqs, default=-1)
 
 
 @pytest.fixture

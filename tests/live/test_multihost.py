@@ -1,0 +1,121 @@
+"""Robots on their own computers, on one machine: each agent in its own network namespace.
+
+The router, the bridge and the sim run in a hub namespace; each agent runs in a namespace of
+its own whose only link is a veth pair to the hub (see :mod:`tests.live.netns`). The test
+watches through a veth of its own to the hub. Every process announces a 0.5 s link lease
+(``--lease``), so a cut link is noticed in about half a second instead of Zenoh's default
+10 s. Skipped, with the reason, where network namespaces can't be made.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+import zenoh
+
+from fleet.formation import reference_positions
+from fleet.messages import Frame
+from fleet.metrics import FrameMeter
+from fleet.scenario import load_scenario
+from fleet.zsession import zenoh_config
+from tests.live.netns import Hosts, unavailable
+from tests.live.procs import ROOT, Processes, free_port, unique_fleet, wait_for
+from tests.live.watch import ROBOTS, Watch
+
+SCENARIO = ROOT / "deploy" / "scenarios" / "paper-test1.toml"
+LEASE = 0.5  # s, every process's link lease
+CMD_TIMEOUT = 0.5  # s of sim time: the sim's default, a robot without news stops after it
+SPEED = 2.0
+CUT = "r3"
+
+_WHY_NOT = unavailable()
+pytestmark = pytest.mark.skipif(_WHY_NOT is not None, reason=f"no network namespaces: {_WHY_NOT}")
+
+
+@pytest.fixture
+def hosts() -> Iterator[Hosts]:
+    with Hosts(len(ROBOTS)) as made:
+        yield made
+
+
+def _mean_g_error(frame: Frame, meter: FrameMeter) -> float:
+    robots = np.array([[b.x, b.y] for b in frame.bodies if b.kind == "robot"])
+    targets = np.array([[b.x, b.y] for b in frame.bodies if b.kind == "target"])
+    return float(meter(robots, targets).g_error.mean())
+
+
+def _track(watch: Watch, robot: str, since: float) -> np.ndarray:
+    with watch.lock:
+        frames = [f for f in watch.truth if f.stamp >= since]
+    return np.array([[b.x, b.y] for f in frames for b in f.bodies if b.id == robot])
+
+
+def test_agents_on_their_own_hosts_converge_survive_a_cut_link_and_rejoin(
+    procs: Processes, hosts: Hosts
+) -> None:
+    fleet = unique_fleet("netns")
+    port = free_port()
+    lease = ["--lease", str(LEASE), "--no-multicast-scouting", "--fleet", fleet]
+    hub = hosts.exec_prefix(hosts.hub)
+    local = ["--mode", "client", "--connect", f"tcp/127.0.0.1:{port}", *lease]
+    procs.start("-m", "fleet", "router", "--listen", f"tcp/127.0.0.1:{port}",
+                "--listen", f"tcp/{hosts.watch_address}:{port}",
+                *[f"--listen=tcp/{hosts.hub_address(k)}:{port}" for k in range(len(ROBOTS))],
+                "--no-multicast-scouting", "--lease", str(LEASE), prefix=hub)  # fmt: skip
+    scenario = load_scenario(SCENARIO)
+    meter = FrameMeter(reference_positions(len(ROBOTS), scenario.control.d0), scenario.control.d)
+    config = zenoh_config(mode="client", connect=[f"tcp/{hosts.watch_address}:{port}"],
+                          multicast_scouting=False, lease=LEASE)  # fmt: skip
+    wait_for(lambda: _opens(config), 15.0, "the router in the hub namespace")
+    with zenoh.open(config) as session:
+        watch = Watch(session, fleet)
+        procs.start("-m", "mocap_bridge", "--source", "sim", *local, prefix=hub)
+        for k, robot in enumerate(ROBOTS):
+            procs.start("-m", "robot_agent", str(SCENARIO), "--robot", robot, "--mode", "client",
+                        "--connect", f"tcp/{hosts.hub_address(k)}:{port}", *lease,
+                        prefix=hosts.exec_prefix(hosts.hosts[k]))  # fmt: skip
+        procs.start("-m", "sim", str(SCENARIO), "--speed", str(SPEED), "--start-when-alive",
+                    "--cmd-timeout", str(CMD_TIMEOUT), *local, prefix=hub)  # fmt: skip
+        # Convergence over the veths: the lockstep run's mean g error is 0.025 m at 10 s.
+        wait_for(lambda: bool(watch.truth) and watch.truth[-1].stamp >= 10.0, 60.0,
+                 "10 s of sim time")  # fmt: skip
+        assert _mean_g_error(watch.truth[-1], meter) < 0.05
+        assert watch.alive == set(ROBOTS)
+
+        k = ROBOTS.index(CUT)
+        hosts.set_link(k, up=False)
+        cut_wall, cut_at = time.monotonic(), watch.truth[-1].stamp
+        wait_for(lambda: CUT not in watch.alive, 2.0 * LEASE + 0.5, f"{CUT}'s token to go")
+        gone_after = time.monotonic() - cut_wall
+        assert gone_after <= 1.0, f"token gone {gone_after:.2f} s after the cut, not <= 1 s"
+        # Its robot stands still once the sim's command timeout has run out; the others move.
+        wait_for(lambda: watch.truth[-1].stamp > cut_at + 3.0, 20.0, "3 s more of sim time")
+        still = _track(watch, CUT, cut_at + CMD_TIMEOUT + 0.1)
+        assert np.ptp(still, axis=0).max() < 1e-9
+        assert np.ptp(_track(watch, "r1", cut_at + CMD_TIMEOUT + 0.1), axis=0).max() > 1e-3
+        assert watch.alive == set(ROBOTS) - {CUT}
+        seq = watch.truth[-1].seq
+        wait_for(lambda: all(watch.newest_frame_seq(r) > seq for r in ROBOTS if r != CUT), 5.0,
+                 "the others to carry on")  # fmt: skip
+
+        hosts.set_link(k, up=True)
+        back_wall = time.monotonic()
+        wait_for(lambda: CUT in watch.alive, 15.0, f"{CUT}'s token to come back")
+        back_at, seq = watch.truth[-1].stamp, watch.truth[-1].seq
+        rejoin_after = time.monotonic() - back_wall
+        wait_for(lambda: watch.newest_frame_seq(CUT) > seq, 10.0, f"{CUT}'s commands again")
+        wait_for(lambda: watch.truth[-1].stamp > back_at + 6.0, 30.0, "6 s more of sim time")
+        assert np.ptp(_track(watch, CUT, back_at), axis=0).max() > 1e-3
+        assert _mean_g_error(watch.truth[-1], meter) < 0.05
+    print(f"token gone {gone_after:.2f} s after the cut; back {rejoin_after:.2f} s after link up")
+
+
+def _opens(config: zenoh.Config) -> bool:
+    try:
+        with zenoh.open(config):
+            return True
+    except zenoh.ZError:
+        return False
