@@ -52,6 +52,7 @@ class Frame(msgspec.Struct, frozen=True, kw_only=True):
     bodies: list[Body]
     sent: float = 0.0  # s, wall clock (time.time()) when published: latency measurements
     schema: int = SCHEMA
+    mocap_frame: int = -1  # the mocap system's own frame number (QTM's); -1 when it gives none
 
     def __post_init__(self) -> None:
         _finite("frame", stamp=self.stamp, sent=self.sent)

@@ -18,9 +18,9 @@ from typing import Any
 
 import motioncapture
 
-from fleet.messages import Body, Frame, LogFn
+from fleet.messages import Frame, LogFn
 from fleet.rig import Rig
-from mocap_bridge.source import FrameCallback, ThreadSource
+from mocap_bridge.source import FrameCallback, RateMonitor, ThreadSource, rig_body
 
 _RATE_WINDOW = 2.0  # s over which the frame rate is measured
 
@@ -37,16 +37,13 @@ def rig_frame(rig: Rig, seq: int, stamp: float, bodies: Mapping[str, Any]) -> Fr
     for spec in rig.bodies:
         body = bodies.get(spec.name)
         position = [float(c) for c in body.position] if body is not None else []
-        if body is None or len(position) < 2 or not all(math.isfinite(c) for c in position[:2]):
-            out.append(Body(id=spec.id, kind=spec.kind, x=math.nan, y=math.nan, yaw=math.nan,
-                            valid=False))  # fmt: skip
+        if body is None or len(position) < 2:
+            out.append(rig_body(rig, spec, math.nan, math.nan, math.nan))
             continue
         q = body.rotation
         yaw = quaternion_yaw(float(q.w), float(q.x), float(q.y), float(q.z))
-        if not math.isfinite(yaw):
-            yaw = 0.0
-        x, y, wyaw = rig.to_world(position[0], position[1], yaw)
-        out.append(Body(id=spec.id, kind=spec.kind, x=x, y=y, yaw=wyaw))
+        yaw = yaw if math.isfinite(yaw) else 0.0  # a position without a usable rotation
+        out.append(rig_body(rig, spec, position[0], position[1], yaw))
     return Frame(seq=seq, stamp=stamp, bodies=out)
 
 
@@ -64,11 +61,14 @@ class MotionCaptureSource(ThreadSource):
         self._log = log
         self._mocap = motioncapture.connect(kind, dict(options))
         self.frames = 0
-        self.rate_warnings = 0
+        self._rate = RateMonitor(rig, kind, log, _RATE_WINDOW)
+
+    @property
+    def rate_warnings(self) -> int:
+        return self._rate.warnings
 
     def _run(self, on_frame: FrameCallback) -> None:
-        start = window = time.monotonic()
-        in_window = 0
+        start = time.monotonic()
         while not self._stop.is_set():
             self._mocap.waitForNextFrame()
             if self._stop.is_set():
@@ -76,12 +76,4 @@ class MotionCaptureSource(ThreadSource):
             now = time.monotonic()
             on_frame(rig_frame(self.rig, self.frames, now - start, self._mocap.rigidBodies))
             self.frames += 1
-            in_window += 1
-            if now - window >= _RATE_WINDOW:
-                rate = in_window / (now - window)
-                if not self.rig.rate_ok(rate):
-                    self.rate_warnings += 1
-                    if self._log is not None:
-                        self._log(f"{self.kind}: {rate:.1f} Hz, outside {self.rig.rate:g} Hz "
-                                  f"+- {100 * self.rig.rate_tolerance:g} %")  # fmt: skip
-                window, in_window = now, 0
+            self._rate.tick(now)

@@ -4,6 +4,10 @@ Every frame a :class:`~mocap_bridge.source.Source` produces is published on
 ``fleet/{fleet}/mocap/frame`` with the same ``seq``, ``stamp`` and bodies and a fresh ``sent``
 (wall clock at publication), straight from the source's callback: no queue, no extra thread.
 
+Sources (``--source NAME [ARG]``): ``sim`` (the simulator's truth), ``replay FILE`` (a recorded
+session), ``motioncapture TYPE --rig FILE`` (libmotioncapture) and ``qualisys HOST[:PORT] --rig
+FILE`` (QTM's real-time server through qtm-rt, port 22223 by default; it reconnects by itself).
+
 Exit status: 0 on SIGINT/SIGTERM, 1 when the Zenoh session cannot be opened, 2 for bad flags.
 """
 
@@ -27,6 +31,7 @@ from fleet.runtime import StopFlag, say
 from fleet.scenario import ScenarioError
 from fleet.zsession import add_zenoh_args, config_from_args, wait_for_subscriber
 from mocap_bridge.motioncapture_source import MotionCaptureSource
+from mocap_bridge.qualisys_source import QualisysError, QualisysSource, parse_address
 from mocap_bridge.replay_source import ReplayError, ReplaySource
 from mocap_bridge.sim_source import SimSource
 from mocap_bridge.source import Source
@@ -42,7 +47,7 @@ EXIT_USAGE = 2
 class SourceOptions:
     """What ``--source NAME [ARG]`` and the source flags say, for the source factories."""
 
-    arg: str | None = None  # the file of ``--source replay FILE``, the TYPE of motioncapture
+    arg: str | None = None  # replay's FILE, motioncapture's TYPE, qualisys's HOST[:PORT]
     replay_speed: float = 1.0
     rig: str | None = None  # ``--rig FILE``
     mocap_options: tuple[tuple[str, str], ...] = ()  # ``--mocap-option KEY=VALUE``
@@ -77,10 +82,23 @@ def _motioncapture_source(session: zenoh.Session, fleet: str, options: SourceOpt
     return source
 
 
+def _qualisys_source(session: zenoh.Session, fleet: str, options: SourceOptions) -> Source:
+    if options.arg is None or options.rig is None:
+        raise QualisysError("--source qualisys needs a HOST[:PORT] (the QTM computer) and "
+                            "--rig FILE")  # fmt: skip
+    host, port = parse_address(options.arg)
+    rig = load_rig(options.rig)
+    source = QualisysSource(host, port, rig, log=_log, options=dict(options.mocap_options))
+    _log(f"qualisys {host}:{port} ({source.frames_arg}): {len(rig.bodies)} bodies of rig "
+         f"{rig.name!r}, {rig.rate:g} Hz +- {100 * rig.rate_tolerance:g} %")  # fmt: skip
+    return source
+
+
 SOURCES: dict[str, SourceFactory] = {
     "sim": _sim_source,
     "replay": _replay_source,
     "motioncapture": _motioncapture_source,
+    "qualisys": _qualisys_source,
 }
 """Source name (``--source``) -> how to build it from the bridge's session, fleet, options."""
 
@@ -151,13 +169,16 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--source", nargs="+", default=["sim"], metavar=("NAME", "FILE"),
         help="where frames come from: sim (the simulator's fleet/NAME/sim/truth, the default), "
-        "replay FILE (a .rrd recording or a stamp,id,kind,x,y,yaw CSV), or motioncapture TYPE "
-        "(libmotioncapture: vicon, optitrack, qualisys, vrpn, mock, ...; needs --rig)",
+        "replay FILE (a .rrd recording or a stamp,id,kind,x,y,yaw CSV), motioncapture TYPE "
+        "(libmotioncapture: vicon, optitrack, qualisys, vrpn, mock, ...; needs --rig), or "
+        "qualisys HOST[:PORT] (QTM's real-time server through qtm-rt, port 22223 by default; "
+        "needs --rig; reconnects by itself)",
     )  # fmt: skip
     p.add_argument("--rig", metavar="FILE", help="rig file: mocap bodies, transform, rate")
     p.add_argument(
         "--mocap-option", action="append", default=[], metavar="KEY=VALUE",
-        help="an option of the motioncapture connection, e.g. hostname=192.168.1.5 (repeatable)",
+        help="an option of the motioncapture connection, e.g. hostname=192.168.1.5, or of "
+        "qualisys: frames=allframes (default), frequency:N or frequencydivisor:N (repeatable)",
     )  # fmt: skip
     p.add_argument(
         "--replay-speed", type=positive_float, default=1.0, metavar="K",
@@ -172,8 +193,8 @@ def cli(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
     name, *rest = args.source
     if name not in SOURCES or len(rest) > 1 or (name == "sim" and rest):
-        _log(f"--source: expected sim, replay FILE or motioncapture TYPE, got "
-             f"{' '.join(args.source)}")  # fmt: skip
+        _log(f"--source: expected sim, replay FILE, motioncapture TYPE or qualisys HOST[:PORT], "
+             f"got {' '.join(args.source)}")  # fmt: skip
         return EXIT_USAGE
     pairs = [o.partition("=") for o in args.mocap_option]
     if any(not sep or not key for key, sep, _ in pairs):
@@ -189,7 +210,7 @@ def cli(argv: Sequence[str] | None = None) -> int:
                             mocap_options=tuple((k, v) for k, _, v in pairs))  # fmt: skip
     try:
         return main(config, args.fleet, source=name, options=options, stop=stop)
-    except (ReplayError, ScenarioError) as err:
+    except (ReplayError, ScenarioError, QualisysError) as err:
         _log(str(err))
         return EXIT_USAGE
     except RuntimeError as err:  # libmotioncapture: unknown type, unreachable system

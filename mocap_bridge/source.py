@@ -7,18 +7,22 @@ the source's own thread, and ``close``-d at the end (idempotent; no callback run
 the source could not turn into a frame.
 
 Sources today: ``sim`` (:mod:`mocap_bridge.sim_source`), ``replay``
-(:mod:`mocap_bridge.replay_source`) and ``motioncapture``
-(:mod:`mocap_bridge.motioncapture_source`). Planned: ``qualisys`` through qtm-rt.
+(:mod:`mocap_bridge.replay_source`), ``motioncapture`` (:mod:`mocap_bridge.motioncapture_source`)
+and ``qualisys`` (:mod:`mocap_bridge.qualisys_source`, through qtm-rt). What the rig sources
+share lives here: :func:`rig_body` (one rig body in the world frame, or ``valid = false``) and
+:class:`RateMonitor` (the warning when the frame rate leaves the rig's band).
 """
 
 from __future__ import annotations
 
+import math
 import threading
 from collections.abc import Callable
 from types import TracebackType
 from typing import Protocol, Self
 
-from fleet.messages import Frame
+from fleet.messages import Body, Frame, LogFn
+from fleet.rig import Rig, RigBody
 
 FrameCallback = Callable[[Frame], None]
 
@@ -98,3 +102,53 @@ class ThreadSource:
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+
+def rig_body(rig: Rig, spec: RigBody, x: float, y: float, yaw: float) -> Body:
+    """Rig body ``spec`` at mocap position (x, y) (the rig's units) and heading ``yaw`` (rad),
+    in the world frame; ``valid = false`` with NaN numbers when any of them is not finite."""
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw)):
+        return Body(id=spec.id, kind=spec.kind, x=math.nan, y=math.nan, yaw=math.nan, valid=False)
+    wx, wy, wyaw = rig.to_world(x, y, yaw)
+    return Body(id=spec.id, kind=spec.kind, x=wx, y=wy, yaw=wyaw)
+
+
+class RateMonitor:
+    """The frame rate measured over ``window`` s at a time, and a warning (counted in
+    ``warnings``, logged as ``WHAT: R Hz, outside RATE Hz +- T %``) each window it is outside
+    the rig's band. ``restart`` forgets the open window (after a reconnect: the gap is not a
+    rate)."""
+
+    def __init__(self, rig: Rig, what: str, log: LogFn | None, window: float = 2.0) -> None:
+        if not window > 0.0:
+            raise ValueError(f"RateMonitor: window must be > 0, got {window}")
+        self.rig = rig
+        self.what = what
+        self.window = window
+        self.warnings = 0
+        self.last_rate: float | None = None
+        self._log = log
+        self._start: float | None = None
+        self._count = 0
+
+    def restart(self) -> None:
+        self._start = None
+
+    def tick(self, now: float) -> float | None:
+        """One frame at monotonic time ``now``; the rate (Hz) when this frame closes a window."""
+        if self._start is None:
+            self._start, self._count = now, 0
+            return None
+        self._count += 1
+        elapsed = now - self._start
+        if elapsed < self.window:
+            return None
+        rate = self._count / elapsed
+        self.last_rate = rate
+        self._start, self._count = now, 0
+        if not self.rig.rate_ok(rate):
+            self.warnings += 1
+            if self._log is not None:
+                self._log(f"{self.what}: {rate:.1f} Hz, outside {self.rig.rate:g} Hz "
+                          f"+- {100 * self.rig.rate_tolerance:g} %")  # fmt: skip
+        return rate

@@ -1,0 +1,328 @@
+"""A QTM real-time server for tests: the RT protocol on 127.0.0.1, moving 6DOF bodies, faults.
+
+Written from Qualisys' published description of the QTM RT protocol (docs.qualisys.com
+/qtm-rt-protocol), little-endian port. Every packet is ``size`` (uint32, the whole packet with
+this 8-byte header) and ``type`` (uint32: Error 0, Command 1, XML 2, Data 3, NoMoreData 4,
+C3D 5, Event 6, Discover 7, QTMFile 8), then the payload; strings (commands, replies, errors,
+XML) end with a NUL that ``size`` counts.
+
+The server greets each client with the command string ``QTM RT Interface connected`` and
+answers ``Version 1.xx`` (``Version set to 1.xx``), ``QTMVersion``, ``ByteOrder``,
+``GetParameters 6D`` (the XML ``<QTM_Parameters_Ver_1.xx><The_6D><Body><Name>...``),
+``GetCurrentFrame 6D|6DEuler`` and ``StreamFrames AllFrames|Frequency:N|FrequencyDivisor:N
+6D|6DEuler`` (no reply: data packets follow) and ``StreamFrames Stop``; anything else is an
+Error packet. Commands are case-insensitive, as QTM's are.
+
+A Data packet is: timestamp (int64, microseconds), frame number (uint32), component count
+(uint32), then each component: size (uint32, with this header), type (uint32: 6D 5, 6D Euler
+6), body count (uint32), 2D drop rate (uint16), out-of-sync rate (uint16), then per body x, y,
+z (float32 mm) and either the 3x3 rotation matrix (9 float32, column by column: r11 r21 r31
+r12 ...) or the three Euler angles (float32 degrees, QTM's default roll, pitch, yaw). An
+occluded body is all NaN.
+
+QTM's clock runs whether or not anyone listens: frame ``k`` is due at ``k / rate`` s after
+:meth:`QtmEmulator.start`, so a client that reconnects sees the frame numbers jump by the
+frames it missed. :meth:`QtmEmulator.drop` closes every connection (the server keeps
+accepting); :meth:`QtmEmulator.corrupt` has one frame sent malformed: ``"truncate"``, a 6D
+component one body short (its count says more bodies than it carries; the sizes stay
+consistent, the body data is cut), or ``"bad-type"``, a component of an unknown type (99).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import struct
+import threading
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from types import TracebackType
+from typing import Literal, Self
+
+ERROR, COMMAND, XML, DATA, NO_MORE_DATA, C3D, EVENT, DISCOVER, QTM_FILE = range(9)
+COMPONENT_6D, COMPONENT_6D_EULER = 5, 6
+WELCOME = "QTM RT Interface connected"
+
+_HEADER = struct.Struct("<II")  # size, type
+_DATA_HEADER = struct.Struct("<qII")  # timestamp us, frame number, component count
+_6D_HEADER = struct.Struct("<IHH")  # body count, 2D drop rate, out-of-sync rate
+_BODY_6D = struct.Struct("<12f")  # x y z, 9 matrix elements
+_BODY_6D_EULER = struct.Struct("<6f")  # x y z, 3 angles
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A body's pose in QTM's frame: mm and rad; ``tilt`` (rad) rolls it about its own x axis
+    and pitches it about its y axis by that much, to show the heading survives it."""
+
+    x: float
+    y: float
+    z: float = 0.0
+    yaw: float = 0.0
+    tilt: float = 0.0
+
+
+Motion = Callable[[int, float], Sequence[Pose | None]]  # (frame, seconds) -> pose per body
+Corruption = Literal["truncate", "bad-type"]
+
+
+def packet(kind: int, payload: bytes) -> bytes:
+    return _HEADER.pack(_HEADER.size + len(payload), kind) + payload
+
+
+def string_packet(kind: int, text: str) -> bytes:
+    return packet(kind, text.encode() + b"\0")
+
+
+def rotation(pose: Pose) -> list[float]:
+    """R = Rz(yaw) Ry(tilt) Rx(tilt), column by column (r11, r21, r31, r12, ...)."""
+    cz, sz = math.cos(pose.yaw), math.sin(pose.yaw)
+    ct, st = math.cos(pose.tilt), math.sin(pose.tilt)
+    rows = [
+        [cz * ct, cz * st * st - sz * ct, cz * st * ct + sz * st],
+        [sz * ct, sz * st * st + cz * ct, sz * st * ct - cz * st],
+        [-st, ct * st, ct * ct],
+    ]
+    return [rows[r][c] for c in range(3) for r in range(3)]
+
+
+def component(kind: int, poses: Sequence[Pose | None], *, truncate: bool = False) -> bytes:
+    """A 6D (or 6D Euler) component of these bodies; ``truncate`` leaves the last body out
+    while the count still includes it."""
+    body = _BODY_6D if kind == COMPONENT_6D else _BODY_6D_EULER
+    blobs = []
+    for pose in poses:
+        if pose is None:
+            blobs.append(body.pack(*[math.nan] * (body.size // 4)))  # not tracked
+        elif kind == COMPONENT_6D:
+            blobs.append(body.pack(pose.x, pose.y, pose.z, *rotation(pose)))
+        else:
+            angles = (math.degrees(pose.tilt), math.degrees(pose.tilt), math.degrees(pose.yaw))
+            blobs.append(body.pack(pose.x, pose.y, pose.z, *angles))
+    if truncate and blobs:
+        blobs.pop()
+    payload = _6D_HEADER.pack(len(poses), 0, 0) + b"".join(blobs)
+    return _HEADER.pack(_HEADER.size + len(payload), kind) + payload
+
+
+def data_packet(timestamp_us: int, frame: int, components: Iterable[bytes]) -> bytes:
+    parts = list(components)
+    return packet(DATA, _DATA_HEADER.pack(timestamp_us, frame, len(parts)) + b"".join(parts))
+
+
+def parameters_xml(names: Sequence[str], version: str = "1.25") -> str:
+    rest = (
+        '<Color R="255" G="0" B="0"/><MaximumResidual>10</MaximumResidual>'
+        "<MinimumMarkersInBody>3</MinimumMarkersInBody><BoneLengthTolerance>5"
+        '</BoneLengthTolerance><Filter Preset="No filter"/><Points><Point X="0" Y="0" Z="0" '
+        'Virtual="0" PhysicalId="0" Name="a"/></Points><Data_origin>0</Data_origin>'
+    )
+    bodies = "".join(
+        f"<Body><Name>{name}</Name><Enabled>true</Enabled>{rest}</Body>" for name in names
+    )
+    euler = "<Euler><First>Roll</First><Second>Pitch</Second><Third>Yaw</Third></Euler>"
+    return (f'<?xml version="1.0" encoding="utf-8"?>\n<QTM_Parameters_Ver_{version}>'
+            f"<The_6D>{bodies}{euler}</The_6D></QTM_Parameters_Ver_{version}>")  # fmt: skip
+
+
+class QtmEmulator:
+    """The server, on its own thread with its own asyncio loop; a context manager.
+
+    ``bodies`` are the 6DOF body names (the parameters' order, the data's order), ``motion``
+    gives their poses for each frame (None: occluded), ``rate`` is the camera frequency (Hz).
+    ``port`` 0 takes a free one; :attr:`port` says which after :meth:`start`.
+    """
+
+    def __init__(
+        self,
+        bodies: Sequence[str],
+        motion: Motion,
+        *,
+        rate: float = 100.0,
+        port: int = 0,
+    ) -> None:
+        self.bodies = list(bodies)
+        self.motion = motion
+        self.rate = rate
+        self.port = port
+        self._corrupt: dict[int, Corruption] = {}
+        self.commands: list[str] = []  # every command received, in order
+        self.connections = 0  # clients accepted so far
+        self.frames_sent = 0
+        self._lock = threading.Lock()
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._server: asyncio.Server | None = None
+        self._writers: set[asyncio.StreamWriter] = set()
+        self._thread: threading.Thread | None = None
+        self._ready = threading.Event()
+        self._stopped: asyncio.Event | None = None
+        self._t0 = 0.0
+
+    # --- the test's side -------------------------------------------------------------------
+
+    def start(self) -> Self:
+        self._thread = threading.Thread(target=asyncio.run, args=(self._main(),), daemon=True,
+                                        name="qtm-emulator")  # fmt: skip
+        self._thread.start()
+        if not self._ready.wait(5.0):
+            raise RuntimeError("QtmEmulator: the server did not start")
+        return self
+
+    def drop(self) -> None:
+        """Close every client connection, as a QTM that restarts or a cable pulled; the server
+        goes on accepting."""
+        loop = self._loop
+        if loop is not None:
+            loop.call_soon_threadsafe(self._close_clients)
+
+    def corrupt(self, frame: int, how: Corruption = "truncate") -> None:
+        """Send frame number ``frame`` malformed, once (to the first client that gets it)."""
+        with self._lock:
+            self._corrupt[frame] = how
+
+    def current_frame(self) -> int:
+        """The camera frame number due now."""
+        return self._now_frame()
+
+    def received(self, prefix: str) -> list[str]:
+        with self._lock:
+            return [c for c in self.commands if c.lower().startswith(prefix.lower())]
+
+    def close(self) -> None:
+        loop, stopped = self._loop, self._stopped
+        if loop is not None and stopped is not None:
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(stopped.set)
+        if self._thread is not None:
+            self._thread.join(5.0)
+
+    def __enter__(self) -> Self:
+        return self.start()
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # --- the server ------------------------------------------------------------------------
+
+    async def _main(self) -> None:
+        self._stopped = asyncio.Event()
+        self._server = await asyncio.start_server(self._client, "127.0.0.1", self.port)
+        self.port = int(self._server.sockets[0].getsockname()[1])
+        self._t0 = time.monotonic()
+        self._loop = asyncio.get_running_loop()
+        self._ready.set()
+        async with self._server:
+            await self._stopped.wait()
+            self._close_clients()
+
+    def _close_clients(self) -> None:
+        for writer in list(self._writers):
+            writer.close()
+        self._writers.clear()
+
+    def _frame(self, k: int, kind: int) -> bytes:
+        poses = self.motion(k, k / self.rate)
+        with self._lock:
+            how = self._corrupt.pop(k, None)
+        timestamp = round(k * 1e6 / self.rate) + 1_000_000  # QTM's clock did not start at 0
+        part = component(kind, poses, truncate=how == "truncate")
+        if how == "bad-type":
+            part = part[:4] + struct.pack("<I", 99) + part[8:]
+        return data_packet(timestamp, k, [part])
+
+    async def _client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        self._writers.add(writer)
+        self.connections += 1
+        version = "1.25"
+        streaming: asyncio.Task[None] | None = None
+        try:
+            writer.write(string_packet(COMMAND, WELCOME))
+            while True:
+                header = await reader.readexactly(_HEADER.size)
+                size, kind = _HEADER.unpack(header)
+                payload = await reader.readexactly(size - _HEADER.size)
+                if kind != COMMAND:
+                    writer.write(string_packet(ERROR, "Only commands are understood here"))
+                    continue
+                command = payload.rstrip(b"\0").decode()
+                with self._lock:
+                    self.commands.append(command)
+                words = command.split()
+                verb = words[0].lower() if words else ""
+                args = [w.lower() for w in words[1:]]
+                if verb == "version" and args:
+                    if args[0].startswith("1."):
+                        version = words[1]
+                        writer.write(string_packet(COMMAND, f"Version set to {version}"))
+                    else:
+                        writer.write(string_packet(ERROR, "Version NOT supported"))
+                elif verb == "qtmversion":
+                    writer.write(string_packet(COMMAND, "QTM Version is 2024.1 (emulator)"))
+                elif verb == "byteorder":
+                    writer.write(string_packet(COMMAND, "Byte order is little endian"))
+                elif verb == "getparameters" and args and set(args) <= {"6d", "all"}:
+                    writer.write(string_packet(XML, parameters_xml(self.bodies, version)))
+                elif verb == "getcurrentframe" and args in (["6d"], ["6deuler"]):
+                    kind6 = COMPONENT_6D if args == ["6d"] else COMPONENT_6D_EULER
+                    writer.write(self._frame(self._now_frame(), kind6))
+                elif verb == "streamframes" and args == ["stop"]:
+                    if streaming is not None:
+                        streaming.cancel()
+                        streaming = None
+                elif verb == "streamframes" and len(args) == 2 and args[1] in ("6d", "6deuler"):
+                    every = self._every(args[0])
+                    if every is None:
+                        writer.write(string_packet(ERROR, f"Parse error: {args[0]}"))
+                        continue
+                    if streaming is not None:
+                        streaming.cancel()
+                    kind6 = COMPONENT_6D if args[1] == "6d" else COMPONENT_6D_EULER
+                    streaming = asyncio.ensure_future(self._stream(writer, every, kind6))
+                else:
+                    writer.write(string_packet(ERROR, "Parse error"))
+        except (asyncio.IncompleteReadError, ConnectionError, OSError):
+            pass
+        finally:
+            if streaming is not None:
+                streaming.cancel()
+            self._writers.discard(writer)
+            writer.close()
+
+    def _every(self, frames: str) -> int | None:
+        """Send every N-th camera frame, for ``AllFrames``, ``Frequency:F``,
+        ``FrequencyDivisor:N``."""
+        kind, _, n = frames.partition(":")
+        if kind == "allframes" and not n:
+            return 1
+        if not n.isdigit() or int(n) < 1:
+            return None
+        if kind == "frequencydivisor":
+            return int(n)
+        if kind == "frequency":
+            return max(1, round(self.rate / int(n)))
+        return None
+
+    def _now_frame(self) -> int:
+        return int((time.monotonic() - self._t0) * self.rate)
+
+    async def _stream(self, writer: asyncio.StreamWriter, every: int, kind: int) -> None:
+        k = self._now_frame() + 1
+        k += -k % every
+        while not writer.is_closing():
+            delay = self._t0 + k / self.rate - time.monotonic()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            if writer.is_closing():
+                return
+            writer.write(self._frame(k, kind))
+            self.frames_sent += 1
+            k += every
+            if self._now_frame() > k + 10 * every:  # fell far behind: skip, as QTM would
+                k = self._now_frame() - self._now_frame() % every + every
