@@ -5,10 +5,17 @@ its own whose only link is a veth pair to the hub (see :mod:`tests.live.netns`).
 watches through a veth of its own to the hub. Every process announces a 0.5 s link lease
 (``--lease``), so a cut link is noticed in about half a second instead of Zenoh's default
 10 s. Skipped, with the reason, where network namespaces can't be made.
+
+The robot whose link is cut is set up as on hardware (docs/hardware.md): its agent talks to a
+Zenoh router on its own computer (standing for the robot's zenoh-bridge-ros2dds), which is
+linked to the hub; the agent also sends ROS 2 cmd_vel, and a probe on that computer
+(:mod:`tests.live.probe`) stands for the base. Cut off from the hub, the agent still reaches
+its base: a zero cmd_vel within a few frame periods, then nothing.
 """
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Iterator
 
@@ -30,6 +37,7 @@ LEASE = 0.5  # s, every process's link lease
 CMD_TIMEOUT = 0.5  # s of sim time: the sim's default, a robot without news stops after it
 SPEED = 2.0
 CUT = "r3"
+NAMESPACE = "tb3_3"
 
 _WHY_NOT = unavailable()
 pytestmark = pytest.mark.skipif(_WHY_NOT is not None, reason=f"no network namespaces: {_WHY_NOT}")
@@ -73,10 +81,22 @@ def test_agents_on_their_own_hosts_converge_survive_a_cut_link_and_rejoin(
     with zenoh.open(config) as session:
         watch = Watch(session, fleet)
         procs.start("-m", "mocap_bridge", "--source", "sim", *local, prefix=hub)
-        for k, robot in enumerate(ROBOTS):
+        k = ROBOTS.index(CUT)
+        onboard = hosts.exec_prefix(hosts.hosts[k])
+        local_port = free_port()
+        base = f"tcp/127.0.0.1:{local_port}"  # the robot-local router, in the robot's namespace
+        onboard_router = procs.start("-m", "fleet", "router", "--listen", base, "--connect",
+                                     f"tcp/{hosts.hub_address(k)}:{port}", *lease[:3],
+                                     prefix=onboard)  # fmt: skip
+        wait_for(lambda: "listening on" in onboard_router.output(), 15.0, "the onboard router")
+        probe = procs.start("-m", "tests.live.probe", base, NAMESPACE, prefix=onboard)
+        wait_for(lambda: '"ready"' in probe.output(), 15.0, "the probe at the robot's base")
+        for j, robot in enumerate(ROBOTS):
+            hub_link = f"tcp/{hosts.hub_address(j)}:{port}"
+            ros2 = ["--ros2-namespace", NAMESPACE] if robot == CUT else []
             procs.start("-m", "robot_agent", str(SCENARIO), "--robot", robot, "--mode", "client",
-                        "--connect", f"tcp/{hosts.hub_address(k)}:{port}", *lease,
-                        prefix=hosts.exec_prefix(hosts.hosts[k]))  # fmt: skip
+                        "--connect", base if robot == CUT else hub_link, *lease, *ros2,
+                        prefix=hosts.exec_prefix(hosts.hosts[j]))  # fmt: skip
         procs.start("-m", "sim", str(SCENARIO), "--speed", str(SPEED), "--start-when-alive",
                     "--cmd-timeout", str(CMD_TIMEOUT), *local, prefix=hub)  # fmt: skip
         # Convergence over the veths: the lockstep run's mean g error is 0.025 m at 10 s.
@@ -85,9 +105,9 @@ def test_agents_on_their_own_hosts_converge_survive_a_cut_link_and_rejoin(
         assert _mean_g_error(watch.truth[-1], meter) < 0.05
         assert watch.alive == set(ROBOTS)
 
-        k = ROBOTS.index(CUT)
+        assert _twists(probe.output())[-1]["v"] != 0.0  # the base is driven
         hosts.set_link(k, up=False)
-        cut_wall, cut_at = time.monotonic(), watch.truth[-1].stamp
+        cut_wall, cut_epoch, cut_at = time.monotonic(), time.time(), watch.truth[-1].stamp
         wait_for(lambda: CUT not in watch.alive, 2.0 * LEASE + 0.5, f"{CUT}'s token to go")
         gone_after = time.monotonic() - cut_wall
         assert gone_after <= 1.0, f"token gone {gone_after:.2f} s after the cut, not <= 1 s"
@@ -97,6 +117,14 @@ def test_agents_on_their_own_hosts_converge_survive_a_cut_link_and_rejoin(
         assert np.ptp(still, axis=0).max() < 1e-9
         assert np.ptp(_track(watch, "r1", cut_at + CMD_TIMEOUT + 0.1), axis=0).max() > 1e-3
         assert watch.alive == set(ROBOTS) - {CUT}
+        # On the robot's own computer, its base got one zero cmd_vel, and then nothing more.
+        heard = _twists(probe.output())
+        after = [m for m in heard if m["t"] > cut_epoch]
+        zeros = [m for m in after if m["v"] == 0.0 and m["w"] == 0.0]
+        assert len(zeros) == 1, after
+        assert after[-1] is zeros[0]
+        stop_after = zeros[0]["t"] - cut_epoch
+        assert stop_after < 0.5, f"the zero came {stop_after:.2f} s after the cut"
         seq = watch.truth[-1].seq
         wait_for(lambda: all(watch.newest_frame_seq(r) > seq for r in ROBOTS if r != CUT), 5.0,
                  "the others to carry on")  # fmt: skip
@@ -110,7 +138,13 @@ def test_agents_on_their_own_hosts_converge_survive_a_cut_link_and_rejoin(
         wait_for(lambda: watch.truth[-1].stamp > back_at + 6.0, 30.0, "6 s more of sim time")
         assert np.ptp(_track(watch, CUT, back_at), axis=0).max() > 1e-3
         assert _mean_g_error(watch.truth[-1], meter) < 0.05
-    print(f"token gone {gone_after:.2f} s after the cut; back {rejoin_after:.2f} s after link up")
+    print(f"token gone {gone_after:.2f} s after the cut, zero cmd_vel at the base after "
+          f"{stop_after:.2f} s; back {rejoin_after:.2f} s after link up")  # fmt: skip
+
+
+def _twists(output: str) -> list[dict[str, float]]:
+    lines = [json.loads(line) for line in output.splitlines() if line.startswith("{")]
+    return [m for m in lines if "v" in m]
 
 
 def _opens(config: zenoh.Config) -> bool:
