@@ -234,6 +234,7 @@ class QualisysSource(ThreadSource):
         rate_window: float = _RATE_WINDOW,
         backoff: tuple[float, float] = BACKOFF,
         timeout: float = 5.0,
+        stall: float = _STALL,
     ) -> None:
         super().__init__()
         if rig.transform.units != "mm":
@@ -249,6 +250,7 @@ class QualisysSource(ThreadSource):
         self.host, self.port, self.rig = host, port, rig
         self.backoff = backoff
         self.timeout = timeout
+        self.stall = stall
         self._log = log
         self._rate = RateMonitor(rig, f"qualisys {host}:{port}", log, rate_window)
         self._clock = MocapClock()
@@ -395,12 +397,12 @@ class QualisysSource(ThreadSource):
         self._last_frame_at = time.monotonic()
         stalled = False
         while not (link.lost or self._stop.is_set()):
-            await self._pause(0.5)
+            await self._pause(self.stall / 4)
             quiet = time.monotonic() - self._last_frame_at
-            if quiet >= _STALL and not stalled:
+            if quiet >= self.stall and not stalled:
                 self._say(f"qualisys: no frame from {where} for {quiet:.1f} s "
                           "(is QTM measuring in real time?)")  # fmt: skip
-            stalled = quiet >= _STALL
+            stalled = quiet >= self.stall
 
     async def _hang_up(self, connection: qtm_rt.QRTConnection, link: _Link) -> None:
         if connection.has_transport():

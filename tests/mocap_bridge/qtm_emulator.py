@@ -26,6 +26,7 @@ frames it missed. :meth:`QtmEmulator.drop` closes every connection (the server k
 accepting); :meth:`QtmEmulator.corrupt` has one frame sent malformed: ``"truncate"``, a 6D
 component one body short (its count says more bodies than it carries; the sizes stay
 consistent, the body data is cut), or ``"bad-type"``, a component of an unknown type (99).
+While :attr:`QtmEmulator.holding` is set no frame goes out and the connections stay up.
 """
 
 from __future__ import annotations
@@ -148,6 +149,7 @@ class QtmEmulator:
         self.rate = rate
         self.port = port
         self._corrupt: dict[int, Corruption] = {}
+        self.holding = False  # True: no frames go out (a measurement stopped), links stay up
         self.commands: list[str] = []  # every command received, in order
         self.connections = 0  # clients accepted so far
         self.frames_sent = 0
@@ -321,6 +323,9 @@ class QtmEmulator:
                 await asyncio.sleep(delay)
             if writer.is_closing():
                 return
+            if self.holding:
+                k += every
+                continue
             writer.write(self._frame(k, kind))
             self.frames_sent += 1
             k += every

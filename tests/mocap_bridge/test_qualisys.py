@@ -121,9 +121,10 @@ def _source(
     rate_window: float = 2.0,
     backoff: tuple[float, float] = BACKOFF,
     options: dict[str, str] | None = None,
+    stall: float = 2.0,
 ) -> QualisysSource:
     return QualisysSource("127.0.0.1", port, rig, log=sink.log, options=options,
-                          rate_window=rate_window, backoff=backoff)  # fmt: skip
+                          rate_window=rate_window, backoff=backoff, stall=stall)  # fmt: skip
 
 
 # --- the pure parts ---------------------------------------------------------------------------
@@ -270,6 +271,23 @@ def test_malformed_packets_are_counted_and_skipped(tmp_path: Path) -> None:
         "dropped a malformed packet \\(1 so far\\): frame \\d+: unpack_from"
     )  # at most
     assert sink.lines("lost the connection to QTM.*99 is not a valid")  # a line a second
+
+
+def test_a_stream_that_stops_on_a_live_connection_is_said_once(tmp_path: Path) -> None:
+    rig, sink = load_rig(_rig(tmp_path)), Sink()
+    with (
+        QtmEmulator(QTM_BODIES, moving, rate=50.0) as emu,
+        _source(emu.port, rig, sink, stall=0.3) as src,
+    ):
+        src.start(sink.frame)
+        wait_until(lambda: len(sink.frames) >= 5, 10.0, "5 frames")
+        emu.holding = True  # QTM stopped measuring; the connection stays
+        wait_until(lambda: bool(sink.lines("no frame from")), 10.0, "the stall line")
+        held = len(sink.frames)
+        emu.holding = False
+        wait_until(lambda: len(sink.frames) >= held + 5, 10.0, "frames again")
+    assert len(sink.lines(r"no frame from 127.0.0.1:\d+ \(attempt 1\) for 0\.\d s")) == 1
+    assert emu.connections == 1
 
 
 def test_a_rate_outside_the_band_warns_and_one_inside_does_not(tmp_path: Path) -> None:
