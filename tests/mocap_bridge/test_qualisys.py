@@ -35,6 +35,7 @@ from mocap_bridge.source import RateMonitor
 from tests.conftest import Recorder, Spawn, Spawned, wait_until
 from tests.mocap_bridge.qtm_emulator import (
     COMPONENT_6D,
+    COMPONENT_6D_EULER,
     Pose,
     QtmEmulator,
     component,
@@ -150,6 +151,9 @@ def test_the_heading_is_read_from_qtms_column_major_matrix_through_the_real_pars
     assert r1.yaw == pytest.approx(YAW, abs=1e-6)
     assert (t1.id, t1.kind, t1.valid) == ("t1", "target", False)  # QTM's third body is NaN
     assert (r9.id, r9.valid) == ("r9", False)  # not among QTM's bodies at all
+    euler = qtm_rt.QRTPacket(data_packet(0, 1, [component(COMPONENT_6D_EULER, poses)])[8:])
+    _, euler_bodies = euler.get_6d_euler()  # the emulator's other component parses too
+    assert euler_bodies[1][1].a3 == pytest.approx(30.0, abs=1e-4)  # degrees
     transposed = [rotation(tilted)[3 * (i % 3) + i // 3] for i in range(9)]
     assert matrix_yaw(transposed) == pytest.approx(-YAW, abs=0.02)  # row-major would be wrong
 
