@@ -12,12 +12,18 @@ each its fleet id and kind, and sets the mocap-to-world transform and the expect
     y_axis = "y"                 # which mocap axis is world +y (must be the other one)
     offset = [0.0, 0.0]          # m, world position of the mocap origin
     yaw_offset = 0.0             # rad, world rotation of the mocap frame (applied after the axes)
+    [source]                     # optional: what ``mocap-bridge --rig FILE`` streams from
+    kind = "qualisys"            # "qualisys" (with address) or "motioncapture" (with type)
+    address = "192.168.1.20"     # qualisys: the QTM computer, HOST[:PORT]
+    # type = "vicon"             # motioncapture: the libmotioncapture system type
+    options = {}                 # the source's options, as --mocap-option KEY=VALUE
     [[bodies]]
     name = "tb3_1"               # the body's name in the mocap software
     id = "r1"                    # its fleet id (a robot of the fleet file, or a target)
     kind = "robot"               # "robot" or "target"
 
 A bad file gets the scenarios' one-line error (``file: field: problem``, exit 2).
+:func:`team_problem` says whether a rig and a fleet file agree on the robots' bodies.
 """
 
 from __future__ import annotations
@@ -56,6 +62,24 @@ class Transform(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only
             raise _RigError("offset and yaw_offset must be finite")
 
 
+class RigSource(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    kind: Literal["qualisys", "motioncapture"]
+    address: str | None = None
+    type: str | None = None
+    options: dict[str, str] = msgspec.field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.kind == "qualisys" and not self.address:
+            raise _RigError("source: kind 'qualisys' needs an address (HOST[:PORT] of QTM)")
+        if self.kind == "motioncapture" and not self.type:
+            raise _RigError("source: kind 'motioncapture' needs a type (vicon, optitrack, ...)")
+
+    @property
+    def arg(self) -> str:
+        """What follows ``--source KIND`` on the command line: the address or the type."""
+        return str(self.address if self.kind == "qualisys" else self.type)
+
+
 class RigBody(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
     name: str
     id: str
@@ -70,6 +94,7 @@ class Rig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True)
     rate: float
     rate_tolerance: float = 0.2
     transform: Transform = Transform()
+    source: RigSource | None = None
     bodies: list[RigBody] = msgspec.field(default_factory=list)
 
     def __post_init__(self) -> None:
@@ -111,6 +136,20 @@ class Rig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True)
             s * wx + c * wy + t.offset[1],
             math.remainder(wyaw + t.yaw_offset, 2 * math.pi),
         )
+
+
+def team_problem(rig: Rig, robots: Sequence[tuple[str, str | None]]) -> str | None:
+    """Why a rig does not serve a team's ``(id, body)`` robots, or None when it does: every
+    robot needs a rig body of kind robot with its id, and a robot that names its ``body``
+    needs that body to be the one."""
+    for robot_id, body_name in robots:
+        mine = [b for b in rig.bodies if b.id == robot_id]
+        if not mine or mine[0].kind != "robot":
+            return f"rig {rig.name!r} has no robot body for robot {robot_id!r}"
+        if body_name is not None and mine[0].name != body_name:
+            return (f"robot {robot_id!r} is body {body_name!r} in the fleet file but "
+                    f"{mine[0].name!r} in rig {rig.name!r}")  # fmt: skip
+    return None
 
 
 def load_rig(path: str | os.PathLike[str], overrides: Sequence[str] = ()) -> Rig:

@@ -537,6 +537,8 @@ def _type_at(
             t = t.item_types[seg]
         else:
             return None
+    if isinstance(t, msgspec.inspect.UnionType):  # an optional table: the table
+        t = next(u for u in t.types if not isinstance(u, msgspec.inspect.NoneType))
     return t
 
 

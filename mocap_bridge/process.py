@@ -7,6 +7,9 @@ Every frame a :class:`~mocap_bridge.source.Source` produces is published on
 Sources (``--source NAME [ARG]``): ``sim`` (the simulator's truth), ``replay FILE`` (a recorded
 session), ``motioncapture TYPE --rig FILE`` (libmotioncapture) and ``qualisys HOST[:PORT] --rig
 FILE`` (QTM's real-time server through qtm-rt, port 22223 by default; it reconnects by itself).
+Without ``--source``, a rig file's ``[source]`` table names the source (``--mocap-option``
+flags over its ``options``), else it is ``sim``. ``--team FILE`` checks that the rig has a
+robot body for every robot of the fleet file (and the one its ``body`` names) before streaming.
 
 Exit status: 0 on SIGINT/SIGTERM, 1 when the Zenoh session cannot be opened, 2 for bad flags.
 """
@@ -26,9 +29,9 @@ import zenoh
 from fleet import keys
 from fleet.argtypes import positive_float
 from fleet.messages import ENCODING, Frame, encode
-from fleet.rig import load_rig
+from fleet.rig import Rig, load_rig, team_problem
 from fleet.runtime import StopFlag, say
-from fleet.scenario import ScenarioError
+from fleet.scenario import ScenarioError, load_team
 from fleet.zsession import add_zenoh_args, config_from_args, wait_for_subscriber
 from mocap_bridge.motioncapture_source import MotionCaptureSource
 from mocap_bridge.qualisys_source import QualisysError, QualisysSource, parse_address
@@ -49,7 +52,7 @@ class SourceOptions:
 
     arg: str | None = None  # replay's FILE, motioncapture's TYPE, qualisys's HOST[:PORT]
     replay_speed: float = 1.0
-    rig: str | None = None  # ``--rig FILE``
+    rig: Rig | None = None  # ``--rig FILE``, loaded
     mocap_options: tuple[tuple[str, str], ...] = ()  # ``--mocap-option KEY=VALUE``
 
 
@@ -76,7 +79,7 @@ def _motioncapture_source(session: zenoh.Session, fleet: str, options: SourceOpt
     if options.arg is None or options.rig is None:
         raise ReplayError("--source motioncapture needs a TYPE (vicon, optitrack, qualisys, "
                           "vrpn, mock, ...) and --rig FILE")  # fmt: skip
-    rig = load_rig(options.rig)
+    rig = options.rig
     source = MotionCaptureSource(options.arg, dict(options.mocap_options), rig, log=_log)
     _log(f"motioncapture {options.arg!r}: {len(rig.bodies)} bodies of rig {rig.name!r}")
     return source
@@ -87,7 +90,7 @@ def _qualisys_source(session: zenoh.Session, fleet: str, options: SourceOptions)
         raise QualisysError("--source qualisys needs a HOST[:PORT] (the QTM computer) and "
                             "--rig FILE")  # fmt: skip
     host, port = parse_address(options.arg)
-    rig = load_rig(options.rig)
+    rig = options.rig
     source = QualisysSource(host, port, rig, log=_log, options=dict(options.mocap_options))
     _log(f"qualisys {host}:{port} ({source.frames_arg}): {len(rig.bodies)} bodies of rig "
          f"{rig.name!r}, {rig.rate:g} Hz +- {100 * rig.rate_tolerance:g} %")  # fmt: skip
@@ -167,14 +170,20 @@ def parser() -> argparse.ArgumentParser:
         "fleet/NAME/mocap/frame.",
     )
     p.add_argument(
-        "--source", nargs="+", default=["sim"], metavar=("NAME", "FILE"),
-        help="where frames come from: sim (the simulator's fleet/NAME/sim/truth, the default), "
+        "--source", nargs="+", metavar=("NAME", "FILE"),
+        help="where frames come from (default: the rig file's [source], else sim): sim (the "
+        "simulator's fleet/NAME/sim/truth), "
         "replay FILE (a .rrd recording or a stamp,id,kind,x,y,yaw CSV), motioncapture TYPE "
         "(libmotioncapture: vicon, optitrack, qualisys, vrpn, mock, ...; needs --rig), or "
         "qualisys HOST[:PORT] (QTM's real-time server through qtm-rt, port 22223 by default; "
         "needs --rig; reconnects by itself)",
     )  # fmt: skip
-    p.add_argument("--rig", metavar="FILE", help="rig file: mocap bodies, transform, rate")
+    p.add_argument("--rig", metavar="FILE",
+                   help="rig file: mocap bodies, transform, rate, and the source")  # fmt: skip
+    p.add_argument(
+        "--team", metavar="FILE",
+        help="fleet file to check the rig against: exit 2 unless every robot has its body",
+    )  # fmt: skip
     p.add_argument(
         "--mocap-option", action="append", default=[], metavar="KEY=VALUE",
         help="an option of the motioncapture connection, e.g. hostname=192.168.1.5, or of "
@@ -191,10 +200,28 @@ def parser() -> argparse.ArgumentParser:
 def cli(argv: Sequence[str] | None = None) -> int:
     stop = StopFlag()  # first, so that Ctrl-C while starting is a clean stop too
     args = parser().parse_args(argv)
-    name, *rest = args.source
+    try:
+        rig = load_rig(args.rig) if args.rig is not None else None
+        if args.team is not None:
+            if rig is None:
+                raise ScenarioError(args.team, None, "--team needs a --rig to check")
+            team = load_team(args.team)
+            problem = team_problem(rig, [(r.id, r.body) for r in team.robots])
+            if problem is not None:
+                raise ScenarioError(args.team, None, problem)
+    except ScenarioError as err:
+        _log(str(err))
+        return EXIT_USAGE
+    from_rig = rig.source if rig is not None and args.source is None else None
+    name: str
+    rest: list[str]
+    if from_rig is not None:
+        name, rest = from_rig.kind, [from_rig.arg]
+    else:
+        name, *rest = args.source or ["sim"]
     if name not in SOURCES or len(rest) > 1 or (name == "sim" and rest):
         _log(f"--source: expected sim, replay FILE, motioncapture TYPE or qualisys HOST[:PORT], "
-             f"got {' '.join(args.source)}")  # fmt: skip
+             f"got {' '.join([name, *rest])}")  # fmt: skip
         return EXIT_USAGE
     pairs = [o.partition("=") for o in args.mocap_option]
     if any(not sep or not key for key, sep, _ in pairs):
@@ -205,9 +232,10 @@ def cli(argv: Sequence[str] | None = None) -> int:
     except zenoh.ZError as err:
         _log(f"bad zenoh configuration: {err}")
         return EXIT_USAGE
+    mocap_options = dict(from_rig.options) if from_rig is not None else {}
+    mocap_options.update((k, v) for k, _, v in pairs)  # the flags over the rig file
     options = SourceOptions(arg=rest[0] if rest else None, replay_speed=args.replay_speed,
-                            rig=args.rig,
-                            mocap_options=tuple((k, v) for k, _, v in pairs))  # fmt: skip
+                            rig=rig, mocap_options=tuple(mocap_options.items()))  # fmt: skip
     try:
         return main(config, args.fleet, source=name, options=options, stop=stop)
     except (ReplayError, ScenarioError, QualisysError) as err:

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from fleet.cli import build_parser as fleet_parser
-from fleet.rig import load_rig
+from fleet.rig import load_rig, team_problem
 from fleet.scenario import load_team
 from mocap_bridge.process import parser as bridge_parser
 from robot_agent.process import build_parser as agent_parser
@@ -36,7 +36,13 @@ def test_each_units_command_line_parses_and_its_files_load(unit: Path) -> None:
         assert args.robot in team.ids
         assert args.fleet == team.name
     if getattr(args, "rig", None) is not None:
-        assert load_rig(ROOT / args.rig).bodies
+        rig = load_rig(ROOT / args.rig)
+        assert rig.bodies
+        if args.source is None:
+            assert rig.source is not None  # the rig names the source
+        if args.team is not None:
+            robots = load_team(ROOT / args.team).robots
+            assert team_problem(rig, [(r.id, r.body) for r in robots]) is None
 
 
 def test_every_unit_is_checked() -> None:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from fleet.rig import load_rig
+from fleet.rig import load_rig, team_problem
 from fleet.scenario import ScenarioError
 
 DEPLOY = Path(__file__).parents[2] / "deploy" / "rigs"
@@ -60,6 +60,9 @@ def test_yaw_offset_rotates_positions_and_headings(tmp_path: Path) -> None:
         ),
         ("", "", "rate_tolerance = 2.0", "rate_tolerance must be in [0, 1)"),
         ("colour = 1", "", "", "transform.colour: unknown field"),
+        ("", "", '[source]\nkind = "qualisys"', "kind 'qualisys' needs an address"),
+        ("", "", '[source]\nkind = "motioncapture"', "kind 'motioncapture' needs a type"),
+        ("", "", '[source]\nkind = "vicon"', "source.kind: expected one of 'qualisys', "),
     ],
 )
 def test_a_bad_rig_is_one_line_naming_the_problem(
@@ -71,3 +74,24 @@ def test_a_bad_rig_is_one_line_naming_the_problem(
     assert "\n" not in text
     assert text.startswith(str(tmp_path / "rig.toml"))
     assert message in text
+
+
+def test_the_shipped_rig_names_its_qualisys_source() -> None:
+    source = load_rig(DEPLOY / "qualisys-lab.toml").source
+    assert source is not None
+    assert (source.kind, source.arg) == ("qualisys", "192.168.1.20")
+
+
+def test_a_rig_serves_a_team_only_with_a_robot_body_for_every_robot(tmp_path: Path) -> None:
+    bodies = ('[[bodies]]\nname = "tb_a"\nid = "r1"\n[[bodies]]\nname = "tb_b"\nid = "r2"\n'
+              '[[bodies]]\nname = "hat"\nid = "t1"\nkind = "target"\n')  # fmt: skip
+    rig = load_rig(_rig(tmp_path, bodies=bodies))
+    assert team_problem(rig, [("r1", None), ("r2", "tb_b")]) is None
+    assert (
+        team_problem(rig, [("r1", None), ("r3", None)])
+        == "rig 't' has no robot body for robot 'r3'"
+    )
+    assert team_problem(rig, [("t1", None)]) == "rig 't' has no robot body for robot 't1'"
+    assert team_problem(rig, [("r1", "tb_b")]) == (
+        "robot 'r1' is body 'tb_b' in the fleet file but 'tb_a' in rig 't'"
+    )

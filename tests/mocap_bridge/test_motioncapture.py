@@ -113,3 +113,35 @@ def test_motioncapture_without_a_rig_is_one_line_and_exit_2(
                     *child_args(router, fleet_name)])  # fmt: skip
     assert bridge.wait(20.0) == 2
     assert "needs a TYPE" in bridge.output()
+
+
+def test_a_rig_with_a_source_table_needs_no_source_flag(
+    spawn: Spawn, router: str, bus: zenoh.Session, fleet_name: str, tmp_path: Path
+) -> None:
+    rig = tmp_path / "rig.toml"
+    options = ", ".join(f'{k} = "{v}"' for k, v in MOCK.items())
+    table = f'[source]\nkind = "motioncapture"\ntype = "mock"\noptions = {{ {options} }}\n'
+    rig.write_text(RIG.replace("[transform]", table + "[transform]"))
+    with Recorder(bus, keys.frame(fleet_name)) as mocap:
+        bridge = spawn(["-m", "mocap_bridge", "--rig", str(rig), *child_args(router, fleet_name)])
+        wait_until(lambda: len(mocap) >= 5, 20.0, "frames from the rig's own source")
+        assert bridge.stop() == 0
+    assert [(b.id, b.valid) for b in mocap.decoded(Frame)[-1].bodies] == [
+        ("r1", True), ("t1", True), ("r2", False),
+    ]  # fmt: skip
+    assert "motioncapture 'mock'" in bridge.output()
+
+
+def test_a_team_the_rig_does_not_serve_is_one_line_and_exit_2(
+    spawn: Spawn, router: str, fleet_name: str, tmp_path: Path
+) -> None:
+    team = tmp_path / "team.toml"
+    team.write_text('name = "x"\nrate = 50.0\n[control]\nd = 1.0\n'
+                    + "".join(f'[[robots]]\nid = "{r}"\npose = [{k}.0, 0.0, 0.0]\n'
+                              for k, r in enumerate(("r1", "r2", "r3"))))  # fmt: skip
+    bridge = spawn(["-m", "mocap_bridge", "--source", "motioncapture", "mock",
+                    "--rig", str(_rig(tmp_path)), "--team", str(team),
+                    *child_args(router, fleet_name)])  # fmt: skip
+    assert bridge.wait(20.0) == 2
+    lines = [ln for ln in bridge.output().splitlines() if ln.strip()]
+    assert lines == [f"[mocap-bridge] {team}: rig 'mock-lab' has no robot body for robot 'r3'"]
