@@ -11,7 +11,7 @@ import pytest
 import zenoh
 
 from fleet import keys
-from fleet.messages import Frame
+from fleet.messages import Command, Frame
 from fleet.rig import load_rig
 from fleet.zsession import child_args
 from mocap_bridge.motioncapture_source import MotionCaptureSource, quaternion_yaw, rig_frame
@@ -106,6 +106,34 @@ def test_the_bridge_publishes_the_mock_rigs_frames_to_the_fleet(
     assert (frame.bodies[0].x, frame.bodies[0].y) == pytest.approx((2.0, 2.0), abs=1e-5)
 
 
+TEAM = 'name = "mock-team"\nrate = 50.0\n[control]\nd = 1.0\n' + "".join(
+    f'[[robots]]\nid = "{r}"\npose = [{k}.0, 0.0, 0.0]\n' for k, r in enumerate(("r1", "r2", "r3"))
+)
+
+
+def test_an_agent_drives_its_robot_from_the_mock_rigs_frames(
+    spawn: Spawn, router: str, bus: zenoh.Session, fleet_name: str, tmp_path: Path
+) -> None:
+    """From libmotioncapture's mock system through the bridge to a real robot-agent: r1 is
+    seen, its teammate r2 is occluded (valid = false) and r3 is not in the rig at all."""
+    team = tmp_path / "team.toml"
+    team.write_text(TEAM)
+    options = [arg for k, v in MOCK.items() for arg in ("--mocap-option", f"{k}={v}")]
+    with Recorder(bus, keys.cmd(fleet_name, "r1")) as cmds:
+        agent = spawn(["-m", "robot_agent", str(team), "--robot", "r1",
+                       *child_args(router, fleet_name)])  # fmt: skip
+        bridge = spawn(["-m", "mocap_bridge", "--source", "motioncapture", "mock",
+                        "--rig", str(_rig(tmp_path)), *options,
+                        *child_args(router, fleet_name)])  # fmt: skip
+        wait_until(lambda: len([c for c in cmds.decoded(Command) if c.frame_seq >= 0]) >= 20,
+                   20.0, "r1's commands for 20 mock frames")  # fmt: skip
+        assert bridge.stop() == 0
+        assert agent.stop() == 0
+    answered = [c for c in cmds.decoded(Command) if c.frame_seq >= 0]
+    assert all(math.isfinite(c.v) and math.isfinite(c.w) for c in answered)
+    assert any(c.v != 0.0 or c.w != 0.0 for c in answered)  # driven, not stopped
+
+
 def test_motioncapture_without_a_rig_is_one_line_and_exit_2(
     spawn: Spawn, router: str, fleet_name: str
 ) -> None:
@@ -136,9 +164,7 @@ def test_a_team_the_rig_does_not_serve_is_one_line_and_exit_2(
     spawn: Spawn, router: str, fleet_name: str, tmp_path: Path
 ) -> None:
     team = tmp_path / "team.toml"
-    team.write_text('name = "x"\nrate = 50.0\n[control]\nd = 1.0\n'
-                    + "".join(f'[[robots]]\nid = "{r}"\npose = [{k}.0, 0.0, 0.0]\n'
-                              for k, r in enumerate(("r1", "r2", "r3"))))  # fmt: skip
+    team.write_text(TEAM)
     bridge = spawn(["-m", "mocap_bridge", "--source", "motioncapture", "mock",
                     "--rig", str(_rig(tmp_path)), "--team", str(team),
                     *child_args(router, fleet_name)])  # fmt: skip
