@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import threading
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 from types import TracebackType
 from typing import Protocol, Self
@@ -58,7 +59,7 @@ class Source(Protocol):
     ) -> None: ...
 
 
-class ThreadSource:
+class ThreadSource(ABC):
     """A source that produces frames on a thread of its own: subclasses give ``name``,
     ``dropped`` and ``_run``, which returns when ``_stop`` is set (or when it has no more)."""
 
@@ -77,8 +78,9 @@ class ThreadSource:
         """Started, and its thread has returned."""
         return self._thread is not None and not self._thread.is_alive()
 
+    @abstractmethod
     def _run(self, on_frame: FrameCallback) -> None:
-        raise NotImplementedError
+        """Deliver frames to ``on_frame`` until ``_stop`` is set (or there are no more)."""
 
     def start(self, on_frame: FrameCallback) -> None:
         if self._thread is not None or self._stop.is_set():

@@ -7,22 +7,47 @@ import signal
 import subprocess
 import sys
 import tempfile
+import time
 import uuid
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import IO
+
+import zenoh
 
 from fleet.bench_transport import free_port
 from tests.conftest import wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
 
-__all__ = ["ROOT", "Process", "Processes", "free_port", "pids_with", "unique_fleet", "wait_for"]
+__all__ = [
+    "ROOT",
+    "Process",
+    "Processes",
+    "free_port",
+    "open_when_up",
+    "pids_with",
+    "unique_fleet",
+    "wait_for",
+]
 wait_for = wait_until
 
 
 def unique_fleet(tag: str) -> str:
     return f"t-{tag}-{uuid.uuid4().hex[:8]}"
+
+
+def open_when_up(config: zenoh.Config, timeout: float = 15.0) -> zenoh.Session:
+    """A test's own Zenoh session, tried until the router it connects to (just started by the
+    test) answers; the last error after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return zenoh.open(config)
+        except zenoh.ZError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.1)
 
 
 def pids_with(marker: str) -> list[int]:

@@ -21,7 +21,6 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-import zenoh
 
 from fleet.formation import reference_positions
 from fleet.messages import Frame
@@ -29,7 +28,7 @@ from fleet.metrics import FrameMeter
 from fleet.scenario import load_scenario
 from fleet.zsession import zenoh_config
 from tests.live.netns import Hosts, unavailable
-from tests.live.procs import ROOT, Processes, free_port, unique_fleet, wait_for
+from tests.live.procs import ROOT, Processes, free_port, open_when_up, unique_fleet, wait_for
 from tests.live.watch import ROBOTS, Watch
 
 SCENARIO = ROOT / "deploy" / "scenarios" / "paper-test1.toml"
@@ -77,8 +76,7 @@ def test_agents_on_their_own_hosts_converge_survive_a_cut_link_and_rejoin(
     meter = FrameMeter(reference_positions(len(ROBOTS), scenario.control.d0), scenario.control.d)
     config = zenoh_config(mode="client", connect=[f"tcp/{hosts.watch_address}:{port}"],
                           multicast_scouting=False, lease=LEASE)  # fmt: skip
-    wait_for(lambda: _opens(config), 15.0, "the router in the hub namespace")
-    with zenoh.open(config) as session:
+    with open_when_up(config) as session:
         watch = Watch(session, fleet)
         procs.start("-m", "mocap_bridge", "--source", "sim", *local, prefix=hub)
         k = ROBOTS.index(CUT)
@@ -145,11 +143,3 @@ def test_agents_on_their_own_hosts_converge_survive_a_cut_link_and_rejoin(
 def _twists(output: str) -> list[dict[str, float]]:
     lines = [json.loads(line) for line in output.splitlines() if line.startswith("{")]
     return [m for m in lines if "v" in m]
-
-
-def _opens(config: zenoh.Config) -> bool:
-    try:
-        with zenoh.open(config):
-            return True
-    except zenoh.ZError:
-        return False

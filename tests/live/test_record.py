@@ -17,14 +17,13 @@ from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 
-import msgspec
 import numpy as np
 import pytest
 import zenoh
 
 from fleet import keys
 from fleet.cli import main as fleet_main
-from fleet.messages import ENCODING, Body, Command, Frame, Telemetry, encode
+from fleet.messages import ENCODING, Body, Frame, Telemetry, encode
 from fleet.recording import entity_paths
 from fleet.scenario import Scenario, frame_count, load_scenario, robot_poses, target_positions
 from fleet.series import RunSeries
@@ -32,7 +31,16 @@ from fleet.zsession import child_args, zenoh_config
 from mocap_bridge.replay_source import read_rrd
 from tests import rrd
 from tests.conftest import Spawn, Spawned
-from tests.live.procs import ROOT, Processes, free_port, pids_with, unique_fleet, wait_for
+from tests.live.procs import (
+    ROOT,
+    Processes,
+    free_port,
+    open_when_up,
+    pids_with,
+    unique_fleet,
+    wait_for,
+)
+from tests.live.watch import Watch
 
 SCENARIOS = ROOT / "deploy" / "scenarios"
 DURATION = 8.0  # s of sim time of the live run: 400 frames at 50 Hz
@@ -315,53 +323,28 @@ def test_a_live_recording_replayed_through_the_bridge_drives_every_agent_again(
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     procs.start("-m", "fleet", "router", "--listen", endpoint, "--no-multicast-scouting")
     common = child_args(endpoint, fleet)
-    commands: dict[str, dict[int, tuple[float, float]]] = {r: {} for r in ids}
-    lock = threading.Lock()
-
-    def on_command(sample: zenoh.Sample) -> None:
-        cmd = msgspec.msgpack.decode(sample.payload.to_bytes(), type=Command)
-        with lock:
-            commands[str(keys.robot_of(str(sample.key_expr)))][cmd.frame_seq] = (cmd.v, cmd.w)
-
-    wait_for(lambda: _can_open(endpoint), 15.0, "the router")
-    with zenoh.open(zenoh_config(mode="client", connect=[endpoint],
-                                 multicast_scouting=False)) as session:  # fmt: skip
-        alive: set[str] = set()
-        with (
-            session.declare_subscriber(keys.all_cmds(fleet), on_command),
-            session.liveliness().declare_subscriber(
-                keys.all_alive(fleet),
-                lambda s: alive.add(str(keys.robot_of(str(s.key_expr)))),
-                history=True,
-            ),
-        ):
-            for robot in ids:
-                procs.start("-m", "robot_agent", str(live_run.scenario), "--robot", robot,
-                            *common)  # fmt: skip
-            wait_for(lambda: alive == set(ids), 30.0, "every agent's token")
-            bridge = procs.start("-m", "mocap_bridge", "--source", "replay", str(live_run.rrd),
-                                 *common)  # fmt: skip
-            assert bridge.proc.wait(DURATION + 30.0) == 0
-            last = len(series.times) - 1
-            wait_for(lambda: all(last in commands[r] for r in ids), 5.0, "the last answers")
-    with lock:
+    config = zenoh_config(mode="client", connect=[endpoint], multicast_scouting=False)
+    with open_when_up(config) as session:
+        watch = Watch(session, fleet)
+        for robot in ids:
+            procs.start("-m", "robot_agent", str(live_run.scenario), "--robot", robot, *common)
+        wait_for(lambda: watch.alive == set(ids), 30.0, "every agent's token")
+        bridge = procs.start("-m", "mocap_bridge", "--source", "replay", str(live_run.rrd),
+                             *common)  # fmt: skip
+        assert bridge.proc.wait(DURATION + 30.0) == 0
+        last = len(series.times) - 1
+        wait_for(lambda: all(watch.newest_frame_seq(r) >= last for r in ids), 5.0,
+                 "the last answers")  # fmt: skip
+    with watch.lock:
         for i, robot in enumerate(ids):
-            answered = sorted(s for s in commands[robot] if s >= 0)
+            commands = {c.frame_seq: (c.v, c.w) for c in watch.cmds[robot]}
+            answered = sorted(s for s in commands if s >= 0)
             assert len(answered) >= 0.95 * len(series.times), robot
             # Same frames, same step: the replayed commands are the recorded ones, to the
             # float32 precision with which the recording holds the poses.
-            got = np.array([commands[robot][s] for s in answered])
+            got = np.array([commands[s] for s in answered])
             recorded = series.commands[answered, i]
             close = np.isclose(got, recorded, atol=1e-3).all(axis=1)
             worst = float(np.abs(got - recorded).max())
             print(f"{robot}: {close.mean():.1%} of {len(answered)} as recorded, worst {worst:.2g}")
             assert close.mean() >= 0.9, f"{robot}: {close.mean():.0%} of commands as recorded"
-
-
-def _can_open(endpoint: str) -> bool:
-    try:
-        with zenoh.open(zenoh_config(mode="client", connect=[endpoint],
-                                     multicast_scouting=False)):  # fmt: skip
-            return True
-    except zenoh.ZError:
-        return False

@@ -20,7 +20,7 @@ from fleet.evaluate import control_params
 from fleet.pid import PidState
 from fleet.scenario import load_scenario, robot_poses
 from fleet.zsession import child_args, zenoh_config
-from tests.live.procs import ROOT, Processes, free_port, unique_fleet, wait_for
+from tests.live.procs import ROOT, Processes, free_port, open_when_up, unique_fleet, wait_for
 from tests.live.watch import ROBOTS, Watch
 
 SCENARIO = ROOT / "deploy" / "scenarios" / "paper-test1.toml"
@@ -35,15 +35,7 @@ def endpoint() -> str:
 def client(endpoint: str, procs: Processes) -> Iterator[zenoh.Session]:
     procs.start("-m", "fleet", "router", "--listen", endpoint, "--no-multicast-scouting")
     config = zenoh_config(mode="client", connect=[endpoint], multicast_scouting=False)
-    deadline = time.monotonic() + 15.0
-    while True:
-        try:
-            session = zenoh.open(config)
-            break
-        except zenoh.ZError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.1)
+    session = open_when_up(config)
     with session:
         yield session
 
