@@ -38,9 +38,13 @@ def free_port() -> int:
 
 def _frame_payload(bodies: int) -> bytes:
     return encode(
-        Frame(seq=1, stamp=1.0, sent=time.time(),
-              bodies=[Body(id=f"b{k}", kind="robot", x=1.0, y=2.0, yaw=0.3) for k in range(bodies)])
-    )  # fmt: skip
+        Frame(
+            seq=1,
+            stamp=1.0,
+            sent=time.time(),
+            bodies=[Body(id=f"b{k}", kind="robot", x=1.0, y=2.0, yaw=0.3) for k in range(bodies)],
+        )
+    )
 
 
 def bench_pingpong(samples: int = 1000, rate: float = 50.0, bodies: int = 12) -> dict[str, float]:
@@ -50,8 +54,9 @@ def bench_pingpong(samples: int = 1000, rate: float = 50.0, bodies: int = 12) ->
     payload = _frame_payload(bodies)
     router = subprocess.Popen(
         [sys.executable, "-m", "fleet", "router", "--listen", endpoint, "--no-multicast-scouting"],
-        start_new_session=True, stderr=subprocess.DEVNULL,
-    )  # fmt: skip
+        start_new_session=True,
+        stderr=subprocess.DEVNULL,
+    )
     echo: subprocess.Popen[bytes] | None = None
     try:
         time.sleep(0.5)
@@ -127,8 +132,13 @@ def bench_fleet(n_robots: int, duration: float, workdir: Path) -> dict[str, obje
     path = workdir / f"bench-{n_robots}.toml"
     path.write_text(team_scenario(n_robots, duration))
     out = workdir / f"up-{n_robots}"
-    status = up(str(path), speed=1.0, out=out, listen=f"tcp/127.0.0.1:{free_port()}",
-                fleet_name=f"bench{n_robots}x{os.getpid()}")  # fmt: skip
+    status = up(
+        str(path),
+        speed=1.0,
+        out=out,
+        listen=f"tcp/127.0.0.1:{free_port()}",
+        fleet_name=f"bench{n_robots}x{os.getpid()}",
+    )
     report = json.loads((out / "report.json").read_text())
     steps = round(duration * 50.0)
     missed = report["frames_missed"]

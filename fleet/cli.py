@@ -122,12 +122,21 @@ def write_run(scenario: Scenario, evaluation: Evaluation, out: Path) -> None:
     """DIR/report.json, DIR/run.rrd, DIR/series.npz and DIR/summary.png of a lockstep run."""
     ids = [r.id for r in scenario.robots]
     write_report(evaluation.report, out / "report.json")
-    rec = open_recording(scenario.name, ids, out=out / RRD_NAME,
-                         recording_id=f"{scenario.name}-eval-{time.time_ns()}")  # fmt: skip
+    rec = open_recording(
+        scenario.name,
+        ids,
+        out=out / RRD_NAME,
+        recording_id=f"{scenario.name}-eval-{time.time_ns()}",
+    )
     log_trace(RunLogger(rec, ids, d=scenario.control.d, d0=scenario.control.d0), evaluation.trace)
     rec.disconnect()
-    series = from_trace(evaluation.trace, scenario=scenario.name, method=scenario.control.method,
-                        d=scenario.control.d, robot_ids=ids)  # fmt: skip
+    series = from_trace(
+        evaluation.trace,
+        scenario=scenario.name,
+        method=scenario.control.method,
+        d=scenario.control.d,
+        robot_ids=ids,
+    )
     series.save(out / SERIES_NAME)
     summary_figure(series, out / SUMMARY_NAME)
 
@@ -144,9 +153,15 @@ def cmd_record(args: argparse.Namespace) -> int:
     except (ValueError, zenoh.ZError) as err:
         print(f"fleet record: {err}", file=sys.stderr)
         return 2
-    record_main(config, args.fleet, out=Path(args.out) if args.out else None, spawn=args.spawn,
-                connect=viewer, team=team,
-                stats_path=Path(args.stats) if args.stats else None)  # fmt: skip
+    record_main(
+        config,
+        args.fleet,
+        out=Path(args.out) if args.out else None,
+        spawn=args.spawn,
+        connect=viewer,
+        team=team,
+        stats_path=Path(args.stats) if args.stats else None,
+    )
     return 0
 
 
@@ -182,8 +197,15 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def cmd_up(args: argparse.Namespace) -> int:
     viewer = ["--spawn"] if args.spawn else ["--connect", args.connect] if args.connect else []
-    return up(args.scenario, speed=args.speed, out=Path(args.out), listen=args.listen,
-              fleet_name=args.fleet, restart=args.restart, viewer=viewer)  # fmt: skip
+    return up(
+        args.scenario,
+        speed=args.speed,
+        out=Path(args.out),
+        listen=args.listen,
+        fleet_name=args.fleet,
+        restart=args.restart,
+        viewer=viewer,
+    )
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -212,10 +234,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="override a scenario value, e.g. --set control.kp=2 (repeatable)",
     )
     ev.add_argument(
-        "--out", metavar="DIR",
+        "--out",
+        metavar="DIR",
         help="write report.json, run.rrd, series.npz and summary.png to DIR (DIR/<name>/ for "
         "several scenarios)",
-    )  # fmt: skip
+    )
     ev.set_defaults(func=cmd_eval)
 
     live = sub.add_parser(
@@ -226,21 +249,27 @@ def build_parser() -> argparse.ArgumentParser:
         "--speed", type=positive_float, default=1.0, help="times faster than real time"
     )
     live.add_argument(
-        "--out", metavar="DIR", default="out/up",
+        "--out",
+        metavar="DIR",
+        default="out/up",
         help="where run.rrd, report.json, series.npz and summary.png go (default out/up)",
-    )  # fmt: skip
+    )
     view = live.add_mutually_exclusive_group()
     view.add_argument("--spawn", action="store_true", help="also open a live rerun viewer")
     view.add_argument("--connect", metavar="URL", help="also stream to a running rerun viewer")
     live.add_argument(
-        "--listen", default=DEFAULT_ROUTER, metavar="ENDPOINT",
+        "--listen",
+        default=DEFAULT_ROUTER,
+        metavar="ENDPOINT",
         help=f"where the router listens; outside clients connect here (default {DEFAULT_ROUTER})",
-    )  # fmt: skip
+    )
     live.add_argument("--fleet", default=DEFAULT_FLEET, help="fleet name (key prefix fleet/NAME/)")
     live.add_argument(
-        "--restart", choices=("never", "on-failure"), default="never",
+        "--restart",
+        choices=("never", "on-failure"),
+        default="never",
         help="restart an agent that dies (after a short back-off)",
-    )  # fmt: skip
+    )
     live.set_defaults(func=cmd_up)
 
     rec = sub.add_parser("record", help="record a live fleet into rerun (file, viewer or both)")
@@ -266,10 +295,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="benchmarks that print JSON figures")
     bench.add_argument(
-        "what", choices=("control", "transport", "record"),
+        "what",
+        choices=("control", "transport", "record"),
         help="control: one agent's full step; transport: latency and scale of the live fleet; "
         "record: the recorder's CPU share and completeness with 7 agents at 50 Hz",
-    )  # fmt: skip
+    )
     bench.add_argument(
         "--duration", type=float, default=20.0, help="transport, record: s of each live run"
     )

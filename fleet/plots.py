@@ -169,27 +169,55 @@ def _draw_space(
 
     for t in range(series.targets.shape[1]):
         path = series.targets[:, t]
-        ax.plot(path[:, 0], path[:, 1], color=TARGET_COLOR, lw=1.0, ls="--",
-                label="targets" if t == 0 else None)  # fmt: skip
+        ax.plot(
+            path[:, 0],
+            path[:, 1],
+            color=TARGET_COLOR,
+            lw=1.0,
+            ls="--",
+            label="targets" if t == 0 else None,
+        )
     for k, alpha in zip(frames, alphas, strict=True):
         _draw_hull(ax, series.targets[k], alpha, f"hull, t = {series.times[k]:.1f} s")
         seen = series.targets[k][np.isfinite(series.targets[k]).all(axis=1)]
-        ax.plot(seen[:, 0], seen[:, 1], ls="none", marker="s", ms=6, color=TARGET_COLOR,
-                alpha=alpha)  # fmt: skip
+        ax.plot(
+            seen[:, 0], seen[:, 1], ls="none", marker="s", ms=6, color=TARGET_COLOR, alpha=alpha
+        )
     for i, (rid, color) in enumerate(zip(series.robot_ids, colors, strict=True)):
         path = series.robots[:, i]
-        ax.plot(path[:, 0], path[:, 1], color=color, lw=1.8, label=_text(rid),
-                marker="o" if single else None)  # fmt: skip
+        ax.plot(
+            path[:, 0],
+            path[:, 1],
+            color=color,
+            lw=1.8,
+            label=_text(rid),
+            marker="o" if single else None,
+        )
         for k, alpha in zip(frames, alphas, strict=True):
-            ax.plot(path[k, 0], path[k, 1], ls="none", marker="o", ms=8, mfc=color, mec="black",
-                    mew=0.6, alpha=alpha)  # fmt: skip
+            ax.plot(
+                path[k, 0],
+                path[k, 1],
+                ls="none",
+                marker="o",
+                ms=8,
+                mfc=color,
+                mec="black",
+                mew=0.6,
+                alpha=alpha,
+            )
             hx, hy = _heading_segments(path[k : k + 1], arrow)
             ax.plot(hx, hy, color=color, lw=2.0, alpha=alpha)
         end = path[-1]
         if np.isfinite(end[:2]).all():
-            ax.annotate(_text(rid), (float(end[0]), float(end[1])), xytext=(6, 6),
-                        textcoords="offset points", color=color, fontsize=11,
-                        fontweight="bold")  # fmt: skip
+            ax.annotate(
+                _text(rid),
+                (float(end[0]), float(end[1])),
+                xytext=(6, 6),
+                textcoords="offset points",
+                color=color,
+                fontsize=11,
+                fontweight="bold",
+            )
     if fixed:
         ax.set_xlim(x0, x1)
         ax.set_ylim(y0, y1)
@@ -218,8 +246,15 @@ def _line(
     lw: float = 1.5,
 ) -> None:
     """One time series; a lone frame is drawn as a marker so that it stays visible."""
-    ax.plot(times, values, color=color, ls=ls, lw=lw, label=label,
-            marker="o" if len(times) == 1 else None)  # fmt: skip
+    ax.plot(
+        times,
+        values,
+        color=color,
+        ls=ls,
+        lw=lw,
+        label=label,
+        marker="o" if len(times) == 1 else None,
+    )
 
 
 def _style_time_axis(
@@ -260,8 +295,9 @@ def _legend(
 def _draw_angle_error(ax: Axes, series: RunSeries, color: ColorType, label: str | None) -> None:
     """e_A solid, e_Amax dashed, in ``color``; the legend names the run, or else the two."""
     _line(ax, series.times, series.e_A, color, label or "$e_A$")
-    _line(ax, series.times, series.e_Amax, color, None if label else "$e_{A,\\max}$",
-          ls="--", lw=1.0)  # fmt: skip
+    _line(
+        ax, series.times, series.e_Amax, color, None if label else "$e_{A,\\max}$", ls="--", lw=1.0
+    )
 
 
 def _draw_d(ax: Axes, runs: Sequence[RunSeries]) -> None:
@@ -303,29 +339,34 @@ def summary_figure(series: RunSeries, path: Path) -> None:
     fig = _new_figure()
     grid = fig.add_gridspec(4, 2, width_ratios=(1.15, 1.0))
     space = fig.add_subplot(grid[:, 0])
-    _draw_space(space, series, "(a) trajectories, target hull at 4 instants",
-                _spatial_limits([series]), fixed=False)  # fmt: skip
+    _draw_space(
+        space,
+        series,
+        "(a) trajectories, target hull at 4 instants",
+        _spatial_limits([series]),
+        fixed=False,
+    )
     ax_e = fig.add_subplot(grid[0, 1])
     ax_rot, ax_v, ax_c = (fig.add_subplot(grid[r, 1], sharex=ax_e) for r in (1, 2, 3))
     colors = _robot_colors(len(series.robot_ids))
 
     _draw_angle_error(ax_e, series, RUN_COLORS[0], None)
-    _style_time_axis(ax_e, "angular error [rad]", "(b) angular error $e_A$ (eq. 28)",
-                     xlabel=False)  # fmt: skip
+    _style_time_axis(ax_e, "angular error [rad]", "(b) angular error $e_A$ (eq. 28)", xlabel=False)
     _line(ax_rot, series.times, series.a_rot, RUN_COLORS[0], None)
-    _style_time_axis(ax_rot, "$a_{rot}$ [rad]", "(c) optimal rotation angle $a_{rot}$ (eq. 8)",
-                     xlabel=False)  # fmt: skip
+    _style_time_axis(
+        ax_rot, "$a_{rot}$ [rad]", "(c) optimal rotation angle $a_{rot}$ (eq. 8)", xlabel=False
+    )
     for i, (rid, color) in enumerate(zip(series.robot_ids, colors, strict=True)):
         _line(ax_v, series.times, series.V[:, i], color, _text(rid))
         _line(ax_c, series.times, series.clearance[:, i], color, _text(rid))
     _style_time_axis(ax_v, "$V_i$ [m/s]", "(d) velocity norms $V_i$", xlabel=False, team=True)
     _draw_d(ax_c, [series])
-    _style_time_axis(ax_c, "clearance [m]", "(e) distance of each robot to the target hull",
-                     team=True)  # fmt: skip
+    _style_time_axis(
+        ax_c, "clearance [m]", "(e) distance of each robot to the target hull", team=True
+    )
 
     title = f"{_text(series.scenario)}   method: {_text(series.method)}"
-    fig.suptitle(f"{title}\n{_summary_line(series)}",
-                 fontsize=14)  # fmt: skip
+    fig.suptitle(f"{title}\n{_summary_line(series)}", fontsize=14)
     _save(fig, path)
 
 

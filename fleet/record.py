@@ -154,9 +154,18 @@ class _Feed:
         sent = self._sent.get(t.frame_seq, 0.0)
         latency = (t.sent - sent) * 1e3 if sent > 0.0 and t.sent > 0.0 else math.nan
         self.logger.command(robot, t.frame_seq, t.v, t.w, latency)
-        self.logger.telemetry(robot, t.frame_seq, status=t.status, reason=t.reason, s=t.s, u=t.u,
-                              pid=(t.pid_p, t.pid_i, t.pid_d), g=t.g, desired=t.desired,
-                              a_rot=t.a_rot)  # fmt: skip
+        self.logger.telemetry(
+            robot,
+            t.frame_seq,
+            status=t.status,
+            reason=t.reason,
+            s=t.s,
+            u=t.u,
+            pid=(t.pid_p, t.pid_i, t.pid_d),
+            g=t.g,
+            desired=t.desired,
+            a_rot=t.a_rot,
+        )
         self.telemetry += 1
 
     def alive(self, robot: str, present: bool) -> None:
@@ -165,8 +174,9 @@ class _Feed:
 
     def stats(self, cpu_s: float, wall_s: float) -> RecordStats:
         dropped = self._frames.dropped + self._tels.dropped
-        return RecordStats(self.frames, self.first_seq, self.last_seq, self.telemetry, dropped,
-                           cpu_s, wall_s)  # fmt: skip
+        return RecordStats(
+            self.frames, self.first_seq, self.last_seq, self.telemetry, dropped, cpu_s, wall_s
+        )
 
 
 def _drain(handler: zenoh.Handler[zenoh.Sample], take: object) -> int:
@@ -260,10 +270,14 @@ def add_args(parser: argparse.ArgumentParser) -> None:
     """``fleet record``'s own flags; ``--connect URL`` is the Zenoh flag, see split_connect."""
     parser.add_argument("--out", metavar="FILE.rrd", help="write the recording to this file")
     parser.add_argument("--spawn", action="store_true", help="open a live viewer")
-    parser.add_argument("--stats", metavar="FILE.json", help="write what was recorded, and the "
-                        "recorder's CPU share, to this file at the end")  # fmt: skip
     parser.add_argument(
-        "--team", metavar="FILE",
+        "--stats",
+        metavar="FILE.json",
+        help="write what was recorded, and the recorder's CPU share, to this file at the end",
+    )
+    parser.add_argument(
+        "--team",
+        metavar="FILE",
         help="scenario or fleet file: the robots' order and d (default: robots from the first "
         f"frame, d = {DEFAULT_D:g} m)",
-    )  # fmt: skip
+    )

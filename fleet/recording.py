@@ -33,10 +33,29 @@ APPLICATION = "encirclement-fleet"
 FRAME = "frame"  # timeline: the frame's seq
 SIM_TIME = "sim_time"  # timeline: the frame's stamp, s
 
-WORLD = ("world/robots", "world/targets", "world/hull", "world/center", "world/g",
-         "world/desired", "world/safety", "world/trails")  # fmt: skip
-ROBOT_SCALARS = ("cmd/v", "cmd/w", "s", "u", "pid/p", "pid/i", "pid/d", "e_g", "clearance",
-                 "V", "latency_ms")  # fmt: skip
+WORLD = (
+    "world/robots",
+    "world/targets",
+    "world/hull",
+    "world/center",
+    "world/g",
+    "world/desired",
+    "world/safety",
+    "world/trails",
+)
+ROBOT_SCALARS = (
+    "cmd/v",
+    "cmd/w",
+    "s",
+    "u",
+    "pid/p",
+    "pid/i",
+    "pid/d",
+    "e_g",
+    "clearance",
+    "V",
+    "latency_ms",
+)
 METRICS = ("e_A", "e_Amax", "a_rot", "min_clearance", "min_robot_distance")
 
 ROBOT_RADIUS = WAFFLE_PI.characteristic_radius  # m, drawn size of a robot (and of a person)
@@ -44,6 +63,7 @@ HEADING_LENGTH = 0.35  # m, length of the heading arrow
 TRAIL_SECONDS = 10.0  # s of past positions in world/trails
 TRAIL_EVERY = 10  # frames between two world/trails rows
 
+# A table of RGB triples reads better five to a row than one per line, so ruff keeps it.
 _PALETTE = [
     (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
     (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207),
@@ -77,21 +97,30 @@ def blueprint(robot_ids: Sequence[str]) -> rrb.Blueprint:
         rrb.Horizontal(
             rrb.Spatial2DView(name="world", origin="world"),
             rrb.Vertical(
-                rrb.TimeSeriesView(name="angular errors e_A, e_Amax (rad)", origin="metrics",
-                                   contents=["metrics/e_A", "metrics/e_Amax"]),
-                rrb.TimeSeriesView(name="a_rot (rad)", origin="metrics",
-                                   contents=["metrics/a_rot"]),
-                rrb.TimeSeriesView(name="velocity norms V_i (m/s)", origin="robots",
-                                   contents=[f"{p}/V" for p in per_robot]),
-                rrb.TimeSeriesView(name="distance to the target hull (m)", origin="/",
-                                   contents=[*(f"{p}/clearance" for p in per_robot),
-                                             "metrics/min_clearance"]),
+                rrb.TimeSeriesView(
+                    name="angular errors e_A, e_Amax (rad)",
+                    origin="metrics",
+                    contents=["metrics/e_A", "metrics/e_Amax"],
+                ),
+                rrb.TimeSeriesView(
+                    name="a_rot (rad)", origin="metrics", contents=["metrics/a_rot"]
+                ),
+                rrb.TimeSeriesView(
+                    name="velocity norms V_i (m/s)",
+                    origin="robots",
+                    contents=[f"{p}/V" for p in per_robot],
+                ),
+                rrb.TimeSeriesView(
+                    name="distance to the target hull (m)",
+                    origin="/",
+                    contents=[*(f"{p}/clearance" for p in per_robot), "metrics/min_clearance"],
+                ),
             ),
             column_shares=[3, 2],
         ),
         rrb.TimePanel(timeline=SIM_TIME),
         collapse_panels=True,
-    )  # fmt: skip
+    )
 
 
 _F32 = pa.float32()
@@ -106,10 +135,16 @@ _TYPES = {
     "radii": pa.list_(_F32),
     "labels": pa.list_(pa.string()),
 }
-_COMPONENT_TYPES = {"scalars": "Scalar", "positions": "Position2D", "origins": "Position2D",
-                    "vectors": "Vector2D",
-                    "strips": "LineStrip2D", "colors": "Color", "radii": "Radius",
-                    "labels": "Text"}  # fmt: skip
+_COMPONENT_TYPES = {
+    "scalars": "Scalar",
+    "positions": "Position2D",
+    "origins": "Position2D",
+    "vectors": "Vector2D",
+    "strips": "LineStrip2D",
+    "colors": "Color",
+    "radii": "Radius",
+    "labels": "Text",
+}
 
 
 def _rgba(c: tuple[int, int, int]) -> int:
@@ -129,8 +164,9 @@ class _Table:
         self.stamps: dict[int, float] = {}
         self.cells: dict[tuple[str, str, str], dict[int, object]] = {}
 
-    def put(self, path: str, archetype: str, component: str, seq: int, stamp: float,
-            cell: object) -> None:  # fmt: skip
+    def put(
+        self, path: str, archetype: str, component: str, seq: int, stamp: float, cell: object
+    ) -> None:
         self.stamps[seq] = stamp
         column = self.cells.get((path, archetype, component))
         if column is None:
@@ -152,8 +188,9 @@ class _Table:
             meta = _component_meta(path, archetype, component)
             fields.append(pa.field(f"/{path}:{archetype}:{component}", kind, metadata=meta))
             arrays.append(pa.array([column.get(q) for q in rows], kind))
-        rr.send_record_batch(pa.RecordBatch.from_arrays(arrays, schema=pa.schema(fields)),
-                             recording=rec)  # fmt: skip
+        rr.send_record_batch(
+            pa.RecordBatch.from_arrays(arrays, schema=pa.schema(fields)), recording=rec
+        )
         self.stamps, self.cells = {}, {}
 
 
@@ -224,11 +261,20 @@ class RunLogger:
             (HEADING_LENGTH * math.cos(robots[k, 2]), HEADING_LENGTH * math.sin(robots[k, 2]))
             for k in seen
         ]
-        self._put_points("world/robots", seq, stamp, xy, [color(k) for k in seen],
-                         [self.ids[k] for k in seen], ROBOT_RADIUS, heading)  # fmt: skip
+        self._put_points(
+            "world/robots",
+            seq,
+            stamp,
+            xy,
+            [color(k) for k in seen],
+            [self.ids[k] for k in seen],
+            ROBOT_RADIUS,
+            heading,
+        )
         t_xy = [(float(x), float(y)) for x, y in targets]
-        self._put_points("world/targets", seq, stamp, t_xy, [_TARGET] * len(t_xy),
-                         radius=ROBOT_RADIUS)  # fmt: skip
+        self._put_points(
+            "world/targets", seq, stamp, t_xy, [_TARGET] * len(t_xy), radius=ROBOT_RADIUS
+        )
         if t_xy:
             hull = convex_hull(t_xy)
             center = hull_center(hull)
@@ -432,6 +478,15 @@ def log_trace(logger: RunLogger, trace: Trace) -> None:
         logger.frame(k, stamp, trace.robots[k], trace.targets[k])
         for rid, r in zip(logger.ids, trace.steps[k], strict=True):
             logger.command(rid, k, r.v, r.w, 0.0)
-            logger.telemetry(rid, k, status="ok", s=r.s, u=r.u, pid=(r.pid.p, r.pid.i, r.pid.d),
-                             g=r.g, desired=r.desired, a_rot=r.a_rot)  # fmt: skip
+            logger.telemetry(
+                rid,
+                k,
+                status="ok",
+                s=r.s,
+                u=r.u,
+                pid=(r.pid.p, r.pid.i, r.pid.d),
+                g=r.g,
+                desired=r.desired,
+                a_rot=r.a_rot,
+            )
     logger.flush(final=True)

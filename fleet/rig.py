@@ -102,8 +102,10 @@ class Rig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True)
             raise _RigError(f"rate must be > 0, got {self.rate!r}")
         if not 0.0 <= self.rate_tolerance < 1.0:
             raise _RigError(f"rate_tolerance must be in [0, 1), got {self.rate_tolerance!r}")
-        for what, values in (("name", [b.name for b in self.bodies]),
-                             ("id", [b.id for b in self.bodies])):  # fmt: skip
+        for what, values in (
+            ("name", [b.name for b in self.bodies]),
+            ("id", [b.id for b in self.bodies]),
+        ):
             twice = sorted({v for v in values if values.count(v) > 1})
             if twice:
                 raise _RigError(f"bodies: {what} {', '.join(map(repr, twice))} appears twice")
@@ -147,8 +149,10 @@ def team_problem(rig: Rig, robots: Sequence[tuple[str, str | None]]) -> str | No
         if not mine or mine[0].kind != "robot":
             return f"rig {rig.name!r} has no robot body for robot {robot_id!r}"
         if body_name is not None and mine[0].name != body_name:
-            return (f"robot {robot_id!r} is body {body_name!r} in the fleet file but "
-                    f"{mine[0].name!r} in rig {rig.name!r}")  # fmt: skip
+            return (
+                f"robot {robot_id!r} is body {body_name!r} in the fleet file but "
+                f"{mine[0].name!r} in rig {rig.name!r}"
+            )
     return None
 
 

@@ -41,8 +41,12 @@ class RunSeries(NamedTuple):
     V: FloatArray  # (k, n_r) m/s, sqrt(v^2 + (R w)^2) with R the robot's characteristic radius
 
     def save(self, path: Path) -> None:
-        meta = {"scenario": self.scenario, "method": self.method, "d": self.d,
-                "robot_ids": self.robot_ids}  # fmt: skip
+        meta = {
+            "scenario": self.scenario,
+            "method": self.method,
+            "d": self.d,
+            "robot_ids": self.robot_ids,
+        }
         path.parent.mkdir(parents=True, exist_ok=True)
         arrays = {name: getattr(self, name) for name in _ARRAYS}
         with path.open("wb") as f:

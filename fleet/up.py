@@ -141,32 +141,74 @@ def up(
         raise ValueError(f"--speed must be > 0, got {speed}")
     stop = StopFlag()
     common = child_args(listen, fleet_name)
-    router = Child("router", _python("fleet", "router", "--listen", listen,
-                                     "--no-multicast-scouting"), essential=True)  # fmt: skip
+    router = Child(
+        "router",
+        _python("fleet", "router", "--listen", listen, "--no-multicast-scouting"),
+        essential=True,
+    )
     bridge = Child("bridge", _python("mocap_bridge", "--source", "sim", *common), essential=True)
     agents = {
-        r.id: Child(f"agent {r.id}", _python("robot_agent", scenario_path, "--robot", r.id,
-                                             "--speed", str(speed), *common), essential=False)
+        r.id: Child(
+            f"agent {r.id}",
+            _python("robot_agent", scenario_path, "--robot", r.id, "--speed", str(speed), *common),
+            essential=False,
+        )
         for r in scenario.robots
-    }  # fmt: skip
+    }
     wait = _COMMAND_WAIT  # docs/runtime.md: measured at --speed 4
-    sim = Child("sim", _python("sim", scenario_path, "--speed", str(speed), "--start-when-alive",
-                               "--wait-for-commands", f"{wait:.6f}", *common),
-                essential=True)  # fmt: skip
+    sim = Child(
+        "sim",
+        _python(
+            "sim",
+            scenario_path,
+            "--speed",
+            str(speed),
+            "--start-when-alive",
+            "--wait-for-commands",
+            f"{wait:.6f}",
+            *common,
+        ),
+        essential=True,
+    )
     recorder = None
     if out is not None:
-        recorder = Child("recorder", _python("fleet", "record", "--team", scenario_path, "--out",
-                                             str(out / RRD_NAME), "--stats",
-                                             str(out / RECORD_STATS_NAME), *viewer, *common),
-                         essential=True, grace=_RECORDER_GRACE)  # fmt: skip
+        recorder = Child(
+            "recorder",
+            _python(
+                "fleet",
+                "record",
+                "--team",
+                scenario_path,
+                "--out",
+                str(out / RRD_NAME),
+                "--stats",
+                str(out / RECORD_STATS_NAME),
+                *viewer,
+                *common,
+            ),
+            essential=True,
+            grace=_RECORDER_GRACE,
+        )
     fleet = Fleet([router])
     flow = FlowLog()
     status = 0
     router.start()
     try:
         with _open_monitor(listen, timeout=15.0) as session:
-            status = _run(scenario, session, flow, fleet, bridge, agents, sim, recorder, stop,
-                          fleet_name, speed, restart)  # fmt: skip
+            status = _run(
+                scenario,
+                session,
+                flow,
+                fleet,
+                bridge,
+                agents,
+                sim,
+                recorder,
+                stop,
+                fleet_name,
+                speed,
+                restart,
+            )
             time.sleep(0.2)  # the last commands in flight
     except zenoh.ZError as err:
         say(NAME, f"cannot reach the router at {listen}: {err}")
@@ -261,18 +303,23 @@ def _run(
             missing = ", ".join(sorted(set(agents) - alive))
             say(NAME, f"agents not alive after 30 s: {missing}")
             return 130 if stop.is_set() else 1
-        if recorder is not None and not _wait(lambda: bool(recording and recording[-1]), 30.0,
-                                              stop):  # fmt: skip
+        if recorder is not None and not _wait(
+            lambda: bool(recording and recording[-1]), 30.0, stop
+        ):
             say(NAME, "the recorder did not subscribe in 30 s")
             return 130 if stop.is_set() else 1
         fleet.children.append(sim)
         sim.start()
-        say(NAME, f"{scenario.name}: {len(agents)} agents, {scenario.duration:.0f} s of sim "
-                  f"time at {speed:g}x")  # fmt: skip
+        say(
+            NAME,
+            f"{scenario.name}: {len(agents)} agents, {scenario.duration:.0f} s of sim "
+            f"time at {speed:g}x",
+        )
         deadline = time.monotonic() + scenario.duration / speed + 60.0
         progress = Progress()
-        meter = FrameMeter(reference_positions(len(agents), scenario.control.d0),
-                           scenario.control.d)  # fmt: skip
+        meter = FrameMeter(
+            reference_positions(len(agents), scenario.control.d0), scenario.control.d
+        )
         while True:
             if progress.enabled:
                 _show(progress, scenario, flow, meter, list(agents))
@@ -300,8 +347,9 @@ def _run(
                 return 1
 
 
-def _show(progress: Progress, scenario: Scenario, flow: FlowLog, meter: FrameMeter,
-          ids: list[str]) -> None:  # fmt: skip
+def _show(
+    progress: Progress, scenario: Scenario, flow: FlowLog, meter: FrameMeter, ids: list[str]
+) -> None:
     """The progress line: sim time, frames, and e_A / e_g of the newest frame."""
     frame = flow.newest_frame()
     if frame is None:
@@ -311,8 +359,10 @@ def _show(progress: Progress, scenario: Scenario, flow: FlowLog, meter: FrameMet
     if not np.isnan(robots).any() and len(targets):
         m = meter(robots, targets)
         quality = f", e_A {m.e_A:.4f} rad, e_g {float(m.g_error.mean()):.4f} m"
-    progress.update(f"{scenario.name}: t = {frame.stamp:.1f}/{scenario.duration:g} s, "
-                    f"frame {frame.seq + 1}{quality}")  # fmt: skip
+    progress.update(
+        f"{scenario.name}: t = {frame.stamp:.1f}/{scenario.duration:g} s, "
+        f"frame {frame.seq + 1}{quality}"
+    )
 
 
 def _agent_exited(child: Child, code: int, restart: str) -> None:

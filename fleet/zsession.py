@@ -30,27 +30,39 @@ def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
         "--mode", choices=("peer", "client", "router"), help="zenoh session mode (default: peer)"
     )
     group.add_argument(
-        "--connect", "-e", action="append", default=[], metavar="ENDPOINT",
+        "--connect",
+        "-e",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
         help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
-    )  # fmt: skip
+    )
     group.add_argument(
-        "--listen", "-l", action="append", default=[], metavar="ENDPOINT",
+        "--listen",
+        "-l",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
         help="endpoint to listen on (repeatable)",
-    )  # fmt: skip
+    )
     group.add_argument("--config", metavar="FILE", help="zenoh JSON5 configuration file")
     group.add_argument(
         "--no-multicast-scouting", action="store_true", help="disable multicast scouting"
     )
     group.add_argument(
-        "--lease", type=_lease, metavar="S",
+        "--lease",
+        type=_lease,
+        metavar="S",
         help="seconds without a message before a link counts as lost: the router then drops "
         "this process and its liveliness token (default: zenoh's 10 s; keep-alives go 4 times "
         "per lease)",
-    )  # fmt: skip
+    )
     group.add_argument(
-        "--fleet", default=DEFAULT_FLEET, type=_fleet_name,
+        "--fleet",
+        default=DEFAULT_FLEET,
+        type=_fleet_name,
         help=f"fleet name, the key prefix fleet/NAME/ (default: {DEFAULT_FLEET})",
-    )  # fmt: skip
+    )
 
 
 def _fleet_name(text: str) -> str:
@@ -123,9 +135,16 @@ def child_args(endpoint: str, fleet: str) -> list[str]:
     the 2-core development VM. The router still carries everything to outside clients.
     """
     return [
-        "--mode", "peer", "--connect", endpoint, "--listen", "tcp/127.0.0.1:0",
-        "--no-multicast-scouting", "--fleet", fleet,
-    ]  # fmt: skip
+        "--mode",
+        "peer",
+        "--connect",
+        endpoint,
+        "--listen",
+        "tcp/127.0.0.1:0",
+        "--no-multicast-scouting",
+        "--fleet",
+        fleet,
+    ]
 
 
 def matching(publisher: zenoh.Publisher) -> bool:

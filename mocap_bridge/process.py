@@ -77,8 +77,10 @@ def _replay_source(session: zenoh.Session, fleet: str, options: SourceOptions) -
 
 def _motioncapture_source(session: zenoh.Session, fleet: str, options: SourceOptions) -> Source:
     if options.arg is None or options.rig is None:
-        raise ReplayError("--source motioncapture needs a TYPE (vicon, optitrack, qualisys, "
-                          "vrpn, mock, ...) and --rig FILE")  # fmt: skip
+        raise ReplayError(
+            "--source motioncapture needs a TYPE (vicon, optitrack, qualisys, "
+            "vrpn, mock, ...) and --rig FILE"
+        )
     rig = options.rig
     source = MotionCaptureSource(options.arg, dict(options.mocap_options), rig, log=_log)
     _log(f"motioncapture {options.arg!r}: {len(rig.bodies)} bodies of rig {rig.name!r}")
@@ -87,13 +89,16 @@ def _motioncapture_source(session: zenoh.Session, fleet: str, options: SourceOpt
 
 def _qualisys_source(session: zenoh.Session, fleet: str, options: SourceOptions) -> Source:
     if options.arg is None or options.rig is None:
-        raise QualisysError("--source qualisys needs a HOST[:PORT] (the QTM computer) and "
-                            "--rig FILE")  # fmt: skip
+        raise QualisysError(
+            "--source qualisys needs a HOST[:PORT] (the QTM computer) and --rig FILE"
+        )
     host, port = parse_address(options.arg)
     rig = options.rig
     source = QualisysSource(host, port, rig, log=_log, options=dict(options.mocap_options))
-    _log(f"qualisys {host}:{port} ({source.frames_arg}): {len(rig.bodies)} bodies of rig "
-         f"{rig.name!r}, {rig.rate:g} Hz +- {100 * rig.rate_tolerance:g} %")  # fmt: skip
+    _log(
+        f"qualisys {host}:{port} ({source.frames_arg}): {len(rig.bodies)} bodies of rig "
+        f"{rig.name!r}, {rig.rate:g} Hz +- {100 * rig.rate_tolerance:g} %"
+    )
     return source
 
 
@@ -170,29 +175,39 @@ def parser() -> argparse.ArgumentParser:
         "fleet/NAME/mocap/frame.",
     )
     p.add_argument(
-        "--source", nargs="+", metavar=("NAME", "FILE"),
+        "--source",
+        nargs="+",
+        metavar=("NAME", "FILE"),
         help="where frames come from (default: the rig file's [source], else sim): sim (the "
         "simulator's fleet/NAME/sim/truth), "
         "replay FILE (a .rrd recording or a stamp,id,kind,x,y,yaw CSV), motioncapture TYPE "
         "(libmotioncapture: vicon, optitrack, qualisys, vrpn, mock, ...; needs --rig), or "
         "qualisys HOST[:PORT] (QTM's real-time server through qtm-rt, port 22223 by default; "
         "needs --rig; reconnects by itself)",
-    )  # fmt: skip
-    p.add_argument("--rig", metavar="FILE",
-                   help="rig file: mocap bodies, transform, rate, and the source")  # fmt: skip
+    )
     p.add_argument(
-        "--team", metavar="FILE",
+        "--rig", metavar="FILE", help="rig file: mocap bodies, transform, rate, and the source"
+    )
+    p.add_argument(
+        "--team",
+        metavar="FILE",
         help="fleet file to check the rig against: exit 2 unless every robot has its body",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--mocap-option", action="append", default=[], metavar="KEY=VALUE",
+        "--mocap-option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
         help="an option of the motioncapture connection, e.g. hostname=192.168.1.5, or of "
         "qualisys: frames=allframes (default), frequency:N or frequencydivisor:N (repeatable)",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--replay-speed", type=positive_float, default=1.0, metavar="K",
+        "--replay-speed",
+        type=positive_float,
+        default=1.0,
+        metavar="K",
         help="replay K times faster than recorded (default: 1)",
-    )  # fmt: skip
+    )
     add_zenoh_args(p)
     return p
 
@@ -220,8 +235,10 @@ def cli(argv: Sequence[str] | None = None) -> int:
     else:
         name, *rest = args.source or ["sim"]
     if name not in SOURCES or len(rest) > 1 or (name == "sim" and rest):
-        _log(f"--source: expected sim, replay FILE, motioncapture TYPE or qualisys HOST[:PORT], "
-             f"got {' '.join([name, *rest])}")  # fmt: skip
+        _log(
+            f"--source: expected sim, replay FILE, motioncapture TYPE or qualisys HOST[:PORT], "
+            f"got {' '.join([name, *rest])}"
+        )
         return EXIT_USAGE
     pairs = [o.partition("=") for o in args.mocap_option]
     if any(not sep or not key for key, sep, _ in pairs):
@@ -234,8 +251,12 @@ def cli(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     mocap_options = dict(from_rig.options) if from_rig is not None else {}
     mocap_options.update((k, v) for k, _, v in pairs)  # the flags over the rig file
-    options = SourceOptions(arg=rest[0] if rest else None, replay_speed=args.replay_speed,
-                            rig=rig, mocap_options=tuple(mocap_options.items()))  # fmt: skip
+    options = SourceOptions(
+        arg=rest[0] if rest else None,
+        replay_speed=args.replay_speed,
+        rig=rig,
+        mocap_options=tuple(mocap_options.items()),
+    )
     try:
         return main(config, args.fleet, source=name, options=options, stop=stop)
     except (ReplayError, ScenarioError, QualisysError) as err:

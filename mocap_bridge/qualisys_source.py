@@ -97,8 +97,9 @@ def stream_rate(text: str) -> str:
     """The ``frames`` option: ``allframes``, ``frequency:N`` or ``frequencydivisor:N`` (N >= 1)."""
     kind, sep, n = text.lower().partition(":")
     if kind not in _FRAMES or (kind == "allframes") == bool(sep) or (sep and not n.isdigit()):
-        raise QualisysError(f"qualisys: frames={text!r}, expected allframes, frequency:N or "
-                            "frequencydivisor:N")  # fmt: skip
+        raise QualisysError(
+            f"qualisys: frames={text!r}, expected allframes, frequency:N or frequencydivisor:N"
+        )
     if sep and int(n) < 1:
         raise QualisysError(f"qualisys: frames={text!r}: N must be >= 1")
     return text.lower()
@@ -153,8 +154,9 @@ def qtm_frame(
             continue
         position, matrix = bodies[k]
         if len(position) != 3 or len(matrix) != 9:
-            raise ValueError(f"6D body {k}: {len(position)} coordinates, {len(matrix)} matrix "
-                             "elements")  # fmt: skip
+            raise ValueError(
+                f"6D body {k}: {len(position)} coordinates, {len(matrix)} matrix elements"
+            )
         yaw = matrix_yaw(matrix)
         out.append(rig_body(rig, spec, float(position[0]), float(position[1]), yaw))
     return Frame(seq=seq, stamp=stamp, bodies=out, mocap_frame=mocap_frame)
@@ -244,8 +246,9 @@ class QualisysSource(ThreadSource):
             )
         extra = sorted(set(options or {}) - {"frames"})
         if extra:
-            raise QualisysError(f"qualisys: unknown --mocap-option {', '.join(extra)} "
-                                "(qualisys takes frames=...)")  # fmt: skip
+            raise QualisysError(
+                f"qualisys: unknown --mocap-option {', '.join(extra)} (qualisys takes frames=...)"
+            )
         self.frames_arg = stream_rate((options or {}).get("frames", "allframes"))
         self.host, self.port, self.rig = host, port, rig
         self.backoff = backoff
@@ -356,12 +359,20 @@ class QualisysSource(ThreadSource):
         link = _Link(self._wake)
         reasons.last = ""
         try:
-            connection = await self._guard(asyncio.wait_for(
-                qtm_rt.connect(self.host, self.port, version=PROTOCOL_VERSION, loop=loop,
-                               on_disconnect=link.on_disconnect, on_event=self._on_event,
-                               timeout=self.timeout),
-                self.timeout,
-            ))  # fmt: skip
+            connection = await self._guard(
+                asyncio.wait_for(
+                    qtm_rt.connect(
+                        self.host,
+                        self.port,
+                        version=PROTOCOL_VERSION,
+                        loop=loop,
+                        on_disconnect=link.on_disconnect,
+                        on_event=self._on_event,
+                        timeout=self.timeout,
+                    ),
+                    self.timeout,
+                )
+            )
         except (TimeoutError, OSError, _InterruptedError) as err:
             return False, f"cannot connect to QTM at {where}: {err or 'no answer'}"
         if connection is None:  # qtm-rt: refused, unreachable, or the version was refused
@@ -400,8 +411,10 @@ class QualisysSource(ThreadSource):
             await self._pause(self.stall / 4)
             quiet = time.monotonic() - self._last_frame_at
             if quiet >= self.stall and not stalled:
-                self._say(f"qualisys: no frame from {where} for {quiet:.1f} s "
-                          "(is QTM measuring in real time?)")  # fmt: skip
+                self._say(
+                    f"qualisys: no frame from {where} for {quiet:.1f} s "
+                    "(is QTM measuring in real time?)"
+                )
             stalled = quiet >= self.stall
 
     async def _hang_up(self, connection: qtm_rt.QRTConnection, link: _Link) -> None:
@@ -416,11 +429,15 @@ class QualisysSource(ThreadSource):
         slots = body_slots(self.rig, names)
         missing = [spec.name for spec, k in slots if k is None]
         unknown = sorted(set(names) - {spec.name for spec in self.rig.bodies})
-        self._say(f"qualisys: connected to QTM at {where}: {len(names)} 6DOF bodies, "
-                  f"{len(slots) - len(missing)} of the rig's {len(slots)}")  # fmt: skip
+        self._say(
+            f"qualisys: connected to QTM at {where}: {len(names)} 6DOF bodies, "
+            f"{len(slots) - len(missing)} of the rig's {len(slots)}"
+        )
         if missing:
-            self._say(f"qualisys: warning: rig bodies not in QTM's 6DOF bodies, sent "
-                      f"valid=false: {', '.join(missing)}")  # fmt: skip
+            self._say(
+                f"qualisys: warning: rig bodies not in QTM's 6DOF bodies, sent "
+                f"valid=false: {', '.join(missing)}"
+            )
         if unknown:
             self._say(f"qualisys: ignoring QTM bodies not in the rig: {', '.join(unknown)}")
         return slots
@@ -445,8 +462,9 @@ class QualisysSource(ThreadSource):
                     raise ValueError(f"{info.body_count} 6D bodies, the parameters have {count}")
                 qtm_bodies = [(position, rotation.matrix) for position, rotation in bodies]
                 stamp = self._clock.stamp(packet.timestamp, now)
-                frame = qtm_frame(self.rig, slots, self.frames, stamp, packet.framenumber,
-                                  qtm_bodies)  # fmt: skip
+                frame = qtm_frame(
+                    self.rig, slots, self.frames, stamp, packet.framenumber, qtm_bodies
+                )
             except (struct.error, ValueError, IndexError, TypeError) as err:
                 self._drop(f"frame {getattr(packet, 'framenumber', '?')}: {err}")
                 return

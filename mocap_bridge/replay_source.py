@@ -94,10 +94,16 @@ def read_rrd(path: Path) -> list[Frame]:
                 ids = labels[j] if labels is not None and labels[j] else []
                 heads = vectors[j] if vectors is not None and vectors[j] else []
                 robots[seq] = [
-                    Body(id=ids[k], kind="robot", x=p[0], y=p[1],
-                         yaw=math.atan2(heads[k][1], heads[k][0]) if k < len(heads) else 0.0)
-                    for k, p in enumerate(positions[j]) if k < len(ids)
-                ]  # fmt: skip
+                    Body(
+                        id=ids[k],
+                        kind="robot",
+                        x=p[0],
+                        y=p[1],
+                        yaw=math.atan2(heads[k][1], heads[k][0]) if k < len(heads) else 0.0,
+                    )
+                    for k, p in enumerate(positions[j])
+                    if k < len(ids)
+                ]
             else:
                 targets[seq] = [
                     Body(id=f"t{k + 1}", kind="target", x=p[0], y=p[1])

@@ -85,8 +85,9 @@ class ThreadSource(ABC):
     def start(self, on_frame: FrameCallback) -> None:
         if self._thread is not None or self._stop.is_set():
             raise RuntimeError(f"{type(self).__name__}: already started or closed")
-        self._thread = threading.Thread(target=self._run, args=(on_frame,), daemon=True,
-                                        name=self.name)  # fmt: skip
+        self._thread = threading.Thread(
+            target=self._run, args=(on_frame,), daemon=True, name=self.name
+        )
         self._thread.start()
 
     def close(self) -> None:
@@ -151,6 +152,8 @@ class RateMonitor:
         if not self.rig.rate_ok(rate):
             self.warnings += 1
             if self._log is not None:
-                self._log(f"{self.what}: {rate:.1f} Hz, outside {self.rig.rate:g} Hz "
-                          f"+- {100 * self.rig.rate_tolerance:g} %")  # fmt: skip
+                self._log(
+                    f"{self.what}: {rate:.1f} Hz, outside {self.rig.rate:g} Hz "
+                    f"+- {100 * self.rig.rate_tolerance:g} %"
+                )
         return rate

@@ -106,8 +106,9 @@ def main(
         ros_pub = None
         stopper = CmdVelStopper()
         if ros2 is not None:
-            key = cmd_vel_key(ros2.namespace, stamped=ros2.stamped, key_format=ros2.key_format,
-                              domain=ros2.domain)  # fmt: skip
+            key = cmd_vel_key(
+                ros2.namespace, stamped=ros2.stamped, key_format=ros2.key_format, domain=ros2.domain
+            )
             ros_pub = extra.enter_context(
                 session.declare_publisher(key, encoding=zenoh.Encoding(CDR_ENCODING))
             )
@@ -122,8 +123,11 @@ def main(
                 good = out.telemetry.status == "ok"
                 sent = stopper.next(out.command.v, out.command.w, good)
                 if sent is not None:
-                    ros_pub.put(encode_cmd_vel(*sent, stamped=ros2.stamped, stamp=time.time(),
-                                               frame_id=ros2.frame_id))  # fmt: skip
+                    ros_pub.put(
+                        encode_cmd_vel(
+                            *sent, stamped=ros2.stamped, stamp=time.time(), frame_id=ros2.frame_id
+                        )
+                    )
 
         try:
             _loop(controller, slot, inbox, stop, publish)
@@ -182,32 +186,52 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("file", metavar="FILE", help="fleet file or scenario file (TOML)")
     parser.add_argument("--robot", required=True, metavar="ID", help="this robot's id in FILE")
     parser.add_argument(
-        "--speed", type=positive_float, default=1.0, metavar="K",
+        "--speed",
+        type=positive_float,
+        default=1.0,
+        metavar="K",
         help="simulation time factor: frames come at rate * K per wall second (default: 1)",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
         help="override a field of FILE, e.g. control.d=1.2 (repeatable)",
-    )  # fmt: skip
+    )
     ros = parser.add_argument_group(
         "ROS 2 robots", "each defaults to FILE: the robot's namespace and the [ros2] table"
     )
     ros.add_argument(
-        "--ros2-namespace", metavar="NS",
+        "--ros2-namespace",
+        metavar="NS",
         help="also publish each command as geometry_msgs Twist on the Zenoh key of /NS/cmd_vel",
-    )  # fmt: skip
-    ros.add_argument("--no-ros2", action="store_true",
-                     help="no ROS 2 cmd_vel, even if FILE gives the robot a namespace")  # fmt: skip
+    )
     ros.add_argument(
-        "--ros2-stamped", action=argparse.BooleanOptionalAction, default=None,
+        "--no-ros2",
+        action="store_true",
+        help="no ROS 2 cmd_vel, even if FILE gives the robot a namespace",
+    )
+    ros.add_argument(
+        "--ros2-stamped",
+        action=argparse.BooleanOptionalAction,
+        default=None,
         help="TwistStamped instead of Twist (TurtleBot3 on recent ROS 2 distributions)",
-    )  # fmt: skip
+    )
     ros.add_argument(
-        "--ros2-keys", choices=("bridge", "rmw_zenoh"), default=None,
+        "--ros2-keys",
+        choices=("bridge", "rmw_zenoh"),
+        default=None,
         help="key format: zenoh-bridge-ros2dds (NS/cmd_vel, the default) or rmw_zenoh's",
-    )  # fmt: skip
-    ros.add_argument("--ros2-domain", type=int, default=None, metavar="N",
-                     help="ROS_DOMAIN_ID for rmw_zenoh keys (default: 0)")  # fmt: skip
+    )
+    ros.add_argument(
+        "--ros2-domain",
+        type=int,
+        default=None,
+        metavar="N",
+        help="ROS_DOMAIN_ID for rmw_zenoh keys (default: 0)",
+    )
     add_zenoh_args(parser)
     return parser
 

@@ -309,32 +309,48 @@ def parser() -> argparse.ArgumentParser:
     )
     p.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
     p.add_argument(
-        "--speed", type=positive_float, default=1.0, metavar="K",
+        "--speed",
+        type=positive_float,
+        default=1.0,
+        metavar="K",
         help="simulation time per wall-clock time (default: 1)",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--substeps", type=positive_int, default=DEFAULT_SUBSTEPS, metavar="N",
+        "--substeps",
+        type=positive_int,
+        default=DEFAULT_SUBSTEPS,
+        metavar="N",
         help=f"integration steps per frame (default: {DEFAULT_SUBSTEPS})",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--cmd-timeout", type=positive_float, default=DEFAULT_CMD_TIMEOUT, metavar="S",
+        "--cmd-timeout",
+        type=positive_float,
+        default=DEFAULT_CMD_TIMEOUT,
+        metavar="S",
         help="a robot stops when its newest command is older than S s of simulation time "
         f"(default: {DEFAULT_CMD_TIMEOUT:g})",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--start-when-alive", action="store_true",
+        "--start-when-alive",
+        action="store_true",
         help="start the clock only once every robot's agent holds its liveliness token",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--alive-timeout", type=positive_float, default=DEFAULT_ALIVE_TIMEOUT, metavar="S",
+        "--alive-timeout",
+        type=positive_float,
+        default=DEFAULT_ALIVE_TIMEOUT,
+        metavar="S",
         help="with --start-when-alive, give up (exit 3) after S s of wall time "
         f"(default: {DEFAULT_ALIVE_TIMEOUT:g})",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--wait-for-commands", type=non_negative_float, default=0.0, metavar="S",
+        "--wait-for-commands",
+        type=non_negative_float,
+        default=0.0,
+        metavar="S",
         help="integrate each frame only once every active agent answered it, or after S s of "
         "wall time (default: 0, never wait)",
-    )  # fmt: skip
+    )
     add_zenoh_args(p)
     return p
 

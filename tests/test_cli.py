@@ -13,17 +13,41 @@ from fleet.cli import main
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "deploy" / "scenarios"
 REQUIRED = {
-    "scenario", "method", "n_r", "n_t", "d", "duration", "steps", "e_At", "e_Amax", "e_g",
-    "e_A_settled", "e_g_settled", "min_clearance", "min_clearance_settled",
-    "min_robot_distance", "min_target_distance", "collisions", "mean_V", "per_robot",
-}  # fmt: skip
+    "scenario",
+    "method",
+    "n_r",
+    "n_t",
+    "d",
+    "duration",
+    "steps",
+    "e_At",
+    "e_Amax",
+    "e_g",
+    "e_A_settled",
+    "e_g_settled",
+    "min_clearance",
+    "min_clearance_settled",
+    "min_robot_distance",
+    "min_target_distance",
+    "collisions",
+    "mean_V",
+    "per_robot",
+}
 
 
 def test_eval_writes_report_json_with_the_required_fields(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    code = main(["eval", str(SCENARIOS / "paper-test6a.toml"), "--set", "duration=6",
-                 "--out", str(tmp_path)])  # fmt: skip
+    code = main(
+        [
+            "eval",
+            str(SCENARIOS / "paper-test6a.toml"),
+            "--set",
+            "duration=6",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert code == 0
     report = json.loads((tmp_path / "report.json").read_text())
     assert set(report) >= REQUIRED
@@ -36,8 +60,10 @@ def test_eval_writes_report_json_with_the_required_fields(
 
 def test_eval_of_several_scenarios_writes_one_directory_each(tmp_path: Path) -> None:
     files = [str(SCENARIOS / f"paper-test{k}.toml") for k in ("4", "5")]
-    assert main(["eval", *files, "--method", "center", "--set", "duration=2",
-                 "--out", str(tmp_path)]) == 0  # fmt: skip
+    assert (
+        main(["eval", *files, "--method", "center", "--set", "duration=2", "--out", str(tmp_path)])
+        == 0
+    )
     for name in ("paper-test4", "paper-test5"):
         assert json.loads((tmp_path / name / "report.json").read_text())["method"] == "center"
 
@@ -48,8 +74,11 @@ def test_bad_scenario_exits_2_with_one_line_naming_file_and_field(tmp_path: Path
     bad.write_text(text)
     proc = subprocess.run(
         [sys.executable, "-m", "fleet", "eval", str(bad)],
-        capture_output=True, text=True, timeout=60, check=False,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1, proc.stderr
@@ -147,13 +176,37 @@ def test_compare_of_two_eval_runs_writes_an_1800x1200_png(
 ) -> None:
     pair = str(SCENARIOS / "pair.toml")
     assert main(["eval", pair, "--set", "duration=2", "--out", str(tmp_path / "hull")]) == 0
-    assert main(["eval", pair, "--set", "duration=2", "--method", "center",
-                 "--out", str(tmp_path / "center")]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "eval",
+                pair,
+                "--set",
+                "duration=2",
+                "--method",
+                "center",
+                "--out",
+                str(tmp_path / "center"),
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     png = tmp_path / "cmp" / "hull-vs-center.png"
     png.parent.mkdir()
-    code = main(["compare", str(tmp_path / "hull"), str(tmp_path / "center"), "--out", str(png),
-                 "--label-a", "hull", "--label-b", "center"])  # fmt: skip
+    code = main(
+        [
+            "compare",
+            str(tmp_path / "hull"),
+            str(tmp_path / "center"),
+            "--out",
+            str(png),
+            "--label-a",
+            "hull",
+            "--label-b",
+            "center",
+        ]
+    )
     assert code == 0
     assert _png_size(png) == (1800, 1200)
     assert str(png) in capsys.readouterr().err
@@ -163,8 +216,9 @@ def test_compare_of_a_directory_without_series_exits_2_with_one_line(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     run = tmp_path / "run"
-    assert main(["eval", str(SCENARIOS / "pair.toml"), "--set", "duration=1", "--out",
-                 str(run)]) == 0  # fmt: skip
+    assert (
+        main(["eval", str(SCENARIOS / "pair.toml"), "--set", "duration=1", "--out", str(run)]) == 0
+    )
     empty = tmp_path / "empty"
     empty.mkdir()
     capsys.readouterr()

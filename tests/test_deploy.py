@@ -26,8 +26,9 @@ def exec_start(unit: Path) -> list[str]:
     return shlex.split(line.removeprefix("ExecStart=").replace("%i", "r1"))
 
 
-@pytest.mark.parametrize("unit", [u for u in UNITS if Path(exec_start(u)[0]).name in PARSERS],
-                         ids=lambda u: u.name)  # fmt: skip
+@pytest.mark.parametrize(
+    "unit", [u for u in UNITS if Path(exec_start(u)[0]).name in PARSERS], ids=lambda u: u.name
+)
 def test_each_units_command_line_parses_and_its_files_load(unit: Path) -> None:
     argv = exec_start(unit)
     args: argparse.Namespace = PARSERS[Path(argv[0]).name]().parse_args(argv[1:])

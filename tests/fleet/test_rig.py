@@ -83,8 +83,10 @@ def test_the_shipped_rig_names_its_qualisys_source() -> None:
 
 
 def test_a_rig_serves_a_team_only_with_a_robot_body_for_every_robot(tmp_path: Path) -> None:
-    bodies = ('[[bodies]]\nname = "tb_a"\nid = "r1"\n[[bodies]]\nname = "tb_b"\nid = "r2"\n'
-              '[[bodies]]\nname = "hat"\nid = "t1"\nkind = "target"\n')  # fmt: skip
+    bodies = (
+        '[[bodies]]\nname = "tb_a"\nid = "r1"\n[[bodies]]\nname = "tb_b"\nid = "r2"\n'
+        '[[bodies]]\nname = "hat"\nid = "t1"\nkind = "target"\n'
+    )
     rig = load_rig(_rig(tmp_path, bodies=bodies))
     assert team_problem(rig, [("r1", None), ("r2", "tb_b")]) is None
     assert (

@@ -96,8 +96,20 @@ class Hosts:
         for k, ns in enumerate(self.hosts):
             hub_end, far_end = self._pair(k + 1)
             dev = self._device(k)
-            _ip("-n", self.hub, "link", "add", dev, "type", "veth", "peer", "name", "eth0",
-                "netns", ns)  # fmt: skip
+            _ip(
+                "-n",
+                self.hub,
+                "link",
+                "add",
+                dev,
+                "type",
+                "veth",
+                "peer",
+                "name",
+                "eth0",
+                "netns",
+                ns,
+            )
             _ip("-n", self.hub, "addr", "add", f"{hub_end}/30", "dev", dev)
             _ip("-n", self.hub, "link", "set", dev, "up")
             _ip("-n", ns, "addr", "add", f"{far_end}/30", "dev", "eth0")

@@ -74,9 +74,12 @@ class Process:
         self._log: IO[bytes] = tempfile.TemporaryFile()  # noqa: SIM115 - closed by close()
         # A prefix such as ``ip netns exec NS`` execs into Python: the pid stays the child's.
         self.proc = subprocess.Popen(
-            [*prefix, sys.executable, *args], cwd=ROOT, stdout=self._log,
-            stderr=subprocess.STDOUT, start_new_session=True,
-        )  # fmt: skip
+            [*prefix, sys.executable, *args],
+            cwd=ROOT,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
 
     @property
     def pid(self) -> int:

@@ -68,14 +68,28 @@ def test_agents_on_their_own_hosts_converge_survive_a_cut_link_and_rejoin(
     lease = ["--lease", str(LEASE), "--no-multicast-scouting", "--fleet", fleet]
     hub = hosts.exec_prefix(hosts.hub)
     local = ["--mode", "client", "--connect", f"tcp/127.0.0.1:{port}", *lease]
-    procs.start("-m", "fleet", "router", "--listen", f"tcp/127.0.0.1:{port}",
-                "--listen", f"tcp/{hosts.watch_address}:{port}",
-                *[f"--listen=tcp/{hosts.hub_address(k)}:{port}" for k in range(len(ROBOTS))],
-                "--no-multicast-scouting", "--lease", str(LEASE), prefix=hub)  # fmt: skip
+    procs.start(
+        "-m",
+        "fleet",
+        "router",
+        "--listen",
+        f"tcp/127.0.0.1:{port}",
+        "--listen",
+        f"tcp/{hosts.watch_address}:{port}",
+        *[f"--listen=tcp/{hosts.hub_address(k)}:{port}" for k in range(len(ROBOTS))],
+        "--no-multicast-scouting",
+        "--lease",
+        str(LEASE),
+        prefix=hub,
+    )
     scenario = load_scenario(SCENARIO)
     meter = FrameMeter(reference_positions(len(ROBOTS), scenario.control.d0), scenario.control.d)
-    config = zenoh_config(mode="client", connect=[f"tcp/{hosts.watch_address}:{port}"],
-                          multicast_scouting=False, lease=LEASE)  # fmt: skip
+    config = zenoh_config(
+        mode="client",
+        connect=[f"tcp/{hosts.watch_address}:{port}"],
+        multicast_scouting=False,
+        lease=LEASE,
+    )
     with open_when_up(config) as session:
         watch = Watch(session, fleet)
         procs.start("-m", "mocap_bridge", "--source", "sim", *local, prefix=hub)
@@ -83,23 +97,53 @@ def test_agents_on_their_own_hosts_converge_survive_a_cut_link_and_rejoin(
         onboard = hosts.exec_prefix(hosts.hosts[k])
         local_port = free_port()
         base = f"tcp/127.0.0.1:{local_port}"  # the robot-local router, in the robot's namespace
-        onboard_router = procs.start("-m", "fleet", "router", "--listen", base, "--connect",
-                                     f"tcp/{hosts.hub_address(k)}:{port}", *lease[:3],
-                                     prefix=onboard)  # fmt: skip
+        onboard_router = procs.start(
+            "-m",
+            "fleet",
+            "router",
+            "--listen",
+            base,
+            "--connect",
+            f"tcp/{hosts.hub_address(k)}:{port}",
+            *lease[:3],
+            prefix=onboard,
+        )
         wait_for(lambda: "listening on" in onboard_router.output(), 15.0, "the onboard router")
         probe = procs.start("-m", "tests.live.probe", base, NAMESPACE, prefix=onboard)
         wait_for(lambda: '"ready"' in probe.output(), 15.0, "the probe at the robot's base")
         for j, robot in enumerate(ROBOTS):
             hub_link = f"tcp/{hosts.hub_address(j)}:{port}"
             ros2 = ["--ros2-namespace", NAMESPACE] if robot == CUT else []
-            procs.start("-m", "robot_agent", str(SCENARIO), "--robot", robot, "--mode", "client",
-                        "--connect", base if robot == CUT else hub_link, *lease, *ros2,
-                        prefix=hosts.exec_prefix(hosts.hosts[j]))  # fmt: skip
-        procs.start("-m", "sim", str(SCENARIO), "--speed", str(SPEED), "--start-when-alive",
-                    "--cmd-timeout", str(CMD_TIMEOUT), *local, prefix=hub)  # fmt: skip
+            procs.start(
+                "-m",
+                "robot_agent",
+                str(SCENARIO),
+                "--robot",
+                robot,
+                "--mode",
+                "client",
+                "--connect",
+                base if robot == CUT else hub_link,
+                *lease,
+                *ros2,
+                prefix=hosts.exec_prefix(hosts.hosts[j]),
+            )
+        procs.start(
+            "-m",
+            "sim",
+            str(SCENARIO),
+            "--speed",
+            str(SPEED),
+            "--start-when-alive",
+            "--cmd-timeout",
+            str(CMD_TIMEOUT),
+            *local,
+            prefix=hub,
+        )
         # Convergence over the veths: the lockstep run's mean g error is 0.025 m at 10 s.
-        wait_for(lambda: bool(watch.truth) and watch.truth[-1].stamp >= 10.0, 60.0,
-                 "10 s of sim time")  # fmt: skip
+        wait_for(
+            lambda: bool(watch.truth) and watch.truth[-1].stamp >= 10.0, 60.0, "10 s of sim time"
+        )
         assert _mean_g_error(watch.truth[-1], meter) < 0.05
         assert watch.alive == set(ROBOTS)
 
@@ -124,8 +168,11 @@ def test_agents_on_their_own_hosts_converge_survive_a_cut_link_and_rejoin(
         stop_after = zeros[0]["t"] - cut_epoch
         assert stop_after < 0.5, f"the zero came {stop_after:.2f} s after the cut"
         seq = watch.truth[-1].seq
-        wait_for(lambda: all(watch.newest_frame_seq(r) > seq for r in ROBOTS if r != CUT), 5.0,
-                 "the others to carry on")  # fmt: skip
+        wait_for(
+            lambda: all(watch.newest_frame_seq(r) > seq for r in ROBOTS if r != CUT),
+            5.0,
+            "the others to carry on",
+        )
 
         hosts.set_link(k, up=True)
         back_wall = time.monotonic()
@@ -136,8 +183,10 @@ def test_agents_on_their_own_hosts_converge_survive_a_cut_link_and_rejoin(
         wait_for(lambda: watch.truth[-1].stamp > back_at + 6.0, 30.0, "6 s more of sim time")
         assert np.ptp(_track(watch, CUT, back_at), axis=0).max() > 1e-3
         assert _mean_g_error(watch.truth[-1], meter) < 0.05
-    print(f"token gone {gone_after:.2f} s after the cut, zero cmd_vel at the base after "
-          f"{stop_after:.2f} s; back {rejoin_after:.2f} s after link up")  # fmt: skip
+    print(
+        f"token gone {gone_after:.2f} s after the cut, zero cmd_vel at the base after "
+        f"{stop_after:.2f} s; back {rejoin_after:.2f} s after link up"
+    )
 
 
 def _twists(output: str) -> list[dict[str, float]]:

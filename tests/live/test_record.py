@@ -82,8 +82,20 @@ def live_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveRun]:
     procs = Processes()
     try:
         listen = f"tcp/127.0.0.1:{free_port()}"
-        up = procs.start("-m", "fleet", "up", str(scenario), "--out", str(out), "--listen",
-                         listen, "--fleet", fleet, "--speed", str(SPEED))  # fmt: skip
+        up = procs.start(
+            "-m",
+            "fleet",
+            "up",
+            str(scenario),
+            "--out",
+            str(out),
+            "--listen",
+            listen,
+            "--fleet",
+            fleet,
+            "--speed",
+            str(SPEED),
+        )
         try:
             status: int | None = up.proc.wait(90)
         except subprocess.TimeoutExpired:
@@ -183,8 +195,10 @@ def test_eval_recording_has_the_entities_of_the_live_one(
 def _frame(scenario: Scenario, seq: int) -> Frame:
     t = seq / scenario.rate
     poses = robot_poses(scenario)  # the robots stand still; the targets walk
-    bodies = [Body(id=r.id, kind="robot", x=float(p[0]), y=float(p[1]), yaw=float(p[2]))
-              for r, p in zip(scenario.robots, poses, strict=True)]  # fmt: skip
+    bodies = [
+        Body(id=r.id, kind="robot", x=float(p[0]), y=float(p[1]), yaw=float(p[2]))
+        for r, p in zip(scenario.robots, poses, strict=True)
+    ]
     bodies += [
         Body(id=tg.id, kind="target", x=float(xy[0]), y=float(xy[1]))
         for tg, xy in zip(scenario.targets, target_positions(scenario, t), strict=True)
@@ -193,8 +207,20 @@ def _frame(scenario: Scenario, seq: int) -> Frame:
 
 
 def _start_recorder(spawn: Spawn, router: str, fleet: str, out: Path) -> Spawned:
-    return spawn(["-m", "fleet", "record", "--team", str(TEAM), "--out", str(out / "x.rrd"),
-                  "--stats", str(out / "s.json"), *child_args(router, fleet)])  # fmt: skip
+    return spawn(
+        [
+            "-m",
+            "fleet",
+            "record",
+            "--team",
+            str(TEAM),
+            "--out",
+            str(out / "x.rrd"),
+            "--stats",
+            str(out / "s.json"),
+            *child_args(router, fleet),
+        ]
+    )
 
 
 def _wait_recorder_alive(bus: zenoh.Session, fleet: str, recorder: Spawned) -> None:
@@ -204,8 +230,11 @@ def _wait_recorder_alive(bus: zenoh.Session, fleet: str, recorder: Spawned) -> N
         alive.append(sample.kind == zenoh.SampleKind.PUT)
 
     with bus.liveliness().declare_subscriber(keys.recorder_alive(fleet), on_token, history=True):
-        wait_for(lambda: bool(alive and alive[-1]) or recorder.poll() is not None, 30.0,
-                 "the recorder's liveliness token")  # fmt: skip
+        wait_for(
+            lambda: bool(alive and alive[-1]) or recorder.poll() is not None,
+            30.0,
+            "the recorder's liveliness token",
+        )
     assert recorder.poll() is None, recorder.output()
 
 
@@ -229,8 +258,17 @@ def test_record_alone_logs_what_was_published_and_drops_the_malformed(
     _put(bus, keys.frame(fleet_name), b"garbage")
     sent_v = [0.01 * (k + 1) for k in range(10)]
     for frame, v in zip(frames, sent_v, strict=False):  # r1 answers the first 10 frames, 2 ms
-        tel = Telemetry(robot="r1", seq=frame.seq, frame_seq=frame.seq, stamp=frame.stamp,
-                        status="ok", v=v, w=-v, s=1.0 + v, sent=frame.sent + 0.002)  # fmt: skip
+        tel = Telemetry(
+            robot="r1",
+            seq=frame.seq,
+            frame_seq=frame.seq,
+            stamp=frame.stamp,
+            status="ok",
+            v=v,
+            w=-v,
+            s=1.0 + v,
+            sent=frame.sent + 0.002,
+        )
         _put(bus, keys.telemetry(fleet_name, "r1"), encode(tel))
     _put(bus, keys.telemetry(fleet_name, "r2"), b"garbage")
     # Per key the samples arrive in order: once both garbage payloads were dropped, every
@@ -280,8 +318,11 @@ def test_sigterm_while_recording_leaves_a_readable_file(
     publisher = threading.Thread(target=publish, daemon=True)
     publisher.start()
     try:
-        wait_for(lambda: published[0] >= 80 and path.is_file() and path.stat().st_size > 0,
-                 20.0, "80 frames published and the recording opened")  # fmt: skip
+        wait_for(
+            lambda: published[0] >= 80 and path.is_file() and path.stat().st_size > 0,
+            20.0,
+            "80 frames published and the recording opened",
+        )
         assert recorder.stop(signal.SIGTERM, timeout=20.0) == 0, recorder.output()
     finally:
         done.set()
@@ -329,12 +370,12 @@ def test_a_live_recording_replayed_through_the_bridge_drives_every_agent_again(
         for robot in ids:
             procs.start("-m", "robot_agent", str(live_run.scenario), "--robot", robot, *common)
         wait_for(lambda: watch.alive == set(ids), 30.0, "every agent's token")
-        bridge = procs.start("-m", "mocap_bridge", "--source", "replay", str(live_run.rrd),
-                             *common)  # fmt: skip
+        bridge = procs.start("-m", "mocap_bridge", "--source", "replay", str(live_run.rrd), *common)
         assert bridge.proc.wait(DURATION + 30.0) == 0
         last = len(series.times) - 1
-        wait_for(lambda: all(watch.newest_frame_seq(r) >= last for r in ids), 5.0,
-                 "the last answers")  # fmt: skip
+        wait_for(
+            lambda: all(watch.newest_frame_seq(r) >= last for r in ids), 5.0, "the last answers"
+        )
     with watch.lock:
         for i, robot in enumerate(ids):
             commands = {c.frame_seq: (c.v, c.w) for c in watch.cmds[robot]}

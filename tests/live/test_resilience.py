@@ -46,8 +46,9 @@ def _all_answered(watch: Watch, seq: int) -> bool:
 
 def _agents(procs: Processes, scenario: Path, endpoint: str, fleet: str) -> None:
     for robot in ROBOTS:
-        procs.start("-m", "robot_agent", str(scenario), "--robot", robot,
-                    *child_args(endpoint, fleet))  # fmt: skip
+        procs.start(
+            "-m", "robot_agent", str(scenario), "--robot", robot, *child_args(endpoint, fleet)
+        )
 
 
 def test_outside_tool_publishing_plain_msgpack_frames_drives_the_agents(
@@ -62,16 +63,26 @@ def test_outside_tool_publishing_plain_msgpack_frames_drives_the_agents(
     targets = np.array([t.path[0][1:] for t in scenario.targets])
     # What any msgpack client would send: a plain map, no msgspec on the sending side.
     for seq in range(1, 4):
-        bodies = [{"id": r, "kind": "robot", "x": p[0], "y": p[1], "yaw": p[2], "valid": True}
-                  for r, p in zip(ROBOTS, poses.tolist(), strict=True)]  # fmt: skip
+        bodies = [
+            {"id": r, "kind": "robot", "x": p[0], "y": p[1], "yaw": p[2], "valid": True}
+            for r, p in zip(ROBOTS, poses.tolist(), strict=True)
+        ]
         bodies += [
             {"id": t.id, "kind": "target", "x": x, "y": y, "yaw": 0.0, "valid": True}
             for t, (x, y) in zip(scenario.targets, targets.tolist(), strict=True)
         ]
-        frame = {"schema": 1, "seq": seq, "stamp": 0.02 * seq, "sent": time.time(),
-                 "bodies": bodies}  # fmt: skip
-        client.put(keys.frame(fleet), msgspec.msgpack.encode(frame),
-                   encoding=zenoh.Encoding("application/msgpack"))  # fmt: skip
+        frame = {
+            "schema": 1,
+            "seq": seq,
+            "stamp": 0.02 * seq,
+            "sent": time.time(),
+            "bodies": bodies,
+        }
+        client.put(
+            keys.frame(fleet),
+            msgspec.msgpack.encode(frame),
+            encoding=zenoh.Encoding("application/msgpack"),
+        )
         wait_for(partial(_all_answered, watch, seq), 10.0, f"every agent's command for {seq}")
         time.sleep(0.1)  # past the agents' stale window: each frame starts a fresh PID
     params = control_params(scenario.control)

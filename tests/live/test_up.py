@@ -33,8 +33,19 @@ def _short(tmp_path: Path, name: str, duration: float) -> Path:
 def _up(procs: Processes, scenario: Path, out: Path, fleet: str, *extra: str) -> str:
     """Start ``fleet up``; returns the endpoint its router listens on."""
     listen = f"tcp/127.0.0.1:{free_port()}"
-    procs.start("-m", "fleet", "up", str(scenario), "--out", str(out), "--listen", listen,
-                "--fleet", fleet, *extra)  # fmt: skip
+    procs.start(
+        "-m",
+        "fleet",
+        "up",
+        str(scenario),
+        "--out",
+        str(out),
+        "--listen",
+        listen,
+        "--fleet",
+        fleet,
+        *extra,
+    )
     return listen
 
 
@@ -98,8 +109,16 @@ def test_sim_crash_ends_the_run_and_says_so(procs: Processes, tmp_path: Path) ->
 
 def test_dead_agent_is_reported_and_restarted(procs: Processes, tmp_path: Path) -> None:
     fleet = unique_fleet("restart")
-    endpoint = _up(procs, _short(tmp_path, "paper-test1", 20.0), tmp_path, fleet, "--speed", "2",
-                   "--restart", "on-failure")  # fmt: skip
+    endpoint = _up(
+        procs,
+        _short(tmp_path, "paper-test1", 20.0),
+        tmp_path,
+        fleet,
+        "--speed",
+        "2",
+        "--restart",
+        "on-failure",
+    )
     up = procs.started[0]
     wait_for(lambda: "agents" in up.output(), 30.0, "the run to start")
     for newest in _newest_command(endpoint, fleet, "r2"):

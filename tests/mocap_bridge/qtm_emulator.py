@@ -124,8 +124,10 @@ def parameters_xml(names: Sequence[str], version: str = "1.25") -> str:
         f"<Body><Name>{name}</Name><Enabled>true</Enabled>{rest}</Body>" for name in names
     )
     euler = "<Euler><First>Roll</First><Second>Pitch</Second><Third>Yaw</Third></Euler>"
-    return (f'<?xml version="1.0" encoding="utf-8"?>\n<QTM_Parameters_Ver_{version}>'
-            f"<The_6D>{bodies}{euler}</The_6D></QTM_Parameters_Ver_{version}>")  # fmt: skip
+    return (
+        f'<?xml version="1.0" encoding="utf-8"?>\n<QTM_Parameters_Ver_{version}>'
+        f"<The_6D>{bodies}{euler}</The_6D></QTM_Parameters_Ver_{version}>"
+    )
 
 
 class QtmEmulator:
@@ -165,8 +167,9 @@ class QtmEmulator:
     # --- the test's side -------------------------------------------------------------------
 
     def start(self) -> Self:
-        self._thread = threading.Thread(target=asyncio.run, args=(self._main(),), daemon=True,
-                                        name="qtm-emulator")  # fmt: skip
+        self._thread = threading.Thread(
+            target=asyncio.run, args=(self._main(),), daemon=True, name="qtm-emulator"
+        )
         self._thread.start()
         if not self._ready.wait(5.0):
             raise RuntimeError("QtmEmulator: the server did not start")

@@ -96,9 +96,19 @@ def test_the_bridge_publishes_the_mock_rigs_frames_to_the_fleet(
 ) -> None:
     options = [arg for k, v in MOCK.items() for arg in ("--mocap-option", f"{k}={v}")]
     with Recorder(bus, keys.frame(fleet_name)) as mocap:
-        bridge = spawn(["-m", "mocap_bridge", "--source", "motioncapture", "mock",
-                        "--rig", str(_rig(tmp_path)), *options,
-                        *child_args(router, fleet_name)])  # fmt: skip
+        bridge = spawn(
+            [
+                "-m",
+                "mocap_bridge",
+                "--source",
+                "motioncapture",
+                "mock",
+                "--rig",
+                str(_rig(tmp_path)),
+                *options,
+                *child_args(router, fleet_name),
+            ]
+        )
         wait_until(lambda: len(mocap) >= 20, 20.0, "20 frames from the mock system")
         assert bridge.stop() == 0
     frame = mocap.decoded(Frame)[-1]
@@ -120,13 +130,27 @@ def test_an_agent_drives_its_robot_from_the_mock_rigs_frames(
     team.write_text(TEAM)
     options = [arg for k, v in MOCK.items() for arg in ("--mocap-option", f"{k}={v}")]
     with Recorder(bus, keys.cmd(fleet_name, "r1")) as cmds:
-        agent = spawn(["-m", "robot_agent", str(team), "--robot", "r1",
-                       *child_args(router, fleet_name)])  # fmt: skip
-        bridge = spawn(["-m", "mocap_bridge", "--source", "motioncapture", "mock",
-                        "--rig", str(_rig(tmp_path)), *options,
-                        *child_args(router, fleet_name)])  # fmt: skip
-        wait_until(lambda: len([c for c in cmds.decoded(Command) if c.frame_seq >= 0]) >= 20,
-                   20.0, "r1's commands for 20 mock frames")  # fmt: skip
+        agent = spawn(
+            ["-m", "robot_agent", str(team), "--robot", "r1", *child_args(router, fleet_name)]
+        )
+        bridge = spawn(
+            [
+                "-m",
+                "mocap_bridge",
+                "--source",
+                "motioncapture",
+                "mock",
+                "--rig",
+                str(_rig(tmp_path)),
+                *options,
+                *child_args(router, fleet_name),
+            ]
+        )
+        wait_until(
+            lambda: len([c for c in cmds.decoded(Command) if c.frame_seq >= 0]) >= 20,
+            20.0,
+            "r1's commands for 20 mock frames",
+        )
         assert bridge.stop() == 0
         assert agent.stop() == 0
     answered = [c for c in cmds.decoded(Command) if c.frame_seq >= 0]
@@ -137,8 +161,9 @@ def test_an_agent_drives_its_robot_from_the_mock_rigs_frames(
 def test_motioncapture_without_a_rig_is_one_line_and_exit_2(
     spawn: Spawn, router: str, fleet_name: str
 ) -> None:
-    bridge = spawn(["-m", "mocap_bridge", "--source", "motioncapture", "mock",
-                    *child_args(router, fleet_name)])  # fmt: skip
+    bridge = spawn(
+        ["-m", "mocap_bridge", "--source", "motioncapture", "mock", *child_args(router, fleet_name)]
+    )
     assert bridge.wait(20.0) == 2
     assert "needs a TYPE" in bridge.output()
 
@@ -155,8 +180,10 @@ def test_a_rig_with_a_source_table_needs_no_source_flag(
         wait_until(lambda: len(mocap) >= 5, 20.0, "frames from the rig's own source")
         assert bridge.stop() == 0
     assert [(b.id, b.valid) for b in mocap.decoded(Frame)[-1].bodies] == [
-        ("r1", True), ("t1", True), ("r2", False),
-    ]  # fmt: skip
+        ("r1", True),
+        ("t1", True),
+        ("r2", False),
+    ]
     assert "motioncapture 'mock'" in bridge.output()
 
 
@@ -165,9 +192,20 @@ def test_a_team_the_rig_does_not_serve_is_one_line_and_exit_2(
 ) -> None:
     team = tmp_path / "team.toml"
     team.write_text(TEAM)
-    bridge = spawn(["-m", "mocap_bridge", "--source", "motioncapture", "mock",
-                    "--rig", str(_rig(tmp_path)), "--team", str(team),
-                    *child_args(router, fleet_name)])  # fmt: skip
+    bridge = spawn(
+        [
+            "-m",
+            "mocap_bridge",
+            "--source",
+            "motioncapture",
+            "mock",
+            "--rig",
+            str(_rig(tmp_path)),
+            "--team",
+            str(team),
+            *child_args(router, fleet_name),
+        ]
+    )
     assert bridge.wait(20.0) == 2
     lines = [ln for ln in bridge.output().splitlines() if ln.strip()]
     assert lines == [f"[mocap-bridge] {team}: rig 'mock-lab' has no robot body for robot 'r3'"]

@@ -124,8 +124,16 @@ def _source(
     options: dict[str, str] | None = None,
     stall: float = 2.0,
 ) -> QualisysSource:
-    return QualisysSource("127.0.0.1", port, rig, log=sink.log, options=options,
-                          rate_window=rate_window, backoff=backoff, stall=stall)  # fmt: skip
+    return QualisysSource(
+        "127.0.0.1",
+        port,
+        rig,
+        log=sink.log,
+        options=options,
+        rate_window=rate_window,
+        backoff=backoff,
+        stall=stall,
+    )
 
 
 # --- the pure parts ---------------------------------------------------------------------------
@@ -222,8 +230,11 @@ def test_the_source_marks_occluded_bodies_and_reconnects_by_itself(tmp_path: Pat
         wait_until(lambda: len(sink.frames) >= 50, 10.0, "50 frames")
         emu.drop()
         before = len(sink.frames)
-        wait_until(lambda: emu.connections >= 2 and len(sink.frames) >= before + 50, 10.0,
-                   "50 frames after the reconnect")  # fmt: skip
+        wait_until(
+            lambda: emu.connections >= 2 and len(sink.frames) >= before + 50,
+            10.0,
+            "50 frames after the reconnect",
+        )
         started = time.monotonic()
     assert time.monotonic() - started < 1.0  # close (and the emulator's) was prompt
     frames = sink.frames
@@ -257,13 +268,19 @@ def test_malformed_packets_are_counted_and_skipped(tmp_path: Path) -> None:
         wait_until(lambda: len(sink.frames) >= 5, 10.0, "5 frames")
         bad = emu.current_frame() + 10
         emu.corrupt(bad, "truncate")  # qtm-rt reads the header; the 6D bodies are short
-        wait_until(lambda: any(f.mocap_frame > bad + 5 for f in sink.frames), 10.0,
-                   "frames after the truncated one")  # fmt: skip
+        wait_until(
+            lambda: any(f.mocap_frame > bad + 5 for f in sink.frames),
+            10.0,
+            "frames after the truncated one",
+        )
         assert (src.dropped, emu.connections) == (1, 1)  # skipped; the same connection goes on
         worse = emu.current_frame() + 10
         emu.corrupt(worse, "bad-type")  # qtm-rt's receiver itself fails: it drops the link
-        wait_until(lambda: any(f.mocap_frame > worse + 5 for f in sink.frames), 10.0,
-                   "frames after the reconnect")  # fmt: skip
+        wait_until(
+            lambda: any(f.mocap_frame > worse + 5 for f in sink.frames),
+            10.0,
+            "frames after the reconnect",
+        )
     numbers = {f.mocap_frame for f in sink.frames}
     assert {bad - 1, bad + 1} <= numbers
     assert bad not in numbers
@@ -364,8 +381,12 @@ def lab_motion(k: int, t: float) -> list[Pose | None]:
     """SCENARIO's robots at their start poses, r2 occluded in frames 20..24 of every 40, the
     target drifting along +x."""
     r2 = None if k % 40 in range(20, 25) else Pose(-1000.0, 1700.0, 0.0, -0.5)
-    return [Pose(2000.0, 0.0, 0.0, 1.57), r2, Pose(-1000.0, -1700.0, 0.0, 0.5),
-            Pose(5.0 * (k % 400), 0.0, 1700.0)]  # fmt: skip
+    return [
+        Pose(2000.0, 0.0, 0.0, 1.57),
+        r2,
+        Pose(-1000.0, -1700.0, 0.0, 0.5),
+        Pose(5.0 * (k % 400), 0.0, 1700.0),
+    ]
 
 
 def test_the_bridge_streams_qtm_to_an_agent_through_a_disconnect(
@@ -380,18 +401,32 @@ def test_the_bridge_streams_qtm_to_an_agent_through_a_disconnect(
         Recorder(bus, keys.cmd(fleet_name, "r1")) as cmds,
         QtmEmulator(names, lab_motion, rate=20.0) as emu,
     ):
-        agent = spawn(["-m", "robot_agent", str(scenario), "--robot", "r1",
-                       *child_args(router, fleet_name)])  # fmt: skip
-        bridge = spawn(["-m", "mocap_bridge", "--source", "qualisys", f"127.0.0.1:{emu.port}",
-                        "--rig", str(rig), *child_args(router, fleet_name)])  # fmt: skip
+        agent = spawn(
+            ["-m", "robot_agent", str(scenario), "--robot", "r1", *child_args(router, fleet_name)]
+        )
+        bridge = spawn(
+            [
+                "-m",
+                "mocap_bridge",
+                "--source",
+                "qualisys",
+                f"127.0.0.1:{emu.port}",
+                "--rig",
+                str(rig),
+                *child_args(router, fleet_name),
+            ]
+        )
         wait_until(lambda: len(mocap) >= 30, 20.0, "30 frames from QTM")
         emu.drop()
         wait_until(lambda: emu.connections >= 2, 10.0, "the bridge's reconnect")
         after = len(mocap)
         wait_until(lambda: len(mocap) >= after + 30, 10.0, "30 frames after the reconnect")
         last = mocap.decoded(Frame)[-1].seq
-        wait_until(lambda: any(c.frame_seq >= last for c in cmds.decoded(Command)), 10.0,
-                   "the agent's command for a frame after the reconnect")  # fmt: skip
+        wait_until(
+            lambda: any(c.frame_seq >= last for c in cmds.decoded(Command)),
+            10.0,
+            "the agent's command for a frame after the reconnect",
+        )
         assert bridge.stop() == 0
         assert agent.stop() == 0
     frames = mocap.decoded(Frame)
@@ -450,10 +485,21 @@ def test_bad_qualisys_flags_and_rigs_are_one_line_and_exit_2(
 def test_the_bridge_retries_an_unreachable_qtm_and_stops_promptly(
     spawn: Spawn, router: str, fleet_name: str, tmp_path: Path
 ) -> None:
-    bridge = spawn(["-m", "mocap_bridge", "--source", "qualisys", f"127.0.0.1:{free_port()}",
-                    "--rig", str(_rig(tmp_path)), *child_args(router, fleet_name)])  # fmt: skip
-    wait_until(lambda: bridge.output().count("cannot connect to QTM") >= 2, 20.0,
-               "two failed attempts")  # fmt: skip
+    bridge = spawn(
+        [
+            "-m",
+            "mocap_bridge",
+            "--source",
+            "qualisys",
+            f"127.0.0.1:{free_port()}",
+            "--rig",
+            str(_rig(tmp_path)),
+            *child_args(router, fleet_name),
+        ]
+    )
+    wait_until(
+        lambda: bridge.output().count("cannot connect to QTM") >= 2, 20.0, "two failed attempts"
+    )
     started = time.monotonic()
     assert bridge.stop(signal.SIGTERM) == 0
     assert time.monotonic() - started < 3.0

@@ -105,24 +105,49 @@ def test_the_bridge_replays_a_session_to_an_agent_and_exits(
     rows = ["stamp,id,kind,x,y,yaw"]
     for k in range(40):  # 2 s at 20 Hz: r1..r3 around a target
         t = k / 20.0
-        rows += [f"{t},r1,robot,2.0,0.0,1.57", f"{t},r2,robot,-1.0,1.7,-0.5",
-                 f"{t},r3,robot,-1.0,-1.7,0.5", f"{t},t1,target,{0.1 * t},0.0,0.0"]  # fmt: skip
+        rows += [
+            f"{t},r1,robot,2.0,0.0,1.57",
+            f"{t},r2,robot,-1.0,1.7,-0.5",
+            f"{t},r3,robot,-1.0,-1.7,0.5",
+            f"{t},t1,target,{0.1 * t},0.0,0.0",
+        ]
     session.write_text("\n".join(rows) + "\n")
     with (
         Recorder(bus, keys.frame(fleet_name)) as mocap,
         Recorder(bus, keys.cmd(fleet_name, "r1")) as cmds,
     ):
-        agent = spawn(["-m", "robot_agent", str(scenario_path), "--robot", "r1",
-                       *child_args(router, fleet_name)])  # fmt: skip
+        agent = spawn(
+            [
+                "-m",
+                "robot_agent",
+                str(scenario_path),
+                "--robot",
+                "r1",
+                *child_args(router, fleet_name),
+            ]
+        )
         alive: list[zenoh.Sample] = []
         token = keys.alive(fleet_name, "r1")
         with bus.liveliness().declare_subscriber(token, alive.append, history=True):
             wait_until(lambda: bool(alive), 15.0, "the agent's liveliness token")
-        bridge = spawn(["-m", "mocap_bridge", "--source", "replay", str(session),
-                        "--replay-speed", "2", *child_args(router, fleet_name)])  # fmt: skip
+        bridge = spawn(
+            [
+                "-m",
+                "mocap_bridge",
+                "--source",
+                "replay",
+                str(session),
+                "--replay-speed",
+                "2",
+                *child_args(router, fleet_name),
+            ]
+        )
         assert bridge.wait(30.0) == 0
-        wait_until(lambda: any(c.frame_seq == 39 for c in cmds.decoded(Command)), 10.0,
-                   "the agent's command for the last frame")  # fmt: skip
+        wait_until(
+            lambda: any(c.frame_seq == 39 for c in cmds.decoded(Command)),
+            10.0,
+            "the agent's command for the last frame",
+        )
         assert agent.stop() == 0
     assert [f.seq for f in mocap.decoded(Frame)] == list(range(40))
     assert "forwarded 40 frames" in bridge.output()
@@ -133,8 +158,16 @@ def test_the_bridge_replays_a_session_to_an_agent_and_exits(
 def test_a_bad_replay_source_is_one_line_and_exit_2(
     spawn: Spawn, router: str, fleet_name: str, tmp_path: Path
 ) -> None:
-    bridge = spawn(["-m", "mocap_bridge", "--source", "replay", str(tmp_path / "none.csv"),
-                    *child_args(router, fleet_name)])  # fmt: skip
+    bridge = spawn(
+        [
+            "-m",
+            "mocap_bridge",
+            "--source",
+            "replay",
+            str(tmp_path / "none.csv"),
+            *child_args(router, fleet_name),
+        ]
+    )
     assert bridge.wait(20.0) == 2
     assert "none.csv: no such file" in bridge.output()
     usage = spawn(["-m", "mocap_bridge", "--source", "replay", *child_args(router, fleet_name)])

@@ -67,8 +67,20 @@ def test_an_agent_without_connect_flags_joins_the_fleet_files_router(
     path = tmp_path / "fleet.toml"
     path.write_text(FLEET.format(router=f'router = "{router}"'))
     with Recorder(bus, keys.cmd(fleet_name, "b")) as cmds:
-        agent = spawn(["-m", "robot_agent", str(path), "--robot", "b", "--mode", "client",
-                       "--no-multicast-scouting", "--fleet", fleet_name])  # fmt: skip
+        agent = spawn(
+            [
+                "-m",
+                "robot_agent",
+                str(path),
+                "--robot",
+                "b",
+                "--mode",
+                "client",
+                "--no-multicast-scouting",
+                "--fleet",
+                fleet_name,
+            ]
+        )
         # no frames: a stale agent still sends zero commands at the frame rate, via the router
         wait_until(lambda: len(cmds) >= 3, 20.0, "commands through the fleet file's router")
         assert agent.stop() == 0

@@ -25,14 +25,30 @@ def _twists(recorder: Recorder, msgtype: str) -> list[Any]:
 
 @pytest.mark.parametrize(("stamped", "keys_format"), [(False, "bridge"), (True, "rmw_zenoh")])
 def test_commands_go_out_as_cmd_vel_and_stale_inputs_give_one_zero_then_silence(
-    spawn: Spawn, router: str, bus: zenoh.Session, fleet_name: str, run: Run, tmp_path: Path,
-    stamped: bool, keys_format: str,
-) -> None:  # fmt: skip
+    spawn: Spawn,
+    router: str,
+    bus: zenoh.Session,
+    fleet_name: str,
+    run: Run,
+    tmp_path: Path,
+    stamped: bool,
+    keys_format: str,
+) -> None:
     key = cmd_vel_key("tb3_1", stamped=stamped, key_format=keys_format)  # type: ignore[arg-type]
     msgtype = TWIST_STAMPED if stamped else TWIST
-    args = ["-m", "robot_agent", str(SCENARIO), "--robot", "r1", "--ros2-namespace", "tb3_1",
-            "--ros2-keys", keys_format, *(["--ros2-stamped"] if stamped else []),
-            *child_args(router, fleet_name)]  # fmt: skip
+    args = [
+        "-m",
+        "robot_agent",
+        str(SCENARIO),
+        "--robot",
+        "r1",
+        "--ros2-namespace",
+        "tb3_1",
+        "--ros2-keys",
+        keys_format,
+        *(["--ros2-stamped"] if stamped else []),
+        *child_args(router, fleet_name),
+    ]
     with (
         Recorder(bus, key) as cmd_vel,
         Recorder(bus, keys.cmd(fleet_name, "r1")) as cmds,
@@ -46,11 +62,17 @@ def test_commands_go_out_as_cmd_vel_and_stale_inputs_give_one_zero_then_silence(
         for seq in range(1, 6):
             pub.put(encode(make_frame(run, LATE + seq, seq=seq)))
             time.sleep(0.02)
-        wait_until(lambda: any(c.frame_seq == 5 for c in cmds.decoded(Command)), 5.0,
-                   "the command for frame 5")  # fmt: skip
+        wait_until(
+            lambda: any(c.frame_seq == 5 for c in cmds.decoded(Command)),
+            5.0,
+            "the command for frame 5",
+        )
         by_frame = {c.frame_seq: c for c in cmds.decoded(Command) if c.frame_seq > 0}
-        wait_until(lambda: len(cmd_vel) >= before + len(by_frame) + 1, 5.0,
-                   "the frames' cmd_vel and the stop")  # fmt: skip
+        wait_until(
+            lambda: len(cmd_vel) >= before + len(by_frame) + 1,
+            5.0,
+            "the frames' cmd_vel and the stop",
+        )
         time.sleep(0.5)  # stale for 25 frame periods: nothing more may come
         sent = _twists(cmd_vel, msgtype)[before:]
         assert agent.stop() == 0
