@@ -14,25 +14,26 @@ from pathlib import Path
 import msgspec
 import zenoh
 
-from fleet import router as fleet_router
-from fleet.argtypes import positive_float
-from fleet.bench import bench_control
-from fleet.bench_record import bench_record
-from fleet.bench_transport import bench_transport
-from fleet.evaluate import Evaluation, evaluate
-from fleet.metrics import FrameMetrics, Report
-from fleet.paper import TABLE_II
-from fleet.plots import compare_figure, summary_figure
-from fleet.progress import Progress
-from fleet.record import add_args as add_record_args
-from fleet.record import main as record_main
-from fleet.record import split_connect
-from fleet.recording import RunLogger, log_trace, open_recording
-from fleet.scenario import Scenario, ScenarioError, load_scenario, load_team
-from fleet.series import FILE_NAME as SERIES_NAME
-from fleet.series import SUMMARY_NAME, RunSeries, from_trace
-from fleet.up import RRD_NAME, up
-from fleet.zsession import DEFAULT_FLEET, DEFAULT_ROUTER, add_zenoh_args, config_from_args
+from fleet.bench.control import bench_control
+from fleet.bench.recorder import bench_record
+from fleet.bench.transport import bench_transport
+from fleet.config.loader import ConfigError, load_scenario, load_team
+from fleet.config.schema import Scenario
+from fleet.eval.evaluate import Evaluation, evaluate
+from fleet.eval.metrics import FrameMetrics, Report
+from fleet.eval.paper import TABLE_II
+from fleet.eval.series import FILE_NAME as SERIES_NAME
+from fleet.eval.series import SUMMARY_NAME, RunSeries, from_trace
+from fleet.live import router as fleet_router
+from fleet.live.progress import Progress
+from fleet.live.recorder import add_args as add_record_args
+from fleet.live.recorder import main as record_main
+from fleet.live.recorder import split_connect
+from fleet.live.up import RRD_NAME, up
+from fleet.viz.plots import compare_figure, summary_figure
+from fleet.viz.recording import RunLogger, log_trace, open_recording
+from fleet.wire.argtypes import positive_float
+from fleet.wire.zsession import DEFAULT_FLEET, DEFAULT_ROUTER, add_zenoh_args, config_from_args
 
 _COLUMNS = (
     ("scenario", 14, "{}"),
@@ -89,7 +90,7 @@ def _load_all(paths: Sequence[str], overrides: Sequence[str]) -> list[Scenario]:
     seen: dict[str, str] = {}
     for path, s in zip(paths, scenarios, strict=True):
         if s.name in seen:
-            raise ScenarioError(path, "name", f"{s.name!r} is also the name of {seen[s.name]}")
+            raise ConfigError(path, "name", f"{s.name!r} is also the name of {seen[s.name]}")
         seen[s.name] = path
     return scenarios
 
@@ -314,7 +315,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         code: int = args.func(args)
-    except ScenarioError as err:
+    except ConfigError as err:
         print(f"fleet {args.command}: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

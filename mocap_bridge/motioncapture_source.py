@@ -18,8 +18,8 @@ from typing import Any
 
 import motioncapture
 
-from fleet.messages import Frame, LogFn
-from fleet.rig import Rig
+from fleet.config.rig import Rig
+from fleet.wire.messages import Frame, LogFn
 from mocap_bridge.source import FrameCallback, RateMonitor, ThreadSource, rig_body
 
 _RATE_WINDOW = 2.0  # s over which the frame rate is measured

@@ -26,13 +26,13 @@ from pathlib import Path
 import msgspec
 import zenoh
 
-from fleet import keys
-from fleet.argtypes import positive_float
-from fleet.messages import ENCODING, Frame, encode
-from fleet.rig import Rig, load_rig, team_problem
-from fleet.runtime import StopFlag, say
-from fleet.scenario import ScenarioError, load_team
-from fleet.zsession import add_zenoh_args, config_from_args, wait_for_subscriber
+from fleet.config.loader import ConfigError, load_team
+from fleet.config.rig import Rig, load_rig, team_problem
+from fleet.wire import keys
+from fleet.wire.argtypes import positive_float
+from fleet.wire.messages import ENCODING, Frame, encode
+from fleet.wire.runtime import StopFlag, say
+from fleet.wire.zsession import add_zenoh_args, config_from_args, wait_for_subscriber
 from mocap_bridge.motioncapture_source import MotionCaptureSource
 from mocap_bridge.qualisys_source import QualisysError, QualisysSource, parse_address
 from mocap_bridge.replay_source import ReplayError, ReplaySource
@@ -219,12 +219,12 @@ def cli(argv: Sequence[str] | None = None) -> int:
         rig = load_rig(args.rig) if args.rig is not None else None
         if args.team is not None:
             if rig is None:
-                raise ScenarioError(args.team, None, "--team needs a --rig to check")
+                raise ConfigError(args.team, None, "--team needs a --rig to check")
             team = load_team(args.team)
             problem = team_problem(rig, [(r.id, r.body) for r in team.robots])
             if problem is not None:
-                raise ScenarioError(args.team, None, problem)
-    except ScenarioError as err:
+                raise ConfigError(args.team, None, problem)
+    except ConfigError as err:
         _log(str(err))
         return EXIT_USAGE
     from_rig = rig.source if rig is not None and args.source is None else None
@@ -259,7 +259,7 @@ def cli(argv: Sequence[str] | None = None) -> int:
     )
     try:
         return main(config, args.fleet, source=name, options=options, stop=stop)
-    except (ReplayError, ScenarioError, QualisysError) as err:
+    except (ReplayError, ConfigError, QualisysError) as err:
         _log(str(err))
         return EXIT_USAGE
     except RuntimeError as err:  # libmotioncapture: unknown type, unreachable system

@@ -48,8 +48,8 @@ from typing import Any, TypeVar
 
 import qtm_rt
 
-from fleet.messages import Frame, LogFn
-from fleet.rig import Rig, RigBody
+from fleet.config.rig import Rig, RigBody
+from fleet.wire.messages import Frame, LogFn
 from mocap_bridge.source import FrameCallback, RateMonitor, ThreadSource, rig_body
 
 DEFAULT_PORT = 22223  # QTM's little-endian RT port

@@ -26,7 +26,7 @@ import msgspec
 import pyarrow as pa
 from rerun.chunk import RrdReader
 
-from fleet.messages import Body, Frame
+from fleet.wire.messages import Body, Frame
 from mocap_bridge.source import FrameCallback, ThreadSource
 
 CSV_HEADER = ["stamp", "id", "kind", "x", "y", "yaw"]

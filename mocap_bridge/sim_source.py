@@ -9,8 +9,8 @@ from typing import Self
 
 import zenoh
 
-from fleet import keys
-from fleet.messages import Frame, Inbox, LogFn
+from fleet.wire import keys
+from fleet.wire.messages import Frame, Inbox, LogFn
 from mocap_bridge.source import FrameCallback
 
 

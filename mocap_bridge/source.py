@@ -1,7 +1,7 @@
 """What the bridge needs from a motion-capture source, whatever the rig.
 
 A source is built with whatever it needs (a Zenoh session, a rig's address, a file), then
-``start``-ed with a callback that receives every :class:`~fleet.messages.Frame` it produces, on
+``start``-ed with a callback that receives every :class:`~fleet.wire.messages.Frame` it produces, on
 the source's own thread, and ``close``-d at the end (idempotent; no callback runs after
 ``close`` returns). Sources are context managers that close on exit. ``dropped`` counts inputs
 the source could not turn into a frame.
@@ -22,8 +22,8 @@ from collections.abc import Callable
 from types import TracebackType
 from typing import Protocol, Self
 
-from fleet.messages import Body, Frame, LogFn
-from fleet.rig import Rig, RigBody
+from fleet.config.rig import Rig, RigBody
+from fleet.wire.messages import Body, Frame, LogFn
 
 FrameCallback = Callable[[Frame], None]
 

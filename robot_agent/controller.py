@@ -1,8 +1,8 @@
 """One robot's controller between frames and commands: pure apart from reading the clocks.
 
-:class:`Controller` owns this robot's control step (fleet.agent, the code the lockstep evaluator
-runs) and its PID state. The process hands it every new frame and asks it for a zero command
-whenever the inputs are stale; every call returns the :class:`Command` to publish and the
+:class:`Controller` owns this robot's control step (fleet.control.agent, the code the lockstep
+evaluator runs) and its PID state. The process hands it every new frame and asks it for a zero
+command whenever the inputs are stale; every call returns the :class:`Command` to publish and the
 :class:`Telemetry` that explains it. Nothing non-finite ever comes out: a step that yields a
 non-finite number gives a zero command with status ``"fault"``.
 
@@ -21,11 +21,11 @@ import time
 from collections.abc import Callable
 from typing import NamedTuple
 
-from fleet.agent import AgentStep, StepResult, make_agent_step
-from fleet.evaluate import control_params
-from fleet.messages import Command, Frame, Status, Telemetry
-from fleet.pid import PidState
-from fleet.scenario import Team
+from fleet.config.schema import Team
+from fleet.control.agent import AgentStep, StepResult, make_agent_step
+from fleet.control.params import control_params
+from fleet.control.pid import PidState
+from fleet.wire.messages import Command, Frame, Status, Telemetry
 from robot_agent.frames import FrameReader, Rejected
 
 STALE_PERIODS = 3  # a frame older than this many frame periods is stale

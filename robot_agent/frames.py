@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Literal, NamedTuple
 
-from fleet.messages import Frame
+from fleet.wire.messages import Frame
 
 _ABSENT = (float("nan"), float("nan"), float("nan"))
 Unusable = Literal["missing", "invalid", "no_targets"]

@@ -19,13 +19,14 @@ from typing import NamedTuple
 
 import zenoh
 
-from fleet import keys
-from fleet.argtypes import positive_float
-from fleet.messages import ENCODING, Frame, Inbox, encode
-from fleet.ros2 import CDR_ENCODING, CmdVelStopper, KeyFormat, cmd_vel_key, encode_cmd_vel
-from fleet.runtime import LatestSlot, StopFlag, Ticker, say
-from fleet.scenario import ScenarioError, Team, load_team
-from fleet.zsession import add_zenoh_args, config_from_args
+from fleet.config.loader import ConfigError, load_team
+from fleet.config.schema import Team
+from fleet.wire import keys
+from fleet.wire.argtypes import positive_float
+from fleet.wire.messages import ENCODING, Frame, Inbox, encode
+from fleet.wire.ros2 import CDR_ENCODING, CmdVelStopper, KeyFormat, cmd_vel_key, encode_cmd_vel
+from fleet.wire.runtime import LatestSlot, StopFlag, Ticker, say
+from fleet.wire.zsession import add_zenoh_args, config_from_args
 from robot_agent.controller import Controller, Output
 
 MAX_WAIT = 0.05  # s, longest the loop blocks before it looks at the stop flag again
@@ -69,7 +70,7 @@ def main(
 ) -> Summary:
     """Run the agent of ``robot_id`` until ``stop`` is set (by default, SIGINT or SIGTERM).
 
-    With ``ros2``, each command also goes out as a ROS 2 cmd_vel (see :mod:`fleet.ros2`): every
+    With ``ros2``, each command also goes out as a ROS 2 cmd_vel (see :mod:`fleet.wire.ros2`): every
     command while the inputs are good, one zero when they go stale or the agent stops, then
     nothing, since a TurtleBot3 base keeps its last cmd_vel."""
     name = f"robot-agent {robot_id}"
@@ -257,7 +258,7 @@ def cli(argv: Sequence[str] | None = None) -> int:
         name = f"robot-agent {args.robot}"
         try:
             team = load_team(args.file, args.overrides)
-        except ScenarioError as err:
+        except ConfigError as err:
             say(name, str(err))
             return 2
         if args.robot not in team.ids:

@@ -15,9 +15,9 @@ import sys
 from multiprocessing import Pool
 from pathlib import Path
 
-from fleet.evaluate import evaluate
-from fleet.paper import TABLE_II
-from fleet.scenario import load_scenario
+from fleet.config.loader import load_scenario
+from fleet.eval.evaluate import evaluate
+from fleet.eval.paper import TABLE_II
 
 FILES = sorted(Path(__file__).resolve().parent.parent.glob("deploy/scenarios/paper-*.toml"))
 

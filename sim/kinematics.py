@@ -1,12 +1,12 @@
 """The simulator's world, pure: robots' poses under held commands, targets on their paths.
 
-Time here is simulation time only; the process decides how fast it runs against the wall clock.
-Each robot holds its newest command (zero-order hold) and is integrated exactly with
-:func:`fleet.unicycle.integrate`; :func:`applied_command` is the one place a received command
-becomes motion: the command timeout, then the robot model's base
-(:meth:`fleet.robots.RobotModel.executed`: TurtleBot3's truncation to 0.01 m/s and 0.01 rad/s
-and its per-model limits, burger 0.22 m/s and 2.84 rad/s, waffle and waffle_pi 0.26 m/s and
-1.82 rad/s), exactly as :func:`fleet.evaluate.evaluate` applies it in lockstep.
+Time here is simulation time only; the process decides how fast it runs against the wall clock. Each
+robot holds its newest command (zero-order hold) and is integrated exactly with
+:func:`fleet.control.unicycle.integrate`; :func:`applied_command` is the one place a received
+command becomes motion: the command timeout, then the robot model's base
+(:meth:`~fleet.control.robots.RobotModel.executed`: TurtleBot3's truncation to 0.01 m/s and 0.01
+rad/s and its per-model limits, burger 0.22 m/s and 2.84 rad/s, waffle and waffle_pi 0.26 m/s and
+1.82 rad/s), exactly as :func:`fleet.eval.evaluate.evaluate` applies it in lockstep.
 """
 
 from __future__ import annotations
@@ -15,10 +15,11 @@ import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
-from fleet.messages import Body
-from fleet.robots import RobotModel
-from fleet.scenario import Scenario, TargetPaths
-from fleet.unicycle import Pose, integrate
+from fleet.config.paths import TargetPaths
+from fleet.config.schema import Scenario
+from fleet.control.robots import RobotModel
+from fleet.control.unicycle import Pose, integrate
+from fleet.wire.messages import Body
 
 DEFAULT_CMD_TIMEOUT = 0.5  # s of simulation time a command is held before the robot stops
 

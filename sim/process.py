@@ -1,6 +1,6 @@
 """``fleet-sim``: the kinematic simulator as a Zenoh process.
 
-It publishes the scenario's ground truth, one :class:`~fleet.messages.Frame` per frame tick on
+It publishes the scenario's ground truth, one :class:`~fleet.wire.messages.Frame` per frame tick on
 ``fleet/{fleet}/sim/truth``, and moves each robot under the newest command it received on
 ``fleet/{fleet}/robots/{id}/cmd``. Simulation time runs at ``--speed`` times the wall clock;
 every result depends on simulation time only, so a faster run gives the same trajectories for
@@ -21,12 +21,14 @@ from dataclasses import dataclass
 
 import zenoh
 
-from fleet import keys
-from fleet.argtypes import non_negative_float, positive_float, positive_int
-from fleet.messages import ENCODING, Command, Frame, Inbox, encode
-from fleet.runtime import StopFlag, Ticker, say
-from fleet.scenario import Scenario, ScenarioError, frame_count, load_scenario
-from fleet.zsession import add_zenoh_args, config_from_args, wait_for_subscriber
+from fleet.config.loader import ConfigError, load_scenario
+from fleet.config.paths import frame_count
+from fleet.config.schema import Scenario
+from fleet.wire import keys
+from fleet.wire.argtypes import non_negative_float, positive_float, positive_int
+from fleet.wire.messages import ENCODING, Command, Frame, Inbox, encode
+from fleet.wire.runtime import StopFlag, Ticker, say
+from fleet.wire.zsession import add_zenoh_args, config_from_args, wait_for_subscriber
 from sim.kinematics import DEFAULT_CMD_TIMEOUT, SimWorld
 
 NAME = "fleet-sim"
@@ -360,7 +362,7 @@ def cli(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         scenario = load_scenario(args.scenario)
-    except ScenarioError as err:
+    except ConfigError as err:
         _log(str(err))
         return EXIT_USAGE
     try:

@@ -11,7 +11,7 @@
   test failed;
 - :class:`Recorder`: everything published on a key expression, with arrival times.
 
-Children connect with :func:`fleet.zsession.child_args` (client of the router, no scouting).
+Children connect with :func:`fleet.wire.zsession.child_args` (client of the router, no scouting).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ import msgspec
 import pytest
 import zenoh
 
-from fleet.bench_transport import free_port
+from fleet.bench.transport import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 T = TypeVar("T")

@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from fleet.cli import build_parser as fleet_parser
-from fleet.rig import load_rig, team_problem
-from fleet.scenario import load_team
+from fleet.config.loader import load_team
+from fleet.config.rig import load_rig, team_problem
 from mocap_bridge.process import parser as bridge_parser
 from robot_agent.process import build_parser as agent_parser
 

@@ -15,9 +15,9 @@ from typing import Any
 
 import zenoh
 
-from fleet.ros2 import TWIST, TYPESTORE, cmd_vel_key
-from fleet.runtime import StopFlag
-from fleet.zsession import zenoh_config
+from fleet.wire.ros2 import TWIST, TYPESTORE, cmd_vel_key
+from fleet.wire.runtime import StopFlag
+from fleet.wire.zsession import zenoh_config
 
 
 def main(endpoint: str, namespace: str) -> int:

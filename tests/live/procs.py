@@ -15,7 +15,7 @@ from typing import IO
 
 import zenoh
 
-from fleet.bench_transport import free_port
+from fleet.bench.transport import free_port
 from tests.conftest import wait_until
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -22,11 +22,11 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from fleet.formation import reference_positions
-from fleet.messages import Frame
-from fleet.metrics import FrameMeter
-from fleet.scenario import load_scenario
-from fleet.zsession import zenoh_config
+from fleet.config.loader import load_scenario
+from fleet.control.formation import reference_positions
+from fleet.eval.metrics import FrameMeter
+from fleet.wire.messages import Frame
+from fleet.wire.zsession import zenoh_config
 from tests.live.netns import Hosts, unavailable
 from tests.live.procs import ROOT, Processes, free_port, open_when_up, unique_fleet, wait_for
 from tests.live.watch import ROBOTS, Watch

@@ -21,13 +21,15 @@ import numpy as np
 import pytest
 import zenoh
 
-from fleet import keys
 from fleet.cli import main as fleet_main
-from fleet.messages import ENCODING, Body, Frame, Telemetry, encode
-from fleet.recording import entity_paths
-from fleet.scenario import Scenario, frame_count, load_scenario, robot_poses, target_positions
-from fleet.series import RunSeries
-from fleet.zsession import child_args, zenoh_config
+from fleet.config.loader import load_scenario
+from fleet.config.paths import frame_count, robot_poses, target_positions
+from fleet.config.schema import Scenario
+from fleet.eval.series import RunSeries
+from fleet.viz.recording import entity_paths
+from fleet.wire import keys
+from fleet.wire.messages import ENCODING, Body, Frame, Telemetry, encode
+from fleet.wire.zsession import child_args, zenoh_config
 from mocap_bridge.replay_source import read_rrd
 from tests import rrd
 from tests.conftest import Spawn, Spawned

@@ -14,12 +14,13 @@ import numpy as np
 import pytest
 import zenoh
 
-from fleet import keys
-from fleet.agent import make_agent_step
-from fleet.evaluate import control_params
-from fleet.pid import PidState
-from fleet.scenario import load_scenario, robot_poses
-from fleet.zsession import child_args, zenoh_config
+from fleet.config.loader import load_scenario
+from fleet.config.paths import robot_poses
+from fleet.control.agent import make_agent_step
+from fleet.control.params import control_params
+from fleet.control.pid import PidState
+from fleet.wire import keys
+from fleet.wire.zsession import child_args, zenoh_config
 from tests.live.procs import ROOT, Processes, free_port, open_when_up, unique_fleet, wait_for
 from tests.live.watch import ROBOTS, Watch
 

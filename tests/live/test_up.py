@@ -12,11 +12,11 @@ import msgspec
 import pytest
 import zenoh
 
-from fleet import keys
-from fleet.evaluate import evaluate
-from fleet.messages import Command
-from fleet.scenario import load_scenario
-from fleet.zsession import zenoh_config
+from fleet.config.loader import load_scenario
+from fleet.eval.evaluate import evaluate
+from fleet.wire import keys
+from fleet.wire.messages import Command
+from fleet.wire.zsession import zenoh_config
 from tests.live.procs import ROOT, Processes, free_port, pids_with, unique_fleet, wait_for
 
 SCENARIOS = ROOT / "deploy" / "scenarios"

@@ -7,8 +7,8 @@ import threading
 import msgspec
 import zenoh
 
-from fleet import keys
-from fleet.messages import Command, Frame, Telemetry
+from fleet.wire import keys
+from fleet.wire.messages import Command, Frame, Telemetry
 
 ROBOTS = [f"r{k}" for k in range(1, 6)]
 

@@ -11,9 +11,9 @@ import msgspec
 import pytest
 import zenoh
 
-from fleet import keys
-from fleet.messages import ENCODING, Body, Frame, encode
-from fleet.zsession import child_args
+from fleet.wire import keys
+from fleet.wire.messages import ENCODING, Body, Frame, encode
+from fleet.wire.zsession import child_args
 from tests.conftest import Recorder, Spawn, Spawned, wait_until
 
 PROBE_SEQ = 1_000_000  # probe frames the tests publish themselves count up from here

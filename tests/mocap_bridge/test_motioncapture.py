@@ -10,10 +10,10 @@ from types import SimpleNamespace
 import pytest
 import zenoh
 
-from fleet import keys
-from fleet.messages import Command, Frame
-from fleet.rig import load_rig
-from fleet.zsession import child_args
+from fleet.config.rig import load_rig
+from fleet.wire import keys
+from fleet.wire.messages import Command, Frame
+from fleet.wire.zsession import child_args
 from mocap_bridge.motioncapture_source import MotionCaptureSource, quaternion_yaw, rig_frame
 from tests.conftest import Recorder, Spawn, wait_until
 

@@ -14,11 +14,11 @@ import pytest
 import qtm_rt
 import zenoh
 
-from fleet import keys
-from fleet.bench_transport import free_port
-from fleet.messages import Command, Frame
-from fleet.rig import Rig, load_rig
-from fleet.zsession import child_args
+from fleet.bench.transport import free_port
+from fleet.config.rig import Rig, load_rig
+from fleet.wire import keys
+from fleet.wire.messages import Command, Frame
+from fleet.wire.zsession import child_args
 from mocap_bridge.qualisys_source import (
     BACKOFF,
     MocapClock,

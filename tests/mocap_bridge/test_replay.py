@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 import zenoh
 
-from fleet import keys
 from fleet.cli import main as fleet_main
-from fleet.evaluate import evaluate
-from fleet.messages import Command, Frame
-from fleet.scenario import decode_scenario
-from fleet.zsession import child_args
+from fleet.config.loader import decode_scenario
+from fleet.eval.evaluate import evaluate
+from fleet.wire import keys
+from fleet.wire.messages import Command, Frame
+from fleet.wire.zsession import child_args
 from mocap_bridge.replay_source import ReplayError, ReplaySource, read_csv, read_rrd
 from tests.conftest import Recorder, Spawn, wait_until
 from tests.mocap_bridge.test_bridge import SCENARIO

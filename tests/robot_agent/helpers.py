@@ -9,9 +9,10 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from fleet.evaluate import evaluate
-from fleet.messages import Body, Frame, Kind
-from fleet.scenario import Scenario, Team, load_scenario, load_team
+from fleet.config.loader import load_scenario, load_team
+from fleet.config.schema import Scenario, Team
+from fleet.eval.evaluate import evaluate
+from fleet.wire.messages import Body, Frame, Kind
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / "deploy" / "scenarios" / "paper-test1.toml"

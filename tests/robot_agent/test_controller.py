@@ -1,4 +1,4 @@
-"""The controller: the same numbers as fleet.agent's step, zero commands and why, PID restarts."""
+"""The controller: fleet.control.agent's step's numbers, zero commands and why, PID restarts."""
 
 from __future__ import annotations
 
@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from fleet.agent import AgentStep, StepResult, make_agent_step
-from fleet.evaluate import control_params
-from fleet.formation import FloatArray, Mask, Rows
-from fleet.messages import Command, Frame, Telemetry, encode
-from fleet.pid import PidState
+from fleet.control.agent import AgentStep, StepResult, make_agent_step
+from fleet.control.formation import FloatArray, Mask, Rows
+from fleet.control.params import control_params
+from fleet.control.pid import PidState
+from fleet.wire.messages import Command, Frame, Telemetry, encode
 from robot_agent.controller import Controller, Output
 from tests.robot_agent.helpers import Run, make_frame
 
@@ -247,7 +247,7 @@ def test_a_fault_restarts_the_pid(run: Run) -> None:
 
 
 def test_the_agent_step_is_the_one_guarded(run: Run, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Monkeypatching fleet.agent's factory reaches the process's controller too."""
+    """Monkeypatching fleet.control.agent's factory reaches the process's controller too."""
     monkeypatch.setattr("robot_agent.controller.make_agent_step", lambda *args: Spoiled(run, "v"))
     out = Controller(run.team, "r1").on_frame(make_frame(run, LATE), 0.0)
     assert_zero(out, "fault", LATE)

@@ -7,9 +7,9 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from fleet import keys
-from fleet.messages import Command
-from fleet.scenario import decode_team
+from fleet.config.loader import decode_team
+from fleet.wire import keys
+from fleet.wire.messages import Command
 from robot_agent.process import Ros2Out, _ros2_out, build_parser
 from tests.conftest import Recorder, Spawn, wait_until
 

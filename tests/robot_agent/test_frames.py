@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fleet.messages import Body, Frame
+from fleet.wire.messages import Body, Frame
 from robot_agent.frames import FrameReader, Inputs, Rejected
 from tests.robot_agent.helpers import Run, make_frame
 

@@ -15,12 +15,12 @@ import msgspec
 import pytest
 import zenoh
 
-from fleet import keys
-from fleet.agent import make_agent_step
-from fleet.evaluate import control_params
-from fleet.messages import ENCODING, Command, Frame, Telemetry, encode
-from fleet.pid import PidState
-from fleet.zsession import child_args
+from fleet.control.agent import make_agent_step
+from fleet.control.params import control_params
+from fleet.control.pid import PidState
+from fleet.wire import keys
+from fleet.wire.messages import ENCODING, Command, Frame, Telemetry, encode
+from fleet.wire.zsession import child_args
 from robot_agent.process import cli
 from tests.conftest import Recorder, Spawn, Spawned, wait_until
 from tests.robot_agent.helpers import SCENARIO, Run, make_frame

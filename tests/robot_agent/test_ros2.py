@@ -9,10 +9,10 @@ from typing import Any
 import pytest
 import zenoh
 
-from fleet import keys
-from fleet.messages import ENCODING, Command, encode
-from fleet.ros2 import TWIST, TWIST_STAMPED, TYPESTORE, cmd_vel_key
-from fleet.zsession import child_args
+from fleet.wire import keys
+from fleet.wire.messages import ENCODING, Command, encode
+from fleet.wire.ros2 import TWIST, TWIST_STAMPED, TYPESTORE, cmd_vel_key
+from fleet.wire.zsession import child_args
 from tests.conftest import Recorder, Spawn, wait_until
 from tests.robot_agent.helpers import SCENARIO, Run, make_frame
 

@@ -1,4 +1,4 @@
-"""The team an agent reads: fleet files and scenario files (fleet.scenario.load_team)."""
+"""The team an agent reads: fleet files and scenario files (fleet.config.loader.load_team)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from fleet.rig import load_rig
-from fleet.scenario import FleetFile, ScenarioError, decode_team, load_scenario, load_team
+from fleet.config.loader import ConfigError, decode_team, load_scenario, load_team
+from fleet.config.rig import load_rig
+from fleet.config.schema import FleetFile
 from tests.robot_agent.helpers import ROOT, SCENARIO
 
 LAB = ROOT / "deploy" / "fleets" / "lab.toml"
@@ -33,7 +34,7 @@ pose = [-1.0, -1.0, 0.0]
 
 
 def error_of(text: str, overrides: tuple[str, ...] = ()) -> str:
-    with pytest.raises(ScenarioError) as info:
+    with pytest.raises(ConfigError) as info:
         decode_team(text, "x.toml", overrides)
     return str(info.value)
 
@@ -166,7 +167,7 @@ def test_an_override_cannot_turn_a_fleet_file_into_a_scenario() -> None:
 
 
 def test_an_unreadable_file_is_a_scenario_error(tmp_path: Path) -> None:
-    with pytest.raises(ScenarioError, match="cannot read file"):
+    with pytest.raises(ConfigError, match="cannot read file"):
         load_team(tmp_path / "nope.toml")
 
 

@@ -8,10 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fleet.evaluate import evaluate
-from fleet.robots import BURGER, MODELS, WAFFLE, WAFFLE_PI
-from fleet.scenario import Scenario, decode_scenario, frame_count, load_scenario, target_positions
-from fleet.unicycle import Pose, integrate
+from fleet.config.loader import decode_scenario, load_scenario
+from fleet.config.paths import frame_count, target_positions
+from fleet.config.schema import Scenario
+from fleet.control.robots import BURGER, MODELS, WAFFLE, WAFFLE_PI
+from fleet.control.unicycle import Pose, integrate
+from fleet.eval.evaluate import evaluate
 from sim.kinematics import Held, SimWorld, applied_command
 
 SCENARIO = """

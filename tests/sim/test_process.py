@@ -15,11 +15,11 @@ import msgspec
 import pytest
 import zenoh
 
-from fleet import keys
-from fleet.messages import ENCODING, Command, Frame, encode
-from fleet.scenario import decode_scenario
-from fleet.unicycle import Pose, integrate
-from fleet.zsession import child_args
+from fleet.config.loader import decode_scenario
+from fleet.control.unicycle import Pose, integrate
+from fleet.wire import keys
+from fleet.wire.messages import ENCODING, Command, Frame, encode
+from fleet.wire.zsession import child_args
 from sim.kinematics import SimWorld
 from sim.process import SimStats, _CommandSink
 from tests.conftest import Recorder, Spawn, Spawned, wait_until

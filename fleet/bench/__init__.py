@@ -1,0 +1,1 @@
+"""Benchmarks that print their figures as JSON: control step, transport, recorder."""

@@ -1,0 +1,166 @@
+"""Rig files: how a motion-capture system's bodies and axes map onto the fleet's world.
+
+A rig file (TOML, ``deploy/rigs/*.toml``) names the mocap bodies the bridge publishes, gives
+each its fleet id and kind, and sets the mocap-to-world transform and the expected frame rate::
+
+    name = "qualisys-lab"
+    rate = 100.0                 # Hz the mocap system should stream at
+    rate_tolerance = 0.2         # warn when the measured rate leaves rate x (1 +- 0.2)
+    [transform]
+    units = "mm"                 # "m" or "mm": the mocap's length unit
+    x_axis = "x"                 # which mocap axis is world +x: "x", "-x", "y" or "-y"
+    y_axis = "y"                 # which mocap axis is world +y (must be the other one)
+    offset = [0.0, 0.0]          # m, world position of the mocap origin
+    yaw_offset = 0.0             # rad, world rotation of the mocap frame (applied after the axes)
+    [source]                     # optional: what ``mocap-bridge --rig FILE`` streams from
+    kind = "qualisys"            # "qualisys" (with address) or "motioncapture" (with type)
+    address = "192.168.1.20"     # qualisys: the QTM computer, HOST[:PORT]
+    # type = "vicon"             # motioncapture: the libmotioncapture system type
+    options = {}                 # the source's options, as --mocap-option KEY=VALUE
+    [[bodies]]
+    name = "tb3_1"               # the body's name in the mocap software
+    id = "r1"                    # its fleet id (a robot of the fleet file, or a target)
+    kind = "robot"               # "robot" or "target"
+
+A bad file gets the scenarios' one-line error (``file: field: problem``, exit 2).
+:func:`team_problem` says whether a rig and a fleet file agree on the robots' bodies.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from typing import Literal
+
+import msgspec
+
+from fleet.config.loader import ConfigError, load_toml
+from fleet.wire.keys import check_name
+from fleet.wire.messages import Kind
+
+Axis = Literal["x", "-x", "y", "-y"]
+_UNIT = {"m": 1.0, "mm": 1e-3}
+_AXIS = {"x": (1.0, 0.0), "-x": (-1.0, 0.0), "y": (0.0, 1.0), "-y": (0.0, -1.0)}
+
+
+class _RigError(ValueError):
+    pass
+
+
+class Transform(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    units: Literal["m", "mm"] = "m"
+    x_axis: Axis = "x"
+    y_axis: Axis = "y"
+    offset: tuple[float, float] = (0.0, 0.0)
+    yaw_offset: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.x_axis.strip("-") == self.y_axis.strip("-"):
+            raise _RigError(f"x_axis {self.x_axis!r} and y_axis {self.y_axis!r} are the same axis")
+        if not all(math.isfinite(v) for v in (*self.offset, self.yaw_offset)):
+            raise _RigError("offset and yaw_offset must be finite")
+
+
+class RigSource(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    kind: Literal["qualisys", "motioncapture"]
+    address: str | None = None
+    type: str | None = None
+    options: dict[str, str] = msgspec.field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.kind == "qualisys" and not self.address:
+            raise _RigError("source: kind 'qualisys' needs an address (HOST[:PORT] of QTM)")
+        if self.kind == "motioncapture" and not self.type:
+            raise _RigError("source: kind 'motioncapture' needs a type (vicon, optitrack, ...)")
+
+    @property
+    def arg(self) -> str:
+        """What follows ``--source KIND`` on the command line: the address or the type."""
+        return str(self.address if self.kind == "qualisys" else self.type)
+
+
+class RigBody(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    name: str
+    id: str
+    kind: Kind = "robot"
+
+    def __post_init__(self) -> None:
+        check_name("body id", self.id)
+
+
+class Rig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    name: str
+    rate: float
+    rate_tolerance: float = 0.2
+    transform: Transform = Transform()
+    source: RigSource | None = None
+    bodies: list[RigBody] = msgspec.field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.rate) and self.rate > 0.0):
+            raise _RigError(f"rate must be > 0, got {self.rate!r}")
+        if not 0.0 <= self.rate_tolerance < 1.0:
+            raise _RigError(f"rate_tolerance must be in [0, 1), got {self.rate_tolerance!r}")
+        for what, values in (
+            ("name", [b.name for b in self.bodies]),
+            ("id", [b.id for b in self.bodies]),
+        ):
+            twice = sorted({v for v in values if values.count(v) > 1})
+            if twice:
+                raise _RigError(f"bodies: {what} {', '.join(map(repr, twice))} appears twice")
+
+    def body(self, name: str) -> RigBody | None:
+        """The fleet body of mocap body ``name``; None for bodies the rig does not list."""
+        for b in self.bodies:
+            if b.name == name:
+                return b
+        return None
+
+    def rate_ok(self, measured: float) -> bool:
+        """Whether a measured frame rate (Hz) is inside the configured band."""
+        return abs(measured - self.rate) <= self.rate_tolerance * self.rate
+
+    def to_world(self, x: float, y: float, yaw: float) -> tuple[float, float, float]:
+        """A mocap position (in the rig's units) and yaw (rad, in the mocap's xy plane) in the
+        world frame: metres, the rig's axes, rotated by yaw_offset, then shifted by offset."""
+        t = self.transform
+        scale = _UNIT[t.units]
+        ax, ay = _AXIS[t.x_axis], _AXIS[t.y_axis]
+        # world_x = the mocap coordinate along x_axis, world_y along y_axis
+        wx = scale * (ax[0] * x + ax[1] * y)
+        wy = scale * (ay[0] * x + ay[1] * y)
+        hx, hy = math.cos(yaw), math.sin(yaw)
+        wyaw = math.atan2(ay[0] * hx + ay[1] * hy, ax[0] * hx + ax[1] * hy)
+        c, s = math.cos(t.yaw_offset), math.sin(t.yaw_offset)
+        return (
+            c * wx - s * wy + t.offset[0],
+            s * wx + c * wy + t.offset[1],
+            math.remainder(wyaw + t.yaw_offset, 2 * math.pi),
+        )
+
+
+def team_problem(rig: Rig, robots: Sequence[tuple[str, str | None]]) -> str | None:
+    """Why a rig does not serve a team's ``(id, body)`` robots, or None when it does: every
+    robot needs a rig body of kind robot with its id, and a robot that names its ``body``
+    needs that body to be the one."""
+    for robot_id, body_name in robots:
+        mine = [b for b in rig.bodies if b.id == robot_id]
+        if not mine or mine[0].kind != "robot":
+            return f"rig {rig.name!r} has no robot body for robot {robot_id!r}"
+        if body_name is not None and mine[0].name != body_name:
+            return (
+                f"robot {robot_id!r} is body {body_name!r} in the fleet file but "
+                f"{mine[0].name!r} in rig {rig.name!r}"
+            )
+    return None
+
+
+def load_rig(path: str | os.PathLike[str], overrides: Sequence[str] = ()) -> Rig:
+    """Read and validate a rig file; :class:`ConfigError` (one line) when it is not usable."""
+    try:
+        return load_toml(path, Rig, overrides)
+    except ConfigError:
+        raise
+    except ValueError as err:  # check_name in a nested struct
+        raise ConfigError(os.fspath(path), None, str(err)) from err

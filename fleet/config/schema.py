@@ -1,0 +1,284 @@
+"""The schema of scenario and fleet files: frozen msgspec structs, validated as they are built.
+
+A fleet file (:class:`FleetFile`, ``docs/fleet-file.md``) is the same schema without the targets
+and the duration: the robots and controller settings of a live team; :class:`Team` is what a
+live process needs of either. Every table derives from :class:`Table`, which sets ``frozen``,
+``forbid_unknown_fields`` and ``kw_only`` once and requires every plain number to be finite;
+a bound that is all a check needs is a ``msgspec.Meta`` constraint on the field, anything more
+a ``__post_init__`` that raises :class:`FieldError`. :mod:`fleet.config.loader` reads files into
+these structs and turns every problem into one line. See ``docs/scenarios.md`` for the format.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Sequence
+from typing import Annotated, Any, Literal, NamedTuple, dataclass_transform
+
+import msgspec
+
+from fleet.control.params import Method
+from fleet.control.robots import DEFAULT_MODEL, MODELS, ModelName, RobotModel
+
+__all__ = [
+    "Control",
+    "FieldError",
+    "FleetFile",
+    "Method",
+    "Robot",
+    "Ros2",
+    "Scenario",
+    "Table",
+    "Target",
+    "Team",
+]
+
+Positive = Annotated[float, msgspec.Meta(gt=0)]
+"""A number > 0 (and finite, as every number in a file: :class:`Table`)."""
+NonNegative = Annotated[float, msgspec.Meta(ge=0)]
+"""A number >= 0 (and finite)."""
+
+
+class FieldError(ValueError):
+    """Raised by ``__post_init__``: ``field`` is relative to the struct being validated."""
+
+    def __init__(self, field: str, problem: str) -> None:
+        self.field = field
+        self.problem = problem
+        super().__init__(f"{field}: {problem}")
+
+
+# ---------------------------------------------------------------------------------------------
+# Validation helpers used by the structs' __post_init__.
+
+
+_ROS_NAMESPACE = re.compile(r"/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
+_ENDPOINT = re.compile(r"[a-z0-9]+/\S+")
+
+
+def _finite(field: str, value: float) -> None:
+    if not math.isfinite(value):
+        raise FieldError(field, f"must be finite, got {value!r}")
+
+
+def _non_empty(field: str, value: str) -> None:
+    if not value.strip():
+        raise FieldError(field, f"must not be empty, got {value!r}")
+
+
+def _unique_ids(kind: str, ids: Sequence[str], taken: dict[str, str]) -> None:
+    """Raise on an id already in ``taken`` (id -> field path of its first use); updates it."""
+    for i, ident in enumerate(ids):
+        field = f"{kind}[{i}].id"
+        if ident in taken:
+            raise FieldError(field, f"duplicate id {ident!r}, already used by {taken[ident]}")
+        taken[ident] = field
+
+
+# ---------------------------------------------------------------------------------------------
+# The schema.
+
+
+class _TableMeta(msgspec.StructMeta):
+    """Makes ``kw_only`` the default of every subclass too: msgspec applies ``kw_only`` only to
+    the fields of the class that sets it, while ``frozen`` and ``forbid_unknown_fields``
+    are inherited."""
+
+    def __new__(
+        mcls, name: str, bases: tuple[type, ...], namespace: dict[str, Any], **kwargs: Any
+    ) -> _TableMeta:
+        kwargs.setdefault("kw_only", True)
+        return super().__new__(mcls, name, bases, namespace, **kwargs)
+
+
+@dataclass_transform(frozen_default=True, kw_only_default=True)  # tells type checkers the same
+class Table(msgspec.Struct, metaclass=_TableMeta, frozen=True, forbid_unknown_fields=True):
+    """Base of every table of every file: frozen, no unknown fields, fields by name only, and
+    every number finite (TOML can spell ``nan`` and ``inf``; no setting of ours means them).
+
+    A subclass's ``__post_init__`` calls this one first."""
+
+    def __post_init__(self) -> None:
+        for name in self.__struct_fields__:
+            value = getattr(self, name)
+            if isinstance(value, float):
+                _finite(name, value)
+
+
+class Control(Table):
+    """``[control]``: controller settings. Gains left out are ``None`` (tuned defaults apply)."""
+
+    method: Method = "hull"
+    d: Positive
+    """Social safety distance between each robot and the targets' convex hull, m (> 0)."""
+    d0: Positive = 1.0
+    """Radius of the reference circle of the formation, m (> 0)."""
+    center_radius: Positive = 1.5
+    """Fixed encirclement radius around the group centre for ``method = "center"``, m (> 0)."""
+    kp: NonNegative | None = None
+    ki: NonNegative | None = None
+    kd: NonNegative | None = None
+    kv: NonNegative | None = None
+    kw: NonNegative | None = None
+    i_max: Positive | None = None
+    """Anti-windup bound on the norm of the PID integral, m*s (> 0)."""
+    d_tau: NonNegative | None = None
+    """Time constant of the derivative's low-pass filter, s (>= 0; 0 means unfiltered)."""
+    v_max: Positive = 0.26
+    """Linear speed limit, m/s (> 0); TurtleBot3 Waffle Pi."""
+    w_max: Positive = 1.82
+    """Angular speed limit, rad/s (> 0); TurtleBot3 Waffle Pi."""
+
+
+class Robot(Table):
+    """``[[robots]]``: a robot, its initial pose ``(x m, y m, heading rad)`` and its model."""
+
+    id: str
+    pose: tuple[float, float, float]
+    model: ModelName = DEFAULT_MODEL
+    """The robot's base (:data:`~fleet.control.robots.MODELS`): its limits and 0.01 resolution."""
+    body: str | None = None
+    """Its mocap body's name (in the rig file); ``mocap-bridge --team`` checks the two agree."""
+    namespace: str | None = None
+    """ROS 2 namespace of its base: ``robot-agent`` then also sends ``/NAMESPACE/cmd_vel``."""
+
+    @property
+    def spec(self) -> RobotModel:
+        """The physical model of this robot's base."""
+        return MODELS[self.model]
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _non_empty("id", self.id)
+        for j, value in enumerate(self.pose):
+            _finite(f"pose[{j}]", value)
+        if self.body is not None:
+            _non_empty("body", self.body)
+        if self.namespace is not None and not _ROS_NAMESPACE.fullmatch(self.namespace):
+            raise FieldError(
+                "namespace",
+                f"expected a ROS 2 namespace (letters, digits, _ and /, not starting with a "
+                f"digit), got {self.namespace!r}",
+            )
+
+
+class Target(Table):
+    """``[[targets]]``: a target and its path, knots ``(t s, x m, y m)`` with increasing ``t``."""
+
+    id: str
+    path: tuple[tuple[float, float, float], ...]
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _non_empty("id", self.id)
+        if not self.path:
+            raise FieldError("path", "need at least one knot [t, x, y]")
+        for k, knot in enumerate(self.path):
+            for j, value in enumerate(knot):
+                _finite(f"path[{k}][{j}]", value)
+            if k > 0 and not knot[0] > self.path[k - 1][0]:
+                raise FieldError(
+                    f"path[{k}]",
+                    f"knot times must be strictly increasing, got t = {knot[0]!r} "
+                    f"after t = {self.path[k - 1][0]!r}",
+                )
+
+
+class Scenario(Table, cache_hash=True):
+    """A whole scenario file."""
+
+    name: str
+    description: str = ""
+    duration: Positive
+    """Simulated time, s (> 0)."""
+    rate: Positive
+    """Mocap frame and control rate, Hz (> 0)."""
+    control: Control
+    robots: tuple[Robot, ...]
+    targets: tuple[Target, ...]
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _non_empty("name", self.name)
+        if round(self.duration * self.rate) < 1:
+            raise FieldError(
+                "duration",
+                f"too short for rate = {self.rate!r} Hz: duration * rate rounds to 0 frames",
+            )
+        if len(self.robots) < 3:
+            raise FieldError("robots", f"need at least 3 robots, got {len(self.robots)}")
+        if not self.targets:
+            raise FieldError("targets", "need at least 1 target, got 0")
+        taken: dict[str, str] = {}
+        _unique_ids("robots", [r.id for r in self.robots], taken)
+        _unique_ids("targets", [t.id for t in self.targets], taken)
+
+
+class Ros2(Table):
+    """``[ros2]``: how agents of robots with a ``namespace`` send ROS 2 cmd_vel."""
+
+    stamped: bool = False
+    """TwistStamped instead of Twist (TurtleBot3 on ROS 2 Jazzy and later)."""
+    keys: Literal["bridge", "rmw_zenoh"] = "bridge"
+    """Zenoh key format: zenoh-bridge-ros2dds's ``NS/cmd_vel`` or rmw_zenoh's."""
+    domain: Annotated[int, msgspec.Meta(ge=0, le=232)] = 0
+    """ROS_DOMAIN_ID, for rmw_zenoh keys (0..232)."""
+
+
+class FleetFile(Table):
+    """A fleet file: a scenario without targets and duration, the team that runs live."""
+
+    name: str
+    description: str = ""
+    rate: Positive
+    """Mocap frame and control rate, Hz (> 0)."""
+    router: str | None = None
+    """Zenoh endpoint of the lab's router, e.g. ``tcp/192.168.1.10:7447``: where agents and the
+    bridge connect when given no ``--connect`` or ``--config``."""
+    control: Control
+    ros2: Ros2 = Ros2()
+    robots: tuple[Robot, ...]
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _non_empty("name", self.name)
+        if self.router is not None and not _ENDPOINT.fullmatch(self.router):
+            raise FieldError(
+                "router", f"expected a Zenoh endpoint PROTOCOL/ADDRESS, got {self.router!r}"
+            )
+        if len(self.robots) < 3:
+            raise FieldError("robots", f"need at least 3 robots, got {len(self.robots)}")
+        _unique_ids("robots", [r.id for r in self.robots], {})
+        bodies = [r.body for r in self.robots if r.body is not None]
+        twice = sorted({b for b in bodies if bodies.count(b) > 1})
+        if twice:
+            raise FieldError("robots", f"mocap body {twice[0]!r} is given to two robots")
+
+
+class Team(NamedTuple):
+    """What a live process needs of a scenario or fleet file: the robots, in file order."""
+
+    name: str
+    rate: float  # Hz, mocap frame and control rate
+    control: Control
+    robots: tuple[Robot, ...]
+    router: str | None = None  # the fleet file's router endpoint (scenarios have none)
+    ros2: Ros2 = Ros2()
+
+    @property
+    def ids(self) -> tuple[str, ...]:
+        return tuple(r.id for r in self.robots)
+
+    def robot(self, robot_id: str) -> Robot:
+        """The robot ``robot_id``; KeyError when the team has none."""
+        for r in self.robots:
+            if r.id == robot_id:
+                return r
+        raise KeyError(robot_id)
+
+    @classmethod
+    def of(cls, spec: Scenario | FleetFile) -> Team:
+        if isinstance(spec, FleetFile):
+            return cls(spec.name, spec.rate, spec.control, spec.robots, spec.router, spec.ros2)
+        return cls(spec.name, spec.rate, spec.control, spec.robots)

@@ -1,0 +1,1 @@
+"""The live fleet: fleet up, its monitor, the recorder, the router, progress lines."""

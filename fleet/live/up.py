@@ -1,0 +1,382 @@
+"""``fleet up``: the whole fleet as separate processes on one machine, for one scenario.
+
+Starts a Zenoh router, the recorder (``fleet record``), the mocap bridge, one robot agent per
+robot and the kinematic simulator, each its own process talking only over Zenoh (peers that
+join through the router, scouting off); watches them; ends everything cleanly when the
+scenario is over, on Ctrl-C or SIGTERM, or when the router, sim, bridge or recorder dies (exit
+1, naming it); reports an agent that dies (and restarts it with ``--restart on-failure``); and
+writes ``DIR/run.rrd``, ``DIR/report.json``, ``DIR/series.npz`` and ``DIR/summary.png``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import msgspec
+import numpy as np
+import zenoh
+
+from fleet.config.loader import load_scenario
+from fleet.config.schema import Scenario
+from fleet.control.formation import reference_positions
+from fleet.control.params import control_params
+from fleet.eval.metrics import FrameMeter
+from fleet.eval.series import FILE_NAME as SERIES_NAME
+from fleet.eval.series import SUMMARY_NAME
+from fleet.live.monitor import FlowLog, LiveReport, frame_arrays, live_report
+from fleet.live.progress import Progress
+from fleet.viz.plots import summary_figure
+from fleet.wire import keys
+from fleet.wire.runtime import StopFlag, say
+from fleet.wire.zsession import child_args, matching, zenoh_config
+
+NAME = "fleet up"
+_RECORDER_GRACE = 20.0  # s the recorder gets to write the end of its file
+RRD_NAME = "run.rrd"
+_COMMAND_WAIT = 0.05  # s of wall time the sim waits, per frame, for the agents' commands
+RECORD_STATS_NAME = "record.json"  # what the recorder recorded, and its CPU share
+_BACKOFF = (0.5, 1.0, 2.0, 5.0)  # s before each restart of a failed agent
+
+
+@dataclass
+class Child:
+    """One process ``fleet up`` started, in its own process group (pgid = pid)."""
+
+    name: str
+    argv: list[str]
+    essential: bool  # its death ends the run
+    grace: float = 3.0  # s it gets to exit after SIGINT before it is killed
+    proc: subprocess.Popen[bytes] | None = None
+    restarts: int = 0
+    restart_at: float | None = None
+
+    def start(self) -> None:
+        self.proc = subprocess.Popen(self.argv, start_new_session=True)
+
+    def poll(self) -> int | None:
+        return None if self.proc is None else self.proc.poll()
+
+    def signal(self, signum: int) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):  # exited meanwhile
+                os.killpg(self.proc.pid, signum)
+
+
+@dataclass
+class Fleet:
+    children: list[Child] = field(default_factory=list)
+
+    def stop(self, waves: list[list[Child]]) -> None:
+        """End the children wave by wave (sim; bridge and agents; recorder; router): SIGINT to
+        each child of a wave, then SIGKILL what is left of it after its grace."""
+        for wave in waves:
+            for child in wave:
+                child.signal(signal.SIGINT)
+            start = time.monotonic()
+            for child in wave:
+                if child.proc is None:
+                    continue
+                try:
+                    child.proc.wait(max(start + child.grace - time.monotonic(), 0.05))
+                except subprocess.TimeoutExpired:
+                    say(NAME, f"{child.name} did not stop in {child.grace:.0f} s: killing it")
+                    child.signal(signal.SIGKILL)
+                    child.proc.wait(5.0)
+
+
+def _python(module: str, *args: str) -> list[str]:
+    return [sys.executable, "-m", module, *args]
+
+
+def _open_monitor(endpoint: str, timeout: float) -> zenoh.Session:
+    config = zenoh_config(
+        mode="peer", connect=[endpoint], listen=["tcp/127.0.0.1:0"], multicast_scouting=False
+    )
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return zenoh.open(config)
+        except zenoh.ZError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.1)
+
+
+def _wait(condition: Callable[[], bool], timeout: float, stop: StopFlag) -> bool:
+    """Poll ``condition`` every 20 ms for at most ``timeout`` s, or until stopped."""
+    deadline = time.monotonic() + timeout
+    while not stop.is_set() and time.monotonic() < deadline:
+        if condition():
+            return True
+        stop.wait(0.02)
+    return condition()
+
+
+def up(
+    scenario_path: str,
+    *,
+    speed: float = 1.0,
+    out: Path | None = None,
+    listen: str = "tcp/127.0.0.1:7447",
+    fleet_name: str = "default",
+    restart: str = "never",
+    viewer: Sequence[str] = (),
+) -> int:
+    """Run ``scenario_path`` live; returns the exit status (0 ok, 1 crash, 130 interrupted).
+
+    With ``out``, a recorder writes ``out/run.rrd`` (``viewer`` adds ``--spawn`` or
+    ``--connect URL`` to it), and the run ends with ``report.json``, ``series.npz`` and
+    ``summary.png`` there.
+    """
+    scenario = load_scenario(scenario_path)
+    if not speed > 0.0:
+        raise ValueError(f"--speed must be > 0, got {speed}")
+    stop = StopFlag()
+    common = child_args(listen, fleet_name)
+    router = Child(
+        "router",
+        _python("fleet", "router", "--listen", listen, "--no-multicast-scouting"),
+        essential=True,
+    )
+    bridge = Child("bridge", _python("mocap_bridge", "--source", "sim", *common), essential=True)
+    agents = {
+        r.id: Child(
+            f"agent {r.id}",
+            _python("robot_agent", scenario_path, "--robot", r.id, "--speed", str(speed), *common),
+            essential=False,
+        )
+        for r in scenario.robots
+    }
+    wait = _COMMAND_WAIT  # docs/runtime.md: measured at --speed 4
+    sim = Child(
+        "sim",
+        _python(
+            "sim",
+            scenario_path,
+            "--speed",
+            str(speed),
+            "--start-when-alive",
+            "--wait-for-commands",
+            f"{wait:.6f}",
+            *common,
+        ),
+        essential=True,
+    )
+    recorder = None
+    if out is not None:
+        recorder = Child(
+            "recorder",
+            _python(
+                "fleet",
+                "record",
+                "--team",
+                scenario_path,
+                "--out",
+                str(out / RRD_NAME),
+                "--stats",
+                str(out / RECORD_STATS_NAME),
+                *viewer,
+                *common,
+            ),
+            essential=True,
+            grace=_RECORDER_GRACE,
+        )
+    fleet = Fleet([router])
+    flow = FlowLog()
+    status = 0
+    router.start()
+    try:
+        with _open_monitor(listen, timeout=15.0) as session:
+            status = _run(
+                scenario,
+                session,
+                flow,
+                fleet,
+                bridge,
+                agents,
+                sim,
+                recorder,
+                stop,
+                fleet_name,
+                speed,
+                restart,
+            )
+            time.sleep(0.2)  # the last commands in flight
+    except zenoh.ZError as err:
+        say(NAME, f"cannot reach the router at {listen}: {err}")
+        status = 1
+    finally:
+        last = [recorder] if recorder is not None else []
+        fleet.stop([[sim], [bridge, *agents.values()], last, [router]])
+    flow.settle()
+    if flow.frames and out is not None:
+        report, series = live_report(
+            scenario,
+            dataclasses.asdict(control_params(scenario.control).gains),
+            flow,
+            speed=speed,
+            restarts={rid: a.restarts for rid, a in agents.items()},
+        )
+        _write(report, out / "report.json")
+        series.save(out / SERIES_NAME)
+        summary_figure(series, out / SUMMARY_NAME)
+        say(
+            NAME,
+            f"wrote {out / 'report.json'}: e_g settled {report.e_g_settled:.4f} m, latency "
+            f"p50 {report.latency_ms_p50:.2f} ms, p99 {report.latency_ms_p99:.2f} ms; "
+            f"{out / RRD_NAME}, {out / SUMMARY_NAME}",
+        )
+    return status
+
+
+def _write(report: LiveReport, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(msgspec.json.format(msgspec.json.encode(report), indent=2) + b"\n")
+
+
+def _run(
+    scenario: Scenario,
+    session: zenoh.Session,
+    flow: FlowLog,
+    fleet: Fleet,
+    bridge: Child,
+    agents: dict[str, Child],
+    sim: Child,
+    recorder: Child | None,
+    stop: StopFlag,
+    fleet_name: str,
+    speed: float,
+    restart: str,
+) -> int:
+    alive: set[str] = set()
+    recording: list[bool] = []
+
+    def on_alive(sample: zenoh.Sample) -> None:
+        robot = keys.robot_of(str(sample.key_expr))
+        if robot is not None:
+            (alive.add if sample.kind == zenoh.SampleKind.PUT else alive.discard)(robot)
+
+    def on_recorder(sample: zenoh.Sample) -> None:
+        recording.append(sample.kind == zenoh.SampleKind.PUT)
+
+    def on_cmd(sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        robot = keys.robot_of(key)
+        if robot is not None:
+            flow.on_command(robot, key, sample.payload.to_bytes())
+
+    def on_telemetry(sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        robot = keys.robot_of(key)
+        if robot is not None:
+            flow.on_telemetry(robot, key, sample.payload.to_bytes())
+
+    def on_frame(sample: zenoh.Sample) -> None:
+        flow.on_frame(str(sample.key_expr), sample.payload.to_bytes())
+
+    with (
+        session.declare_subscriber(keys.frame(fleet_name), on_frame),
+        session.declare_subscriber(keys.all_cmds(fleet_name), on_cmd),
+        session.declare_subscriber(keys.all_telemetry(fleet_name), on_telemetry),
+        session.liveliness().declare_subscriber(keys.all_alive(fleet_name), on_alive, history=True),
+        session.liveliness().declare_subscriber(
+            keys.recorder_alive(fleet_name), on_recorder, history=True
+        ),
+        session.declare_publisher(keys.truth(fleet_name)) as truth_probe,
+    ):
+        first = [recorder] if recorder is not None else []
+        for child in (*first, bridge, *agents.values()):
+            fleet.children.append(child)
+            child.start()
+        if not _wait(lambda: matching(truth_probe), 20.0, stop):
+            say(NAME, "the bridge did not subscribe to the sim's truth in 20 s")
+            return 130 if stop.is_set() else 1
+        if not _wait(lambda: alive >= set(agents), 30.0, stop):
+            missing = ", ".join(sorted(set(agents) - alive))
+            say(NAME, f"agents not alive after 30 s: {missing}")
+            return 130 if stop.is_set() else 1
+        if recorder is not None and not _wait(
+            lambda: bool(recording and recording[-1]), 30.0, stop
+        ):
+            say(NAME, "the recorder did not subscribe in 30 s")
+            return 130 if stop.is_set() else 1
+        fleet.children.append(sim)
+        sim.start()
+        say(
+            NAME,
+            f"{scenario.name}: {len(agents)} agents, {scenario.duration:.0f} s of sim "
+            f"time at {speed:g}x",
+        )
+        deadline = time.monotonic() + scenario.duration / speed + 60.0
+        progress = Progress()
+        meter = FrameMeter(
+            reference_positions(len(agents), scenario.control.d0), scenario.control.d
+        )
+        while True:
+            if progress.enabled:
+                _show(progress, scenario, flow, meter, list(agents))
+            if stop.wait(0.05):
+                progress.done()
+                say(NAME, "interrupted: stopping everything")
+                return 130
+            code = sim.poll()
+            if code is not None:
+                progress.done()
+                if code == 0:
+                    return 0
+                say(NAME, f"sim exited with status {code}: stopping everything")
+                return 1
+            for child in fleet.children:
+                code = child.poll()
+                if code is None or child is sim:
+                    continue
+                if child.essential:
+                    say(NAME, f"{child.name} exited with status {code}: stopping everything")
+                    return 1
+                _agent_exited(child, code, restart)
+            if time.monotonic() > deadline:
+                say(NAME, "the sim did not finish in time: stopping everything")
+                return 1
+
+
+def _show(
+    progress: Progress, scenario: Scenario, flow: FlowLog, meter: FrameMeter, ids: list[str]
+) -> None:
+    """The progress line: sim time, frames, and e_A / e_g of the newest frame."""
+    frame = flow.newest_frame()
+    if frame is None:
+        return
+    robots, targets = frame_arrays(frame, ids)
+    quality = ""
+    if not np.isnan(robots).any() and len(targets):
+        m = meter(robots, targets)
+        quality = f", e_A {m.e_A:.4f} rad, e_g {float(m.g_error.mean()):.4f} m"
+    progress.update(
+        f"{scenario.name}: t = {frame.stamp:.1f}/{scenario.duration:g} s, "
+        f"frame {frame.seq + 1}{quality}"
+    )
+
+
+def _agent_exited(child: Child, code: int, restart: str) -> None:
+    now = time.monotonic()
+    if child.restart_at is None:
+        say(NAME, f"{child.name} exited with status {code}; the others carry on")
+        if restart == "on-failure" and code != 0:
+            delay = _BACKOFF[min(child.restarts, len(_BACKOFF) - 1)]
+            child.restart_at = now + delay
+            say(NAME, f"restarting {child.name} in {delay:g} s")
+        else:
+            child.restart_at = float("inf")
+    elif now >= child.restart_at:
+        child.restarts += 1
+        child.restart_at = None
+        child.start()

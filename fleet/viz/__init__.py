@@ -1,0 +1,1 @@
+"""Pictures: rerun recordings and matplotlib summary panels."""

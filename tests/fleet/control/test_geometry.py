@@ -1,0 +1,169 @@
+"""Target-surface geometry against hand-computed cases, Qhull, and hypothesis properties."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial import ConvexHull
+
+from fleet.control.geometry import (
+    Point,
+    convex_hull,
+    distance_to_hull,
+    hull_center,
+    offset_curve,
+    polygon_area,
+    ray_exit,
+)
+
+SQUARE = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
+
+coord = st.floats(min_value=-50.0, max_value=50.0, allow_nan=False, allow_infinity=False)
+clouds = st.lists(st.tuples(coord, coord), min_size=1, max_size=30)
+angles = st.floats(min_value=-math.pi, max_value=math.pi)
+
+
+def _on_boundary(hull: list[Point], p: Point, tol: float) -> bool:
+    if len(hull) == 1:
+        return math.dist(hull[0], p) <= tol
+    edges = zip(hull, hull[1:] + hull[:1], strict=True)
+    best = min(_segment_distance(p, a, b) for a, b in edges)
+    return best <= tol
+
+
+def _segment_distance(p: Point, a: Point, b: Point) -> float:
+    ab = np.subtract(b, a)
+    t = np.clip(np.dot(np.subtract(p, a), ab) / max(np.dot(ab, ab), 1e-300), 0.0, 1.0)
+    return float(np.linalg.norm(np.subtract(p, a) - t * ab))
+
+
+def test_hull_drops_interior_points_and_duplicates() -> None:
+    points = [*SQUARE, (0.0, 0.0), (0.5, -0.2), (1.0, 1.0), (0.0, 1.0)]
+    hull = convex_hull(points)
+    assert sorted(hull) == sorted(SQUARE)
+    assert polygon_area(hull) == pytest.approx(4.0)  # counter-clockwise: positive area
+
+
+def test_hull_of_coincident_points_is_one_vertex() -> None:
+    assert convex_hull([(2.0, 3.0)] * 4) == [(2.0, 3.0)]
+
+
+def test_hull_of_collinear_points_is_the_segment_ends() -> None:
+    assert convex_hull([(0.0, 0.0), (2.0, 2.0), (1.0, 1.0), (3.0, 3.0)]) == [
+        (0.0, 0.0),
+        (3.0, 3.0),
+    ]
+
+
+def test_hull_rejects_no_points_and_non_finite() -> None:
+    with pytest.raises(ValueError, match="at least one point"):
+        convex_hull([])
+    with pytest.raises(ValueError, match="finite"):
+        convex_hull([(0.0, 0.0), (math.nan, 1.0), (1.0, 0.0)])
+
+
+def test_center_is_the_mean_of_hull_vertices_not_of_all_targets() -> None:
+    hull = convex_hull([*SQUARE, (0.9, 0.9), (0.8, 0.9)])
+    assert hull_center(hull) == pytest.approx((0.0, 0.0))
+
+
+@pytest.mark.parametrize(
+    ("direction", "expected"),
+    [
+        ((1.0, 0.0), (1.0, 0.0)),
+        ((1.0, 1.0), (1.0, 1.0)),
+        ((2.0, 1.0), (1.0, 0.5)),
+        ((-0.1, 0.3), (-1.0 / 3.0, 1.0)),
+    ],
+)
+def test_ray_exit_on_a_square(direction: Point, expected: Point) -> None:
+    assert ray_exit(SQUARE, (0.0, 0.0), direction) == pytest.approx(expected)
+
+
+def test_ray_exit_of_a_point_hull_is_the_point() -> None:
+    assert ray_exit([(1.0, 2.0)], (1.0, 2.0), (0.3, -4.0)) == (1.0, 2.0)
+
+
+def test_ray_exit_along_a_segment_is_its_end_and_across_it_the_origin() -> None:
+    segment = [(-1.0, 0.0), (1.0, 0.0)]
+    assert ray_exit(segment, (0.0, 0.0), (5.0, 0.0)) == pytest.approx((1.0, 0.0))
+    assert ray_exit(segment, (0.0, 0.0), (-0.1, 0.0)) == pytest.approx((-1.0, 0.0))
+    assert ray_exit(segment, (0.0, 0.0), (0.0, 1.0)) == pytest.approx((0.0, 0.0))
+
+
+def test_ray_exit_rejects_the_zero_direction() -> None:
+    with pytest.raises(ValueError, match="zero vector"):
+        ray_exit(SQUARE, (0.0, 0.0), (0.0, 0.0))
+
+
+def test_distance_to_hull_is_zero_inside_and_euclidean_outside() -> None:
+    assert distance_to_hull(SQUARE, (0.2, -0.3)) == 0.0
+    assert distance_to_hull(SQUARE, (3.0, 0.0)) == pytest.approx(2.0)
+    assert distance_to_hull(SQUARE, (4.0, 5.0)) == pytest.approx(5.0)  # nearest is a vertex
+    assert distance_to_hull([(0.0, 0.0)], (3.0, 4.0)) == pytest.approx(5.0)
+    assert distance_to_hull([(0.0, 0.0), (2.0, 0.0)], (1.0, -2.0)) == pytest.approx(2.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(clouds)
+def test_hull_contains_every_point_and_matches_qhull(points: list[Point]) -> None:
+    hull = convex_hull(points)
+    scale = 1.0 + max(abs(c) for p in points for c in p)
+    for p in points:
+        assert distance_to_hull(hull, p) <= 1e-9 * scale
+    if len(hull) >= 3 and polygon_area(hull) > 1e-6 * scale**2:
+        qhull = ConvexHull(np.array(points))
+        assert polygon_area(hull) == pytest.approx(qhull.volume, rel=1e-9)
+
+
+@settings(max_examples=300, deadline=None)
+@given(clouds, angles, st.floats(min_value=1e-3, max_value=20.0))
+def test_exit_point_lies_on_the_hull_boundary_along_the_ray(
+    points: list[Point], angle: float, length: float
+) -> None:
+    hull = convex_hull(points)
+    center = hull_center(hull)
+    direction = (length * math.cos(angle), length * math.sin(angle))
+    g = ray_exit(hull, center, direction)
+    scale = 1.0 + max(abs(c) for p in points for c in p)
+    assert all(math.isfinite(c) for c in g)
+    assert _on_boundary(hull, g, 1e-7 * scale)
+    # g is on the ray: (g - q_c) is a non-negative multiple of the direction.
+    offset = (g[0] - center[0], g[1] - center[1])
+    assert abs(offset[0] * direction[1] - offset[1] * direction[0]) <= 1e-7 * scale * length
+    assert offset[0] * direction[0] + offset[1] * direction[1] >= -1e-9 * scale * length
+
+
+@given(clouds, st.floats(min_value=0.05, max_value=5.0))
+def test_offset_curve_is_at_distance_d_from_the_hull_and_closed(
+    cloud: list[Point], d: float
+) -> None:
+    hull = convex_hull(cloud)
+    curve = offset_curve(hull, d)
+    assert curve[0] == curve[-1]
+    for p in curve:
+        assert distance_to_hull(hull, p) == pytest.approx(d, rel=1e-9, abs=1e-9)
+
+
+def test_offset_curve_of_a_square_has_the_rounded_perimeter() -> None:
+    curve = offset_curve(SQUARE, 0.5, max_step=math.pi / 720)
+    length = sum(math.dist(a, b) for a, b in itertools.pairwise(curve))
+    assert length == pytest.approx(8.0 + 2 * math.pi * 0.5, rel=1e-5)
+
+
+def test_offset_curve_of_a_point_is_a_circle_and_of_a_segment_a_stadium() -> None:
+    circle = offset_curve([(1.0, 2.0)], 0.3)
+    assert all(math.dist(p, (1.0, 2.0)) == pytest.approx(0.3) for p in circle)
+    stadium = offset_curve([(0.0, 0.0), (2.0, 0.0)], 1.0, max_step=math.pi / 720)
+    length = sum(math.dist(a, b) for a, b in itertools.pairwise(stadium))
+    assert length == pytest.approx(4.0 + 2 * math.pi, rel=1e-5)
+
+
+def test_offset_curve_rejects_a_non_positive_distance() -> None:
+    with pytest.raises(ValueError, match="d must be > 0"):
+        offset_curve(SQUARE, 0.0)

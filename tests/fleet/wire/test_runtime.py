@@ -1,0 +1,86 @@
+"""fleet.wire.runtime: the stop flag under signals, the ticker, the latest-value slot."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from fleet.wire.runtime import LatestSlot, StopFlag, Ticker
+
+# The main thread spends nearly all its time inside StopFlag.wait, which is where a handler
+# that takes the event's lock would deadlock.
+_BUSY_WAITER = """
+from fleet.wire.runtime import StopFlag
+stop = StopFlag()
+print("ready", flush=True)
+while not stop.wait(0.0):
+    pass
+print("stopped", flush=True)
+"""
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_during_wait_always_stops(signum: int) -> None:
+    for _ in range(5):
+        with subprocess.Popen(
+            [sys.executable, "-c", _BUSY_WAITER], stdout=subprocess.PIPE, text=True
+        ) as proc:
+            try:
+                assert proc.stdout is not None
+                assert proc.stdout.readline().strip() == "ready"
+                time.sleep(0.05)
+                proc.send_signal(signum)
+                assert proc.wait(5.0) == 0
+                assert proc.stdout.read().strip() == "stopped"
+            finally:
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait(5.0)
+
+
+def test_set_from_another_thread_wakes_a_waiter() -> None:
+    stop = StopFlag(install=False)
+    assert not stop.is_set()
+    assert not stop.wait(0.0)
+    threading.Timer(0.05, stop.set).start()
+    assert stop.wait(5.0)
+    assert stop.is_set()
+    stop.set()  # idempotent
+    assert stop.wait(0.0)
+
+
+def test_ticker_rejects_a_bad_period() -> None:
+    with pytest.raises(ValueError, match="period must be > 0"):
+        Ticker(0.0)
+
+
+def test_ticker_skips_missed_deadlines_instead_of_bursting() -> None:
+    stop = StopFlag(install=False)
+    ticker = Ticker(0.01)
+    time.sleep(0.1)  # ten periods late
+    start = time.monotonic()
+    ticker.wait(stop)
+    ticker.wait(stop)
+    # a burst would return at once twice; skipping means the second wait sleeps a period
+    assert time.monotonic() - start >= 0.009
+
+
+def test_ticker_returns_true_when_stopped() -> None:
+    stop = StopFlag(install=False)
+    stop.set()
+    assert Ticker(10.0).wait(stop)
+
+
+def test_latest_slot_keeps_only_the_newest() -> None:
+    slot: LatestSlot[int] = LatestSlot()
+    assert slot.take(0.0) is None
+    for i in range(3):
+        slot.put(i)
+    assert slot.take(0.0) == 2
+    assert slot.overwritten == 2
+    assert slot.take(0.0) is None
