@@ -11,7 +11,11 @@
   test failed;
 - :class:`Recorder`: everything published on a key expression, with arrival times.
 
-Children connect with :func:`fleet.wire.zsession.child_args` (client of the router, no scouting).
+Children connect with :func:`fleet.wire.zsession.child_args`: peers that join through the router
+and listen on an ephemeral loopback port, multicast scouting off.
+
+Every test that starts processes (it uses ``spawn`` or ``procs``, or lives in ``tests/live/``) is
+marked ``live``, so ``pytest -m "not live"`` is the quick inner loop.
 """
 
 from __future__ import annotations
@@ -123,6 +127,18 @@ class Spawned(subprocess.Popen[bytes]):
 Spawn = Callable[[Sequence[str]], Spawned]
 
 _REPORTS = pytest.StashKey[dict[str, pytest.TestReport]]()
+
+
+_STARTS_PROCESSES = frozenset({"spawn", "procs"})
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Mark ``live`` every test that starts processes, so the mark cannot be forgotten."""
+    live_dir = ROOT / "tests" / "live"
+    for item in items:
+        fixtures = set(getattr(item, "fixturenames", ()))
+        if fixtures & _STARTS_PROCESSES or live_dir in item.path.parents:
+            item.add_marker(pytest.mark.live)
 
 
 @pytest.hookimpl(wrapper=True)
