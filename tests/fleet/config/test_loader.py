@@ -15,7 +15,7 @@ import pytest
 
 from fleet.config.loader import ConfigError, _explain, decode_scenario, decode_team
 from fleet.config.schema import Scenario
-from tests.fleet.config.test_scenario import BASE
+from tests.fleet.config.test_schema import BASE
 
 
 def _raw(edit: tuple[str, str] | None) -> dict[str, Any]:
