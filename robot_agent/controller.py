@@ -22,7 +22,7 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 from fleet.config.schema import Team
-from fleet.control.agent import AgentStep, StepResult, make_agent_step
+from fleet.control.agent import AgentStep, StepNumbers, make_agent_step, step_numbers
 from fleet.control.params import control_params
 from fleet.control.pid import PidState
 from fleet.wire.messages import Command, Frame, Status, Telemetry
@@ -131,12 +131,13 @@ class Controller:
         except (ValueError, ArithmeticError) as err:
             return self._fault(frame, f"step failed: {err}", dropped)
         compute_us = (self._timer() - started) * 1e6
-        bad = _non_finite(result, state, compute_us)
+        numbers = step_numbers(result)
+        bad = _non_finite(numbers, state, compute_us)
         if bad:
             return self._fault(frame, f"non-finite {', '.join(bad)}", dropped)
         self._pid = state
         seq, sent = self._next_seq(), self._wall()
-        v, w, pid = float(result.v), float(result.w), result.pid
+        v, w = numbers["v"], numbers["w"]
         return Output(
             Command(seq=seq, stamp=frame.stamp, frame_seq=frame.seq, v=v, w=w, sent=sent),
             Telemetry(
@@ -145,17 +146,7 @@ class Controller:
                 frame_seq=frame.seq,
                 stamp=frame.stamp,
                 status="ok",
-                v=v,
-                w=w,
-                u=_pair(result.u),
-                s=float(result.s),
-                g=_pair(result.g),
-                desired=_pair(result.desired),
-                center=_pair(result.center),
-                a_rot=float(result.a_rot),
-                pid_p=_pair(pid.p),
-                pid_i=_pair(pid.i),
-                pid_d=_pair(pid.d),
+                **numbers,
                 compute_us=compute_us,
                 dropped=dropped,
                 sent=sent,
@@ -209,26 +200,17 @@ class Controller:
         return self._seq
 
 
-def _non_finite(result: StepResult, state: PidState, compute_us: float) -> list[str]:
+def _non_finite(numbers: StepNumbers, state: PidState, compute_us: float) -> list[str]:
     """Names of the numbers of one step that are not finite (the PID state's included)."""
-    values: dict[str, tuple[float, ...]] = {
-        "v": (result.v,),
-        "w": (result.w,),
-        "u": result.u,
-        "s": (result.s,),
-        "g": result.g,
-        "desired": result.desired,
-        "center": result.center,
-        "a_rot": (result.a_rot,),
-        "pid_p": result.pid.p,
-        "pid_i": result.pid.i,
-        "pid_d": result.pid.d,
-        "pid state": (*state.error, *state.integral, *state.derivative),
-        "compute_us": (compute_us,),
-    }
-    return [name for name, xs in values.items() if not all(math.isfinite(x) for x in xs)]
+    values: list[tuple[str, object]] = [
+        *numbers.items(),
+        ("pid state", (*state.error, *state.integral, *state.derivative)),
+        ("compute_us", compute_us),
+    ]
+    return [name for name, value in values if not _finite(value)]
 
 
-def _pair(p: tuple[float, float]) -> tuple[float, float]:
-    """As plain floats: msgspec encodes ``float`` only, not NumPy scalars."""
-    return (float(p[0]), float(p[1]))
+def _finite(value: object) -> bool:
+    """Whether ``value``, a number or a tuple of them, holds finite numbers only."""
+    xs = value if isinstance(value, tuple) else (value,)
+    return all(isinstance(x, float | int) and math.isfinite(x) for x in xs)

@@ -2,7 +2,9 @@
 
 ``fleet bench control`` times one agent's full step on a stream of distinct frames (robots and
 targets jittered and drifting, so hull membership changes), each frame three times with the
-same state. It reports the raw per-call percentiles and, per frame, the fastest of the three:
+same state. The frames are Python rows, as the step takes them (the robot-agent's frame reader
+builds them, the lockstep evaluator converts each frame once), so converting is not timed. It
+reports the raw per-call percentiles and, per frame, the fastest of the three:
 the step's own cost for that frame, free of what this shared VM adds on top. The VM's own
 noise is measured in the same run by a spin loop (``noise``): on the 2-core development VM
 about a thousand interruptions per second of 10-200 us each, which land in ~1 % of 12 us calls
@@ -58,7 +60,8 @@ def _median_us(fn: Callable[[], object], n: int) -> float:
 
 
 def _bench_case(n_r: int, n_t: int, rng: np.random.Generator, iterations: int) -> dict[str, object]:
-    robots, targets = _frames(n_r, n_t, rng)
+    robot_frames, target_frames = _frames(n_r, n_t, rng)
+    robots, targets = robot_frames.tolist(), target_frames.tolist()  # the step takes rows
     step = make_agent_step(ControlParams(d=1.5), n_r, 0)
     clock = time.perf_counter_ns
     state = PidState()
@@ -76,11 +79,11 @@ def _bench_case(n_r: int, n_t: int, rng: np.random.Generator, iterations: int) -
         if k >= 200:
             raw.extend(times)
             best.append(min(times))
-    target_list = targets[0].tolist()
+    target_list = targets[0]
     hull = convex_hull(target_list)
     center = hull_center(hull)
     aligner = Aligner(reference_positions(n_r, 1.0))
-    xy = robots[0, :, :2]
+    xy = robot_frames[0, :, :2].tolist()
     n_parts = max(iterations // 5, 1)
     return {
         "n_r": n_r,

@@ -10,10 +10,7 @@ R it computes from the same frame as every other agent.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, Protocol
-
-import numpy as np
-from numpy.typing import NDArray
+from typing import NamedTuple, Protocol, TypedDict
 
 from fleet.control.formation import (
     Aligner,
@@ -30,7 +27,7 @@ from fleet.control.params import ControlParams
 from fleet.control.pid import PidGains, PidState, PidTerms, pid_step
 from fleet.control.unicycle import unicycle_command
 
-FloatArray = NDArray[np.float64]
+_NUMBER = (float, int)
 
 
 class StepResult(NamedTuple):
@@ -48,13 +45,59 @@ class StepResult(NamedTuple):
     pid: PidTerms
 
 
+class StepNumbers(TypedDict):
+    """A step's numbers by the names of the agent's telemetry, in its order: each a plain float
+    or a pair of them, so ``Telemetry(..., **step_numbers(result))`` (fleet.wire.messages)
+    takes them as they are, and mypy checks that the names and types match."""
+
+    v: float
+    w: float
+    u: Point
+    s: float
+    g: Point
+    desired: Point
+    center: Point
+    a_rot: float
+    pid_p: Point
+    pid_i: Point
+    pid_d: Point
+
+
+def step_numbers(result: StepResult) -> StepNumbers:
+    """The one place a :class:`StepResult`'s fields are matched to the telemetry's.
+
+    The robot-agent publishes them, and a lockstep run's recording logs the same numbers
+    (``fleet.viz.recording.log_trace``). ``velocity`` (v_i before the unicycle mapping) is not
+    in the telemetry.
+    """
+    pid = result.pid
+    return StepNumbers(
+        v=float(result.v),
+        w=float(result.w),
+        u=_pair(result.u),
+        s=float(result.s),
+        g=_pair(result.g),
+        desired=_pair(result.desired),
+        center=_pair(result.center),
+        a_rot=float(result.a_rot),
+        pid_p=_pair(pid.p),
+        pid_i=_pair(pid.i),
+        pid_d=_pair(pid.d),
+    )
+
+
+def _pair(p: Point) -> Point:
+    """As plain floats: msgspec encodes ``float`` only, not NumPy scalars."""
+    return (float(p[0]), float(p[1]))
+
+
 class AgentStep(Protocol):
     def __call__(
         self,
         state: PidState,
         stamp: float,
-        robots: FloatArray | Rows,
-        targets: FloatArray | Rows,
+        robots: Rows,
+        targets: Rows,
         present: Mask | None = None,
     ) -> tuple[StepResult, PidState]: ...
 
@@ -67,19 +110,23 @@ def surface_point(hull: list[Point], center: Point, robot: Point, fallback: Poin
     return ray_exit(hull, center, direction)
 
 
-def _as_rows(name: str, data: FloatArray | Rows, width: int, n: int | None) -> Rows:
-    """``data`` as Python rows of ``width`` numbers (n of them, or at least one)."""
-    want = f"({n if n is not None else 'n_t >= 1'}, {width})"
-    if isinstance(data, np.ndarray):
-        if data.ndim != 2 or data.shape[1] != width or (n is not None and len(data) != n):
-            raise ValueError(f"agent step: {name} must have shape {want}, got {data.shape}")
-        if len(data) == 0:
-            raise ValueError(f"agent step: {name} must have shape {want}, got {data.shape}")
-        rows: Rows = data.tolist()
-        return rows
-    if (n is not None and len(data) != n) or len(data) == 0 or len(data[0]) != width:
-        raise ValueError(f"agent step: {name} must have shape {want}, got {len(data)} rows")
-    return data
+def _check_rows(name: str, data: Rows, width: int, n: int | None) -> None:
+    """Raise unless ``data`` is ``n`` rows (or at least one) of ``width`` numbers.
+
+    Only the count and the first row are looked at, so the check costs the same for any team.
+    """
+    try:
+        ok = (
+            (len(data) == n if n is not None else len(data) > 0)
+            and len(data[0]) == width
+            and isinstance(data[0][0], _NUMBER)
+        )
+    except (TypeError, IndexError):  # a flat list of numbers, or no rows
+        ok = False
+    if not ok:
+        want = f"({n if n is not None else 'n_t >= 1'}, {width})"
+        first = f", the first {data[0]!r}" if len(data) else ""
+        raise ValueError(f"agent step: {name} must have shape {want}, got {len(data)} rows{first}")
 
 
 def make_agent_step(params: ControlParams, n_robots: int, index: int) -> AgentStep:
@@ -111,19 +158,19 @@ def make_agent_step(params: ControlParams, n_robots: int, index: int) -> AgentSt
     def step(
         state: PidState,
         stamp: float,
-        robots: FloatArray | Rows,
-        targets: FloatArray | Rows,
+        robots: Rows,
+        targets: Rows,
         present: Mask | None = None,
     ) -> tuple[StepResult, PidState]:
-        robot_rows = _as_rows("robots", robots, 3, n_robots)
-        target_rows = _as_rows("targets", targets, 2, None)
-        hull = convex_hull(target_rows)
+        _check_rows("robots", robots, 3, n_robots)
+        _check_rows("targets", targets, 2, None)
+        hull = convex_hull(targets)
         center = hull_center(hull)
         if present is None:
-            a_rot = aligner.angle(robot_rows)
+            a_rot = aligner.angle(robots)
         else:  # some robots are not in this frame: align the visible ones
-            a_rot = aligner.angle_of_subset(robot_rows, present)
-        x, y, theta = robot_rows[index][:3]
+            a_rot = aligner.angle_of_subset(robots, present)
+        x, y, theta = robots[index][:3]
         robot = (x, y)
         rotated = rotate(a_rot, offset)  # R (q*_c - q*_i)
         # Fallback direction at q_c: toward this robot's own goal, R (q*_i - q*_c).

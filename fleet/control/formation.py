@@ -1,7 +1,8 @@
 """The formation terms of the control law: reference circle, Kabsch rotation, scale, error.
 
 Each function is one equation of the paper (Sec. IV) and can be checked against it.
-Positions are NumPy arrays of shape (n, 2) for the team and plain (x, y) tuples for one robot.
+The reference configuration is a NumPy array of shape (n, 2); the team's current positions come
+as Python rows (``Rows``), and one robot's position as a plain (x, y) tuple.
 """
 
 from __future__ import annotations
@@ -33,20 +34,18 @@ def _check_team(name: str, positions: FloatArray, n: int | None = None) -> None:
         raise ValueError(f"{name}: expected shape {want}, got {positions.shape}")
 
 
-Rows = Sequence[Sequence[float]]  # a team as rows (x, y, ...): a list of lists, or an array
+Rows = Sequence[Sequence[float]]  # a team as Python rows (x, y, ...): a list of lists or tuples
 Mask = Sequence[bool] | NDArray[np.bool_]  # which robots a frame has
 
 
-def _rows(name: str, positions: FloatArray | Rows, n: int) -> Rows:
-    """The team as Python rows; arrays are checked for shape (n, 2 or more) and converted."""
-    if isinstance(positions, np.ndarray):
-        if positions.ndim != 2 or positions.shape[1] < 2 or len(positions) != n:
-            raise ValueError(f"{name}: expected shape ({n}, 2), got {positions.shape}")
-        rows: Rows = positions.tolist()
-        return rows
-    if len(positions) != n:
-        raise ValueError(f"{name}: expected {n} rows (x, y), got {len(positions)}")
-    return positions
+def _check_rows(name: str, positions: Rows, n: int) -> None:
+    """Raise unless the team is ``n`` rows of (x, y, ...); only the first row is looked into."""
+    try:
+        ok = len(positions) == n and (n == 0 or len(positions[0]) >= 2)
+    except TypeError:  # a flat list of numbers
+        ok = False
+    if not ok:
+        raise ValueError(f"{name}: expected shape ({n}, 2), got {len(positions)} rows")
 
 
 class Aligner:
@@ -64,7 +63,7 @@ class Aligner:
         c_b = self.reference - self.reference.mean(axis=0)  # eq. 5, C_b = [q*] K_b
         self._c_b: list[tuple[float, float]] = [(float(x), float(y)) for x, y in c_b]
 
-    def angle(self, positions: FloatArray | Rows) -> float:
+    def angle(self, positions: Rows) -> float:
         """a_rot = atan2(p_perp, p) (eqs. 7-8) for the team's current positions (n rows x, y).
 
         p = sum q_b . c_b and p_perp = sum q_b . c_b^perp with Q_b = [q] K_b and
@@ -74,16 +73,16 @@ class Aligner:
         p = p_perp = 0 for a team standing at one point, where any R is optimal and 0 is
         returned.
         """
-        rows = _rows("Aligner.angle", positions, len(self._c_b))
-        x0, y0 = rows[0][0], rows[0][1]
+        _check_rows("Aligner.angle", positions, len(self._c_b))
+        x0, y0 = positions[0][0], positions[0][1]
         p = p_perp = 0.0
-        for q, (cx, cy) in zip(rows, self._c_b, strict=True):
+        for q, (cx, cy) in zip(positions, self._c_b, strict=True):
             qx, qy = q[0] - x0, q[1] - y0
             p += qx * cx + qy * cy
             p_perp += qy * cx - qx * cy
         return math.atan2(p_perp, p)
 
-    def angle_of_subset(self, positions: FloatArray | Rows, present: Mask) -> float:
+    def angle_of_subset(self, positions: Rows, present: Mask) -> float:
         """a_rot from the robots marked present only (eqs. 5-8 on that sub-team).
 
         Used when the mocap frame lacks some robots: the alignment of the visible ones, with
@@ -91,13 +90,13 @@ class Aligner:
         frame gets the same angle. Returns 0 with fewer than two robots present.
         """
         n = len(self._c_b)
-        rows = _rows("Aligner.angle_of_subset", positions, n)
+        _check_rows("Aligner.angle_of_subset", positions, n)
         if len(present) != n:
             raise ValueError(
                 f"Aligner.angle_of_subset: expected present of shape ({n},), got {len(present)}"
             )
         ref = self.reference.tolist()
-        picked = [(rows[k], ref[k]) for k in range(n) if present[k]]
+        picked = [(positions[k], ref[k]) for k in range(n) if present[k]]
         if len(picked) < 2:
             return 0.0
         m = len(picked)

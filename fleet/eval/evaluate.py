@@ -69,15 +69,17 @@ def evaluate(scenario: Scenario, on_frame: FrameHook | None = None) -> Evaluatio
         frames.append(meter(poses, targets))
         if on_frame is not None:
             on_frame(k, t, frames[-1])
+        # The step takes Python rows: one conversion per frame, shared by every agent.
+        pose_rows, target_rows = poses.tolist(), targets.tolist()
         results = []
         for i, agent in enumerate(agents):
-            result, states[i] = agent(states[i], t, poses, targets)
+            result, states[i] = agent(states[i], t, pose_rows, target_rows)
             results.append(result)
             commands[k, i] = (result.v, result.w)
         internals.append(results)
         poses = np.array(
             [
-                integrate(Pose(*poses[i].tolist()), *bases[i].executed(float(v), float(w)), dt)
+                integrate(Pose(*pose_rows[i]), *bases[i].executed(float(v), float(w)), dt)
                 for i, (v, w) in enumerate(commands[k])
             ]
         )

@@ -154,18 +154,7 @@ class _Feed:
         sent = self._sent.get(t.frame_seq, 0.0)
         latency = (t.sent - sent) * 1e3 if sent > 0.0 and t.sent > 0.0 else math.nan
         self.logger.command(robot, t.frame_seq, t.v, t.w, latency)
-        self.logger.telemetry(
-            robot,
-            t.frame_seq,
-            status=t.status,
-            reason=t.reason,
-            s=t.s,
-            u=t.u,
-            pid=(t.pid_p, t.pid_i, t.pid_d),
-            g=t.g,
-            desired=t.desired,
-            a_rot=t.a_rot,
-        )
+        self.logger.telemetry(robot, t)
         self.telemetry += 1
 
     def alive(self, robot: str, present: bool) -> None:

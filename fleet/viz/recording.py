@@ -21,11 +21,13 @@ import rerun as rr
 import rerun.blueprint as rrb
 from numpy.typing import NDArray
 
+from fleet.control.agent import step_numbers
 from fleet.control.formation import reference_positions
 from fleet.control.geometry import Point, convex_hull, hull_center, offset_curve
 from fleet.control.robots import WAFFLE_PI
 from fleet.eval.metrics import FrameMeter
 from fleet.eval.trace import Trace
+from fleet.wire.messages import Telemetry
 
 FloatArray = NDArray[np.float64]
 
@@ -309,36 +311,24 @@ class RunLogger:
         if math.isfinite(latency_ms):
             self._put_scalars(f"robots/{robot}/latency_ms", seq, stamp, latency_ms)
 
-    def telemetry(
-        self,
-        robot: str,
-        frame_seq: int,
-        *,
-        status: str,
-        reason: str = "",
-        s: float,
-        u: Point,
-        pid: tuple[Point, Point, Point],
-        g: Point,
-        desired: Point,
-        a_rot: float,
-    ) -> None:
+    def telemetry(self, robot: str, t: Telemetry) -> None:
+        """``robot``'s telemetry, at the frame it was computed from (``t.frame_seq``)."""
         if robot not in self.index:
             return
-        seq, stamp = self._at(frame_seq)
-        self.status(robot, status if not reason else f"{status}: {reason}", seq, stamp)
-        if status != "ok" or frame_seq not in self._stamps:
+        seq, stamp = self._at(t.frame_seq)
+        self.status(robot, t.status if not t.reason else f"{t.status}: {t.reason}", seq, stamp)
+        if t.status != "ok" or t.frame_seq not in self._stamps:
             return
-        self._put_scalars(f"robots/{robot}/s", seq, stamp, s)
-        self._put_scalars(f"robots/{robot}/u", seq, stamp, *u)
-        for name, term in zip(("p", "i", "d"), pid, strict=True):
+        self._put_scalars(f"robots/{robot}/s", seq, stamp, t.s)
+        self._put_scalars(f"robots/{robot}/u", seq, stamp, *t.u)
+        for name, term in (("p", t.pid_p), ("i", t.pid_i), ("d", t.pid_d)):
             self._put_scalars(f"robots/{robot}/pid/{name}", seq, stamp, *term)
-        self._goals.setdefault(seq, {})[robot] = (g, desired)
+        self._goals.setdefault(seq, {})[robot] = (t.g, t.desired)
         if len(self._goals[seq]) == len(self.ids):
             self._emit_goals(seq)
         if seq not in self._a_rot_seen:  # every agent reports the same a_rot for a frame
             self._a_rot_seen.add(seq)
-            self._put_scalars("metrics/a_rot", seq, stamp, a_rot)
+            self._put_scalars("metrics/a_rot", seq, stamp, t.a_rot)
 
     def status(self, robot: str, text: str, seq: int | None = None, stamp: float = 0.0) -> None:
         """``robots/{id}/status``, logged when it changes (alive, ok, stale: ..., stopped)."""
@@ -472,21 +462,14 @@ def open_recording(
 
 
 def log_trace(logger: RunLogger, trace: Trace) -> None:
-    """A lockstep run (``fleet eval``), frame by frame, as the live recorder would see it; its
-    latencies are 0: nothing travels."""
+    """A lockstep run (``fleet eval``), frame by frame, as the live recorder would see it: each
+    step as the telemetry its agent would publish. Its latencies are 0: nothing travels."""
     for k, stamp in enumerate(trace.times.tolist()):
         logger.frame(k, stamp, trace.robots[k], trace.targets[k])
         for rid, r in zip(logger.ids, trace.steps[k], strict=True):
-            logger.command(rid, k, r.v, r.w, 0.0)
-            logger.telemetry(
-                rid,
-                k,
-                status="ok",
-                s=r.s,
-                u=r.u,
-                pid=(r.pid.p, r.pid.i, r.pid.d),
-                g=r.g,
-                desired=r.desired,
-                a_rot=r.a_rot,
+            t = Telemetry(
+                robot=rid, seq=k, frame_seq=k, stamp=stamp, status="ok", **step_numbers(r)
             )
+            logger.command(rid, k, t.v, t.w, 0.0)
+            logger.telemetry(rid, t)
     logger.flush(final=True)

@@ -87,10 +87,11 @@ def test_outside_tool_publishing_plain_msgpack_frames_drives_the_agents(
         wait_for(partial(_all_answered, watch, seq), 10.0, f"every agent's command for {seq}")
         time.sleep(0.1)  # past the agents' stale window: each frame starts a fresh PID
     params = control_params(scenario.control)
+    pose_rows, target_rows = poses.tolist(), targets.tolist()
     for k, robot in enumerate(ROBOTS):
         step = make_agent_step(params, len(ROBOTS), k)
         for seq in range(1, 4):
-            expected, _ = step(PidState(), 0.02 * seq, poses, targets)
+            expected, _ = step(PidState(), 0.02 * seq, pose_rows, target_rows)
             got = next(c for c in watch.cmds[robot] if c.frame_seq == seq)
             assert (got.v, got.w) == pytest.approx((expected.v, expected.w), abs=1e-12)
 

@@ -12,7 +12,7 @@ import pytest
 from numpy.typing import NDArray
 
 from fleet.control.agent import AgentStep, StepResult, make_agent_step
-from fleet.control.formation import FloatArray, Mask, Rows
+from fleet.control.formation import Mask, Rows
 from fleet.control.params import control_params
 from fleet.control.pid import PidState
 from fleet.wire.messages import Command, Frame, Telemetry, encode
@@ -37,7 +37,9 @@ def agent_step(run: Run, robot: str = "r1") -> AgentStep:
 def step_on(
     run: Run, step: AgentStep, state: PidState, k: int, present: NDArray[np.bool_] | None = None
 ) -> tuple[StepResult, PidState]:
-    return step(state, float(run.times[k]), run.robots[k], run.targets[k], present)
+    return step(
+        state, float(run.times[k]), run.robots[k].tolist(), run.targets[k].tolist(), present
+    )
 
 
 def assert_same(out: Output, result: StepResult, frame: Frame) -> None:
@@ -211,8 +213,8 @@ class Spoiled:
         self,
         state: PidState,
         stamp: float,
-        robots: FloatArray | Rows,
-        targets: FloatArray | Rows,
+        robots: Rows,
+        targets: Rows,
         present: Mask | None = None,
     ) -> tuple[StepResult, PidState]:
         result, next_state = self.real(state, stamp, robots, targets, present)

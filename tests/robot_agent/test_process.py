@@ -141,7 +141,9 @@ def test_a_frame_gives_the_command_of_the_pure_step(agent: Agent, run: Run) -> N
     agent.send(frame)
     command = agent.command_for(1000)
     step = make_agent_step(control_params(run.team.control), 5, 0)
-    expected, _ = step(PidState(), frame.stamp, run.robots[LATE], run.targets[LATE])
+    expected, _ = step(
+        PidState(), frame.stamp, run.robots[LATE].tolist(), run.targets[LATE].tolist()
+    )
     assert (command.v, command.w) == (expected.v, expected.w)
     assert command.v != 0.0
     assert command.stamp == frame.stamp

@@ -75,7 +75,8 @@ def _team_steps(params: ControlParams, n: int) -> list[AgentStep]:
 def _team_results(
     steps: list[AgentStep], robots: FloatArray, targets: FloatArray, stamp: float = 0.0
 ) -> list[StepResult]:
-    return [step(PidState(), stamp, robots, targets)[0] for step in steps]
+    robot_rows, target_rows = robots.tolist(), targets.tolist()
+    return [step(PidState(), stamp, robot_rows, target_rows)[0] for step in steps]
 
 
 def _rotate(points: FloatArray, phi: float, pivot: FloatArray) -> FloatArray:
@@ -162,10 +163,11 @@ def test_proportional_single_integrators_keep_a_rot_constant(
     a0: float | None = None
     for k in range(200):
         t = k * DT
-        poses = np.column_stack((xy, np.zeros(n)))
+        poses = np.column_stack((xy, np.zeros(n))).tolist()
+        targets = scene.targets(t).tolist()
         results: list[StepResult] = []
         for i, step in enumerate(steps):
-            result, states[i] = step(states[i], t, poses, scene.targets(t))
+            result, states[i] = step(states[i], t, poses, targets)
             results.append(result)
         assert len({r.a_rot for r in results}) == 1, "agents disagree on a_rot"
         a_rot = results[0].a_rot
@@ -195,10 +197,11 @@ def test_pid_single_integrators_without_anti_windup_keep_a_rot_constant(
     a0: float | None = None
     for k in range(150):
         t = k * DT
-        poses = np.column_stack((xy, np.zeros(n)))
+        poses = np.column_stack((xy, np.zeros(n))).tolist()
+        targets = scene.targets(t).tolist()
         results: list[StepResult] = []
         for i, step in enumerate(steps):
-            result, states[i] = step(states[i], t, poses, scene.targets(t))
+            result, states[i] = step(states[i], t, poses, targets)
             results.append(result)
         a0 = results[0].a_rot if a0 is None else a0
         # Exact in exact arithmetic; 150 steps of I and D terms accumulate rounding (~1e-9).
@@ -290,8 +293,8 @@ def test_translating_a_small_group_far_away_translates_its_center() -> None:
     robots = np.array([[2.0, 0.0, 0.0], [-1.0, 1.7, 0.0], [-1.0, -1.7, 0.0]])
     moved = robots + np.array([*shift, 0.0])
     step = make_agent_step(ControlParams(d=1.0), 3, 0)
-    near, _ = step(PidState(), 0.0, robots, triangle)
-    far, _ = step(PidState(), 0.0, moved, triangle + shift)
+    near, _ = step(PidState(), 0.0, robots.tolist(), triangle.tolist())
+    far, _ = step(PidState(), 0.0, moved.tolist(), (triangle + shift).tolist())
     assert near.center == pytest.approx((1.333333e-5, 0.833333e-5), rel=1e-5)
     _assert_close(far.center, np.asarray(near.center) + shift, 1e-9)
 
@@ -416,7 +419,7 @@ def _assert_finite_and_bounded(result: StepResult, params: ControlParams) -> Non
 @pytest.mark.parametrize("method", methods)
 @pytest.mark.parametrize("name", list(DEGENERATE_FRAMES))
 def test_degenerate_frames_give_finite_bounded_commands(name: str, method: Method) -> None:
-    robots, targets = DEGENERATE_FRAMES[name]
+    robots, targets = (a.tolist() for a in DEGENERATE_FRAMES[name])
     params = ControlParams(d=0.8, method=method)
     for step in _team_steps(params, len(robots)):
         state = PidState()
@@ -440,10 +443,9 @@ def test_frames_on_a_coarse_grid_give_finite_bounded_commands(
 ) -> None:
     """Grid points make coincident robots, collinear targets and robots on q_c likely."""
     params = ControlParams(d=0.5, method=method)
-    poses, group = np.array(robots), np.array(targets)
     for step in _team_steps(params, len(robots)):
-        _, state = step(PidState(), 0.0, poses, group)
-        result, _ = step(state, 0.1, poses, group)
+        _, state = step(PidState(), 0.0, robots, targets)
+        result, _ = step(state, 0.1, robots, targets)
         _assert_finite_and_bounded(result, params)
 
 
@@ -492,7 +494,7 @@ def test_small_errors_map_through_eq_13_unsaturated() -> None:
     params = ControlParams(d=1.0, gains=Gains(kp=1.2, kv=1.0, kw=4.0))
     robots, _ = _desired_team(params, 0.4, SQUARE, _RING_ANGLES)
     robots[0, :2] += (0.01, 0.02)
-    result, _ = make_agent_step(params, 5, 0)(PidState(), 0.0, robots, SQUARE)
+    result, _ = make_agent_step(params, 5, 0)(PidState(), 0.0, robots.tolist(), SQUARE.tolist())
     assert 0.005 < math.hypot(*result.u) < 0.05
     vx, vy = result.velocity
     theta = robots[0, 2]
@@ -510,7 +512,7 @@ def test_robots_of_the_wrong_shape_are_rejected_naming_the_shape(
 ) -> None:
     step = make_agent_step(ControlParams(d=1.0), 5, 0)
     with pytest.raises(ValueError, match=r"robots must have shape \(5, 3\)"):
-        step(PidState(), 0.0, np.zeros(shape), SQUARE)
+        step(PidState(), 0.0, np.zeros(shape).tolist(), SQUARE.tolist())
 
 
 @pytest.mark.parametrize("shape", [(0, 2), (4, 3), (4,), (4, 1), (2, 2, 2)])
@@ -519,7 +521,7 @@ def test_targets_of_the_wrong_shape_are_rejected_naming_the_shape(
 ) -> None:
     step = make_agent_step(ControlParams(d=1.0), 5, 0)
     with pytest.raises(ValueError, match=r"targets must have shape \(n_t >= 1, 2\)"):
-        step(PidState(), 0.0, RING, np.zeros(shape))
+        step(PidState(), 0.0, RING.tolist(), np.zeros(shape).tolist())
 
 
 @pytest.mark.parametrize("n", [-1, 0, 1, 2])
@@ -545,7 +547,7 @@ def test_center_method_uses_the_fixed_scale_center_radius_over_d0(frame: str) ->
 def test_hull_method_scale_is_exit_distance_plus_d_over_d0() -> None:
     params = ControlParams(d=0.8, d0=2.0)
     robots = _with_robot(0, 1.0, -3.0)  # straight below q_c = (1, 1): exits at (1, 0)
-    result, _ = make_agent_step(params, 5, 0)(PidState(), 0.0, robots, SQUARE)
+    result, _ = make_agent_step(params, 5, 0)(PidState(), 0.0, robots.tolist(), SQUARE.tolist())
     assert result.g == pytest.approx((1.0, 0.0))
     assert result.s == pytest.approx((1.0 + 0.8) / 2.0)
 
@@ -559,14 +561,14 @@ def _busy_state() -> PidState:
 
 def test_the_step_returns_identical_outputs_for_identical_inputs() -> None:
     step = make_agent_step(ControlParams(d=0.8), 5, 2)
-    first = step(_busy_state(), 1.1, RING.copy(), SQUARE.copy())
-    step(PidState(), 7.0, _all_at(3.0, 3.0), SQUARE + 5.0)  # an unrelated call in between
-    again = step(_busy_state(), 1.1, RING.copy(), SQUARE.copy())
+    first = step(_busy_state(), 1.1, RING.tolist(), SQUARE.tolist())
+    step(PidState(), 7.0, _all_at(3.0, 3.0).tolist(), (SQUARE + 5.0).tolist())  # unrelated
+    again = step(_busy_state(), 1.1, RING.tolist(), SQUARE.tolist())
     assert again == first
 
 
-def test_the_step_does_not_modify_its_input_arrays() -> None:
-    robots, targets = RING.copy(), SQUARE.copy()
+def test_the_step_does_not_modify_its_input_rows() -> None:
+    robots, targets = RING.tolist(), SQUARE.tolist()
     step = make_agent_step(ControlParams(d=0.8), 5, 2)
     state = _busy_state()
     step(state, 1.1, robots, targets)
@@ -575,10 +577,9 @@ def test_the_step_does_not_modify_its_input_arrays() -> None:
     assert state == _busy_state()
 
 
-def test_the_step_accepts_read_only_arrays() -> None:
-    robots, targets = RING.copy(), SQUARE.copy()
-    robots.flags.writeable = False
-    targets.flags.writeable = False
+def test_the_step_accepts_read_only_rows() -> None:
+    robots = tuple(tuple(row) for row in RING.tolist())
+    targets = tuple(tuple(row) for row in SQUARE.tolist())
     step = make_agent_step(ControlParams(d=0.8), 5, 2)
     result, _ = step(_busy_state(), 1.1, robots, targets)
-    assert result == step(_busy_state(), 1.1, RING.copy(), SQUARE.copy())[0]
+    assert result == step(_busy_state(), 1.1, RING.tolist(), SQUARE.tolist())[0]

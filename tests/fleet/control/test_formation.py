@@ -46,16 +46,16 @@ def test_kabsch_recovers_a_rotation_of_the_reference(
     ref = reference_positions(n, 1.0)
     r11, r12, r21, r22 = rotation(angle)
     team = scale * ref @ np.array([[r11, r12], [r21, r22]]).T + shift
-    assert Aligner(ref).angle(team) == pytest.approx(angle, abs=1e-9)
+    assert Aligner(ref).angle(team.tolist()) == pytest.approx(angle, abs=1e-9)
 
 
 def test_kabsch_of_coincident_robots_is_zero() -> None:
-    assert Aligner(reference_positions(5, 1.0)).angle(np.ones((5, 2))) == 0.0
+    assert Aligner(reference_positions(5, 1.0)).angle(np.ones((5, 2)).tolist()) == 0.0
 
 
 def test_kabsch_names_the_expected_shape() -> None:
     with pytest.raises(ValueError, match=r"expected shape \(5, 2\)"):
-        Aligner(reference_positions(5, 1.0)).angle(np.zeros((4, 2)))
+        Aligner(reference_positions(5, 1.0)).angle(np.zeros((4, 2)).tolist())
 
 
 def test_hull_scale_adds_the_safety_distance_to_the_center_to_exit_distance() -> None:
@@ -78,12 +78,14 @@ def test_configuration_error_points_from_robot_to_rotated_scaled_reference() -> 
 def test_subset_alignment_matches_full_alignment_and_ignores_absent_rows() -> None:
     ref = reference_positions(6, 1.0)
     r11, r12, r21, r22 = rotation(0.7)
-    team = 2.0 * ref @ np.array([[r11, r12], [r21, r22]]).T + 5.0
+    team_xy = 2.0 * ref @ np.array([[r11, r12], [r21, r22]]).T + 5.0
+    team = team_xy.tolist()
     aligner = Aligner(ref)
     everyone = np.ones(6, dtype=bool)
     assert aligner.angle_of_subset(team, everyone) == pytest.approx(aligner.angle(team))
     some = np.array([True, False, True, True, False, True])
-    garbage = team.copy()
-    garbage[~some] = 1e6
+    garbage_xy = team_xy.copy()
+    garbage_xy[~some] = 1e6
+    garbage = garbage_xy.tolist()
     assert aligner.angle_of_subset(garbage, some) == pytest.approx(0.7)
     assert aligner.angle_of_subset(team, np.eye(6, dtype=bool)[0]) == 0.0
