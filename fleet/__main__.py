@@ -1,5 +1,7 @@
+"""``python -m fleet``: the same as ``fleet``."""
+
 import sys
 
-from fleet.cli import main
+from fleet.cli import cli
 
-sys.exit(main())
+sys.exit(cli())

@@ -1,4 +1,10 @@
-"""The ``fleet`` command: eval (lockstep), up (live), record, view, compare, router, bench."""
+"""The ``fleet`` command: eval (lockstep), up (live), record, view, compare, router, bench.
+
+:func:`cli` parses, runs one ``cmd_*`` (each hands parsed values to the typed function that
+does the work: :func:`fleet.live.up.main`, :func:`fleet.live.recorder.main`, ...) and maps
+errors to the exit codes of :mod:`fleet.wire.exits`. A bad input is one line on stderr,
+``fleet COMMAND: ...``; the log lines of ``up``, ``record`` and ``router`` are ``[NAME] ...``.
+"""
 
 from __future__ import annotations
 
@@ -24,15 +30,14 @@ from fleet.eval.metrics import FrameMetrics, Report
 from fleet.eval.paper import TABLE_II
 from fleet.eval.series import FILE_NAME as SERIES_NAME
 from fleet.eval.series import SUMMARY_NAME, RunSeries, from_trace
-from fleet.live import router as fleet_router
+from fleet.live import recorder, router, up
 from fleet.live.progress import Progress
-from fleet.live.recorder import add_args as add_record_args
-from fleet.live.recorder import main as record_main
-from fleet.live.recorder import split_connect
-from fleet.live.up import RRD_NAME, up
+from fleet.live.up import RRD_NAME
 from fleet.viz.plots import compare_figure, summary_figure
 from fleet.viz.recording import RunLogger, log_trace, open_recording
+from fleet.wire import exits
 from fleet.wire.argtypes import positive_float
+from fleet.wire.runtime import StopFlag, setup_logging
 from fleet.wire.zsession import DEFAULT_FLEET, DEFAULT_ROUTER, add_zenoh_args, config_from_args
 
 _COLUMNS = (
@@ -116,7 +121,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         if args.out is not None:
             out = Path(args.out) if len(scenarios) == 1 else Path(args.out) / s.name
             write_run(s, evaluation, out)
-    return 0
+    return exits.OK
 
 
 def write_run(scenario: Scenario, evaluation: Evaluation, out: Path) -> None:
@@ -145,7 +150,7 @@ def write_run(scenario: Scenario, evaluation: Evaluation, out: Path) -> None:
 def cmd_record(args: argparse.Namespace) -> int:
     team = load_team(args.team) if args.team is not None else None
     try:
-        args.connect, viewer = split_connect(args.connect)
+        args.connect, viewer = recorder.split_connect(args.connect)
         if viewer is not None and args.spawn:
             raise ValueError("--spawn and --connect URL: choose one viewer")
         if args.out is None and viewer is None and not args.spawn:
@@ -153,8 +158,8 @@ def cmd_record(args: argparse.Namespace) -> int:
         config = config_from_args(args)
     except (ValueError, zenoh.ZError) as err:
         print(f"fleet record: {err}", file=sys.stderr)
-        return 2
-    record_main(
+        return exits.USAGE
+    recorder.main(
         config,
         args.fleet,
         out=Path(args.out) if args.out else None,
@@ -163,14 +168,14 @@ def cmd_record(args: argparse.Namespace) -> int:
         team=team,
         stats_path=Path(args.stats) if args.stats else None,
     )
-    return 0
+    return exits.OK
 
 
 def cmd_view(args: argparse.Namespace) -> int:
     path = Path(args.recording)
     if not path.is_file():
         print(f"fleet view: {path}: no such file", file=sys.stderr)
-        return 2
+        return exits.USAGE
     if sys.platform.startswith("linux") and not (
         os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
     ):
@@ -180,7 +185,7 @@ def cmd_view(args: argparse.Namespace) -> int:
             f"from here with `rerun --web-viewer {path}` and open the address it prints.",
             file=sys.stderr,
         )
-        return 1
+        return exits.FAILURE
     return subprocess.call([sys.executable, "-m", "rerun", str(path)])
 
 
@@ -189,16 +194,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
         a, b = RunSeries.load(Path(args.run_a)), RunSeries.load(Path(args.run_b))
     except (FileNotFoundError, KeyError, ValueError) as err:
         print(f"fleet compare: {err}", file=sys.stderr)
-        return 2
+        return exits.USAGE
     labels = (args.label_a, args.label_b) if args.label_a and args.label_b else None
     compare_figure(a, b, Path(args.out), labels=labels)
     print(f"fleet compare: wrote {args.out}", file=sys.stderr)
-    return 0
+    return exits.OK
 
 
 def cmd_up(args: argparse.Namespace) -> int:
     viewer = ["--spawn"] if args.spawn else ["--connect", args.connect] if args.connect else []
-    return up(
+    return up.main(
         args.scenario,
         speed=args.speed,
         out=Path(args.out),
@@ -217,7 +222,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
     else:
         result = bench_control(iterations=args.iterations)
     print(json.dumps(result, indent=2))
-    return 0
+    return exits.OK
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    stop = StopFlag()
+    config, listen = router.router_config(args)
+    return router.main(config, listen, stop=stop)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -274,7 +285,7 @@ def build_parser() -> argparse.ArgumentParser:
     live.set_defaults(func=cmd_up)
 
     rec = sub.add_parser("record", help="record a live fleet into rerun (file, viewer or both)")
-    add_record_args(rec)
+    recorder.add_args(rec)
     add_zenoh_args(rec)
     rec.set_defaults(func=cmd_record)
 
@@ -290,9 +301,9 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.add_argument("--label-b", metavar="TEXT", help="legend of RUN_B")
     cmp.set_defaults(func=cmd_compare)
 
-    router = sub.add_parser("router", help="run a Zenoh router alone (multi-machine setups)")
-    add_zenoh_args(router)
-    router.set_defaults(func=fleet_router.main)
+    rtr = sub.add_parser("router", help="run a Zenoh router alone (multi-machine setups)")
+    add_zenoh_args(rtr)
+    rtr.set_defaults(func=cmd_router)
 
     bench = sub.add_parser("bench", help="benchmarks that print JSON figures")
     bench.add_argument(
@@ -311,17 +322,30 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+# The name in the log lines of each subcommand that logs; ``bench`` logs only through the
+# ``fleet up`` runs it makes.
+_LOG_NAMES = {"up": up.NAME, "bench": up.NAME, "record": recorder.NAME, "router": router.NAME}
+
+
+def cli(argv: Sequence[str] | None = None) -> int:
+    """``fleet``: parse, run the subcommand; its exit status."""
     args = build_parser().parse_args(argv)
+    setup_logging(_LOG_NAMES.get(args.command, "fleet"))
     try:
         code: int = args.func(args)
     except ConfigError as err:
         print(f"fleet {args.command}: {err}", file=sys.stderr)
-        return 2
+        return exits.USAGE
+    except zenoh.ZError as err:
+        print(f"fleet {args.command}: zenoh: {err}", file=sys.stderr)
+        return exits.FAILURE
     except KeyboardInterrupt:
-        return 130
+        return exits.INTERRUPTED
     return code
 
 
+main = cli  # the name pyproject.toml's [project.scripts] gives the ``fleet`` entry point
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli())

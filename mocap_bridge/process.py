@@ -11,12 +11,17 @@ Without ``--source``, a rig file's ``[source]`` table names the source (``--moca
 flags over its ``options``), else it is ``sim``. ``--team FILE`` checks that the rig has a
 robot body for every robot of the fleet file (and the one its ``body`` names) before streaming.
 
-Exit status: 0 on SIGINT/SIGTERM, 1 when the Zenoh session cannot be opened, 2 for bad flags.
+Each source's library (rerun for a replay, libmotioncapture, qtm-rt) is imported only when that
+source is chosen: ``--source sim`` starts without them.
+
+Exit status (:mod:`fleet.wire.exits`): OK (0) on SIGINT/SIGTERM or after a replay's last frame,
+FAILURE (1) when the Zenoh session cannot be opened, USAGE (2) for bad flags, files or sources.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -28,22 +33,17 @@ import zenoh
 
 from fleet.config.loader import ConfigError, load_team
 from fleet.config.rig import Rig, load_rig, team_problem
-from fleet.wire import keys
+from fleet.wire import exits, keys
 from fleet.wire.argtypes import positive_float
 from fleet.wire.messages import ENCODING, Frame, encode
-from fleet.wire.runtime import StopFlag, say
+from fleet.wire.runtime import StopFlag, setup_logging
 from fleet.wire.zsession import add_zenoh_args, config_from_args, wait_for_subscriber
-from mocap_bridge.motioncapture_source import MotionCaptureSource
-from mocap_bridge.qualisys_source import QualisysError, QualisysSource, parse_address
-from mocap_bridge.replay_source import ReplayError, ReplaySource
 from mocap_bridge.sim_source import SimSource
-from mocap_bridge.source import Source
+from mocap_bridge.source import Source, SourceError, ThreadSource
 
 NAME = "mocap-bridge"
 
-EXIT_OK = 0
-EXIT_ZENOH = 1
-EXIT_USAGE = 2
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -58,44 +58,46 @@ class SourceOptions:
 
 SourceFactory = Callable[[zenoh.Session, str, SourceOptions], Source]
 
-
-def _log(message: str) -> None:
-    say(NAME, message)
+# Each factory imports its source's module, and so its library, only when it is called.
 
 
 def _sim_source(session: zenoh.Session, fleet: str, options: SourceOptions) -> Source:
-    return SimSource(session, fleet, log=_log)
+    return SimSource(session, fleet, log=log.warning)
 
 
 def _replay_source(session: zenoh.Session, fleet: str, options: SourceOptions) -> Source:
     if options.arg is None:
-        raise ReplayError("--source replay needs a FILE (.rrd or .csv)")
+        raise SourceError("--source replay needs a FILE (.rrd or .csv)")
+    from mocap_bridge.replay_source import ReplaySource  # rerun, pyarrow
+
     source = ReplaySource.of(Path(options.arg), options.replay_speed)
-    _log(f"replaying {len(source.frames)} frames of {options.arg} at x{options.replay_speed:g}")
+    log.info(f"replaying {len(source.frames)} frames of {options.arg} at x{options.replay_speed:g}")
     return source
 
 
 def _motioncapture_source(session: zenoh.Session, fleet: str, options: SourceOptions) -> Source:
     if options.arg is None or options.rig is None:
-        raise ReplayError(
+        raise SourceError(
             "--source motioncapture needs a TYPE (vicon, optitrack, qualisys, "
             "vrpn, mock, ...) and --rig FILE"
         )
+    from mocap_bridge.motioncapture_source import MotionCaptureSource  # libmotioncapture
+
     rig = options.rig
-    source = MotionCaptureSource(options.arg, dict(options.mocap_options), rig, log=_log)
-    _log(f"motioncapture {options.arg!r}: {len(rig.bodies)} bodies of rig {rig.name!r}")
+    source = MotionCaptureSource(options.arg, dict(options.mocap_options), rig, log=log.warning)
+    log.info(f"motioncapture {options.arg!r}: {len(rig.bodies)} bodies of rig {rig.name!r}")
     return source
 
 
 def _qualisys_source(session: zenoh.Session, fleet: str, options: SourceOptions) -> Source:
     if options.arg is None or options.rig is None:
-        raise QualisysError(
-            "--source qualisys needs a HOST[:PORT] (the QTM computer) and --rig FILE"
-        )
+        raise SourceError("--source qualisys needs a HOST[:PORT] (the QTM computer) and --rig FILE")
+    from mocap_bridge.qualisys_source import QualisysSource, parse_address  # qtm-rt
+
     host, port = parse_address(options.arg)
     rig = options.rig
-    source = QualisysSource(host, port, rig, log=_log, options=dict(options.mocap_options))
-    _log(
+    source = QualisysSource(host, port, rig, log=log.warning, options=dict(options.mocap_options))
+    log.info(
         f"qualisys {host}:{port} ({source.frames_arg}): {len(rig.bodies)} bodies of rig "
         f"{rig.name!r}, {rig.rate:g} Hz +- {100 * rig.rate_tolerance:g} %"
     )
@@ -109,6 +111,10 @@ SOURCES: dict[str, SourceFactory] = {
     "qualisys": _qualisys_source,
 }
 """Source name (``--source``) -> how to build it from the bridge's session, fleet, options."""
+
+_ENDS = frozenset({"replay"})
+"""Sources with a last frame: the bridge waits for a subscriber before the first (a recording
+has no second chance) and stops after the last."""
 
 
 _SUBSCRIBER_WAIT = 5.0  # s a replay waits for its first subscriber before frame 0
@@ -148,27 +154,27 @@ def main(
     try:
         session = zenoh.open(config)
     except zenoh.ZError as err:
-        _log(f"cannot open the zenoh session: {err}")
-        return EXIT_ZENOH
+        log.error(f"cannot open the zenoh session: {err}")
+        return exits.FAILURE
     with (
         session,
         session.declare_publisher(keys.frame(fleet), encoding=zenoh.Encoding(ENCODING)) as pub,
         make_source(session, fleet, options) as frames,  # closed first: no forwarding after
     ):
         forwarder = Forwarder(pub)
-        replay = isinstance(frames, ReplaySource)  # a recording has no second chance
-        if replay and not wait_for_subscriber(pub, _SUBSCRIBER_WAIT, stop) and not stop.is_set():
-            _log(f"nobody subscribes after {_SUBSCRIBER_WAIT:g} s: replaying anyway")
+        ends = source in _ENDS
+        if ends and not wait_for_subscriber(pub, _SUBSCRIBER_WAIT, stop) and not stop.is_set():
+            log.warning(f"nobody subscribes after {_SUBSCRIBER_WAIT:g} s: replaying anyway")
         frames.start(forwarder)
-        _log(f"forwarding frames from source {frames.name!r} to {keys.frame(fleet)}")
+        log.info(f"forwarding frames from source {frames.name!r} to {keys.frame(fleet)}")
         while not stop.wait(0.1):
-            if isinstance(frames, ReplaySource) and frames.finished:
+            if ends and isinstance(frames, ThreadSource) and frames.finished:
                 break
-    _log(f"forwarded {forwarder.forwarded} frames, dropped {frames.dropped} malformed")
-    return EXIT_OK
+    log.info(f"forwarded {forwarder.forwarded} frames, dropped {frames.dropped} malformed")
+    return exits.OK
 
 
-def parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog=NAME,
         description="Motion-capture bridge: publishes every frame of a source on "
@@ -213,8 +219,11 @@ def parser() -> argparse.ArgumentParser:
 
 
 def cli(argv: Sequence[str] | None = None) -> int:
+    """``mocap-bridge``: parse, load the rig (and check it against ``--team``), pick the source,
+    run :func:`main`; its exit status."""
     stop = StopFlag()  # first, so that Ctrl-C while starting is a clean stop too
-    args = parser().parse_args(argv)
+    args = build_parser().parse_args(argv)
+    setup_logging(NAME)
     try:
         rig = load_rig(args.rig) if args.rig is not None else None
         if args.team is not None:
@@ -225,8 +234,8 @@ def cli(argv: Sequence[str] | None = None) -> int:
             if problem is not None:
                 raise ConfigError(args.team, None, problem)
     except ConfigError as err:
-        _log(str(err))
-        return EXIT_USAGE
+        log.error(str(err))
+        return exits.USAGE
     from_rig = rig.source if rig is not None and args.source is None else None
     name: str
     rest: list[str]
@@ -235,20 +244,20 @@ def cli(argv: Sequence[str] | None = None) -> int:
     else:
         name, *rest = args.source or ["sim"]
     if name not in SOURCES or len(rest) > 1 or (name == "sim" and rest):
-        _log(
+        log.error(
             f"--source: expected sim, replay FILE, motioncapture TYPE or qualisys HOST[:PORT], "
             f"got {' '.join([name, *rest])}"
         )
-        return EXIT_USAGE
+        return exits.USAGE
     pairs = [o.partition("=") for o in args.mocap_option]
     if any(not sep or not key for key, sep, _ in pairs):
-        _log(f"--mocap-option: expected KEY=VALUE, got {args.mocap_option}")
-        return EXIT_USAGE
+        log.error(f"--mocap-option: expected KEY=VALUE, got {args.mocap_option}")
+        return exits.USAGE
     try:
         config = config_from_args(args)
     except zenoh.ZError as err:
-        _log(f"bad zenoh configuration: {err}")
-        return EXIT_USAGE
+        log.error(f"bad zenoh configuration: {err}")
+        return exits.USAGE
     mocap_options = dict(from_rig.options) if from_rig is not None else {}
     mocap_options.update((k, v) for k, _, v in pairs)  # the flags over the rig file
     options = SourceOptions(
@@ -259,9 +268,9 @@ def cli(argv: Sequence[str] | None = None) -> int:
     )
     try:
         return main(config, args.fleet, source=name, options=options, stop=stop)
-    except (ReplayError, ConfigError, QualisysError) as err:
-        _log(str(err))
-        return EXIT_USAGE
+    except (SourceError, ConfigError) as err:
+        log.error(str(err))
+        return exits.USAGE
     except RuntimeError as err:  # libmotioncapture: unknown type, unreachable system
-        _log(f"motioncapture: {err}")
-        return EXIT_USAGE
+        log.error(f"motioncapture: {err}")
+        return exits.USAGE

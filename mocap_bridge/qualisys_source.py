@@ -50,7 +50,7 @@ import qtm_rt
 
 from fleet.config.rig import Rig, RigBody
 from fleet.wire.messages import Frame, LogFn
-from mocap_bridge.source import FrameCallback, RateMonitor, ThreadSource, rig_body
+from mocap_bridge.source import FrameCallback, RateMonitor, SourceError, ThreadSource, rig_body
 
 DEFAULT_PORT = 22223  # QTM's little-endian RT port
 PROTOCOL_VERSION = "1.25"
@@ -67,7 +67,7 @@ PacketHandler = Callable[[Any], None]  # qtm-rt's on_packet, called with a qtm_r
 QtmBody = tuple[Sequence[float], Sequence[float]]
 
 
-class QualisysError(ValueError):
+class QualisysError(SourceError):
     """A qualisys source that cannot be set up (address, option, rig); ``str()`` is one line."""
 
 

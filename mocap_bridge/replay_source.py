@@ -27,12 +27,12 @@ import pyarrow as pa
 from rerun.chunk import RrdReader
 
 from fleet.wire.messages import Body, Frame
-from mocap_bridge.source import FrameCallback, ThreadSource
+from mocap_bridge.source import FrameCallback, SourceError, ThreadSource
 
 CSV_HEADER = ["stamp", "id", "kind", "x", "y", "yaw"]
 
 
-class ReplayError(ValueError):
+class ReplayError(SourceError):
     """A file that cannot be replayed; ``str()`` is one line naming the file."""
 
 

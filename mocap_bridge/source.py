@@ -28,6 +28,12 @@ from fleet.wire.messages import Body, Frame, LogFn
 FrameCallback = Callable[[Frame], None]
 
 
+class SourceError(ValueError):
+    """A source that cannot be set up or read (its file, address, options or rig); ``str()`` is
+    one line. The bridge exits with ``USAGE`` on it, without importing every source to catch
+    its own subclass."""
+
+
 class Source(Protocol):
     """A motion-capture source: started with a frame callback, closed at the end."""
 

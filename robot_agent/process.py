@@ -6,12 +6,16 @@ newest frame, runs this robot's control step on it and publishes the command on
 ``robots/{id}/cmd`` and its internals on ``robots/{id}/telemetry``, while holding the
 liveliness token ``robots/{id}/alive``. Without usable frames it publishes zero commands at
 the frame rate, saying why. SIGINT and SIGTERM stop it after one last zero command.
+
+Exit status (:mod:`fleet.wire.exits`): OK (0) after a clean stop, FAILURE (1) when Zenoh fails,
+USAGE (2) for a bad file, robot or flag.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import logging
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -21,15 +25,18 @@ import zenoh
 
 from fleet.config.loader import ConfigError, load_team
 from fleet.config.schema import Team
-from fleet.wire import keys
+from fleet.wire import exits, keys
 from fleet.wire.argtypes import positive_float
 from fleet.wire.messages import ENCODING, Frame, Inbox, encode
 from fleet.wire.ros2 import CDR_ENCODING, CmdVelStopper, KeyFormat, cmd_vel_key, encode_cmd_vel
-from fleet.wire.runtime import LatestSlot, StopFlag, Ticker, say
+from fleet.wire.runtime import LatestSlot, StopFlag, Ticker, setup_logging
 from fleet.wire.zsession import add_zenoh_args, config_from_args
 from robot_agent.controller import Controller, Output
 
+NAME = "robot-agent"
 MAX_WAIT = 0.05  # s, longest the loop blocks before it looks at the stop flag again
+
+log = logging.getLogger(__name__)
 
 
 class Ros2Out(NamedTuple):
@@ -73,10 +80,9 @@ def main(
     With ``ros2``, each command also goes out as a ROS 2 cmd_vel (see :mod:`fleet.wire.ros2`): every
     command while the inputs are good, one zero when they go stale or the agent stops, then
     nothing, since a TurtleBot3 base keeps its last cmd_vel."""
-    name = f"robot-agent {robot_id}"
     stop = stop if stop is not None else StopFlag()
     controller = Controller(team, robot_id, speed=speed, start=time.monotonic())
-    inbox: Inbox[Frame] = Inbox(Frame, log=lambda message: say(name, message))
+    inbox: Inbox[Frame] = Inbox(Frame, log=log.warning)
     inbox_lock = threading.Lock()
     slot: LatestSlot[Frame] = LatestSlot()
     encoding = zenoh.Encoding(ENCODING)
@@ -90,8 +96,7 @@ def main(
         if frame is not None:
             slot.put(frame)
 
-    say(
-        name,
+    log.info(
         f"robot {controller.reader.index + 1} of {len(team.robots)} of team {team.name!r}, "
         f"fleet {fleet!r}, frames every {controller.period * 1e3:.1f} ms "
         f"(stale after {controller.stale_after * 1e3:.1f} ms)",
@@ -113,7 +118,7 @@ def main(
             ros_pub = extra.enter_context(
                 session.declare_publisher(key, encoding=zenoh.Encoding(CDR_ENCODING))
             )
-            say(name, f"ROS 2 cmd_vel on {key}")
+            log.info(f"ROS 2 cmd_vel on {key}")
 
         def publish(out: Output) -> None:
             nonlocal commands
@@ -144,7 +149,7 @@ def main(
         slot.overwritten,
         commands,
     )
-    say(name, f"stopped: {summary.line()}")
+    log.info(f"stopped: {summary.line()}")
     return summary
 
 
@@ -181,7 +186,7 @@ def _loop(
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="robot-agent",
+        prog=NAME,
         description="One robot's encirclement controller: mocap frames in, commands out.",
     )
     parser.add_argument("file", metavar="FILE", help="fleet file or scenario file (TOML)")
@@ -251,33 +256,32 @@ def _ros2_out(args: argparse.Namespace, team: Team) -> Ros2Out | None:
 
 
 def cli(argv: Sequence[str] | None = None) -> int:
-    """``robot-agent``: exit 0 after a clean stop, 2 for bad arguments, 1 if Zenoh fails."""
-    name = "robot-agent"
+    """``robot-agent``: parse, load the team, run :func:`main`; the exit status."""
     try:
         args = build_parser().parse_args(argv)
-        name = f"robot-agent {args.robot}"
+        setup_logging(f"{NAME} {args.robot}")
         try:
             team = load_team(args.file, args.overrides)
         except ConfigError as err:
-            say(name, str(err))
-            return 2
+            log.error(str(err))
+            return exits.USAGE
         if args.robot not in team.ids:
-            say(name, f"{args.file}: no robot {args.robot!r} (robots: {', '.join(team.ids)})")
-            return 2
+            log.error(f"{args.file}: no robot {args.robot!r} (robots: {', '.join(team.ids)})")
+            return exits.USAGE
         if not args.connect and args.config is None and team.router is not None:
             args.connect = [team.router]  # the fleet file's router, unless told otherwise
         try:
             keys.check_name("robot id", args.robot)
             config = config_from_args(args)
         except (ValueError, zenoh.ZError) as err:
-            say(name, f"{args.file}: {err}")
-            return 2
+            log.error(f"{args.file}: {err}")
+            return exits.USAGE
         stop = StopFlag()  # from here on SIGINT and SIGTERM stop the agent cleanly
         ros2 = _ros2_out(args, team)
         main(team, args.robot, config, fleet=args.fleet, speed=args.speed, ros2=ros2, stop=stop)
     except zenoh.ZError as err:
-        say(name, f"zenoh: {err}")
-        return 1
+        log.error(f"zenoh: {err}")
+        return exits.FAILURE
     except KeyboardInterrupt:  # Ctrl-C before the StopFlag was installed
-        return 0
-    return 0
+        return exits.OK
+    return exits.OK

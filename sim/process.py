@@ -6,13 +6,15 @@ It publishes the scenario's ground truth, one :class:`~fleet.wire.messages.Frame
 every result depends on simulation time only, so a faster run gives the same trajectories for
 the same commands at the same simulation times.
 
-Exit status: 0 after the last frame or on SIGINT/SIGTERM, 1 when the Zenoh session cannot be
-opened, 2 for a bad scenario or flags, 3 when ``--start-when-alive`` gives up waiting.
+Exit status (:mod:`fleet.wire.exits`): OK (0) after the last frame or on SIGINT/SIGTERM, FAILURE
+(1) when the Zenoh session cannot be opened, USAGE (2) for a bad scenario or flags, NOT_ALIVE (3)
+when ``--start-when-alive`` gives up waiting.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import threading
 import time
@@ -24,10 +26,10 @@ import zenoh
 from fleet.config.loader import ConfigError, load_scenario
 from fleet.config.paths import frame_count
 from fleet.config.schema import Scenario
-from fleet.wire import keys
+from fleet.wire import exits, keys
 from fleet.wire.argtypes import non_negative_float, positive_float, positive_int
 from fleet.wire.messages import ENCODING, Command, Frame, Inbox, encode
-from fleet.wire.runtime import StopFlag, Ticker, say
+from fleet.wire.runtime import StopFlag, Ticker, setup_logging
 from fleet.wire.zsession import add_zenoh_args, config_from_args, wait_for_subscriber
 from sim.kinematics import DEFAULT_CMD_TIMEOUT, SimWorld
 
@@ -35,17 +37,10 @@ NAME = "fleet-sim"
 DEFAULT_SUBSTEPS = 4
 DEFAULT_ALIVE_TIMEOUT = 30.0  # s of wall time
 
-EXIT_OK = 0
-EXIT_ZENOH = 1
-EXIT_USAGE = 2
-EXIT_NOT_ALIVE = 3
-
 _POLL = 0.02  # s, how often the liveliness wait looks at what arrived
 _SUBSCRIBER_WAIT = 5.0  # s of wall time the clock waits for a first subscriber of the truth
 
-
-def _log(message: str) -> None:
-    say(NAME, message)
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -80,7 +75,7 @@ class _CommandSink:
         self._answered = threading.Condition()
         self._answers: dict[str, tuple[int, float]] = {}  # robot -> (newest frame_seq, wall)
         self._waiting: int | None = None  # the frame wait_for is holding
-        self._inbox = Inbox(Command, log=_log)
+        self._inbox = Inbox(Command, log=log.warning)
         self._unknown_said: set[str] = set()
 
     @property
@@ -107,7 +102,7 @@ class _CommandSink:
             self.answered(robot, command.frame_seq)
         if not known and key not in self._unknown_said:
             self._unknown_said.add(key)
-            _log(f"ignoring commands on {key}: not a robot of this scenario")
+            log.warning(f"ignoring commands on {key}: not a robot of this scenario")
 
     def _pause_stop(self, robot: str) -> bool:
         """Whether a stop without a frame from ``robot`` only answers the sim's own pause: the
@@ -170,17 +165,17 @@ def wait_alive(
 
     deadline = time.monotonic() + timeout
     with session.liveliness().declare_subscriber(keys.all_alive(fleet), on_token, history=True):
-        _log(f"waiting up to {timeout:g} s for the agents of {', '.join(robots)}")
+        log.info(f"waiting up to {timeout:g} s for the agents of {', '.join(robots)}")
         said = list(robots)
         while True:
             with lock:
                 missing = [r for r in robots if r not in alive]
             if not missing:
-                _log(f"all {len(robots)} agents alive")
+                log.info(f"all {len(robots)} agents alive")
                 return []
             if missing != said:
                 n = len(robots) - len(missing)
-                _log(f"{n}/{len(robots)} agents alive, missing: {', '.join(missing)}")
+                log.info(f"{n}/{len(robots)} agents alive, missing: {', '.join(missing)}")
                 said = missing
             remaining = deadline - time.monotonic()
             if remaining <= 0.0 or stop.wait(min(_POLL, remaining)):
@@ -259,9 +254,9 @@ def main(
     try:
         session = zenoh.open(config)
     except zenoh.ZError as err:
-        _log(f"cannot open the zenoh session: {err}")
-        return EXIT_ZENOH
-    status = EXIT_OK
+        log.error(f"cannot open the zenoh session: {err}")
+        return exits.FAILURE
+    status = exits.OK
     with (
         session,
         session.declare_subscriber(keys.all_cmds(fleet), sink),
@@ -270,15 +265,17 @@ def main(
         if start_when_alive:
             missing = wait_alive(session, fleet, world.robot_ids, alive_timeout, stop)
             if missing and not stop.is_set():
-                _log(f"gave up after {alive_timeout:g} s: no agent alive for {', '.join(missing)}")
-                status = EXIT_NOT_ALIVE
-        if status == EXIT_OK and not stop.is_set():
+                log.error(
+                    f"gave up after {alive_timeout:g} s: no agent alive for {', '.join(missing)}"
+                )
+                status = exits.NOT_ALIVE
+        if status == exits.OK and not stop.is_set():
             if not wait_for_subscriber(pub, _SUBSCRIBER_WAIT, stop) and not stop.is_set():
-                _log(
+                log.warning(
                     f"nobody subscribes to the truth after {_SUBSCRIBER_WAIT:g} s: starting anyway"
                 )
             steps = frame_count(scenario)
-            _log(
+            log.info(
                 f"running {scenario.name!r}: {steps} frames at {scenario.rate:g} Hz, "
                 f"speed x{speed:g}, on {keys.truth(fleet)}"
             )
@@ -295,15 +292,15 @@ def main(
                 sink=sink,
                 wait_for_commands=wait_for_commands,
             )
-    if status == EXIT_OK:
+    if status == exits.OK:
         with lock:
             stats.malformed = sink.malformed
             stats.timeouts = world.timeouts
-        _log(stats.summary())
+        log.info(stats.summary())
     return status
 
 
-def parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog=NAME,
         description="Kinematic simulator: publishes a scenario's ground truth on "
@@ -358,18 +355,19 @@ def parser() -> argparse.ArgumentParser:
 
 
 def cli(argv: Sequence[str] | None = None) -> int:
+    """``fleet-sim``: parse, load the scenario, run :func:`main`; its exit status."""
     stop = StopFlag()  # first, so that Ctrl-C while loading is a clean stop too
-    args = parser().parse_args(argv)
+    args = build_parser().parse_args(argv)
+    setup_logging(NAME)
     try:
         scenario = load_scenario(args.scenario)
-    except ConfigError as err:
-        _log(str(err))
-        return EXIT_USAGE
-    try:
         config = config_from_args(args)
+    except ConfigError as err:
+        log.error(str(err))
+        return exits.USAGE
     except zenoh.ZError as err:
-        _log(f"bad zenoh configuration: {err}")
-        return EXIT_USAGE
+        log.error(f"bad zenoh configuration: {err}")
+        return exits.USAGE
     return main(
         scenario,
         config,

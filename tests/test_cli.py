@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from fleet.cli import main
+from fleet.cli import cli
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "deploy" / "scenarios"
 REQUIRED = {
@@ -38,7 +38,7 @@ REQUIRED = {
 def test_eval_writes_report_json_with_the_required_fields(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    code = main(
+    code = cli(
         [
             "eval",
             str(SCENARIOS / "paper-test6a.toml"),
@@ -61,7 +61,7 @@ def test_eval_writes_report_json_with_the_required_fields(
 def test_eval_of_several_scenarios_writes_one_directory_each(tmp_path: Path) -> None:
     files = [str(SCENARIOS / f"paper-test{k}.toml") for k in ("4", "5")]
     assert (
-        main(["eval", *files, "--method", "center", "--set", "duration=2", "--out", str(tmp_path)])
+        cli(["eval", *files, "--method", "center", "--set", "duration=2", "--out", str(tmp_path)])
         == 0
     )
     for name in ("paper-test4", "paper-test5"):
@@ -91,7 +91,7 @@ def test_bad_scenario_exits_2_with_one_line_naming_file_and_field(tmp_path: Path
 def test_bad_override_is_reported_before_anything_runs(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    code = main(["eval", str(SCENARIOS / "paper-test1.toml"), "--set", "control.kpp=1"])
+    code = cli(["eval", str(SCENARIOS / "paper-test1.toml"), "--set", "control.kpp=1"])
     assert code == 2
     captured = capsys.readouterr()
     assert "control.kpp" in captured.err
@@ -99,18 +99,18 @@ def test_bad_override_is_reported_before_anything_runs(
 
 
 def test_missing_file_exits_2(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["eval", "no/such/file.toml"]) == 2
+    assert cli(["eval", "no/such/file.toml"]) == 2
     assert "no/such/file.toml" in capsys.readouterr().err
 
 
 def test_two_scenarios_with_one_name_are_refused(capsys: pytest.CaptureFixture[str]) -> None:
     path = str(SCENARIOS / "pair.toml")
-    assert main(["eval", path, path]) == 2
+    assert cli(["eval", path, path]) == 2
     assert "name" in capsys.readouterr().err
 
 
 def test_bench_control_prints_the_documented_json(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["bench", "control", "--iterations", "20"]) == 0
+    assert cli(["bench", "control", "--iterations", "20"]) == 0
     cases = json.loads(capsys.readouterr().out)["cases"]
     assert {(c["n_r"], c["n_t"]) for c in cases} >= {(7, 5), (100, 100)}
     assert all(0 < c["p50_us"] <= c["p99_us"] for c in cases)
@@ -135,7 +135,7 @@ def test_view_of_a_missing_file_exits_2_naming_it(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     missing = tmp_path / "nothing-here.rrd"
-    assert main(["view", str(missing)]) == 2
+    assert cli(["view", str(missing)]) == 2
     assert str(missing) in _one_line(capsys.readouterr().err)
 
 
@@ -154,7 +154,7 @@ def test_view_without_a_display_says_how_to_view_and_opens_nothing(
 
     monkeypatch.setattr(subprocess, "call", viewer)  # a viewer would start through these
     monkeypatch.setattr(subprocess, "Popen", viewer)
-    assert main(["view", str(recording)]) == 1
+    assert cli(["view", str(recording)]) == 1
     assert opened == []
     err = _one_line(capsys.readouterr().err)
     assert "no display" in err
@@ -165,7 +165,7 @@ def test_view_without_a_display_says_how_to_view_and_opens_nothing(
 def test_record_with_nowhere_to_record_exits_2_with_one_line(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    assert main(["record", "--fleet", "nowhere"]) == 2
+    assert cli(["record", "--fleet", "nowhere"]) == 2
     line = _one_line(capsys.readouterr().err)
     assert line.startswith("fleet record: ")
     assert all(flag in line for flag in ("--out", "--spawn", "--connect"))
@@ -175,9 +175,9 @@ def test_compare_of_two_eval_runs_writes_an_1800x1200_png(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     pair = str(SCENARIOS / "pair.toml")
-    assert main(["eval", pair, "--set", "duration=2", "--out", str(tmp_path / "hull")]) == 0
+    assert cli(["eval", pair, "--set", "duration=2", "--out", str(tmp_path / "hull")]) == 0
     assert (
-        main(
+        cli(
             [
                 "eval",
                 pair,
@@ -194,7 +194,7 @@ def test_compare_of_two_eval_runs_writes_an_1800x1200_png(
     capsys.readouterr()
     png = tmp_path / "cmp" / "hull-vs-center.png"
     png.parent.mkdir()
-    code = main(
+    code = cli(
         [
             "compare",
             str(tmp_path / "hull"),
@@ -217,13 +217,13 @@ def test_compare_of_a_directory_without_series_exits_2_with_one_line(
 ) -> None:
     run = tmp_path / "run"
     assert (
-        main(["eval", str(SCENARIOS / "pair.toml"), "--set", "duration=1", "--out", str(run)]) == 0
+        cli(["eval", str(SCENARIOS / "pair.toml"), "--set", "duration=1", "--out", str(run)]) == 0
     )
     empty = tmp_path / "empty"
     empty.mkdir()
     capsys.readouterr()
     png = tmp_path / "cmp.png"
-    assert main(["compare", str(run), str(empty), "--out", str(png)]) == 2
+    assert cli(["compare", str(run), str(empty), "--out", str(png)]) == 2
     line = _one_line(capsys.readouterr().err)
     assert str(empty / "series.npz") in line
     assert not png.exists()

@@ -11,7 +11,7 @@ import pytest
 from fleet.cli import build_parser as fleet_parser
 from fleet.config.loader import load_team
 from fleet.config.rig import load_rig, team_problem
-from mocap_bridge.process import parser as bridge_parser
+from mocap_bridge.process import build_parser as bridge_parser
 from robot_agent.process import build_parser as agent_parser
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -7,12 +7,19 @@ back on ``bench/{fleet}/pong`` from inside the subscriber callback, with no deco
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
+from collections.abc import Sequence
 
 import zenoh
 
-from fleet.wire.runtime import StopFlag
+from fleet.wire import exits
+from fleet.wire.runtime import StopFlag, setup_logging
 from fleet.wire.zsession import add_zenoh_args, config_from_args
+
+NAME = "pingpong"
+
+log = logging.getLogger(__name__)
 
 
 def ping_key(fleet: str) -> str:
@@ -23,22 +30,44 @@ def pong_key(fleet: str) -> str:
     return f"bench/{fleet}/pong"
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m fleet.bench.pingpong", description=__doc__)
-    add_zenoh_args(parser)
-    args = parser.parse_args(argv)
-    stop = StopFlag()
-    with zenoh.open(config_from_args(args)) as session:
-        pub = session.declare_publisher(pong_key(args.fleet))
+def main(config: zenoh.Config, fleet: str, *, stop: StopFlag | None = None) -> int:
+    """Echo pings as pongs over a session opened from ``config`` until ``stop`` is set (by
+    default, SIGINT or SIGTERM); the exit status."""
+    stop = stop if stop is not None else StopFlag()
+    with zenoh.open(config) as session:
+        pub = session.declare_publisher(pong_key(fleet))
 
         def echo(sample: zenoh.Sample) -> None:
             pub.put(sample.payload)
 
-        with pub, session.declare_subscriber(ping_key(args.fleet), echo):
+        with pub, session.declare_subscriber(ping_key(fleet), echo):
             while not stop.wait(3600.0):
                 pass
-    return 0
+    return exits.OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m fleet.bench.pingpong", description=__doc__)
+    add_zenoh_args(parser)
+    return parser
+
+
+def cli(argv: Sequence[str] | None = None) -> int:
+    """``python -m fleet.bench.pingpong``: parse, run :func:`main`; the exit status."""
+    args = build_parser().parse_args(argv)
+    setup_logging(NAME)
+    stop = StopFlag()
+    try:
+        config = config_from_args(args)
+    except zenoh.ZError as err:
+        log.error(f"bad zenoh configuration: {err}")
+        return exits.USAGE
+    try:
+        return main(config, args.fleet, stop=stop)
+    except zenoh.ZError as err:
+        log.error(f"zenoh: {err}")
+        return exits.FAILURE
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli())

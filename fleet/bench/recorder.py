@@ -13,7 +13,7 @@ import tempfile
 from pathlib import Path
 
 from fleet.bench.transport import free_port, team_scenario
-from fleet.live.up import RECORD_STATS_NAME, up
+from fleet.live import up
 
 
 def bench_record(duration: float = 20.0, agents: int = 7) -> dict[str, object]:
@@ -21,14 +21,14 @@ def bench_record(duration: float = 20.0, agents: int = 7) -> dict[str, object]:
         path = Path(tmp) / f"bench-{agents}.toml"
         path.write_text(team_scenario(agents, duration))
         out = Path(tmp) / "up"
-        status = up(
+        status = up.main(
             str(path),
             speed=1.0,
             out=out,
             listen=f"tcp/127.0.0.1:{free_port()}",
             fleet_name=f"benchrec{os.getpid()}",
         )
-        stats = json.loads((out / RECORD_STATS_NAME).read_text())
+        stats = json.loads((out / up.RECORD_STATS_NAME).read_text())
         report = json.loads((out / "report.json").read_text())
         size = (out / "run.rrd").stat().st_size
     return {

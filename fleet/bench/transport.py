@@ -25,7 +25,7 @@ import numpy as np
 import zenoh
 
 from fleet.bench.pingpong import ping_key, pong_key
-from fleet.live.up import up
+from fleet.live import up
 from fleet.wire.messages import Body, Frame, encode
 from fleet.wire.zsession import child_args, zenoh_config
 
@@ -132,7 +132,7 @@ def bench_fleet(n_robots: int, duration: float, workdir: Path) -> dict[str, obje
     path = workdir / f"bench-{n_robots}.toml"
     path.write_text(team_scenario(n_robots, duration))
     out = workdir / f"up-{n_robots}"
-    status = up(
+    status = up.main(
         str(path),
         speed=1.0,
         out=out,

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import os
 import time
@@ -33,7 +34,7 @@ from fleet.live.monitor import frame_arrays
 from fleet.viz.recording import RunLogger, open_recording
 from fleet.wire import keys
 from fleet.wire.messages import Frame, Inbox, Telemetry
-from fleet.wire.runtime import StopFlag, say
+from fleet.wire.runtime import StopFlag
 
 NAME = "fleet record"
 DEFAULT_D = 1.5  # m, the social distance assumed when no --team file says it
@@ -46,9 +47,7 @@ _DRAIN = 0.2  # s between two drains: batches run warm (a cold wake-up costs 6-1
 _CAPACITY = 100_000  # samples each channel holds: minutes of a large fleet at 50 Hz
 _KEEP = 1000  # frames whose ``sent`` is kept to compute latencies
 
-
-def _log(message: str) -> None:
-    say(NAME, message)
+log = logging.getLogger(__name__)
 
 
 class RecordStats(NamedTuple):
@@ -98,8 +97,8 @@ class _Feed:
         self.first_seq = self.last_seq = -1
         self._sent: dict[int, float] = {}
         self._held: list[tuple[str, Telemetry]] = []
-        self._frames: Inbox[Frame] = Inbox(Frame, log=_log)
-        self._tels: Inbox[Telemetry] = Inbox(Telemetry, log=_log)
+        self._frames: Inbox[Frame] = Inbox(Frame, log=log.warning)
+        self._tels: Inbox[Telemetry] = Inbox(Telemetry, log=log.warning)
 
     def _open(self, frame: Frame) -> RunLogger:
         if self.team is not None:
@@ -107,7 +106,9 @@ class _Feed:
         else:  # learn the team from the first frame, in the order the bridge lists the robots
             ids = [b.id for b in frame.bodies if b.kind == "robot"]
             name, d0 = "live", 1.0
-            _log(f"no --team file: robots {', '.join(ids)} from the first frame, d = {self.d:g} m")
+            log.info(
+                f"no --team file: robots {', '.join(ids)} from the first frame, d = {self.d:g} m"
+            )
         out, spawn, connect = self.sink
         rec = open_recording(name, ids, out=out, spawn=spawn, connect=connect)
         return RunLogger(rec, ids, d=self.d, d0=d0)
@@ -219,7 +220,7 @@ def main(
         session.liveliness().declare_token(keys.recorder_alive(fleet)),
     ):
         where = f"to {out}" if out is not None else "to a viewer"
-        _log(f"recording fleet {fleet!r} {where}")
+        log.info(f"recording fleet {fleet!r} {where}")
         cpu0, wall0 = time.process_time(), time.monotonic()
         while True:
             stopped = stop.wait(_DRAIN)
@@ -236,7 +237,7 @@ def main(
         if feed.logger is not None:
             feed.logger.flush(final=True)
         stats = feed.stats(time.process_time() - cpu0, time.monotonic() - wall0)
-    _log(stats.line())
+    log.info(stats.line())
     if stats_path is not None:
         stats_path.parent.mkdir(parents=True, exist_ok=True)
         stats_path.write_text(json.dumps(stats.to_json(), indent=2) + "\n")

@@ -6,22 +6,36 @@ zenoh-python runs as a router with ``mode: "router"``; there is no zenohd on PyP
 from __future__ import annotations
 
 import argparse
+import logging
+from collections.abc import Sequence
 
 import zenoh
 
-from fleet.wire.runtime import StopFlag, say
+from fleet.wire import exits
+from fleet.wire.runtime import StopFlag
 from fleet.wire.zsession import DEFAULT_ROUTER, config_from_args
 
+NAME = "router"
 
-def main(args: argparse.Namespace) -> int:
-    """Run a router with the shared Zenoh flags (mode forced to router) until SIGINT/SIGTERM."""
+log = logging.getLogger(__name__)
+
+
+def router_config(args: argparse.Namespace) -> tuple[zenoh.Config, list[str]]:
+    """The shared Zenoh flags with the mode forced to router, and where it listens (by default
+    :data:`~fleet.wire.zsession.DEFAULT_ROUTER`)."""
     args.mode = "router"
     if not args.listen:
         args.listen = [DEFAULT_ROUTER]
-    stop = StopFlag()
-    with zenoh.open(config_from_args(args)) as session:
-        say("router", f"listening on {', '.join(args.listen)} (zid {session.zid()})")
+    return config_from_args(args), list(args.listen)
+
+
+def main(config: zenoh.Config, listen: Sequence[str], *, stop: StopFlag | None = None) -> int:
+    """Run a router opened from ``config`` (listening on ``listen``) until ``stop`` is set (by
+    default, SIGINT or SIGTERM); the exit status."""
+    stop = stop if stop is not None else StopFlag()
+    with zenoh.open(config) as session:
+        log.info(f"listening on {', '.join(listen)} (zid {session.zid()})")
         while not stop.wait(3600.0):
             pass
-    say("router", "stopped")
-    return 0
+    log.info("stopped")
+    return exits.OK

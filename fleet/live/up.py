@@ -3,15 +3,17 @@
 Starts a Zenoh router, the recorder (``fleet record``), the mocap bridge, one robot agent per
 robot and the kinematic simulator, each its own process talking only over Zenoh (peers that
 join through the router, scouting off); watches them; ends everything cleanly when the
-scenario is over, on Ctrl-C or SIGTERM, or when the router, sim, bridge or recorder dies (exit
-1, naming it); reports an agent that dies (and restarts it with ``--restart on-failure``); and
-writes ``DIR/run.rrd``, ``DIR/report.json``, ``DIR/series.npz`` and ``DIR/summary.png``.
+scenario is over, on Ctrl-C or SIGTERM (exit INTERRUPTED, 130), or when the router, sim, bridge
+or recorder dies (exit FAILURE, 1, naming it); reports an agent that dies (and restarts it with
+``--restart on-failure``); and writes ``DIR/run.rrd``, ``DIR/report.json``, ``DIR/series.npz``
+and ``DIR/summary.png``.
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
+import logging
 import os
 import signal
 import subprocess
@@ -35,8 +37,8 @@ from fleet.eval.series import SUMMARY_NAME
 from fleet.live.monitor import FlowLog, LiveReport, frame_arrays, live_report
 from fleet.live.progress import Progress
 from fleet.viz.plots import summary_figure
-from fleet.wire import keys
-from fleet.wire.runtime import StopFlag, say
+from fleet.wire import exits, keys
+from fleet.wire.runtime import StopFlag
 from fleet.wire.zsession import child_args, matching, zenoh_config
 
 NAME = "fleet up"
@@ -45,6 +47,8 @@ RRD_NAME = "run.rrd"
 _COMMAND_WAIT = 0.05  # s of wall time the sim waits, per frame, for the agents' commands
 RECORD_STATS_NAME = "record.json"  # what the recorder recorded, and its CPU share
 _BACKOFF = (0.5, 1.0, 2.0, 5.0)  # s before each restart of a failed agent
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -88,7 +92,7 @@ class Fleet:
                 try:
                     child.proc.wait(max(start + child.grace - time.monotonic(), 0.05))
                 except subprocess.TimeoutExpired:
-                    say(NAME, f"{child.name} did not stop in {child.grace:.0f} s: killing it")
+                    log.warning(f"{child.name} did not stop in {child.grace:.0f} s: killing it")
                     child.signal(signal.SIGKILL)
                     child.proc.wait(5.0)
 
@@ -121,7 +125,7 @@ def _wait(condition: Callable[[], bool], timeout: float, stop: StopFlag) -> bool
     return condition()
 
 
-def up(
+def main(
     scenario_path: str,
     *,
     speed: float = 1.0,
@@ -131,7 +135,8 @@ def up(
     restart: str = "never",
     viewer: Sequence[str] = (),
 ) -> int:
-    """Run ``scenario_path`` live; returns the exit status (0 ok, 1 crash, 130 interrupted).
+    """Run ``scenario_path`` live; the exit status: OK, FAILURE (a process died, or the router
+    cannot be reached) or INTERRUPTED.
 
     With ``out``, a recorder writes ``out/run.rrd`` (``viewer`` adds ``--spawn`` or
     ``--connect URL`` to it), and the run ends with ``report.json``, ``series.npz`` and
@@ -192,7 +197,7 @@ def up(
         )
     fleet = Fleet([router])
     flow = FlowLog()
-    status = 0
+    status = exits.OK
     router.start()
     try:
         with _open_monitor(listen, timeout=15.0) as session:
@@ -212,8 +217,8 @@ def up(
             )
             time.sleep(0.2)  # the last commands in flight
     except zenoh.ZError as err:
-        say(NAME, f"cannot reach the router at {listen}: {err}")
-        status = 1
+        log.error(f"cannot reach the router at {listen}: {err}")
+        status = exits.FAILURE
     finally:
         last = [recorder] if recorder is not None else []
         fleet.stop([[sim], [bridge, *agents.values()], last, [router]])
@@ -229,8 +234,7 @@ def up(
         _write(report, out / "report.json")
         series.save(out / SERIES_NAME)
         summary_figure(series, out / SUMMARY_NAME)
-        say(
-            NAME,
+        log.info(
             f"wrote {out / 'report.json'}: e_g settled {report.e_g_settled:.4f} m, latency "
             f"p50 {report.latency_ms_p50:.2f} ms, p99 {report.latency_ms_p99:.2f} ms; "
             f"{out / RRD_NAME}, {out / SUMMARY_NAME}",
@@ -298,21 +302,20 @@ def _run(
             fleet.children.append(child)
             child.start()
         if not _wait(lambda: matching(truth_probe), 20.0, stop):
-            say(NAME, "the bridge did not subscribe to the sim's truth in 20 s")
-            return 130 if stop.is_set() else 1
+            log.error("the bridge did not subscribe to the sim's truth in 20 s")
+            return exits.INTERRUPTED if stop.is_set() else exits.FAILURE
         if not _wait(lambda: alive >= set(agents), 30.0, stop):
             missing = ", ".join(sorted(set(agents) - alive))
-            say(NAME, f"agents not alive after 30 s: {missing}")
-            return 130 if stop.is_set() else 1
+            log.error(f"agents not alive after 30 s: {missing}")
+            return exits.INTERRUPTED if stop.is_set() else exits.FAILURE
         if recorder is not None and not _wait(
             lambda: bool(recording and recording[-1]), 30.0, stop
         ):
-            say(NAME, "the recorder did not subscribe in 30 s")
-            return 130 if stop.is_set() else 1
+            log.error("the recorder did not subscribe in 30 s")
+            return exits.INTERRUPTED if stop.is_set() else exits.FAILURE
         fleet.children.append(sim)
         sim.start()
-        say(
-            NAME,
+        log.info(
             f"{scenario.name}: {len(agents)} agents, {scenario.duration:.0f} s of sim "
             f"time at {speed:g}x",
         )
@@ -326,26 +329,26 @@ def _run(
                 _show(progress, scenario, flow, meter, list(agents))
             if stop.wait(0.05):
                 progress.done()
-                say(NAME, "interrupted: stopping everything")
-                return 130
+                log.warning("interrupted: stopping everything")
+                return exits.INTERRUPTED
             code = sim.poll()
             if code is not None:
                 progress.done()
-                if code == 0:
-                    return 0
-                say(NAME, f"sim exited with status {code}: stopping everything")
-                return 1
+                if code == exits.OK:
+                    return exits.OK
+                log.error(f"sim exited with status {code}: stopping everything")
+                return exits.FAILURE
             for child in fleet.children:
                 code = child.poll()
                 if code is None or child is sim:
                     continue
                 if child.essential:
-                    say(NAME, f"{child.name} exited with status {code}: stopping everything")
-                    return 1
+                    log.error(f"{child.name} exited with status {code}: stopping everything")
+                    return exits.FAILURE
                 _agent_exited(child, code, restart)
             if time.monotonic() > deadline:
-                say(NAME, "the sim did not finish in time: stopping everything")
-                return 1
+                log.error("the sim did not finish in time: stopping everything")
+                return exits.FAILURE
 
 
 def _show(
@@ -369,11 +372,11 @@ def _show(
 def _agent_exited(child: Child, code: int, restart: str) -> None:
     now = time.monotonic()
     if child.restart_at is None:
-        say(NAME, f"{child.name} exited with status {code}; the others carry on")
-        if restart == "on-failure" and code != 0:
+        log.warning(f"{child.name} exited with status {code}; the others carry on")
+        if restart == "on-failure" and code != exits.OK:
             delay = _BACKOFF[min(child.restarts, len(_BACKOFF) - 1)]
             child.restart_at = now + delay
-            say(NAME, f"restarting {child.name} in {delay:g} s")
+            log.info(f"restarting {child.name} in {delay:g} s")
         else:
             child.restart_at = float("inf")
     elif now >= child.restart_at:

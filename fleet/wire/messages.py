@@ -101,6 +101,7 @@ class Telemetry(msgspec.Struct, frozen=True, kw_only=True):
 
 M = TypeVar("M", Frame, Command, Telemetry)
 LogFn = Callable[[str], None]
+"""Where a component says something: a logger's method (``log.warning``), or a test's list."""
 
 _ENCODER = msgspec.msgpack.Encoder()
 
@@ -110,7 +111,8 @@ def encode(message: Frame | Command | Telemetry) -> bytes:
 
 
 class Inbox(Generic[M]):
-    """Decodes one message type; counts what fails and says so at most once per key per second."""
+    """Decodes one message type; counts what fails and says so to ``log`` (the process's module
+    logger's ``warning``) at most once per key per second; silent without ``log``."""
 
     def __init__(self, kind: type[M], log: LogFn | None = None) -> None:
         self._decoder: msgspec.msgpack.Decoder[M] = msgspec.msgpack.Decoder(kind)

@@ -1,9 +1,10 @@
 """Small pieces every fleet process shares: stop on SIGINT/SIGTERM, a drift-free ticker, a
-latest-value slot between a Zenoh callback and the main loop, and one-line logging."""
+latest-value slot between a Zenoh callback and the main loop, and its log lines on stderr."""
 
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import signal
 import sys
@@ -15,9 +16,43 @@ from typing import Generic, TypeVar
 T = TypeVar("T")
 
 
-def say(name: str, message: str) -> None:
-    """One line on stderr, prefixed with the process name."""
-    print(f"[{name}] {message}", file=sys.stderr, flush=True)
+PACKAGES = ("fleet", "sim", "mocap_bridge", "robot_agent", "__main__")
+"""The loggers ``setup_logging`` shows: the fleet's own top-level packages, and ``__main__``
+(the logger of a module run as ``python -m fleet.bench.pingpong``)."""
+
+
+class _StderrLines(logging.Handler):
+    """Each record as one line on ``sys.stderr``, flushed: the stream of the moment, not the
+    one at setup (pytest swaps it per test)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            line = self.format(record)
+            sys.stderr.write(line + "\n")
+            sys.stderr.flush()
+        except Exception:
+            self.handleError(record)
+
+
+def setup_logging(name: str, level: int = logging.INFO) -> None:
+    """Show this process's log lines on stderr, each ``[name] message``.
+
+    Each process's ``cli`` calls it once, before it logs; a second call replaces the first (a
+    new name). Only the fleet's own loggers (:data:`PACKAGES`, each module's
+    ``logging.getLogger(__name__)``) get the handler, at ``level``: a library's records go where
+    they would go without it (qtm-rt's errors to its own NullHandler). The fleet's records
+    still reach the root logger's handlers too, pytest's ``caplog`` among them.
+    """
+    handler = _StderrLines(level)
+    handler.setFormatter(
+        logging.Formatter("[%(process_name)s] %(message)s", defaults={"process_name": name})
+    )
+    for package in PACKAGES:
+        logger = logging.getLogger(package)
+        for old in [h for h in logger.handlers if isinstance(h, _StderrLines)]:
+            logger.removeHandler(old)
+        logger.addHandler(handler)
+        logger.setLevel(level)
 
 
 class StopFlag:

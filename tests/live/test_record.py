@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from fleet.cli import main as fleet_main
+from fleet.cli import cli as fleet_main
 from fleet.config.loader import load_scenario
 from fleet.config.paths import frame_count, robot_poses, target_positions
 from fleet.config.schema import Scenario

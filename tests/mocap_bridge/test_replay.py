@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from fleet.cli import main as fleet_main
+from fleet.cli import cli as fleet_main
 from fleet.config.loader import decode_scenario
 from fleet.eval.evaluate import evaluate
 from fleet.wire import keys

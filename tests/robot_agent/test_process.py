@@ -236,9 +236,9 @@ def test_sigterm_stops_it_like_sigint(agent: Agent) -> None:
     ],
 )
 def test_a_bad_file_or_robot_is_one_line_and_exit_2(
-    args: list[str], message: str, capsys: pytest.CaptureFixture[str]
+    args: list[str], message: str, caplog: pytest.LogCaptureFixture
 ) -> None:
     assert cli(args) == 2
-    err = capsys.readouterr().err
-    assert message in err
-    assert err.count("\n") == 1
+    said = "\n".join(caplog.messages) + "\n"
+    assert message in said
+    assert said.count("\n") == 1

@@ -1,4 +1,5 @@
-"""fleet.wire.runtime: the stop flag under signals, the ticker, the latest-value slot."""
+"""fleet.wire.runtime: the stop flag under signals, the ticker, the latest-value slot, the
+log lines."""
 
 from __future__ import annotations
 
@@ -84,3 +85,32 @@ def test_latest_slot_keeps_only_the_newest() -> None:
     assert slot.take(0.0) == 2
     assert slot.overwritten == 2
     assert slot.take(0.0) is None
+
+
+_LOGS = """
+import logging
+from fleet.wire.runtime import setup_logging
+logging.getLogger("fleet.live.up").info("before setup: not shown")
+setup_logging("fleet-sim")
+logging.getLogger("sim.process").info("running %r at x%g", "pair", 4.0)
+logging.getLogger("mocap_bridge.process").warning("100 % of it, %s")  # no args: no formatting
+logging.getLogger("fleet.wire").debug("below INFO: not shown")
+logging.getLogger("a_library").error("a library's record, as without setup_logging")
+logging.getLogger("__main__").info("a module run with python -m")
+setup_logging("robot-agent r1")  # renamed, not doubled
+logging.getLogger("robot_agent.process").error("two\\nlines")
+"""
+
+
+def test_setup_logging_gives_todays_prefixed_lines_on_stderr() -> None:
+    run = subprocess.run(
+        [sys.executable, "-c", _LOGS], capture_output=True, text=True, timeout=30, check=True
+    )
+    assert run.stdout == ""
+    assert run.stderr == (
+        "[fleet-sim] running 'pair' at x4\n"
+        "[fleet-sim] 100 % of it, %s\n"
+        "a library's record, as without setup_logging\n"  # logging's last resort, unprefixed
+        "[fleet-sim] a module run with python -m\n"
+        "[robot-agent r1] two\nlines\n"
+    )
