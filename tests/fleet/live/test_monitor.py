@@ -1,0 +1,496 @@
+"""``fleet.live.monitor`` on synthetic flows: what ``fleet up``'s report.json says about a run.
+
+Each test feeds a ``FlowLog`` the msgpack payloads the fleet's processes publish (built with
+``fleet.wire.messages``), with arrival times set by a fake clock in place of the monitor's
+``time`` module, and checks the report against numbers worked out by hand. A monitor that
+always reported zero, or measured every frame, or took any robot's command as the last one,
+fails them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterable
+
+import msgspec
+import numpy as np
+import pytest
+
+from fleet.config.loader import decode_scenario
+from fleet.config.schema import Scenario
+from fleet.control.formation import reference_positions
+from fleet.control.params import control_params
+from fleet.control.robots import WAFFLE_PI
+from fleet.eval.metrics import FrameMeter
+from fleet.eval.series import RunSeries
+from fleet.live import monitor
+from fleet.live.monitor import FlowLog, LiveReport, frame_arrays, live_report
+from fleet.wire import keys
+from fleet.wire.messages import Body, Command, Frame, Status, Telemetry, encode
+
+SCENARIO = """
+name = "monitor"
+duration = 0.4
+rate = 25.0
+[control]
+d = 1.0
+[[robots]]
+id = "a"
+pose = [2.0, 0.0, 0.0]
+[[robots]]
+id = "b"
+pose = [-1.0, 1.8, 1.0]
+[[robots]]
+id = "c"
+pose = [-1.0, -1.8, -2.0]
+[[targets]]
+id = "t1"
+path = [[0.0, 0.0, 0.0], [4.0, 0.4, 0.0]]
+[[targets]]
+id = "t2"
+path = [[0.0, 0.5, 0.3], [4.0, 0.9, 0.3]]
+"""
+
+IDS = ("a", "b", "c")
+FLEET = "test"
+T0 = 5000.0  # s, wall clock of frame 0's publication
+PERIOD = 0.04  # s, 25 Hz
+FRAMES = 10
+
+
+class Clock:
+    """Stands in for the monitor's ``time`` module: ``time()`` is whatever the test says."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def time(self) -> float:
+        return self.now
+
+
+@pytest.fixture
+def scenario() -> Scenario:
+    return decode_scenario(SCENARIO, "monitor.toml")
+
+
+@pytest.fixture
+def clock(monkeypatch: pytest.MonkeyPatch) -> Clock:
+    fake = Clock()
+    monkeypatch.setattr(monitor, "time", fake)
+    return fake
+
+
+def robot_pose(k: int, i: int) -> tuple[float, float, float]:
+    """A pose that differs per frame and per robot, near a circle of radius 2 around t1."""
+    angle = 2.0 * math.pi * i / 3 + 0.05 * k
+    return (2.0 * math.cos(angle), 2.0 * math.sin(angle), angle + math.pi / 2)
+
+
+def target_xy(k: int) -> list[tuple[float, float]]:
+    return [(0.01 * k, 0.0), (0.5 + 0.01 * k, 0.3)]
+
+
+def bodies(k: int, *, invalid: Iterable[str] = (), absent: Iterable[str] = ()) -> list[Body]:
+    out = []
+    for i, rid in enumerate(IDS):
+        if rid in absent:
+            continue
+        if rid in invalid:
+            out.append(
+                Body(id=rid, kind="robot", x=math.nan, y=math.nan, yaw=math.nan, valid=False)
+            )
+        else:
+            x, y, yaw = robot_pose(k, i)
+            out.append(Body(id=rid, kind="robot", x=x, y=y, yaw=yaw))
+    for j, (x, y) in enumerate(target_xy(k)):
+        out.append(Body(id=f"t{j + 1}", kind="target", x=x, y=y))
+    return out
+
+
+def frame(k: int, body_list: list[Body] | None = None, sent: float | None = None) -> Frame:
+    return Frame(
+        seq=k,
+        stamp=k * PERIOD,
+        bodies=bodies(k) if body_list is None else body_list,
+        sent=T0 + k * PERIOD if sent is None else sent,
+    )
+
+
+def vw(k: int, i: int) -> tuple[float, float]:
+    """A command that differs per frame and per robot (and is exact in binary)."""
+    return (0.125 + k / 64 + i / 8, -0.5 + k / 32 - i / 4)
+
+
+class Wire:
+    """Publishes onto a FlowLog as ``fleet up``'s subscribers would, at times the test sets."""
+
+    def __init__(self, flow: FlowLog, clock: Clock) -> None:
+        self.flow = flow
+        self.clock = clock
+
+    def frame(self, f: Frame, at: float | None = None) -> None:
+        self.clock.now = f.sent + 0.0002 if at is None else at
+        self.flow.on_frame(keys.frame(FLEET), encode(f))
+
+    def command(
+        self, robot: str, frame_seq: int, at: float, v: float = 0.0, w: float = 0.0
+    ) -> None:
+        self.clock.now = at
+        cmd = Command(seq=frame_seq, stamp=frame_seq * PERIOD, frame_seq=frame_seq, v=v, w=w)
+        self.flow.on_command(robot, keys.cmd(FLEET, robot), encode(cmd))
+
+    def telemetry(
+        self, robot: str, frame_seq: int, a_rot: float, status: Status = "ok", at: float = 0.0
+    ) -> None:
+        self.clock.now = at
+        tel = Telemetry(
+            robot=robot,
+            seq=frame_seq,
+            frame_seq=frame_seq,
+            stamp=frame_seq * PERIOD,
+            status=status,
+            a_rot=a_rot,
+        )
+        self.flow.on_telemetry(robot, keys.telemetry(FLEET, robot), encode(tel))
+
+    def raw(self, kind: str, payload: bytes, robot: str = "a") -> None:
+        if kind == "frame":
+            self.flow.on_frame(keys.frame(FLEET), payload)
+        elif kind == "cmd":
+            self.flow.on_command(robot, keys.cmd(FLEET, robot), payload)
+        else:
+            self.flow.on_telemetry(robot, keys.telemetry(FLEET, robot), payload)
+
+    def answer(self, k: int, latencies_ms: dict[str, float], sent: float | None = None) -> None:
+        """Every robot in ``latencies_ms`` answers frame ``k`` that many ms after its ``sent``."""
+        base = T0 + k * PERIOD if sent is None else sent
+        for rid, ms in latencies_ms.items():
+            v, w = vw(k, IDS.index(rid))
+            self.command(rid, k, base + ms * 1e-3, v, w)
+
+
+def report_of(scenario: Scenario, flow: FlowLog) -> tuple[LiveReport, RunSeries]:
+    gains = dataclasses.asdict(control_params(scenario.control).gains)
+    return live_report(scenario, gains, flow, speed=1.0, restarts=dict.fromkeys(IDS, 0))
+
+
+@pytest.fixture
+def wire(clock: Clock) -> Wire:
+    return Wire(FlowLog(), clock)
+
+
+# ---- latency ------------------------------------------------------------------------------
+
+
+def test_latency_is_from_sent_to_the_last_agents_command(scenario: Scenario, wire: Wire) -> None:
+    # Frame k's last command arrives k + 1 ms after its sent stamp, from a different robot each
+    # frame; the two others arrive well before. A monitor that took the first (or any one
+    # robot's) command would measure 0.3 ms somewhere.
+    for k in range(FRAMES):
+        wire.frame(frame(k))
+        last = IDS[k % 3]
+        wire.answer(k, {rid: (k + 1.0 if rid == last else 0.3) for rid in IDS})
+    report, _ = report_of(scenario, wire.flow)
+    # np.percentile's linear interpolation over 1..10 ms: p50 = 5.5, p99 = 1 + 0.99 * 9.
+    assert report.latency_ms_p50 == pytest.approx(5.5, abs=1e-6)
+    assert report.latency_ms_p99 == pytest.approx(9.91, abs=1e-6)
+    assert report.latency_ms_max == pytest.approx(10.0, abs=1e-6)
+    assert report.frames_missed == {"a": 0, "b": 0, "c": 0}
+    assert report.frames_received == FRAMES
+
+
+def test_latency_ignores_arrival_order_and_measures_the_latest(
+    scenario: Scenario, wire: Wire
+) -> None:
+    # The commands of frame 0 arrive before the frame itself reaches the monitor (another path
+    # through the router): latency still runs from the frame's sent stamp to the last command.
+    wire.answer(0, {"a": 4.0, "b": 2.0, "c": 7.0})
+    wire.frame(frame(0), at=T0 + 0.009)
+    report, _ = report_of(scenario, wire.flow)
+    assert report.latency_ms_max == pytest.approx(7.0, abs=1e-6)
+    assert report.latency_ms_p50 == pytest.approx(7.0, abs=1e-6)
+
+
+def test_frames_without_a_sent_stamp_have_no_latency(scenario: Scenario, wire: Wire) -> None:
+    # sent = 0 means "unknown" (docs/protocol.md): such frames are measured but not timed.
+    wire.frame(frame(0, sent=0.0), at=T0)
+    wire.answer(0, {rid: 1.0 for rid in IDS}, sent=T0)
+    wire.frame(frame(1))
+    wire.answer(1, {rid: 3.0 for rid in IDS})
+    report, _ = report_of(scenario, wire.flow)
+    assert report.steps == 2
+    assert report.latency_ms_max == pytest.approx(3.0, abs=1e-6)
+    assert report.latency_ms_p50 == pytest.approx(3.0, abs=1e-6)
+
+
+# ---- frames missed ------------------------------------------------------------------------
+
+
+def test_a_missing_command_counts_for_that_robot_and_drops_that_frames_latency(
+    scenario: Scenario, wire: Wire
+) -> None:
+    missing = {3, 7}
+    for k in range(FRAMES):
+        wire.frame(frame(k))
+        if k in missing:
+            # a and c answer late; had the frame been timed, the max would read 50 ms
+            wire.answer(k, {"a": 50.0, "c": 40.0})
+            # b sends a stop without a frame instead: frame_seq -1 answers no frame
+            wire.command("b", -1, T0 + k * PERIOD + 0.001)
+        else:
+            wire.answer(k, {"a": 1.0, "b": 2.0, "c": 2.0 + k / 10})
+    report, series = report_of(scenario, wire.flow)
+    assert report.frames_missed == {"a": 0, "b": 2, "c": 0}
+    timed = [2.0 + k / 10 for k in range(FRAMES) if k not in missing]
+    assert report.latency_ms_max == pytest.approx(max(timed), abs=1e-6)
+    assert report.latency_ms_p50 == pytest.approx(float(np.median(timed)), abs=1e-6)
+    assert report.latency_ms_p99 == pytest.approx(float(np.percentile(timed, 99)), abs=1e-6)
+    # the frames are still measured: a missed command does not hide the robots' poses
+    assert report.steps == FRAMES
+    assert len(series.times) == FRAMES
+
+
+def test_no_complete_answer_means_no_latency(scenario: Scenario, wire: Wire) -> None:
+    for k in range(3):
+        wire.frame(frame(k))
+        wire.answer(k, {"a": 1.0, "b": 1.0})
+    report, _ = report_of(scenario, wire.flow)
+    assert report.frames_missed == {"a": 0, "b": 0, "c": 3}
+    assert math.isnan(report.latency_ms_p50)
+    assert math.isnan(report.latency_ms_p99)
+    assert math.isnan(report.latency_ms_max)
+
+
+# ---- which frames are measured ------------------------------------------------------------
+
+
+def test_frames_with_an_invalid_or_absent_robot_or_no_target_are_not_measured(
+    scenario: Scenario, wire: Wire
+) -> None:
+    no_target = [
+        *bodies(8)[:3],
+        Body(id="t1", kind="target", x=math.nan, y=math.nan, valid=False),
+        Body(id="t2", kind="target", x=math.nan, y=math.nan, valid=False),
+    ]
+    special = {
+        5: bodies(5, invalid={"c"}),
+        6: bodies(6, absent={"a"}),
+        8: no_target,
+    }
+    for k in range(FRAMES):
+        wire.frame(frame(k, special.get(k)))
+        if k in special:
+            # nobody answers these frames and they arrive late: if they were measured they
+            # would count as missed and show in the latency
+            continue
+        wire.answer(k, {"a": 1.0, "b": 1.0, "c": 1.0 + k / 10})
+    report, series = report_of(scenario, wire.flow)
+    measured = [k for k in range(FRAMES) if k not in special]
+    assert report.frames_received == FRAMES
+    assert report.steps == len(measured)
+    assert report.frames_missed == {"a": 0, "b": 0, "c": 0}
+    assert report.latency_ms_max == pytest.approx(1.0 + max(measured) / 10, abs=1e-6)
+    assert np.allclose(series.times, [k * PERIOD for k in measured])
+    expected_robots = [[robot_pose(k, i) for i in range(3)] for k in measured]
+    assert np.allclose(series.robots, expected_robots)
+    # the run metrics are those of the measured frames only
+    meter = FrameMeter(reference_positions(3, scenario.control.d0), scenario.control.d)
+    frames = [
+        meter(np.asarray(expected_robots[n]), np.asarray(target_xy(k)))
+        for n, k in enumerate(measured)
+    ]
+    assert report.e_At == pytest.approx(float(np.mean([f.e_A for f in frames])))
+    assert report.e_g == pytest.approx(float(np.mean([f.g_error for f in frames])))
+
+
+def test_an_invalid_teammate_frame_is_not_measured_even_when_every_agent_answers(
+    scenario: Scenario, wire: Wire
+) -> None:
+    # With c occluded the agents still answer (they leave c out of the alignment), but the
+    # frame has no pose for c, so it cannot be measured against the whole team.
+    wire.frame(frame(0))
+    wire.answer(0, {rid: 1.0 for rid in IDS})
+    wire.frame(frame(1, bodies(1, invalid={"c"})))
+    wire.answer(1, {rid: 9.0 for rid in IDS})
+    report, series = report_of(scenario, wire.flow)
+    assert report.steps == 1
+    assert report.latency_ms_max == pytest.approx(1.0, abs=1e-6)
+    assert series.times.tolist() == [0.0]
+
+
+def test_a_frame_that_arrives_twice_is_received_and_measured_once(
+    scenario: Scenario, wire: Wire
+) -> None:
+    wire.frame(frame(0))
+    wire.frame(frame(0), at=T0 + 0.5)
+    wire.answer(0, {rid: 1.0 for rid in IDS})
+    report, _ = report_of(scenario, wire.flow)
+    assert report.frames_received == 1
+    assert report.steps == 1
+
+
+def test_no_frame_or_no_complete_frame_is_an_error(scenario: Scenario, wire: Wire) -> None:
+    with pytest.raises(RuntimeError, match="no frame reached the monitor"):
+        report_of(scenario, wire.flow)
+    wire.frame(frame(0, bodies(0, absent={"b"})))
+    with pytest.raises(RuntimeError, match="no complete frame"):
+        report_of(scenario, wire.flow)
+
+
+# ---- commands applied ---------------------------------------------------------------------
+
+
+def test_the_series_holds_the_commands_each_agent_sent_for_each_frame(
+    scenario: Scenario, wire: Wire
+) -> None:
+    # Commands arrive out of robot order and interleaved across frames, as they do over Zenoh.
+    for k in range(FRAMES):
+        wire.frame(frame(k))
+    for k in reversed(range(FRAMES)):
+        for rid in ("c", "a", "b"):
+            v, w = vw(k, IDS.index(rid))
+            wire.command(rid, k, T0 + k * PERIOD + 0.002, v, w)
+    report, series = report_of(scenario, wire.flow)
+    expected = np.array([[vw(k, i) for i in range(3)] for k in range(FRAMES)])
+    assert series.commands.shape == (FRAMES, 3, 2)
+    assert np.array_equal(series.commands, expected)
+    # the speed metrics are taken on those commands
+    r = WAFFLE_PI.characteristic_radius
+    V = np.sqrt(expected[..., 0] ** 2 + (r * expected[..., 1]) ** 2)
+    assert np.allclose(series.V, V)
+    assert report.mean_V == pytest.approx(float(V.mean()))
+
+
+def test_a_commands_first_arrival_is_kept(scenario: Scenario, wire: Wire) -> None:
+    wire.frame(frame(0))
+    wire.answer(0, {rid: 1.0 for rid in IDS})
+    wire.command("a", 0, T0 + 0.5, v=9.0, w=9.0)  # a duplicate, later and different
+    report, series = report_of(scenario, wire.flow)
+    assert series.commands[0, 0].tolist() == list(vw(0, 0))
+    assert report.latency_ms_max == pytest.approx(1.0, abs=1e-6)
+
+
+# ---- a_rot consistency --------------------------------------------------------------------
+
+
+def test_a_rot_mismatch_counts_exactly_the_frames_where_agents_disagree(
+    scenario: Scenario, wire: Wire
+) -> None:
+    disagree = {2, 5, 6}
+    for k in range(FRAMES):
+        wire.frame(frame(k))
+        wire.answer(k, {rid: 1.0 for rid in IDS})
+        for rid in IDS:
+            a_rot = 0.1 * k + (0.01 if rid == "b" and k in disagree else 0.0)
+            wire.telemetry(rid, k, a_rot)
+    report, series = report_of(scenario, wire.flow)
+    assert report.a_rot_mismatch_frames == len(disagree)
+    # the series takes one agent's value per frame; agreeing frames give that shared value
+    agreeing = [k for k in range(FRAMES) if k not in disagree]
+    assert np.allclose(series.a_rot[agreeing], [0.1 * k for k in agreeing])
+
+
+def test_a_rot_agreement_is_modulo_two_pi_and_counts_only_ok_telemetry(
+    scenario: Scenario, wire: Wire
+) -> None:
+    wire.frame(frame(0))
+    wire.answer(0, {rid: 1.0 for rid in IDS})
+    # the same angle on either side of +-pi
+    wire.telemetry("a", 0, math.pi - 1e-12)
+    wire.telemetry("b", 0, -math.pi + 1e-12)
+    wire.telemetry("c", 0, 3 * math.pi)
+    # frame 1: c is stale and says so; its a_rot is not a claim about frame 1
+    wire.telemetry("a", 1, 0.4)
+    wire.telemetry("b", 1, 0.4)
+    wire.telemetry("c", 1, 2.0, status="stale")
+    # frame 2: one agent only, nothing to disagree with
+    wire.telemetry("a", 2, 1.0)
+    # frame 3: a difference far below any real disagreement (float noise)
+    wire.telemetry("a", 3, 0.7)
+    wire.telemetry("b", 3, 0.7 + 1e-12)
+    # frame 4: a real one
+    wire.telemetry("a", 4, 0.7)
+    wire.telemetry("c", 4, 0.7 + 1e-6)
+    report, _ = report_of(scenario, wire.flow)
+    assert report.a_rot_mismatch_frames == 1
+
+
+def test_a_frame_without_telemetry_has_nan_a_rot_in_the_series(
+    scenario: Scenario, wire: Wire
+) -> None:
+    for k in range(2):
+        wire.frame(frame(k))
+        wire.answer(k, {rid: 1.0 for rid in IDS})
+    for rid in IDS:
+        wire.telemetry(rid, 1, 0.25)
+    _, series = report_of(scenario, wire.flow)
+    assert math.isnan(series.a_rot[0])
+    assert series.a_rot[1] == pytest.approx(0.25)
+
+
+# ---- malformed messages -------------------------------------------------------------------
+
+
+def test_malformed_payloads_are_counted_and_dropped(scenario: Scenario, wire: Wire) -> None:
+    good = frame(0)
+    wire.frame(good)
+    wire.answer(0, {rid: 1.0 for rid in IDS})
+    nan_body = msgspec.structs.asdict(good)
+    nan_body["seq"] = 1
+    nan_body["bodies"] = [msgspec.structs.asdict(b) for b in good.bodies]
+    nan_body["bodies"][0]["x"] = math.nan  # a valid body must be finite
+    bad_cmd = {"seq": 1, "stamp": 0.0, "frame_seq": 0, "v": math.inf, "w": 0.0}
+    bad_tel = {"robot": "a", "seq": 0, "frame_seq": 0, "stamp": 0.0, "status": "dancing"}
+    wire.raw("frame", b"\xc1 not msgpack")
+    wire.raw("frame", msgspec.msgpack.encode(nan_body))
+    wire.raw("cmd", msgspec.msgpack.encode(bad_cmd), robot="b")
+    wire.raw("cmd", encode(Command(seq=1, stamp=0.0, frame_seq=0, v=0.1, w=0.2))[:-3])
+    wire.raw("telemetry", msgspec.msgpack.encode(bad_tel))
+    report, series = report_of(scenario, wire.flow)
+    assert report.dropped_messages == 5
+    # none of them reached the run: one frame, b's first command kept
+    assert report.frames_received == 1
+    assert series.commands[0, 1].tolist() == list(vw(0, 1))
+    assert report.a_rot_mismatch_frames == 0
+
+
+def test_well_formed_messages_drop_nothing(scenario: Scenario, wire: Wire) -> None:
+    wire.frame(frame(0))
+    wire.answer(0, {rid: 1.0 for rid in IDS})
+    for rid in IDS:
+        wire.telemetry(rid, 0, 0.0)
+    report, _ = report_of(scenario, wire.flow)
+    assert report.dropped_messages == 0
+
+
+# ---- frame_arrays -------------------------------------------------------------------------
+
+
+def test_frame_arrays_orders_robots_by_team_and_leaves_nan_for_unseen() -> None:
+    f = Frame(
+        seq=0,
+        stamp=0.0,
+        bodies=[
+            Body(id="t1", kind="target", x=0.5, y=0.25),
+            Body(id="c", kind="robot", x=3.0, y=-3.0, yaw=0.3),
+            Body(id="zz", kind="robot", x=9.0, y=9.0),  # not in the team
+            Body(id="a", kind="robot", x=1.0, y=-1.0, yaw=0.1),
+            Body(id="b", kind="robot", x=math.nan, y=math.nan, valid=False),
+            Body(id="t2", kind="target", x=math.nan, y=math.nan, valid=False),
+            Body(id="t3", kind="target", x=-0.5, y=0.75),
+        ],
+    )
+    robots, targets = frame_arrays(f, ["a", "b", "c", "d"])
+    assert robots.shape == (4, 3)
+    assert robots[0].tolist() == [1.0, -1.0, 0.1]
+    assert robots[2].tolist() == [3.0, -3.0, 0.3]
+    assert np.isnan(robots[[1, 3]]).all()
+    assert targets.tolist() == [[0.5, 0.25], [-0.5, 0.75]]
+
+
+def test_frame_arrays_without_targets_is_an_empty_n_by_2() -> None:
+    f = Frame(seq=0, stamp=0.0, bodies=[Body(id="a", kind="robot", x=1.0, y=2.0)])
+    robots, targets = frame_arrays(f, ["a"])
+    assert robots.tolist() == [[1.0, 2.0, 0.0]]
+    assert targets.shape == (0, 2)
