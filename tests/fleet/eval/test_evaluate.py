@@ -2,19 +2,17 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 
-from fleet.config.loader import decode_scenario, load_scenario
+from fleet.config.loader import decode_scenario
 from fleet.control.params import control_params
 from fleet.control.robots import BURGER
 from fleet.control.unicycle import Pose, integrate
 from fleet.eval.evaluate import evaluate
 from fleet.eval.metrics import Report
 from fleet.eval.paper import TABLE_II
+from tests.fleet.eval.paper_runs import SCENARIOS, paper_report
 
-SCENARIOS = Path(__file__).resolve().parents[3] / "deploy" / "scenarios"
 PAPER_FILES = sorted(SCENARIOS.glob("paper-*.toml"))
 CASES = [(p.stem, "hull") for p in PAPER_FILES] + [
     ("paper-test4", "center"),
@@ -40,12 +38,7 @@ PINNED: dict[tuple[str, str], tuple[float, float, float, float, int]] = {
 
 @pytest.fixture(scope="module")
 def reports() -> dict[tuple[str, str], Report]:
-    return {
-        (name, method): evaluate(
-            load_scenario(SCENARIOS / f"{name}.toml", [f"control.method={method}"])
-        ).report
-        for name, method in CASES
-    }
+    return {case: paper_report(*case) for case in CASES}
 
 
 def test_every_paper_scenario_is_pinned() -> None:
@@ -80,6 +73,26 @@ def test_center_baseline_is_at_least_50x_worse_than_the_hull_method(
     reports: dict[tuple[str, str], Report], name: str
 ) -> None:
     assert reports[(name, "center")].e_g_settled >= 50 * reports[(name, "hull")].e_g_settled
+
+
+# The center baseline against Table II's published e_g (0.7127 m on Test 4, 0.8165 m on Test 5).
+# The paper publishes neither its robots' start poses nor the targets' exact trajectories, and
+# e_g is a whole-run mean that includes the approach from wherever the robots start, so our
+# scenario files can only approximate its runs. Measured: 0.71274 against 0.7127 (+0.01 %) and
+# 0.81434 against 0.8165 (-0.26 %); 1 % relative is about four times the worst gap. What it
+# catches: the baseline's e_g is set by its geometry (robots on a circle of center_radius about
+# the hull center, goals at d from the hull), so the hull method (e_g about 0.06 m) or a wrong
+# center fails by far, and a center_radius 1 cm off moves e_g by about 1.2 % (Test 4, either
+# way). The gains move it less (kp = 2 or ki = 0: 0.1 to 1 %), so a retune alone may pass.
+CENTER_E_G_REL = 0.01
+
+
+@pytest.mark.parametrize("name", ["paper-test4", "paper-test5"])
+def test_center_baseline_e_g_matches_table_ii(
+    reports: dict[tuple[str, str], Report], name: str
+) -> None:
+    published = TABLE_II[(name, "center")].e_g
+    assert reports[(name, "center")].e_g == pytest.approx(published, rel=CENTER_E_G_REL)
 
 
 def test_center_baseline_runs_into_the_targets_on_test5(

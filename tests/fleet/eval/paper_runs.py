@@ -1,0 +1,24 @@
+"""The lockstep report of each (paper scenario, method), evaluated once per test session.
+
+Both the pinned figures (``test_evaluate.py``) and the figures the docs quote
+(``test_quoted_figures.py``) read these reports; evaluating each case once keeps the quick
+suite quick (a scenario takes about a second).
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+from fleet.config.loader import load_scenario
+from fleet.eval.evaluate import evaluate
+from fleet.eval.metrics import Report
+
+SCENARIOS = Path(__file__).resolve().parents[3] / "deploy" / "scenarios"
+
+
+@functools.cache
+def paper_report(name: str, method: str) -> Report:
+    """The report of ``deploy/scenarios/NAME.toml`` in lockstep with ``control.method=METHOD``."""
+    scenario = load_scenario(SCENARIOS / f"{name}.toml", [f"control.method={method}"])
+    return evaluate(scenario).report

@@ -1,0 +1,228 @@
+"""The figures the README and the docs quote, against the pins and a fresh lockstep run.
+
+The README's Table II block is the output of ``fleet eval`` pasted in; ``docs/runtime.md``
+quotes the lockstep figure its live measurements compare with. Each number is compared with
+the pin in ``test_evaluate.py`` (imported, not copied) where one exists, else with the scenario
+file, Table II or a fresh lockstep evaluation, to the precision the document prints it with, so
+the docs cannot drift from the code again: change the controller, regenerate the pins, and this
+fails until the docs are regenerated too.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import NamedTuple
+
+import pytest
+
+from fleet.config.loader import load_scenario
+from fleet.eval.paper import TABLE_II
+from tests.fleet.eval.paper_runs import SCENARIOS, paper_report
+from tests.fleet.eval.test_evaluate import CASES, PINNED
+
+ROOT = Path(__file__).resolve().parents[3]
+README = ROOT / "README.md"
+DOCS = ROOT / "docs"
+
+HEADER = [
+    "scenario",
+    "method",
+    "n_t",
+    "n_r",
+    "d",
+    "e_At",
+    "paper",
+    "e_g",
+    "paper",
+    "e_A set",
+    "e_g set",
+    "clear",
+    "coll",
+]
+
+
+class Row(NamedTuple):
+    scenario: str
+    method: str
+    n_t: int
+    n_r: int
+    d: float
+    e_At: float
+    paper_e_At: str
+    e_g: float
+    paper_e_g: str
+    e_A_settled: float
+    e_g_settled: float
+    clear: float
+    coll: int
+
+
+def half_unit(printed: str) -> float:
+    """Half a unit in the last printed place: how far a correctly rounded print may be off."""
+    decimals = len(printed.partition(".")[2])
+    return 0.5 * 10.0**-decimals
+
+
+def readme_table(text: str) -> tuple[list[str], list[tuple[str, ...]]]:
+    """The header and rows of the README's ``fleet eval`` block (``...`` lines skipped)."""
+    blocks = re.findall(r"^```[^\n]*\n(.*?)^```", text, flags=re.M | re.S)
+    tables = [b for b in blocks if b.lstrip().startswith("scenario  method")]
+    assert len(tables) == 1, "README.md has one block of fleet eval output"
+    lines = tables[0].splitlines()
+    header = re.split(r" {2,}", lines[0].strip())
+    rows = [tuple(line.split()) for line in lines[1:] if line.strip() and line.strip() != "..."]
+    return header, rows
+
+
+def parse_row(cells: tuple[str, ...]) -> Row:
+    assert len(cells) == len(HEADER), cells
+    s, m, n_t, n_r, d, e_At, p1, e_g, p2, e_As, e_gs, clear, coll = cells
+    return Row(
+        s,
+        m,
+        int(n_t),
+        int(n_r),
+        float(d),
+        float(e_At),
+        p1,
+        float(e_g),
+        p2,
+        float(e_As),
+        float(e_gs),
+        float(clear),
+        int(coll),
+    )
+
+
+def check_row(cells: tuple[str, ...]) -> list[str]:
+    """What in one README row disagrees with the pins, Table II, the scenario or a fresh run."""
+    row = parse_row(cells)
+    case = (row.scenario, row.method)
+    if case not in PINNED:
+        return [f"{case}: no pinned case"]
+    wrong: list[str] = []
+    pinned_columns = {"e_At": 5, "e_g": 7, "e_A_settled": 9, "e_g_settled": 10}
+    for (name, column), pin in zip(pinned_columns.items(), PINNED[case][:4], strict=True):
+        quoted = getattr(row, name)
+        # the README rounds the true value to its last digit, the pin to five decimals
+        if abs(quoted - pin) > half_unit(cells[column]) + 0.5e-5 + 1e-12:
+            wrong.append(f"{case} {name}: README {quoted}, pinned {pin}")
+    if row.coll != PINNED[case][4]:
+        wrong.append(f"{case} collisions: README {row.coll}, pinned {PINNED[case][4]}")
+    paper = TABLE_II.get(case)
+    paper_cells = (f"{paper.e_At:.4f}", f"{paper.e_g:.4f}") if paper else ("-", "-")
+    if (row.paper_e_At, row.paper_e_g) != paper_cells:
+        wrong.append(f"{case} paper: README {row.paper_e_At}/{row.paper_e_g}, Table II {paper}")
+    scenario = load_scenario(SCENARIOS / f"{row.scenario}.toml")
+    shape = (len(scenario.targets), len(scenario.robots), scenario.control.d)
+    if (row.n_t, row.n_r, row.d) != pytest.approx(shape):
+        wrong.append(f"{case} n_t/n_r/d: README {(row.n_t, row.n_r, row.d)}, scenario {shape}")
+    clear = paper_report(*case).min_clearance_settled  # not pinned: a fresh lockstep run
+    if abs(row.clear - clear) > half_unit(cells[11]) + 1e-12:
+        wrong.append(f"{case} clear: README {row.clear}, lockstep {clear:.4f}")
+    return wrong
+
+
+def test_readme_table_ii_block_has_fleet_evals_header_and_every_case() -> None:
+    header, rows = readme_table(README.read_text())
+    assert header == HEADER
+    assert sorted((r[0], r[1]) for r in rows) == sorted(CASES)
+
+
+def test_readme_table_ii_block_agrees_with_the_pins() -> None:
+    _, rows = readme_table(README.read_text())
+    wrong = [w for cells in rows for w in check_row(cells)]
+    assert wrong == []
+
+
+def test_the_check_catches_a_drifted_readme_row() -> None:
+    # the README's center row before this test existed: e_g set and collisions from older code
+    old = "paper-test5 center 5 5 1.5 0.0069 0.0493 0.8165 0.8165 0.0013 0.9172 0.18 1592"
+    wrong = check_row(tuple(old.split()))
+    assert any("e_g:" in w for w in wrong)  # 0.8165 printed where the code gives 0.8143
+    assert any("e_g_settled" in w for w in wrong)
+    assert any("collisions" in w for w in wrong)
+    assert any("clear" in w for w in wrong)
+
+
+# ---- docs/runtime.md ----------------------------------------------------------------------
+
+LOCKSTEP_T5 = ("paper-test5", "hull")
+
+
+def _flat(path: Path) -> str:
+    return " ".join(path.read_text().split())
+
+
+def test_runtime_md_quotes_the_pinned_lockstep_e_g_of_test5() -> None:
+    text = _flat(DOCS / "runtime.md")
+    pin = PINNED[LOCKSTEP_T5][3]
+    quoted = re.findall(r"settled e_g [0-9.]+ m against ([0-9.]+) in lockstep", text)
+    assert quoted, "runtime.md compares a live settled e_g with the lockstep one"
+    row = re.search(r"\| paper-test5, settled e_g live / lockstep \| ([^|]*) \|", text)
+    assert row is not None, "runtime.md's figures table has the paper-test5 row"
+    pairs = re.findall(r"([0-9.]+) / ([0-9.]+) m at ([0-9.]+)×", row.group(1))
+    assert [speed for _, _, speed in pairs] == ["1", "4"]
+    for lockstep in [*quoted, *(ls for _, ls, _ in pairs)]:
+        assert float(lockstep) == pytest.approx(pin, abs=half_unit(lockstep) + 1e-12)
+    if "no collisions" in row.group(1):
+        assert PINNED[LOCKSTEP_T5][4] == 0
+
+
+# ---- docs/scenarios.md, docs/tuning.md, docs/control.md -----------------------------------
+
+
+def test_scenarios_md_quotes_the_pinned_worst_settled_e_g() -> None:
+    text = _flat(DOCS / "scenarios.md")
+    m = re.search(r"worst case (paper-test\w+): ([0-9.]+) m against", text)
+    assert m is not None
+    name, quoted = m.group(1), m.group(2)
+    worst_e_g, worst_name = max((PINNED[c][3], c[0]) for c in PINNED if c[1] == "hull")
+    assert name == worst_name
+    assert float(quoted) == pytest.approx(worst_e_g, abs=half_unit(quoted))
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="docs/tuning.md was written before the robot models (16bc787) and not updated: "
+    "it says worst settled e_g 0.0046 / e_A 0.0051 (pins 0.00496 / 0.00595, Test 7) and the "
+    "center baseline's settled e_g 0.735 / 0.917 (pins 0.73327 / 0.91378); "
+    "not this change's file to edit",
+)
+def test_tuning_md_quotes_the_pinned_worst_figures() -> None:
+    text = _flat(DOCS / "tuning.md")
+    m = re.search(
+        r"settled e_g ([0-9.]+) m \(Test (\w+)\), settled e_A ([0-9.]+) rad \(Test (\w+)\), "
+        r"e_At at most ([0-9.]+) of the paper's row",
+        text,
+    )
+    assert m is not None
+    e_g, t_g, e_A, t_A, ratio = m.groups()
+    hull = [c for c in PINNED if c[1] == "hull"]
+    worst_g = max(hull, key=lambda c: PINNED[c][3])
+    worst_A = max(hull, key=lambda c: PINNED[c][2])
+    worst_ratio = max(PINNED[c][0] / TABLE_II[c].e_At for c in hull)
+    assert (f"paper-test{t_g}", f"paper-test{t_A}") == (worst_g[0], worst_A[0])
+    assert float(e_g) == pytest.approx(PINNED[worst_g][3], abs=half_unit(e_g) + 0.5e-5)
+    assert float(e_A) == pytest.approx(PINNED[worst_A][2], abs=half_unit(e_A) + 0.5e-5)
+    assert float(ratio) == pytest.approx(worst_ratio, abs=half_unit(ratio))
+    center = re.search(r"settled e_g ([0-9.]+) m and ([0-9.]+) m on Tests 4 and 5", text)
+    assert center is not None
+    for quoted, name in zip(center.groups(), ("paper-test4", "paper-test5"), strict=True):
+        pin = PINNED[(name, "center")][3]
+        assert float(quoted) == pytest.approx(pin, abs=half_unit(quoted) + 0.5e-5)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="docs/control.md says paper-test5's clearance is 0.97 m; lockstep gives 0.948 (written "
+    "before the robot models, 16bc787, and not updated); not this change's file to edit",
+)
+def test_control_md_quotes_test5s_clearance() -> None:
+    text = _flat(DOCS / "control.md")
+    m = re.search(r"\(paper-test5: ([0-9.]+) m with d = 1\.5 m\)", text)
+    assert m is not None
+    quoted = m.group(1)
+    clear = paper_report("paper-test5", "hull").min_clearance_settled
+    assert float(quoted) == pytest.approx(clear, abs=half_unit(quoted))
