@@ -344,7 +344,6 @@ def cli(argv: Sequence[str] | None = None) -> int:
     return code
 
 
-main = cli  # the name pyproject.toml's [project.scripts] gives the ``fleet`` entry point
 
 
 if __name__ == "__main__":
