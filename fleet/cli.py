@@ -344,7 +344,5 @@ def cli(argv: Sequence[str] | None = None) -> int:
     return code
 
 
-
-
 if __name__ == "__main__":
     sys.exit(cli())
