@@ -183,13 +183,6 @@ def test_scenarios_md_quotes_the_pinned_worst_settled_e_g() -> None:
     assert float(quoted) == pytest.approx(worst_e_g, abs=half_unit(quoted))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="docs/tuning.md was written before the robot models (16bc787) and not updated: "
-    "it says worst settled e_g 0.0046 / e_A 0.0051 (pins 0.00496 / 0.00595, Test 7) and the "
-    "center baseline's settled e_g 0.735 / 0.917 (pins 0.73327 / 0.91378); "
-    "not this change's file to edit",
-)
 def test_tuning_md_quotes_the_pinned_worst_figures() -> None:
     text = _flat(DOCS / "tuning.md")
     m = re.search(
@@ -214,11 +207,6 @@ def test_tuning_md_quotes_the_pinned_worst_figures() -> None:
         assert float(quoted) == pytest.approx(pin, abs=half_unit(quoted) + 0.5e-5)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="docs/control.md says paper-test5's clearance is 0.97 m; lockstep gives 0.948 (written "
-    "before the robot models, 16bc787, and not updated); not this change's file to edit",
-)
 def test_control_md_quotes_test5s_clearance() -> None:
     text = _flat(DOCS / "control.md")
     m = re.search(r"\(paper-test5: ([0-9.]+) m with d = 1\.5 m\)", text)
