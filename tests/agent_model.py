@@ -1,0 +1,155 @@
+"""What a robot agent must have sent, recomputed in the test with the pure step alone.
+
+:class:`AgentModel` follows :class:`robot_agent.controller.Controller` through the frames an
+agent answered, with nothing but :func:`fleet.control.agent.make_agent_step` and
+:func:`fleet.control.params.control_params` (the robot's own model limits): the PID state
+carries from frame to frame; it starts over after a frame the agent could not use, and after a
+stale period whose next frame is not within the stale window of frame time (frames were lost,
+or the source restarted). A frame without this robot (absent or ``valid = false``) or without
+a valid target gives a zero command.
+
+:func:`check_stream` replays an agent's commands in the order they arrived (its stale zeros,
+``frame_seq`` -1, included, which say when it went stale) and lists every command that is not
+the step's, bit for bit: the agent and the model run the same code on the same floats.
+:func:`check_answers` does the same from the commands by frame alone (a recording, the
+monitor's series), where when the agent went stale is not known. tests/robot_agent/
+test_agent_model.py holds the model to the controller itself.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from typing import NamedTuple
+
+from fleet.config.schema import Team
+from fleet.control.agent import make_agent_step
+from fleet.control.params import control_params
+from fleet.control.pid import PidState
+from fleet.wire.messages import Command, Frame
+from robot_agent.controller import STALE_PERIODS
+
+_NAN3 = (math.nan, math.nan, math.nan)
+
+
+class Expected(NamedTuple):
+    v: float
+    w: float
+    ok: bool  # False: the frame cannot drive this robot, so the command is zero
+    a_rot: float  # NaN when not ok
+    pid: PidState  # the state after this frame
+
+
+class AgentModel:
+    """Robot ``robot`` of ``team``, frame by frame."""
+
+    def __init__(self, team: Team, robot: str) -> None:
+        self.ids = list(team.ids)
+        self.index = self.ids.index(robot)
+        self.robot = robot
+        spec = team.robots[self.index].spec
+        self.step = make_agent_step(control_params(team.control, spec), len(self.ids), self.index)
+        self.window = STALE_PERIODS / team.rate  # s of frame time
+        self.pid = PidState()
+        self.restart = False
+        self.stale = False
+        self.last_stamp = 0.0
+
+    def restarts_after(self, frame: Frame) -> bool:
+        """Whether the PID starts over at ``frame`` if the agent was stale before it."""
+        return not 0.0 < frame.stamp - self.last_stamp <= self.window
+
+    def compute(self, frame: Frame, *, stale: bool) -> Expected:
+        """The command for ``frame`` (``stale``: the agent went stale before it); no state
+        changes, see :meth:`take`."""
+        restart = self.restart or (stale and self.restarts_after(frame))
+        robots: list[tuple[float, float, float]] = [_NAN3] * len(self.ids)
+        present = [False] * len(self.ids)
+        own_seen = False
+        targets: list[tuple[float, float]] = []
+        seen: set[str] = set()
+        for b in frame.bodies:
+            if b.kind == "target":
+                if b.valid:
+                    targets.append((b.x, b.y))
+                continue
+            if b.id not in self.ids or b.id in seen:
+                continue
+            seen.add(b.id)
+            own_seen = own_seen or b.id == self.robot
+            if b.valid:
+                k = self.ids.index(b.id)
+                robots[k], present[k] = (b.x, b.y, b.yaw), True
+        if not (own_seen and present[self.index] and targets):
+            return Expected(0.0, 0.0, False, math.nan, PidState())
+        pid = PidState() if restart else self.pid
+        mask = None if all(present) else tuple(present)
+        result, state = self.step(pid, frame.stamp, robots, targets, mask)
+        return Expected(float(result.v), float(result.w), True, float(result.a_rot), state)
+
+    def take(self, frame: Frame, expected: Expected) -> None:
+        """Move on past ``frame``, whose command was ``expected``."""
+        self.last_stamp = frame.stamp
+        self.stale = False
+        if expected.ok:
+            self.pid, self.restart = expected.pid, False
+        else:
+            self.restart = True
+
+    def answer(self, frame: Frame) -> Expected:
+        expected = self.compute(frame, stale=self.stale)
+        self.take(frame, expected)
+        return expected
+
+
+def check_stream(
+    team: Team, robot: str, frames: Mapping[int, Frame], commands: Iterable[Command]
+) -> tuple[int, list[str]]:
+    """(frame commands checked, what differs) for ``robot``'s ``commands`` in arrival order."""
+    model = AgentModel(team, robot)
+    checked, wrong = 0, []
+    for c in commands:
+        if c.frame_seq < 0:  # a stale zero (or the last, stopping, one)
+            model.stale = True
+            continue
+        expected = model.answer(frames[c.frame_seq])
+        checked += 1
+        if (c.v, c.w) != (expected.v, expected.w):
+            wrong.append(
+                f"{robot} frame {c.frame_seq}: sent ({c.v!r}, {c.w!r}), "
+                f"the step gives ({expected.v!r}, {expected.w!r})"
+            )
+    return checked, wrong
+
+
+def check_answers(
+    team: Team,
+    robot: str,
+    frames: Mapping[int, Frame],
+    answers: Mapping[int, tuple[float, float]],
+) -> tuple[int, int, list[str]]:
+    """(checked, ambiguous, what differs) for ``robot``'s commands by frame seq, when only
+    the answers are known, not when the agent went stale (a recording, the monitor's series).
+
+    Where the agent skipped frames so that the next one is beyond the stale window, whether
+    it went stale meanwhile (and so restarted its PID) cannot be told: both are computed and
+    the command must be one of them (counted in ``ambiguous``)."""
+    model = AgentModel(team, robot)
+    checked, ambiguous, wrong = 0, 0, []
+    for seq in sorted(answers):
+        frame = frames[seq]
+        got = answers[seq]
+        candidates = [model.compute(frame, stale=False)]
+        if model.restarts_after(frame):
+            restarted = model.compute(frame, stale=True)
+            if restarted[:2] != candidates[0][:2]:
+                candidates.append(restarted)
+                ambiguous += 1
+        match = next((e for e in candidates if (e.v, e.w) == got), None)
+        checked += 1
+        if match is None:
+            match = candidates[0]
+            options = " or ".join(f"({e.v!r}, {e.w!r})" for e in candidates)
+            wrong.append(f"{robot} frame {seq}: sent {got!r}, the step gives {options}")
+        model.take(frame, match)
+    return checked, ambiguous, wrong

@@ -1,0 +1,82 @@
+"""tests.agent_model, the tests' pure-step model of an agent, against the agent's Controller.
+
+The live tests check every command an agent sent against this model, bit for bit; here the
+model meets the controller itself on one stream with each case it has to follow: a skipped
+frame, a stale period with lost frames (the PID restarts) and one without (it carries on), a
+frame without this robot (a zero, then a fresh PID) and skipped frames beyond the window.
+"""
+
+from __future__ import annotations
+
+import msgspec
+
+from fleet.wire.messages import Command, Frame
+from robot_agent.controller import Controller
+from tests.agent_model import AgentModel, check_answers, check_stream
+from tests.robot_agent.helpers import Run, make_frame
+
+K = 400  # a frame of the lockstep run with unsaturated commands
+
+
+def _stream(run: Run) -> tuple[dict[int, Frame], list[Command]]:
+    """r2's controller through the cases, on a fake monotonic clock."""
+    controller = Controller(run.team, "r2", start=0.0)
+    frames = {k: make_frame(run, k) for k in range(K, K + 30)}
+    frames[K + 20] = make_frame(run, K + 20, absent=["r2"])
+    commands = [controller.on_stale(0.1).command]  # stale before the first frame
+    now = 0.2
+
+    def take(*ks: int) -> None:
+        nonlocal now
+        for k in ks:
+            commands.append(controller.on_frame(frames[k], now).command)
+            now += 0.02
+
+    take(*range(K, K + 10))
+    take(K + 11, K + 12, K + 13)  # K + 10 skipped: within the window
+    commands.append(controller.on_stale(now + 0.1).command)
+    take(K + 18)  # stale, and frames lost: the PID starts over
+    commands.append(controller.on_stale(now + 0.1).command)
+    take(K + 19)  # stale, no frame lost: the PID carries on
+    take(K + 20, K + 21)  # r2 absent: a zero, then a fresh PID
+    take(K + 25, K + 26)  # frames skipped beyond the window, not stale: the PID carries on
+    return frames, commands
+
+
+def test_the_model_gives_every_command_of_the_controller_bit_for_bit(run: Run) -> None:
+    frames, commands = _stream(run)
+    answered = [c for c in commands if c.frame_seq >= 0]
+    assert check_stream(run.team, "r2", frames, commands) == (len(answered), [])
+    zero = next(c for c in answered if c.frame_seq == K + 20)
+    assert (zero.v, zero.w) == (0.0, 0.0)
+
+
+def test_the_model_tells_a_carried_pid_from_a_fresh_one(run: Run) -> None:
+    """The stream's cases matter: a PID restarted at each frame, or not after the stale period
+    with lost frames, gives other commands, and a command changed by 1e-15 does not pass."""
+    frames, commands = _stream(run)
+    answered = [c for c in commands if c.frame_seq >= 0]
+    fresh = [
+        c
+        for c in answered
+        if (c.v, c.w) != AgentModel(run.team, "r2").answer(frames[c.frame_seq])[:2]
+    ]
+    assert len(fresh) > 10
+    _, blind = check_stream(run.team, "r2", frames, answered)  # no stale zeros: no restart
+    assert blind[0].startswith(f"r2 frame {K + 18}:")
+    k = commands.index(next(c for c in commands if c.frame_seq == K + 5))
+    changed = list(commands)
+    changed[k] = msgspec.structs.replace(commands[k], v=commands[k].v + 1e-15)
+    _, wrong = check_stream(run.team, "r2", frames, changed)
+    assert len(wrong) == 1
+    assert wrong[0].startswith(f"r2 frame {K + 5}:")
+
+
+def test_the_answers_alone_check_out_when_staleness_is_unknown(run: Run) -> None:
+    """Without the stale zeros (a recording or the monitor's series), the model tries both
+    after a gap beyond the window: the one lost-frame restart and the skip without one."""
+    frames, commands = _stream(run)
+    answers = {c.frame_seq: (c.v, c.w) for c in commands if c.frame_seq >= 0}
+    checked, ambiguous, wrong = check_answers(run.team, "r2", frames, answers)
+    assert (checked, wrong) == (len(answers), [])
+    assert ambiguous == 2  # K + 18 (the controller restarted) and K + 25 (it did not)
