@@ -1,7 +1,9 @@
-"""The fleet as separate processes: outside tools, a killed agent, frame consistency."""
+"""The fleet as separate processes: outside tools, a killed agent, frame consistency (also
+when a teammate is absent from the frames or marked invalid)."""
 
 from __future__ import annotations
 
+import itertools
 import os
 import signal
 import time
@@ -14,15 +16,18 @@ import numpy as np
 import pytest
 import zenoh
 
-from fleet.config.loader import load_scenario
-from fleet.config.paths import robot_poses
+from fleet.config.loader import load_scenario, load_team
 from fleet.control.agent import make_agent_step
 from fleet.control.params import control_params
 from fleet.control.pid import PidState
+from fleet.eval.evaluate import evaluate
 from fleet.wire import keys
+from fleet.wire.messages import ENCODING, encode
 from fleet.wire.zsession import child_args, zenoh_config
+from tests.agent_model import AgentModel, check_stream
 from tests.live.procs import ROOT, Processes, free_port, open_when_up, unique_fleet, wait_for
 from tests.live.watch import ROBOTS, Watch
+from tests.robot_agent.helpers import Run, make_frame
 
 SCENARIO = ROOT / "deploy" / "scenarios" / "paper-test1.toml"
 
@@ -41,10 +46,6 @@ def client(endpoint: str, procs: Processes) -> Iterator[zenoh.Session]:
         yield session
 
 
-def _all_answered(watch: Watch, seq: int) -> bool:
-    return all(watch.newest_frame_seq(r) >= seq for r in ROBOTS)
-
-
 def _agents(procs: Processes, scenario: Path, endpoint: str, fleet: str) -> None:
     for robot in ROBOTS:
         procs.start(
@@ -52,30 +53,49 @@ def _agents(procs: Processes, scenario: Path, endpoint: str, fleet: str) -> None
         )
 
 
+@pytest.fixture(scope="module")
+def settling() -> Run:
+    """20 s of paper-test1 in lockstep: from frame SETTLING on, the robots are near the
+    formation, so the agents' commands are well inside the limits and differ per robot."""
+    scenario = load_scenario(SCENARIO, ["duration=20"])
+    trace = evaluate(scenario).trace
+    return Run(scenario, load_team(SCENARIO), trace.times, trace.robots, trace.targets)
+
+
+SETTLING = 664  # a frame of that run whose next frames give every robot unsaturated commands
+
+
+def _answered(watch: Watch, seq: int) -> bool:
+    with watch.lock:
+        return all(any(c.frame_seq == seq for c in watch.cmds[r]) for r in ROBOTS)
+
+
 def test_outside_tool_publishing_plain_msgpack_frames_drives_the_agents(
-    procs: Processes, client: zenoh.Session, endpoint: str
+    procs: Processes, client: zenoh.Session, endpoint: str, settling: Run
 ) -> None:
+    """Three consecutive frames of a lockstep run as plain msgpack maps: each agent's commands
+    are its own robot's, computed by the pure step with the PID carried from frame to frame."""
     fleet = unique_fleet("outside")
     watch = Watch(client, fleet)
     _agents(procs, SCENARIO, endpoint, fleet)
     wait_for(lambda: watch.alive == set(ROBOTS), 30.0, "every agent's liveliness token")
-    scenario = load_scenario(SCENARIO)
-    poses = robot_poses(scenario)
-    targets = np.array([t.path[0][1:] for t in scenario.targets])
+    ks = range(SETTLING, SETTLING + 3)
     # What any msgpack client would send: a plain map, no msgspec on the sending side.
-    for seq in range(1, 4):
+    for seq, k in enumerate(ks, start=1):
         bodies = [
             {"id": r, "kind": "robot", "x": p[0], "y": p[1], "yaw": p[2], "valid": True}
-            for r, p in zip(ROBOTS, poses.tolist(), strict=True)
+            for r, p in zip(ROBOTS, settling.robots[k].tolist(), strict=True)
         ]
         bodies += [
             {"id": t.id, "kind": "target", "x": x, "y": y, "yaw": 0.0, "valid": True}
-            for t, (x, y) in zip(scenario.targets, targets.tolist(), strict=True)
+            for t, (x, y) in zip(
+                settling.scenario.targets, settling.targets[k].tolist(), strict=True
+            )
         ]
         frame = {
             "schema": 1,
             "seq": seq,
-            "stamp": 0.02 * seq,
+            "stamp": float(settling.times[k]),
             "sent": time.time(),
             "bodies": bodies,
         }
@@ -84,16 +104,38 @@ def test_outside_tool_publishing_plain_msgpack_frames_drives_the_agents(
             msgspec.msgpack.encode(frame),
             encoding=zenoh.Encoding("application/msgpack"),
         )
-        wait_for(partial(_all_answered, watch, seq), 10.0, f"every agent's command for {seq}")
-        time.sleep(0.1)  # past the agents' stale window: each frame starts a fresh PID
-    params = control_params(scenario.control)
-    pose_rows, target_rows = poses.tolist(), targets.tolist()
-    for k, robot in enumerate(ROBOTS):
-        step = make_agent_step(params, len(ROBOTS), k)
-        for seq in range(1, 4):
-            expected, _ = step(PidState(), 0.02 * seq, pose_rows, target_rows)
-            got = next(c for c in watch.cmds[robot] if c.frame_seq == seq)
-            assert (got.v, got.w) == pytest.approx((expected.v, expected.w), abs=1e-12)
+        wait_for(partial(_answered, watch, seq), 10.0, f"every agent's command for {seq}")
+    # The frames are 0.02 s apart in frame time, within the agents' stale window (3 frame
+    # periods), so each agent carries its PID from one frame to the next, even if it went
+    # stale by the wall clock while the test waited for every answer.
+    control = settling.scenario.control
+    expected = np.empty((len(ROBOTS), len(ks), 2))
+    fresh = np.empty_like(expected)
+    for i, robot in enumerate(settling.scenario.robots):
+        step = make_agent_step(control_params(control, robot.spec), len(ROBOTS), i)
+        state = PidState()
+        for j, k in enumerate(ks):
+            poses, targets = settling.robots[k].tolist(), settling.targets[k].tolist()
+            result, state = step(state, float(settling.times[k]), poses, targets)
+            expected[i, j] = (result.v, result.w)
+            once, _ = step(PidState(), float(settling.times[k]), poses, targets)
+            fresh[i, j] = (once.v, once.w)
+    # The test's own premise: unsaturated commands that differ per robot, and a PID whose
+    # carried state shows, so a controller that returned the limits, answered for another
+    # robot, or restarted its PID at each frame would not give these numbers.
+    limits = np.array([control.v_max, control.w_max])
+    assert (np.abs(expected) < 0.8 * limits).all(), expected
+    for a, b in itertools.combinations(range(len(ROBOTS)), 2):
+        assert np.abs(expected[a] - expected[b]).max() > 0.05, (ROBOTS[a], ROBOTS[b])
+    assert (np.abs(expected - fresh)[:, 1:].max(axis=2) > 1e-6).all()
+    with watch.lock:
+        got = np.array(
+            [
+                [next((c.v, c.w) for c in watch.cmds[r] if c.frame_seq == seq) for seq in (1, 2, 3)]
+                for r in ROBOTS
+            ]
+        )
+    assert got == pytest.approx(expected, abs=1e-12, rel=0)
 
 
 def test_killed_agent_stops_its_robot_and_rejoins_when_restarted(
@@ -148,3 +190,64 @@ def test_every_agent_reports_the_same_a_rot_for_a_frame(
     complete = [v for v in by_frame.values() if len(v) == len(ROBOTS)]
     assert len(complete) > 100
     assert all(max(v) - min(v) == 0.0 for v in complete)
+
+
+# seq: (absent, invalid) teammates of frame SETTLING + seq of the lockstep run
+GAPS: dict[int, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    1: ((), ()),
+    2: (("r3",), ()),
+    3: (("r3",), ()),
+    4: ((), ("r4",)),
+    5: (("r3",), ("r4",)),
+    6: ((), ()),
+}
+
+
+def _told(watch: Watch, seq: int) -> bool:
+    """Every agent's command and telemetry for frame ``seq`` arrived."""
+    with watch.lock:
+        return all(
+            any(c.frame_seq == seq for c in watch.cmds[r])
+            and any(t.frame_seq == seq for t in watch.telemetry[r])
+            for r in ROBOTS
+        )
+
+
+def test_every_agent_aligns_the_same_teammates_when_one_is_absent_or_invalid(
+    procs: Processes, client: zenoh.Session, endpoint: str, settling: Run
+) -> None:
+    """Frames without r3, or with r4 ``valid = false``: r3's (r4's) agent rejects the frame
+    and says why; every other agent aligns the robots the frame has, and all of them report
+    the same a_rot for that frame, the pure step's on that sub-team."""
+    fleet = unique_fleet("gaps")
+    watch = Watch(client, fleet)
+    _agents(procs, SCENARIO, endpoint, fleet)
+    wait_for(lambda: watch.alive == set(ROBOTS), 30.0, "every agent's liveliness token")
+    frames = {
+        seq: make_frame(settling, SETTLING + seq, seq=seq, absent=absent, invalid=invalid)
+        for seq, (absent, invalid) in GAPS.items()
+    }
+    for seq, frame in frames.items():
+        client.put(keys.frame(fleet), encode(frame), encoding=zenoh.Encoding(ENCODING))
+        wait_for(partial(_told, watch, seq), 10.0, f"every agent's answer to frame {seq}")
+    with watch.lock:
+        telemetry = {r: {t.frame_seq: t for t in watch.telemetry[r]} for r in ROBOTS}
+        cmds = {r: list(watch.cmds[r]) for r in ROBOTS}
+    team = settling.team
+    model = AgentModel(team, "r1")  # in every frame; a_rot does not depend on the robot
+    for seq, (absent, invalid) in GAPS.items():
+        want = {
+            r: "missing" if r in absent else "invalid" if r in invalid else "ok" for r in ROBOTS
+        }
+        assert {r: telemetry[r][seq].status for r in ROBOTS} == want, seq
+        a_rot = {r: telemetry[r][seq].a_rot for r in ROBOTS if want[r] == "ok"}
+        expected = model.compute(frames[seq], stale=False).a_rot
+        assert a_rot == dict.fromkeys(a_rot, expected), seq
+        if absent or invalid:  # the premise: without them the alignment really is another
+            whole = make_frame(settling, SETTLING + seq, seq=seq)
+            assert abs(model.compute(whole, stale=False).a_rot - expected) > 1e-6, seq
+    # Every command, zeros of the rejected frames and PID restarts after them included,
+    # is the pure step's.
+    for robot in ROBOTS:
+        checked, wrong = check_stream(team, robot, frames, cmds[robot])
+        assert (checked, wrong) == (len(frames), []), robot
