@@ -22,7 +22,7 @@ import pytest
 import zenoh
 
 from fleet.cli import cli as fleet_main
-from fleet.config.loader import load_scenario
+from fleet.config.loader import load_scenario, load_team
 from fleet.config.paths import frame_count, robot_poses, target_positions
 from fleet.config.schema import Scenario
 from fleet.eval.series import RunSeries
@@ -32,6 +32,7 @@ from fleet.wire.messages import ENCODING, Body, Frame, Telemetry, encode
 from fleet.wire.zsession import child_args, zenoh_config
 from mocap_bridge.replay_source import read_rrd
 from tests import rrd
+from tests.agent_model import check_answers, check_stream
 from tests.conftest import Spawn, Spawned
 from tests.live.procs import (
     ROOT,
@@ -147,27 +148,65 @@ def test_up_recording_e_g_is_the_report_e_g(live_run: LiveRun) -> None:
     assert float(e_a.mean()) == pytest.approx(report["e_At"], rel=1e-9)
 
 
+def _monitor_commands(run: LiveRun) -> dict[str, dict[int, tuple[float, float]]]:
+    """Per robot, the commands the monitor received, by frame: series.npz holds zeros where
+    an agent's command for a frame never came, and report.json counts those frames; the
+    counts must agree, so a zero row is a missing command and not a zero one."""
+    series = RunSeries.load(run.out)
+    report = json.loads((run.out / "report.json").read_text())
+    seen = {}
+    for k, robot in enumerate(run.ids()):
+        rows = series.commands[:, k]
+        seen[robot] = {q: (float(v), float(w)) for q, (v, w) in enumerate(rows) if v or w}
+        assert len(rows) - len(seen[robot]) == report["frames_missed"][robot], robot
+    return seen
+
+
+def _varied(seen: dict[str, dict[int, tuple[float, float]]]) -> None:
+    """The premise of comparing commands frame by frame: they differ from frame to frame
+    (a controller stuck at the limits would make any frame's command look like any other's)."""
+    for robot, commands in seen.items():
+        assert len(set(commands.values())) > 10, f"{robot}: {set(commands.values())}"
+
+
+def _recorded_commands(run: LiveRun, robot: str) -> dict[int, tuple[float, float]]:
+    frames_v, v = rrd.scalar_series(run.rrd, f"robots/{robot}/cmd/v")
+    frames_w, w = rrd.scalar_series(run.rrd, f"robots/{robot}/cmd/w")
+    assert frames_v.tolist() == frames_w.tolist(), robot
+    logged = {q: (a, b) for q, a, b in zip(frames_v.tolist(), v.tolist(), w.tolist(), strict=True)}
+    assert len(logged) == len(frames_v), f"{robot}: two commands at one frame"
+    return logged
+
+
 def test_up_recording_has_each_frames_commands_at_that_frame(live_run: LiveRun) -> None:
-    """robots/{id}/cmd/v at frame k is what agent id sent for frame k (series.npz holds the
-    commands the monitor received on robots/{id}/cmd, by frame_seq), and metrics/a_rot has
-    every frame."""
+    """robots/{id}/cmd/v and cmd/w at frame k are what agent id sent for frame k, as the
+    monitor received it (series.npz, by frame_seq): every command the monitor saw is in the
+    recording and every recorded one the monitor saw, with the same values. An agent may miss
+    a frame on a loaded machine; then neither has it. metrics/a_rot is at every frame some
+    agent answered, with the monitor's value."""
     _ok(live_run)
     series = RunSeries.load(live_run.out)
     n = frame_count(load_scenario(live_run.scenario))
-    assert len(series.times) == n
+    assert len(series.times) == n  # every frame measured: each has every robot and target
     problems = []
-    for k, robot in enumerate(live_run.ids()):
-        frames, v = rrd.scalar_series(live_run.rrd, f"robots/{robot}/cmd/v")
-        logged = dict(zip(frames.tolist(), v.tolist(), strict=True))
-        assert len(logged) == len(frames), f"{robot}: two commands at one frame"
-        missing = [q for q in range(n) if q not in logged]
-        wrong = [q for q in logged if logged[q] != series.commands[q, k, 0]]
-        if missing or wrong:
-            problems.append(f"{robot}: no command at frames {missing}, another frame's at {wrong}")
+    monitor = _monitor_commands(live_run)
+    _varied(monitor)
+    for robot, seen in monitor.items():
+        logged = _recorded_commands(live_run, robot)
+        only_monitor = sorted(set(seen) - set(logged))
+        only_recording = sorted(set(logged) - set(seen))
+        wrong = sorted(q for q in set(seen) & set(logged) if logged[q] != seen[q])
+        print(f"{robot}: {len(seen)} of {n} frames answered")
+        if only_monitor or only_recording or wrong:
+            problems.append(
+                f"{robot}: only the monitor has frames {only_monitor}, only the recording "
+                f"{only_recording}, other values at {wrong}"
+            )
     assert not problems, "\n".join(problems)
     frames, a_rot = rrd.scalar_series(live_run.rrd, "metrics/a_rot")
-    assert frames.tolist() == list(range(n))
-    assert a_rot.tolist() == series.a_rot.tolist()
+    told = np.flatnonzero(np.isfinite(series.a_rot))
+    assert frames.tolist() == told.tolist()
+    assert a_rot.tolist() == series.a_rot[told].tolist()
 
 
 def test_eval_recording_has_the_entities_of_the_live_one(
@@ -353,15 +392,50 @@ def test_the_replay_source_reads_back_every_frame_of_a_live_recording(live_run: 
         assert np.allclose([robots[r] for r in ids], expected, atol=1e-4)
 
 
+def _series_frames(run: LiveRun) -> dict[int, Frame]:
+    """The live run's frames as the agents got them: series.npz keeps their numbers in
+    float64 (every frame measured, so row q is frame q)."""
+    series = RunSeries.load(run.out)
+    scenario = load_scenario(run.scenario)
+    frames = {}
+    for q, (stamp, poses, targets) in enumerate(
+        zip(series.times.tolist(), series.robots.tolist(), series.targets.tolist(), strict=True)
+    ):
+        bodies = [
+            Body(id=r, kind="robot", x=x, y=y, yaw=yaw)
+            for r, (x, y, yaw) in zip(run.ids(), poses, strict=True)
+        ]
+        bodies += [
+            Body(id=t.id, kind="target", x=x, y=y)
+            for t, (x, y) in zip(scenario.targets, targets, strict=True)
+        ]
+        frames[q] = Frame(seq=q, stamp=stamp, bodies=bodies)
+    return frames
+
+
+# How far the same step on the recording's float32 poses may be from the live run's float64
+# ones while both saw the same frames (m/s, rad/s): the worst of 4 runs here was 1.1e-5, the
+# same in each, and 1.4e-5 in earlier ones (issue 10).
+FLOAT32_ABS = 3e-5
+
+
 def test_a_live_recording_replayed_through_the_bridge_drives_every_agent_again(
     live_run: LiveRun, procs: Processes
 ) -> None:
     """Re-running agents against a recorded session: ``fleet up``'s run.rrd through
     ``mocap-bridge --source replay`` to one agent per robot. Every agent answers the replayed
-    frames, and with the same frames it computes the commands of the recorded run."""
+    frames (a loaded machine may make one skip some), and with the same frames it computes
+    the commands of the recorded run.
+
+    Both runs are checked bit for bit against the pure step, each on the frames its agents
+    answered: the live one on the float64 frames the monitor kept, the replay on the float32
+    ones of the recording. Up to the first frame one of a robot's two agents answered and the
+    other did not (the PID states are the same until then), the two runs' commands differ
+    only by the float32 rounding of the recording's poses."""
     _ok(live_run)
     series = RunSeries.load(live_run.out)
     ids = live_run.ids()
+    team = load_team(live_run.scenario)
     fleet = unique_fleet("replay")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     procs.start("-m", "fleet", "router", "--listen", endpoint, "--no-multicast-scouting")
@@ -375,19 +449,33 @@ def test_a_live_recording_replayed_through_the_bridge_drives_every_agent_again(
         bridge = procs.start("-m", "mocap_bridge", "--source", "replay", str(live_run.rrd), *common)
         assert bridge.proc.wait(DURATION + 30.0) == 0
         last = len(series.times) - 1
-        wait_for(
+        wait_for(  # the last frame is never overwritten by a newer one: each agent takes it
             lambda: all(watch.newest_frame_seq(r) >= last for r in ids), 5.0, "the last answers"
         )
     with watch.lock:
-        for i, robot in enumerate(ids):
-            commands = {c.frame_seq: (c.v, c.w) for c in watch.cmds[robot]}
-            answered = sorted(s for s in commands if s >= 0)
-            assert len(answered) >= 0.95 * len(series.times), robot
-            # Same frames, same step: the replayed commands are the recorded ones, to the
-            # float32 precision with which the recording holds the poses.
-            got = np.array([commands[s] for s in answered])
-            recorded = series.commands[answered, i]
-            close = np.isclose(got, recorded, atol=1e-3).all(axis=1)
-            worst = float(np.abs(got - recorded).max())
-            print(f"{robot}: {close.mean():.1%} of {len(answered)} as recorded, worst {worst:.2g}")
-            assert close.mean() >= 0.9, f"{robot}: {close.mean():.0%} of commands as recorded"
+        replayed = {r: list(watch.cmds[r]) for r in ids}
+    recorded = {f.seq: f for f in read_rrd(live_run.rrd)}
+    live_frames = _series_frames(live_run)
+    problems = []
+    monitor = _monitor_commands(live_run)
+    _varied(monitor)
+    for robot, seen in monitor.items():
+        checked, wrong = check_stream(team, robot, recorded, replayed[robot])
+        live_checked, ambiguous, live_wrong = check_answers(team, robot, live_frames, seen)
+        problems += wrong + live_wrong
+        answers = {c.frame_seq: (c.v, c.w) for c in replayed[robot] if c.frame_seq >= 0}
+        diverged = next(
+            (q for q in range(len(series.times)) if (q in answers) != (q in seen)),
+            len(series.times),
+        )
+        shared = [q for q in range(diverged) if q in seen]
+        diff = np.abs(np.array([answers[q] for q in shared]) - [seen[q] for q in shared])
+        worst = float(diff.max()) if len(shared) else 0.0
+        print(
+            f"{robot}: replay {checked} and live {live_checked} ({ambiguous} after a gap) "
+            f"commands as the step's; {len(shared)} frames of the same history, worst "
+            f"difference {worst:.2g}"
+        )
+        if worst > FLOAT32_ABS:
+            problems.append(f"{robot}: replayed and live commands {worst:.2g} apart")
+    assert not problems, "\n".join(problems[:20])
