@@ -3,20 +3,25 @@
 from __future__ import annotations
 
 import json
+import math
 import signal
 from collections.abc import Callable, Iterator
 from functools import partial
 from pathlib import Path
+from typing import Any
 
 import msgspec
+import numpy as np
 import pytest
 import zenoh
 
 from fleet.config.loader import load_scenario
 from fleet.eval.evaluate import evaluate
+from fleet.eval.series import RunSeries
 from fleet.wire import keys
 from fleet.wire.messages import Command
 from fleet.wire.zsession import zenoh_config
+from tests import rrd
 from tests.live.procs import ROOT, Processes, free_port, pids_with, unique_fleet, wait_for
 
 SCENARIOS = ROOT / "deploy" / "scenarios"
@@ -77,9 +82,45 @@ def test_paper_test5_at_4x_matches_lockstep_quality(procs: Processes, tmp_path: 
     assert report["e_g_settled"] <= 1.5 * lockstep.e_g_settled, up.output()
     assert report["collisions"] == 0
     assert report["a_rot_mismatch_frames"] == 0
-    assert report["latency_ms_p50"] > 0.0
     assert sum(report["frames_missed"].values()) <= 0.01 * lockstep.steps * lockstep.n_r
+    _check_latency(report, tmp_path)
     wait_for(lambda: not pids_with(fleet), 5.0, "no process of the run left")
+
+
+def _check_latency(report: dict[str, Any], out: Path) -> None:
+    """The monitor's latency of a frame is from the bridge's ``sent`` to the arrival of the
+    last agent's command; the recording has, per robot and frame, how long after the frame's
+    ``sent`` the agent sent its command (robots/{id}/latency_ms). A command arrives after it
+    was sent (one clock, one machine), so frame by frame the monitor's figure is at least the
+    largest of the agents', and so are its percentiles: a monitor that got the frames, the
+    commands or the units wrong, or always said 0, fails this without any figure of speed."""
+    p50, p99, most = (report[f"latency_ms_{q}"] for q in ("p50", "p99", "max"))
+    assert all(math.isfinite(x) for x in (p50, p99, most)), report
+    assert 0.0 < p50 <= p99 <= most, report
+    series = RunSeries.load(out)
+    assert len(series.times) == report["frames_received"]  # every frame measured: row q is seq q
+    ids = series.robot_ids
+    # The frames the monitor measured: those with every agent's command (series.npz holds
+    # zeros for a command that never came, and report.json counts them).
+    answered = (series.commands != 0.0).any(axis=2)
+    assert [int((~answered[:, k]).sum()) for k in range(len(ids))] == [
+        report["frames_missed"][r] for r in ids
+    ]
+    complete = np.flatnonzero(answered.all(axis=1)).tolist()
+    per_robot = []
+    for robot in ids:
+        frames, ms = rrd.scalar_series(out / "run.rrd", f"robots/{robot}/latency_ms")
+        per_robot.append(dict(zip(frames.tolist(), ms.tolist(), strict=True)))
+    assert [q for q in range(len(series.times)) if all(q in d for d in per_robot)] == complete
+    agents = np.array([max(d[q] for d in per_robot) for q in complete])
+    assert (agents > 0.0).all()
+    print(
+        f"latency p50/p99/max: monitor {p50:.2f}/{p99:.2f}/{most:.2f} ms, agents' "
+        f"{np.percentile(agents, 50):.2f}/{np.percentile(agents, 99):.2f}/{agents.max():.2f} ms"
+    )
+    assert p50 >= float(np.percentile(agents, 50)), (p50, float(np.percentile(agents, 50)))
+    assert p99 >= float(np.percentile(agents, 99)), (p99, float(np.percentile(agents, 99)))
+    assert most >= float(agents.max()), (most, float(agents.max()))
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
