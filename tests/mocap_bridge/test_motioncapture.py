@@ -10,11 +10,13 @@ from types import SimpleNamespace
 import pytest
 import zenoh
 
+from fleet.config.loader import decode_team
 from fleet.config.rig import load_rig
 from fleet.wire import keys
 from fleet.wire.messages import Command, Frame
 from fleet.wire.zsession import child_args
 from mocap_bridge.motioncapture_source import MotionCaptureSource, quaternion_yaw, rig_frame
+from tests.agent_model import check_stream
 from tests.conftest import Recorder, Spawn, wait_until
 
 RIG = """
@@ -119,17 +121,32 @@ def test_the_bridge_publishes_the_mock_rigs_frames_to_the_fleet(
 TEAM = 'name = "mock-team"\nrate = 50.0\n[control]\nd = 1.0\n' + "".join(
     f'[[robots]]\nid = "{r}"\npose = [{k}.0, 0.0, 0.0]\n' for k, r in enumerate(("r1", "r2", "r3"))
 )
+# For the agent test, tb3_1 a few cm from where r1 of TEAM should be alone around helmet_a,
+# (0.5, 0.866) m, heading 0.2 rad: commands well inside the limits (farther off they saturate).
+NEAR = (0.47, 0.856, 0.2)
+NEAR_MOCK = {
+    "rigid_bodies": (
+        f"tb3_1({(NEAR[0] - 1.0) * 1e3:.1f},{NEAR[1] * 1e3:.1f},0,"
+        f"{math.cos(NEAR[2] / 2):.9f},0,0,{math.sin(NEAR[2] / 2):.9f});helmet_a(0,0,0,1,0,0,0)"
+    ),
+    "frequency": "50",
+}
 
 
 def test_an_agent_drives_its_robot_from_the_mock_rigs_frames(
     spawn: Spawn, router: str, bus: zenoh.Session, fleet_name: str, tmp_path: Path
 ) -> None:
     """From libmotioncapture's mock system through the bridge to a real robot-agent: r1 is
-    seen, its teammate r2 is occluded (valid = false) and r3 is not in the rig at all."""
+    seen, its teammate r2 is occluded (valid = false) and r3 is not in the rig at all. Every
+    command r1's agent sent is the pure step's on the frame it answered (the rig transform
+    applied by the bridge, the PID carried from frame to frame)."""
     team = tmp_path / "team.toml"
     team.write_text(TEAM)
-    options = [arg for k, v in MOCK.items() for arg in ("--mocap-option", f"{k}={v}")]
-    with Recorder(bus, keys.cmd(fleet_name, "r1")) as cmds:
+    options = [arg for k, v in NEAR_MOCK.items() for arg in ("--mocap-option", f"{k}={v}")]
+    with (
+        Recorder(bus, keys.frame(fleet_name)) as mocap,
+        Recorder(bus, keys.cmd(fleet_name, "r1")) as cmds,
+    ):
         agent = spawn(
             ["-m", "robot_agent", str(team), "--robot", "r1", *child_args(router, fleet_name)]
         )
@@ -153,9 +170,31 @@ def test_an_agent_drives_its_robot_from_the_mock_rigs_frames(
         )
         assert bridge.stop() == 0
         assert agent.stop() == 0
-    answered = [c for c in cmds.decoded(Command) if c.frame_seq >= 0]
-    assert all(math.isfinite(c.v) and math.isfinite(c.w) for c in answered)
-    assert any(c.v != 0.0 or c.w != 0.0 for c in answered)  # driven, not stopped
+    frames = {f.seq: f for f in mocap.decoded(Frame)}
+    commands = cmds.decoded(Command)
+    for frame in frames.values():  # the mock's pose through the rig transform (mm, offset)
+        r1, t1, r2 = frame.bodies
+        assert (r1.id, r1.valid, t1.id, t1.valid, r2.id, r2.valid) == (
+            "r1",
+            True,
+            "t1",
+            True,
+            "r2",
+            False,
+        )
+        assert (r1.x, r1.y, r1.yaw) == pytest.approx(NEAR, abs=1e-5)
+        assert (t1.x, t1.y) == (1.0, 0.0)
+    checked, wrong = check_stream(decode_team(TEAM), "r1", frames, commands)
+    assert checked >= 20
+    assert wrong == []
+    # The premise: inside the limits, so a step that returned them would not pass, and not
+    # the same at each frame of a fixed pose, since the PID's integral grows.
+    answered = [(c.v, c.w) for c in commands if c.frame_seq >= 0]
+    limits = decode_team(TEAM).control
+    assert all(
+        0.02 < v < 0.8 * limits.v_max and 0.02 < w < 0.8 * limits.w_max for v, w in answered
+    ), answered
+    assert len(set(answered)) > 1
 
 
 def test_motioncapture_without_a_rig_is_one_line_and_exit_2(
