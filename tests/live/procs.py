@@ -1,7 +1,16 @@
-"""Starting and finding the fleet's processes in tests: loopback only, by process id."""
+"""Starting and finding the fleet's processes in tests: loopback only, ended by process id.
+
+A :class:`Process` is started in its own process group. ``fleet up`` starts each of its children
+in a new session of its own, so signalling the group of ``fleet up`` does not reach them, and
+once ``fleet up`` is gone they are orphans nobody can find by their parent. So whenever a
+process has to be killed (:meth:`Process.kill`, or :meth:`Process.stop` when SIGINT was not
+enough), its descendants are collected first (:meth:`Process.tree`, by the parent links in
+/proc while they are still there), and each is then killed by its process id.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -13,6 +22,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import IO
 
+import psutil  # type: ignore[import-untyped]  # pulled in by rerun-sdk; no stubs installed
 import zenoh
 
 from fleet.bench.transport import free_port
@@ -24,6 +34,8 @@ __all__ = [
     "ROOT",
     "Process",
     "Processes",
+    "end_all",
+    "ended",
     "free_port",
     "open_when_up",
     "pids_with",
@@ -66,12 +78,38 @@ def pids_with(marker: str) -> list[int]:
     return found
 
 
+def ended(p: psutil.Process) -> bool:
+    """Whether ``p`` has ended: no longer running (psutil compares its start time, so a reused
+    pid is not taken for it) or a zombie waiting to be reaped."""
+    try:
+        return not p.is_running() or p.status() == psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return True
+
+
+def end_all(tree: Sequence[psutil.Process], timeout: float = 5.0) -> list[psutil.Process]:
+    """SIGKILL every process of ``tree`` that still runs, by pid (psutil checks that the pid is
+    still that process), and wait up to ``timeout`` s for them to end; those still there."""
+    for p in tree:
+        if not ended(p):
+            with contextlib.suppress(psutil.NoSuchProcess):
+                p.kill()
+    deadline = time.monotonic() + timeout
+    left = [p for p in tree if not ended(p)]
+    while left and time.monotonic() < deadline:
+        time.sleep(0.02)
+        left = [p for p in left if not ended(p)]
+    return left
+
+
 class Process:
-    """A child in its own process group, output to a temp file, ended by pid."""
+    """A child in its own process group, output to a temp file, ended by pid (with its
+    descendants, if it has to be killed)."""
 
     def __init__(self, args: list[str], prefix: Sequence[str] = ()) -> None:
         self.args = args
         self._log: IO[bytes] = tempfile.TemporaryFile()  # noqa: SIM115 - closed by close()
+        self._tree: dict[int, psutil.Process] = {}
         # A prefix such as ``ip netns exec NS`` execs into Python: the pid stays the child's.
         self.proc = subprocess.Popen(
             [*prefix, sys.executable, *args],
@@ -89,20 +127,42 @@ class Process:
         self._log.seek(0)
         return self._log.read().decode(errors="replace")
 
+    def tree(self) -> list[psutil.Process]:
+        """The descendants of this process that still run: those it has now, and those seen at
+        an earlier call (an orphan is still found after its parent is gone)."""
+        if self.proc.poll() is None:  # not reaped: the pid is still this process
+            with contextlib.suppress(psutil.NoSuchProcess):
+                for child in psutil.Process(self.pid).children(recursive=True):
+                    self._tree.setdefault(child.pid, child)
+        return [p for p in self._tree.values() if not ended(p)]
+
     def signal(self, signum: int) -> None:
         if self.proc.poll() is None:
             os.killpg(self.proc.pid, signum)
+
+    def kill(self) -> int:
+        """SIGKILL this process's group and, by pid, every descendant (collected before the
+        kill); its exit status."""
+        tree = self.tree()
+        self.signal(signal.SIGKILL)
+        code = self.proc.wait(5.0)
+        end_all(tree)
+        return code
 
     def close(self) -> None:
         self._log.close()
 
     def stop(self, timeout: float = 10.0) -> int:
+        """SIGINT its group and wait; if it is still there after ``timeout`` s, :meth:`kill`.
+        Descendants still running after its exit are killed by pid too."""
+        tree = self.tree()
         self.signal(signal.SIGINT)
         try:
-            return self.proc.wait(timeout)
+            code = self.proc.wait(timeout)
         except subprocess.TimeoutExpired:
-            self.signal(signal.SIGKILL)
-            return self.proc.wait(5.0)
+            return self.kill()
+        end_all(tree)
+        return code
 
 
 class Processes:
