@@ -36,7 +36,7 @@ from fleet.live.up import RRD_NAME
 from fleet.viz.plots import compare_figure, summary_figure
 from fleet.viz.recording import RunLogger, log_trace, open_recording
 from fleet.wire import exits
-from fleet.wire.argtypes import positive_float
+from fleet.wire.argtypes import positive_float, positive_int
 from fleet.wire.runtime import StopFlag, setup_logging
 from fleet.wire.zsession import DEFAULT_FLEET, DEFAULT_ROUTER, add_zenoh_args, config_from_args
 
@@ -219,6 +219,23 @@ def cmd_bench(args: argparse.Namespace) -> int:
         result = bench_transport(duration=args.duration)
     elif args.what == "record":
         result = bench_record(duration=args.duration)
+    # The next three import what only they need (the sim, qtm-rt) when asked for.
+    elif args.what == "multihost":
+        from fleet.bench.multihost import UnavailableError, bench_multihost
+
+        try:
+            result = bench_multihost(repeats=args.repeats)
+        except UnavailableError as err:
+            print(f"fleet bench multihost: {err}", file=sys.stderr)
+            return exits.FAILURE
+    elif args.what == "timing":
+        from fleet.bench.timing import bench_timing
+
+        result = bench_timing(repeats=args.repeats)
+    elif args.what == "qualisys":
+        from fleet.bench.qualisys import bench_qualisys
+
+        result = bench_qualisys(repeats=args.repeats)
     else:
         result = bench_control(iterations=args.iterations)
     print(json.dumps(result, indent=2))
@@ -308,15 +325,24 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="benchmarks that print JSON figures")
     bench.add_argument(
         "what",
-        choices=("control", "transport", "record"),
+        choices=("control", "transport", "record", "multihost", "timing", "qualisys"),
         help="control: one agent's full step; transport: latency and scale of the live fleet; "
-        "record: the recorder's CPU share and completeness with 7 agents at 50 Hz",
+        "record: the recorder's CPU share and completeness with 7 agents at 50 Hz; "
+        "multihost: a cut link's token loss, zero at the base and rejoin, agents in network "
+        "namespaces (root); timing: agent start/stop and stale period, sim frame period, "
+        "ticker; qualisys: reconnect, back-off and stop of the QTM source",
     )
     bench.add_argument(
         "--duration", type=float, default=20.0, help="transport, record: s of each live run"
     )
     bench.add_argument(
         "--iterations", type=int, default=3000, help="frames per case (each timed 3 times)"
+    )
+    bench.add_argument(
+        "--repeats",
+        type=positive_int,
+        default=3,
+        help="multihost, timing, qualisys: repetitions, of which the medians are printed",
     )
     bench.set_defaults(func=cmd_bench)
     return parser

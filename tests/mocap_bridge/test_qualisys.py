@@ -14,6 +14,16 @@ import pytest
 import qtm_rt
 import zenoh
 
+from fleet.bench.qtm_emulator import (
+    COMPONENT_6D,
+    COMPONENT_6D_EULER,
+    Pose,
+    QtmEmulator,
+    component,
+    data_packet,
+    parameters_xml,
+    rotation,
+)
 from fleet.bench.transport import free_port
 from fleet.config.rig import Rig, load_rig
 from fleet.wire import keys
@@ -33,16 +43,6 @@ from mocap_bridge.qualisys_source import (
 )
 from mocap_bridge.source import RateMonitor
 from tests.conftest import Recorder, Spawn, Spawned, wait_until
-from tests.mocap_bridge.qtm_emulator import (
-    COMPONENT_6D,
-    COMPONENT_6D_EULER,
-    Pose,
-    QtmEmulator,
-    component,
-    data_packet,
-    parameters_xml,
-    rotation,
-)
 from tests.mocap_bridge.test_bridge import SCENARIO
 
 RIG = """
@@ -136,6 +136,16 @@ def _source(
     )
 
 
+HOUR = 3600.0  # s: a wait that close must cut short, or the test would hang on it
+
+
+def _ends_by_close(source: QualisysSource) -> None:
+    """``source`` was closed: its thread ends, bounded by a generous timeout (a close that only
+    waited out the source's own waits, of an hour here, would not)."""
+    source.close()
+    wait_until(lambda: source.finished, 30.0, "the source's thread to end after close")
+
+
 # --- the pure parts ---------------------------------------------------------------------------
 
 
@@ -225,7 +235,10 @@ def test_a_rig_in_metres_and_unknown_options_are_refused(tmp_path: Path) -> None
 
 def test_the_source_marks_occluded_bodies_and_reconnects_by_itself(tmp_path: Path) -> None:
     rig, sink = load_rig(_rig(tmp_path)), Sink()
-    with QtmEmulator(QTM_BODIES, moving, rate=50.0) as emu, _source(emu.port, rig, sink) as src:
+    with (
+        QtmEmulator(QTM_BODIES, moving, rate=50.0) as emu,
+        _source(emu.port, rig, sink, stall=HOUR) as src,
+    ):
         src.start(sink.frame)
         wait_until(lambda: len(sink.frames) >= 50, 10.0, "50 frames")
         emu.drop()
@@ -235,16 +248,25 @@ def test_the_source_marks_occluded_bodies_and_reconnects_by_itself(tmp_path: Pat
             10.0,
             "50 frames after the reconnect",
         )
-        started = time.monotonic()
-    assert time.monotonic() - started < 1.0  # close (and the emulator's) was prompt
+        _ends_by_close(src)  # on a live connection, its stall check an hour away
     frames = sink.frames
     assert [f.seq for f in frames] == list(range(len(frames)))
     numbers = [f.mocap_frame for f in frames]
     assert all(b > a for a, b in itertools.pairwise(numbers))
-    assert max(b - a for a, b in itertools.pairwise(numbers)) > 1  # the frames missed
+    gaps = [b - a for a, b in itertools.pairwise(numbers)]
+    assert max(gaps) > 1  # the frames missed
     stamps = [f.stamp for f in frames]
     assert all(b > a for a, b in itertools.pairwise(stamps))
-    assert stamps[-1] == pytest.approx((numbers[-1] - numbers[0]) / 50.0, abs=0.5)
+    # Within each connection the stamps are QTM's clock; across the reconnect, the bridge's
+    # own time between the two frames, which includes the wait before the next attempt.
+    cut = gaps.index(max(gaps)) + 1
+    for part in (frames[:cut], frames[cut:]):
+        steps = [
+            (b.stamp - a.stamp, (b.mocap_frame - a.mocap_frame) / 50.0)
+            for a, b in itertools.pairwise(part)
+        ]
+        assert [s for s, _ in steps] == pytest.approx([q for _, q in steps], abs=1e-9)
+    assert stamps[cut] - stamps[cut - 1] >= BACKOFF[0]
     for f in frames:
         r1, t1, r9 = f.bodies
         assert r1.valid is not occluded(f.mocap_frame), f.mocap_frame
@@ -307,7 +329,7 @@ def test_a_stream_that_stops_on_a_live_connection_is_said_once(tmp_path: Path) -
         held = len(sink.frames)
         emu.holding = False
         wait_until(lambda: len(sink.frames) >= held + 5, 10.0, "frames again")
-    assert len(sink.lines(r"no frame from 127.0.0.1:\d+ \(attempt 1\) for 0\.\d s")) == 1
+    assert len(sink.lines(r"no frame from 127.0.0.1:\d+ \(attempt 1\) for \d+\.\d s")) == 1
     assert emu.connections == 1
 
 
@@ -332,26 +354,24 @@ def test_a_rate_outside_the_band_warns_and_one_inside_does_not(tmp_path: Path) -
 def test_an_unreachable_qtm_is_retried_with_backoff_until_it_answers(tmp_path: Path) -> None:
     rig, sink = load_rig(_rig(tmp_path)), Sink()
     port = free_port()
-    with _source(port, rig, sink, backoff=(0.1, 0.4)) as src:
+    with _source(port, rig, sink, backoff=(0.1, 0.4), stall=HOUR) as src:
         src.start(sink.frame)
         wait_until(lambda: len(sink.lines("cannot connect")) >= 4, 10.0, "4 failed attempts")
         with QtmEmulator(QTM_BODIES, moving, rate=50.0, port=port):
             wait_until(lambda: len(sink.frames) >= 10, 10.0, "frames once QTM is up")
-            started = time.monotonic()
-            src.close()
-            assert time.monotonic() - started < 1.0
+            _ends_by_close(src)  # streaming, its stall check an hour away
     failed = sink.said(r"cannot connect to QTM at 127.0.0.1:\d+ \(attempt \d\): .+; next attempt")
     waits = [float(re.findall(r"in ([\d.]+) s$", line)[0]) for _, line in failed]
     assert waits[:4] == [0.1, 0.2, 0.4, 0.4]
     gaps = [b - a for (a, _), (b, _) in itertools.pairwise(failed[:4])]
-    assert gaps == pytest.approx(waits[:3], abs=0.08)  # waited, not only said
+    # waited, not only said: each next attempt came at least the wait after the line said it
+    # (how much later is fleet bench qualisys's backoff_overshoot_ms)
+    assert all(gap >= wait - 1e-3 for gap, wait in zip(gaps, waits, strict=False))
     waiting = Sink()
-    with _source(free_port(), rig, waiting, backoff=(5.0, 5.0)) as idle:
+    with _source(free_port(), rig, waiting, backoff=(HOUR, HOUR)) as idle:
         idle.start(waiting.frame)
-        wait_until(lambda: bool(waiting.lines("next attempt in 5 s")), 10.0, "the first wait")
-        started = time.monotonic()
-        idle.close()  # in the middle of a 5 s wait
-        assert time.monotonic() - started < 1.0
+        wait_until(lambda: bool(waiting.lines(f"next attempt in {HOUR:g} s")), 10.0, "a wait")
+        _ends_by_close(idle)  # in the middle of an hour's wait
 
 
 # --- the bridge process, to an agent ----------------------------------------------------------
@@ -444,9 +464,11 @@ def test_the_bridge_streams_qtm_to_an_agent_through_a_disconnect(
         assert f.bodies[0].yaw == pytest.approx(1.57, abs=1e-5)
     assert any(not f.bodies[1].valid for f in frames)
     answered = {c.frame_seq for c in cmds.decoded(Command)}
-    # the agent acts on the newest frame: under load it may skip one now and then
-    assert len(set(seqs[5:]) - answered) <= 3
-    assert len(set(resumed) - answered) <= 3 < len(resumed)
+    # The agent acts on the newest frame, before the reconnect and after it. How many it skips
+    # under load is a figure of the machine (fleet bench transport), not asserted here.
+    before = set(seqs) - set(resumed)
+    assert answered & before
+    assert answered & set(resumed)
     assert all(c.w != 0.0 for c in cmds.decoded(Command) if c.frame_seq >= 0)  # steering
     out = bridge.output()
     assert "lost the connection to QTM" in out
@@ -500,8 +522,7 @@ def test_the_bridge_retries_an_unreachable_qtm_and_stops_promptly(
     wait_until(
         lambda: bridge.output().count("cannot connect to QTM") >= 2, 20.0, "two failed attempts"
     )
-    started = time.monotonic()
-    assert bridge.stop(signal.SIGTERM) == 0
-    assert time.monotonic() - started < 3.0
+    # it stops on SIGTERM in the middle of a wait (how fast: fleet bench qualisys)
+    assert bridge.stop(signal.SIGTERM, timeout=60.0) == 0
     attempt_2 = r"cannot connect to QTM at 127.0.0.1:\d+ \(attempt 2\): .+; next attempt in 1 s"
     assert re.search(attempt_2, bridge.output())

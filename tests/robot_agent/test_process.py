@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import contextlib
-import itertools
 import signal
-import statistics
 import threading
 from collections.abc import Iterator
 from types import TracebackType
@@ -27,8 +25,9 @@ from tests.robot_agent.helpers import SCENARIO, Run, make_frame
 
 ROBOT = "r1"
 LATE = 400  # a frame of the lockstep run with unsaturated commands
-START = 20.0  # s, bound on the agent's start-up (imports, Zenoh session)
-WAIT = 5.0  # s, bound on anything else
+# Bounds for hanging, not requirements (the times themselves: fleet bench timing's agent).
+START = 60.0  # s, bound on the agent's start-up (imports, Zenoh session)
+WAIT = 30.0  # s, bound on anything else
 
 
 class Alive:
@@ -170,17 +169,17 @@ def test_malformed_frames_are_dropped_and_counted(agent: Agent, run: Run) -> Non
     assert 1 <= logged < 4  # at most once per key per second
 
 
-def test_without_frames_it_sends_zero_commands_at_the_frame_rate_then_resumes(
-    agent: Agent, run: Run
-) -> None:
+def test_without_frames_it_keeps_sending_zero_commands_then_resumes(agent: Agent, run: Run) -> None:
     agent.wait_alive()
     wait_until(lambda: len(agent.cmds) >= 25, WAIT, "25 commands without frames")
     reports = agent.reports()
     assert {t.status for t in reports} == {"stale"}
-    assert all((c.v, c.w, c.frame_seq) == (0.0, 0.0, -1) for c in agent.commands())
-    sent = [c.sent for c in agent.commands()]
-    period = statistics.median(b - a for a, b in itertools.pairwise(sent))
-    assert 0.8 / run.team.rate < period < 1.25 / run.team.rate
+    commands = agent.commands()
+    assert all((c.v, c.w, c.frame_seq) == (0.0, 0.0, -1) for c in commands)
+    # every one published, none lost or repeated; how often (one frame period) is what
+    # fleet bench timing prints as the agent's stale_period_ms
+    seqs = [c.seq for c in commands]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
     agent.send(make_frame(run, LATE, seq=1))
     assert agent.report_for(1).status == "ok"
     assert agent.command_for(1).v != 0.0

@@ -106,9 +106,9 @@ def test_publishes_every_frame_at_the_scenario_rate_then_exits(
         assert [(b.id, b.kind) for b in f.bodies] == [(r, "robot") for r in ROBOTS] + [
             ("t1", "target")
         ]
-    # one frame every 1 / (rate * speed) s of wall time, measured with the sim's own clock
-    period = (frames[-1].sent - frames[0].sent) / (frames[-1].seq - frames[0].seq)
-    assert 0.8 / (RATE * SPEED) < period < 1.6 / (RATE * SPEED)
+    # each frame sent after the one before it, by the sim's own clock; how often (one every
+    # 1 / (rate * speed) s) is fleet bench timing's sim frame_period_ms
+    assert all(b.sent > a.sent for a, b in itertools.pairwise(frames))
     # the target moves along its path; nothing commanded, so the robots stand still
     assert frames[-1].bodies[3].x == pytest.approx(0.2 * frames[-1].stamp / 2.0)
     assert all(f.bodies[:3] == frames[0].bodies[:3] for f in frames)
@@ -259,11 +259,17 @@ def test_the_frame_wait_returns_once_every_active_agent_answered() -> None:
     sink = _sink()
     assert sink.wait_for(3, timeout=0.0)  # nobody active yet: nothing to wait for
     sink.answered("r1", 2)
-    start = time.monotonic()
     assert not sink.wait_for(3, timeout=0.05)  # r1 is active and has not answered frame 3
-    assert time.monotonic() - start >= 0.045
-    threading.Timer(0.02, sink.answered, ("r1", 3)).start()
-    assert sink.wait_for(3, timeout=5.0)
+    done: list[bool] = []
+    holder = threading.Thread(target=lambda: done.append(sink.wait_for(3, timeout=60.0)))
+    holder.start()
+    wait_until(lambda: sink._waiting == 3, 5.0, "the sim holding frame 3")
+    sink.answered("r2", 3)  # not the one it waits for
+    sink.answered("r1", 1)  # r1, but an older frame
+    assert holder.is_alive()  # still held: r1 has not answered frame 3
+    sink.answered("r1", 3)
+    holder.join(30.0)
+    assert done == [True]  # released by the answer, long before its 60 s timeout
 
 
 def test_an_agent_that_went_quiet_is_not_waited_for() -> None:

@@ -11,6 +11,7 @@ import time
 
 import pytest
 
+from fleet.wire import runtime
 from fleet.wire.runtime import LatestSlot, StopFlag, Ticker
 
 # The main thread spends nearly all its time inside StopFlag.wait, which is where a handler
@@ -60,15 +61,57 @@ def test_ticker_rejects_a_bad_period() -> None:
         Ticker(0.0)
 
 
-def test_ticker_skips_missed_deadlines_instead_of_bursting() -> None:
-    stop = StopFlag(install=False)
+class _Clock:
+    """A monotonic clock the test moves, and a stop flag whose waits move it by what they sleep:
+    the ticker's arithmetic without the machine's timing."""
+
+    def __init__(self) -> None:
+        self.now = 100.0
+        self.slept: list[float] = []
+
+    def monotonic(self) -> float:
+        return self.now
+
+    def wait(self, timeout: float) -> bool:
+        self.slept.append(timeout)
+        self.now += max(timeout, 0.0)
+        return False
+
+    def stop_flag(self) -> StopFlag:
+        """A StopFlag, never set, whose ``wait`` sleeps on this clock."""
+        stop = StopFlag(install=False)
+        stop.wait = self.wait  # type: ignore[method-assign]
+        return stop
+
+
+@pytest.fixture
+def clock(monkeypatch: pytest.MonkeyPatch) -> _Clock:
+    fake = _Clock()
+    monkeypatch.setattr(runtime, "time", fake)  # the module's own name only, not time itself
+    return fake
+
+
+def test_ticker_sleeps_to_each_deadline_without_drift(clock: _Clock) -> None:
+    stop = clock.stop_flag()
     ticker = Ticker(0.01)
-    time.sleep(0.1)  # ten periods late
-    start = time.monotonic()
+    clock.now += 0.004  # work done between ticks
+    ticker.wait(stop)
+    clock.now += 0.007
+    ticker.wait(stop)
+    assert clock.slept == pytest.approx([0.006, 0.003])
+    assert clock.now == pytest.approx(100.02)  # on the grid of the start, not drifting
+
+
+def test_ticker_skips_missed_deadlines_instead_of_bursting(clock: _Clock) -> None:
+    stop = clock.stop_flag()
+    ticker = Ticker(0.01)
+    clock.now += 0.1 + 0.003  # ten periods late, and a bit
     ticker.wait(stop)
     ticker.wait(stop)
-    # a burst would return at once twice; skipping means the second wait sleeps a period
-    assert time.monotonic() - start >= 0.009
+    # a burst would return at once (sleep <= 0) ten times; skipping sleeps to the next
+    # deadline on the grid, then a whole period
+    assert clock.slept == pytest.approx([0.007, 0.01])
+    assert clock.now == pytest.approx(100.12)
 
 
 def test_ticker_returns_true_when_stopped() -> None:

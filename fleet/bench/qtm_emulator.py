@@ -1,4 +1,6 @@
-"""A QTM real-time server for tests: the RT protocol on 127.0.0.1, moving 6DOF bodies, faults.
+"""A QTM real-time server: the RT protocol on 127.0.0.1, moving 6DOF bodies, faults.
+
+For the qualisys source's tests and ``fleet bench qualisys``.
 
 Written from Qualisys' published description of the QTM RT protocol (docs.qualisys.com
 /qtm-rt-protocol), little-endian port. Every packet is ``size`` (uint32, the whole packet with

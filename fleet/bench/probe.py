@@ -1,9 +1,10 @@
-"""``python -m tests.live.probe ENDPOINT NAMESPACE``: print each Twist cmd_vel heard, as JSON.
+"""``python -m fleet.bench.probe ENDPOINT NAMESPACE``: print each Twist cmd_vel heard, as JSON.
 
-A stand-in for a robot's base in multi-host tests: run inside a robot's network namespace, it
-subscribes to ``NAMESPACE/cmd_vel`` through the robot-local Zenoh router (what
-zenoh-bridge-ros2dds would turn into ``/NAMESPACE/cmd_vel``) and prints one line
-``{"t": wall time, "v": linear.x, "w": angular.z}`` per message, until SIGINT or SIGTERM.
+A stand-in for a robot's base in multi-host runs (``tests/live/test_multihost.py``, ``fleet
+bench multihost``): run inside a robot's network namespace, it subscribes to
+``NAMESPACE/cmd_vel`` through the robot-local Zenoh router (what zenoh-bridge-ros2dds would turn
+into ``/NAMESPACE/cmd_vel``) and prints one line ``{"t": wall time, "v": linear.x, "w":
+angular.z}`` per message, until SIGINT or SIGTERM.
 """
 
 from __future__ import annotations
