@@ -22,7 +22,13 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 from fleet.config.schema import Team
-from fleet.control.agent import AgentStep, StepNumbers, make_agent_step, step_numbers
+from fleet.control.agent import (
+    AgentStep,
+    StepNumbers,
+    first_frame_slots,
+    robot_step,
+    step_numbers,
+)
 from fleet.control.params import control_params
 from fleet.control.pid import PidState
 from fleet.wire.messages import Command, Frame, Status, Telemetry
@@ -59,7 +65,12 @@ class Controller:
     ) -> None:
         if not (math.isfinite(speed) and speed > 0.0):
             raise ValueError(f"Controller: speed must be finite and > 0, got {speed}")
-        self.reader = FrameReader(team.ids, robot_id)
+        self.reader = FrameReader(
+            team.ids,
+            robot_id,
+            target_radii=dict(team.target_radii),
+            target_radius=team.safety.target_radius,
+        )
         self.robot = robot_id
         self.period = 1.0 / (team.rate * speed)  # s of wall time between frames
         self.stale_after = STALE_PERIODS * self.period
@@ -67,9 +78,14 @@ class Controller:
         # jumped further than this lost frames, and the PID restarts.
         self.stale_frame_time = STALE_PERIODS / team.rate
         base = team.robots[self.reader.index].spec
-        self._step = step or make_agent_step(
-            control_params(team.control, base), len(team.robots), self.reader.index
-        )
+        self.params = control_params(team.control, base, team)
+        self._team = team
+        self.slots: tuple[int, ...] | None = None  # formation slots in use (None: list order)
+        # With order = "angular" the step is built at the first frame that has every robot:
+        # the slots come from where the robots stand then, as in every other agent.
+        self._step: AgentStep | None = step
+        if step is None and self.params.order == "listed":
+            self._step = self._build(None)
         self._wall = wall
         self._timer = timer
         self._pid = PidState()
@@ -120,6 +136,20 @@ class Controller:
         if isinstance(inputs, Rejected):
             self._restart_pid = True
             return self._zero(frame.seq, frame.stamp, inputs.status, inputs.reason, dropped)
+        if self._step is None:
+            if inputs.present is not None:
+                self._restart_pid = True
+                return self._zero(
+                    frame.seq,
+                    frame.stamp,
+                    "missing",
+                    f"frame {frame.seq} lacks a robot: the formation slots (order = angular) "
+                    "come from the first frame with every robot",
+                    dropped,
+                )
+            self._step = self._build(
+                first_frame_slots(self.params.order, inputs.robots, inputs.targets)
+            )
         if self._restart_pid:
             self._pid = PidState()
             self._restart_pid = False
@@ -152,6 +182,10 @@ class Controller:
                 sent=sent,
             ),
         )
+
+    def _build(self, slots: tuple[int, ...] | None) -> AgentStep:
+        self.slots = slots
+        return robot_step(self._team, self.reader.index, slots)
 
     def on_stale(self, now: float, dropped: int = 0) -> Output:
         """A zero command because no new frame came within the window (``now`` monotonic)."""

@@ -8,7 +8,7 @@ seen (the first one counts).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Literal, NamedTuple
 
 from fleet.wire.messages import Frame
@@ -26,7 +26,7 @@ class Inputs(NamedTuple):
 
     robots: list[tuple[float, float, float]]  # x m, y m, yaw rad in team order; NaN if absent
     present: tuple[bool, ...] | None  # which robots the frame has; None when it has all
-    targets: list[tuple[float, float]]  # x, y of the valid targets, at least one
+    targets: list[tuple[float, ...]]  # x, y (and radius, m) of the valid targets, at least one
 
 
 class Rejected(NamedTuple):
@@ -39,7 +39,16 @@ class Rejected(NamedTuple):
 class FrameReader:
     """Turns frames into :class:`Inputs` for robot ``own`` of the team ``robot_ids``."""
 
-    def __init__(self, robot_ids: Sequence[str], own: str) -> None:
+    def __init__(
+        self,
+        robot_ids: Sequence[str],
+        own: str,
+        *,
+        target_radii: Mapping[str, float] | None = None,
+        target_radius: float | None = None,
+    ) -> None:
+        """With ``target_radius`` (m), each target row also carries its body's radius:
+        ``target_radii[id]`` where the file gives one, else ``target_radius``."""
         ids = tuple(robot_ids)
         if len(set(ids)) != len(ids):
             raise ValueError(f"FrameReader: robot ids must be unique, got {ids}")
@@ -49,6 +58,8 @@ class FrameReader:
         self.own = own
         self.index = ids.index(own)
         self._slot = {ident: k for k, ident in enumerate(ids)}
+        self._radii = dict(target_radii or {})
+        self._radius = target_radius
 
     def read(self, frame: Frame) -> Inputs | Rejected:
         n = len(self.ids)
@@ -56,11 +67,15 @@ class FrameReader:
         present = [False] * n
         seen: set[str] = set()
         own_seen = False
-        targets: list[tuple[float, float]] = []
+        targets: list[tuple[float, ...]] = []
+        radius = self._radius
         for body in frame.bodies:
             if body.kind == "target":
                 if body.valid:
-                    targets.append((body.x, body.y))
+                    if radius is None:
+                        targets.append((body.x, body.y))
+                    else:
+                        targets.append((body.x, body.y, self._radii.get(body.id, radius)))
                 continue
             k = self._slot.get(body.id)
             if k is None or body.id in seen:

@@ -18,7 +18,7 @@ from typing import Annotated, Any, Literal, NamedTuple, dataclass_transform
 
 import msgspec
 
-from fleet.control.params import Method
+from fleet.control.params import Method, Order
 from fleet.control.robots import DEFAULT_MODEL, MODELS, ModelName, RobotModel
 
 __all__ = [
@@ -129,6 +129,9 @@ class Control(Table):
     """Linear speed limit, m/s (> 0); TurtleBot3 Waffle Pi."""
     w_max: Positive = 1.82
     """Angular speed limit, rad/s (> 0); TurtleBot3 Waffle Pi."""
+    order: Order = "angular"
+    """Which formation slot each robot takes: ``"angular"``, in the cyclic order the robots
+    stand around q_c at the first frame; ``"listed"``, in file order (the paper's)."""
 
 
 class Robot(Table):
@@ -168,6 +171,8 @@ class Target(Table):
 
     id: str
     path: tuple[tuple[float, float, float], ...]
+    radius: Positive | None = None
+    """Radius of its body, m (> 0); ``[safety] target_radius`` when left out."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -185,6 +190,83 @@ class Target(Table):
                 )
 
 
+class Safety(Table):
+    """``[safety]``: the safety filter of every agent (docs/safety.md)."""
+
+    enabled: bool = True
+    margin: NonNegative = 0.05
+    """Added to every contact distance, m (>= 0)."""
+    target_radius: Positive = 0.22
+    """Radius of a target body without its own ``radius``, m: a TurtleBot3 (the paper's
+    targets); about 0.25 for a person."""
+    target_speed_max: NonNegative = 0.3
+    """The bound the filter assumes on every target's speed, m/s."""
+    gamma: Positive = 4.0
+    """Barrier gain, 1/s: how fast a robot may close in on a contact distance."""
+
+
+class Arena(Table):
+    """``[arena]``: the rectangle the robots' bodies must stay in, m."""
+
+    x: tuple[float, float]
+    y: tuple[float, float]
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        for name in ("x", "y"):
+            low, high = getattr(self, name)
+            for j, value in enumerate((low, high)):
+                _finite(f"{name}[{j}]", value)
+            if not low < high:
+                raise FieldError(name, f"expected [low, high] with low < high, got [{low}, {high}]")
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """``(x_min, x_max, y_min, y_max)``, m."""
+        return (self.x[0], self.x[1], self.y[0], self.y[1])
+
+
+class Obstacle(Table):
+    """``[[obstacles]]``: a static disc no robot may touch."""
+
+    id: str
+    center: tuple[float, float]
+    """Its centre (x, y), m."""
+    radius: Positive
+    """m (> 0)."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _non_empty("id", self.id)
+        for j, value in enumerate(self.center):
+            _finite(f"center[{j}]", value)
+
+
+def _check_room(
+    robots: Sequence[Robot], arena: Arena | None, obstacles: Sequence[Obstacle]
+) -> None:
+    """Every robot starts with its body inside the arena and clear of every obstacle."""
+    for k, robot in enumerate(robots):
+        x, y, _ = robot.pose
+        r = robot.spec.body_radius
+        if arena is not None:
+            x_min, x_max, y_min, y_max = arena.bounds
+            if not (x_min + r <= x <= x_max - r and y_min + r <= y <= y_max - r):
+                raise FieldError(
+                    f"robots[{k}].pose",
+                    f"{robot.id!r} starts at ({x}, {y}) with its body (radius {r} m) outside "
+                    f"the arena x = [{x_min}, {x_max}], y = [{y_min}, {y_max}]",
+                )
+        for j, ob in enumerate(obstacles):
+            gap = math.hypot(x - ob.center[0], y - ob.center[1]) - r - ob.radius
+            if gap < 0.0:
+                raise FieldError(
+                    f"obstacles[{j}]",
+                    f"{ob.id!r} overlaps the start pose of {robot.id!r} (robots[{k}]) by "
+                    f"{-gap:.3f} m",
+                )
+
+
 class Scenario(Table, cache_hash=True):
     """A whole scenario file."""
 
@@ -195,6 +277,9 @@ class Scenario(Table, cache_hash=True):
     rate: Positive
     """Mocap frame and control rate, Hz (> 0)."""
     control: Control
+    safety: Safety = Safety()
+    arena: Arena | None = None
+    obstacles: tuple[Obstacle, ...] = ()
     robots: tuple[Robot, ...]
     targets: tuple[Target, ...]
 
@@ -213,6 +298,8 @@ class Scenario(Table, cache_hash=True):
         taken: dict[str, str] = {}
         _unique_ids("robots", [r.id for r in self.robots], taken)
         _unique_ids("targets", [t.id for t in self.targets], taken)
+        _unique_ids("obstacles", [o.id for o in self.obstacles], taken)
+        _check_room(self.robots, self.arena, self.obstacles)
 
 
 class Ros2(Table):
@@ -237,6 +324,9 @@ class FleetFile(Table):
     """Zenoh endpoint of the lab's router, e.g. ``tcp/192.168.1.10:7447``: where agents and the
     bridge connect when given no ``--connect`` or ``--config``."""
     control: Control
+    safety: Safety = Safety()
+    arena: Arena | None = None
+    obstacles: tuple[Obstacle, ...] = ()
     ros2: Ros2 = Ros2()
     robots: tuple[Robot, ...]
 
@@ -249,7 +339,10 @@ class FleetFile(Table):
             )
         if len(self.robots) < 3:
             raise FieldError("robots", f"need at least 3 robots, got {len(self.robots)}")
-        _unique_ids("robots", [r.id for r in self.robots], {})
+        taken: dict[str, str] = {}
+        _unique_ids("robots", [r.id for r in self.robots], taken)
+        _unique_ids("obstacles", [o.id for o in self.obstacles], taken)
+        _check_room(self.robots, self.arena, self.obstacles)
         bodies = [r.body for r in self.robots if r.body is not None]
         twice = sorted({b for b in bodies if bodies.count(b) > 1})
         if twice:
@@ -265,6 +358,10 @@ class Team(NamedTuple):
     robots: tuple[Robot, ...]
     router: str | None = None  # the fleet file's router endpoint (scenarios have none)
     ros2: Ros2 = Ros2()
+    safety: Safety = Safety()
+    arena: Arena | None = None
+    obstacles: tuple[Obstacle, ...] = ()
+    target_radii: tuple[tuple[str, float], ...] = ()  # (id, m) of targets with their own radius
 
     @property
     def ids(self) -> tuple[str, ...]:
@@ -280,5 +377,24 @@ class Team(NamedTuple):
     @classmethod
     def of(cls, spec: Scenario | FleetFile) -> Team:
         if isinstance(spec, FleetFile):
-            return cls(spec.name, spec.rate, spec.control, spec.robots, spec.router, spec.ros2)
-        return cls(spec.name, spec.rate, spec.control, spec.robots)
+            return cls(
+                spec.name,
+                spec.rate,
+                spec.control,
+                spec.robots,
+                spec.router,
+                spec.ros2,
+                safety=spec.safety,
+                arena=spec.arena,
+                obstacles=spec.obstacles,
+            )
+        return cls(
+            spec.name,
+            spec.rate,
+            spec.control,
+            spec.robots,
+            safety=spec.safety,
+            arena=spec.arena,
+            obstacles=spec.obstacles,
+            target_radii=tuple((t.id, t.radius) for t in spec.targets if t.radius is not None),
+        )

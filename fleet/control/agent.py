@@ -2,15 +2,20 @@
 
 The step composes the pure pieces: target hull and its center q_c, the team rotation R from
 the Kabsch alignment, the exit point g_i and scale s_i, the error u_i, the PID and the unicycle
-mapping. It is a pure function of (PID state, frame): the lockstep evaluator and the
-robot-agent process call exactly this code, each agent with its own s_i and PID state and the
-R it computes from the same frame as every other agent.
+mapping; then, when it is on, the safety filter (:mod:`fleet.control.safety`), which changes the
+command as little as it can to keep every contact away. It is a pure function of (PID state,
+frame): the lockstep evaluator and the robot-agent process call exactly this code, each agent
+with its own s_i and PID state and the R it computes from the same frame as every other agent.
+
+The paper's law (``method = "hull"``, slots in list order, filter off) is unchanged by the
+additions: the filter is a separate stage after it, and the slots only permute the reference.
 """
 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, Protocol, TypedDict
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, NamedTuple, Protocol, TypedDict
 
 from fleet.control.formation import (
     Aligner,
@@ -22,10 +27,15 @@ from fleet.control.formation import (
     reference_positions,
     rotate,
 )
-from fleet.control.geometry import Point, convex_hull, hull_center, ray_exit
-from fleet.control.params import ControlParams
+from fleet.control.geometry import Point, convex_hull, grown_exit, hull_center, ray_exit
+from fleet.control.params import ControlParams, Order, control_params
 from fleet.control.pid import PidGains, PidState, PidTerms, pid_step
+from fleet.control.robots import WAFFLE_PI
+from fleet.control.safety import SafetyFilter
 from fleet.control.unicycle import unicycle_command
+
+if TYPE_CHECKING:
+    from fleet.control.params import Room
 
 _NUMBER = (float, int)
 
@@ -43,6 +53,10 @@ class StepResult(NamedTuple):
     center: Point  # q_c
     a_rot: float  # eq. 8
     pid: PidTerms
+    safety_active: bool = False  # the filter changed the law's command
+    safety_infeasible: bool = False  # no command met every constraint: the robot brakes
+    safety_dv: float = 0.0  # m/s, the filter's correction: v - the law's v
+    safety_dw: float = 0.0  # rad/s, w - the law's w
 
 
 class StepNumbers(TypedDict):
@@ -61,6 +75,10 @@ class StepNumbers(TypedDict):
     pid_p: Point
     pid_i: Point
     pid_d: Point
+    safety_active: bool
+    safety_infeasible: bool
+    safety_dv: float
+    safety_dw: float
 
 
 def step_numbers(result: StepResult) -> StepNumbers:
@@ -83,6 +101,10 @@ def step_numbers(result: StepResult) -> StepNumbers:
         pid_p=_pair(pid.p),
         pid_i=_pair(pid.i),
         pid_d=_pair(pid.d),
+        safety_active=bool(result.safety_active),
+        safety_infeasible=bool(result.safety_infeasible),
+        safety_dv=float(result.safety_dv),
+        safety_dw=float(result.safety_dw),
     )
 
 
@@ -110,38 +132,80 @@ def surface_point(hull: list[Point], center: Point, robot: Point, fallback: Poin
     return ray_exit(hull, center, direction)
 
 
-def _check_rows(name: str, data: Rows, width: int, n: int | None) -> None:
-    """Raise unless ``data`` is ``n`` rows (or at least one) of ``width`` numbers.
+def _check_rows(name: str, data: Rows, width: int, n: int | None, extra: int = 0) -> None:
+    """Raise unless ``data`` is ``n`` rows (or at least one) of ``width`` numbers (up to
+    ``width + extra``).
 
     Only the count and the first row are looked at, so the check costs the same for any team.
     """
     try:
         ok = (
             (len(data) == n if n is not None else len(data) > 0)
-            and len(data[0]) == width
+            and width <= len(data[0]) <= width + extra
             and isinstance(data[0][0], _NUMBER)
         )
     except (TypeError, IndexError):  # a flat list of numbers, or no rows
         ok = False
     if not ok:
-        want = f"({n if n is not None else 'n_t >= 1'}, {width})"
+        cols = f"{width}" if not extra else f"{width}..{width + extra}"
+        want = f"({n if n is not None else 'n_t >= 1'}, {cols})"
         first = f", the first {data[0]!r}" if len(data) else ""
         raise ValueError(f"agent step: {name} must have shape {want}, got {len(data)} rows{first}")
 
 
-def make_agent_step(params: ControlParams, n_robots: int, index: int) -> AgentStep:
+def angular_slots(robots: Rows, center: Point) -> tuple[int, ...]:
+    """The formation slot of each robot for ``order = "angular"``: the cyclic order in which the
+    robots stand around ``center`` (q_c), so that no robot has to cross the group or another
+    robot to reach its slot. ``slots[k]`` is the index in :func:`reference_positions` (counter-
+    clockwise) of robot ``k``; ties in angle go by list order. Pure, so every agent that reads
+    the same frame assigns the same slots."""
+    cx, cy = center
+    angles = [math.atan2(r[1] - cy, r[0] - cx) for r in robots]
+    ranked = sorted(range(len(robots)), key=lambda k: (angles[k], k))
+    slots = [0] * len(robots)
+    for rank, k in enumerate(ranked):
+        slots[k] = rank
+    return tuple(slots)
+
+
+def first_frame_slots(order: Order, robots: Rows, targets: Rows) -> tuple[int, ...] | None:
+    """The slots for ``order`` from the first frame: the robots' cyclic order around q_c for
+    ``"angular"``, None (the list order) for ``"listed"``."""
+    if order == "listed":
+        return None
+    return angular_slots(robots, hull_center(convex_hull(targets)))
+
+
+def make_agent_step(
+    params: ControlParams,
+    n_robots: int,
+    index: int,
+    *,
+    slots: Sequence[int] | None = None,
+    body_radii: Sequence[float] | None = None,
+) -> AgentStep:
     """Bind parameters, team size and this robot's place (0-based) in the ordered robot list.
 
     The returned step takes (state, frame stamp s, robot poses (n_robots, 3) as x, y, theta in
-    the robot-list order, target positions (n_t, 2), and optionally which robots the frame
-    has: the rows of absent ones are ignored) and returns (result, next state). This robot
-    itself must be present.
+    the robot-list order, target positions (n_t, 2), or (n_t, 3) with each target's body
+    radius, and optionally which robots the frame has: the rows of absent ones are ignored)
+    and returns (result, next state). This robot itself must be present.
+
+    ``slots`` gives each robot its place on the reference circle (:func:`angular_slots`); the
+    default is the list order, the paper's. ``body_radii`` are the robots' body radii (m), for
+    the safety filter; the default is a Waffle Pi's for every robot.
     """
     if n_robots < 3:
         raise ValueError(f"make_agent_step: the formation needs at least 3 robots, got {n_robots}")
     if not 0 <= index < n_robots:
         raise ValueError(f"make_agent_step: index must be in [0, {n_robots}), got {index}")
     reference = reference_positions(n_robots, params.d0)
+    if slots is not None:
+        if sorted(slots) != list(range(n_robots)):
+            raise ValueError(
+                f"make_agent_step: slots must be a permutation of 0..{n_robots - 1}, got {slots}"
+            )
+        reference = reference[list(slots)]
     aligner = Aligner(reference)
     ref_center = reference.mean(axis=0)
     offset: Point = (
@@ -151,9 +215,15 @@ def make_agent_step(params: ControlParams, n_robots: int, index: int) -> AgentSt
     ref_norm = math.hypot(*offset)
     g = params.gains
     pid_gains = PidGains(g.kp, g.ki, g.kd, g.i_max, g.d_tau)
-    use_hull = params.method == "hull"
+    method = params.method
     fixed_scale = center_scale(params.center_radius, ref_norm)
     d, kv, kw, v_max, w_max = params.d, g.kv, g.kw, params.v_max, params.w_max
+    radii = body_radii if body_radii is not None else [WAFFLE_PI.body_radius] * n_robots
+    if len(radii) != n_robots:
+        raise ValueError(f"make_agent_step: expected {n_robots} body radii, got {len(radii)}")
+    safety = (
+        None if params.safety is None else SafetyFilter(params.safety, radii, index, v_max, w_max)
+    )
 
     def step(
         state: PidState,
@@ -163,7 +233,7 @@ def make_agent_step(params: ControlParams, n_robots: int, index: int) -> AgentSt
         present: Mask | None = None,
     ) -> tuple[StepResult, PidState]:
         _check_rows("robots", robots, 3, n_robots)
-        _check_rows("targets", targets, 2, None)
+        _check_rows("targets", targets, 2, None, extra=1)
         hull = convex_hull(targets)
         center = hull_center(hull)
         if present is None:
@@ -175,14 +245,56 @@ def make_agent_step(params: ControlParams, n_robots: int, index: int) -> AgentSt
         rotated = rotate(a_rot, offset)  # R (q*_c - q*_i)
         # Fallback direction at q_c: toward this robot's own goal, R (q*_i - q*_c).
         g_i = surface_point(hull, center, robot, (-rotated[0], -rotated[1]))
-        s = hull_scale(center, g_i, d, ref_norm) if use_hull else fixed_scale
+        if method == "hull":
+            s = hull_scale(center, g_i, d, ref_norm)
+        elif method == "clearance":  # the same ray, where it is d from the hull polygon
+            direction = (x - center[0], y - center[1])
+            if direction == (0.0, 0.0):
+                direction = (-rotated[0], -rotated[1])
+            goal = grown_exit(hull, center, direction, d)
+            s = math.hypot(goal[0] - center[0], goal[1] - center[1]) / ref_norm
+        else:
+            s = fixed_scale
         u = configuration_error(center, robot, s, rotated)
         velocity, terms, next_state = pid_step(pid_gains, state, u, stamp)
         v, w = unicycle_command(velocity, theta, kv, kw, v_max, w_max)
         desired = (x + u[0], y + u[1])
-        return (
-            StepResult(v, w, velocity, u, s, g_i, desired, center, a_rot, terms),
-            next_state,
+        if safety is None:
+            return (
+                StepResult(v, w, velocity, u, s, g_i, desired, center, a_rot, terms),
+                next_state,
+            )
+        out = safety(v, w, robots, targets, present)
+        result = StepResult(
+            out.v,
+            out.w,
+            velocity,
+            u,
+            s,
+            g_i,
+            desired,
+            center,
+            a_rot,
+            terms,
+            out.active,
+            out.infeasible,
+            out.v - v,
+            out.w - w,
         )
+        return (result, next_state)
 
     return step
+
+
+def robot_step(room: Room, index: int, slots: Sequence[int] | None = None) -> AgentStep:
+    """The step of robot ``index`` of a scenario, fleet file or team, as every agent runs it.
+
+    One place for what the lockstep evaluator and the robot-agent process each build: the
+    ``[control]`` table with the robot's own model limits, the safety filter from
+    ``[safety]``/``[arena]``/``[[obstacles]]`` (off with ``enabled = false``), the team's body
+    radii, and the ``slots`` (None: the list order; see :func:`first_frame_slots`).
+    """
+    robots = room.robots
+    params = control_params(room.control, robots[index].spec, room)
+    radii = [r.spec.body_radius for r in robots]
+    return make_agent_step(params, len(robots), index, slots=slots, body_radii=radii)

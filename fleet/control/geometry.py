@@ -210,3 +210,54 @@ def offset_curve(
             curve.append((vx + d * math.cos(a), vy + d * math.sin(a)))
     curve.append(curve[0])
     return curve
+
+
+def grown_exit(vertices: Sequence[Point], origin: Point, direction: Point, d: float) -> Point:
+    """Where the ray from ``origin`` along ``direction`` leaves the hull grown by ``d`` > 0.
+
+    The hull grown by d (its Minkowski sum with a disk of radius d) is every point within d of
+    the hull polygon: a circle for one vertex, a stadium for a segment. ``origin`` must lie in
+    the hull (q_c always does), so the exit is the one point of the ray at distance exactly d
+    from the hull: the goal of ``method = "clearance"``.
+
+    Exact, in closed form: the grown hull is the union of each edge's stadium, so the ray
+    leaves it at the largest parameter at which it leaves any of them. That point lies either
+    on an edge pushed out by d (where it projects inside the edge) or on the circle of radius
+    d around a vertex (the larger root of a quadratic); every such crossing is a point of the
+    grown hull, so the largest one is the exit.
+
+    Raises:
+        ValueError: when ``direction`` is the zero vector or ``d`` is not > 0.
+    """
+    if not d > 0.0:
+        raise ValueError(f"grown_exit: d must be > 0, got {d}")
+    dx, dy = direction
+    norm2 = dx * dx + dy * dy
+    if norm2 == 0.0:
+        raise ValueError("grown_exit: direction is the zero vector")
+    ox, oy = origin
+    best = 0.0
+    for vx, vy in vertices:  # circles of radius d around the vertices
+        fx, fy = ox - vx, oy - vy
+        half_b = fx * dx + fy * dy
+        disc = half_b * half_b - norm2 * (fx * fx + fy * fy - d * d)
+        if disc >= 0.0:
+            best = max(best, (-half_b + math.sqrt(disc)) / norm2)
+    n = len(vertices)
+    if n >= 2:
+        # Edges pushed out by d; a segment is the 2-gon a -> b -> a, one edge per side.
+        edges = [(vertices[0], vertices[1]), (vertices[1], vertices[0])] if n == 2 else None
+        for a, b in edges or ((vertices[k - 1], vertices[k]) for k in range(n)):
+            (ax, ay), (bx, by) = a, b
+            ex, ey = bx - ax, by - ay
+            length = math.hypot(ex, ey)
+            nx, ny = ey / length, -ex / length  # outward unit normal of a CCW edge a -> b
+            rate = nx * dx + ny * dy
+            if rate <= 0.0:
+                continue
+            t = (nx * (ax - ox) + ny * (ay - oy) + d) / rate
+            px, py = ox + t * dx - ax, oy + t * dy - ay
+            along = px * ex + py * ey
+            if 0.0 <= along <= length * length:
+                best = max(best, t)
+    return (ox + best * dx, oy + best * dy)

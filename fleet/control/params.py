@@ -6,18 +6,36 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Literal, get_args
 
 from fleet.control.robots import WAFFLE_PI, RobotModel
+from fleet.control.safety import SafetyParams
 
 if TYPE_CHECKING:  # the schema is only a type here: fleet.control imports no file code
-    from fleet.config.schema import Control
+    from typing import TypeAlias
 
-__all__ = ["DEFAULT_GAINS", "ControlParams", "Gains", "Method", "control_params"]
+    from fleet.config.schema import Control, FleetFile, Scenario, Team
 
-Method = Literal["hull", "center"]
-"""Controller variant: ``"hull"`` scales to the targets' convex hull (the paper), ``"center"``
-keeps a fixed radius around the group's centre (the baseline the paper compares against)."""
+    Room: TypeAlias = Scenario | FleetFile | Team
+
+__all__ = [
+    "DEFAULT_GAINS",
+    "ControlParams",
+    "Gains",
+    "Method",
+    "Order",
+    "control_params",
+    "safety_params",
+]
+
+Method = Literal["hull", "center", "clearance"]
+"""Controller variant: ``"hull"`` scales to the targets' convex hull (the paper's law),
+``"center"`` keeps a fixed radius around the group's centre (the baseline the paper compares
+against), ``"clearance"`` puts the goal where the same ray is at true distance d from the hull."""
+
+Order = Literal["angular", "listed"]
+"""Slot assignment: ``"angular"``, the robots' cyclic order around q_c at the first frame;
+``"listed"``, the robot list's order (the paper's)."""
 
 
 @dataclass(frozen=True)
@@ -47,23 +65,33 @@ class ControlParams:
     gains: Gains = DEFAULT_GAINS
     v_max: float = WAFFLE_PI.v_max  # m/s
     w_max: float = WAFFLE_PI.w_max  # rad/s
+    order: Order = "listed"
+    safety: SafetyParams | None = None  # None: the command goes out as the law gives it
 
     def __post_init__(self) -> None:
         for name in ("d", "d0", "center_radius", "v_max", "w_max"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"ControlParams.{name} must be finite and > 0, got {value}")
-        if self.method not in ("hull", "center"):
+        if self.method not in get_args(Method):
             raise ValueError(
-                f"ControlParams.method must be 'hull' or 'center', got {self.method!r}"
+                f"ControlParams.method must be one of {get_args(Method)}, got {self.method!r}"
+            )
+        if self.order not in get_args(Order):
+            raise ValueError(
+                f"ControlParams.order must be one of {get_args(Order)}, got {self.order!r}"
             )
 
 
-def control_params(control: Control, model: RobotModel | None = None) -> ControlParams:
+def control_params(
+    control: Control, model: RobotModel | None = None, room: Room | None = None
+) -> ControlParams:
     """The step's parameters from a scenario's [control] table; absent gains take defaults.
 
     With a robot's ``model``, the speed limits are the lower of [control]'s and the model's:
-    an agent never asks its base for more than the base runs.
+    an agent never asks its base for more than the base runs. With the ``room`` (a scenario
+    or a team: its ``[safety]``, ``[arena]`` and ``[[obstacles]]``), the safety filter is on
+    unless ``[safety] enabled = false``.
     """
     given = {
         f.name: getattr(control, f.name)
@@ -78,4 +106,22 @@ def control_params(control: Control, model: RobotModel | None = None) -> Control
         gains=dataclasses.replace(DEFAULT_GAINS, **given),
         v_max=control.v_max if model is None else min(control.v_max, model.v_max),
         w_max=control.w_max if model is None else min(control.w_max, model.w_max),
+        order=control.order,
+        safety=None if room is None else safety_params(room),
+    )
+
+
+def safety_params(room: Room) -> SafetyParams | None:
+    """The filter's parameters from a file's ``[safety]``, ``[arena]`` and ``[[obstacles]]``;
+    None when ``[safety] enabled = false``."""
+    s = room.safety
+    if not s.enabled:
+        return None
+    return SafetyParams(
+        margin=s.margin,
+        target_radius=s.target_radius,
+        target_speed_max=s.target_speed_max,
+        gamma=s.gamma,
+        arena=None if room.arena is None else room.arena.bounds,
+        obstacles=tuple((o.center[0], o.center[1], o.radius) for o in room.obstacles),
     )

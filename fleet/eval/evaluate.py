@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from fleet.config.paths import TargetPaths, frame_count, frame_times, robot_poses
 from fleet.config.schema import Scenario
-from fleet.control.agent import StepResult, make_agent_step
+from fleet.control.agent import StepResult, first_frame_slots, robot_step
 from fleet.control.formation import reference_positions
 from fleet.control.params import control_params
 from fleet.control.pid import PidState
@@ -41,24 +41,38 @@ FrameHook = Callable[[int, float, FrameMetrics], None]
 def evaluate(scenario: Scenario, on_frame: FrameHook | None = None) -> Evaluation:
     """Run ``scenario`` in lockstep and measure it; ``on_frame(k, t, metrics)`` after each
     frame is measured (progress lines)."""
-    params = control_params(scenario.control)
+    params = control_params(scenario.control, room=scenario)
     n_r = len(scenario.robots)
     steps = frame_count(scenario)
     dt = 1.0 / scenario.rate
     bases = [r.spec for r in scenario.robots]
-    agents = [
-        make_agent_step(control_params(scenario.control, base), n_r, k)
-        for k, base in enumerate(bases)
-    ]
-    states = [PidState() for _ in range(n_r)]
-    meter = FrameMeter(reference_positions(n_r, params.d0), params.d)
+    radii = [base.body_radius for base in bases]
     paths = TargetPaths.of(scenario)
-
     poses = robot_poses(scenario).copy()
     times = frame_times(scenario)
+    slots = first_frame_slots(params.order, poses.tolist(), paths.at(float(times[0])).tolist())
+    agents = [robot_step(scenario, k, slots) for k in range(n_r)]
+    states = [PidState() for _ in range(n_r)]
+    reference = reference_positions(n_r, params.d0)
+    safety = scenario.safety
+    meter = FrameMeter(
+        reference if slots is None else reference[list(slots)],
+        params.d,
+        body_radii=np.asarray(radii),
+        target_radius=safety.target_radius,
+        arena=None if scenario.arena is None else scenario.arena.bounds,
+        obstacles=tuple((o.center[0], o.center[1], o.radius) for o in scenario.obstacles),
+    )
+    target_radii = np.array(
+        [t.radius if t.radius is not None else safety.target_radius for t in scenario.targets]
+    )
+    radius_column = target_radii.tolist()
+
     robots_log = np.empty((steps, n_r, 3))
     targets_log = np.empty((steps, len(scenario.targets), 2))
     commands = np.empty((steps, n_r, 2))
+    active = np.zeros((steps, n_r), dtype=bool)
+    infeasible = np.zeros((steps, n_r), dtype=bool)
     internals: list[list[StepResult]] = []
     frames: list[FrameMetrics] = []
     for k in range(steps):
@@ -66,16 +80,19 @@ def evaluate(scenario: Scenario, on_frame: FrameHook | None = None) -> Evaluatio
         targets = paths.at(t)
         robots_log[k] = poses
         targets_log[k] = targets
-        frames.append(meter(poses, targets))
+        frames.append(meter(poses, targets, target_radii))
         if on_frame is not None:
             on_frame(k, t, frames[-1])
         # The step takes Python rows: one conversion per frame, shared by every agent.
-        pose_rows, target_rows = poses.tolist(), targets.tolist()
+        pose_rows = poses.tolist()
+        target_rows = [[x, y, r] for (x, y), r in zip(targets.tolist(), radius_column, strict=True)]
         results = []
         for i, agent in enumerate(agents):
             result, states[i] = agent(states[i], t, pose_rows, target_rows)
             results.append(result)
             commands[k, i] = (result.v, result.w)
+            active[k, i] = result.safety_active
+            infeasible[k, i] = result.safety_infeasible
         internals.append(results)
         poses = np.array(
             [
@@ -83,7 +100,7 @@ def evaluate(scenario: Scenario, on_frame: FrameHook | None = None) -> Evaluatio
                 for i, (v, w) in enumerate(commands[k])
             ]
         )
-    record = record_run(frames, commands, scenario.rate)
+    record = record_run(frames, commands, scenario.rate, active, infeasible)
     report = summarize(
         record,
         scenario=scenario.name,
@@ -93,6 +110,8 @@ def evaluate(scenario: Scenario, on_frame: FrameHook | None = None) -> Evaluatio
         d=params.d,
         duration=scenario.duration,
         gains=dataclasses.asdict(params.gains),
+        order=params.order,
+        safety=params.safety is not None,
     )
     trace = Trace(times, robots_log, targets_log, commands, internals, frames)
     return Evaluation(report, trace, record)

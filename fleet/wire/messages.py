@@ -97,6 +97,11 @@ class Telemetry(msgspec.Struct, frozen=True, kw_only=True):
     dropped: int = 0  # malformed messages this agent has dropped so far
     sent: float = 0.0
     schema: int = SCHEMA
+    # The safety filter (added later, so defaulted and last: old and new processes still talk).
+    safety_active: bool = False  # the filter changed the law's command
+    safety_infeasible: bool = False  # no command met every constraint: the robot braked
+    safety_dv: float = 0.0  # m/s, the filter's correction of v
+    safety_dw: float = 0.0  # rad/s, the filter's correction of w
 
 
 M = TypeVar("M", Frame, Command, Telemetry)

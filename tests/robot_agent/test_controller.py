@@ -249,8 +249,8 @@ def test_a_fault_restarts_the_pid(run: Run) -> None:
 
 
 def test_the_agent_step_is_the_one_guarded(run: Run, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Monkeypatching fleet.control.agent's factory reaches the process's controller too."""
-    monkeypatch.setattr("robot_agent.controller.make_agent_step", lambda *args: Spoiled(run, "v"))
+    """Monkeypatching the step builder (fleet.control.agent.robot_step) reaches the controller."""
+    monkeypatch.setattr("robot_agent.controller.robot_step", lambda *args: Spoiled(run, "v"))
     out = Controller(run.team, "r1").on_frame(make_frame(run, LATE), 0.0)
     assert_zero(out, "fault", LATE)
 

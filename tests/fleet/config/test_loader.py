@@ -28,7 +28,7 @@ CASES = [
         ("d = 1.5", "d = 1.5\nkq = 1"),
         "Object contains unknown field `kq` - at `$.control`",
         "control.kq: unknown field (known: method, d, d0, center_radius, kp, ki, kd, kv, kw, "
-        "i_max, d_tau, v_max, w_max)",
+        "i_max, d_tau, v_max, w_max, order)",
         id="unknown",
     ),
     pytest.param(

@@ -15,6 +15,7 @@ from fleet.control.geometry import (
     Point,
     convex_hull,
     distance_to_hull,
+    grown_exit,
     hull_center,
     offset_curve,
     polygon_area,
@@ -167,3 +168,77 @@ def test_offset_curve_of_a_point_is_a_circle_and_of_a_segment_a_stadium() -> Non
 def test_offset_curve_rejects_a_non_positive_distance() -> None:
     with pytest.raises(ValueError, match="d must be > 0"):
         offset_curve(SQUARE, 0.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# The hull grown by d: the goal of method = "clearance".
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    clouds,
+    angles,
+    st.floats(min_value=0.01, max_value=20.0, allow_nan=False, allow_infinity=False),
+)
+def test_grown_exit_is_at_distance_d_from_the_hull_on_the_ray(
+    cloud: list[Point], angle: float, d: float
+) -> None:
+    hull = convex_hull(cloud)
+    center = hull_center(hull)
+    direction = (math.cos(angle), math.sin(angle))
+    q = grown_exit(hull, center, direction, d)
+    # On the ray from the center, at distance d from the hull polygon (brute force) ...
+    t = (q[0] - center[0]) * direction[0] + (q[1] - center[1]) * direction[1]
+    assert t >= 0.0
+    assert math.dist(q, (center[0] + t * direction[0], center[1] + t * direction[1])) <= 1e-9 * (
+        1.0 + t
+    )
+    scale = 1.0 + max(abs(c) for p in hull for c in p) + d
+    assert distance_to_hull(hull, q) == pytest.approx(d, abs=1e-9 * scale)
+    # ... and the ray is farther than d just beyond it (it is the exit, not an earlier crossing).
+    beyond = (q[0] + 1e-6 * scale * direction[0], q[1] + 1e-6 * scale * direction[1])
+    assert distance_to_hull(hull, beyond) > d
+
+
+def test_grown_exit_of_one_target_is_the_circle_of_radius_d() -> None:
+    q = grown_exit([(1.0, 2.0)], (1.0, 2.0), (3.0, 4.0), 1.5)
+    assert q == pytest.approx((1.0 + 0.9, 2.0 + 1.2))
+
+
+def test_grown_exit_of_a_segment_is_its_stadium() -> None:
+    segment = [(-1.0, 0.0), (1.0, 0.0)]
+    assert grown_exit(segment, (0.0, 0.0), (0.0, 1.0), 0.5) == pytest.approx((0.0, 0.5))
+    assert grown_exit(segment, (0.0, 0.0), (-1.0, 0.0), 0.5) == pytest.approx((-1.5, 0.0))
+    # Toward the cap: on the circle of radius d around the end (1, 0).
+    q = grown_exit(segment, (0.0, 0.0), (6.0, 1.0), 0.5)
+    assert q[0] > 1.0
+    assert math.dist(q, (1.0, 0.0)) == pytest.approx(0.5)
+    assert q[0] == pytest.approx(6.0 * q[1])
+
+
+def test_grown_exit_is_farther_than_the_papers_goal_where_the_ray_crosses_an_edge_obliquely() -> (
+    None
+):
+    # The paper's goal, d beyond g_i along the ray, is d from the hull only where the ray meets
+    # the edge square on; obliquely it is nearer the hull than d, and the grown hull's exit is
+    # farther out.
+    hull = [(-2.0, -0.5), (2.0, -0.5), (2.0, 0.5), (-2.0, 0.5)]
+    direction = (math.cos(0.3), math.sin(0.3))
+    g = ray_exit(hull, (0.0, 0.0), direction)
+    t = math.hypot(*g) + 1.0
+    papers = (t * direction[0], t * direction[1])
+    assert distance_to_hull(hull, papers) < 0.7
+    q = grown_exit(hull, (0.0, 0.0), direction, 1.0)
+    assert math.hypot(*q) > t + 0.3
+    assert distance_to_hull(hull, q) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("d", [0.0, -1.0, math.nan])
+def test_grown_exit_rejects_a_non_positive_d(d: float) -> None:
+    with pytest.raises(ValueError, match="d must be > 0"):
+        grown_exit(SQUARE, (0.0, 0.0), (1.0, 0.0), d)
+
+
+def test_grown_exit_rejects_a_zero_direction() -> None:
+    with pytest.raises(ValueError, match="zero vector"):
+        grown_exit(SQUARE, (0.0, 0.0), (0.0, 0.0), 1.0)

@@ -18,7 +18,8 @@ SCENARIOS = Path(__file__).resolve().parents[3] / "deploy" / "scenarios"
 
 
 @functools.cache
-def paper_report(name: str, method: str) -> Report:
-    """The report of ``deploy/scenarios/NAME.toml`` in lockstep with ``control.method=METHOD``."""
-    scenario = load_scenario(SCENARIOS / f"{name}.toml", [f"control.method={method}"])
-    return evaluate(scenario).report
+def paper_report(name: str, method: str, safety: bool = False) -> Report:
+    """The report of ``deploy/scenarios/NAME.toml`` in lockstep with ``control.method=METHOD``,
+    the safety filter off (the paper's law as published: Table II) unless ``safety``."""
+    overrides = [f"control.method={method}", f"safety.enabled={str(safety).lower()}"]
+    return evaluate(load_scenario(SCENARIOS / f"{name}.toml", overrides)).report

@@ -212,6 +212,12 @@ def _run(**series: Any) -> RunRecord:
         min_target_distance=np.array([1.0, 0.43, COLLISION_DISTANCE, 0.2, 0.5]),
         commands=_commands(STEPS),
         rate=RATE,
+        c_error=np.array([[0.4, 0.3], [0.8, 0.2], [0.1, 0.0], [0.5, 0.6], [0.3, 0.55]]),
+        contacts=np.array(
+            [[0, 0, 0, 0], [1, 1, 0, 0], [0, 0, 0, 1], [1, 0, 1, 0], [0, 0, 0, 0]], dtype=bool
+        ),
+        filter_active=np.array([[0, 0], [1, 0], [1, 1], [0, 0], [0, 1]], dtype=bool),
+        filter_infeasible=np.array([[0, 0], [0, 0], [1, 0], [0, 0], [0, 0]], dtype=bool),
     )
     return base._replace(**series)
 
@@ -397,3 +403,24 @@ def test_summary_of_recorded_frame_meter_output() -> None:
     assert report.min_clearance_settled == pytest.approx(0.7)  # frame 2 only
     assert report.per_robot["a"].e_g == pytest.approx((0.7 - gap) / 3.0)
     assert report.mean_V == 0.0
+
+
+def test_summary_counts_contacts_per_kind_and_the_filter_per_agent_step() -> None:
+    report = _summary(_run())
+    counts = (
+        report.target_contacts,
+        report.robot_contacts,
+        report.arena_violations,
+        report.obstacle_contacts,
+    )
+    assert counts == (2, 1, 1, 1)
+    assert report.filter_active == pytest.approx(4 / 10)
+    assert report.filter_infeasible == 1
+
+
+def test_summary_e_c_is_the_mean_true_clearance_error_and_its_settled_half() -> None:
+    report = _summary(_run())
+    assert report.e_c == pytest.approx(3.75 / 10)
+    assert report.e_c_settled == pytest.approx((0.5 + 0.6 + 0.3 + 0.55) / 4)  # frames 3, 4
+    assert report.per_robot["r1"].e_c == pytest.approx((0.3 + 0.2 + 0.0 + 0.6 + 0.55) / 5)
+    assert report.min_robot_target_distance == pytest.approx(0.2)

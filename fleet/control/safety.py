@@ -1,0 +1,192 @@
+"""The safety filter: the command nearest the controller's that keeps every contact away.
+
+One agent's filter changes its robot's unicycle command ``(v, w)`` as little as it can so that
+its body stays clear of the other robots, the targets, the arena's walls and the obstacles. It
+is a control barrier function (Ames et al.; Wang, Ames and Egerstedt, T-RO 2017) on the robot's
+look-ahead point ``p = x + l (cos th, sin th)``, whose velocity ``u`` maps one to one to the
+unicycle command (``v = [cos th, sin th] . u``, ``w = [-sin th, cos th] . u / l``), as in
+Robotarium's unicycle barrier certificates, but solved per robot, in each agent:
+
+- each barrier is ``h = |p - q|^2 - D^2`` (a wall: ``h = distance to the wall - D``), with ``D``
+  the contact distance grown by the margin and by the look-ahead ``l`` (``|x - q| >=
+  |p - q| - l``, so ``h >= 0`` keeps the body itself clear), and the constraint is
+  ``dh/dt >= -gamma h``;
+- a robot pair's constraint is split half and half: each agent takes ``-gamma h / 2`` of it, from
+  the same frame, so the pair is safe when both filter and still safe when one stands still;
+- a target moves with unknown velocity of speed at most ``target_speed_max``: its constraint
+  holds against the worst one, ``dh/dt >= 2 (p - q) . u - 2 |p - q| v_t``;
+- the actuator limits ``|v| <= v_max`` and ``|w| <= w_max`` are constraints too, so the result
+  is what the base runs;
+- neighbours whose constraint cannot bind for any command within the limits are left out.
+
+The quadratic program (2 variables) is solved exactly by :func:`fleet.control.qp.nearest_feasible`.
+When the constraints conflict, the robot brakes: ``v = 0``, the controller's turn kept (a turn
+in place moves no part of the body closer to anything). Pure: numbers in, numbers out.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from fleet.control.formation import Mask, Rows
+from fleet.control.geometry import Point
+from fleet.control.qp import HalfPlane, nearest_feasible
+
+LOOKAHEAD = 0.05  # m, distance of the look-ahead point in front of the wheel axle's centre
+
+
+@dataclass(frozen=True)
+class SafetyParams:
+    """What the filter guarantees and assumes; lengths in m, speeds in m/s, ``gamma`` in 1/s."""
+
+    enabled: bool = True
+    margin: float = 0.05  # m, added to every contact distance
+    target_radius: float = 0.22  # m, radius of a target body without its own
+    target_speed_max: float = 0.3  # m/s, the bound assumed for every target's speed
+    gamma: float = 4.0  # 1/s, barrier gain: how fast a robot may close in on a contact
+    lookahead: float = LOOKAHEAD  # m
+    arena: tuple[float, float, float, float] | None = None  # x_min, x_max, y_min, y_max
+    obstacles: tuple[tuple[float, float, float], ...] = ()  # static discs (x, y, radius)
+
+    def __post_init__(self) -> None:
+        for name in ("margin", "target_speed_max"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"SafetyParams.{name} must be finite and >= 0, got {value}")
+        for name in ("target_radius", "gamma", "lookahead"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"SafetyParams.{name} must be finite and > 0, got {value}")
+
+
+class Filtered(NamedTuple):
+    """The filter's command and what it did."""
+
+    v: float  # m/s
+    w: float  # rad/s
+    active: bool  # the command differs from the controller's
+    infeasible: bool  # no command met every constraint: the robot brakes
+
+
+def _point(row: Sequence[float], lookahead: float) -> Point:
+    x, y, th = row[0], row[1], row[2]
+    return (x + lookahead * math.cos(th), y + lookahead * math.sin(th))
+
+
+def _cut_radius(reach: float, gamma: float, contact: float) -> float:
+    """Distance beyond which ``gamma (rho^2 - D^2) >= 2 rho reach``: no command can bind."""
+    return (reach + math.sqrt(reach * reach + gamma * gamma * contact * contact)) / gamma
+
+
+class SafetyFilter:
+    """The filter of robot ``index`` of a team whose bodies have ``body_radii`` (m), with its
+    own limits ``v_max`` (m/s) and ``w_max`` (rad/s)."""
+
+    def __init__(
+        self,
+        params: SafetyParams,
+        body_radii: Sequence[float],
+        index: int,
+        v_max: float,
+        w_max: float,
+    ) -> None:
+        if not 0 <= index < len(body_radii):
+            raise ValueError(f"SafetyFilter: index must be in [0, {len(body_radii)}), got {index}")
+        self.params = params
+        self.index = index
+        self.v_max, self.w_max = v_max, w_max
+        lk = params.lookahead
+        own = body_radii[index]
+        self._robot_contact = [own + r + params.margin + 2.0 * lk for r in body_radii]
+        self._target_base = own + params.margin + lk  # + the target's radius
+        self._obstacles = [(ox, oy, own + r + params.margin + lk) for ox, oy, r in params.obstacles]
+        self._wall = own + params.margin + lk
+        # The fastest the look-ahead point can move: what any constraint's left side can reach.
+        self.reach = math.hypot(v_max, lk * w_max)
+        g = params.gamma
+        widest_robot = max(self._robot_contact)
+        self._robot_cut2 = _cut_radius(2.0 * self.reach, g, widest_robot) ** 2
+        self._target_reach = self.reach + params.target_speed_max
+
+    def constraints(
+        self, robots: Rows, targets: Rows, present: Mask | None = None
+    ) -> list[HalfPlane]:
+        """The half-planes ``a . u <= b`` on this robot's look-ahead velocity, for one frame."""
+        p = self.params
+        g, lk = p.gamma, p.lookahead
+        own = robots[self.index]
+        th = own[2]
+        c, s = math.cos(th), math.sin(th)
+        px, py = own[0] + lk * c, own[1] + lk * s
+        out: list[HalfPlane] = [
+            (c, s, self.v_max),
+            (-c, -s, self.v_max),
+            (-s, c, lk * self.w_max),
+            (s, -c, lk * self.w_max),
+        ]
+        for j, row in enumerate(robots):
+            if j == self.index or (present is not None and not present[j]):
+                continue
+            qx, qy = _point(row, lk)
+            dx, dy = px - qx, py - qy
+            rho2 = dx * dx + dy * dy
+            if rho2 > self._robot_cut2:
+                continue
+            contact = self._robot_contact[j]
+            # -2 (p_i - p_j) . u_i <= gamma h / 2: this agent's half of the pair.
+            out.append((-2.0 * dx, -2.0 * dy, 0.5 * g * (rho2 - contact * contact)))
+        vt = p.target_speed_max
+        for row in targets:
+            radius = row[2] if len(row) > 2 else p.target_radius
+            contact = self._target_base + radius
+            dx, dy = px - row[0], py - row[1]
+            rho2 = dx * dx + dy * dy
+            if rho2 > _cut_radius(self._target_reach, g, contact) ** 2:
+                continue
+            rho = math.sqrt(rho2)
+            out.append((-2.0 * dx, -2.0 * dy, g * (rho2 - contact * contact) - 2.0 * rho * vt))
+        for ox, oy, contact in self._obstacles:
+            dx, dy = px - ox, py - oy
+            rho2 = dx * dx + dy * dy
+            if rho2 > _cut_radius(self.reach, g, contact) ** 2:
+                continue
+            out.append((-2.0 * dx, -2.0 * dy, g * (rho2 - contact * contact)))
+        if p.arena is not None:
+            x_min, x_max, y_min, y_max = p.arena
+            w = self._wall
+            for ax, ay, room in (
+                (1.0, 0.0, x_max - w - px),
+                (-1.0, 0.0, px - (x_min + w)),
+                (0.0, 1.0, y_max - w - py),
+                (0.0, -1.0, py - (y_min + w)),
+            ):
+                if g * room < self.reach:  # otherwise no command can reach the wall's bound
+                    out.append((ax, ay, g * room))
+        return out
+
+    def __call__(
+        self,
+        v: float,
+        w: float,
+        robots: Rows,
+        targets: Rows,
+        present: Mask | None = None,
+    ) -> Filtered:
+        """The command nearest ``(v, w)`` (in look-ahead velocity) that meets every constraint."""
+        th = robots[self.index][2]
+        c, s = math.cos(th), math.sin(th)
+        lk = self.params.lookahead
+        u0 = (c * v - lk * s * w, s * v + lk * c * w)
+        u = nearest_feasible(u0, self.constraints(robots, targets, present))
+        if u is u0:
+            return Filtered(v, w, False, False)
+        if u is None:
+            return Filtered(0.0, w, True, True)
+        fv = c * u[0] + s * u[1]
+        fw = (-s * u[0] + c * u[1]) / lk
+        fv = min(max(fv, -self.v_max), self.v_max)
+        fw = min(max(fw, -self.w_max), self.w_max)
+        return Filtered(fv, fw, True, False)

@@ -1,0 +1,66 @@
+"""The exact 2-variable QP of the safety filter against quadprog, a maintained solver."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import quadprog
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from fleet.control.qp import HalfPlane, nearest_feasible
+
+num = st.floats(min_value=-5.0, max_value=5.0, allow_nan=False, allow_infinity=False)
+half_planes = st.lists(st.tuples(num, num, num), min_size=1, max_size=12)
+
+
+def _quadprog(u0: tuple[float, float], cons: list[HalfPlane]) -> np.ndarray | None:
+    """min 1/2 |u|^2 - u0 . u subject to -A u >= -b, as quadprog states it."""
+    a = np.array([[ax, ay] for ax, ay, _ in cons])
+    b = np.array([c for _, _, c in cons])
+    try:
+        return quadprog.solve_qp(np.eye(2), np.asarray(u0), -a.T, -b, 0)[0]  # type: ignore[no-any-return]
+    except ValueError:  # "constraints are inconsistent, no solution"
+        return None
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.tuples(num, num), half_planes)
+def test_nearest_feasible_agrees_with_quadprog(
+    u0: tuple[float, float], cons: list[HalfPlane]
+) -> None:
+    cons = [(ax, ay, b) for ax, ay, b in cons if math.hypot(ax, ay) > 1e-3]
+    if not cons:
+        return
+    ours = nearest_feasible(u0, cons)
+    theirs = _quadprog(u0, cons)
+    if theirs is None or ours is None:
+        # Both must call it infeasible, except on the knife's edge of a feasible set with no
+        # interior, where the two solvers' tolerances may disagree.
+        if ours is not None or theirs is not None:
+            point = ours if ours is not None else (float(theirs[0]), float(theirs[1]))  # type: ignore[index]
+            worst = max(ax * point[0] + ay * point[1] - b for ax, ay, b in cons)
+            assert abs(worst) < 1e-6
+        return
+    assert ours == pytest.approx((float(theirs[0]), float(theirs[1])), abs=1e-6)
+
+
+def test_a_feasible_point_comes_back_unchanged() -> None:
+    u0 = (0.1, 0.2)
+    assert nearest_feasible(u0, [(1.0, 0.0, 1.0), (0.0, 1.0, 1.0)]) is u0
+
+
+def test_one_violated_constraint_projects_onto_its_line() -> None:
+    assert nearest_feasible((2.0, 1.0), [(1.0, 0.0, 1.0)]) == pytest.approx((1.0, 1.0))
+
+
+def test_two_violated_constraints_meet_at_their_corner() -> None:
+    got = nearest_feasible((2.0, 2.0), [(1.0, 0.0, 1.0), (0.0, 1.0, 0.5)])
+    assert got == pytest.approx((1.0, 0.5))
+
+
+def test_conflicting_constraints_are_infeasible() -> None:
+    assert nearest_feasible((0.0, 0.0), [(1.0, 0.0, -1.0), (-1.0, 0.0, -1.0)]) is None
+    assert nearest_feasible((0.0, 0.0), [(0.0, 0.0, -1.0)]) is None
