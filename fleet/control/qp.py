@@ -32,7 +32,9 @@ TOLERANCE = 1e-9
 
 def _feasible(ux: float, uy: float, constraints: Sequence[HalfPlane]) -> bool:
     for ax, ay, b in constraints:
-        if ax * ux + ay * uy > b + TOLERANCE * (1.0 + abs(b) + abs(ax) + abs(ay)):
+        lhs = ax * ux + ay * uy
+        # Met without the slack, as most are: the slack (>= 0) is only computed when needed.
+        if lhs > b and lhs > b + TOLERANCE * (1.0 + abs(b) + abs(ax) + abs(ay)):
             return False
     return True
 
@@ -40,14 +42,17 @@ def _feasible(ux: float, uy: float, constraints: Sequence[HalfPlane]) -> bool:
 def nearest_feasible(u0: Point, constraints: Sequence[HalfPlane]) -> Point | None:
     """``argmin ||u - u0||`` subject to ``a . u <= b`` for every constraint; None if none holds.
 
-    A constraint with a zero normal is ``0 <= b``: it is met or it makes the problem
-    infeasible. ``u0`` itself is returned (the same tuple) when it is feasible.
+    A constraint with a zero normal (or one too small to square) is ``0 <= b``: it is met or
+    it makes the problem infeasible. ``u0`` itself is returned (the same tuple) when it is feasible.
     """
     x0, y0 = u0
     if _feasible(x0, y0, constraints):
         return u0
-    lines = [(ax, ay, b) for ax, ay, b in constraints if ax != 0.0 or ay != 0.0]
-    if len(lines) < len(constraints):
+    # A normal too small to square (two bodies at one point) counts as zero.
+    lines = [(ax, ay, b) for ax, ay, b in constraints if ax * ax + ay * ay > 0.0]
+    if any(
+        ax * ax + ay * ay <= 0.0 and b < -TOLERANCE * (1.0 + abs(b)) for ax, ay, b in constraints
+    ):
         return None  # a violated 0 <= b with b < 0: nothing satisfies it
     best: Point | None = None
     best_d2 = math.inf

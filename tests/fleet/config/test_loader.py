@@ -40,7 +40,7 @@ CASES = [
     pytest.param(
         ("d = 1.5", 'd = 1.5\nmethod = "ring"'),
         "Invalid enum value 'ring' - at `$.control.method`",
-        "control.method: expected one of 'hull', 'center', got 'ring'",
+        "control.method: expected one of 'hull', 'center', 'clearance', got 'ring'",
         id="enum",
     ),
     pytest.param(

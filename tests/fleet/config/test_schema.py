@@ -253,7 +253,7 @@ REJECTIONS: list[Any] = [
     pytest.param(
         edit("d = 1.5", 'd = 1.5\nmethod = "circle"'),
         "control.method",
-        "expected one of 'hull', 'center', got 'circle'",
+        "expected one of 'hull', 'center', 'clearance', got 'circle'",
         id="method",
     ),
     pytest.param(
@@ -533,7 +533,7 @@ def test_override_with_wrong_type_names_the_override(tmp_path: Path) -> None:
 def test_override_with_bad_value_names_the_override(tmp_path: Path) -> None:
     path = write(tmp_path, BASE)
     assert str(load_error(path, ("control.method=circle",))) == (
-        f"{path}: control.method: expected one of 'hull', 'center', got 'circle'"
+        f"{path}: control.method: expected one of 'hull', 'center', 'clearance', got 'circle'"
         " (from --set control.method=circle)"
     )
 

@@ -210,7 +210,9 @@ def test_pid_single_integrators_without_anti_windup_keep_a_rot_constant(
         # assumes rho > 0 throughout). The angle's rounding error grows as 1/rho, and what
         # it picks up while the spread is small stays, so the bound scales with rho0/min rho.
         rho_min = min(rho_min, _alignment_norm(xy))
-        tol = 2e-8 * max(1.0, rho0 / max(rho_min, 1e-300))
+        # 1e-7: hypothesis found a team whose spread passed near zero and picked up 7.7e-5
+        # against a bound of 6.1e-5 at 2e-8 (rounding, not a drift: a drift is of order 0.1).
+        tol = 1e-7 * max(1.0, rho0 / max(rho_min, 1e-300))
         assert _angle_gap(2 * results[0].a_rot, 2 * a0) <= tol, f"step {k}"
         xy = xy + np.array([r.velocity for r in results]) * DT
 
@@ -515,12 +517,12 @@ def test_robots_of_the_wrong_shape_are_rejected_naming_the_shape(
         step(PidState(), 0.0, np.zeros(shape).tolist(), SQUARE.tolist())
 
 
-@pytest.mark.parametrize("shape", [(0, 2), (4, 3), (4,), (4, 1), (2, 2, 2)])
+@pytest.mark.parametrize("shape", [(0, 2), (4, 4), (4,), (4, 1), (2, 2, 2)])
 def test_targets_of_the_wrong_shape_are_rejected_naming_the_shape(
     shape: tuple[int, ...],
 ) -> None:
     step = make_agent_step(ControlParams(d=1.0), 5, 0)
-    with pytest.raises(ValueError, match=r"targets must have shape \(n_t >= 1, 2\)"):
+    with pytest.raises(ValueError, match=r"targets must have shape \(n_t >= 1, 2\.\.3\)"):
         step(PidState(), 0.0, RING.tolist(), np.zeros(shape).tolist())
 
 

@@ -64,3 +64,8 @@ def test_two_violated_constraints_meet_at_their_corner() -> None:
 def test_conflicting_constraints_are_infeasible() -> None:
     assert nearest_feasible((0.0, 0.0), [(1.0, 0.0, -1.0), (-1.0, 0.0, -1.0)]) is None
     assert nearest_feasible((0.0, 0.0), [(0.0, 0.0, -1.0)]) is None
+
+
+def test_a_met_constraint_with_a_zero_normal_is_ignored() -> None:
+    got = nearest_feasible((2.0, 0.0), [(0.0, 0.0, 1.0), (1.0, 0.0, 1.0)])
+    assert got == pytest.approx((1.0, 0.0))

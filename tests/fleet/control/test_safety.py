@@ -31,7 +31,9 @@ def test_far_from_everything_the_command_is_untouched() -> None:
 
 def test_a_neighbour_within_reach_adds_its_constraint() -> None:
     f = _filter(2)
-    assert len(f.constraints([(0.0, 0.0, 0.0), (0.8, 0.0, 0.0)], [(9.0, 9.0)])) == 5
+    assert len(f.constraints([(0.0, 0.0, 0.0), (0.7, 0.0, 0.0)], [(9.0, 9.0)])) == 5
+    # Just beyond the cut radius (0.74 m between look-ahead points here) it cannot bind.
+    assert len(f.constraints([(0.0, 0.0, 0.0), (0.85, 0.0, 0.0)], [(9.0, 9.0)])) == 4
 
 
 def _run_pair(steps: int, heading_b: float, drive_b: bool) -> float:
