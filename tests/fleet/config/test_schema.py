@@ -201,7 +201,82 @@ def test_scenario_is_frozen() -> None:
 # ---------------------------------------------------------------------------------------------
 # Rejections: one line, naming the file and the field.
 
+ROOM = (
+    BASE
+    + """
+[arena]
+x = [-4.0, 4.0]
+y = [-4.0, 4.0]
+
+[[obstacles]]
+id = "pillar"
+center = [2.0, 2.0]
+radius = 0.15
+"""
+)
+
 REJECTIONS: list[Any] = [
+    pytest.param(
+        edit("x = [-4.0, 4.0]", "x = [-1.0, 1.0]", ROOM),
+        "robots[0].pose",
+        "'r1' starts at (3.0, 0.0) with its body (radius 0.22 m) outside the arena "
+        "x = [-1.0, 1.0], y = [-4.0, 4.0]",
+        id="arena-misses-a-start",
+    ),
+    pytest.param(
+        edit("x = [-4.0, 4.0]", "x = [4.0, -4.0]", ROOM),
+        "arena.x",
+        "expected [low, high] with low < high, got [4.0, -4.0]",
+        id="arena-backwards",
+    ),
+    pytest.param(
+        edit("center = [2.0, 2.0]", "center = [3.1, 0.2]", ROOM),
+        "obstacles[0]",
+        "'pillar' overlaps the start pose of 'r1' (robots[0]) by 0.146 m",
+        id="obstacle-on-a-start",
+    ),
+    pytest.param(
+        edit("radius = 0.15", "radius = 0.0", ROOM),
+        "obstacles[0].radius",
+        "must be > 0, got 0.0",
+        id="obstacle-radius",
+    ),
+    pytest.param(
+        edit('id = "t1"', 'id = "t1"\nradius = -0.2'),
+        "targets[0].radius",
+        "must be > 0, got -0.2",
+        id="target-radius",
+    ),
+    pytest.param(
+        BASE + "\n[safety]\ntarget_radius = 0\n",
+        "safety.target_radius",
+        "must be > 0, got 0.0",
+        id="safety-target-radius",
+    ),
+    pytest.param(
+        BASE + "\n[safety]\ngamma = -1\n",
+        "safety.gamma",
+        "must be > 0, got -1.0",
+        id="safety-gamma",
+    ),
+    pytest.param(
+        BASE + "\n[safety]\nmargin = nan\n",
+        "safety.margin",
+        "must be finite, got nan",
+        id="safety-margin-nan",
+    ),
+    pytest.param(
+        edit('id = "pillar"', 'id = "r2"', ROOM),
+        "obstacles[0].id",
+        "duplicate id 'r2', already used by robots[1].id",
+        id="obstacle-id-taken",
+    ),
+    pytest.param(
+        edit("d = 1.5", 'd = 1.5\norder = "random"'),
+        "control.order",
+        "expected one of 'angular', 'listed', got 'random'",
+        id="order",
+    ),
     pytest.param(edit("d = 1.5", "d = -1.0"), "control.d", "must be > 0, got -1.0", id="d<0"),
     pytest.param(edit("d = 1.5", "d = 0"), "control.d", "must be > 0, got 0.0", id="d=0"),
     pytest.param(edit("d = 1.5", "d = nan"), "control.d", "must be finite, got nan", id="d-nan"),
@@ -577,3 +652,14 @@ def test_apply_overrides_does_not_mutate_its_input() -> None:
     assert out == {"control": {"d": 2, "kp": 1}, "robots": [{"id": "r1"}]}
     out["robots"][0]["id"] = "changed"
     assert raw["robots"][0]["id"] == "r1"
+
+
+def test_the_room_and_safety_tables_decode_with_their_defaults() -> None:
+    s = decode_scenario(ROOM)
+    assert s.arena is not None
+    assert s.arena.bounds == (-4.0, 4.0, -4.0, 4.0)
+    assert [(o.id, o.center, o.radius) for o in s.obstacles] == [("pillar", (2.0, 2.0), 0.15)]
+    assert (s.safety.enabled, s.safety.margin, s.safety.target_radius) == (True, 0.05, 0.22)
+    assert (s.safety.target_speed_max, s.safety.gamma) == (0.3, 4.0)
+    assert s.control.order == "angular"
+    assert decode_scenario(BASE, overrides=["safety.enabled=false"]).safety.enabled is False
