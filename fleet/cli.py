@@ -42,7 +42,8 @@ from fleet.wire.zsession import DEFAULT_FLEET, DEFAULT_ROUTER, add_zenoh_args, c
 
 _COLUMNS = (
     ("scenario", 14, "{}"),
-    ("method", 6, "{}"),
+    ("method", 9, "{}"),
+    ("filter", 6, "{}"),
     ("n_t", 3, "{}"),
     ("n_r", 3, "{}"),
     ("d", 4, "{:.1f}"),
@@ -54,6 +55,8 @@ _COLUMNS = (
     ("e_g set", 7, "{:.4f}"),
     ("clear", 5, "{:.2f}"),
     ("coll", 4, "{}"),
+    ("e_c set", 7, "{:.4f}"),
+    ("touch", 5, "{}"),
 )
 
 
@@ -63,6 +66,7 @@ def format_row(report: Report) -> str:
     values = (
         report.scenario,
         report.method,
+        "on" if report.safety else "off",
         report.n_t,
         report.n_r,
         report.d,
@@ -74,6 +78,11 @@ def format_row(report: Report) -> str:
         report.e_g_settled,
         report.min_clearance_settled,
         report.collisions,
+        report.e_c_settled,
+        report.target_contacts
+        + report.robot_contacts
+        + report.arena_violations
+        + report.obstacle_contacts,
     )
     cells = (
         fmt.format(v).rjust(width) for (_, width, fmt), v in zip(_COLUMNS, values, strict=True)
@@ -100,18 +109,33 @@ def _load_all(paths: Sequence[str], overrides: Sequence[str]) -> list[Scenario]:
     return scenarios
 
 
+def _filter_variants(scenarios: list[Scenario], choice: str) -> list[tuple[Scenario, str]]:
+    """Each scenario with the safety filter as ``--filter`` asks (on, off, or both: off first,
+    the paper's law as published, then on), and where its outputs go below ``--out``."""
+    out: list[tuple[Scenario, str]] = []
+    for s in scenarios:
+        for enabled in {"off": (False,), "on": (True,), "both": (False, True)}[choice]:
+            variant = msgspec.structs.replace(
+                s, safety=msgspec.structs.replace(s.safety, enabled=enabled)
+            )
+            suffix = "" if enabled or choice == "off" else "-nofilter"
+            out.append((variant, suffix))
+    return out
+
+
 def cmd_eval(args: argparse.Namespace) -> int:
     overrides = list(args.set)
     if args.method is not None:
         overrides.append(f"control.method={args.method}")
     scenarios = _load_all(args.scenarios, overrides)
+    runs = _filter_variants(scenarios, args.filter)
     print(format_header(), flush=True)
     progress = Progress()
-    for n, s in enumerate(scenarios, start=1):
+    for n, (s, suffix) in enumerate(runs, start=1):
 
         def show(k: int, t: float, m: FrameMetrics, s: Scenario = s, n: int = n) -> None:
             progress.update(
-                f"[{n}/{len(scenarios)}] {s.name}: t = {t:.1f}/{s.duration:g} s, frame {k + 1}, "
+                f"[{n}/{len(runs)}] {s.name}: t = {t:.1f}/{s.duration:g} s, frame {k + 1}, "
                 f"e_A {m.e_A:.4f} rad, e_g {float(m.g_error.mean()):.4f} m"
             )
 
@@ -120,7 +144,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         print(format_row(evaluation.report), flush=True)
         if args.out is not None:
             out = Path(args.out) if len(scenarios) == 1 else Path(args.out) / s.name
-            write_run(s, evaluation, out)
+            write_run(s, evaluation, out.with_name(out.name + suffix))
     return exits.OK
 
 
@@ -254,7 +278,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser("eval", help="run scenarios in lockstep and report Table II metrics")
     ev.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario TOML files")
-    ev.add_argument("--method", choices=("hull", "center"), help="override control.method")
+    ev.add_argument(
+        "--method", choices=("hull", "center", "clearance"), help="override control.method"
+    )
+    ev.add_argument(
+        "--filter",
+        choices=("both", "on", "off"),
+        default="both",
+        help="the safety filter: each scenario without it (the paper's law as published) and "
+        "with it (default: both; the filter-on run writes DIR, the filter-off one DIR-nofilter)",
+    )
     ev.add_argument(
         "--set",
         action="append",

@@ -28,6 +28,7 @@ DOCS = ROOT / "docs"
 HEADER = [
     "scenario",
     "method",
+    "filter",
     "n_t",
     "n_r",
     "d",
@@ -39,12 +40,15 @@ HEADER = [
     "e_g set",
     "clear",
     "coll",
+    "e_c set",
+    "touch",
 ]
 
 
 class Row(NamedTuple):
     scenario: str
     method: str
+    filter: str
     n_t: int
     n_r: int
     d: float
@@ -56,6 +60,8 @@ class Row(NamedTuple):
     e_g_settled: float
     clear: float
     coll: int
+    e_c_settled: float
+    touch: int
 
 
 def half_unit(printed: str) -> float:
@@ -64,11 +70,16 @@ def half_unit(printed: str) -> float:
     return 0.5 * 10.0**-decimals
 
 
-def readme_table(text: str) -> tuple[list[str], list[tuple[str, ...]]]:
-    """The header and rows of the README's ``fleet eval`` block (``...`` lines skipped)."""
+def readme_table(
+    text: str, holding: str = "paper-test1"
+) -> tuple[list[str], list[tuple[str, ...]]]:
+    """The header and rows of the README's ``fleet eval`` block that has a row of scenario
+    ``holding`` (the Table II block by default; ``...`` lines skipped)."""
     blocks = re.findall(r"^```[^\n]*\n(.*?)^```", text, flags=re.M | re.S)
-    tables = [b for b in blocks if b.lstrip().startswith("scenario  method")]
-    assert len(tables) == 1, "README.md has one block of fleet eval output"
+    tables = [
+        b for b in blocks if re.match(r"\s*scenario\s+method\s+filter", b) and f" {holding} " in b
+    ]
+    assert len(tables) == 1, f"README.md has one block of fleet eval output with {holding}"
     lines = tables[0].splitlines()
     header = re.split(r" {2,}", lines[0].strip())
     rows = [tuple(line.split()) for line in lines[1:] if line.strip() and line.strip() != "..."]
@@ -77,10 +88,11 @@ def readme_table(text: str) -> tuple[list[str], list[tuple[str, ...]]]:
 
 def parse_row(cells: tuple[str, ...]) -> Row:
     assert len(cells) == len(HEADER), cells
-    s, m, n_t, n_r, d, e_At, p1, e_g, p2, e_As, e_gs, clear, coll = cells
+    s, m, f, n_t, n_r, d, e_At, p1, e_g, p2, e_As, e_gs, clear, coll, e_cs, touch = cells
     return Row(
         s,
         m,
+        f,
         int(n_t),
         int(n_r),
         float(d),
@@ -92,6 +104,8 @@ def parse_row(cells: tuple[str, ...]) -> Row:
         float(e_gs),
         float(clear),
         int(coll),
+        float(e_cs),
+        int(touch),
     )
 
 
@@ -101,15 +115,42 @@ def check_row(cells: tuple[str, ...]) -> list[str]:
     case = (row.scenario, row.method)
     if case not in PINNED:
         return [f"{case}: no pinned case"]
+    if row.filter not in ("off", "on"):
+        return [f"{case}: filter {row.filter!r}"]
     wrong: list[str] = []
-    pinned_columns = {"e_At": 5, "e_g": 7, "e_A_settled": 9, "e_g_settled": 10}
-    for (name, column), pin in zip(pinned_columns.items(), PINNED[case][:4], strict=True):
+    safety = row.filter == "on"
+    report = paper_report(*case, safety=safety)
+    # The filter-off rows are the paper's law as published: the pins. The filter-on rows are
+    # compared with a fresh lockstep run (the pin's precision is the print's there).
+    pins = (
+        PINNED[case]
+        if not safety
+        else (
+            report.e_At,
+            report.e_g,
+            report.e_A_settled,
+            report.e_g_settled,
+            report.collisions,
+        )
+    )
+    pinned_columns = {"e_At": 6, "e_g": 8, "e_A_settled": 10, "e_g_settled": 11}
+    for (name, column), pin in zip(pinned_columns.items(), pins[:4], strict=True):
         quoted = getattr(row, name)
         # the README rounds the true value to its last digit, the pin to five decimals
         if abs(quoted - pin) > half_unit(cells[column]) + 0.5e-5 + 1e-12:
             wrong.append(f"{case} {name}: README {quoted}, pinned {pin}")
-    if row.coll != PINNED[case][4]:
-        wrong.append(f"{case} collisions: README {row.coll}, pinned {PINNED[case][4]}")
+    if row.coll != pins[4]:
+        wrong.append(f"{case} collisions: README {row.coll}, pinned {pins[4]}")
+    touch = (
+        report.target_contacts
+        + report.robot_contacts
+        + report.arena_violations
+        + report.obstacle_contacts
+    )
+    if row.touch != touch:
+        wrong.append(f"{case} touch: README {row.touch}, lockstep {touch}")
+    if abs(row.e_c_settled - report.e_c_settled) > half_unit(cells[14]) + 1e-12:
+        wrong.append(f"{case} e_c set: README {row.e_c_settled}, lockstep {report.e_c_settled}")
     paper = TABLE_II.get(case)
     paper_cells = (f"{paper.e_At:.4f}", f"{paper.e_g:.4f}") if paper else ("-", "-")
     if (row.paper_e_At, row.paper_e_g) != paper_cells:
@@ -118,8 +159,8 @@ def check_row(cells: tuple[str, ...]) -> list[str]:
     shape = (len(scenario.targets), len(scenario.robots), scenario.control.d)
     if (row.n_t, row.n_r, row.d) != pytest.approx(shape):
         wrong.append(f"{case} n_t/n_r/d: README {(row.n_t, row.n_r, row.d)}, scenario {shape}")
-    clear = paper_report(*case).min_clearance_settled  # not pinned: a fresh lockstep run
-    if abs(row.clear - clear) > half_unit(cells[11]) + 1e-12:
+    clear = report.min_clearance_settled  # not pinned: a fresh lockstep run
+    if abs(row.clear - clear) > half_unit(cells[12]) + 1e-12:
         wrong.append(f"{case} clear: README {row.clear}, lockstep {clear:.4f}")
     return wrong
 
@@ -127,7 +168,9 @@ def check_row(cells: tuple[str, ...]) -> list[str]:
 def test_readme_table_ii_block_has_fleet_evals_header_and_every_case() -> None:
     header, rows = readme_table(README.read_text())
     assert header == HEADER
-    assert sorted((r[0], r[1]) for r in rows) == sorted(CASES)
+    assert sorted((r[0], r[1], r[2]) for r in rows) == sorted(
+        (*case, f) for case in CASES for f in ("off", "on")
+    )
 
 
 def test_readme_table_ii_block_agrees_with_the_pins() -> None:
@@ -138,12 +181,39 @@ def test_readme_table_ii_block_agrees_with_the_pins() -> None:
 
 def test_the_check_catches_a_drifted_readme_row() -> None:
     # the README's center row before this test existed: e_g set and collisions from older code
-    old = "paper-test5 center 5 5 1.5 0.0069 0.0493 0.8165 0.8165 0.0013 0.9172 0.18 1592"
+    old = (
+        "paper-test5 center off 5 5 1.5 0.0069 0.0493 0.8165 0.8165 0.0013 0.9172 0.18 1592 "
+        "0.9726 1574"
+    )
     wrong = check_row(tuple(old.split()))
     assert any("e_g:" in w for w in wrong)  # 0.8165 printed where the code gives 0.8143
     assert any("e_g_settled" in w for w in wrong)
     assert any("collisions" in w for w in wrong)
     assert any("clear" in w for w in wrong)
+
+
+def test_readme_safety_block_agrees_with_fresh_lockstep_runs() -> None:
+    header, rows = readme_table(README.read_text(), holding="line-crowd")
+    assert header == HEADER
+    assert len(rows) >= 6
+    wrong: list[str] = []
+    for cells in rows:
+        row = parse_row(cells)
+        r = paper_report(row.scenario, row.method, safety=row.filter == "on")
+        touch = r.target_contacts + r.robot_contacts + r.arena_violations + r.obstacle_contacts
+        if (row.coll, row.touch) != (r.collisions, touch):
+            wrong.append(
+                f"{row[:3]} coll/touch: README {row.coll}/{row.touch}, {r.collisions}/{touch}"
+            )
+        for name, column, value in (
+            ("e_A set", 10, r.e_A_settled),
+            ("e_g set", 11, r.e_g_settled),
+            ("clear", 12, r.min_clearance_settled),
+            ("e_c set", 14, r.e_c_settled),
+        ):
+            if abs(float(cells[column]) - value) > half_unit(cells[column]) + 1e-12:
+                wrong.append(f"{row[:3]} {name}: README {cells[column]}, lockstep {value:.5f}")
+    assert wrong == []
 
 
 # ---- docs/runtime.md ----------------------------------------------------------------------
