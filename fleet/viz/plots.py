@@ -1,9 +1,11 @@
 """The pictures of a run, from its :class:`~fleet.eval.series.RunSeries` (PNG, 1800 x 1200 px).
 
 - :func:`summary_figure`: one run, laid out like the paper's Figs. 3 and 4: the trajectories
-  with the target hull at four instants, the angular error e_A (eq. 28), the optimal rotation
-  angle a_rot (eq. 8), the velocity norms V_i and each robot's clearance to the target hull
-  against the safety distance d;
+  with the target hull, the hull grown by d and the bodies' contact circles at four instants
+  (and the arena and obstacles, if any), the angular error e_A (eq. 28), the optimal rotation
+  angle a_rot (eq. 8), the velocity norms V_i, each robot's clearance to the target hull
+  against the safety distance d, and the closest robot-robot and robot-target distances
+  against the distances at which bodies touch;
 - :func:`compare_figure`: two runs of a scenario side by side (e.g. method "hull" against
   "center", the paper's Fig. 3 A/B): both trajectory panels on the same limits, and the time
   series of both runs overlaid.
@@ -24,10 +26,11 @@ from matplotlib import colormaps
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.patches import Circle, Rectangle
 from matplotlib.typing import ColorType
 from numpy.typing import NDArray
 
-from fleet.control.geometry import convex_hull
+from fleet.control.geometry import convex_hull, offset_curve
 from fleet.eval.series import RunSeries
 
 FloatArray = NDArray[np.float64]
@@ -38,6 +41,11 @@ SNAPSHOTS = 4  # instants at which the hull and the markers are drawn: start, 1/
 TARGET_COLOR = "0.45"
 RUN_COLORS = ("tab:blue", "tab:red")  # run A, run B in the overlaid time series
 D_COLOR = "black"
+GROWN_COLOR = "tab:green"  # the hull grown by d (rerun's world/safety)
+ARENA_COLOR = "0.15"
+OBSTACLE_COLOR = "saddlebrown"
+ROBOT_PAIR_COLOR = "tab:purple"  # closest robot pair, and its contact distance
+ROBOT_TARGET_COLOR = "tab:orange"  # closest robot to a target, and its contact distance
 TIME_LABEL = "time [s]"
 
 
@@ -73,10 +81,17 @@ def _count(n: int, noun: str) -> str:
     return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
 
 
+def _smallest(values: FloatArray) -> float:
+    finite = _finite(values)
+    return float(finite.min()) if finite.size else math.nan
+
+
 def _summary_line(series: RunSeries) -> str:
     return (
         f"settled $e_A$ (mean, 2nd half) = {_fmt(_settled_error(series), 'rad', 4)}   "
-        f"min clearance = {_fmt(_min_clearance(series), 'm')}   (d = {series.d:g} m, "
+        f"min clearance = {_fmt(_min_clearance(series), 'm')}   "
+        f"closest robots {_fmt(_smallest(series.min_robot_distance()), 'm')}, "
+        f"robot-target {_fmt(_smallest(series.min_target_distance()), 'm')}   (d = {series.d:g} m, "
         f"{_count(len(series.robot_ids), 'robot')}, {_count(series.targets.shape[1], 'target')}, "
         f"{_count(len(series.times), 'frame')})"
     )
@@ -107,7 +122,8 @@ def _robot_colors(n_robots: int) -> list[ColorType]:
 def _spatial_limits(runs: Sequence[RunSeries]) -> tuple[tuple[float, float], tuple[float, float]]:
     """Limits that hold every finite robot and target position of ``runs``, with a margin."""
     xy = [
-        np.concatenate([s.robots[..., :2].reshape(-1, 2), s.targets.reshape(-1, 2)]) for s in runs
+        np.concatenate([s.robots[..., :2].reshape(-1, 2), s.targets.reshape(-1, 2), _scene(s)])
+        for s in runs
     ]
     points = np.concatenate(xy) if xy else np.empty((0, 2))
     points = points[np.isfinite(points).all(axis=1)]
@@ -121,11 +137,27 @@ def _spatial_limits(runs: Sequence[RunSeries]) -> tuple[tuple[float, float], tup
     )
 
 
+def _scene(series: RunSeries) -> FloatArray:
+    """Points (m, 2) that the spatial panel must show of the scene: the arena's corners and
+    the obstacles' extremes."""
+    points = []
+    if series.arena is not None:
+        x0, x1, y0, y1 = (float(v) for v in series.arena)
+        points += [(x0, y0), (x1, y1)]
+    if series.obstacles is not None:
+        for x, y, r in series.obstacles.tolist():
+            points += [(x - r, y - r), (x + r, y + r)]
+    return np.asarray(points, dtype=np.float64).reshape(-1, 2)
+
+
 # --- panels --------------------------------------------------------------------------------
 
 
-def _draw_hull(ax: Axes, targets: FloatArray, alpha: float, label: str) -> None:
-    """The convex hull of the finite ``targets`` (n_t, 2): polygon, segment or point."""
+def _draw_hull(
+    ax: Axes, targets: FloatArray, alpha: float, label: str, d: float, grown_label: str | None
+) -> None:
+    """The convex hull of the finite ``targets`` (n_t, 2): polygon, segment or point, and the
+    hull grown by ``d`` (the curve at distance d, rerun's ``world/safety``), dashed."""
     seen = targets[np.isfinite(targets).all(axis=1)]
     if not len(seen):
         return
@@ -135,6 +167,41 @@ def _draw_hull(ax: Axes, targets: FloatArray, alpha: float, label: str) -> None:
     if len(hull) >= 3:
         ax.fill(xs, ys, color=TARGET_COLOR, alpha=0.08 * alpha, lw=0)
     ax.plot(xs, ys, color="black", alpha=alpha, lw=1.4, ls="-", label=label)
+    if d > 0.0:
+        grown = offset_curve(hull, d)
+        ax.plot(
+            [p[0] for p in grown],
+            [p[1] for p in grown],
+            color=GROWN_COLOR,
+            alpha=alpha,
+            lw=1.0,
+            ls="--",
+            label=grown_label,
+        )
+
+
+def _draw_scene(ax: Axes, series: RunSeries) -> None:
+    """The arena's walls and the obstacles (discs of their radius), when the run had them."""
+    if series.arena is not None:
+        x0, x1, y0, y1 = (float(v) for v in series.arena)
+        wall = Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec=ARENA_COLOR, lw=2.5)
+        ax.add_patch(wall)
+        ax.plot([], [], color=ARENA_COLOR, lw=2.5, label="arena")  # its legend entry
+    if series.obstacles is not None and len(series.obstacles):
+        for x, y, r in series.obstacles.tolist():
+            ax.add_patch(Circle((x, y), r, color=OBSTACLE_COLOR, alpha=0.6, lw=0))
+        ax.plot(
+            [], [], ls="none", marker="o", ms=9, color=OBSTACLE_COLOR, alpha=0.6, label="obstacles"
+        )
+
+
+def _draw_bodies(
+    ax: Axes, centers: FloatArray, radii: FloatArray, color: ColorType, alpha: float
+) -> None:
+    """Contact circles: a body's outline, of its own radius, at each finite centre (n, 2)."""
+    for (x, y), r in zip(centers.tolist(), radii.tolist(), strict=True):
+        if math.isfinite(x) and math.isfinite(y):
+            ax.add_patch(Circle((x, y), r, fill=False, ec=color, lw=1.0, alpha=alpha))
 
 
 def _heading_segments(poses: FloatArray, length: float) -> tuple[list[float], list[float]]:
@@ -155,7 +222,8 @@ def _draw_space(
     *,
     fixed: bool,
 ) -> None:
-    """Trajectories of robots (coloured, by id) and targets (grey), hull and markers at snapshots.
+    """Trajectories of robots (coloured, by id) and targets (grey); at the snapshots, the hull,
+    the hull grown by d, and the bodies' contact circles; the arena and obstacles, if any.
 
     ``fixed``: keep ``limits`` exactly (panels to be compared) and put the legend outside, on
     the right; otherwise widen the limits to fill the panel and let the legend find room inside.
@@ -166,7 +234,9 @@ def _draw_space(
     frames = _snapshot_frames(len(series.times))
     alphas = _snapshot_alphas(len(frames))
     single = len(series.times) == 1
+    body, target_body = series.robot_radii(), series.target_body_radii()
 
+    _draw_scene(ax, series)
     for t in range(series.targets.shape[1]):
         path = series.targets[:, t]
         ax.plot(
@@ -177,12 +247,16 @@ def _draw_space(
             ls="--",
             label="targets" if t == 0 else None,
         )
-    for k, alpha in zip(frames, alphas, strict=True):
-        _draw_hull(ax, series.targets[k], alpha, f"hull, t = {series.times[k]:.1f} s")
+    for j, (k, alpha) in enumerate(zip(frames, alphas, strict=True)):
+        grown = f"hull grown by d = {series.d:g} m" if j == len(frames) - 1 else None
+        _draw_hull(
+            ax, series.targets[k], alpha, f"hull, t = {series.times[k]:.1f} s", series.d, grown
+        )
         seen = series.targets[k][np.isfinite(series.targets[k]).all(axis=1)]
         ax.plot(
             seen[:, 0], seen[:, 1], ls="none", marker="s", ms=6, color=TARGET_COLOR, alpha=alpha
         )
+        _draw_bodies(ax, series.targets[k], target_body, TARGET_COLOR, alpha)
     for i, (rid, color) in enumerate(zip(series.robot_ids, colors, strict=True)):
         path = series.robots[:, i]
         ax.plot(
@@ -207,6 +281,7 @@ def _draw_space(
             )
             hx, hy = _heading_segments(path[k : k + 1], arrow)
             ax.plot(hx, hy, color=color, lw=2.0, alpha=alpha)
+            _draw_bodies(ax, path[k : k + 1, :2], body[i : i + 1], color, alpha)
         end = path[-1]
         if np.isfinite(end[:2]).all():
             ax.annotate(
@@ -306,6 +381,25 @@ def _draw_d(ax: Axes, runs: Sequence[RunSeries]) -> None:
         ax.axhline(d, color=D_COLOR, ls=":", lw=1.5, label=f"d = {d:g} m")
 
 
+def _draw_contacts(ax: Axes, series: RunSeries) -> None:
+    """The closest robot pair and the closest robot-target pair of each frame (centre
+    distances), each against the distances at which their bodies touch: 2 x the body radius
+    and body + target radius (one line per distinct value when the radii differ)."""
+    robot_pairs, robot_targets = series.contact_distances()
+    for values, distances, color, style, what in (
+        (series.min_robot_distance(), robot_pairs, ROBOT_PAIR_COLOR, ":", "robot-robot"),
+        (series.min_target_distance(), robot_targets, ROBOT_TARGET_COLOR, "--", "robot-target"),
+    ):
+        if not _finite(values).size:
+            continue
+        _line(
+            ax, series.times, values, color, f"closest {what}, min {_fmt(_smallest(values), 'm')}"
+        )
+        for j, contact in enumerate(distances):
+            label = f"{what} contact, {contact:.3g} m" if j == 0 else None
+            ax.axhline(contact, color=color, ls=style, lw=1.5, label=label)
+
+
 def _mean_over_robots(values: FloatArray) -> FloatArray:
     return values.mean(axis=1) if values.shape[1] else np.full(len(values), math.nan)
 
@@ -331,13 +425,21 @@ def _new_figure() -> Figure:
 
 
 def summary_figure(series: RunSeries, path: Path) -> None:
-    """Write the summary picture of one run to ``path`` (PNG, 1800 x 1200 px).
+    """Write the summary picture of one run to ``path`` (PNG, 1800 x 1200 px): see
+    :func:`draw_summary`."""
+    _save(draw_summary(series), path)
 
-    (a) trajectories, hull and markers at four instants; (b) e_A and e_Amax; (c) a_rot;
-    (d) V_i per robot; (e) clearance of each robot to the target hull, against d.
+
+def draw_summary(series: RunSeries) -> Figure:
+    """The summary figure of one run, not yet saved.
+
+    (a) trajectories; at four instants the hull, the hull grown by d, markers and contact
+    circles; the arena and obstacles; (b) e_A and e_Amax; (c) a_rot; (d) V_i per robot;
+    (e) clearance of each robot to the target hull, against d; (f) the closest robot-robot
+    and robot-target distances, against their contact distances.
     """
     fig = _new_figure()
-    grid = fig.add_gridspec(4, 2, width_ratios=(1.15, 1.0))
+    grid = fig.add_gridspec(5, 2, width_ratios=(1.15, 1.0))
     space = fig.add_subplot(grid[:, 0])
     _draw_space(
         space,
@@ -347,7 +449,7 @@ def summary_figure(series: RunSeries, path: Path) -> None:
         fixed=False,
     )
     ax_e = fig.add_subplot(grid[0, 1])
-    ax_rot, ax_v, ax_c = (fig.add_subplot(grid[r, 1], sharex=ax_e) for r in (1, 2, 3))
+    ax_rot, ax_v, ax_c, ax_f = (fig.add_subplot(grid[r, 1], sharex=ax_e) for r in (1, 2, 3, 4))
     colors = _robot_colors(len(series.robot_ids))
 
     _draw_angle_error(ax_e, series, RUN_COLORS[0], None)
@@ -362,12 +464,20 @@ def summary_figure(series: RunSeries, path: Path) -> None:
     _style_time_axis(ax_v, "$V_i$ [m/s]", "(d) velocity norms $V_i$", xlabel=False, team=True)
     _draw_d(ax_c, [series])
     _style_time_axis(
-        ax_c, "clearance [m]", "(e) distance of each robot to the target hull", team=True
+        ax_c,
+        "clearance [m]",
+        "(e) distance of each robot to the target hull",
+        xlabel=False,
+        team=True,
+    )
+    _draw_contacts(ax_f, series)
+    _style_time_axis(
+        ax_f, "distance [m]", "(f) closest robot pair and robot-target pair, against contact"
     )
 
     title = f"{_text(series.scenario)}   method: {_text(series.method)}"
     fig.suptitle(f"{title}\n{_summary_line(series)}", fontsize=14)
-    _save(fig, path)
+    return fig
 
 
 def _run_labels(a: RunSeries, b: RunSeries, labels: tuple[str, str] | None) -> tuple[str, str]:

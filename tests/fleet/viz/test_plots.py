@@ -4,18 +4,21 @@ from __future__ import annotations
 
 import functools
 import gc
+import json
 import math
 import struct
 from pathlib import Path
 
 import numpy as np
 import pytest
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.image import imread
+from matplotlib.patches import Circle, Rectangle
 from numpy.typing import NDArray
 
-from fleet.eval.series import RunSeries, velocity_norm
-from fleet.viz.plots import _run_labels, compare_figure, summary_figure
+from fleet.eval.series import _ARRAYS, RunSeries, velocity_norm
+from fleet.viz.plots import _run_labels, compare_figure, draw_summary, summary_figure
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 SIZE = (1800, 1200)  # width, height in px
@@ -156,3 +159,136 @@ def test_run_labels() -> None:
     assert _run_labels(hull, center, None) == ("circling hull", "circling center")
     assert _run_labels(hull, hull, None) == ("circling hull (A)", "circling hull (B)")
     assert _run_labels(hull, center, ("mine", "theirs")) == ("mine", "theirs")
+
+
+# -- the safety scene and the closest distances (issue 11) -----------------------------------
+
+ARENA = np.array([-3.0, 3.5, -2.8, 2.8])
+OBSTACLES = np.array([[2.6, 2.4, 0.15], [-2.5, -2.3, 0.3]])
+
+
+def _in_a_room(series: RunSeries) -> RunSeries:
+    """``series`` in an arena with two obstacles, burger-sized robots and targets of 0.3 m."""
+    n_r, n_t = len(series.robot_ids), series.targets.shape[1]
+    return series._replace(
+        body_radii=np.full(n_r, 0.105),
+        target_radii=np.full(n_t, 0.3),
+        arena=ARENA,
+        obstacles=OBSTACLES,
+    )
+
+
+def _closest(series: RunSeries) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The closest robot pair and robot-target pair of each frame, by brute force."""
+    pairs, targets = [], []
+    for k in range(len(series.times)):
+        xy = series.robots[k, :, :2]
+        pairs.append(
+            min(
+                (math.dist(xy[i], xy[j]) for i in range(len(xy)) for j in range(i)),
+                default=math.nan,
+            )
+        )
+        seen = [t for t in series.targets[k] if np.isfinite(t).all()]
+        targets.append(min((math.dist(r, t) for r in xy for t in seen), default=math.nan))
+    return np.array(pairs), np.array(targets)
+
+
+@pytest.mark.parametrize(
+    "series",
+    [
+        pytest.param(_circling(), id="circling"),
+        pytest.param(CROWD, id="nan-targets"),
+        pytest.param(LONE, id="1-robot-1-frame"),
+    ],
+)
+def test_the_closest_distances_of_a_series(series: RunSeries) -> None:
+    pairs, targets = _closest(series)
+    np.testing.assert_allclose(series.min_robot_distance(), pairs, rtol=1e-12)
+    np.testing.assert_allclose(series.min_target_distance(), targets, rtol=1e-12)
+
+
+def test_contact_distances_follow_the_bodies_radii() -> None:
+    assert _circling().contact_distances() == ([0.44], [0.44])  # the defaults: 2 x 0.22
+    room = _in_a_room(_circling())
+    robots, targets = room.contact_distances()
+    assert robots == pytest.approx([0.21])
+    assert targets == pytest.approx([0.405])
+    mixed = room._replace(body_radii=np.array([0.105, 0.22, 0.22]))
+    robots, targets = mixed.contact_distances()
+    assert robots == pytest.approx([0.325, 0.44])
+    assert targets == pytest.approx([0.405, 0.52])
+
+
+def test_series_npz_round_trips_the_scene_and_old_files_still_load(tmp_path: Path) -> None:
+    room = _in_a_room(_circling())
+    room.save(tmp_path / "new.npz")
+    again = RunSeries.load(tmp_path / "new.npz")
+    for name in ("body_radii", "target_radii", "arena", "obstacles", "robots", "clearance"):
+        np.testing.assert_array_equal(getattr(again, name), getattr(room, name), err_msg=name)
+    # A file as written before the scene existed: the meta and the nine arrays, nothing else.
+    old = _circling()
+    meta = {"scenario": old.scenario, "method": old.method, "d": old.d, "robot_ids": old.robot_ids}
+    arrays = {name: getattr(old, name) for name in _ARRAYS}
+    with (tmp_path / "old.npz").open("wb") as f:
+        np.savez_compressed(f, meta=np.array(json.dumps(meta)), **arrays)
+    loaded = RunSeries.load(tmp_path / "old.npz")
+    assert (loaded.body_radii, loaded.target_radii, loaded.arena, loaded.obstacles) == (
+        None,
+        None,
+        None,
+        None,
+    )
+    assert loaded.robot_radii().tolist() == [0.22] * 3
+    assert loaded.target_body_radii().tolist() == [0.22] * 4
+    np.testing.assert_allclose(loaded.min_robot_distance(), _closest(old)[0], rtol=1e-12)
+    summary_figure(loaded, tmp_path / "old.png")
+    _pixels(tmp_path / "old.png")
+
+
+def _panel(fig: Figure, prefix: str) -> Axes:
+    (ax,) = [a for a in fig.axes if a.get_title(loc="left").startswith(prefix)] or [
+        a for a in fig.axes if a.get_title().startswith(prefix)
+    ]
+    return ax
+
+
+def test_the_summary_has_the_closest_distances_against_contact_and_the_scene() -> None:
+    """Panel (f) draws each frame's closest robot pair and robot-target pair, and horizontal
+    lines at their contact distances; panel (a) the arena's walls, the obstacles, the hull
+    grown by d and a contact circle of each body at each snapshot."""
+    room = _in_a_room(_circling())
+    fig = draw_summary(room)
+    try:
+        close = _panel(fig, "(f)")
+        lines = {str(line.get_label()): line for line in close.get_lines()}
+        pairs = next(v for k, v in lines.items() if k.startswith("closest robot-robot"))
+        np.testing.assert_allclose(np.asarray(pairs.get_ydata()), room.min_robot_distance())
+        near = next(v for k, v in lines.items() if k.startswith("closest robot-target"))
+        np.testing.assert_allclose(np.asarray(near.get_ydata()), room.min_target_distance())
+        flat = {
+            round(float(np.asarray(line.get_ydata())[0]), 9)
+            for line in close.get_lines()
+            if len(set(np.asarray(line.get_ydata()).tolist())) == 1
+        }
+        assert flat == {0.21, 0.405}
+
+        space = _panel(fig, "(a)")
+        walls = [p for p in space.patches if isinstance(p, Rectangle)]
+        assert len(walls) == 1
+        (x0, y0), (x1, y1) = walls[0].get_bbox().get_points()
+        assert [x0, x1, y0, y1] == pytest.approx(ARENA.tolist())
+        circles = [p for p in space.patches if isinstance(p, Circle)]
+        filled = sorted((c.center, c.radius) for c in circles if c.get_fill())
+        assert [(tuple(c), r) for c, r in filled] == sorted(
+            ((x, y), r) for x, y, r in OBSTACLES.tolist()
+        )
+        outlines = sorted(round(c.radius, 9) for c in circles if not c.get_fill())
+        snapshots = 4
+        assert outlines == [0.105] * (3 * snapshots) + [0.3] * (4 * snapshots)
+        labels = [str(line.get_label()) for line in space.get_lines()]
+        assert "hull grown by d = 1.5 m" in labels
+        assert "arena" in labels
+        assert "obstacles" in labels
+    finally:
+        fig.clear()
