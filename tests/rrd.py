@@ -1,4 +1,5 @@
-"""Reading rerun recordings (.rrd) in tests: entity paths, scalar series, frames of an entity.
+"""Reading rerun recordings (.rrd) in tests: entity paths, scalar series, frames of an entity,
+static data.
 
 Every function streams the file's first recording with :class:`rerun.chunk.RrdReader`. Entity
 paths are given and returned without the leading ``/`` (``robots/r1/e_g``), as
@@ -81,6 +82,23 @@ def scalar_series(
     frames = np.array([frame for frame, _ in rows], dtype=np.int64)
     values = np.array([value for _, value in rows], dtype=np.float64)
     return frames, values
+
+
+def static_cells(path: Path, entity: str) -> dict[str, Any]:
+    """``entity``'s static data, component (``LineStrips2D:strips``) -> its cell, as the viewer
+    shows it: a later static chunk replaces the components it has."""
+    wanted = "/" + entity.strip("/")
+    found: dict[str, Any] = {}
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path != wanted or not chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        for field in batch.schema:
+            if field.metadata and field.metadata.get(b"rerun:kind") == b"data":
+                cells = [c for c in batch.column(field.name).to_pylist() if c is not None]
+                if cells:
+                    found[field.name] = cells[-1]
+    return found
 
 
 def frames_of(path: Path, entity: str) -> list[int]:

@@ -111,6 +111,8 @@ class _Feed:
             )
         out, spawn, connect = self.sink
         rec = open_recording(name, ids, out=out, spawn=spawn, connect=connect)
+        if self.team is not None:  # its arena, obstacles and bodies' radii too
+            return RunLogger.of(rec, self.team)
         return RunLogger(rec, ids, d=self.d, d0=d0)
 
     def frame(self, key: str, payload: bytes) -> None:
@@ -121,7 +123,9 @@ class _Feed:
             self.logger = self._open(frame)
             self.first_seq = frame.seq
         robots, targets = frame_arrays(frame, self.logger.ids)
-        self.logger.frame(frame.seq, frame.stamp, robots, targets)
+        # The targets' ids, in frame_arrays' order, for their radii.
+        target_ids = [b.id for b in frame.bodies if b.valid and b.kind == "target"]
+        self.logger.frame(frame.seq, frame.stamp, robots, targets, target_ids)
         self.frames += 1
         self.last_seq = max(self.last_seq, frame.seq)
         self._sent[frame.seq] = frame.sent

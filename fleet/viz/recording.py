@@ -5,7 +5,8 @@ One ``RunLogger`` writes every recording, live (``fleet record``, fed from Zenoh
 buffered per entity and sent with ``rr.send_columns`` every ``flush_every`` frames: one call per
 entity per batch instead of one ``rr.log`` per scalar. The paths are the project's interface
 (docs/recording.md); every row is on two timelines, ``frame`` (the frame's seq) and
-``sim_time`` (its stamp).
+``sim_time`` (its stamp). What does not move (the arena, the obstacles) is logged once, static,
+from the team's file.
 """
 
 from __future__ import annotations
@@ -21,9 +22,11 @@ import rerun as rr
 import rerun.blueprint as rrb
 from numpy.typing import NDArray
 
-from fleet.control.agent import step_numbers
+from fleet.config.schema import Safety, Scenario, Team
+from fleet.control.agent import first_frame_slots, step_numbers
 from fleet.control.formation import reference_positions
 from fleet.control.geometry import Point, convex_hull, hull_center, offset_curve
+from fleet.control.params import Order
 from fleet.control.robots import WAFFLE_PI
 from fleet.eval.metrics import FrameMeter
 from fleet.eval.trace import Trace
@@ -45,6 +48,7 @@ WORLD = (
     "world/safety",
     "world/trails",
 )
+SCENE = ("world/arena", "world/obstacles")  # static: logged once, when the team's file has them
 ROBOT_SCALARS = (
     "cmd/v",
     "cmd/w",
@@ -57,10 +61,22 @@ ROBOT_SCALARS = (
     "clearance",
     "V",
     "latency_ms",
+    "safety/active",
+    "safety/dv",
+    "safety/dw",
 )
-METRICS = ("e_A", "e_Amax", "a_rot", "min_clearance", "min_robot_distance")
+METRICS = (
+    "e_A",
+    "e_Amax",
+    "a_rot",
+    "min_clearance",
+    "min_robot_distance",
+    "min_target_distance",
+)
 
-ROBOT_RADIUS = WAFFLE_PI.characteristic_radius  # m, drawn size of a robot (and of a person)
+ROBOT_RADIUS = WAFFLE_PI.characteristic_radius  # m, R of V_i = sqrt(v^2 + (R w)^2)
+BODY_RADIUS = WAFFLE_PI.body_radius  # m, a robot's contact circle when no team file says
+TARGET_RADIUS = Safety().target_radius  # m, a target's, likewise
 HEADING_LENGTH = 0.35  # m, length of the heading arrow
 TRAIL_SECONDS = 10.0  # s of past positions in world/trails
 TRAIL_EVERY = 10  # frames between two world/trails rows
@@ -73,6 +89,8 @@ _PALETTE = [
 _TARGET = (120, 120, 120)
 _HULL = (200, 60, 60)
 _SAFETY = (60, 160, 60)
+_ARENA = (40, 40, 40)
+_OBSTACLE = (90, 70, 50)
 
 
 def robot_paths(robot: str) -> list[str]:
@@ -80,9 +98,19 @@ def robot_paths(robot: str) -> list[str]:
     return [f"robots/{robot}/{name}" for name in (*ROBOT_SCALARS, "status")]
 
 
-def entity_paths(robot_ids: Sequence[str]) -> list[str]:
-    """Every entity path a recording of this team has (docs/recording.md)."""
-    paths = list(WORLD)
+def scene_paths(team: Team | None) -> list[str]:
+    """The static world entities a recording of ``team`` has: ``world/arena`` when its file
+    has an ``[arena]``, ``world/obstacles`` when it has ``[[obstacles]]``."""
+    if team is None:
+        return []
+    present = (team.arena is not None, bool(team.obstacles))
+    return [path for path, has in zip(SCENE, present, strict=True) if has]
+
+
+def entity_paths(robot_ids: Sequence[str], team: Team | None = None) -> list[str]:
+    """Every entity path a recording of this team has (docs/recording.md); the static ones
+    (:func:`scene_paths`) only with the ``team`` that has them."""
+    paths = list(WORLD) + scene_paths(team)
     for robot in robot_ids:
         paths += robot_paths(robot)
     return paths + [f"metrics/{m}" for m in METRICS]
@@ -93,36 +121,68 @@ def color(k: int) -> tuple[int, int, int]:
 
 
 def blueprint(robot_ids: Sequence[str]) -> rrb.Blueprint:
-    """The world large on the left, the paper's time series (Fig. 4) stacked on the right."""
+    """The world large on the left; on the right, two tabs: the paper's time series (Fig. 4)
+    stacked, and the safety filter's (closest distances, the filter's corrections)."""
     per_robot = [f"robots/{r}" for r in robot_ids]
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial2DView(name="world", origin="world"),
-            rrb.Vertical(
-                rrb.TimeSeriesView(
-                    name="angular errors e_A, e_Amax (rad)",
-                    origin="metrics",
-                    contents=["metrics/e_A", "metrics/e_Amax"],
-                ),
-                rrb.TimeSeriesView(
-                    name="a_rot (rad)", origin="metrics", contents=["metrics/a_rot"]
-                ),
-                rrb.TimeSeriesView(
-                    name="velocity norms V_i (m/s)",
-                    origin="robots",
-                    contents=[f"{p}/V" for p in per_robot],
-                ),
-                rrb.TimeSeriesView(
-                    name="distance to the target hull (m)",
-                    origin="/",
-                    contents=[*(f"{p}/clearance" for p in per_robot), "metrics/min_clearance"],
-                ),
+            rrb.Tabs(
+                rrb.Vertical(*_paper_views(per_robot), name="paper (Fig. 4)"),
+                rrb.Vertical(*_safety_views(per_robot), name="safety"),
+                active_tab=0,
             ),
             column_shares=[3, 2],
         ),
         rrb.TimePanel(timeline=SIM_TIME),
         collapse_panels=True,
     )
+
+
+def _paper_views(per_robot: Sequence[str]) -> list[rrb.TimeSeriesView]:
+    return [
+        rrb.TimeSeriesView(
+            name="angular errors e_A, e_Amax (rad)",
+            origin="metrics",
+            contents=["metrics/e_A", "metrics/e_Amax"],
+        ),
+        rrb.TimeSeriesView(name="a_rot (rad)", origin="metrics", contents=["metrics/a_rot"]),
+        rrb.TimeSeriesView(
+            name="velocity norms V_i (m/s)",
+            origin="robots",
+            contents=[f"{p}/V" for p in per_robot],
+        ),
+        rrb.TimeSeriesView(
+            name="distance to the target hull (m)",
+            origin="/",
+            contents=[*(f"{p}/clearance" for p in per_robot), "metrics/min_clearance"],
+        ),
+    ]
+
+
+def _safety_views(per_robot: Sequence[str]) -> list[rrb.TimeSeriesView]:
+    return [
+        rrb.TimeSeriesView(
+            name="closest robot pair, closest robot to a target (m)",
+            origin="metrics",
+            contents=["metrics/min_robot_distance", "metrics/min_target_distance"],
+        ),
+        rrb.TimeSeriesView(
+            name="safety filter: v correction dv (m/s)",
+            origin="robots",
+            contents=[f"{p}/safety/dv" for p in per_robot],
+        ),
+        rrb.TimeSeriesView(
+            name="safety filter: w correction dw (rad/s)",
+            origin="robots",
+            contents=[f"{p}/safety/dw" for p in per_robot],
+        ),
+        rrb.TimeSeriesView(
+            name="safety filter active (1) or not (0)",
+            origin="robots",
+            contents=[f"{p}/safety/active" for p in per_robot],
+        ),
+    ]
 
 
 _F32 = pa.float32()
@@ -217,6 +277,13 @@ class RunLogger:
     logged at that frame, so feed each frame before what was computed from it. A stop without
     a frame (``frame_seq`` -1) only changes ``status``, at the newest frame. Per-robot internals
     are only logged when the agent's status is ``ok``; otherwise the status says why.
+
+    With the ``team`` (:meth:`of` builds the logger from a scenario or a team), the arena and
+    the obstacles are logged once, static; each robot's and target's circle has its own body
+    radius; and the metrics use the team's slot order (``[control] order``), taken like the
+    agents' from the first frame with every robot and a target. Without it: Waffle Pi bodies,
+    the default target radius, the listed order. ``target_ids`` name the rows of each frame's
+    ``targets`` when the frame does not (a lockstep run: the scenario's targets).
     """
 
     def __init__(
@@ -227,13 +294,26 @@ class RunLogger:
         d: float,
         d0: float,
         flush_every: int = 50,
+        team: Team | None = None,
+        target_ids: Sequence[str] = (),
     ) -> None:
         self.rec = rec
         self.ids = list(robot_ids)
         self.index = {rid: k for k, rid in enumerate(self.ids)}
         self.d = d
         self.flush_every = flush_every
-        self.meter = FrameMeter(reference_positions(len(self.ids), d0), d)
+        self.team = team
+        self.target_ids = list(target_ids)
+        models = {r.id: r.spec for r in team.robots} if team is not None else {}
+        self.body_radii = [
+            models[rid].body_radius if rid in models else BODY_RADIUS for rid in self.ids
+        ]
+        self._target_radius = team.safety.target_radius if team is not None else TARGET_RADIUS
+        self._target_radii = dict(team.target_radii) if team is not None else {}
+        self._order: Order = team.control.order if team is not None else "listed"
+        self._reference = reference_positions(len(self.ids), d0)
+        # Built at the first complete frame, once the slots are known (at once for "listed").
+        self.meter: FrameMeter | None = self._meter(None) if self._order == "listed" else None
         self.frames = 0  # frames logged
         self._table = _Table()
         self._stamps: dict[int, float] = {}  # seq -> stamp of recent frames
@@ -247,13 +327,44 @@ class RunLogger:
         self._trail_stamp = -math.inf
         self._since_flush = 0
         self._log_styles()
+        self._log_scene()
+
+    @classmethod
+    def of(cls, rec: rr.RecordingStream, spec: Scenario | Team, flush_every: int = 50) -> RunLogger:
+        """The logger of a scenario's run (its robots, targets, d, d0, radii, arena and
+        obstacles) or of a team's (a fleet file's; then each frame names its targets)."""
+        team = spec if isinstance(spec, Team) else Team.of(spec)
+        target_ids = [t.id for t in spec.targets] if isinstance(spec, Scenario) else []
+        return cls(
+            rec,
+            team.ids,
+            d=team.control.d,
+            d0=team.control.d0,
+            flush_every=flush_every,
+            team=team,
+            target_ids=target_ids,
+        )
+
+    def target_radius(self, target: str | None) -> float:
+        """The body radius of target ``target``, m (the default one for None or an unknown id)."""
+        if target is None:
+            return self._target_radius
+        return self._target_radii.get(target, self._target_radius)
 
     # -- inputs ---------------------------------------------------------------------------
 
-    def frame(self, seq: int, stamp: float, robots: FloatArray, targets: FloatArray) -> None:
+    def frame(
+        self,
+        seq: int,
+        stamp: float,
+        robots: FloatArray,
+        targets: FloatArray,
+        target_ids: Sequence[str] | None = None,
+    ) -> None:
         """A frame: ``robots`` (n_r, 3) in team order, NaN rows for robots not seen; ``targets``
-        (n_t, 2), only the ones seen. Metrics are logged when every robot and a target was seen
-        (the rule of report.json)."""
+        (n_t, 2), only the ones seen, named by ``target_ids`` for their radii (default: the
+        logger's ``target_ids`` when there are as many). Metrics are logged when every robot
+        and a target was seen (the rule of report.json)."""
         self._stamps[seq] = stamp
         if seq >= self._newest[0]:
             self._newest = (seq, stamp)
@@ -270,13 +381,19 @@ class RunLogger:
             xy,
             [color(k) for k in seen],
             [self.ids[k] for k in seen],
-            ROBOT_RADIUS,
+            [self.body_radii[k] for k in seen],
             heading,
         )
         t_xy = [(float(x), float(y)) for x, y in targets]
-        self._put_points(
-            "world/targets", seq, stamp, t_xy, [_TARGET] * len(t_xy), radius=ROBOT_RADIUS
-        )
+        if target_ids is None and len(self.target_ids) == len(t_xy):
+            target_ids = self.target_ids
+        if target_ids is None:
+            t_radii = [self._target_radius] * len(t_xy)
+        elif len(target_ids) == len(t_xy):
+            t_radii = [self.target_radius(name) for name in target_ids]
+        else:
+            raise ValueError(f"{len(t_xy)} targets, but {len(target_ids)} target ids")
+        self._put_points("world/targets", seq, stamp, t_xy, [_TARGET] * len(t_xy), radius=t_radii)
         if t_xy:
             hull = convex_hull(t_xy)
             center = hull_center(hull)
@@ -285,7 +402,9 @@ class RunLogger:
             self._put_points("world/center", seq, stamp, [center], [_HULL])
         self._trail(seq, stamp, robots)
         if len(seen) == len(self.ids) and t_xy:
-            m = self.meter(robots, np.asarray(targets, dtype=np.float64))
+            if self.meter is None:  # the first complete frame: the agents' slots
+                self.meter = self._meter(first_frame_slots(self._order, robots.tolist(), t_xy))
+            m = self.meter(robots, np.asarray(targets, dtype=np.float64), np.asarray(t_radii))
             for k, rid in enumerate(self.ids):
                 self._put_scalars(f"robots/{rid}/e_g", seq, stamp, float(m.g_error[k]))
                 self._put_scalars(f"robots/{rid}/clearance", seq, stamp, float(m.clearance[k]))
@@ -294,6 +413,7 @@ class RunLogger:
             self._put_scalars("metrics/min_clearance", seq, stamp, float(m.clearance.min()))
             if len(self.ids) > 1:
                 self._put_scalars("metrics/min_robot_distance", seq, stamp, m.min_robot_distance)
+            self._put_scalars("metrics/min_target_distance", seq, stamp, m.min_target_distance)
         self.frames += 1
         self._since_flush += 1
         if self._since_flush >= self.flush_every:
@@ -323,6 +443,9 @@ class RunLogger:
         self._put_scalars(f"robots/{robot}/u", seq, stamp, *t.u)
         for name, term in (("p", t.pid_p), ("i", t.pid_i), ("d", t.pid_d)):
             self._put_scalars(f"robots/{robot}/pid/{name}", seq, stamp, *term)
+        self._put_scalars(f"robots/{robot}/safety/active", seq, stamp, float(t.safety_active))
+        self._put_scalars(f"robots/{robot}/safety/dv", seq, stamp, t.safety_dv)
+        self._put_scalars(f"robots/{robot}/safety/dw", seq, stamp, t.safety_dw)
         self._goals.setdefault(seq, {})[robot] = (t.g, t.desired)
         if len(self._goals[seq]) == len(self.ids):
             self._emit_goals(seq)
@@ -360,6 +483,21 @@ class RunLogger:
 
     # -- helpers --------------------------------------------------------------------------
 
+    def _meter(self, slots: Sequence[int] | None) -> FrameMeter:
+        """The metrics of a frame, against the reference in slot order (as fleet eval's)."""
+        reference = self._reference if slots is None else self._reference[list(slots)]
+        team = self.team
+        arena = team.arena if team is not None else None
+        obstacles = team.obstacles if team is not None else ()
+        return FrameMeter(
+            reference,
+            self.d,
+            body_radii=np.asarray(self.body_radii),
+            target_radius=self._target_radius,
+            arena=arena.bounds if arena is not None else None,
+            obstacles=tuple((o.center[0], o.center[1], o.radius) for o in obstacles),
+        )
+
     def _at(self, frame_seq: int) -> tuple[int, float]:
         stamp = self._stamps.get(frame_seq)
         return (frame_seq, stamp) if stamp is not None else self._newest
@@ -375,13 +513,14 @@ class RunLogger:
         xy: Sequence[Point],
         colors: Sequence[tuple[int, int, int]],
         labels: Sequence[str] = (),
-        radius: float = 0.06,
+        radius: float | Sequence[float] = 0.06,
         heading: Sequence[tuple[float, float]] = (),
     ) -> None:
         put, rgba = self._table.put, [_rgba(c) for c in colors]
+        radii = [radius] * len(xy) if isinstance(radius, float) else list(radius)
         put(path, "Points2D", "positions", seq, stamp, xy)
         put(path, "Points2D", "colors", seq, stamp, rgba)
-        put(path, "Points2D", "radii", seq, stamp, [radius] * len(xy))
+        put(path, "Points2D", "radii", seq, stamp, radii)
         if labels:
             put(path, "Points2D", "labels", seq, stamp, labels)
         if heading:
@@ -432,6 +571,25 @@ class RunLogger:
                 self.rec.log(f"robots/{rid}/{name}", lines, static=True)
         for m in METRICS:
             self.rec.log(f"metrics/{m}", rr.SeriesLines(names=[m]), static=True)
+
+    def _log_scene(self) -> None:
+        """The arena (a closed rectangle) and the obstacles (discs of their radius), static."""
+        team = self.team
+        if team is None:
+            return
+        if team.arena is not None:
+            x0, x1, y0, y1 = team.arena.bounds
+            corners = [(x0, y0), (x1, y0), (x1, y1), (x0, y1), (x0, y0)]
+            arena = rr.LineStrips2D([corners], colors=[_ARENA], labels=["arena"])
+            self.rec.log("world/arena", arena, static=True)
+        if team.obstacles:
+            obstacles = rr.Points2D(
+                [o.center for o in team.obstacles],
+                radii=[o.radius for o in team.obstacles],
+                colors=[_OBSTACLE] * len(team.obstacles),
+                labels=[o.id for o in team.obstacles],
+            )
+            self.rec.log("world/obstacles", obstacles, static=True)
 
 
 def open_recording(
