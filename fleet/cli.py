@@ -29,7 +29,7 @@ from fleet.eval.evaluate import Evaluation, evaluate
 from fleet.eval.metrics import FrameMetrics, Report
 from fleet.eval.paper import TABLE_II
 from fleet.eval.series import FILE_NAME as SERIES_NAME
-from fleet.eval.series import SUMMARY_NAME, RunSeries, from_trace
+from fleet.eval.series import SUMMARY_NAME, RunSeries, from_trace, scene_fields
 from fleet.live import recorder, router, up
 from fleet.live.progress import Progress
 from fleet.live.up import RRD_NAME
@@ -158,7 +158,7 @@ def write_run(scenario: Scenario, evaluation: Evaluation, out: Path) -> None:
         out=out / RRD_NAME,
         recording_id=f"{scenario.name}-eval-{time.time_ns()}",
     )
-    log_trace(RunLogger(rec, ids, d=scenario.control.d, d0=scenario.control.d0), evaluation.trace)
+    log_trace(RunLogger.of(rec, scenario), evaluation.trace)
     rec.disconnect()
     series = from_trace(
         evaluation.trace,
@@ -166,6 +166,7 @@ def write_run(scenario: Scenario, evaluation: Evaluation, out: Path) -> None:
         method=scenario.control.method,
         d=scenario.control.d,
         robot_ids=ids,
+        **scene_fields(scenario),
     )
     series.save(out / SERIES_NAME)
     summary_figure(series, out / SUMMARY_NAME)
