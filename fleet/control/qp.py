@@ -49,11 +49,14 @@ def nearest_feasible(u0: Point, constraints: Sequence[HalfPlane]) -> Point | Non
     if _feasible(x0, y0, constraints):
         return u0
     # A normal too small to square (two bodies at one point) counts as zero.
-    lines = [(ax, ay, b) for ax, ay, b in constraints if ax * ax + ay * ay > 0.0]
-    if any(
-        ax * ax + ay * ay <= 0.0 and b < -TOLERANCE * (1.0 + abs(b)) for ax, ay, b in constraints
-    ):
-        return None  # a violated 0 <= b with b < 0: nothing satisfies it
+    lines: list[HalfPlane] = []
+    for h in constraints:
+        ax, ay, b = h
+        n2 = ax * ax + ay * ay
+        if n2 > 0.0:
+            lines.append(h)
+        elif n2 <= 0.0 and b < -TOLERANCE * (1.0 + abs(b)):
+            return None  # a violated 0 <= b with b < 0: nothing satisfies it
     best: Point | None = None
     best_d2 = math.inf
     for k, (ax, ay, b) in enumerate(lines):

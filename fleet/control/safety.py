@@ -32,10 +32,10 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from fleet.control.formation import Mask, Rows
-from fleet.control.geometry import Point
 from fleet.control.qp import HalfPlane, nearest_feasible
 
 LOOKAHEAD = 0.05  # m, distance of the look-ahead point in front of the wheel axle's centre
+_ROUNDING = 1e-6  # m, kept on top of a bound that prunes without the exact distance
 
 
 @dataclass(frozen=True)
@@ -71,11 +71,6 @@ class Filtered(NamedTuple):
     infeasible: bool  # no command met every constraint: the robot brakes
 
 
-def _point(row: Sequence[float], lookahead: float) -> Point:
-    x, y, th = row[0], row[1], row[2]
-    return (x + lookahead * math.cos(th), y + lookahead * math.sin(th))
-
-
 def _cut_radius(reach: float, gamma: float, contact: float) -> float:
     """Distance beyond which ``gamma (rho^2 - D^2) >= 2 rho reach``: no command can bind."""
     return (reach + math.sqrt(reach * reach + gamma * gamma * contact * contact)) / gamma
@@ -109,17 +104,41 @@ class SafetyFilter:
         g = params.gamma
         widest_robot = max(self._robot_contact)
         self._robot_cut2 = _cut_radius(2.0 * self.reach, g, widest_robot) ** 2
+        # A robot's look-ahead point is ``lk`` from its centre, so one whose centre is farther
+        # than the cut radius + ``lk`` (+ an allowance for rounding) from this robot's
+        # look-ahead point is beyond the cut: it is left out without its cos and sin.
+        self._robot_near2 = (math.sqrt(self._robot_cut2) + lk + _ROUNDING) ** 2
         self._target_reach = self.reach + params.target_speed_max
+        # The cut radius of a target depends on its radius only: kept for the last one seen.
+        self._target_default = self._target_cut(params.target_radius)
+        self._obstacle_cuts = [
+            (ox, oy, contact, _cut_radius(self.reach, g, contact) ** 2)
+            for ox, oy, contact in self._obstacles
+        ]
+
+    def _target_cut(self, radius: float) -> tuple[float, float]:
+        """A target's contact distance and squared cut radius, for its body ``radius``."""
+        contact = self._target_base + radius
+        return contact, _cut_radius(self._target_reach, self.params.gamma, contact) ** 2
 
     def constraints(
         self, robots: Rows, targets: Rows, present: Mask | None = None
     ) -> list[HalfPlane]:
         """The half-planes ``a . u <= b`` on this robot's look-ahead velocity, for one frame."""
+        th = robots[self.index][2]
+        return self._half_planes(robots, targets, present, math.cos(th), math.sin(th))
+
+    def _half_planes(
+        self, robots: Rows, targets: Rows, present: Mask | None, c: float, s: float
+    ) -> list[HalfPlane]:
+        """:meth:`constraints`, with ``(c, s)`` the cos and sin of this robot's heading.
+
+        Every neighbour costs a squared distance against a squared cut radius computed
+        beforehand; only those within it cost more."""
         p = self.params
         g, lk = p.gamma, p.lookahead
-        own = robots[self.index]
-        th = own[2]
-        c, s = math.cos(th), math.sin(th)
+        index = self.index
+        own = robots[index]
         px, py = own[0] + lk * c, own[1] + lk * s
         out: list[HalfPlane] = [
             (c, s, self.v_max),
@@ -127,31 +146,42 @@ class SafetyFilter:
             (-s, c, lk * self.w_max),
             (s, -c, lk * self.w_max),
         ]
+        cut2, near2 = self._robot_cut2, self._robot_near2
+        contacts = self._robot_contact
+        cos, sin = math.cos, math.sin
         for j, row in enumerate(robots):
-            if j == self.index or (present is not None and not present[j]):
+            if present is not None and not present[j]:
+                continue  # an absent robot's row is not read
+            x, y = row[0], row[1]
+            ex, ey = px - x, py - y
+            if ex * ex + ey * ey > near2 or j == index:
                 continue
-            qx, qy = _point(row, lk)
-            dx, dy = px - qx, py - qy
+            th = row[2]
+            dx, dy = px - (x + lk * cos(th)), py - (y + lk * sin(th))
             rho2 = dx * dx + dy * dy
-            if rho2 > self._robot_cut2:
+            if rho2 > cut2:
                 continue
-            contact = self._robot_contact[j]
+            contact = contacts[j]
             # -2 (p_i - p_j) . u_i <= gamma h / 2: this agent's half of the pair.
             out.append((-2.0 * dx, -2.0 * dy, 0.5 * g * (rho2 - contact * contact)))
         vt = p.target_speed_max
+        default = radius = p.target_radius
+        contact, cut2 = self._target_default
         for row in targets:
-            radius = row[2] if len(row) > 2 else p.target_radius
-            contact = self._target_base + radius
             dx, dy = px - row[0], py - row[1]
             rho2 = dx * dx + dy * dy
-            if rho2 > _cut_radius(self._target_reach, g, contact) ** 2:
+            r = row[2] if len(row) > 2 else default
+            if r != radius:
+                radius = r
+                contact, cut2 = self._target_cut(r)
+            if rho2 > cut2:
                 continue
             rho = math.sqrt(rho2)
             out.append((-2.0 * dx, -2.0 * dy, g * (rho2 - contact * contact) - 2.0 * rho * vt))
-        for ox, oy, contact in self._obstacles:
+        for ox, oy, contact, cut2 in self._obstacle_cuts:
             dx, dy = px - ox, py - oy
             rho2 = dx * dx + dy * dy
-            if rho2 > _cut_radius(self.reach, g, contact) ** 2:
+            if rho2 > cut2:
                 continue
             out.append((-2.0 * dx, -2.0 * dy, g * (rho2 - contact * contact)))
         if p.arena is not None:
@@ -180,7 +210,7 @@ class SafetyFilter:
         c, s = math.cos(th), math.sin(th)
         lk = self.params.lookahead
         u0 = (c * v - lk * s * w, s * v + lk * c * w)
-        u = nearest_feasible(u0, self.constraints(robots, targets, present))
+        u = nearest_feasible(u0, self._half_planes(robots, targets, present, c, s))
         if u is u0:
             return Filtered(v, w, False, False)
         if u is None:
