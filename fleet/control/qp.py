@@ -30,6 +30,9 @@ TOLERANCE = 1e-9
 """Slack allowed on a constraint, relative to its scale, when a candidate is checked."""
 
 
+_TINY = 1e-150  # a squared normal below this is taken as zero (far below any the filter makes)
+
+
 def _feasible(ux: float, uy: float, constraints: Sequence[HalfPlane]) -> bool:
     for ax, ay, b in constraints:
         lhs = ax * ux + ay * uy
@@ -42,20 +45,21 @@ def _feasible(ux: float, uy: float, constraints: Sequence[HalfPlane]) -> bool:
 def nearest_feasible(u0: Point, constraints: Sequence[HalfPlane]) -> Point | None:
     """``argmin ||u - u0||`` subject to ``a . u <= b`` for every constraint; None if none holds.
 
-    A constraint with a zero normal (or one too small to square) is ``0 <= b``: it is met or
-    it makes the problem infeasible. ``u0`` itself is returned (the same tuple) when it is feasible.
+    A constraint with a zero normal (or one whose square is below 1e-150) is ``0 <= b``: it is
+    met or it makes the problem infeasible. ``u0`` itself is returned (the same tuple) when it
+    is feasible.
     """
     x0, y0 = u0
     if _feasible(x0, y0, constraints):
         return u0
-    # A normal too small to square (two bodies at one point) counts as zero.
+    # A normal too small to square safely (two bodies at one point) counts as zero.
     lines: list[HalfPlane] = []
     for h in constraints:
         ax, ay, b = h
         n2 = ax * ax + ay * ay
-        if n2 > 0.0:
+        if n2 > _TINY:
             lines.append(h)
-        elif n2 <= 0.0 and b < -TOLERANCE * (1.0 + abs(b)):
+        elif b < -TOLERANCE * (1.0 + abs(b)):
             return None  # a violated 0 <= b with b < 0: nothing satisfies it
     best: Point | None = None
     best_d2 = math.inf

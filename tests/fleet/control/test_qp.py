@@ -44,7 +44,9 @@ def test_nearest_feasible_agrees_with_quadprog(
             worst = max(ax * point[0] + ay * point[1] - b for ax, ay, b in cons)
             assert abs(worst) < 1e-6
         return
-    assert ours == pytest.approx((float(theirs[0]), float(theirs[1])), abs=1e-6)
+    # Relative as well: near-parallel lines put the optimum at a far corner (1.7e7 once).
+    expected = (float(theirs[0]), float(theirs[1]))
+    assert ours == pytest.approx(expected, rel=1e-7, abs=1e-6)
 
 
 def test_a_feasible_point_comes_back_unchanged() -> None:
@@ -69,3 +71,8 @@ def test_conflicting_constraints_are_infeasible() -> None:
 def test_a_met_constraint_with_a_zero_normal_is_ignored() -> None:
     got = nearest_feasible((2.0, 0.0), [(0.0, 0.0, 1.0), (1.0, 0.0, 1.0)])
     assert got == pytest.approx((1.0, 0.0))
+
+
+def test_a_normal_too_small_to_square_counts_as_zero() -> None:
+    assert nearest_feasible((2.0, 0.0), [(1e-160, 0.0, 1.0), (1.0, 0.0, 1.0)]) == (1.0, 0.0)
+    assert nearest_feasible((2.0, 0.0), [(1e-160, 0.0, -1.0), (1.0, 0.0, 1.0)]) is None
