@@ -2,7 +2,11 @@
 
 Time here is simulation time only; the process decides how fast it runs against the wall clock. Each
 robot holds its newest command (zero-order hold) and is integrated exactly with
-:func:`fleet.control.unicycle.integrate`; :func:`applied_command` is the one place a received
+:func:`fleet.control.unicycle.integrate`, in one piece from the pose where it began to run that
+command: however many steps a frame takes, a command received at a frame gives the pose of
+one integration over the frame period, the lockstep evaluator's, to the last bit (a pose
+rounded at every step would differ by ~1e-16, and the base's truncation to 0.01 can turn that
+into a different executed command later). :func:`applied_command` is the one place a received
 command becomes motion: the command timeout, then the robot model's base
 (:meth:`~fleet.control.robots.RobotModel.executed`: TurtleBot3's truncation to 0.01 m/s and 0.01
 rad/s and its per-model limits, burger 0.22 m/s and 2.84 rad/s, waffle and waffle_pi 0.26 m/s and
@@ -73,6 +77,8 @@ class SimWorld:
         self.timeouts = 0  # how many times a robot was stopped because its command went stale
         self._poses: dict[str, Pose] = {robot: Pose(*pose) for robot, pose, _ in robots}
         self._held: dict[str, Held] = {}
+        # robot -> (pose where its current run began, its executed v, w, step dt, steps so far)
+        self._runs: dict[str, tuple[Pose, float, float, float, int]] = {}
         self._paths = paths
         self._time = 0.0
 
@@ -100,6 +106,7 @@ class SimWorld:
         if robot not in self._poses:
             return False
         self._held[robot] = Held(v, w, self._time)
+        self._runs.pop(robot, None)  # the next step starts a run from the pose it has then
         return True
 
     def step(self, dt: float) -> None:
@@ -113,8 +120,16 @@ class SimWorld:
                 self.timeouts += 1
                 held = None
             v, w = applied_command(held, now, self.models[robot], self.cmd_timeout)
-            if v != 0.0 or w != 0.0:
-                self._poses[robot] = integrate(pose, v, w, dt)
+            if v == 0.0 and w == 0.0:
+                self._runs.pop(robot, None)
+                continue
+            run = self._runs.get(robot)
+            if run is None or run[1:4] != (v, w, dt):
+                run = (pose, v, w, dt, 0)
+            start, n = run[0], run[4] + 1
+            # n * dt: exact for n a power of two (the default 4 substeps per frame)
+            self._poses[robot] = integrate(start, v, w, n * dt)
+            self._runs[robot] = (start, v, w, dt, n)
         self._time = now + dt
 
     def targets(self, t: float | None = None) -> list[tuple[str, float, float]]:

@@ -75,6 +75,7 @@ class _CommandSink:
         self._answered = threading.Condition()
         self._answers: dict[str, tuple[int, float]] = {}  # robot -> (newest frame_seq, wall)
         self._waiting: int | None = None  # the frame wait_for is holding
+        self._published: int | None = None  # the newest frame, when the sim holds frames
         self._inbox = Inbox(Command, log=log.warning)
         self._unknown_said: set[str] = set()
 
@@ -104,14 +105,21 @@ class _CommandSink:
             self._unknown_said.add(key)
             log.warning(f"ignoring commands on {key}: not a robot of this scenario")
 
+    def published(self, seq: int) -> None:
+        """Note that frame ``seq`` went out and the sim holds each frame for the commands."""
+        with self._answered:
+            self._published = seq
+
     def _pause_stop(self, robot: str) -> bool:
         """Whether a stop without a frame from ``robot`` only answers the sim's own pause: the
-        sim is holding frame k for a late agent and ``robot`` already answered k. Its stale
-        window ran out because the sim paused the frames, which a real rig never does, so
-        the stop is counted and not applied."""
+        sim is holding frame k for a late agent, or is still integrating the frame it held
+        (the newest frame is k, see :meth:`published`), and ``robot`` already answered k. Its
+        stale window ran out because the sim paused the frames, which a real rig never does,
+        so the stop is counted and not applied. (Applied, it would stop the robot for part of
+        a frame that in lockstep it drives through.)"""
         with self._answered:
-            waiting = self._waiting
-            if waiting is None or self._answers.get(robot, (-1, 0.0))[0] < waiting:
+            newest = self._waiting if self._waiting is not None else self._published
+            if newest is None or self._answers.get(robot, (-1, 0.0))[0] < newest:
                 return False
         self._stats.pause_stops += 1
         return True
@@ -202,7 +210,8 @@ def run(
     command for it arrived, or after that many seconds of wall time: faster than real time
     the simulated robots then act on the same commands as in lockstep, however loaded the
     machine is, and a dead agent costs one timeout until it counts as inactive (1 s). A stop
-    that an agent sends only because the wait outlasted its stale window is not applied.
+    that an agent sends only because the wait (or the integration after it) outlasted its
+    stale window, after it answered the newest frame, is not applied.
     """
     dt = 1.0 / (rate * substeps)  # s of simulation time per tick
     ticker: Ticker | None = None
@@ -214,6 +223,8 @@ def run(
             bodies = world.bodies(stamp)
         publisher.put(encode(Frame(seq=k, stamp=stamp, bodies=bodies, sent=time.time())))
         stats.frames += 1
+        if sink is not None and wait_for_commands > 0.0:
+            sink.published(k)
         if k == steps - 1:
             return
         if ticker is None:  # the clock starts with frame 0

@@ -1,12 +1,18 @@
 """What a robot agent must have sent, recomputed in the test with the pure step alone.
 
 :class:`AgentModel` follows :class:`robot_agent.controller.Controller` through the frames an
-agent answered, with nothing but :func:`fleet.control.agent.make_agent_step` and
-:func:`fleet.control.params.control_params` (the robot's own model limits): the PID state
-carries from frame to frame; it starts over after a frame the agent could not use, and after a
-stale period whose next frame is not within the stale window of frame time (frames were lost,
-or the source restarted). A frame without this robot (absent or ``valid = false``) or without
-a valid target gives a zero command.
+agent answered, with nothing but the pure functions the controller calls:
+:func:`fleet.control.agent.robot_step` (the ``[control]`` table with the robot's own model
+limits, the safety filter of the team's ``[safety]``/``[arena]``/``[[obstacles]]``, the team's
+body radii, the slots) and :func:`fleet.control.agent.first_frame_slots`. With ``order =
+"listed"`` the step is the list order's from the start; with ``order = "angular"`` it is built
+at the first usable frame that has every robot, with the slots of that frame, and every usable
+frame before it gets a zero (the agent's ``"missing"``, then a fresh PID). Each target row
+carries its body's radius, as the agent's frame reader gives it (the target's own ``radius``,
+else ``[safety] target_radius``). The PID state carries from frame to frame; it starts over
+after a frame the agent could not use, and after a stale period whose next frame is not within
+the stale window of frame time (frames were lost, or the source restarted). A frame without
+this robot (absent or ``valid = false``) or without a valid target gives a zero command.
 
 :func:`check_stream` replays an agent's commands in the order they arrived (its stale zeros,
 ``frame_seq`` -1, included, which say when it went stale) and lists every command that is not
@@ -23,8 +29,7 @@ from collections.abc import Iterable, Mapping
 from typing import NamedTuple
 
 from fleet.config.schema import Team
-from fleet.control.agent import make_agent_step
-from fleet.control.params import control_params
+from fleet.control.agent import AgentStep, first_frame_slots, robot_step
 from fleet.control.pid import PidState
 from fleet.wire.messages import Command, Frame
 from robot_agent.controller import STALE_PERIODS
@@ -38,17 +43,26 @@ class Expected(NamedTuple):
     ok: bool  # False: the frame cannot drive this robot, so the command is zero
     a_rot: float  # NaN when not ok
     pid: PidState  # the state after this frame
+    step: AgentStep | None = None  # the step that ran (built at this frame, or before)
+    slots: tuple[int, ...] | None = None  # its formation slots (None: the list order)
 
 
 class AgentModel:
     """Robot ``robot`` of ``team``, frame by frame."""
 
     def __init__(self, team: Team, robot: str) -> None:
+        self.team = team
         self.ids = list(team.ids)
         self.index = self.ids.index(robot)
         self.robot = robot
-        spec = team.robots[self.index].spec
-        self.step = make_agent_step(control_params(team.control, spec), len(self.ids), self.index)
+        self.order = team.control.order
+        self.radii = dict(team.target_radii)
+        self.radius = team.safety.target_radius
+        self.slots: tuple[int, ...] | None = None
+        # order = "angular": built at the first frame with every robot (see compute)
+        self.step: AgentStep | None = (
+            robot_step(team, self.index, None) if self.order == "listed" else None
+        )
         self.window = STALE_PERIODS / team.rate  # s of frame time
         self.pid = PidState()
         self.restart = False
@@ -66,12 +80,12 @@ class AgentModel:
         robots: list[tuple[float, float, float]] = [_NAN3] * len(self.ids)
         present = [False] * len(self.ids)
         own_seen = False
-        targets: list[tuple[float, float]] = []
+        targets: list[tuple[float, float, float]] = []
         seen: set[str] = set()
         for b in frame.bodies:
             if b.kind == "target":
                 if b.valid:
-                    targets.append((b.x, b.y))
+                    targets.append((b.x, b.y, self.radii.get(b.id, self.radius)))
                 continue
             if b.id not in self.ids or b.id in seen:
                 continue
@@ -80,12 +94,21 @@ class AgentModel:
             if b.valid:
                 k = self.ids.index(b.id)
                 robots[k], present[k] = (b.x, b.y, b.yaw), True
+        zero = Expected(0.0, 0.0, False, math.nan, PidState())
         if not (own_seen and present[self.index] and targets):
-            return Expected(0.0, 0.0, False, math.nan, PidState())
+            return zero
+        step, slots = self.step, self.slots
+        if step is None:  # order = "angular", no frame with every robot yet
+            if not all(present):
+                return zero
+            slots = first_frame_slots(self.order, robots, targets)
+            step = robot_step(self.team, self.index, slots)
         pid = PidState() if restart else self.pid
         mask = None if all(present) else tuple(present)
-        result, state = self.step(pid, frame.stamp, robots, targets, mask)
-        return Expected(float(result.v), float(result.w), True, float(result.a_rot), state)
+        result, state = step(pid, frame.stamp, robots, targets, mask)
+        return Expected(
+            float(result.v), float(result.w), True, float(result.a_rot), state, step, slots
+        )
 
     def take(self, frame: Frame, expected: Expected) -> None:
         """Move on past ``frame``, whose command was ``expected``."""
@@ -93,6 +116,7 @@ class AgentModel:
         self.stale = False
         if expected.ok:
             self.pid, self.restart = expected.pid, False
+            self.step, self.slots = expected.step, expected.slots
         else:
             self.restart = True
 

@@ -28,13 +28,14 @@ import numpy as np
 import zenoh
 
 from fleet.config.loader import load_scenario
+from fleet.config.paths import TargetPaths, frame_times, robot_poses
 from fleet.config.schema import Scenario
-from fleet.control.formation import reference_positions
+from fleet.control.agent import first_frame_slots
 from fleet.control.params import control_params
 from fleet.eval.metrics import FrameMeter
 from fleet.eval.series import FILE_NAME as SERIES_NAME
 from fleet.eval.series import SUMMARY_NAME
-from fleet.live.monitor import FlowLog, LiveReport, frame_arrays, live_report
+from fleet.live.monitor import FlowLog, LiveReport, frame_arrays, live_report, run_meter
 from fleet.live.progress import Progress
 from fleet.viz.plots import summary_figure
 from fleet.wire import exits, keys
@@ -321,9 +322,7 @@ def _run(
         )
         deadline = time.monotonic() + scenario.duration / speed + 60.0
         progress = Progress()
-        meter = FrameMeter(
-            reference_positions(len(agents), scenario.control.d0), scenario.control.d
-        )
+        meter = run_meter(scenario, _start_slots(scenario))
         while True:
             if progress.enabled:
                 _show(progress, scenario, flow, meter, list(agents))
@@ -349,6 +348,14 @@ def _run(
             if time.monotonic() > deadline:
                 log.error("the sim did not finish in time: stopping everything")
                 return exits.FAILURE
+
+
+def _start_slots(scenario: Scenario) -> tuple[int, ...] | None:
+    """The agents' slots as the sim's first frame gives them (its start poses), for the
+    progress line; report.json takes them from the first frame that was measured."""
+    t0 = float(frame_times(scenario)[0])
+    targets = TargetPaths.of(scenario).at(t0).tolist()
+    return first_frame_slots(scenario.control.order, robot_poses(scenario).tolist(), targets)
 
 
 def _show(

@@ -17,8 +17,7 @@ import pytest
 import zenoh
 
 from fleet.config.loader import load_scenario, load_team
-from fleet.control.agent import make_agent_step
-from fleet.control.params import control_params
+from fleet.control.agent import first_frame_slots, robot_step
 from fleet.control.pid import PidState
 from fleet.eval.evaluate import evaluate
 from fleet.wire import keys
@@ -27,7 +26,7 @@ from fleet.wire.zsession import child_args, zenoh_config
 from tests.agent_model import AgentModel, check_stream
 from tests.live.procs import ROOT, Processes, free_port, open_when_up, unique_fleet, wait_for
 from tests.live.watch import ROBOTS, Watch
-from tests.robot_agent.helpers import Run, make_frame
+from tests.robot_agent.helpers import Run, make_frame, robot_rows, target_rows
 
 SCENARIO = ROOT / "deploy" / "scenarios" / "paper-test1.toml"
 
@@ -108,14 +107,20 @@ def test_outside_tool_publishing_plain_msgpack_frames_drives_the_agents(
     # The frames are 0.02 s apart in frame time, within the agents' stale window (3 frame
     # periods), so each agent carries its PID from one frame to the next, even if it went
     # stale by the wall clock while the test waited for every answer.
+    # Each agent builds its step as the controller does: its model's limits, the filter, and
+    # the slots of its first frame (paper-test1 has order = listed: None).
     control = settling.scenario.control
+    team = settling.team
+    slots = first_frame_slots(
+        control.order, robot_rows(settling, ks[0]), target_rows(settling, ks[0])
+    )
     expected = np.empty((len(ROBOTS), len(ks), 2))
     fresh = np.empty_like(expected)
-    for i, robot in enumerate(settling.scenario.robots):
-        step = make_agent_step(control_params(control, robot.spec), len(ROBOTS), i)
+    for i in range(len(ROBOTS)):
+        step = robot_step(team, i, slots)
         state = PidState()
         for j, k in enumerate(ks):
-            poses, targets = settling.robots[k].tolist(), settling.targets[k].tolist()
+            poses, targets = robot_rows(settling, k), target_rows(settling, k)
             result, state = step(state, float(settling.times[k]), poses, targets)
             expected[i, j] = (result.v, result.w)
             once, _ = step(PidState(), float(settling.times[k]), poses, targets)

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import signal
+import tomllib
 from collections.abc import Callable, Iterator
 from functools import partial
 from pathlib import Path
@@ -15,7 +17,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from fleet.config.loader import load_scenario
+from fleet.config.loader import apply_overrides, load_scenario
 from fleet.eval.evaluate import evaluate
 from fleet.eval.series import RunSeries
 from fleet.wire import keys
@@ -84,6 +86,101 @@ def test_paper_test5_at_4x_matches_lockstep_quality(procs: Processes, tmp_path: 
     assert report["a_rot_mismatch_frames"] == 0
     assert sum(report["frames_missed"].values()) <= 0.01 * lockstep.steps * lockstep.n_r
     _check_latency(report, tmp_path)
+    wait_for(lambda: not pids_with(fleet), 5.0, "no process of the run left")
+
+
+LAB_ROOM = SCENARIOS / "lab-room.toml"
+CONTACTS = ("target_contacts", "robot_contacts", "arena_violations", "obstacle_contacts")
+# What the filter did and how the run went: the same numbers when the live run is the
+# lockstep one (every command in time: the sim integrates exactly as the evaluator does).
+SAME_RUN = (
+    "filter_active",
+    "filter_infeasible",
+    "min_robot_distance",
+    "min_robot_target_distance",
+    "e_A_settled",
+    "e_c_settled",
+    "e_g_settled",
+)
+
+
+def _lab_room(tmp_path: Path, sets: list[str]) -> Path:
+    """lab-room with the ``--set`` overrides ``sets`` written into the file, since ``fleet
+    up`` takes a file only; checked to be the scenario ``fleet eval --set`` runs."""
+    raw = apply_overrides(tomllib.loads(LAB_ROOM.read_text()), sets)
+    path = tmp_path / "lab-room.toml"
+    path.write_text(_toml(raw))
+    assert load_scenario(path) == load_scenario(LAB_ROOM, sets)
+    return path
+
+
+def _toml(raw: dict[str, Any]) -> str:
+    """A scenario's tables as TOML: plain values (JSON's literals are TOML's), then tables and
+    arrays of tables, one level deep."""
+    lines: list[str] = []
+    tables: list[tuple[str, dict[str, Any]]] = []
+    for key, value in raw.items():
+        if isinstance(value, dict):
+            tables.append((f"[{key}]", value))
+        elif isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
+            tables += [(f"[[{key}]]", v) for v in value]
+        else:
+            lines.append(f"{key} = {json.dumps(value)}")
+    for head, table in tables:
+        lines += ["", head, *(f"{k} = {json.dumps(v)}" for k, v in table.items())]
+    return "\n".join(lines) + "\n"
+
+
+@pytest.mark.parametrize(
+    ("sets", "speed", "robot_contacts"),
+    [
+        # lab-room as it is: the clearance law, angular slots, the filter on; all 40 s (at
+        # 4x a loaded 2-core machine misses the sim's wait for a frame's commands now and then)
+        ([], "2", 0),
+        # the paper's law as published (list order, no filter): robots cross and touch, at
+        # 3.8-6.1 s of the run
+        (
+            ["duration=10", "control.method=hull", "control.order=listed", "safety.enabled=false"],
+            "2",
+            116,
+        ),
+    ],
+    ids=["as-is", "paper-law-unfiltered"],
+)
+def test_lab_room_live_has_the_contact_counts_of_its_lockstep_run(
+    procs: Processes, tmp_path: Path, sets: list[str], speed: str, robot_contacts: int
+) -> None:
+    """Issue 11's target: ``fleet up`` of lab-room gives the contact counts of its lockstep
+    run (``fleet eval``'s, with the same overrides). The filter-off variant has contacts, so
+    the equality says something. When the sim had every command of every frame in time, the
+    live run is the lockstep run to the last bit (the sim's kinematics are the evaluator's,
+    and a stop that only answers the sim's own pause is not applied): then the filter's
+    figures, the distances and the errors are the evaluator's too, exactly."""
+    fleet = unique_fleet("lab")
+    scenario = _lab_room(tmp_path, sets)
+    evaluation = evaluate(load_scenario(LAB_ROOM, sets))
+    lockstep = json.loads(msgspec.json.encode(evaluation.report))  # as report.json has it
+    assert lockstep["robot_contacts"] == robot_contacts  # the premise
+    assert (lockstep["filter_active"] > 0.05) == lockstep["safety"]
+    out = tmp_path / "up"
+    _up(procs, scenario, out, fleet, "--speed", speed)
+    up = procs.started[0]
+    assert up.proc.wait(120) == 0, up.output()
+    report = json.loads((out / "report.json").read_text())
+    assert report["frames_received"] == report["steps"] == lockstep["steps"]
+    print({k: (report[k], lockstep[k]) for k in CONTACTS + SAME_RUN})
+    assert {k: report[k] for k in CONTACTS} == {k: lockstep[k] for k in CONTACTS}
+    assert (report["order"], report["safety"]) == (lockstep["order"], lockstep["safety"])
+    assert report["slot_mismatch"] == []
+    late = re.search(r"(\d+) frames without every command", up.output())
+    assert late is not None, up.output()
+    if int(late.group(1)) == 0 and not any(report["frames_missed"].values()):
+        series = RunSeries.load(out)
+        assert np.array_equal(series.commands, evaluation.trace.commands)
+        assert np.array_equal(series.robots, evaluation.trace.robots)
+        assert {k: report[k] for k in SAME_RUN} == {k: lockstep[k] for k in SAME_RUN}
+    else:  # a loaded machine: some frame was integrated before every command came
+        print(f"{late.group(1)} frames without every command: the contact counts compared only")
     wait_for(lambda: not pids_with(fleet), 5.0, "no process of the run left")
 
 

@@ -118,7 +118,9 @@ def test_the_bridge_publishes_the_mock_rigs_frames_to_the_fleet(
     assert (frame.bodies[0].x, frame.bodies[0].y) == pytest.approx((2.0, 2.0), abs=1e-5)
 
 
-TEAM = 'name = "mock-team"\nrate = 50.0\n[control]\nd = 1.0\n' + "".join(
+# order = "listed": r2 is never seen, so with the default "angular" order no frame would have
+# every robot and the agent would never learn its slot (a zero, "missing", for every frame).
+TEAM = 'name = "mock-team"\nrate = 50.0\n[control]\nd = 1.0\norder = "listed"\n' + "".join(
     f'[[robots]]\nid = "{r}"\npose = [{k}.0, 0.0, 0.0]\n' for k, r in enumerate(("r1", "r2", "r3"))
 )
 # For the agent test, tb3_1 a few cm from where r1 of TEAM should be alone around helmet_a,

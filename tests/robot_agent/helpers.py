@@ -1,8 +1,9 @@
-"""Frames for the robot-agent tests, built from a scenario's lockstep run (realistic poses)."""
+"""Frames for the robot-agent tests, built from a scenario's lockstep run (realistic poses),
+and the rows an agent's step takes from them (each target with its body's radius)."""
 
 from __future__ import annotations
 
-from collections.abc import Collection
+from collections.abc import Collection, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
@@ -15,12 +16,15 @@ from fleet.eval.evaluate import evaluate
 from fleet.wire.messages import Body, Frame, Kind
 
 ROOT = Path(__file__).resolve().parents[2]
-SCENARIO = ROOT / "deploy" / "scenarios" / "paper-test1.toml"
+SCENARIO = ROOT / "deploy" / "scenarios" / "paper-test1.toml"  # order = listed, filter idle
+# order = angular; with the paper's law the filter changes about half of the commands
+LAB_ROOM = ROOT / "deploy" / "scenarios" / "lab-room.toml"
+LAB_ROOM_HULL = ("control.method=hull",)
 FloatArray = NDArray[np.float64]
 
 
 class Run(NamedTuple):
-    """Where the robots and targets of SCENARIO are, frame by frame, in a 10 s lockstep run."""
+    """Where the robots and targets of a scenario are, frame by frame, in a lockstep run."""
 
     scenario: Scenario
     team: Team
@@ -29,10 +33,30 @@ class Run(NamedTuple):
     targets: FloatArray  # (k, m, 2)
 
 
-def lockstep_run() -> Run:
-    scenario = load_scenario(SCENARIO, ["duration=10"])
+def lockstep_run(
+    path: Path = SCENARIO, overrides: Sequence[str] = (), duration: float = 10.0
+) -> Run:
+    """``duration`` s of ``path`` (with ``overrides``) in lockstep; the team with the same
+    overrides, as an agent started with them reads it."""
+    scenario = load_scenario(path, [*overrides, f"duration={duration:g}"])
     trace = evaluate(scenario).trace
-    return Run(scenario, load_team(SCENARIO), trace.times, trace.robots, trace.targets)
+    team = load_team(path, list(overrides))
+    return Run(scenario, team, trace.times, trace.robots, trace.targets)
+
+
+def target_rows(run: Run, k: int) -> list[tuple[float, float, float]]:
+    """The targets of frame ``k`` as the agent's frame reader gives them: (x, y, radius)."""
+    radii = dict(run.team.target_radii)
+    default = run.team.safety.target_radius
+    return [
+        (float(x), float(y), radii.get(t.id, default))
+        for t, (x, y) in zip(run.scenario.targets, run.targets[k].tolist(), strict=True)
+    ]
+
+
+def robot_rows(run: Run, k: int) -> list[tuple[float, float, float]]:
+    """The robots of frame ``k`` in team order, as the agent's frame reader gives them."""
+    return [(float(x), float(y), float(yaw)) for x, y, yaw in run.robots[k].tolist()]
 
 
 def make_frame(

@@ -3,17 +3,20 @@
 The live tests check every command an agent sent against this model, bit for bit; here the
 model meets the controller itself on one stream with each case it has to follow: a skipped
 frame, a stale period with lost frames (the PID restarts) and one without (it carries on), a
-frame without this robot (a zero, then a fresh PID) and skipped frames beyond the window.
+frame without this robot (a zero, then a fresh PID) and skipped frames beyond the window;
+and, with order = angular and the safety filter at work (lab-room), the zeros before the
+first frame with every robot, the slots of that frame, and the filtered commands.
 """
 
 from __future__ import annotations
 
 import msgspec
 
+from fleet.config.loader import load_team
 from fleet.wire.messages import Command, Frame
 from robot_agent.controller import Controller
 from tests.agent_model import AgentModel, check_answers, check_stream
-from tests.robot_agent.helpers import Run, make_frame
+from tests.robot_agent.helpers import LAB_ROOM, LAB_ROOM_HULL, Run, make_frame
 
 K = 400  # a frame of the lockstep run with unsaturated commands
 
@@ -80,3 +83,45 @@ def test_the_answers_alone_check_out_when_staleness_is_unknown(run: Run) -> None
     checked, ambiguous, wrong = check_answers(run.team, "r2", frames, answers)
     assert (checked, wrong) == (len(answers), [])
     assert ambiguous == 2  # K + 18 (the controller restarted) and K + 25 (it did not)
+
+
+K_LAB = 300  # a frame of the lab-room run where the filter changes r1's command
+
+
+def _angular_stream(lab: Run) -> tuple[Controller, dict[int, Frame], list[Command]]:
+    """r1's controller on lab-room (order = angular, filter on): teammates missing at first."""
+    controller = Controller(lab.team, "r1", start=0.0)
+    frames = {k: make_frame(lab, k) for k in range(K_LAB, K_LAB + 30)}
+    frames[K_LAB] = make_frame(lab, K_LAB, absent=["r3"])
+    frames[K_LAB + 1] = make_frame(lab, K_LAB + 1, invalid=["r2"])
+    frames[K_LAB + 8] = make_frame(lab, K_LAB + 8, absent=["r4"])
+    commands = [controller.on_stale(0.1).command]
+    now = 0.2
+    for k in [*range(K_LAB, K_LAB + 12), K_LAB + 20, K_LAB + 21]:
+        commands.append(controller.on_frame(frames[k], now).command)
+        now += 0.02
+        if k == K_LAB + 11:  # stale, and frames lost: the PID starts over
+            commands.append(controller.on_stale(now + 0.1).command)
+    return controller, frames, commands
+
+
+def test_the_model_follows_angular_slots_and_the_filter_bit_for_bit(lab: Run) -> None:
+    controller, frames, commands = _angular_stream(lab)
+    answered = [c for c in commands if c.frame_seq >= 0]
+    assert check_stream(lab.team, "r1", frames, commands) == (len(answered), [])
+    # no slots before a frame with every robot: zeros; the slots of the first one after
+    assert [(c.v, c.w) for c in answered[:2]] == [(0.0, 0.0), (0.0, 0.0)]
+    assert all(c.v != 0.0 for c in answered[2:])
+    model = AgentModel(lab.team, "r1")
+    for c in commands:
+        if c.frame_seq >= 0:
+            model.answer(frames[c.frame_seq])
+    assert model.slots == controller.slots == (3, 2, 1, 0)
+    # The premise: a model in list order, or without the filter, gives other commands here.
+    for overrides in (["control.order=listed"], ["safety.enabled=false"]):
+        other = load_team(LAB_ROOM, [*LAB_ROOM_HULL, *overrides])
+        _, wrong = check_stream(other, "r1", frames, commands)
+        assert len(wrong) >= len(answered) - 3, overrides
+    answers = {c.frame_seq: (c.v, c.w) for c in answered}
+    checked, _, wrong = check_answers(lab.team, "r1", frames, answers)
+    assert (checked, wrong) == (len(answers), [])

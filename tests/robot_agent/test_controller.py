@@ -1,4 +1,5 @@
-"""The controller: fleet.control.agent's step's numbers, zero commands and why, PID restarts."""
+"""The controller: fleet.control.agent's step's numbers, zero commands and why, PID restarts,
+the formation slots of order = angular and the safety filter's numbers."""
 
 from __future__ import annotations
 
@@ -11,13 +12,20 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from fleet.control.agent import AgentStep, StepResult, make_agent_step
+from fleet.config.loader import load_team
+from fleet.control.agent import AgentStep, StepResult, first_frame_slots, robot_step
 from fleet.control.formation import Mask, Rows
-from fleet.control.params import control_params
 from fleet.control.pid import PidState
 from fleet.wire.messages import Command, Frame, Telemetry, encode
 from robot_agent.controller import Controller, Output
-from tests.robot_agent.helpers import Run, make_frame
+from tests.robot_agent.helpers import (
+    LAB_ROOM,
+    LAB_ROOM_HULL,
+    Run,
+    make_frame,
+    robot_rows,
+    target_rows,
+)
 
 LATE = 400  # a frame of the run where the robots are near the formation: commands not saturated
 WALL = 1.7e9  # s, the fake wall clock
@@ -30,16 +38,20 @@ def controller(run: Run, robot: str = "r1", step: AgentStep | None = None) -> Co
     )
 
 
-def agent_step(run: Run, robot: str = "r1") -> AgentStep:
-    return make_agent_step(control_params(run.team.control), 5, run.team.ids.index(robot))
+def agent_step(run: Run, robot: str = "r1", slots: tuple[int, ...] | None = None) -> AgentStep:
+    """The step an agent of ``run``'s team builds (paper-test1: order = listed, slots None)."""
+    return robot_step(run.team, run.team.ids.index(robot), slots)
 
 
 def step_on(
-    run: Run, step: AgentStep, state: PidState, k: int, present: NDArray[np.bool_] | None = None
+    run: Run,
+    step: AgentStep,
+    state: PidState,
+    k: int,
+    present: NDArray[np.bool_] | tuple[bool, ...] | None = None,
 ) -> tuple[StepResult, PidState]:
-    return step(
-        state, float(run.times[k]), run.robots[k].tolist(), run.targets[k].tolist(), present
-    )
+    mask = None if present is None else tuple(bool(p) for p in present)
+    return step(state, float(run.times[k]), robot_rows(run, k), target_rows(run, k), mask)
 
 
 def assert_same(out: Output, result: StepResult, frame: Frame) -> None:
@@ -55,6 +67,12 @@ def assert_same(out: Output, result: StepResult, frame: Frame) -> None:
         result.center,
     )
     assert (tel.pid_p, tel.pid_i, tel.pid_d) == result.pid
+    assert (tel.safety_active, tel.safety_infeasible, tel.safety_dv, tel.safety_dw) == (
+        result.safety_active,
+        result.safety_infeasible,
+        result.safety_dv,
+        result.safety_dw,
+    )
 
 
 def assert_zero(out: Output, status: str, frame_seq: int) -> None:
@@ -290,3 +308,84 @@ def test_outputs_survive_the_wire(run: Run) -> None:
     assert telemetry == out.telemetry
     assert telemetry.dropped == 3
     assert telemetry.compute_us > 0.0
+
+
+# ---- order = angular: the slots of the first frame with every robot ---------------------
+
+K_LAB = 300  # a frame of the lab-room run where the filter changes r1's command
+
+
+def _swapped(run: Run, k: int, a: str, b: str) -> Frame:
+    """Frame ``k`` with robots ``a`` and ``b`` swapped: another cyclic order around q_c."""
+    frame = make_frame(run, k)
+    where = {body.id: body for body in frame.bodies}
+    bodies = [
+        msgspec.structs.replace(where[b], id=a)
+        if body.id == a
+        else msgspec.structs.replace(where[a], id=b)
+        if body.id == b
+        else body
+        for body in frame.bodies
+    ]
+    return msgspec.structs.replace(frame, bodies=bodies)
+
+
+def test_angular_slots_come_from_the_first_frame_with_every_robot(lab: Run) -> None:
+    """Before a frame has every robot, the agent cannot know its slot: a zero, "missing".
+    The first complete frame fixes the slots, once: a later frame without a teammate is
+    driven with the present mask, and one in which the robots stand in another order keeps
+    the slots."""
+    assert lab.team.control.order == "angular"
+    ctl, k = controller(lab, "r1"), K_LAB
+    out = ctl.on_frame(make_frame(lab, k, absent={"r3"}), 0.0)
+    assert_zero(out, "missing", k)
+    assert "order = angular" in out.telemetry.reason
+    out = ctl.on_frame(make_frame(lab, k + 1, invalid={"r4"}), 0.0)
+    assert_zero(out, "missing", k + 1)
+    assert ctl.slots is None
+    slots = first_frame_slots("angular", robot_rows(lab, k + 2), target_rows(lab, k + 2))
+    assert slots == (3, 2, 1, 0)  # the premise: not the list order
+    step = agent_step(lab, "r1", slots)
+    frame = make_frame(lab, k + 2)
+    fresh, state = step_on(lab, step, PidState(), k + 2)
+    assert_same(ctl.on_frame(frame, 0.0), fresh, frame)
+    assert ctl.slots == slots
+    listed, _ = step_on(lab, agent_step(lab, "r1"), PidState(), k + 2)
+    assert (listed.v, listed.w) != (fresh.v, fresh.w)
+    # r3 absent after the slots are known: the step runs with the present mask
+    frame = make_frame(lab, k + 3, absent={"r3"})
+    masked, state = step_on(lab, step, state, k + 3, (True, True, False, True))
+    assert_same(ctl.on_frame(frame, 0.0), masked, frame)
+    # r2 and r4 swapped: recomputed, the slots would differ; they stay
+    frame = _swapped(lab, k + 4, "r2", "r4")
+    rows = robot_rows(lab, k + 4)
+    rows[1], rows[3] = rows[3], rows[1]
+    other = first_frame_slots("angular", rows, target_rows(lab, k + 4))
+    assert other != slots
+    kept, _ = step(state, frame.stamp, rows, target_rows(lab, k + 4))
+    moved, _ = agent_step(lab, "r1", other)(state, frame.stamp, rows, target_rows(lab, k + 4))
+    assert (moved.v, moved.w) != (kept.v, kept.w)
+    assert_same(ctl.on_frame(frame, 0.0), kept, frame)
+    assert ctl.slots == slots
+
+
+def test_the_controller_runs_the_safety_filter_and_reports_it(lab: Run) -> None:
+    """lab-room with the paper's law: the filter changes r1's command; the controller sends
+    the filtered command and its telemetry says by how much."""
+    ctl, state = controller(lab, "r1"), PidState()
+    slots = first_frame_slots("angular", robot_rows(lab, K_LAB), target_rows(lab, K_LAB))
+    step = agent_step(lab, "r1", slots)
+    unfiltered_team = load_team(LAB_ROOM, [*LAB_ROOM_HULL, "safety.enabled=false"])
+    unfiltered = robot_step(unfiltered_team, 0, slots)
+    for k in range(K_LAB, K_LAB + 10):
+        frame = make_frame(lab, k)
+        out = ctl.on_frame(frame, now=0.0)
+        law, _ = step_on(lab, unfiltered, state, k)
+        result, state = step_on(lab, step, state, k)
+        assert_same(out, result, frame)
+        # the premise: the filter is on and changes the law's command, by dv and dw
+        assert out.telemetry.safety_active
+        assert not out.telemetry.safety_infeasible
+        assert (result.v - law.v, result.w - law.w) == (result.safety_dv, result.safety_dw)
+        assert (result.v, result.w) != (law.v, law.w)
+    assert ctl.pid == state

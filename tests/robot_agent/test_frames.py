@@ -112,3 +112,20 @@ def test_reader_refuses_a_robot_outside_the_team() -> None:
 def test_reader_refuses_repeated_team_ids() -> None:
     with pytest.raises(ValueError, match="unique"):
         FrameReader(("r1", "r2", "r1"), "r1")
+
+
+def test_with_a_target_radius_each_target_row_carries_its_bodys_radius() -> None:
+    """The safety filter's rows: (x, y, radius), the target's own radius where the file gives
+    one, the default for the others (an unknown target included); invalid ones left out."""
+    bodies = [
+        target("t1", 0.5, 0.25),
+        robot("r1", 1.0),
+        target("t2", -0.5, 0.75),
+        target("t3", 0.0, valid=False),
+        target("zz", 2.0, 1.0),
+    ]
+    reader = FrameReader(IDS[:1], "r1", target_radii={"t2": 0.4, "t3": 0.1}, target_radius=0.22)
+    got = inputs_of(reader, Frame(seq=1, stamp=0.0, bodies=bodies))
+    assert got.targets == [(0.5, 0.25, 0.22), (-0.5, 0.75, 0.4), (2.0, 1.0, 0.22)]
+    without = inputs_of(FrameReader(IDS[:1], "r1"), Frame(seq=1, stamp=0.0, bodies=bodies))
+    assert without.targets == [(0.5, 0.25), (-0.5, 0.75), (2.0, 1.0)]

@@ -13,15 +13,14 @@ import msgspec
 import pytest
 import zenoh
 
-from fleet.control.agent import make_agent_step
-from fleet.control.params import control_params
+from fleet.control.agent import first_frame_slots, robot_step
 from fleet.control.pid import PidState
 from fleet.wire import keys
 from fleet.wire.messages import ENCODING, Command, Frame, Telemetry, encode
 from fleet.wire.zsession import child_args
 from robot_agent.process import cli
 from tests.conftest import Recorder, Spawn, Spawned, wait_until
-from tests.robot_agent.helpers import SCENARIO, Run, make_frame
+from tests.robot_agent.helpers import SCENARIO, Run, make_frame, robot_rows, target_rows
 
 ROBOT = "r1"
 LATE = 400  # a frame of the lockstep run with unsaturated commands
@@ -139,10 +138,9 @@ def test_a_frame_gives_the_command_of_the_pure_step(agent: Agent, run: Run) -> N
     frame = make_frame(run, LATE, seq=1000)
     agent.send(frame)
     command = agent.command_for(1000)
-    step = make_agent_step(control_params(run.team.control), 5, 0)
-    expected, _ = step(
-        PidState(), frame.stamp, run.robots[LATE].tolist(), run.targets[LATE].tolist()
-    )
+    robots, targets = robot_rows(run, LATE), target_rows(run, LATE)
+    slots = first_frame_slots(run.team.control.order, robots, targets)  # its first frame
+    expected, _ = robot_step(run.team, 0, slots)(PidState(), frame.stamp, robots, targets)
     assert (command.v, command.w) == (expected.v, expected.w)
     assert command.v != 0.0
     assert command.stamp == frame.stamp

@@ -7,7 +7,13 @@ from pathlib import Path
 
 import pytest
 
-from fleet.config.loader import ConfigError, decode_team, load_scenario, load_team
+from fleet.config.loader import (
+    ConfigError,
+    decode_scenario,
+    decode_team,
+    load_scenario,
+    load_team,
+)
 from fleet.config.rig import load_rig
 from fleet.config.schema import FleetFile
 from tests.robot_agent.helpers import ROOT, SCENARIO
@@ -80,6 +86,51 @@ def test_a_scenario_file_gives_its_team() -> None:
     )
 
 
+ROOM = """\
+[safety]
+margin = 0.1
+target_radius = 0.3
+[arena]
+x = [-4.0, 4.0]
+y = [-3.0, 3.0]
+[[obstacles]]
+id = "pillar"
+center = [2.5, 2.5]
+radius = 0.2
+"""
+
+
+def test_a_fleet_file_gives_the_filter_its_room() -> None:
+    team = decode_team(FLEET.replace("[control]", ROOM + "[control]"))
+    assert (team.safety.enabled, team.safety.margin, team.safety.target_radius) == (
+        True,
+        0.1,
+        0.3,
+    )
+    assert team.arena is not None
+    assert team.arena.bounds == (-4.0, 4.0, -3.0, 3.0)
+    assert [(o.id, o.center, o.radius) for o in team.obstacles] == [("pillar", (2.5, 2.5), 0.2)]
+    assert team.target_radii == ()  # a fleet file has no targets
+    assert decode_team(FLEET, overrides=["safety.enabled=false"]).safety.enabled is False
+
+
+def test_a_scenario_gives_its_team_the_room_and_each_targets_own_radius() -> None:
+    text = (
+        (ROOT / "deploy" / "scenarios" / "pair.toml")
+        .read_text()
+        .replace("[control]", ROOM + "[control]")
+        .replace('id = "t2"', 'id = "t2"\nradius = 0.4')
+    )
+    scenario = decode_scenario(text)
+    team = decode_team(text)
+    assert (team.safety, team.arena, team.obstacles) == (
+        scenario.safety,
+        scenario.arena,
+        scenario.obstacles,
+    )
+    assert team.target_radii == (("t2", 0.4),)
+
+
 def test_a_fleet_file_keeps_the_robot_order() -> None:
     team = decode_team(FLEET)
     assert team.ids == ("a", "b", "c")
@@ -114,7 +165,8 @@ def test_overrides_apply_to_a_fleet_file() -> None:
         (
             lambda t: t.replace("rate = 20.0", "rate = 20.0\nspeed = 2"),
             "x.toml: speed: unknown field "
-            "(known: name, description, rate, router, control, ros2, robots)",
+            "(known: name, description, rate, router, control, safety, arena, obstacles, ros2, "
+            "robots)",
         ),
         (
             lambda t: t.replace("d = 1.0", "d = 0"),
@@ -162,7 +214,8 @@ def test_an_override_cannot_turn_a_fleet_file_into_a_scenario() -> None:
     got = error_of(FLEET, ("duration=10",))
     assert got == (
         "x.toml: duration: unknown field "
-        "(known: name, description, rate, router, control, ros2, robots) (from --set duration=10)"
+        "(known: name, description, rate, router, control, safety, arena, obstacles, ros2, "
+        "robots) (from --set duration=10)"
     )
 
 

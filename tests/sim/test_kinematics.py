@@ -66,13 +66,15 @@ def test_held_command_integrates_exactly_like_unicycle_integrate(scenario: Scena
     world = _world(scenario)
     start = world.pose("r1")
     assert world.command("r1", 0.2, 0.7)
-    expected = start
-    for _ in range(8):
+    chained = start
+    for n in range(1, 9):
         world.step(DT)
-        expected = integrate(expected, 0.2, 0.7, DT)
-        assert world.pose("r1") == expected
-    # the hold is exact: eight small steps are one long arc
-    assert _close(world.pose("r1"), integrate(start, 0.2, 0.7, 8 * DT))
+        # one arc from where the command began, to the last bit: n steps are one long one
+        assert world.pose("r1") == integrate(start, 0.2, 0.7, n * DT)
+        chained = integrate(chained, 0.2, 0.7, DT)
+    # the same arc as step by step, up to the rounding of each step's pose
+    assert _close(world.pose("r1"), chained)
+    assert world.pose("r1") != chained  # the premise: the rounding shows, so one arc it is
     assert world.time == 8 * DT
 
 
@@ -229,14 +231,16 @@ def test_world_rejects_a_bad_timeout(scenario: Scenario) -> None:
 
 
 def test_replaying_the_lockstep_commands_reproduces_the_lockstep_run() -> None:
-    """The sim's kinematics are the lockstep evaluator's: same commands, same poses."""
+    """The sim's kinematics are the lockstep evaluator's: same commands, same poses, to the
+    last bit, though the sim takes 4 steps per frame (a live run is then the lockstep run
+    whenever every command arrives in time)."""
     scenario = load_scenario(ROOT / "deploy" / "scenarios" / "paper-test1.toml", ["duration=4"])
     trace = evaluate(scenario).trace
     world = SimWorld.from_scenario(scenario, cmd_timeout=0.1)
     substeps = 4
     for k in range(frame_count(scenario)):
         poses = np.array([world.pose(r) for r in world.robot_ids])
-        assert np.allclose(poses, trace.robots[k], rtol=0.0, atol=1e-9), k
+        assert np.array_equal(poses, trace.robots[k]), k
         for robot, (v, w) in zip(world.robot_ids, trace.commands[k], strict=True):
             world.command(robot, float(v), float(w))
         for _ in range(substeps):

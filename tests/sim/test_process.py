@@ -292,3 +292,17 @@ def test_a_stop_caused_by_the_sims_own_pause_is_not_applied() -> None:
     sink.answered("r2", 3)
     holder.join(5.0)
     assert not sink._pause_stop("r1")
+
+
+def test_a_stop_while_the_sim_integrates_the_frame_it_held_is_not_applied() -> None:
+    """With the frames held (``published``), the sim may still be integrating frame 3 after
+    the wait when an agent that answered 3 goes stale: its stop is the sim's own doing. One
+    from an agent that has not answered the newest frame is a stop."""
+    sink = _sink()
+    sink.published(3)
+    sink.answered("r1", 3)
+    sink.answered("r2", 2)
+    assert sink._pause_stop("r1")
+    assert not sink._pause_stop("r2")
+    sink.published(4)  # frame 4 went out: r1 has not answered it, its stop counts
+    assert not sink._pause_stop("r1")

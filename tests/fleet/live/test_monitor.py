@@ -18,12 +18,14 @@ import numpy as np
 import pytest
 
 from fleet.config.loader import decode_scenario
+from fleet.config.paths import frame_count
 from fleet.config.schema import Scenario
+from fleet.control.agent import first_frame_slots
 from fleet.control.formation import reference_positions
 from fleet.control.params import control_params
 from fleet.control.robots import WAFFLE_PI
-from fleet.eval.metrics import FrameMeter
-from fleet.eval.series import RunSeries
+from fleet.eval.metrics import FrameMeter, Report
+from fleet.eval.series import FloatArray, RunSeries
 from fleet.live import monitor
 from fleet.live.monitor import FlowLog, LiveReport, frame_arrays, live_report
 from fleet.wire import keys
@@ -141,7 +143,15 @@ class Wire:
         self.flow.on_command(robot, keys.cmd(FLEET, robot), encode(cmd))
 
     def telemetry(
-        self, robot: str, frame_seq: int, a_rot: float, status: Status = "ok", at: float = 0.0
+        self,
+        robot: str,
+        frame_seq: int,
+        a_rot: float,
+        status: Status = "ok",
+        at: float = 0.0,
+        *,
+        active: bool = False,
+        infeasible: bool = False,
     ) -> None:
         self.clock.now = at
         tel = Telemetry(
@@ -151,6 +161,8 @@ class Wire:
             stamp=frame_seq * PERIOD,
             status=status,
             a_rot=a_rot,
+            safety_active=active,
+            safety_infeasible=infeasible,
         )
         self.flow.on_telemetry(robot, keys.telemetry(FLEET, robot), encode(tel))
 
@@ -294,8 +306,13 @@ def test_frames_with_an_invalid_or_absent_robot_or_no_target_are_not_measured(
     assert np.allclose(series.times, [k * PERIOD for k in measured])
     expected_robots = [[robot_pose(k, i) for i in range(3)] for k in measured]
     assert np.allclose(series.robots, expected_robots)
-    # the run metrics are those of the measured frames only
-    meter = FrameMeter(reference_positions(3, scenario.control.d0), scenario.control.d)
+    # the run metrics are those of the measured frames only, against the reference in the
+    # slots of the first measured frame (order = angular, the default)
+    slots = first_frame_slots("angular", expected_robots[0], target_xy(measured[0]))
+    assert slots is not None
+    assert report.slots == list(slots)
+    reference = reference_positions(3, scenario.control.d0)[list(slots)]
+    meter = FrameMeter(reference, scenario.control.d)
     frames = [
         meter(np.asarray(expected_robots[n]), np.asarray(target_xy(k)))
         for n, k in enumerate(measured)
@@ -464,6 +481,277 @@ def test_well_formed_messages_drop_nothing(scenario: Scenario, wire: Wire) -> No
     assert report.dropped_messages == 0
 
 
+# ---- contacts, e_c: each body's own radius, the arena and the obstacles ------------------
+
+ROOM = """
+name = "room"
+duration = 0.4
+rate = 25.0
+[control]
+d = 0.5
+[safety]
+target_radius = 0.2
+[arena]
+x = [-3.0, 3.0]
+y = [-2.0, 2.0]
+[[obstacles]]
+id = "pillar"
+center = [2.0, -1.0]
+radius = 0.1
+[[robots]]
+id = "a"
+pose = [-2.0, 1.0, 0.0]
+[[robots]]
+id = "b"
+pose = [0.0, 1.5, 0.0]
+[[robots]]
+id = "c"
+model = "burger"
+pose = [0.0, -1.5, 0.0]
+[[targets]]
+id = "t1"
+radius = 0.4
+path = [[0.0, -0.5, 0.0], [4.0, -0.5, 0.0]]
+[[targets]]
+id = "t2"
+path = [[0.0, 0.5, 0.0], [4.0, 0.5, 0.0]]
+"""
+# a, b: Waffle Pi (body 0.22 m); c: Burger (0.105 m); t1 0.4 m (its own), t2 0.2 m (the default)
+ROOM_BASE = {"a": (-2.0, 1.0), "b": (0.0, 1.5), "c": (0.0, -1.5)}  # clear of everything
+ROOM_TARGETS = [("t1", -0.5, 0.0), ("t2", 0.5, 0.0)]
+
+
+def room_frame(k: int, moved: dict[str, tuple[float, float]]) -> Frame:
+    xy = {**ROOM_BASE, **moved}
+    body_list = [Body(id=rid, kind="robot", x=x, y=y, yaw=0.0) for rid, (x, y) in xy.items()]
+    body_list += [Body(id=t, kind="target", x=x, y=y) for t, x, y in ROOM_TARGETS]
+    return frame(k, body_list)
+
+
+def test_contacts_are_counted_with_each_bodys_own_radius_the_arena_and_the_obstacles(
+    wire: Wire,
+) -> None:
+    room = decode_scenario(ROOM, "room.toml")
+    moves: list[dict[str, tuple[float, float]]] = [
+        {},
+        {"a": (-0.5, 0.6)},  # 0.6 m from t1: < 0.22 + 0.4, its own radius (not 0.22 + 0.2)
+        {"b": (0.5, 0.45)},  # 0.45 m from t2: > 0.22 + 0.2, t2's (not t1's 0.4)
+        {"a": (0.3, 1.5)},  # 0.3 m from b: < 0.22 + 0.22
+        {"c": (0.35, 1.5)},  # 0.35 m from b: > 0.22 + 0.105, c's own radius (not 0.22)
+        {"a": (-2.85, 1.0)},  # centre inside, body beyond x = -3
+        {"c": (2.85, -1.5)},  # body 0.045 m inside x = 3 (a Waffle Pi's would be outside)
+        {"c": (2.0, -1.2)},  # 0.2 m from the pillar: < 0.105 + 0.1
+        {"c": (2.0, -0.79)},  # 0.21 m from it: > 0.105 + 0.1 (a Waffle Pi's would touch)
+        {"a": (-0.5, 0.6), "c": (0.3, 1.5)},  # a touches t1, c touches b: one frame each
+    ]
+    for k, moved in enumerate(moves):
+        wire.frame(room_frame(k, moved))
+    report, _ = live_report(room, {}, wire.flow, speed=1.0, restarts={})
+    assert report.steps == len(moves)
+    assert (
+        report.target_contacts,
+        report.robot_contacts,
+        report.arena_violations,
+        report.obstacle_contacts,
+    ) == (2, 2, 1, 1)
+    # the fixed-distance counts of before (0.44 m between centres) say something else
+    assert (report.collisions, report.robot_collisions) == (0, 3)
+    assert report.min_robot_target_distance == pytest.approx(0.45, abs=1e-12)
+
+
+def test_the_series_carries_the_scene_for_the_pictures(wire: Wire) -> None:
+    room = decode_scenario(ROOM, "room.toml")
+    wire.frame(room_frame(0, {}))
+    _, series = live_report(room, {}, wire.flow, speed=1.0, restarts={})
+    assert series.robot_radii().tolist() == [0.22, 0.22, 0.105]
+    assert series.target_body_radii().tolist() == [0.4, 0.2]
+    assert series.arena is not None
+    assert series.arena.tolist() == [-3.0, 3.0, -2.0, 2.0]
+    assert series.obstacles is not None
+    assert series.obstacles.tolist() == [[2.0, -1.0, 0.1]]
+
+
+def test_e_c_is_the_mean_gap_between_the_distance_to_the_hull_and_d(wire: Wire) -> None:
+    room = decode_scenario(ROOM, "room.toml")
+    # The hull is the segment (-0.5, 0)-(0.5, 0) and d = 0.5. Distances to it and |gap - d|:
+    # frame 0: a 1.5 -> 1.0, b 0.5 -> 0.0, c 0.75 -> 0.25; frame 1: 0.5 -> 0, 0.75 -> 0.25, 0.5 -> 0
+    wire.frame(room_frame(0, {"a": (0.0, 1.5), "b": (1.0, 0.0), "c": (0.0, -0.75)}))
+    wire.frame(room_frame(1, {"a": (0.0, 0.5), "b": (1.25, 0.0), "c": (0.0, -0.5)}))
+    report, _ = live_report(room, {}, wire.flow, speed=1.0, restarts={})
+    assert report.e_c == pytest.approx(1.5 / 6, abs=1e-12)
+    assert report.e_c_settled == pytest.approx(0.25 / 3, abs=1e-12)  # frame 1 of 2
+    per_robot = {rid: r.e_c for rid, r in report.per_robot.items()}
+    assert per_robot == pytest.approx({"a": 0.5, "b": 0.125, "c": 0.125}, abs=1e-12)
+    assert report.per_robot["c"].e_c_settled == pytest.approx(0.0, abs=1e-12)
+
+
+# ---- the formation slots: from the first measured frame, as the agents take them -------------
+
+RING = """
+name = "ring"
+duration = 0.4
+rate = 25.0
+[control]
+d = 1.0
+{order}
+[[robots]]
+id = "a"
+pose = [2.0, 0.0, 0.0]
+[[robots]]
+id = "b"
+pose = [-2.0, 0.0, 0.0]
+[[robots]]
+id = "c"
+pose = [0.0, 2.0, 0.0]
+[[robots]]
+id = "d"
+pose = [0.0, -2.0, 0.0]
+[[targets]]
+id = "t1"
+path = [[0.0, 0.0, 0.0], [4.0, 0.0, 0.0]]
+"""
+RING_IDS = ("a", "b", "c", "d")
+# Standing order around the target: b, d, a, c from -pi (a opposite b, c opposite d), so the
+# angular slots are a 2, b 0, c 3, d 1; in list order a and b would be neighbours.
+STANDING = {"a": 0.1, "b": math.pi + 0.1, "c": math.pi / 2 + 0.1, "d": -math.pi / 2 + 0.1}
+ELSEWHERE = {"a": 0.1, "b": math.pi / 2 + 0.1, "c": math.pi + 0.1, "d": -math.pi / 2 + 0.1}
+
+
+def ring_frame(
+    k: int, angles: dict[str, float], *, target: bool = True, absent: Iterable[str] = ()
+) -> Frame:
+    body_list = [
+        Body(id=rid, kind="robot", x=2.0 * math.cos(a), y=2.0 * math.sin(a), yaw=a)
+        for rid, a in angles.items()
+        if rid not in absent
+    ]
+    body_list.append(
+        Body(id="t1", kind="target", x=0.0, y=0.0)
+        if target
+        else Body(id="t1", kind="target", x=math.nan, y=math.nan, valid=False)
+    )
+    return frame(k, body_list)
+
+
+def ring_rows(angles: dict[str, float]) -> FloatArray:
+    return np.array([[2.0 * math.cos(a), 2.0 * math.sin(a), a] for a in angles.values()])
+
+
+def test_e_a_is_against_the_reference_in_the_slots_of_the_first_measured_frame(
+    wire: Wire,
+) -> None:
+    """Frames 0 (no valid target) and 1 (d absent) are not measured, and the agents could not
+    take their slots from them either; frame 2 gives the slots, and the robots stand exactly
+    in them: e_A = 0. Frame 0's arrangement would give other slots."""
+    ring = decode_scenario(RING.format(order=""), "ring.toml")
+    assert ring.control.order == "angular"
+    wire.frame(ring_frame(0, ELSEWHERE, target=False))
+    wire.frame(ring_frame(1, ELSEWHERE, absent={"d"}))
+    for k in range(2, 6):
+        wire.frame(ring_frame(k, STANDING))
+    report, _ = live_report(ring, {}, wire.flow, speed=1.0, restarts={})
+    assert report.steps == 4
+    assert report.order == "angular"
+    assert report.slots == [2, 0, 3, 1]
+    assert report.e_At == pytest.approx(0.0, abs=1e-12)
+    assert first_frame_slots("angular", ring_rows(ELSEWHERE).tolist(), [[0.0, 0.0]]) != (
+        2,
+        0,
+        3,
+        1,
+    )
+    # the premise: against the list order the same frames are far from the formation
+    listed = FrameMeter(reference_positions(4, 1.0), 1.0)
+    assert listed(ring_rows(STANDING), np.zeros((1, 2))).e_A > 0.5
+
+
+def test_with_order_listed_the_reference_is_in_list_order(wire: Wire) -> None:
+    ring = decode_scenario(RING.format(order='order = "listed"'), "ring.toml")
+    for k in range(3):
+        wire.frame(ring_frame(k, STANDING))
+    report, _ = live_report(ring, {}, wire.flow, speed=1.0, restarts={})
+    assert (report.order, report.slots, report.slot_mismatch) == ("listed", None, [])
+    listed = FrameMeter(reference_positions(4, 1.0), 1.0)
+    expected = listed(ring_rows(STANDING), np.zeros((1, 2))).e_A
+    assert report.e_At == pytest.approx(expected, abs=1e-12)
+    assert expected > 0.5
+
+
+def test_an_agent_that_took_its_slots_from_another_frame_is_named(wire: Wire) -> None:
+    """c's first ok telemetry is for frame 2, where the robots stood in another order: its
+    agent built other slots than the monitor measures against. a, b, d began at frame 0."""
+    ring = decode_scenario(RING.format(order=""), "ring.toml")
+    for k in range(4):
+        wire.frame(ring_frame(k, ELSEWHERE if k == 2 else STANDING))
+        for rid in RING_IDS:
+            if rid != "c" or k >= 2:
+                wire.telemetry(rid, k, 0.0)
+    wire.telemetry("c", 1, 0.0, status="missing")  # not a step: the slots were not built yet
+    report, _ = live_report(ring, {}, wire.flow, speed=1.0, restarts={})
+    assert report.slots == [2, 0, 3, 1]
+    assert report.slot_mismatch == ["c"]
+
+
+# ---- the safety filter, from the agents' telemetry -------------------------------------------
+
+
+def test_filter_active_is_the_share_of_the_agents_told_steps_with_the_filter_on(
+    scenario: Scenario, wire: Wire
+) -> None:
+    """Frame 8 is not measured (c invalid); b's telemetry of frame 4 never came and c's of
+    frame 6 is a stale zero: 9 x 3 - 2 = 25 steps known, the filter active in 7 of them and
+    infeasible in 2 (what the unmeasured or stale telemetry says does not count)."""
+    on = {(0, "a"), (1, "a"), (1, "b"), (3, "c"), (5, "a"), (9, "b"), (9, "c")}
+    braked = {(1, "b"), (9, "c")}
+    for k in range(FRAMES):
+        wire.frame(frame(k, bodies(k, invalid={"c"}) if k == 8 else None))
+        wire.answer(k, {rid: 1.0 for rid in IDS})
+        for rid in IDS:
+            if (k, rid) == (4, "b"):
+                continue
+            if (k, rid) == (6, "c"):
+                wire.telemetry(rid, k, 0.0, status="stale", active=True, infeasible=True)
+                continue
+            wire.telemetry(
+                rid,
+                k,
+                0.0,
+                active=k == 8 or (k, rid) in on,
+                infeasible=k == 8 or (k, rid) in braked,
+            )
+    report, _ = report_of(scenario, wire.flow)
+    assert report.steps == 9
+    assert report.filter_active == 7 / 25
+    assert report.filter_infeasible == 2
+    assert (report.safety, report.order) == (True, "angular")
+
+
+def test_without_telemetry_the_filter_was_never_seen_active(scenario: Scenario, wire: Wire) -> None:
+    for k in range(3):
+        wire.frame(frame(k))
+    report, _ = report_of(scenario, wire.flow)
+    assert (report.filter_active, report.filter_infeasible) == (0.0, 0)
+
+
+def test_safety_false_and_the_order_come_from_the_scenario(wire: Wire) -> None:
+    text = SCENARIO.replace("d = 1.0\n", 'd = 1.0\norder = "listed"\n[safety]\nenabled = false\n')
+    off = decode_scenario(text, "off.toml")
+    wire.frame(frame(0))
+    report, _ = report_of(off, wire.flow)
+    assert (report.safety, report.order, report.slots) == (False, "listed", None)
+
+
+def test_the_report_has_every_field_of_the_lockstep_report(scenario: Scenario, wire: Wire) -> None:
+    """report.json of ``fleet up`` holds the lockstep report's fields, and more."""
+    assert frame_count(scenario) == FRAMES
+    wire.frame(frame(0))
+    report, _ = report_of(scenario, wire.flow)
+    lockstep = set(Report.__struct_fields__)
+    assert lockstep <= set(LiveReport.__struct_fields__)
+    assert {"target_contacts", "e_c", "filter_active", "order", "safety"} <= lockstep
+    assert report.per_robot["a"].e_c >= 0.0
+
+
 # ---- frame_arrays -------------------------------------------------------------------------
 
 
@@ -494,3 +782,19 @@ def test_frame_arrays_without_targets_is_an_empty_n_by_2() -> None:
     robots, targets = frame_arrays(f, ["a"])
     assert robots.tolist() == [[1.0, 2.0, 0.0]]
     assert targets.shape == (0, 2)
+
+
+def test_frame_arrays_takes_a_robots_first_body_as_the_agents_do() -> None:
+    f = Frame(
+        seq=0,
+        stamp=0.0,
+        bodies=[
+            Body(id="a", kind="robot", x=1.0, y=2.0, yaw=0.5),
+            Body(id="a", kind="robot", x=7.0, y=7.0, yaw=0.0),
+            Body(id="b", kind="robot", x=math.nan, y=math.nan, valid=False),
+            Body(id="b", kind="robot", x=3.0, y=4.0, yaw=0.0),
+        ],
+    )
+    robots, _ = frame_arrays(f, ["a", "b"])
+    assert robots[0].tolist() == [1.0, 2.0, 0.5]
+    assert np.isnan(robots[1]).all()  # robot_agent.frames: the first body counts, valid or not
