@@ -114,6 +114,9 @@ def _filter_variants(scenarios: list[Scenario], choice: str) -> list[tuple[Scena
     the paper's law as published, then on), and where its outputs go below ``--out``."""
     out: list[tuple[Scenario, str]] = []
     for s in scenarios:
+        if choice == "file":  # the file's own [safety] enabled, after --set
+            out.append((s, ""))
+            continue
         for enabled in {"off": (False,), "on": (True,), "both": (False, True)}[choice]:
             variant = msgspec.structs.replace(
                 s, safety=msgspec.structs.replace(s.safety, enabled=enabled)
@@ -128,7 +131,11 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if args.method is not None:
         overrides.append(f"control.method={args.method}")
     scenarios = _load_all(args.scenarios, overrides)
-    runs = _filter_variants(scenarios, args.filter)
+    choice = args.filter
+    if choice is None:  # --set safety.enabled=... says which; else both
+        given = any(o.partition("=")[0].strip() == "safety.enabled" for o in overrides)
+        choice = "file" if given else "both"
+    runs = _filter_variants(scenarios, choice)
     print(format_header(), flush=True)
     progress = Progress()
     for n, (s, suffix) in enumerate(runs, start=1):
@@ -285,9 +292,10 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument(
         "--filter",
         choices=("both", "on", "off"),
-        default="both",
+        default=None,
         help="the safety filter: each scenario without it (the paper's law as published) and "
-        "with it (default: both; the filter-on run writes DIR, the filter-off one DIR-nofilter)",
+        "with it (default: both, unless --set safety.enabled=... chooses; with both, the "
+        "filter-on run writes DIR and the filter-off one DIR-nofilter)",
     )
     ev.add_argument(
         "--set",

@@ -32,6 +32,17 @@ REQUIRED = {
     "collisions",
     "mean_V",
     "per_robot",
+    "e_c",
+    "e_c_settled",
+    "min_robot_target_distance",
+    "target_contacts",
+    "robot_contacts",
+    "arena_violations",
+    "obstacle_contacts",
+    "filter_active",
+    "filter_infeasible",
+    "order",
+    "safety",
 }
 
 
@@ -56,6 +67,27 @@ def test_eval_writes_report_json_with_the_required_fields(
     out = capsys.readouterr().out.splitlines()
     assert out[1].split()[:2] == ["paper-test6a", "hull"]
     assert "0.0487" in out[1]  # the paper's e_At for Test 6A stands beside ours
+
+
+def test_eval_runs_each_scenario_without_and_with_the_filter_by_default(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pillar = str(SCENARIOS / "pillar.toml")
+    base = ["eval", pillar, "--method", "hull", "--set", "duration=20"]
+    assert cli([*base, "--out", str(tmp_path / "p")]) == 0
+    rows = [line.split() for line in capsys.readouterr().out.splitlines()[1:]]
+    assert [r[:3] for r in rows] == [["pillar", "hull", "off"], ["pillar", "hull", "on"]]
+    on = json.loads((tmp_path / "p" / "report.json").read_text())
+    off = json.loads((tmp_path / "p-nofilter" / "report.json").read_text())
+    assert (off["safety"], on["safety"]) == (False, True)
+    assert off["obstacle_contacts"] > 0  # the paper's law runs into the pillar
+    assert on["obstacle_contacts"] == 0
+    assert rows[0][-1] == str(off["obstacle_contacts"])  # the touch column
+    # --set safety.enabled chooses one run; --filter too.
+    assert cli([*base, "--set", "safety.enabled=false"]) == 0
+    assert [r[2] for r in (x.split() for x in capsys.readouterr().out.splitlines()[1:])] == ["off"]
+    assert cli([*base, "--filter", "on"]) == 0
+    assert [r[2] for r in (x.split() for x in capsys.readouterr().out.splitlines()[1:])] == ["on"]
 
 
 def test_eval_of_several_scenarios_writes_one_directory_each(tmp_path: Path) -> None:
