@@ -31,7 +31,9 @@ def _robot(ident: str, x: float, y: float, heading: float) -> str:
     return f'[[robots]]\nid = "{ident}"\npose = [{x:.3f}, {y:.3f}, {heading:.3f}]\n'
 
 
-def _target(ident: str, knots: list[tuple[float, float, float]], radius: float | None = None) -> str:
+def _target(
+    ident: str, knots: list[tuple[float, float, float]], radius: float | None = None
+) -> str:
     path = ", ".join(f"[{t:g}, {x:.3f}, {y:.3f}]" for t, x, y in knots)
     extra = f"\nradius = {radius}" if radius is not None else ""
     return f'[[targets]]\nid = "{ident}"\npath = [{path}]{extra}\n'
