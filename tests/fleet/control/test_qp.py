@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 import quadprog
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from fleet.control.qp import HalfPlane, nearest_feasible
@@ -28,6 +28,10 @@ def _quadprog(u0: tuple[float, float], cons: list[HalfPlane]) -> np.ndarray | No
 
 @settings(max_examples=500, deadline=None)
 @given(st.tuples(num, num), half_planes)
+@example(  # a 7e-5 rad wedge: the point is ill-conditioned, the distance is not
+    (0.0, -2.25), [(0.0, 4.5, -5.960464477539063e-08), (0.00015324819211726132, -2.0625, 0.0)]
+)
+@example((2.0, 0.0), [(1.0, 0.0, 1.0), (1.0, -1.0, 0.0), (-1.0, -5.96e-08, -2.0)])  # far corner
 def test_nearest_feasible_agrees_with_quadprog(
     u0: tuple[float, float], cons: list[HalfPlane]
 ) -> None:
@@ -44,9 +48,15 @@ def test_nearest_feasible_agrees_with_quadprog(
             worst = max(ax * point[0] + ay * point[1] - b for ax, ay, b in cons)
             assert abs(worst) < 1e-6
         return
-    # Relative as well: near-parallel lines put the optimum at a far corner (1.7e7 once).
-    expected = (float(theirs[0]), float(theirs[1]))
-    assert ours == pytest.approx(expected, rel=1e-7, abs=1e-6)
+    # Feasible (to the solver's tolerance) and no farther from u0 than quadprog's optimum: the
+    # optimum of a strictly convex QP, however ill-conditioned. (Comparing the points instead
+    # fails on near-parallel lines, where a slack of 4e-9 on one constraint moves the corner
+    # of a 7e-5 rad wedge by 1e-5; and a far corner once lay at 1.7e7.)
+    x, y = ours
+    for ax, ay, b in cons:
+        assert ax * x + ay * y <= b + 1e-8 * (1.0 + abs(b) + abs(ax) + abs(ay))
+    best = math.dist(u0, (float(theirs[0]), float(theirs[1])))
+    assert math.dist(u0, ours) <= best + 1e-9 * (1.0 + best)
 
 
 def test_a_feasible_point_comes_back_unchanged() -> None:
