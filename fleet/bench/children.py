@@ -54,11 +54,15 @@ def wait_for_value(get: Callable[[], T | None], timeout: float, what: str) -> T:
 class Child:
     """``python ARGS`` in its own process group (pgid = pid), stdout and stderr in a temp file."""
 
-    def __init__(self, args: Sequence[str], prefix: Sequence[str] = ()) -> None:
+    def __init__(
+        self, args: Sequence[str], prefix: Sequence[str] = (), cwd: str | None = None
+    ) -> None:
         self.args = list(args)
         self._log: IO[bytes] = tempfile.TemporaryFile()  # noqa: SIM115 - closed by close()
+        # A prefix such as ``ip netns exec NS`` execs into Python: the pid stays the child's.
         self.proc = subprocess.Popen(
             [*prefix, sys.executable, *args],
+            cwd=cwd,
             stdout=self._log,
             stderr=subprocess.STDOUT,
             start_new_session=True,

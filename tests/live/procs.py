@@ -14,17 +14,14 @@ import contextlib
 import os
 import signal
 import subprocess
-import sys
-import tempfile
 import time
 import uuid
 from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import IO
 
 import psutil  # type: ignore[import-untyped]  # pulled in by rerun-sdk; no stubs installed
-import zenoh
 
+from fleet.bench.children import Child, open_when_up
 from fleet.bench.transport import free_port
 from tests.conftest import wait_until
 
@@ -47,19 +44,6 @@ wait_for = wait_until
 
 def unique_fleet(tag: str) -> str:
     return f"t-{tag}-{uuid.uuid4().hex[:8]}"
-
-
-def open_when_up(config: zenoh.Config, timeout: float = 15.0) -> zenoh.Session:
-    """A test's own Zenoh session, tried until the router it connects to (just started by the
-    test) answers; the last error after ``timeout`` s."""
-    deadline = time.monotonic() + timeout
-    while True:
-        try:
-            return zenoh.open(config)
-        except zenoh.ZError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.1)
 
 
 def pids_with(marker: str) -> list[int]:
@@ -102,30 +86,13 @@ def end_all(tree: Sequence[psutil.Process], timeout: float = 5.0) -> list[psutil
     return left
 
 
-class Process:
+class Process(Child):
     """A child in its own process group, output to a temp file, ended by pid (with its
     descendants, if it has to be killed)."""
 
     def __init__(self, args: list[str], prefix: Sequence[str] = ()) -> None:
-        self.args = args
-        self._log: IO[bytes] = tempfile.TemporaryFile()  # noqa: SIM115 - closed by close()
+        super().__init__(args, prefix, cwd=str(ROOT))
         self._tree: dict[int, psutil.Process] = {}
-        # A prefix such as ``ip netns exec NS`` execs into Python: the pid stays the child's.
-        self.proc = subprocess.Popen(
-            [*prefix, sys.executable, *args],
-            cwd=ROOT,
-            stdout=self._log,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-        )
-
-    @property
-    def pid(self) -> int:
-        return self.proc.pid
-
-    def output(self) -> str:
-        self._log.seek(0)
-        return self._log.read().decode(errors="replace")
 
     def tree(self) -> list[psutil.Process]:
         """The descendants of this process that still run: those it has now, and those seen at
@@ -136,10 +103,6 @@ class Process:
                     self._tree.setdefault(child.pid, child)
         return [p for p in self._tree.values() if not ended(p)]
 
-    def signal(self, signum: int) -> None:
-        if self.proc.poll() is None:
-            os.killpg(self.proc.pid, signum)
-
     def kill(self) -> int:
         """SIGKILL this process's group and, by pid, every descendant (collected before the
         kill); its exit status."""
@@ -149,14 +112,11 @@ class Process:
         end_all(tree)
         return code
 
-    def close(self) -> None:
-        self._log.close()
-
-    def stop(self, timeout: float = 10.0) -> int:
-        """SIGINT its group and wait; if it is still there after ``timeout`` s, :meth:`kill`.
-        Descendants still running after its exit are killed by pid too."""
+    def stop(self, signum: int = signal.SIGINT, timeout: float = 10.0) -> int:
+        """Signal its group (SIGINT) and wait; if it is still there after ``timeout`` s,
+        :meth:`kill`. Descendants still running after its exit are killed by pid too."""
         tree = self.tree()
-        self.signal(signal.SIGINT)
+        self.signal(signum)
         try:
             code = self.proc.wait(timeout)
         except subprocess.TimeoutExpired:
