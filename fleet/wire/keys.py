@@ -7,6 +7,10 @@ Everything of one fleet lives under ``fleet/{fleet}/``:
 - ``robots/{id}/cmd``: the unicycle command an agent computed from a frame
 - ``robots/{id}/telemetry``: the agent's internals for that frame
 - ``robots/{id}/alive``: liveliness token held while the agent runs
+- ``robots/{id}/base``: the command the robot's guard passes to its base (the only writer)
+- ``robots/{id}/guard``: the guard's ``GuardState`` (published on change, and answered to a
+  query), and the liveliness token the guard holds while it runs
+- ``estop``: the operator's ``EStop`` (``fleet stop`` / ``fleet go``)
 - ``recorder/alive``: liveliness token held by ``fleet record`` once it subscribes
 """
 
@@ -56,6 +60,27 @@ def telemetry(fleet: str, robot: str) -> str:
 
 def alive(fleet: str, robot: str) -> str:
     return f"{prefix(fleet)}/robots/{check_name('robot id', robot)}/alive"
+
+
+def base(fleet: str, robot: str) -> str:
+    return f"{prefix(fleet)}/robots/{check_name('robot id', robot)}/base"
+
+
+def guard(fleet: str, robot: str) -> str:
+    """The guard's state key and, in the liveliness space, its token."""
+    return f"{prefix(fleet)}/robots/{check_name('robot id', robot)}/guard"
+
+
+def estop(fleet: str) -> str:
+    return f"{prefix(fleet)}/estop"
+
+
+def all_bases(fleet: str) -> str:
+    return f"{prefix(fleet)}/robots/*/base"
+
+
+def all_guards(fleet: str) -> str:
+    return f"{prefix(fleet)}/robots/*/guard"
 
 
 def recorder_alive(fleet: str) -> str:

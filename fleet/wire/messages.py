@@ -20,7 +20,11 @@ SCHEMA = 1
 ENCODING = "application/msgpack"  # stated in each sample's Zenoh encoding field
 
 Kind = Literal["robot", "target"]
-Status = Literal["ok", "stale", "missing", "invalid", "no_targets", "fault", "stopped"]
+Status = Literal[
+    "ok", "stale", "missing", "invalid", "no_targets", "fault", "stopped", "estopped", "inactive"
+]
+ZeroReason = Literal["disarmed", "estopped", "no_agent", "timeout", "malformed", "stopping", ""]
+"""Why a guard sends zero to its base ("" while it passes the agent's commands on)."""
 
 
 def _finite(owner: str, **values: float) -> None:
@@ -53,6 +57,9 @@ class Frame(msgspec.Struct, frozen=True, kw_only=True):
     sent: float = 0.0  # s, wall clock (time.time()) when published: latency measurements
     schema: int = SCHEMA
     mocap_frame: int = -1  # the mocap system's own frame number (QTM's); -1 when it gives none
+    # The robots in the formation (agent and guard alive, armed, valid in mocap), as the bridge
+    # sees them; None (older bridges, sim/truth): every robot of the team.
+    active: list[str] | None = None
 
     def __post_init__(self) -> None:
         _finite("frame", stamp=self.stamp, sent=self.sent)
@@ -104,14 +111,54 @@ class Telemetry(msgspec.Struct, frozen=True, kw_only=True):
     safety_dw: float = 0.0  # rad/s, the filter's correction of w
 
 
-M = TypeVar("M", Frame, Command, Telemetry)
+class EStop(msgspec.Struct, frozen=True, kw_only=True):
+    """``fleet/{fleet}/estop``: engage (``engaged``) or release a latched stop.
+
+    ``robots`` empty means every robot. Released (``fleet go``), the robots are armed. Each
+    guard holds the resulting state of its own robot (:class:`GuardState`)."""
+
+    seq: int  # increasing per sender (``fleet stop/go`` use the wall clock in ns)
+    stamp: float  # s, wall clock of the operator's decision
+    engaged: bool
+    robots: list[str] = []
+    why: str = ""
+    sent: float = 0.0
+    schema: int = SCHEMA
+
+    def __post_init__(self) -> None:
+        _finite("estop", stamp=self.stamp, sent=self.sent)
+
+
+class GuardState(msgspec.Struct, frozen=True, kw_only=True):
+    """``fleet/{fleet}/robots/{id}/guard``: what a robot's guard holds and does.
+
+    Published on every change (and at 1 Hz), and answered to a query on the same key, so a
+    late joiner learns it. A guard starts disarmed."""
+
+    robot: str
+    armed: bool
+    why: str = ""  # the operator's text of the last e-stop or go, or "guard started"
+    estop_seq: int = -1  # the last EStop applied; -1 for none
+    zero: ZeroReason = "disarmed"  # why the base gets zero now ("" when it drives)
+    agent_alive: bool = False
+    v: float = 0.0  # the last command sent to the base
+    w: float = 0.0
+    forwarded: int = 0  # agent commands passed on
+    zeros: int = 0  # zero commands sent
+    dropped: int = 0  # malformed messages dropped
+    excess: int = 0  # agent commands received above the output rate (replaced before sent)
+    sent: float = 0.0
+    schema: int = SCHEMA
+
+
+M = TypeVar("M", Frame, Command, Telemetry, EStop, GuardState)
 LogFn = Callable[[str], None]
 """Where a component says something: a logger's method (``log.warning``), or a test's list."""
 
 _ENCODER = msgspec.msgpack.Encoder()
 
 
-def encode(message: Frame | Command | Telemetry) -> bytes:
+def encode(message: Frame | Command | Telemetry | EStop | GuardState) -> bytes:
     return _ENCODER.encode(message)
 
 

@@ -105,7 +105,7 @@ def test_messages_travel_as_msgpack_maps_with_field_names() -> None:
     # any msgpack client reads them by name (docs/protocol.md): not as positional arrays
     raw = msgspec.msgpack.decode(encode(_frame()))
     assert isinstance(raw, dict)
-    assert set(raw) == {"seq", "stamp", "bodies", "sent", "schema", "mocap_frame"}
+    assert set(raw) == {"seq", "stamp", "bodies", "sent", "schema", "mocap_frame", "active"}
     assert raw["schema"] == SCHEMA == 1
     assert raw["bodies"][0] == {
         "id": "r1",
