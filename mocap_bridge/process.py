@@ -1,8 +1,17 @@
 """``mocap-bridge``: the one place poses enter the fleet.
 
 Every frame a :class:`~mocap_bridge.source.Source` produces is published on
-``fleet/{fleet}/mocap/frame`` with the same ``seq``, ``stamp`` and bodies and a fresh ``sent``
-(wall clock at publication), straight from the source's callback: no queue, no extra thread.
+``fleet/{fleet}/mocap/frame`` with the same ``seq``, ``stamp`` and bodies, a fresh ``sent``
+(wall clock at publication) and ``active``, straight from the source's callback: no queue, no
+extra thread.
+
+``active`` is the team's robots that are in the formation (:mod:`mocap_bridge.active`): agent
+and guard alive (their liveliness tokens, with history, so tokens declared before the bridge
+count), the guard's newest ``GuardState`` armed (asked once at start with a query on
+``robots/*/guard``, then followed by subscription; a malformed one is counted and dropped), and
+the body valid in mocap, or invalid for less than ``--drop-after`` s of frame time. The team is
+``--team FILE``'s robots, else the robot bodies of the frames; ``--no-guards`` leaves the guard
+conditions out (agents run without guards).
 
 Sources (``--source NAME [ARG]``): ``sim`` (the simulator's truth), ``replay FILE`` (a recorded
 session), ``motioncapture TYPE --rig FILE`` (libmotioncapture) and ``qualisys HOST[:PORT] --rig
@@ -34,10 +43,11 @@ import zenoh
 from fleet.config.loader import ConfigError, load_team
 from fleet.config.rig import Rig, load_rig, team_problem
 from fleet.wire import exits, keys
-from fleet.wire.argtypes import positive_float
-from fleet.wire.messages import ENCODING, Frame, encode
+from fleet.wire.argtypes import non_negative_float, positive_float
+from fleet.wire.messages import ENCODING, Frame, GuardState, Inbox, encode
 from fleet.wire.runtime import StopFlag, setup_logging
 from fleet.wire.zsession import add_zenoh_args, config_from_args, wait_for_subscriber
+from mocap_bridge.active import DEFAULT_DROP_AFTER, ActiveSet
 from mocap_bridge.sim_source import SimSource
 from mocap_bridge.source import Source, SourceError, ThreadSource
 
@@ -120,16 +130,83 @@ has no second chance) and stops after the last."""
 _SUBSCRIBER_WAIT = 5.0  # s a replay waits for its first subscriber before frame 0
 
 
-class Forwarder:
-    """The frame callback: republish each frame with ``sent`` set to now."""
+class Membership:
+    """The Zenoh side of the active set: the token, guard-state and query callbacks feed one
+    :class:`~mocap_bridge.active.ActiveSet` under a lock, and each frame reads it."""
 
-    def __init__(self, publisher: zenoh.Publisher) -> None:
+    def __init__(self, active: ActiveSet) -> None:
+        self._active = active
+        self._lock = threading.Lock()
+        self._states = Inbox(GuardState, log=log.warning)
+        self._mismatched = 0  # well-formed states whose robot is not their key's
+        self._said: list[str] | None = None
+
+    @property
+    def dropped(self) -> int:
+        """Malformed guard states dropped (and those naming another robot than their key)."""
+        return self._states.dropped + self._mismatched
+
+    def on_agent(self, sample: zenoh.Sample) -> None:
+        robot = keys.robot_of(str(sample.key_expr))
+        if robot is not None:
+            with self._lock:
+                self._active.agent_token(robot, sample.kind == zenoh.SampleKind.PUT)
+
+    def on_guard_token(self, sample: zenoh.Sample) -> None:
+        robot = keys.robot_of(str(sample.key_expr))
+        if robot is not None:
+            with self._lock:
+                self._active.guard_token(robot, sample.kind == zenoh.SampleKind.PUT)
+
+    def on_guard_state(self, sample: zenoh.Sample) -> None:
+        if sample.kind != zenoh.SampleKind.PUT:
+            return
+        key = str(sample.key_expr)
+        robot = keys.robot_of(key)
+        state = self._states.decode(key, sample.payload.to_bytes())
+        if state is None or robot is None:
+            return
+        if state.robot != robot:
+            with self._lock:
+                self._mismatched += 1
+            log.warning(f"dropped a guard state of {state.robot!r} on {key}")
+            return
+        with self._lock:
+            self._active.guard_state(robot, armed=state.armed, sent=state.sent)
+
+    def on_reply(self, reply: zenoh.Reply) -> None:
+        """A guard's answer to the start-up query (an error reply is ignored)."""
+        if reply.ok is not None:
+            self.on_guard_state(reply.ok)
+
+    def __call__(self, frame: Frame) -> list[str]:
+        """The active robots of ``frame``; says so when the set changes."""
+        with self._lock:
+            active = self._active.frame(frame.bodies, frame.stamp)
+            changed = active != self._said
+            self._said = active
+        if changed:
+            log.info(f"active at frame {frame.seq}: {', '.join(active) or 'none'}")
+        return active
+
+
+class Forwarder:
+    """The frame callback: republish each frame with ``sent`` set to now and, with an
+    ``active`` function, the frame's active robots."""
+
+    def __init__(
+        self, publisher: zenoh.Publisher, active: Callable[[Frame], list[str]] | None = None
+    ) -> None:
         self._publisher = publisher
+        self._active = active
         self._lock = threading.Lock()
         self.forwarded = 0
 
     def __call__(self, frame: Frame) -> None:
-        out = msgspec.structs.replace(frame, sent=time.time())
+        if self._active is None:
+            out = msgspec.structs.replace(frame, sent=time.time())
+        else:
+            out = msgspec.structs.replace(frame, active=self._active(frame), sent=time.time())
         self._publisher.put(encode(out))
         with self._lock:
             self.forwarded += 1
@@ -141,14 +218,19 @@ def main(
     *,
     source: str = "sim",
     options: SourceOptions | None = None,
+    team: Sequence[str] | None = None,
+    guards: bool = True,
+    drop_after: float = DEFAULT_DROP_AFTER,
     stop: StopFlag | None = None,
 ) -> int:
     """Bridge frames from the named source until stopped (or, for a replay, until its last
-    frame is out); the process's exit status."""
+    frame is out), each with the active robots of ``team`` (None: the frames' robots; with
+    ``guards``, those whose guard is alive and armed); the process's exit status."""
     make_source = SOURCES.get(source)
     if make_source is None:
         raise ValueError(f"unknown source {source!r}, expected one of {', '.join(SOURCES)}")
     options = options if options is not None else SourceOptions()
+    membership = Membership(ActiveSet(team, drop_after=drop_after, guards=guards))
     if stop is None:
         stop = StopFlag()
     try:
@@ -156,12 +238,20 @@ def main(
     except zenoh.ZError as err:
         log.error(f"cannot open the zenoh session: {err}")
         return exits.FAILURE
+    liveliness = session.liveliness()
     with (
         session,
+        liveliness.declare_subscriber(keys.all_alive(fleet), membership.on_agent, history=True),
+        liveliness.declare_subscriber(
+            keys.all_guards(fleet), membership.on_guard_token, history=True
+        ),
+        session.declare_subscriber(keys.all_guards(fleet), membership.on_guard_state),
         session.declare_publisher(keys.frame(fleet), encoding=zenoh.Encoding(ENCODING)) as pub,
         make_source(session, fleet, options) as frames,  # closed first: no forwarding after
     ):
-        forwarder = Forwarder(pub)
+        if guards:  # the guards' states so far; the subscriber has the changes from here on
+            session.get(keys.all_guards(fleet), membership.on_reply)
+        forwarder = Forwarder(pub, membership)
         ends = source in _ENDS
         if ends and not wait_for_subscriber(pub, _SUBSCRIBER_WAIT, stop) and not stop.is_set():
             log.warning(f"nobody subscribes after {_SUBSCRIBER_WAIT:g} s: replaying anyway")
@@ -170,7 +260,10 @@ def main(
         while not stop.wait(0.1):
             if ends and isinstance(frames, ThreadSource) and frames.finished:
                 break
-    log.info(f"forwarded {forwarder.forwarded} frames, dropped {frames.dropped} malformed")
+    log.info(
+        f"forwarded {forwarder.forwarded} frames, dropped {frames.dropped} malformed, "
+        f"dropped {membership.dropped} malformed guard states"
+    )
     return exits.OK
 
 
@@ -197,7 +290,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--team",
         metavar="FILE",
-        help="fleet file to check the rig against: exit 2 unless every robot has its body",
+        help="fleet (or scenario) file: its robots, in order, are those the frames' active "
+        "lists are chosen from (default: the robot bodies of the frames); with --rig, exit 2 "
+        "unless every robot has its body",
+    )
+    p.add_argument(
+        "--no-guards",
+        action="store_true",
+        help="a robot is active without a guard (its agent alive and its body seen suffice): "
+        "for setups that run agents without guards",
+    )
+    p.add_argument(
+        "--drop-after",
+        type=non_negative_float,
+        default=DEFAULT_DROP_AFTER,
+        metavar="S",
+        help="a robot whose body is invalid or missing for S s of frame time leaves the active "
+        f"set (default: {DEFAULT_DROP_AFTER:g})",
     )
     p.add_argument(
         "--mocap-option",
@@ -226,10 +335,8 @@ def cli(argv: Sequence[str] | None = None) -> int:
     setup_logging(NAME)
     try:
         rig = load_rig(args.rig) if args.rig is not None else None
-        if args.team is not None:
-            if rig is None:
-                raise ConfigError(args.team, None, "--team needs a --rig to check")
-            team = load_team(args.team)
+        team = load_team(args.team) if args.team is not None else None
+        if team is not None and rig is not None:
             problem = team_problem(rig, [(r.id, r.body) for r in team.robots])
             if problem is not None:
                 raise ConfigError(args.team, None, problem)
@@ -267,7 +374,16 @@ def cli(argv: Sequence[str] | None = None) -> int:
         mocap_options=tuple(mocap_options.items()),
     )
     try:
-        return main(config, args.fleet, source=name, options=options, stop=stop)
+        return main(
+            config,
+            args.fleet,
+            source=name,
+            options=options,
+            team=[r.id for r in team.robots] if team is not None else None,
+            guards=not args.no_guards,
+            drop_after=args.drop_after,
+            stop=stop,
+        )
     except (SourceError, ConfigError) as err:
         log.error(str(err))
         return exits.USAGE
