@@ -109,6 +109,16 @@ class SimWorld:
         self._runs.pop(robot, None)  # the next step starts a run from the pose it has then
         return True
 
+    def refresh(self, robot: str) -> bool:
+        """``robot`` got the command it holds once more (a guard's heartbeat): hold it from now
+        on, in the same run, so the integration goes on in one piece; False when it holds
+        none (never commanded, or stopped by the timeout: :meth:`command` it then)."""
+        held = self._held.get(robot)
+        if held is None:
+            return False
+        self._held[robot] = held._replace(received=self._time)
+        return True
+
     def step(self, dt: float) -> None:
         """Advance ``dt`` s: every robot moves under the command it holds at the start."""
         _check_positive("dt", dt)

@@ -2,9 +2,16 @@
 
 It publishes the scenario's ground truth, one :class:`~fleet.wire.messages.Frame` per frame tick on
 ``fleet/{fleet}/sim/truth``, and moves each robot under the newest command it received on
-``fleet/{fleet}/robots/{id}/cmd``. Simulation time runs at ``--speed`` times the wall clock;
-every result depends on simulation time only, so a faster run gives the same trajectories for
-the same commands at the same simulation times.
+``fleet/{fleet}/robots/{id}/base``: what the robot's guard passes to its base, as on the
+hardware (``--input cmd``: the agents' own ``robots/{id}/cmd``, for runs without guards).
+Simulation time runs at ``--speed`` times the wall clock; every result depends on simulation
+time only, so a faster run gives the same trajectories for the same commands at the same
+simulation times.
+
+A guard repeats its newest command at the frame rate (the same ``frame_seq``) as a heartbeat:
+a repeat only renews the hold, in the same integration run, so it neither moves the robot
+differently nor counts as a new answer; a command for an older frame than one already taken
+(overtaken on the way) is ignored.
 
 Exit status (:mod:`fleet.wire.exits`): OK (0) after the last frame or on SIGINT/SIGTERM, FAILURE
 (1) when the Zenoh session cannot be opened, USAGE (2) for a bad scenario or flags, NOT_ALIVE (3)
@@ -34,6 +41,8 @@ from fleet.wire.zsession import add_zenoh_args, config_from_args, wait_for_subsc
 from sim.kinematics import DEFAULT_CMD_TIMEOUT, SimWorld
 
 NAME = "fleet-sim"
+INPUTS = {"base": keys.all_bases, "cmd": keys.all_cmds}
+"""``--input``: which commands move the robots, the guards' (``base``) or the agents'."""
 DEFAULT_SUBSTEPS = 4
 DEFAULT_ALIVE_TIMEOUT = 30.0  # s of wall time
 
@@ -47,6 +56,8 @@ log = logging.getLogger(__name__)
 class SimStats:
     frames: int = 0  # frames published
     commands: int = 0  # commands applied to a scenario robot
+    repeats: int = 0  # repeats of the command a robot holds (heartbeats): the hold renewed
+    overtaken: int = 0  # commands for an older frame than one already applied: ignored
     unknown: int = 0  # well-formed commands for a robot the scenario does not have
     malformed: int = 0  # dropped by the Inbox
     timeouts: int = 0  # robots stopped because their newest command went stale
@@ -57,7 +68,8 @@ class SimStats:
 
     def summary(self) -> str:
         return (
-            f"published {self.frames} frames, received {self.commands} commands, "
+            f"published {self.frames} frames, received {self.commands} commands "
+            f"({self.repeats} repeats, {self.overtaken} overtaken ignored), "
             f"dropped {self.malformed} malformed, ignored {self.unknown} for unknown robots, "
             f"stopped {self.timeouts} robots by timeout, {self.late_frames} frames without "
             f"every command, {self.pause_stops} stops caused by its own pauses ignored; "
@@ -66,7 +78,8 @@ class SimStats:
 
 
 class _CommandSink:
-    """The ``robots/*/cmd`` callback: decode, then hold the command at the current sim time."""
+    """The ``robots/*/base`` (or ``cmd``) callback: decode, then hold the command at the
+    current sim time; a repeat of the held command renews the hold."""
 
     def __init__(self, world: SimWorld, lock: threading.Lock, stats: SimStats) -> None:
         self._world = world
@@ -78,6 +91,8 @@ class _CommandSink:
         self._published: int | None = None  # the newest frame, when the sim holds frames
         self._inbox = Inbox(Command, log=log.warning)
         self._unknown_said: set[str] = set()
+        self._taken: dict[str, tuple[int, float, float]] = {}  # robot -> its newest command
+        self._newest: dict[str, int] = {}  # robot -> the newest frame_seq it was commanded
 
     @property
     def malformed(self) -> int:
@@ -88,15 +103,23 @@ class _CommandSink:
             return
         key = str(sample.key_expr)
         command = self._inbox.decode(key, sample.payload.to_bytes())
-        if command is None:
-            return
+        if command is not None:
+            self.take(key, command)
+
+    def take(self, key: str, command: Command) -> None:
+        """Hold ``command``, which came on ``key``, unless it is a stop caused by the sim's own
+        pause, a repeat (the hold renewed) or overtaken."""
         robot = keys.robot_of(key)
         if command.frame_seq < 0 and robot is not None and self._pause_stop(robot):
             return
         with self._lock:
+            if robot is not None and self._repeat(robot, command):
+                return
             known = robot is not None and self._world.command(robot, command.v, command.w)
-            if known:
+            if known and robot is not None:
                 self._stats.commands += 1
+                self._taken[robot] = (command.frame_seq, command.v, command.w)
+                self._newest[robot] = max(command.frame_seq, self._newest.get(robot, -1))
             else:
                 self._stats.unknown += 1
         if known and robot is not None:
@@ -104,6 +127,20 @@ class _CommandSink:
         if not known and key not in self._unknown_said:
             self._unknown_said.add(key)
             log.warning(f"ignoring commands on {key}: not a robot of this scenario")
+
+    def _repeat(self, robot: str, command: Command) -> bool:
+        """Whether ``command`` needs no new hold (the caller holds the world's lock): a repeat
+        of the one ``robot`` holds (its hold renewed), or one for an older frame than a
+        command already taken (a heartbeat overtaken by the next command on the way)."""
+        if self._taken.get(robot) == (command.frame_seq, command.v, command.w):
+            if self._world.refresh(robot):
+                self._stats.repeats += 1
+                return True
+            return False  # the sim's own timeout dropped it: hold it again
+        if 0 <= command.frame_seq < self._newest.get(robot, -1):
+            self._stats.overtaken += 1
+            return True
+        return False
 
     def published(self, seq: int) -> None:
         """Note that frame ``seq`` went out and the sim holds each frame for the commands."""
@@ -116,7 +153,11 @@ class _CommandSink:
         (the newest frame is k, see :meth:`published`), and ``robot`` already answered k. Its
         stale window ran out because the sim paused the frames, which a real rig never does,
         so the stop is counted and not applied. (Applied, it would stop the robot for part of
-        a frame that in lockstep it drives through.)"""
+        a frame that in lockstep it drives through.) The same holds for the guard's zero on
+        its own timeout, and for its repeats of the agent's stale stop. Any other stop without
+        a frame is applied: the guard's zero for a gone agent is once the next frame is out
+        (the guard repeats it at the frame rate); an e-stop's zeros carry the agent's
+        ``frame_seq``, and are never taken for this."""
         with self._answered:
             newest = self._waiting if self._waiting is not None else self._published
             if newest is None or self._answers.get(robot, (-1, 0.0))[0] < newest:
@@ -125,8 +166,19 @@ class _CommandSink:
         return True
 
     def answered(self, robot: str, frame_seq: int) -> None:
-        """Note that ``robot``'s agent answered frame ``frame_seq`` (now, by the wall clock)."""
+        """Note that ``robot``'s agent answered frame ``frame_seq`` (now, by the wall clock).
+
+        Only a newer frame is an answer: a stop without a frame (-1: the agent's stale stop,
+        or the guard's zero when the agent is gone or silent) or a frame already answered
+        (the guard's repeat) leaves the robot's answer, and the time it came, as they were,
+        so a robot whose agent is gone stops counting as active after ``wait_for``'s
+        ``active`` s however long its guard keeps sending."""
+        if frame_seq < 0:
+            return
         with self._answered:
+            newest = self._answers.get(robot)
+            if newest is not None and frame_seq <= newest[0]:
+                return
             self._answers[robot] = (frame_seq, time.monotonic())
             self._answered.notify_all()
 
@@ -249,9 +301,15 @@ def main(
     start_when_alive: bool = False,
     alive_timeout: float = DEFAULT_ALIVE_TIMEOUT,
     wait_for_commands: float = 0.0,
+    source: str = "base",
     stop: StopFlag | None = None,
 ) -> int:
-    """Run ``scenario`` over a session opened from ``config``; the process's exit status."""
+    """Run ``scenario`` over a session opened from ``config``, moving the robots under the
+    commands of ``source`` (``base``: the guards', ``cmd``: the agents'); the process's exit
+    status."""
+    inputs = INPUTS.get(source)
+    if inputs is None:
+        raise ValueError(f"unknown input {source!r}, expected one of {', '.join(INPUTS)}")
     if not (math.isfinite(speed) and speed > 0.0):
         raise ValueError(f"speed must be finite and > 0, got {speed!r}")
     if substeps < 1:
@@ -270,7 +328,7 @@ def main(
     status = exits.OK
     with (
         session,
-        session.declare_subscriber(keys.all_cmds(fleet), sink),
+        session.declare_subscriber(inputs(fleet), sink),
         session.declare_publisher(keys.truth(fleet), encoding=zenoh.Encoding(ENCODING)) as pub,
     ):
         if start_when_alive:
@@ -288,7 +346,7 @@ def main(
             steps = frame_count(scenario)
             log.info(
                 f"running {scenario.name!r}: {steps} frames at {scenario.rate:g} Hz, "
-                f"speed x{speed:g}, on {keys.truth(fleet)}"
+                f"speed x{speed:g}, on {keys.truth(fleet)}, moved by {inputs(fleet)}"
             )
             run(
                 world,
@@ -361,6 +419,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="integrate each frame only once every active agent answered it, or after S s of "
         "wall time (default: 0, never wait)",
     )
+    p.add_argument(
+        "--input",
+        choices=sorted(INPUTS),
+        default="base",
+        help="what moves the robots: base, the guards' robots/ID/base (as on the hardware; "
+        "the default), or cmd, the agents' robots/ID/cmd (runs without guards)",
+    )
     add_zenoh_args(p)
     return p
 
@@ -389,5 +454,6 @@ def cli(argv: Sequence[str] | None = None) -> int:
         start_when_alive=args.start_when_alive,
         alive_timeout=args.alive_timeout,
         wait_for_commands=args.wait_for_commands,
+        source=args.input,
         stop=stop,
     )

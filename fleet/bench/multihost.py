@@ -134,7 +134,11 @@ class CutLink:
         must be up before the next starts."""
         hosts = self.hosts
         hub = hosts.exec_prefix(hosts.hub)
-        self.start("-m", "mocap_bridge", "--source", "sim", *self._hub_local(), prefix=hub)
+        # no guards here: the agents' commands move the sim (--input cmd), and a robot is
+        # active without a guard (--no-guards)
+        self.start(
+            "-m", "mocap_bridge", "--source", "sim", "--no-guards", *self._hub_local(), prefix=hub
+        )
         k = self.cut_index
         onboard = hosts.exec_prefix(hosts.hosts[k])
         base = f"tcp/127.0.0.1:{free_port()}"  # the robot-local router, in the robot's namespace
@@ -176,6 +180,8 @@ class CutLink:
             "--speed",
             str(self.speed),
             "--start-when-alive",
+            "--input",
+            "cmd",
             "--cmd-timeout",
             str(self.cmd_timeout),
             *self._hub_local(),

@@ -153,7 +153,11 @@ def main(
         _python("fleet", "router", "--listen", listen, "--no-multicast-scouting"),
         essential=True,
     )
-    bridge = Child("bridge", _python("mocap_bridge", "--source", "sim", *common), essential=True)
+    bridge = Child(
+        "bridge",
+        _python("mocap_bridge", "--source", "sim", "--team", scenario_path, "--no-guards", *common),
+        essential=True,
+    )
     agents = {
         r.id: Child(
             f"agent {r.id}",
@@ -173,6 +177,8 @@ def main(
             "--start-when-alive",
             "--wait-for-commands",
             f"{wait:.6f}",
+            "--input",
+            "cmd",
             *common,
         ),
         essential=True,

@@ -446,7 +446,9 @@ def test_a_live_recording_replayed_through_the_bridge_drives_every_agent_again(
         for robot in ids:
             procs.start("-m", "robot_agent", str(live_run.scenario), "--robot", robot, *common)
         wait_for(lambda: watch.alive == set(ids), 30.0, "every agent's token")
-        bridge = procs.start("-m", "mocap_bridge", "--source", "replay", str(live_run.rrd), *common)
+        bridge = procs.start(  # the agents run without guards here
+            "-m", "mocap_bridge", "--source", "replay", str(live_run.rrd), "--no-guards", *common
+        )
         assert bridge.proc.wait(DURATION + 30.0) == 0
         last = len(series.times) - 1
         wait_for(  # the last frame is never overwritten by a newer one: each agent takes it

@@ -1,5 +1,8 @@
 """The fleet as separate processes: outside tools, a killed agent, frame consistency (also
-when a teammate is absent from the frames or marked invalid)."""
+when a teammate is absent from the frames or marked invalid).
+
+These run agents without guards: the sim is moved by the agents' own commands (``--input
+cmd``) and the bridge counts a robot active without a guard (``--no-guards``)."""
 
 from __future__ import annotations
 
@@ -149,9 +152,11 @@ def test_killed_agent_stops_its_robot_and_rejoins_when_restarted(
     fleet = unique_fleet("kill")
     watch = Watch(client, fleet)
     common = child_args(endpoint, fleet)
-    procs.start("-m", "mocap_bridge", "--source", "sim", *common)
+    procs.start("-m", "mocap_bridge", "--source", "sim", "--no-guards", *common)
     _agents(procs, SCENARIO, endpoint, fleet)
-    procs.start("-m", "sim", str(SCENARIO), "--speed", "2", "--start-when-alive", *common)
+    procs.start(
+        "-m", "sim", str(SCENARIO), "--speed", "2", "--start-when-alive", "--input", "cmd", *common
+    )
     wait_for(lambda: len(watch.truth) > 100, 30.0, "two seconds of sim time")
     victim = next(p for p in procs if "r3" in p.args)
     os.kill(victim.pid, signal.SIGKILL)
@@ -180,11 +185,13 @@ def test_every_agent_reports_the_same_a_rot_for_a_frame(
     fleet = unique_fleet("arot")
     watch = Watch(client, fleet)
     common = child_args(endpoint, fleet)
-    procs.start("-m", "mocap_bridge", "--source", "sim", *common)
+    procs.start("-m", "mocap_bridge", "--source", "sim", "--no-guards", *common)
     _agents(procs, SCENARIO, endpoint, fleet)
     # x2, not x4: on a loaded 2-core machine at x4 fewer than half the frames got every
     # agent's answer in time, which says nothing about whether the answers agree
-    procs.start("-m", "sim", str(SCENARIO), "--speed", "2", "--start-when-alive", *common)
+    procs.start(
+        "-m", "sim", str(SCENARIO), "--speed", "2", "--start-when-alive", "--input", "cmd", *common
+    )
     wait_for(lambda: len(watch.truth) > 200, 30.0, "four seconds of sim time")
     with watch.lock:
         by_frame: dict[int, list[float]] = {}

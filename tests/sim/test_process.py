@@ -126,7 +126,7 @@ def test_a_command_moves_the_robot_as_integrate_predicts_until_it_times_out(
         wait_until(lambda: len(truth) >= 3, 10.0, "three frames")
         first = truth.decoded(Frame)[-1]
         command = Command(seq=0, stamp=first.stamp, frame_seq=first.seq, v=v, w=w, sent=time.time())
-        bus.put(keys.cmd(fleet_name, "r1"), encode(command), encoding=zenoh.Encoding(ENCODING))
+        bus.put(keys.base(fleet_name, "r1"), encode(command), encoding=zenoh.Encoding(ENCODING))
         assert sim.wait(20.0) == 0
         wait_until(lambda: truth.decoded(Frame)[-1].seq == 59, 5.0, "the last frame")
         frames = truth.decoded(Frame)
@@ -159,14 +159,14 @@ def test_a_command_moves_the_robot_as_integrate_predicts_until_it_times_out(
 def test_malformed_commands_are_dropped_and_the_sim_carries_on(
     spawn: Spawn, router: str, bus: zenoh.Session, fleet_name: str, tmp_path: Path
 ) -> None:
-    key = keys.cmd(fleet_name, "r1")
+    key = keys.base(fleet_name, "r1")
     with Recorder(bus, keys.truth(fleet_name)) as truth:
         sim = _sim(spawn, _scenario(tmp_path, 2.0), router, fleet_name)
         wait_until(lambda: len(truth) >= 2, 10.0, "two frames")
         bus.put(key, b"\xc1 not msgpack")
         bad_type = {"seq": 0, "stamp": 0.0, "frame_seq": 0, "v": "fast", "w": 0.0}
         bus.put(key, msgspec.msgpack.encode(bad_type))
-        bus.put(keys.cmd(fleet_name, "r9"), encode(Command(seq=0, stamp=0, frame_seq=0, v=1, w=0)))
+        bus.put(keys.base(fleet_name, "r9"), encode(Command(seq=0, stamp=0, frame_seq=0, v=1, w=0)))
         bus.put(key, encode(Command(seq=1, stamp=0.0, frame_seq=0, v=0.2, w=0.0)))
         start = _pose(truth.decoded(Frame)[0], "r1")
         wait_until(
@@ -177,6 +177,39 @@ def test_malformed_commands_are_dropped_and_the_sim_carries_on(
     assert "dropped 2 malformed" in out
     assert "ignored 1 for unknown robots" in out
     assert "received 1 commands" in out
+
+
+@pytest.mark.parametrize(
+    ("extra", "moves", "ignored"),
+    [((), "base", "cmd"), (("--input", "cmd"), "cmd", "base")],
+    ids=["default-base", "input-cmd"],
+)
+def test_the_robots_move_under_the_chosen_input_only(
+    spawn: Spawn,
+    router: str,
+    bus: zenoh.Session,
+    fleet_name: str,
+    tmp_path: Path,
+    extra: tuple[str, ...],
+    moves: str,
+    ignored: str,
+) -> None:
+    """The guards' base by default (as on the hardware); the agents' cmd with ``--input cmd``:
+    r1 gets a command on the chosen key, r2 on the other; only r1 moves."""
+    key = {"base": keys.base, "cmd": keys.cmd}
+    with Recorder(bus, keys.truth(fleet_name)) as truth:
+        sim = _sim(spawn, _scenario(tmp_path, 2.0), router, fleet_name, *extra)
+        wait_until(lambda: len(truth) >= 2, 10.0, "two frames")
+        command = encode(Command(seq=0, stamp=0.0, frame_seq=0, v=0.2, w=0.0))
+        bus.put(key[moves](fleet_name, "r1"), command, encoding=zenoh.Encoding(ENCODING))
+        bus.put(key[ignored](fleet_name, "r2"), command, encoding=zenoh.Encoding(ENCODING))
+        assert sim.wait(20.0) == 0
+        wait_until(lambda: truth.decoded(Frame)[-1].seq == 39, 5.0, "the last frame")
+        first, last = truth.decoded(Frame)[0], truth.decoded(Frame)[-1]
+    assert _pose(last, "r1") != _pose(first, "r1")
+    assert _pose(last, "r2") == _pose(first, "r2")
+    assert f"robots/*/{moves}" in sim.output()
+    assert "received 1 commands" in sim.output()
 
 
 def test_start_when_alive_waits_for_every_agents_token(
@@ -306,3 +339,109 @@ def test_a_stop_while_the_sim_integrates_the_frame_it_held_is_not_applied() -> N
     assert not sink._pause_stop("r2")
     sink.published(4)  # frame 4 went out: r1 has not answered it, its stop counts
     assert not sink._pause_stop("r1")
+
+
+def _cmd(frame_seq: int, v: float = 0.2, w: float = 0.5) -> Command:
+    return Command(seq=0, stamp=0.0, frame_seq=frame_seq, v=v, w=w)
+
+
+R1 = keys.base("f", "r1")
+
+
+def _held_v(world: SimWorld, robot: str = "r1") -> float | None:
+    held = world.held(robot)
+    return None if held is None else held.v
+
+
+def _world_sink(cmd_timeout: float = 0.5) -> tuple[_CommandSink, SimWorld, SimStats]:
+    scenario = decode_scenario(SCENARIO.format(duration=1.0, rate=20.0), "s.toml", [])
+    world = SimWorld.from_scenario(scenario, cmd_timeout)
+    stats = SimStats()
+    return _CommandSink(world, threading.Lock(), stats), world, stats
+
+
+def test_a_guards_repeat_renews_the_hold_in_one_integration_run() -> None:
+    """The guard repeats its newest command as a heartbeat: the robot goes on in the same
+    run, so its pose is one exact integration from where the command was first taken, to the
+    last bit, and the repeat is not a second command."""
+    sink, world, stats = _world_sink()
+    start = world.pose("r1")
+    sink.take(R1, _cmd(0))
+    for n in range(1, 9):
+        world.step(DT)
+        if n % 2 == 0:
+            sink.take(R1, _cmd(0))  # at twice the frame rate
+    assert world.pose("r1") == integrate(start, 0.2, 0.5, 8 * DT)
+    assert (stats.commands, stats.repeats) == (1, 4)
+
+
+def test_repeats_keep_the_sims_own_timeout_from_stopping_the_robot() -> None:
+    sink, world, stats = _world_sink(cmd_timeout=0.1)
+    sink.take(R1, _cmd(0))
+    for _ in range(16):  # 0.2 s, twice the timeout, repeated every 2 steps (0.025 s)
+        world.step(DT)
+        sink.take(R1, _cmd(0))
+    assert world.held("r1") is not None
+    assert world.timeouts == 0
+    for _ in range(16):  # the repeats stop (the guard died): the sim's timeout stops it
+        world.step(DT)
+    assert world.held("r1") is None
+    assert world.timeouts == 1
+    sink.take(R1, _cmd(0))  # the same command again after the timeout is held anew
+    assert world.held("r1") is not None
+    assert stats.commands == 2
+
+
+def test_a_command_for_an_older_frame_after_a_newer_one_is_ignored() -> None:
+    sink, world, stats = _world_sink()
+    sink.take(R1, _cmd(5, v=0.1))
+    sink.take(R1, _cmd(4, v=0.2))  # a heartbeat of frame 4 overtaken by frame 5's command
+    assert _held_v(world) == 0.1
+    assert (stats.commands, stats.overtaken) == (1, 1)
+
+
+def test_a_robot_whose_guard_sends_only_repeats_and_stops_is_not_waited_for() -> None:
+    """Its agent answered frame 3 and died: its guard repeats, then sends zeros with
+    frame_seq -1 at the frame rate. Neither is an answer, so once its answer is older than
+    ``active``, the sim no longer waits for it."""
+    sink, _, _ = _world_sink()
+    sink.take(R1, _cmd(3))
+    time.sleep(0.06)
+    sink.take(R1, _cmd(3))  # the guard's repeat
+    sink.take(R1, _cmd(-1, v=0.0, w=0.0))  # its zero: the agent is gone
+    sink.take(R1, _cmd(-1, v=0.0, w=0.0))  # and its repeat
+    assert sink.wait_for(4, timeout=0.0, active=0.05)
+    sink.take(R1, _cmd(4))  # a (restarted) agent answers again: active and answered
+    sink.take(keys.base("f", "r2"), _cmd(3))  # r2 is late
+    assert not sink.wait_for(4, timeout=0.0, active=0.05)
+
+
+def test_a_guards_zero_without_a_frame_waits_out_the_sims_pause_then_applies() -> None:
+    """r1 answered frame 3, which the sim holds (or integrates): a zero with frame_seq -1 and
+    its repeats are the pause's doing and are not applied; once frame 4 is out, the next
+    repeat is a stop and is applied."""
+    sink, world, stats = _world_sink()
+    sink.published(3)
+    sink.take(R1, _cmd(3))
+    for _ in range(3):
+        sink.take(R1, _cmd(-1, v=0.0, w=0.0))
+    assert _held_v(world) == 0.2
+    assert stats.pause_stops == 3
+    sink.published(4)
+    sink.take(R1, _cmd(-1, v=0.0, w=0.0))
+    assert _held_v(world) == 0.0
+    assert stats.pause_stops == 3
+
+
+def test_an_estops_zero_keeps_the_frame_seq_and_is_applied_during_a_pause() -> None:
+    """E-stopped, the guard sends zeros with the agent's frame_seq: a stop, even while the
+    sim holds that frame; not a new answer; released, the agent's command is held again."""
+    sink, world, stats = _world_sink()
+    sink.published(3)
+    sink.take(R1, _cmd(3))
+    sink.take(R1, _cmd(3, v=0.0, w=0.0))  # e-stopped
+    assert world.held("r1") == (0.0, 0.0, 0.0)
+    sink.take(R1, _cmd(3, v=0.0, w=0.0))  # its heartbeat
+    sink.take(R1, _cmd(3))  # released: the agent's command passes again
+    assert _held_v(world) == 0.2
+    assert (stats.commands, stats.repeats, stats.pause_stops) == (3, 1, 0)
