@@ -18,8 +18,13 @@ from typing import Annotated, Any, Literal, NamedTuple, dataclass_transform
 
 import msgspec
 
-from fleet.control.params import Method, Order
 from fleet.control.robots import DEFAULT_MODEL, MODELS, ModelName, RobotModel
+
+# The same Literals as fleet.control.params.Method and .Order (test_schema_names.py holds them
+# equal), spelled here so that reading a file imports no numpy: params imports the safety
+# filter, which imports numpy, and robot-guard loads a fleet file with zenoh and msgspec only.
+Method = Literal["hull", "center", "clearance"]
+Order = Literal["angular", "listed"]
 
 __all__ = [
     "Control",

@@ -1,0 +1,380 @@
+"""The robot-guard process: the only writer to a robot's base.
+
+``robot-guard FILE --robot ID [--timeout S] [--rate HZ] [--speed K] [ROS 2 flags] [zenoh
+flags]``. It runs beside the agent, on the robot's computer. It subscribes to the agent's
+``robots/{id}/cmd``, watches the agent's liveliness token ``robots/{id}/alive`` and the
+operator's ``estop``, and sends what :class:`robot_guard.guard.Guard` decides to the base: a
+msgpack ``Command`` on ``robots/{id}/base`` and, for a ROS 2 robot, ``cmd_vel`` (see
+:mod:`fleet.wire.ros2`; a TurtleBot3 keeps its last cmd_vel, so the guard's steady rate and
+its zeros are what stop it). It holds the liveliness token ``robots/{id}/guard`` and publishes
+its ``GuardState`` there on every change and at 1 Hz, and answers a query on that key with it.
+
+E-stops, commands and the agent's token are handled in the Zenoh callbacks, so a stop reaches
+the base without waiting for the main loop, which only runs the clock (timeouts, slots,
+heartbeats). SIGINT and SIGTERM stop it after one last zero.
+
+It imports zenoh and msgspec only; rosbags only when ROS 2 output is on.
+
+Exit status (:mod:`fleet.wire.exits`): OK (0) after a clean stop, FAILURE (1) when Zenoh fails,
+USAGE (2) for a bad file, robot or flag.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, NamedTuple
+
+import zenoh
+
+from fleet.config.loader import ConfigError, load_team
+from fleet.config.schema import Team
+from fleet.wire import exits, keys
+from fleet.wire.argtypes import positive_float
+from fleet.wire.messages import ENCODING, Command, EStop, GuardState, Inbox, encode
+from fleet.wire.runtime import StopFlag, setup_logging
+from fleet.wire.zsession import add_zenoh_args, config_from_args
+from robot_guard.guard import DEFAULT_TIMEOUT, Guard, ToBase
+
+if TYPE_CHECKING:
+    from fleet.wire.ros2 import KeyFormat
+
+NAME = "robot-guard"
+MAX_WAIT = 0.05  # s, longest the loop sleeps before it looks at the stop flag again
+STATE_PERIOD = 1.0  # s between two GuardState publications when nothing changes
+
+log = logging.getLogger(__name__)
+
+
+class Ros2Out(NamedTuple):
+    """Where and how the guard also sends the base command as ROS 2 cmd_vel."""
+
+    namespace: str
+    stamped: bool = False
+    key_format: KeyFormat = "bridge"
+    domain: int = 0
+    frame_id: str = ""
+
+
+class Summary(NamedTuple):
+    forwarded: int  # agent commands passed on
+    zeros: int  # zeros sent
+    dropped: int  # malformed commands (and e-stops) dropped
+    excess: int  # agent commands replaced before their slot
+
+    def line(self) -> str:
+        return (
+            f"{self.forwarded} commands forwarded, {self.zeros} zeros, "
+            f"{self.dropped} malformed dropped, {self.excess} above the output rate"
+        )
+
+
+BaseSink = Callable[[float, float, int, float], None]
+"""Sends (v, w, frame_seq, stamp) to the base."""
+
+
+class _Node:
+    """The guard between Zenoh's threads and the clock loop: one lock, outputs sent at once."""
+
+    def __init__(
+        self,
+        guard: Guard,
+        to_base: BaseSink,
+        to_state: Callable[[GuardState], None],
+    ) -> None:
+        self.guard = guard
+        self._to_base = to_base
+        self._to_state = to_state
+        self.lock = threading.Lock()
+        self.wake = threading.Event()
+        self._status = guard.status()
+        self._state_at = -math.inf
+
+    def handle(self, event: Callable[[float], ToBase | None]) -> None:
+        """Run one event of the guard now; send its output and, if it changed, the state."""
+        with self.lock:
+            now = time.monotonic()
+            self._send(event(now), now)
+        self.wake.set()
+
+    def state(self) -> GuardState:
+        with self.lock:
+            return self.guard.state(time.time())
+
+    def due(self) -> float:
+        with self.lock:
+            return min(self.guard.wake_at(), self._state_at + STATE_PERIOD)
+
+    def tick(self) -> None:
+        with self.lock:
+            now = time.monotonic()
+            self._send(self.guard.tick(now), now)
+            if now >= self._state_at + STATE_PERIOD:
+                self._publish_state(now)
+
+    def _send(self, out: ToBase | None, now: float) -> None:
+        if out is not None:
+            self._to_base(out.v, out.w, out.frame_seq, out.stamp)
+        if self.guard.status() != self._status:
+            self._publish_state(now)
+
+    def _publish_state(self, now: float) -> None:
+        self._status = self.guard.status()
+        self._state_at = now
+        self._to_state(self.guard.state(time.time()))
+
+
+def main(
+    team: Team,
+    robot_id: str,
+    config: zenoh.Config,
+    *,
+    fleet: str,
+    rate: float,
+    timeout: float = DEFAULT_TIMEOUT,
+    ros2: Ros2Out | None = None,
+    stop: StopFlag | None = None,
+) -> Summary:
+    """Guard ``robot_id``'s base until ``stop`` is set (by default, SIGINT or SIGTERM)."""
+    stop = stop if stop is not None else StopFlag()
+    guard = Guard(robot_id, rate=rate, timeout=timeout, start=time.monotonic())
+    commands: Inbox[Command] = Inbox(Command, log=log.warning)
+    estops: Inbox[EStop] = Inbox(EStop, log=log.warning)
+    encoding = zenoh.Encoding(ENCODING)
+    state_key = keys.guard(fleet, robot_id)
+    sent = 0
+
+    log.info(
+        f"guarding {robot_id!r} of team {team.name!r}, fleet {fleet!r}: heartbeat {rate:g} Hz, "
+        f"timeout {timeout * 1e3:.0f} ms, disarmed until a go"
+    )
+    with (
+        zenoh.open(config) as session,
+        session.declare_publisher(keys.base(fleet, robot_id), encoding=encoding) as base_pub,
+        session.declare_publisher(state_key, encoding=encoding) as state_pub,
+        contextlib.ExitStack() as extra,
+    ):
+        ros_put = _ros2_sender(session, ros2, extra)
+
+        def to_base(v: float, w: float, frame_seq: int, stamp: float) -> None:
+            nonlocal sent
+            sent += 1
+            wall = time.time()
+            base_pub.put(
+                encode(Command(seq=sent, stamp=stamp, frame_seq=frame_seq, v=v, w=w, sent=wall))
+            )
+            if ros_put is not None:
+                ros_put(v, w, wall)
+
+        node = _Node(guard, to_base, lambda s: state_pub.put(encode(s)))
+
+        def on_cmd(sample: zenoh.Sample) -> None:
+            if sample.kind != zenoh.SampleKind.PUT:
+                return
+            key, payload = str(sample.key_expr), sample.payload.to_bytes()
+            node.handle(lambda now: guard.on_command(commands.decode(key, payload), now))
+
+        def on_alive(sample: zenoh.Sample) -> None:
+            alive = sample.kind == zenoh.SampleKind.PUT
+            log.info(f"agent {'up' if alive else 'gone'}")
+            node.handle(lambda now: guard.on_agent(alive, now))
+
+        def on_estop(sample: zenoh.Sample) -> None:
+            if sample.kind != zenoh.SampleKind.PUT:
+                return
+            estop = estops.decode(str(sample.key_expr), sample.payload.to_bytes())
+            if estop is None:
+                return
+            before = guard.estop_seq
+            node.handle(lambda now: guard.on_estop(estop, now))
+            if guard.estop_seq != before:
+                word = "e-stop engaged" if estop.engaged else "armed"
+                log.info(f"{word} (seq {estop.seq}): {guard.why}")
+
+        def on_query(query: zenoh.Query) -> None:
+            query.reply(state_key, encode(node.state()), encoding=encoding)
+
+        extra.enter_context(session.declare_subscriber(keys.cmd(fleet, robot_id), on_cmd))
+        extra.enter_context(session.declare_subscriber(keys.estop(fleet), on_estop))
+        extra.enter_context(session.declare_queryable(state_key, on_query))
+        extra.enter_context(session.liveliness().declare_token(state_key))
+        extra.enter_context(
+            session.liveliness().declare_subscriber(
+                keys.alive(fleet, robot_id), on_alive, history=True
+            )
+        )
+        node.handle(lambda now: guard.tick(now))  # the first zero, and the first state
+        try:
+            _loop(node, stop)
+        except KeyboardInterrupt:  # SIGINT before the StopFlag was installed
+            pass
+        finally:
+            node.handle(lambda now: guard.on_stop(now))  # the one final zero
+            state_pub.put(encode(node.state()))
+    summary = Summary(guard.forwarded, guard.zeros, commands.dropped + estops.dropped, guard.excess)
+    log.info(f"stopped: {summary.line()}")
+    return summary
+
+
+def _loop(node: _Node, stop: StopFlag) -> None:
+    """Run the guard's clock: sleep to its next deadline (or an event), then tick."""
+    while not stop.is_set():
+        wait = node.due() - time.monotonic()
+        if wait > 0.0:
+            node.wake.wait(min(wait, MAX_WAIT))
+            node.wake.clear()
+        node.tick()
+
+
+def _ros2_sender(
+    session: zenoh.Session, ros2: Ros2Out | None, extra: contextlib.ExitStack
+) -> Callable[[float, float, float], None] | None:
+    """A function that puts (v, w, wall time) as cmd_vel, or None without ROS 2 output.
+
+    rosbags is imported here, only when a robot needs it."""
+    if ros2 is None:
+        return None
+    from fleet.wire.ros2 import CDR_ENCODING, cmd_vel_key, encode_cmd_vel
+
+    key = cmd_vel_key(
+        ros2.namespace, stamped=ros2.stamped, key_format=ros2.key_format, domain=ros2.domain
+    )
+    pub = extra.enter_context(session.declare_publisher(key, encoding=zenoh.Encoding(CDR_ENCODING)))
+    log.info(f"ROS 2 cmd_vel on {key}")
+
+    def put(v: float, w: float, wall: float) -> None:
+        pub.put(encode_cmd_vel(v, w, stamped=ros2.stamped, stamp=wall, frame_id=ros2.frame_id))
+
+    return put
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=NAME,
+        description="A robot's guard: the agent's commands in, the base's commands out; zero "
+        "when the agent is gone, late or wrong, or the robot is e-stopped or not armed.",
+    )
+    parser.add_argument("file", metavar="FILE", help="fleet file or scenario file (TOML)")
+    parser.add_argument("--robot", required=True, metavar="ID", help="this robot's id in FILE")
+    parser.add_argument(
+        "--timeout",
+        type=positive_float,
+        default=DEFAULT_TIMEOUT,
+        metavar="S",
+        help=f"s without an agent command before the base gets zero (default: {DEFAULT_TIMEOUT})",
+    )
+    parser.add_argument(
+        "--rate",
+        type=positive_float,
+        metavar="HZ",
+        help="heartbeat to the base, and half the highest output rate (default: the team's "
+        "frame rate * K)",
+    )
+    parser.add_argument(
+        "--speed",
+        type=positive_float,
+        default=1.0,
+        metavar="K",
+        help="simulation time factor, as the agents' (default: 1)",
+    )
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a field of FILE, e.g. rate=20 (repeatable)",
+    )
+    ros = parser.add_argument_group(
+        "ROS 2 robots", "each defaults to FILE: the robot's namespace and the [ros2] table"
+    )
+    ros.add_argument(
+        "--ros2-namespace",
+        metavar="NS",
+        help="also send each base command as geometry_msgs Twist on the Zenoh key of /NS/cmd_vel",
+    )
+    ros.add_argument(
+        "--no-ros2",
+        action="store_true",
+        help="no ROS 2 cmd_vel, even if FILE gives the robot a namespace",
+    )
+    ros.add_argument(
+        "--ros2-stamped",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="TwistStamped instead of Twist (TurtleBot3 on recent ROS 2 distributions)",
+    )
+    ros.add_argument(
+        "--ros2-keys",
+        choices=("bridge", "rmw_zenoh"),
+        default=None,
+        help="key format: zenoh-bridge-ros2dds (NS/cmd_vel, the default) or rmw_zenoh's",
+    )
+    ros.add_argument(
+        "--ros2-domain",
+        type=int,
+        default=None,
+        metavar="N",
+        help="ROS_DOMAIN_ID for rmw_zenoh keys (default: 0)",
+    )
+    add_zenoh_args(parser)
+    return parser
+
+
+def ros2_out(args: argparse.Namespace, team: Team) -> Ros2Out | None:
+    """The ROS 2 output: the flags, else the fleet file's namespace and [ros2] table."""
+    namespace = args.ros2_namespace or team.robot(args.robot).namespace
+    if args.no_ros2 or namespace is None:
+        return None
+    return Ros2Out(
+        namespace,
+        stamped=team.ros2.stamped if args.ros2_stamped is None else args.ros2_stamped,
+        key_format=team.ros2.keys if args.ros2_keys is None else args.ros2_keys,
+        domain=team.ros2.domain if args.ros2_domain is None else args.ros2_domain,
+    )
+
+
+def cli(argv: Sequence[str] | None = None) -> int:
+    """``robot-guard``: parse, load the team, run :func:`main`; the exit status."""
+    try:
+        args = build_parser().parse_args(argv)
+        setup_logging(f"{NAME} {args.robot}")
+        try:
+            team = load_team(args.file, args.overrides)
+        except ConfigError as err:
+            log.error(str(err))
+            return exits.USAGE
+        if args.robot not in team.ids:
+            log.error(f"{args.file}: no robot {args.robot!r} (robots: {', '.join(team.ids)})")
+            return exits.USAGE
+        if not args.connect and args.config is None and team.router is not None:
+            args.connect = [team.router]  # the fleet file's router, unless told otherwise
+        try:
+            keys.check_name("robot id", args.robot)
+            config = config_from_args(args)
+        except (ValueError, zenoh.ZError) as err:
+            log.error(f"{args.file}: {err}")
+            return exits.USAGE
+        stop = StopFlag()  # from here on SIGINT and SIGTERM stop the guard cleanly
+        rate = args.rate if args.rate is not None else team.rate * args.speed
+        main(
+            team,
+            args.robot,
+            config,
+            fleet=args.fleet,
+            rate=rate,
+            timeout=args.timeout,
+            ros2=ros2_out(args, team),
+            stop=stop,
+        )
+    except zenoh.ZError as err:
+        log.error(f"zenoh: {err}")
+        return exits.FAILURE
+    except KeyboardInterrupt:  # Ctrl-C before the StopFlag was installed
+        return exits.OK
+    return exits.OK

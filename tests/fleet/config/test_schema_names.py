@@ -1,0 +1,14 @@
+"""The schema spells the control's Literals itself (so reading a file imports no numpy): they
+must stay the same as the control's."""
+
+from __future__ import annotations
+
+from typing import get_args
+
+from fleet.config import schema
+from fleet.control import params
+
+
+def test_the_schemas_method_and_order_are_the_controls() -> None:
+    assert get_args(schema.Method) == get_args(params.Method)
+    assert get_args(schema.Order) == get_args(params.Order)
