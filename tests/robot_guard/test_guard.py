@@ -1,0 +1,280 @@
+"""The guard's rules (robot_guard.guard), on an injected clock: every zero, the disarmed start,
+the latch, a go for some robots, e-stop ordering, pacing and its excess count, frame_seq."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from fleet.wire.messages import Command, EStop
+from robot_guard.guard import Guard, ToBase
+
+RATE = 50.0  # Hz: heartbeat every 20 ms, outputs at least 10 ms apart
+GAP = 0.5 / RATE
+PERIOD = 1.0 / RATE
+
+
+def cmd(frame_seq: int, v: float = 0.1, w: float = 0.2) -> Command:
+    return Command(seq=frame_seq, stamp=frame_seq * 0.02, frame_seq=frame_seq, v=v, w=w)
+
+
+def estop(seq: int, engaged: bool, robots: list[str] | None = None, why: str = "") -> EStop:
+    return EStop(seq=seq, stamp=0.0, engaged=engaged, robots=robots or [], why=why)
+
+
+def armed_guard(robot: str = "r1") -> Guard:
+    """A guard with its agent up, armed at t = 0, that has sent its first outputs."""
+    g = Guard(robot, rate=RATE, timeout=0.25, start=0.0)
+    g.tick(0.0)
+    g.on_agent(True, 0.0)
+    g.on_estop(estop(1, engaged=False), 0.0)
+    return g
+
+
+def test_it_starts_disarmed_and_answers_commands_with_zero() -> None:
+    g = Guard("r1", rate=RATE, start=0.0)
+    first = g.tick(0.0)
+    assert first == ToBase(0.0, 0.0, -1, 0.0, "disarmed")
+    g.on_agent(True, 0.001)
+    out = g.on_command(cmd(7), 0.1)
+    assert out == ToBase(0.0, 0.0, 7, 7 * 0.02, "disarmed")
+    assert (g.armed, g.why, g.state().zero) == (False, "guard started", "disarmed")
+    assert g.forwarded == 0
+
+
+def test_a_go_arms_and_the_next_command_drives_at_once() -> None:
+    g = armed_guard()
+    assert g.armed
+    out = g.on_command(cmd(3), 0.1)
+    assert out == ToBase(0.1, 0.2, 3, 0.06, "")
+    assert g.forwarded == 1
+
+
+def test_a_go_for_another_robot_does_not_arm() -> None:
+    g = Guard("r1", rate=RATE)
+    g.on_agent(True, 0.0)
+    assert g.on_estop(estop(5, engaged=False, robots=["r2"]), 0.0) is None
+    assert (g.armed, g.estop_seq) == (False, -1)
+    g.on_estop(estop(6, engaged=False, robots=["r2", "r1"]), 0.0)
+    assert (g.armed, g.estop_seq) == (True, 6)
+
+
+def test_the_agent_going_away_zeroes_at_once_even_inside_the_slot() -> None:
+    g = armed_guard()
+    g.on_command(cmd(1), 0.1)
+    out = g.on_agent(False, 0.1001)  # 0.1 ms later, well inside the 10 ms slot
+    assert out is not None
+    assert (out.v, out.w, out.zero, out.frame_seq) == (0.0, 0.0, "no_agent", -1)
+    # Back again: nothing drives until a fresh command.
+    g.on_agent(True, 0.2)
+    assert g.tick(0.2 + PERIOD) == ToBase(0.0, 0.0, -1, 0.02, "timeout")
+    assert g.on_command(cmd(2), 0.3) == ToBase(0.1, 0.2, 2, 0.04, "")
+
+
+def test_no_command_for_the_timeout_zeroes() -> None:
+    g = armed_guard()
+    g.on_command(cmd(1), 1.0)
+    assert g.wake_at() == pytest.approx(1.0 + PERIOD)
+    heartbeat = g.tick(1.0 + PERIOD)
+    assert heartbeat == ToBase(0.1, 0.2, 1, 0.02, "")  # repeated, not counted as forwarded
+    assert g.forwarded == 1
+    for t in (1.06, 1.1, 1.2, 1.249):  # heartbeats still drive until the timeout
+        g.tick(t)
+        assert g.zero == ""
+    out = g.tick(1.25)
+    assert out is not None
+    assert (out.v, out.w, out.zero, out.frame_seq) == (0.0, 0.0, "timeout", -1)
+
+
+def test_the_timeout_deadline_is_a_wake_up() -> None:
+    g = Guard("r1", rate=1.0, timeout=0.25)  # heartbeat every s: only the timeout wakes earlier
+    g.on_agent(True, 0.0)
+    g.on_estop(estop(1, engaged=False), 0.0)
+    g.on_command(cmd(1), 10.0)
+    assert g.wake_at() == pytest.approx(10.25)
+
+
+def test_a_malformed_command_zeroes_and_is_counted() -> None:
+    g = armed_guard()
+    g.on_command(cmd(1), 0.1)
+    out = g.on_command(None, 0.1005)
+    assert out is not None
+    assert (out.zero, out.v, out.w) == ("malformed", 0.0, 0.0)
+    assert g.dropped == 1
+    assert g.tick(0.1005 + PERIOD) == ToBase(0.0, 0.0, -1, 0.02, "malformed")  # held
+    assert g.on_command(cmd(2), 0.2) == ToBase(0.1, 0.2, 2, 0.04, "")  # a good one drives
+
+
+def test_an_engaged_estop_zeroes_at_once_and_is_latched_until_a_go() -> None:
+    g = armed_guard()
+    g.on_command(cmd(1), 0.1)
+    out = g.on_estop(estop(10, engaged=True, why="hands off"), 0.1002)
+    assert out is not None
+    assert (out.zero, out.v) == ("estopped", 0.0)
+    assert (g.armed, g.why, g.estop_seq) == (False, "hands off", 10)
+    # Commands keep coming: each is answered by a zero that keeps its frame; time passes.
+    for k in range(2, 50):
+        out = g.on_command(cmd(k), 0.1 + k * PERIOD)
+        assert out is not None
+        assert (out.zero, out.v, out.w, out.frame_seq) == ("estopped", 0.0, 0.0, k)
+    assert g.tick(100.0) == ToBase(0.0, 0.0, -1, 49 * 0.02, "estopped")
+    g.on_estop(estop(11, engaged=False), 100.0)
+    assert (g.armed, g.why) == (True, "go")
+    assert g.on_command(cmd(50), 100.1) == ToBase(0.1, 0.2, 50, 1.0, "")
+
+
+def test_an_estop_for_all_then_a_go_for_a_subset_arms_only_that_subset() -> None:
+    guards = {r: armed_guard(r) for r in ("r1", "r2", "r3")}
+    for g in guards.values():
+        g.on_estop(estop(20, engaged=True), 1.0)
+        g.on_estop(estop(21, engaged=False, robots=["r2"]), 1.0)
+    assert {r: g.armed for r, g in guards.items()} == {"r1": False, "r2": True, "r3": False}
+    assert {r: g.estop_seq for r, g in guards.items()} == {"r1": 20, "r2": 21, "r3": 20}
+
+
+def test_an_estop_not_newer_than_the_last_applied_is_ignored() -> None:
+    g = armed_guard()  # applied seq 1
+    g.on_estop(estop(100, engaged=True), 1.0)
+    assert g.on_estop(estop(100, engaged=False), 1.1) is None  # the same seq again
+    assert g.on_estop(estop(99, engaged=False), 1.2) is None  # older
+    assert (g.armed, g.estop_seq, g.ignored_estops) == (False, 100, 2)
+    g.on_estop(estop(101, engaged=False), 1.3)
+    assert (g.armed, g.estop_seq) == (True, 101)
+
+
+def test_a_command_inside_the_slot_waits_and_the_newest_wins() -> None:
+    g = armed_guard()
+    assert g.on_command(cmd(1), 1.0) is not None  # at once
+    assert g.on_command(cmd(2), 1.001) is None  # waits for the slot
+    assert g.on_command(cmd(3), 1.002) is None  # replaces 2
+    assert g.excess == 1
+    assert g.wake_at() == pytest.approx(1.0 + GAP)
+    assert g.tick(1.0 + GAP - 1e-6) is None
+    assert g.tick(1.0 + GAP) == ToBase(0.1, 0.2, 3, 0.06, "")
+    assert g.forwarded == 2
+
+
+def test_a_stop_inside_the_slot_answers_the_waiting_command() -> None:
+    g = armed_guard()
+    g.on_command(cmd(1), 1.0)
+    g.on_command(cmd(2), 1.001)  # waits
+    out = g.on_estop(estop(5, engaged=True), 1.002)
+    assert out == ToBase(0.0, 0.0, 2, 0.04, "estopped")
+    assert g.tick(1.0 + GAP) is None  # nothing was left waiting
+
+
+def test_the_final_zero_says_stopping() -> None:
+    g = armed_guard()
+    g.on_command(cmd(1), 1.0)
+    assert g.on_stop(1.001) == ToBase(0.0, 0.0, -1, 0.02, "stopping")
+
+
+def test_the_state_reports_what_the_guard_holds() -> None:
+    g = armed_guard()
+    g.on_command(cmd(1, v=0.05, w=-0.3), 1.0)
+    g.on_command(None, 1.5)
+    g.on_command(cmd(2, v=0.07), 2.0)
+    s = g.state(sent=123.0)
+    assert (s.robot, s.armed, s.estop_seq, s.zero, s.agent_alive) == ("r1", True, 1, "", True)
+    assert (s.v, s.w, s.forwarded, s.dropped, s.excess, s.sent) == (0.07, 0.2, 2, 1, 0, 123.0)
+
+
+def test_bad_rate_or_timeout_is_refused() -> None:
+    with pytest.raises(ValueError, match="rate"):
+        Guard("r1", rate=0.0)
+    with pytest.raises(ValueError, match="timeout"):
+        Guard("r1", rate=RATE, timeout=float("nan"))
+
+
+# -- properties over random event streams ----------------------------------------------------
+
+Event = tuple[str, float, int]  # kind, time step (s), a number
+
+
+events = st.lists(
+    st.tuples(
+        st.sampled_from(["cmd", "cmd", "cmd", "bad", "tick", "alive", "gone", "stop", "go"]),
+        st.floats(min_value=0.0, max_value=0.05),
+        st.integers(min_value=0, max_value=3),
+    ),
+    max_size=200,
+)
+
+
+class Sent(NamedTuple):
+    at: float
+    out: ToBase
+    kind: str  # the event that gave it
+    armed: bool  # the guard's state right after it
+    agent: bool
+
+
+def run(stream: list[Event]) -> tuple[Guard, list[Sent], dict[int, float]]:
+    """Feed ``stream`` to a guard: the guard, every output, and each command's v by frame."""
+    g = Guard("r1", rate=RATE, timeout=0.25, start=0.0)
+    outs: list[Sent] = []
+    fed: dict[int, float] = {}
+    now, seq, frame = 0.0, 0, 0
+    for kind, dt, k in stream:
+        now += dt
+        out: ToBase | None
+        if kind == "cmd":
+            frame += 1
+            fed[frame] = 0.01 * (k + 1)
+            out = g.on_command(cmd(frame, v=fed[frame]), now)
+        elif kind == "bad":
+            out = g.on_command(None, now)
+        elif kind == "tick":
+            out = g.tick(now)
+        elif kind in ("alive", "gone"):
+            out = g.on_agent(kind == "alive", now)
+        else:
+            seq += 1
+            out = g.on_estop(estop(seq, engaged=kind == "stop", robots=[] if k else ["r1"]), now)
+        if out is not None:
+            outs.append(Sent(now, out, kind, g.armed, g.agent_alive))
+    return g, outs, fed
+
+
+@settings(max_examples=300, deadline=None)
+@given(events)
+def test_nothing_drives_unless_armed_with_an_agent_and_a_good_command(
+    stream: list[Event],
+) -> None:
+    g, outs, fed = run(stream)
+    for sent in outs:
+        if sent.out.zero:
+            assert (sent.out.v, sent.out.w) == (0.0, 0.0)
+        else:  # it drives: armed, agent up, and it is a command that was fed, as it was
+            assert sent.armed
+            assert sent.agent
+            assert sent.out.v == fed[sent.out.frame_seq]
+    assert not (g.armed and g.estopped)
+
+
+@settings(max_examples=300, deadline=None)
+@given(events)
+def test_outputs_keep_the_gap_except_for_stops_and_state_changes(stream: list[Event]) -> None:
+    _, outs, _ = run(stream)
+    last: Sent | None = None
+    for sent in outs:
+        stop = sent.out.zero != "" and (last is None or last.out.zero == "")
+        urgent = sent.kind in ("alive", "gone", "stop", "go") or stop
+        if last is not None and not urgent:
+            assert sent.at - last.at >= GAP - 1e-12
+        last = sent
+
+
+@settings(max_examples=300, deadline=None)
+@given(events)
+def test_frames_go_out_in_order_and_only_fed_ones(stream: list[Event]) -> None:
+    g, outs, fed = run(stream)
+    frames = [s.out.frame_seq for s in outs if s.out.frame_seq >= 0]
+    assert frames == sorted(frames)
+    assert set(frames) <= set(fed)
+    bad = sum(1 for kind, _, _ in stream if kind == "bad")  # they take a slot too
+    assert g.forwarded + g.excess <= len(fed) + bad
+    assert g.dropped == bad
