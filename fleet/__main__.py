@@ -2,6 +2,6 @@
 
 import sys
 
-from fleet.cli import cli
+from fleet.entry import cli
 
 sys.exit(cli())

@@ -1,4 +1,5 @@
-"""The ``fleet`` command: eval (lockstep), up (live), record, view, compare, router, bench.
+"""The ``fleet`` command: eval (lockstep), up (live), record, view, compare, router, bench,
+stop and go (the e-stop).
 
 :func:`cli` parses, runs one ``cmd_*`` (each hands parsed values to the typed function that
 does the work: :func:`fleet.live.up.main`, :func:`fleet.live.recorder.main`, ...) and maps
@@ -30,7 +31,7 @@ from fleet.eval.metrics import FrameMetrics, Report
 from fleet.eval.paper import TABLE_II
 from fleet.eval.series import FILE_NAME as SERIES_NAME
 from fleet.eval.series import SUMMARY_NAME, RunSeries, from_trace, scene_fields
-from fleet.live import recorder, router, up
+from fleet.live import estop, recorder, router, up
 from fleet.live.progress import Progress
 from fleet.live.up import RRD_NAME
 from fleet.viz.plots import compare_figure, summary_figure
@@ -359,6 +360,9 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.add_argument("--label-a", metavar="TEXT", help="legend of RUN_A")
     cmp.add_argument("--label-b", metavar="TEXT", help="legend of RUN_B")
     cmp.set_defaults(func=cmd_compare)
+
+    estop.add_parser(sub, "stop")
+    estop.add_parser(sub, "go")
 
     rtr = sub.add_parser("router", help="run a Zenoh router alone (multi-machine setups)")
     add_zenoh_args(rtr)

@@ -202,6 +202,18 @@ class Controller:
             )
         return self._zero(-1, self._last_stamp, "stale", reason, dropped)
 
+    def on_estopped(self, frame: Frame, now: float, reason: str, dropped: int = 0) -> Output:
+        """A zero for ``frame`` (received at ``now``) while the robot's guard holds it stopped
+        (e-stopped or not armed): status ``"estopped"``, and the PID starts over."""
+        self._last_seq = frame.seq
+        self._last_stamp = frame.stamp
+        self._last_arrival = now
+        self._stale = False
+        self.frames += 1
+        self._pid = PidState()
+        self._restart_pid = True
+        return self._zero(frame.seq, frame.stamp, "estopped", reason, dropped)
+
     def on_stop(self, dropped: int = 0) -> Output:
         """The last command of a stopping agent: zero."""
         return self._zero(-1, self._last_stamp, "stopped", "agent stopping", dropped)

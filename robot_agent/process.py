@@ -7,6 +7,12 @@ newest frame, runs this robot's control step on it and publishes the command on
 liveliness token ``robots/{id}/alive``. Without usable frames it publishes zero commands at
 the frame rate, saying why. SIGINT and SIGTERM stop it after one last zero command.
 
+The agent never writes to the base: its robot's guard (``robot-guard``) does, and writes ROS 2
+``cmd_vel``. The agent listens to its guard's state (``robots/{id}/guard``, and asks for it
+once at start): while the guard says the robot is not armed, each frame is answered by a zero
+with status ``"estopped"`` and the PID starts over. An agent that never hears a guard (alone,
+as in tests) drives as if armed.
+
 Exit status (:mod:`fleet.wire.exits`): OK (0) after a clean stop, FAILURE (1) when Zenoh fails,
 USAGE (2) for a bad file, robot or flag.
 """
@@ -14,7 +20,6 @@ USAGE (2) for a bad file, robot or flag.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import logging
 import threading
 import time
@@ -27,8 +32,7 @@ from fleet.config.loader import ConfigError, load_team
 from fleet.config.schema import Team
 from fleet.wire import exits, keys
 from fleet.wire.argtypes import positive_float
-from fleet.wire.messages import ENCODING, Frame, Inbox, encode
-from fleet.wire.ros2 import CDR_ENCODING, CmdVelStopper, KeyFormat, cmd_vel_key, encode_cmd_vel
+from fleet.wire.messages import ENCODING, Frame, GuardState, Inbox, encode
 from fleet.wire.runtime import LatestSlot, StopFlag, Ticker, setup_logging
 from fleet.wire.zsession import add_zenoh_args, config_from_args
 from robot_agent.controller import Controller, Output
@@ -39,14 +43,25 @@ MAX_WAIT = 0.05  # s, longest the loop blocks before it looks at the stop flag a
 log = logging.getLogger(__name__)
 
 
-class Ros2Out(NamedTuple):
-    """Where and how an agent also publishes its commands as ROS 2 cmd_vel."""
+class GuardView:
+    """The newest state heard from this robot's guard (thread-safe; None before any)."""
 
-    namespace: str
-    stamped: bool = False
-    key_format: KeyFormat = "bridge"
-    domain: int = 0
-    frame_id: str = ""
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._state: GuardState | None = None
+
+    def put(self, state: GuardState) -> None:
+        with self._lock:
+            if self._state is None or state.sent >= self._state.sent:
+                self._state = state
+
+    def held(self) -> str | None:
+        """Why the guard holds the robot stopped (not armed), or None when it may drive."""
+        with self._lock:
+            state = self._state
+        if state is None or state.armed:
+            return None
+        return f"guard: {state.zero or 'disarmed'} ({state.why})"
 
 
 class Summary(NamedTuple):
@@ -72,20 +87,17 @@ def main(
     *,
     fleet: str,
     speed: float = 1.0,
-    ros2: Ros2Out | None = None,
     stop: StopFlag | None = None,
 ) -> Summary:
-    """Run the agent of ``robot_id`` until ``stop`` is set (by default, SIGINT or SIGTERM).
-
-    With ``ros2``, each command also goes out as a ROS 2 cmd_vel (see :mod:`fleet.wire.ros2`): every
-    command while the inputs are good, one zero when they go stale or the agent stops, then
-    nothing, since a TurtleBot3 base keeps its last cmd_vel."""
+    """Run the agent of ``robot_id`` until ``stop`` is set (by default, SIGINT or SIGTERM)."""
     stop = stop if stop is not None else StopFlag()
     controller = Controller(team, robot_id, speed=speed, start=time.monotonic())
     inbox: Inbox[Frame] = Inbox(Frame, log=log.warning)
     inbox_lock = threading.Lock()
     slot: LatestSlot[Frame] = LatestSlot()
     encoding = zenoh.Encoding(ENCODING)
+    guard = GuardView()
+    guard_inbox: Inbox[GuardState] = Inbox(GuardState, log=log.warning)
     commands = 0
 
     def on_sample(sample: zenoh.Sample) -> None:
@@ -95,6 +107,14 @@ def main(
             frame = inbox.decode(str(sample.key_expr), sample.payload.to_bytes())
         if frame is not None:
             slot.put(frame)
+
+    def on_guard(sample: zenoh.Sample) -> None:
+        if sample.kind != zenoh.SampleKind.PUT:
+            return
+        with inbox_lock:
+            state = guard_inbox.decode(str(sample.key_expr), sample.payload.to_bytes())
+        if state is not None:
+            guard.put(state)
 
     log.info(
         f"robot {controller.reader.index + 1} of {len(team.robots)} of team {team.name!r}, "
@@ -106,37 +126,20 @@ def main(
         session.declare_publisher(keys.cmd(fleet, robot_id), encoding=encoding) as cmd_pub,
         session.declare_publisher(keys.telemetry(fleet, robot_id), encoding=encoding) as tel_pub,
         session.declare_subscriber(keys.frame(fleet), on_sample),
+        session.declare_subscriber(keys.guard(fleet, robot_id), on_guard),
         session.liveliness().declare_token(keys.alive(fleet, robot_id)),
-        contextlib.ExitStack() as extra,
     ):
-        ros_pub = None
-        stopper = CmdVelStopper()
-        if ros2 is not None:
-            key = cmd_vel_key(
-                ros2.namespace, stamped=ros2.stamped, key_format=ros2.key_format, domain=ros2.domain
-            )
-            ros_pub = extra.enter_context(
-                session.declare_publisher(key, encoding=zenoh.Encoding(CDR_ENCODING))
-            )
-            log.info(f"ROS 2 cmd_vel on {key}")
+        # The guard's state as it is now (it publishes changes, and each second, from then on).
+        session.get(keys.guard(fleet, robot_id), _on_reply(on_guard), timeout=1.0)
 
         def publish(out: Output) -> None:
             nonlocal commands
             cmd_pub.put(encode(out.command))
             tel_pub.put(encode(out.telemetry))
             commands += 1
-            if ros_pub is not None and ros2 is not None:
-                good = out.telemetry.status == "ok"
-                sent = stopper.next(out.command.v, out.command.w, good)
-                if sent is not None:
-                    ros_pub.put(
-                        encode_cmd_vel(
-                            *sent, stamped=ros2.stamped, stamp=time.time(), frame_id=ros2.frame_id
-                        )
-                    )
 
         try:
-            _loop(controller, slot, inbox, stop, publish)
+            _loop(controller, slot, inbox, stop, publish, guard.held)
         except KeyboardInterrupt:  # SIGINT before the StopFlag was installed
             pass
         finally:
@@ -153,14 +156,28 @@ def main(
     return summary
 
 
+def _on_reply(on_sample: Callable[[zenoh.Sample], None]) -> Callable[[zenoh.Reply], None]:
+    """A query's reply handler that gives each good reply's sample to ``on_sample``."""
+
+    def on_reply(reply: zenoh.Reply) -> None:
+        if reply.ok is not None:
+            on_sample(reply.ok)
+
+    return on_reply
+
+
 def _loop(
     controller: Controller,
     slot: LatestSlot[Frame],
     inbox: Inbox[Frame],
     stop: StopFlag,
     publish: Callable[[Output], None],
+    held: Callable[[], str | None] = lambda: None,
 ) -> None:
     """Handle new frames as they come; while stale, send zero commands at the frame rate.
+
+    While ``held()`` gives a reason (the guard holds the robot stopped), each frame is answered
+    by a zero with status ``"estopped"`` and that reason, and the PID starts over.
 
     While stale the loop sleeps on the ticker and looks for a frame at each tick, so the first
     frame after a gap is handled at most one frame period late.
@@ -176,7 +193,11 @@ def _loop(
             frame = slot.take(0.0)
         now = time.monotonic()
         if frame is not None and controller.accepts(frame):
-            publish(controller.on_frame(frame, now, inbox.dropped))
+            reason = held()
+            if reason is None:
+                publish(controller.on_frame(frame, now, inbox.dropped))
+            else:
+                publish(controller.on_estopped(frame, now, reason, inbox.dropped))
             ticker = None
         elif controller.is_stale(now):
             if ticker is None:
@@ -206,53 +227,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override a field of FILE, e.g. control.d=1.2 (repeatable)",
     )
-    ros = parser.add_argument_group(
-        "ROS 2 robots", "each defaults to FILE: the robot's namespace and the [ros2] table"
-    )
-    ros.add_argument(
-        "--ros2-namespace",
-        metavar="NS",
-        help="also publish each command as geometry_msgs Twist on the Zenoh key of /NS/cmd_vel",
-    )
-    ros.add_argument(
-        "--no-ros2",
-        action="store_true",
-        help="no ROS 2 cmd_vel, even if FILE gives the robot a namespace",
-    )
-    ros.add_argument(
-        "--ros2-stamped",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="TwistStamped instead of Twist (TurtleBot3 on recent ROS 2 distributions)",
-    )
-    ros.add_argument(
-        "--ros2-keys",
-        choices=("bridge", "rmw_zenoh"),
-        default=None,
-        help="key format: zenoh-bridge-ros2dds (NS/cmd_vel, the default) or rmw_zenoh's",
-    )
-    ros.add_argument(
-        "--ros2-domain",
-        type=int,
-        default=None,
-        metavar="N",
-        help="ROS_DOMAIN_ID for rmw_zenoh keys (default: 0)",
-    )
     add_zenoh_args(parser)
     return parser
-
-
-def _ros2_out(args: argparse.Namespace, team: Team) -> Ros2Out | None:
-    """The ROS 2 output: the flags, else the fleet file's namespace and [ros2] table."""
-    namespace = args.ros2_namespace or team.robot(args.robot).namespace
-    if args.no_ros2 or namespace is None:
-        return None
-    return Ros2Out(
-        namespace,
-        stamped=team.ros2.stamped if args.ros2_stamped is None else args.ros2_stamped,
-        key_format=team.ros2.keys if args.ros2_keys is None else args.ros2_keys,
-        domain=team.ros2.domain if args.ros2_domain is None else args.ros2_domain,
-    )
 
 
 def cli(argv: Sequence[str] | None = None) -> int:
@@ -277,8 +253,7 @@ def cli(argv: Sequence[str] | None = None) -> int:
             log.error(f"{args.file}: {err}")
             return exits.USAGE
         stop = StopFlag()  # from here on SIGINT and SIGTERM stop the agent cleanly
-        ros2 = _ros2_out(args, team)
-        main(team, args.robot, config, fleet=args.fleet, speed=args.speed, ros2=ros2, stop=stop)
+        main(team, args.robot, config, fleet=args.fleet, speed=args.speed, stop=stop)
     except zenoh.ZError as err:
         log.error(f"zenoh: {err}")
         return exits.FAILURE
