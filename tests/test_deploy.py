@@ -13,10 +13,16 @@ from fleet.config.loader import load_team
 from fleet.config.rig import load_rig, team_problem
 from mocap_bridge.process import build_parser as bridge_parser
 from robot_agent.process import build_parser as agent_parser
+from robot_guard.process import build_parser as guard_parser
 
 ROOT = Path(__file__).resolve().parents[1]
 UNITS = sorted((ROOT / "deploy" / "systemd").glob("*.service"))
-PARSERS = {"robot-agent": agent_parser, "mocap-bridge": bridge_parser, "fleet": fleet_parser}
+PARSERS = {
+    "robot-agent": agent_parser,
+    "robot-guard": guard_parser,
+    "mocap-bridge": bridge_parser,
+    "fleet": fleet_parser,
+}
 
 
 def exec_start(unit: Path) -> list[str]:
@@ -49,4 +55,14 @@ def test_each_units_command_line_parses_and_its_files_load(unit: Path) -> None:
 def test_every_unit_is_checked() -> None:
     programs = {Path(exec_start(u)[0]).name for u in UNITS}
     assert programs == set(PARSERS)
-    assert len(UNITS) == 3
+    assert len(UNITS) == 4
+
+
+def test_only_the_guard_unit_writes_to_the_base() -> None:
+    """The agent's unit carries no ROS 2 flag (the agent has none); the guard's parses them."""
+    for unit in UNITS:
+        argv = exec_start(unit)
+        if Path(argv[0]).name == "robot-agent":
+            assert not [a for a in argv if a.startswith("--ros2")]
+    args = guard_parser().parse_args(["f.toml", "--robot", "r1", "--ros2-namespace", "tb3_1"])
+    assert args.ros2_namespace == "tb3_1"

@@ -1,4 +1,5 @@
-"""What robot-agent takes from the fleet file when no flag says otherwise: router, ROS 2."""
+"""What robot-agent takes from the fleet file when no flag says otherwise (its router), and the
+ROS 2 flags it no longer has (they are robot-guard's)."""
 
 from __future__ import annotations
 
@@ -7,10 +8,9 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from fleet.config.loader import decode_team
 from fleet.wire import keys
 from fleet.wire.messages import Command
-from robot_agent.process import Ros2Out, _ros2_out, build_parser
+from robot_agent.process import build_parser
 from tests.conftest import Recorder, Spawn, wait_until
 
 FLEET = """\
@@ -36,29 +36,16 @@ pose = [-1.0, -1.0, 0.0]
 """
 
 
-def _out(robot: str, *flags: str) -> Ros2Out | None:
-    args = build_parser().parse_args(["fleet.toml", "--robot", robot, *flags])
-    return _ros2_out(args, decode_team(FLEET.format(router="")))
-
-
-def test_the_robots_namespace_and_the_ros2_table_are_the_defaults() -> None:
-    assert _out("a") == Ros2Out("tb3_a", stamped=True, key_format="rmw_zenoh", domain=7)
-    assert _out("b") is None  # no namespace in the file, none on the command line
-
-
 @pytest.mark.parametrize(
-    ("robot", "flags", "expected"),
-    [
-        ("a", ["--no-ros2"], None),
-        ("a", ["--no-ros2-stamped", "--ros2-keys", "bridge"], Ros2Out("tb3_a", False, "bridge", 7)),
-        ("b", ["--ros2-namespace", "x", "--ros2-domain", "3"], Ros2Out("x", True, "rmw_zenoh", 3)),
-        ("a", ["--ros2-namespace", "other"], Ros2Out("other", True, "rmw_zenoh", 7)),
-    ],
+    "flag", ["--ros2-namespace=x", "--no-ros2", "--ros2-stamped", "--ros2-keys=bridge"]
 )
-def test_flags_override_the_fleet_file(
-    robot: str, flags: list[str], expected: Ros2Out | None
+def test_the_ros2_flags_are_the_guards_not_the_agents(
+    flag: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    assert _out(robot, *flags) == expected
+    with pytest.raises(SystemExit) as exit_:
+        build_parser().parse_args(["fleet.toml", "--robot", "a", flag])
+    assert exit_.value.code == 2
+    assert "unrecognized arguments" in capsys.readouterr().err
 
 
 def test_an_agent_without_connect_flags_joins_the_fleet_files_router(
