@@ -1,0 +1,237 @@
+"""robot-guard over Zenoh on loopback: a router (the test's), one guard, a fake agent (a
+session holding the agent's token and putting commands, in the test or in a child to kill).
+
+Times printed here are single samples on a shared machine; the bounds are generous (the
+targets are 50 ms for a kill or an e-stop; the exact figures come from benchmarks)."""
+
+from __future__ import annotations
+
+import signal
+import time
+from collections.abc import Iterator
+
+import msgspec
+import pytest
+import zenoh
+
+from fleet.live.estop import make_estop
+from fleet.wire import keys
+from fleet.wire.messages import ENCODING, Command, GuardState, encode
+from fleet.wire.zsession import child_args
+from tests.conftest import ROOT, Recorder, Spawn, Spawned, wait_until
+
+PAIR = ROOT / "deploy" / "scenarios" / "pair.toml"  # 50 Hz
+ROBOT = "r1"
+RATE = 50.0  # Hz, the guard's heartbeat with pair.toml at speed 1
+START = 60.0  # s, bound on a process's start-up
+BOUND_S = 0.15  # s: the 50 ms targets, with room for a loaded test machine
+ENC = zenoh.Encoding(ENCODING)
+
+
+class Rig:
+    """A guard for r1 and what it sends; the test's bus publishes agent commands and e-stops."""
+
+    def __init__(self, spawn: Spawn, router: str, bus: zenoh.Session, fleet: str) -> None:
+        self.spawn, self.router, self.bus, self.fleet = spawn, router, bus, fleet
+        self.base = Recorder(bus, keys.base(fleet, ROBOT))
+        self.states = Recorder(bus, keys.guard(fleet, ROBOT))
+        self.guard = self.start_guard()
+
+    def start_guard(self) -> Spawned:
+        args = ["-m", "robot_guard", str(PAIR), "--robot", ROBOT]
+        guard = self.spawn([*args, *child_args(self.router, self.fleet)])
+        wait_until(lambda: self.query() is not None, START, "the guard's answer to a query")
+        return guard
+
+    def query(self) -> GuardState | None:
+        for reply in self.bus.get(keys.all_guards(self.fleet), timeout=0.5):
+            if reply.ok is not None:
+                return msgspec.msgpack.decode(reply.ok.payload.to_bytes(), type=GuardState)
+        return None
+
+    def state(self) -> GuardState:
+        state = self.query()
+        assert state is not None, "the guard did not answer"
+        return state
+
+    def estop(self, engaged: bool, robots: tuple[str, ...] = ()) -> float:
+        """Put an e-stop (or a go); the wall time it went."""
+        at = time.time()
+        self.bus.put(keys.estop(self.fleet), encode(make_estop(engaged, robots)), encoding=ENC)
+        return at
+
+    def cmd(self, k: int, v: float = 0.1, w: float = 0.2) -> None:
+        command = Command(seq=k, stamp=k * 0.02, frame_seq=k, v=v, w=w)
+        self.bus.put(keys.cmd(self.fleet, ROBOT), encode(command), encoding=ENC)
+
+    def commands(self) -> list[tuple[float, Command]]:
+        decoder = msgspec.msgpack.Decoder(Command)
+        return [(s.at, decoder.decode(s.payload)) for s in self.base.samples()]
+
+    def first_zero_after(self, at: float) -> float | None:
+        zeros = [t for t, c in self.commands() if t >= at and c.v == 0.0 and c.w == 0.0]
+        return min(zeros, default=None)
+
+    def wait_zero_after(self, at: float, what: str) -> float:
+        """Seconds from ``at`` (wall) to the first zero at the base after it."""
+        wait_until(lambda: self.first_zero_after(at) is not None, 10.0, what)
+        zero = self.first_zero_after(at)
+        assert zero is not None
+        return zero - at
+
+    def drives(self, since: float) -> bool:
+        return any(t >= since and c.v == 0.1 for t, c in self.commands())
+
+    def close(self) -> None:
+        self.base.__exit__(None, None, None)
+        self.states.__exit__(None, None, None)
+
+
+@pytest.fixture
+def rig(spawn: Spawn, router: str, bus: zenoh.Session, fleet_name: str) -> Iterator[Rig]:
+    started = Rig(spawn, router, bus, fleet_name)
+    yield started
+    started.close()
+
+
+def arm_with_agent(rig: Rig) -> zenoh.LivelinessToken:
+    """The agent's token (held by the test's bus), a go, and commands until the base drives."""
+    token = rig.bus.liveliness().declare_token(keys.alive(rig.fleet, ROBOT))
+    wait_until(lambda: rig.state().agent_alive, 10.0, "the guard to see the agent")
+    rig.estop(engaged=False)
+    wait_until(lambda: rig.state().armed, 10.0, "the go")
+    since = time.time()
+    k = 0
+
+    def sent_and_driving() -> bool:
+        nonlocal k
+        k += 1
+        rig.cmd(k)
+        return rig.drives(since)
+
+    wait_until(sent_and_driving, 10.0, "the base to drive")
+    return token
+
+
+def test_it_starts_disarmed_sends_zeros_and_answers_a_query(rig: Rig) -> None:
+    state = rig.state()
+    assert (state.robot, state.armed, state.zero, state.why) == (
+        ROBOT,
+        False,
+        "disarmed",
+        "guard started",
+    )
+    rig.cmd(1)  # an agent command, not armed: answered by a zero that keeps its frame
+    wait_until(lambda: any(c.frame_seq == 1 for _, c in rig.commands()), 10.0, "an answer")
+    assert all((c.v, c.w) == (0.0, 0.0) for _, c in rig.commands())
+    wait_until(lambda: len(rig.states) >= 1, 5.0, "a GuardState published on the key")
+
+
+def test_armed_it_forwards_and_the_agents_token_going_zeroes_at_once(
+    rig: Rig, spawn: Spawn, router: str
+) -> None:
+    rig.estop(engaged=False)
+    wait_until(lambda: rig.state().armed, 10.0, "the go")
+    agent = spawn(["-m", "tests.live.fake_agent", router, rig.fleet, ROBOT, "50"])
+    wait_until(lambda: rig.drives(0.0), START, "the fake agent's commands at the base")
+    forwarded = [c for _, c in rig.commands() if c.v == 0.1]
+    assert all((c.w, c.frame_seq > 0) == (0.2, True) for c in forwarded)
+    killed = time.time()
+    agent.kill_group()  # kill -9: its link drops, and the token with it
+    took = rig.wait_zero_after(killed, "a zero after the agent's kill -9")
+    print(f"kill -9 of the agent -> zero at the base: {took * 1e3:.1f} ms")
+    assert took <= BOUND_S
+    assert rig.state().zero == "no_agent"
+
+
+def test_no_command_for_the_timeout_gives_zero(rig: Rig) -> None:
+    with arm_with_agent(rig):
+        last = time.time()
+        took = rig.wait_zero_after(last, "the timeout's zero")
+        print(f"last command -> timeout zero: {took * 1e3:.1f} ms (timeout 250 ms)")
+        assert 0.2 <= took <= 0.25 + BOUND_S
+        assert rig.state().zero == "timeout"
+
+
+def test_a_malformed_command_gives_zero_and_is_counted(rig: Rig) -> None:
+    with arm_with_agent(rig):
+        at = time.time()
+        rig.bus.put(keys.cmd(rig.fleet, ROBOT), b"\xc1 not msgpack", encoding=ENC)
+        took = rig.wait_zero_after(at, "the malformed command's zero")
+        assert took <= BOUND_S
+        state = rig.state()
+        assert (state.zero, state.dropped) == ("malformed", 1)
+
+
+def test_an_estop_zeroes_within_the_bound_is_latched_and_a_go_releases_it(rig: Rig) -> None:
+    with arm_with_agent(rig):
+        sent = rig.estop(engaged=True)
+        took = rig.wait_zero_after(sent, "the e-stop's zero")
+        print(f"e-stop -> zero at the base: {took * 1e3:.1f} ms")
+        assert took <= BOUND_S
+        for k in range(100, 110):  # commands keep coming: zeros still
+            rig.cmd(k)
+        wait_until(lambda: any(c.frame_seq == 109 for _, c in rig.commands()), 10.0, "answers")
+        assert not rig.drives(sent + took)
+        assert (rig.state().armed, rig.state().zero) == (False, "estopped")
+        released = rig.estop(engaged=False)
+        wait_until(lambda: rig.state().armed, 10.0, "the go")
+        k = 200
+
+        def driving() -> bool:
+            nonlocal k
+            k += 1
+            rig.cmd(k)
+            return rig.drives(released)
+
+        wait_until(driving, 10.0, "the base to drive again")
+
+
+def test_an_estop_for_another_robot_does_nothing(rig: Rig) -> None:
+    with arm_with_agent(rig):
+        rig.estop(engaged=True, robots=("r2",))
+        rig.estop(engaged=False, robots=("r2",))
+        seq = rig.state().estop_seq
+        rig.estop(engaged=True, robots=("r2", ROBOT))
+        wait_until(lambda: rig.state().estop_seq > seq, 10.0, "the e-stop naming r1")
+        assert rig.state().zero == "estopped"
+
+
+def test_a_restarted_guard_comes_back_disarmed(rig: Rig) -> None:
+    with arm_with_agent(rig):
+        assert rig.state().armed
+        rig.guard.kill_group()
+        rig.guard = rig.start_guard()
+        state = rig.state()
+        assert (state.armed, state.zero, state.estop_seq) == (False, "disarmed", -1)
+
+
+def test_a_sigint_sends_a_last_zero_and_exits_0(rig: Rig) -> None:
+    with arm_with_agent(rig):
+        at = time.time()
+        assert rig.guard.stop(signal.SIGINT) == 0
+        assert rig.first_zero_after(at) is not None
+        assert rig.commands()[-1][1].v == 0.0
+
+
+def test_a_10khz_flood_of_commands_leaves_the_output_rate_bounded_and_counts_the_excess(
+    rig: Rig, spawn: Spawn, router: str
+) -> None:
+    rig.estop(engaged=False)
+    wait_until(lambda: rig.state().armed, 10.0, "the go")
+    flood = spawn(["-m", "tests.live.fake_agent", router, rig.fleet, ROBOT, "10000"])
+    wait_until(lambda: rig.drives(0.0), START, "the flood at the base")
+    wait_until(lambda: rig.state().excess > 1000, 30.0, "the excess counted")
+    start_state, start = rig.state(), time.time()
+    time.sleep(2.0)  # a window to count in, not a synchronisation
+    end_state, end = rig.state(), time.time()
+    flood.kill_group()
+    sent = [t for t, _ in rig.commands() if start <= t <= end]
+    rate = len(sent) / (end - start)
+    received = end_state.forwarded - start_state.forwarded
+    excess = end_state.excess - start_state.excess
+    print(
+        f"flood: base {rate:.0f} Hz, {received} forwarded, {excess} excess in {end - start:.1f} s"
+    )
+    assert rate <= 2 * RATE * 1.1 + 5
+    assert excess > 10 * received  # the flood was well above the output rate, and counted
