@@ -244,6 +244,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         fleet_name=args.fleet,
         restart=args.restart,
         viewer=viewer,
+        arm=not args.no_arm,
     )
 
 
@@ -314,7 +315,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.set_defaults(func=cmd_eval)
 
     live = sub.add_parser(
-        "up", help="run a scenario live: router, sim, bridge, one agent per robot"
+        "up", help="run a scenario live: router, sim, bridge, one agent and guard per robot"
     )
     live.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
     live.add_argument(
@@ -340,7 +341,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--restart",
         choices=("never", "on-failure"),
         default="never",
-        help="restart an agent that dies (after a short back-off)",
+        help="restart an agent or guard that dies (after a short back-off; a restarted guard "
+        "is disarmed until fleet go)",
+    )
+    live.add_argument(
+        "--no-arm",
+        action="store_true",
+        help="do not arm the guards at start: the robots stay stopped until fleet go",
     )
     live.set_defaults(func=cmd_up)
 

@@ -1,12 +1,17 @@
 """``fleet up``: the whole fleet as separate processes on one machine, for one scenario.
 
-Starts a Zenoh router, the recorder (``fleet record``), the mocap bridge, one robot agent per
-robot and the kinematic simulator, each its own process talking only over Zenoh (peers that
-join through the router, scouting off); watches them; ends everything cleanly when the
-scenario is over, on Ctrl-C or SIGTERM (exit INTERRUPTED, 130), or when the router, sim, bridge
-or recorder dies (exit FAILURE, 1, naming it); reports an agent that dies (and restarts it with
-``--restart on-failure``); and writes ``DIR/run.rrd``, ``DIR/report.json``, ``DIR/series.npz``
-and ``DIR/summary.png``.
+Starts a Zenoh router, the recorder (``fleet record``), the mocap bridge, one robot agent and
+one robot guard per robot and the kinematic simulator, each its own process talking only over
+Zenoh (peers that join through the router, scouting off): the chain the hardware runs, the sim
+moved by what each guard passes to its base (``robots/{id}/base``) and the bridge's frames
+carrying the active set. Once every agent and guard holds its token it arms the fleet (one
+``EStop`` release, ``why = "fleet up"``, and waits until every guard says it is armed; with
+``--no-arm`` the robots stay stopped until ``fleet go``), then starts the sim. It watches them;
+ends everything cleanly when the scenario is over, on Ctrl-C or SIGTERM (exit INTERRUPTED,
+130), or when the router, sim, bridge or recorder dies (exit FAILURE, 1, naming it); reports an
+agent or guard that dies (and restarts it with ``--restart on-failure``: a restarted guard
+comes back disarmed, until ``fleet go``); and writes ``DIR/run.rrd``, ``DIR/report.json``,
+``DIR/series.npz`` and ``DIR/summary.png``.
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ from fleet.control.params import control_params
 from fleet.eval.metrics import FrameMeter
 from fleet.eval.series import FILE_NAME as SERIES_NAME
 from fleet.eval.series import SUMMARY_NAME
+from fleet.live.estop import make_estop, send
 from fleet.live.monitor import FlowLog, LiveReport, frame_arrays, live_report, run_meter
 from fleet.live.progress import Progress
 from fleet.viz.plots import summary_figure
@@ -48,6 +54,8 @@ RRD_NAME = "run.rrd"
 _COMMAND_WAIT = 0.05  # s of wall time the sim waits, per frame, for the agents' commands
 RECORD_STATS_NAME = "record.json"  # what the recorder recorded, and its CPU share
 _BACKOFF = (0.5, 1.0, 2.0, 5.0)  # s before each restart of a failed agent
+_ARM_TIMEOUT = 20.0  # s the guards get to confirm that they are armed
+ARM_WHY = "fleet up"  # the ``why`` of the release that arms the fleet at start
 
 log = logging.getLogger(__name__)
 
@@ -135,9 +143,13 @@ def main(
     fleet_name: str = "default",
     restart: str = "never",
     viewer: Sequence[str] = (),
+    arm: bool = True,
 ) -> int:
-    """Run ``scenario_path`` live; the exit status: OK, FAILURE (a process died, or the router
-    cannot be reached) or INTERRUPTED.
+    """Run ``scenario_path`` live; the exit status: OK, FAILURE (a process died, a guard did
+    not arm, or the router cannot be reached) or INTERRUPTED.
+
+    With ``arm``, the guards are armed before the sim starts; without, they stay disarmed (the
+    robots stand still, their agents answer ``estopped``) until an operator's ``fleet go``.
 
     With ``out``, a recorder writes ``out/run.rrd`` (``viewer`` adds ``--spawn`` or
     ``--connect URL`` to it), and the run ends with ``report.json``, ``series.npz`` and
@@ -155,13 +167,21 @@ def main(
     )
     bridge = Child(
         "bridge",
-        _python("mocap_bridge", "--source", "sim", "--team", scenario_path, "--no-guards", *common),
+        _python("mocap_bridge", "--source", "sim", "--team", scenario_path, *common),
         essential=True,
     )
     agents = {
         r.id: Child(
             f"agent {r.id}",
             _python("robot_agent", scenario_path, "--robot", r.id, "--speed", str(speed), *common),
+            essential=False,
+        )
+        for r in scenario.robots
+    }
+    guards = {
+        r.id: Child(
+            f"guard {r.id}",
+            _python("robot_guard", scenario_path, "--robot", r.id, "--speed", str(speed), *common),
             essential=False,
         )
         for r in scenario.robots
@@ -177,8 +197,6 @@ def main(
             "--start-when-alive",
             "--wait-for-commands",
             f"{wait:.6f}",
-            "--input",
-            "cmd",
             *common,
         ),
         essential=True,
@@ -215,12 +233,14 @@ def main(
                 fleet,
                 bridge,
                 agents,
+                guards,
                 sim,
                 recorder,
                 stop,
                 fleet_name,
                 speed,
                 restart,
+                arm,
             )
             time.sleep(0.2)  # the last commands in flight
     except zenoh.ZError as err:
@@ -228,7 +248,8 @@ def main(
         status = exits.FAILURE
     finally:
         last = [recorder] if recorder is not None else []
-        fleet.stop([[sim], [bridge, *agents.values()], last, [router]])
+        # the guards after the agents (each sends its base a last zero), with the recorder
+        fleet.stop([[sim], [bridge, *agents.values()], [*guards.values(), *last], [router]])
     flow.settle()
     if flow.frames and out is not None:
         report, series = live_report(
@@ -261,20 +282,28 @@ def _run(
     fleet: Fleet,
     bridge: Child,
     agents: dict[str, Child],
+    guards: dict[str, Child],
     sim: Child,
     recorder: Child | None,
     stop: StopFlag,
     fleet_name: str,
     speed: float,
     restart: str,
+    arm: bool,
 ) -> int:
     alive: set[str] = set()
+    guarded: set[str] = set()
     recording: list[bool] = []
 
     def on_alive(sample: zenoh.Sample) -> None:
         robot = keys.robot_of(str(sample.key_expr))
         if robot is not None:
             (alive.add if sample.kind == zenoh.SampleKind.PUT else alive.discard)(robot)
+
+    def on_guard(sample: zenoh.Sample) -> None:
+        robot = keys.robot_of(str(sample.key_expr))
+        if robot is not None:
+            (guarded.add if sample.kind == zenoh.SampleKind.PUT else guarded.discard)(robot)
 
     def on_recorder(sample: zenoh.Sample) -> None:
         recording.append(sample.kind == zenoh.SampleKind.PUT)
@@ -300,12 +329,15 @@ def _run(
         session.declare_subscriber(keys.all_telemetry(fleet_name), on_telemetry),
         session.liveliness().declare_subscriber(keys.all_alive(fleet_name), on_alive, history=True),
         session.liveliness().declare_subscriber(
+            keys.all_guards(fleet_name), on_guard, history=True
+        ),
+        session.liveliness().declare_subscriber(
             keys.recorder_alive(fleet_name), on_recorder, history=True
         ),
         session.declare_publisher(keys.truth(fleet_name)) as truth_probe,
     ):
         first = [recorder] if recorder is not None else []
-        for child in (*first, bridge, *agents.values()):
+        for child in (*first, bridge, *agents.values(), *guards.values()):
             fleet.children.append(child)
             child.start()
         if not _wait(lambda: matching(truth_probe), 20.0, stop):
@@ -315,6 +347,20 @@ def _run(
             missing = ", ".join(sorted(set(agents) - alive))
             log.error(f"agents not alive after 30 s: {missing}")
             return exits.INTERRUPTED if stop.is_set() else exits.FAILURE
+        if not _wait(lambda: guarded >= set(guards), 30.0, stop):
+            missing = ", ".join(sorted(set(guards) - guarded))
+            log.error(f"guards not alive after 30 s: {missing}")
+            return exits.INTERRUPTED if stop.is_set() else exits.FAILURE
+        if arm:
+            unarmed = _arm(session, fleet_name, list(guards), stop)
+            if stop.is_set():
+                return exits.INTERRUPTED
+            if unarmed:
+                log.error(f"guards not armed after {_ARM_TIMEOUT:g} s: {', '.join(unarmed)}")
+                return exits.FAILURE
+            log.info(f"armed {len(guards)} guards")
+        else:
+            log.info("not armed (--no-arm): the robots stay stopped until fleet go")
         if recorder is not None and not _wait(
             lambda: bool(recording and recording[-1]), 30.0, stop
         ):
@@ -350,10 +396,24 @@ def _run(
                 if child.essential:
                     log.error(f"{child.name} exited with status {code}: stopping everything")
                     return exits.FAILURE
-                _agent_exited(child, code, restart)
+                _robot_process_exited(child, code, restart)
             if time.monotonic() > deadline:
                 log.error("the sim did not finish in time: stopping everything")
                 return exits.FAILURE
+
+
+def _arm(session: zenoh.Session, fleet_name: str, robots: list[str], stop: StopFlag) -> list[str]:
+    """Arm every robot: one release for all (``fleet go``'s message, ``why = "fleet up"``), put
+    again until the guard of each of ``robots`` says it applied it, for at most
+    ``_ARM_TIMEOUT`` s or until stopped; the robots whose guard did not."""
+    estop = make_estop(False, (), ARM_WHY)
+    deadline = time.monotonic() + _ARM_TIMEOUT
+    while True:
+        outcome = send(session, fleet_name, estop, timeout=1.0)
+        confirmed = set(outcome.confirmed())
+        missing = [r for r in robots if r not in confirmed]
+        if not missing or stop.is_set() or time.monotonic() >= deadline:
+            return missing
 
 
 def _start_slots(scenario: Scenario) -> tuple[int, ...] | None:
@@ -382,7 +442,9 @@ def _show(
     )
 
 
-def _agent_exited(child: Child, code: int, restart: str) -> None:
+def _robot_process_exited(child: Child, code: int, restart: str) -> None:
+    """An agent or guard (not essential) has exited: say so, then, with ``restart`` =
+    ``on-failure`` and an exit status other than OK, start it again after the back-off."""
     now = time.monotonic()
     if child.restart_at is None:
         log.warning(f"{child.name} exited with status {code}; the others carry on")
@@ -396,3 +458,5 @@ def _agent_exited(child: Child, code: int, restart: str) -> None:
         child.restarts += 1
         child.restart_at = None
         child.start()
+        if child.name.startswith("guard "):
+            log.warning(f"restarted {child.name}: it is disarmed until fleet go")

@@ -21,12 +21,13 @@ from fleet.config.loader import apply_overrides, load_scenario
 from fleet.eval.evaluate import evaluate
 from fleet.eval.series import RunSeries
 from fleet.wire import keys
-from fleet.wire.messages import Command
+from fleet.wire.messages import Command, Frame, GuardState, Telemetry
 from fleet.wire.zsession import zenoh_config
 from tests import rrd
 from tests.live.procs import ROOT, Processes, free_port, pids_with, unique_fleet, wait_for
 
 SCENARIOS = ROOT / "deploy" / "scenarios"
+ROBOTS_T1 = ["r1", "r2", "r3", "r4", "r5"]  # paper-test1's robots
 
 
 def _short(tmp_path: Path, name: str, duration: float) -> Path:
@@ -285,3 +286,101 @@ def _kill(pid: int) -> None:
     import os
 
     os.kill(pid, signal.SIGKILL)
+
+
+class _Run:
+    """A client of a run's router: the bridge's frames (with their active lists), telemetry
+    statuses, and the guards' states on query."""
+
+    def __init__(self, session: zenoh.Session, fleet: str) -> None:
+        self.session, self.fleet = session, fleet
+        self.frames: list[Frame] = []
+        self.statuses: list[tuple[int, str, str]] = []  # (frame_seq, robot, status)
+        frames, tels = msgspec.msgpack.Decoder(Frame), msgspec.msgpack.Decoder(Telemetry)
+
+        def on_frame(sample: zenoh.Sample) -> None:
+            self.frames.append(frames.decode(sample.payload.to_bytes()))
+
+        def on_tel(sample: zenoh.Sample) -> None:
+            t = tels.decode(sample.payload.to_bytes())
+            self.statuses.append((t.frame_seq, t.robot, t.status))
+
+        self._subs = [
+            session.declare_subscriber(keys.frame(fleet), on_frame),
+            session.declare_subscriber(keys.all_telemetry(fleet), on_tel),
+        ]
+
+    def guards(self) -> dict[str, GuardState]:
+        decoder = msgspec.msgpack.Decoder(GuardState)
+        found = {}
+        for reply in self.session.get(keys.all_guards(self.fleet), timeout=1.0):
+            if reply.ok is not None:
+                state = decoder.decode(reply.ok.payload.to_bytes())
+                found[state.robot] = state
+        return found
+
+    def poses(self, seq: int) -> dict[str, tuple[float, float, float]]:
+        frame = next(f for f in self.frames if f.seq == seq)
+        return {b.id: (b.x, b.y, b.yaw) for b in frame.bodies if b.kind == "robot"}
+
+    def statuses_from(self, seq: int) -> set[str]:
+        return {s for q, _, s in list(self.statuses) if q >= seq}
+
+
+def test_no_arm_leaves_the_robots_stopped_until_fleet_go_arms_them(
+    procs: Processes, tmp_path: Path
+) -> None:
+    """``fleet up --no-arm``: every guard is up and disarmed, the frames' active set is empty,
+    the agents answer ``estopped`` and no robot moves; ``fleet go`` arms every guard, the
+    frames then name every robot, and the robots drive. (Without ``--no-arm``, ``fleet up``
+    arms them itself, with ``why = "fleet up"``: the other runs here drive from the start.)"""
+    fleet = unique_fleet("noarm")
+    endpoint = _up(procs, _short(tmp_path, "paper-test1", 600.0), tmp_path, fleet, "--no-arm")
+    up = procs.started[0]
+    wait_for(lambda: "agents, 600 s of sim time" in up.output(), 60.0, "the run to start")
+    assert "not armed (--no-arm)" in up.output()
+    robots = [r.id for r in load_scenario(SCENARIOS / "paper-test1.toml").robots]
+    config = zenoh_config(mode="client", connect=[endpoint], multicast_scouting=False)
+    with zenoh.open(config) as session:
+        run = _Run(session, fleet)
+        wait_for(lambda: len(run.frames) > 100, 60.0, "two seconds of frames")
+        states = run.guards()
+        assert sorted(states) == robots
+        assert not any(s.armed for s in states.values()), states
+        first, later = run.frames[0].seq, run.frames[-1].seq
+        assert run.poses(first) == run.poses(later)  # nobody moves
+        assert all(f.active == [] for f in run.frames)
+        assert run.statuses_from(first) == {"estopped"}
+        go = procs.start("-m", "fleet", "go", "--connect", endpoint, "--fleet", fleet)
+        assert go.proc.wait(60) == 0, go.output()
+        states = run.guards()
+        assert all(s.armed and s.why == "go" for s in states.values()), states
+        armed_at = run.frames[-1].seq
+        wait_for(lambda: run.frames[-1].seq > armed_at + 100, 60.0, "two seconds more")
+        active = [f.active for f in run.frames if f.seq > armed_at + 50]
+        assert active == [robots] * len(active)
+        moved = run.poses(run.frames[-1].seq)
+        assert all(moved[r] != run.poses(first)[r] for r in robots)
+        assert "ok" in run.statuses_from(armed_at + 50)
+    up.signal(signal.SIGINT)
+    assert up.proc.wait(60) == 130, up.output()
+
+
+def test_fleet_up_arms_every_guard_with_its_own_release(procs: Processes, tmp_path: Path) -> None:
+    fleet = unique_fleet("arm")
+    endpoint = _up(procs, _short(tmp_path, "paper-test1", 600.0), tmp_path, fleet)
+    up = procs.started[0]
+    wait_for(lambda: "agents, 600 s of sim time" in up.output(), 60.0, "the run to start")
+    assert "armed 5 guards" in up.output()
+    config = zenoh_config(mode="client", connect=[endpoint], multicast_scouting=False)
+    with zenoh.open(config) as session:
+        run = _Run(session, fleet)
+        wait_for(lambda: len(run.frames) > 50, 60.0, "a second of frames")
+        states = run.guards()
+        assert sorted(states) == ROBOTS_T1
+        assert all(s.armed and s.why == "fleet up" and s.zero == "" for s in states.values()), (
+            states
+        )
+        assert run.frames[-1].active == ROBOTS_T1
+    up.signal(signal.SIGINT)
+    assert up.proc.wait(60) == 130, up.output()

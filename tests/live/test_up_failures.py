@@ -1,5 +1,7 @@
 """``fleet up`` when one of its processes dies: exit 1 naming the router, bridge or recorder
-(the sim's crash is in test_up.py); ``--restart on-failure``'s back-off, in order and counted.
+(the sim's crash is in test_up.py); ``--restart on-failure``'s back-off, in order and counted;
+a dead guard: its robot leaves the active set, and a restarted guard is disarmed until
+``fleet go``.
 
 Each test starts ``fleet up`` on loopback on a port of its own, finds its children by process
 id among the descendants of that ``fleet up`` (by their command lines) and kills only those.
@@ -21,7 +23,7 @@ import pytest
 import zenoh
 
 from fleet.wire import keys
-from fleet.wire.messages import Command
+from fleet.wire.messages import Command, Frame
 from fleet.wire.zsession import zenoh_config
 from tests.live.procs import (
     ROOT,
@@ -35,7 +37,7 @@ from tests.live.procs import (
 
 SCENARIO = ROOT / "deploy" / "scenarios" / "paper-test1.toml"
 ROBOTS = [f"r{k}" for k in range(1, 6)]
-CHILDREN = 9  # router, recorder, bridge, 5 agents, sim
+CHILDREN = 14  # router, recorder, bridge, 5 agents, 5 guards, sim
 BOUND = 60.0  # s, for anything to happen before a test gives up
 
 
@@ -219,3 +221,44 @@ def test_an_agent_is_not_restarted_without_on_failure_or_after_a_clean_exit(
     assert _restarting(up.output(), "r2") == []
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     assert report["agents_restarted"]["r2"] == 0
+
+
+def test_a_dead_guard_takes_its_robot_out_and_a_restarted_one_waits_for_fleet_go(
+    procs: Processes, tmp_path: Path
+) -> None:
+    """r2's guard killed: ``fleet up`` says so and carries on, the frames leave r2 out of the
+    active set; restarted (``--restart on-failure``), the guard is disarmed, so r2 stays out
+    until ``fleet go --robot r2``, and then it is back."""
+    fleet = unique_fleet("guard")
+    up, endpoint = _up(procs, tmp_path, fleet, "--restart", "on-failure")
+    active: list[list[str] | None] = []
+    decoder = msgspec.msgpack.Decoder(Frame)
+
+    def on_frame(sample: zenoh.Sample) -> None:
+        active.append(decoder.decode(sample.payload.to_bytes()).active)
+
+    def newest() -> list[str] | None:
+        return active[-1] if active else None
+
+    config = zenoh_config(mode="client", connect=[endpoint], multicast_scouting=False)
+    with (
+        zenoh.open(config) as session,
+        session.declare_subscriber(keys.frame(fleet), on_frame),
+    ):
+        wait_for(lambda: newest() == ROBOTS, BOUND, "every robot active")
+        _one(up, "robot_guard", robot="r2").kill()
+        others = [r for r in ROBOTS if r != "r2"]
+        wait_for(lambda: newest() == others, BOUND, "r2 out of the active set")
+        said = "guard r2 exited with status -9; the others carry on"
+        wait_for(lambda: said in up.output(), BOUND, "the guard's death reported")
+        wait_for(lambda: "restarted guard r2: it is disarmed" in up.output(), BOUND, "a restart")
+        seen = len(active)
+        wait_for(lambda: len(active) > seen + 100, BOUND, "two seconds of frames more")
+        assert all(a == others for a in active[seen:]), "r2 back without fleet go"
+        go = procs.start(
+            "-m", "fleet", "go", "--robot", "r2", "--connect", endpoint, "--fleet", fleet
+        )
+        assert go.proc.wait(BOUND) == 0, go.output()
+        wait_for(lambda: newest() == ROBOTS, BOUND, "r2 back after fleet go")
+    up.signal(signal.SIGINT)
+    assert up.proc.wait(BOUND) == 130, up.output()
