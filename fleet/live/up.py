@@ -55,6 +55,10 @@ _COMMAND_WAIT = 0.05  # s of wall time the sim waits, per frame, for the agents'
 RECORD_STATS_NAME = "record.json"  # what the recorder recorded, and its CPU share
 _BACKOFF = (0.5, 1.0, 2.0, 5.0)  # s before each restart of a failed agent
 _ARM_TIMEOUT = 20.0  # s the guards get to confirm that they are armed
+# s each of the bridge, the agents, the guards and the recorder gets to come up (each a Python
+# process that imports numpy, zenoh, ...: 2 per robot start at once, and a loaded 2-core
+# machine took over 20 s for the bridge with 5 robots)
+_START_WAIT = 60.0
 ARM_WHY = "fleet up"  # the ``why`` of the release that arms the fleet at start
 
 log = logging.getLogger(__name__)
@@ -340,16 +344,16 @@ def _run(
         for child in (*first, bridge, *agents.values(), *guards.values()):
             fleet.children.append(child)
             child.start()
-        if not _wait(lambda: matching(truth_probe), 20.0, stop):
-            log.error("the bridge did not subscribe to the sim's truth in 20 s")
+        if not _wait(lambda: matching(truth_probe), _START_WAIT, stop):
+            log.error(f"the bridge did not subscribe to the sim's truth in {_START_WAIT:g} s")
             return exits.INTERRUPTED if stop.is_set() else exits.FAILURE
-        if not _wait(lambda: alive >= set(agents), 30.0, stop):
+        if not _wait(lambda: alive >= set(agents), _START_WAIT, stop):
             missing = ", ".join(sorted(set(agents) - alive))
-            log.error(f"agents not alive after 30 s: {missing}")
+            log.error(f"agents not alive after {_START_WAIT:g} s: {missing}")
             return exits.INTERRUPTED if stop.is_set() else exits.FAILURE
-        if not _wait(lambda: guarded >= set(guards), 30.0, stop):
+        if not _wait(lambda: guarded >= set(guards), _START_WAIT, stop):
             missing = ", ".join(sorted(set(guards) - guarded))
-            log.error(f"guards not alive after 30 s: {missing}")
+            log.error(f"guards not alive after {_START_WAIT:g} s: {missing}")
             return exits.INTERRUPTED if stop.is_set() else exits.FAILURE
         if arm:
             unarmed = _arm(session, fleet_name, list(guards), stop)
@@ -362,9 +366,9 @@ def _run(
         else:
             log.info("not armed (--no-arm): the robots stay stopped until fleet go")
         if recorder is not None and not _wait(
-            lambda: bool(recording and recording[-1]), 30.0, stop
+            lambda: bool(recording and recording[-1]), _START_WAIT, stop
         ):
-            log.error("the recorder did not subscribe in 30 s")
+            log.error(f"the recorder did not subscribe in {_START_WAIT:g} s")
             return exits.INTERRUPTED if stop.is_set() else exits.FAILURE
         fleet.children.append(sim)
         sim.start()

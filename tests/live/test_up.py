@@ -28,6 +28,7 @@ from tests.live.procs import ROOT, Processes, free_port, pids_with, unique_fleet
 
 SCENARIOS = ROOT / "deploy" / "scenarios"
 ROBOTS_T1 = ["r1", "r2", "r3", "r4", "r5"]  # paper-test1's robots
+START = 90.0  # s for a run to start: 2 Python processes per robot come up at once
 
 
 def _short(tmp_path: Path, name: str, duration: float) -> Path:
@@ -227,7 +228,7 @@ def test_signal_stops_every_process(procs: Processes, tmp_path: Path, signum: in
     _up(procs, _short(tmp_path, "paper-test1", 60.0), tmp_path, fleet)
     up = procs.started[0]
     wait_for(lambda: len(pids_with(fleet)) >= 8, 30.0, "router, bridge, 5 agents and the sim")
-    wait_for(lambda: "agents" in up.output(), 30.0, "the run to start")
+    wait_for(lambda: "agents" in up.output(), START, "the run to start")
     up.signal(signum)
     assert up.proc.wait(20) == 130, up.output()
     wait_for(lambda: not pids_with(fleet), 5.0, "no process of the run left")
@@ -237,7 +238,7 @@ def test_sim_crash_ends_the_run_and_says_so(procs: Processes, tmp_path: Path) ->
     fleet = unique_fleet("crash")
     _up(procs, _short(tmp_path, "paper-test1", 60.0), tmp_path, fleet)
     up = procs.started[0]
-    wait_for(lambda: "agents" in up.output(), 30.0, "the run to start")
+    wait_for(lambda: "agents" in up.output(), START, "the run to start")
     sims = [pid for pid in pids_with(fleet) if " -m sim " in _cmdline(pid)]
     assert len(sims) == 1
     _kill(sims[0])
@@ -259,10 +260,14 @@ def test_dead_agent_is_reported_and_restarted(procs: Processes, tmp_path: Path) 
         "on-failure",
     )
     up = procs.started[0]
-    wait_for(lambda: "agents" in up.output(), 30.0, "the run to start")
+    wait_for(lambda: "agents" in up.output(), START, "the run to start")
     for newest in _newest_command(endpoint, fleet, "r2"):
         wait_for(partial(_beyond, newest, 100), 30.0, "r2 to have answered 100 frames")
-    agent = [pid for pid in pids_with(fleet) if "--robot r2" in _cmdline(pid)]
+    agent = [
+        pid
+        for pid in pids_with(fleet)
+        if " -m robot_agent " in _cmdline(pid) and "--robot r2" in _cmdline(pid)
+    ]
     assert len(agent) == 1
     _kill(agent[0])
     wait_for(lambda: "agent r2 exited" in up.output(), 5.0, "the death to be reported")
@@ -337,7 +342,7 @@ def test_no_arm_leaves_the_robots_stopped_until_fleet_go_arms_them(
     fleet = unique_fleet("noarm")
     endpoint = _up(procs, _short(tmp_path, "paper-test1", 600.0), tmp_path, fleet, "--no-arm")
     up = procs.started[0]
-    wait_for(lambda: "agents, 600 s of sim time" in up.output(), 60.0, "the run to start")
+    wait_for(lambda: "agents, 600 s of sim time" in up.output(), START, "the run to start")
     assert "not armed (--no-arm)" in up.output()
     robots = [r.id for r in load_scenario(SCENARIOS / "paper-test1.toml").robots]
     config = zenoh_config(mode="client", connect=[endpoint], multicast_scouting=False)
@@ -370,7 +375,7 @@ def test_fleet_up_arms_every_guard_with_its_own_release(procs: Processes, tmp_pa
     fleet = unique_fleet("arm")
     endpoint = _up(procs, _short(tmp_path, "paper-test1", 600.0), tmp_path, fleet)
     up = procs.started[0]
-    wait_for(lambda: "agents, 600 s of sim time" in up.output(), 60.0, "the run to start")
+    wait_for(lambda: "agents, 600 s of sim time" in up.output(), START, "the run to start")
     assert "armed 5 guards" in up.output()
     config = zenoh_config(mode="client", connect=[endpoint], multicast_scouting=False)
     with zenoh.open(config) as session:
