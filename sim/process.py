@@ -165,6 +165,15 @@ class _CommandSink:
         self._stats.pause_stops += 1
         return True
 
+    def expect(self, robots: Sequence[str]) -> None:
+        """Count every one of ``robots`` as active from now on, with no answer yet: the first
+        frame waits for each (an agent's commands before it are stops without a frame, which
+        are not answers), until it answers or ``wait_for``'s ``active`` s pass without."""
+        now = time.monotonic()
+        with self._answered:
+            for robot in robots:
+                self._answers.setdefault(robot, (-1, now))
+
     def answered(self, robot: str, frame_seq: int) -> None:
         """Note that ``robot``'s agent answered frame ``frame_seq`` (now, by the wall clock).
 
@@ -267,6 +276,8 @@ def run(
     """
     dt = 1.0 / (rate * substeps)  # s of simulation time per tick
     ticker: Ticker | None = None
+    if sink is not None and wait_for_commands > 0.0:
+        sink.expect(world.robot_ids)  # frame 0 waits for every robot's first answer
     start = time.monotonic()
     for k in range(steps):
         stamp = k / rate

@@ -305,6 +305,26 @@ def test_the_frame_wait_returns_once_every_active_agent_answered() -> None:
     assert done == [True]  # released by the answer, long before its 60 s timeout
 
 
+def test_the_first_frame_waits_for_every_expected_robot_until_it_answers() -> None:
+    """Before frame 0 the agents send only stops without a frame, which are no answers: the
+    sim expects every robot, so frame 0 is integrated once each answered it, as in lockstep;
+    a robot that never answers stops being waited for after ``active`` s."""
+    sink = _sink()
+    sink.take(keys.base("f", "r1"), Command(seq=0, stamp=0.0, frame_seq=-1, v=0.0, w=0.0))
+    assert sink.wait_for(0, timeout=0.0)  # a stop without a frame is no answer
+    sink.expect(ROBOTS)
+    assert not sink.wait_for(0, timeout=0.02, active=0.5)
+    sink.answered("r1", 0)
+    sink.answered("r2", 0)
+    assert not sink.wait_for(0, timeout=0.02, active=0.5)  # r3 is still expected
+    sink.answered("r3", 0)
+    assert sink.wait_for(0, timeout=0.0, active=0.5)
+    quiet = _sink()
+    quiet.expect(ROBOTS)
+    time.sleep(0.06)
+    assert quiet.wait_for(0, timeout=0.0, active=0.05)  # nobody answered in time: not waited
+
+
 def test_an_agent_that_went_quiet_is_not_waited_for() -> None:
     sink = _sink()
     sink.answered("r1", 0)
