@@ -4,16 +4,18 @@ The topology (:class:`CutLink`, shared with ``tests/live/test_multihost.py``) is
 Linux network namespaces (:mod:`fleet.bench.netns`: root and iproute2): the router, the bridge
 and the sim in a hub namespace, each of 5 agents in a namespace of its own whose only link is a
 veth to the hub, every process at ``--lease 0.5``. The cut robot (r3) is set up as on hardware
-(docs/hardware.md): its agent is a client of a router on its own host (the robot's
-zenoh-bridge-ros2dds) and sends ROS 2 cmd_vel, which :mod:`fleet.bench.probe` there (the base)
-prints. An observer (a Zenoh client on its own veth to the hub) watches tokens, commands and
-the sim's truth.
+(docs/hardware.md): its agent and its guard are clients of a router on its own host (the
+robot's zenoh-bridge-ros2dds), and the guard sends ROS 2 cmd_vel, which :mod:`fleet.bench.probe`
+there (the base) prints. Every robot has its guard beside its agent; the fleet is armed
+(:meth:`CutLink.arm`) once they are up. An observer (a Zenoh client on its own veth to the
+hub) watches tokens, commands and the sim's truth.
 
 Once the team has run 10 s of sim time, r3's link is cut and brought back ``repeats`` times.
 Each time it measures (wall s unless said):
 
 - ``token_gone_s``: cut -> r3's liveliness token gone at the observer (the lease);
-- ``zero_at_base_s``: cut -> the zero cmd_vel heard at r3's base (the agent's stale window);
+- ``zero_at_base_s``: cut -> the zero cmd_vel heard at r3's base (the agent's stale window,
+  passed on by its guard);
 - ``standstill_sim_s``: sim s from the cut to r3's last movement in the truth (the sim's
   ``--cmd-timeout``, 0.5 s of sim time);
 - ``token_back_s``: link up -> the token back at the observer;
@@ -48,6 +50,7 @@ from fleet.bench.children import (
 )
 from fleet.bench.netns import Hosts, unavailable
 from fleet.bench.transport import free_port, team_scenario
+from fleet.live.estop import make_estop, send
 from fleet.wire import keys
 from fleet.wire.messages import Command, Frame
 from fleet.wire.zsession import zenoh_config
@@ -129,9 +132,9 @@ class CutLink:
         )
 
     def start_fleet(self, timeout: float = 30.0) -> Started:
-        """The bridge, the cut robot's router and base probe, every agent, then the sim
-        (``--start-when-alive``); the probe. ``timeout`` bounds each wait for a process that
-        must be up before the next starts."""
+        """The bridge, the cut robot's router and base probe, every agent and its guard, then
+        the sim (``--start-when-alive``); the probe. The guards start disarmed: :meth:`arm`.
+        ``timeout`` bounds each wait for a process that must be up before the next starts."""
         hosts = self.hosts
         hub = hosts.exec_prefix(hosts.hub)
         self.start("-m", "mocap_bridge", "--source", "sim", *self._hub_local(), prefix=hub)
@@ -154,21 +157,23 @@ class CutLink:
         wait_until(lambda: '"ready"' in probe.output(), timeout, "the probe at the robot's base")
         for j, robot in enumerate(self.robots):
             hub_link = f"tcp/{hosts.hub_address(j)}:{self.port}"
-            ros2 = ["--ros2-namespace", self.namespace] if robot == self.cut else []
-            self.start(
-                "-m",
-                "robot_agent",
-                str(self.scenario),
-                "--robot",
-                robot,
-                "--mode",
-                "client",
-                "--connect",
-                base if robot == self.cut else hub_link,
-                *self._flags(),
-                *ros2,
-                prefix=hosts.exec_prefix(hosts.hosts[j]),
-            )
+            ros2 = ["--ros2-namespace", self.namespace] if robot == self.cut else ["--no-ros2"]
+            for program, extra in (("robot_guard", ros2), ("robot_agent", [])):
+                self.start(
+                    "-m",
+                    program,
+                    str(self.scenario),
+                    "--robot",
+                    robot,
+                    "--mode",
+                    "client",
+                    "--connect",
+                    base if robot == self.cut else hub_link,
+                    *self._flags(),
+                    *extra,
+                    *(["--speed", str(self.speed)] if program == "robot_guard" else []),
+                    prefix=hosts.exec_prefix(hosts.hosts[j]),
+                )
         self.start(
             "-m",
             "sim",
@@ -182,6 +187,16 @@ class CutLink:
             prefix=hub,
         )
         return probe
+
+    def arm(self, session: zenoh.Session, timeout: float = 60.0) -> None:
+        """``fleet go`` for every robot through ``session``, until each guard confirms."""
+        deadline = time.monotonic() + timeout
+        while True:
+            outcome = send(session, self.fleet, make_estop(False, self.robots), timeout=2.0)
+            if not outcome.unconfirmed():
+                return
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"guards not armed: {', '.join(outcome.unconfirmed())}")
 
     def set_link(self, up: bool) -> None:
         """Cut (``up=False``) or restore the cut robot's link to the hub."""
@@ -286,6 +301,7 @@ def bench_multihost(repeats: int = 3, settle: float = 5.0) -> dict[str, object]:
         with open_when_up(rig.observer_config()) as session:
             seen = _Observer(session, rig.fleet, rig.cut)
             probe = rig.start_fleet()
+            rig.arm(session)
             wait_until(lambda: seen.sim_time() >= 10.0, 120.0, "10 s of sim time")
             runs = [_cycle(rig, seen, probe, settle) for _ in range(repeats)]
     return {

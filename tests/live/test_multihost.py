@@ -9,9 +9,9 @@ namespaces can't be made, or failed there under ``FLEET_REQUIRE_NETNS=1`` (:mod:
 
 The robot whose link is cut is set up as on hardware (docs/hardware.md): its agent talks to a
 Zenoh router on its own computer (standing for the robot's zenoh-bridge-ros2dds), which is
-linked to the hub; the agent also sends ROS 2 cmd_vel, and a probe on that computer
+linked to the hub; its guard there sends ROS 2 cmd_vel, and a probe on that computer
 (:mod:`fleet.bench.probe`) stands for the base. Cut off from the hub, the agent still reaches
-its base: one zero cmd_vel, then nothing.
+its guard, and the guard its base: zero cmd_vel from then on, at the guard's steady rate.
 
 No figure is required here: how fast the token goes, the zero comes and the robot rejoins is
 what ``fleet bench multihost`` prints. Each wait below is a bound for hanging, except the one
@@ -74,6 +74,7 @@ def test_agents_on_their_own_hosts_converge_survive_a_cut_link_and_rejoin(
     with open_when_up(rig.observer_config()) as session:
         watch = Watch(session, rig.fleet)
         probe = rig.start_fleet()
+        rig.arm(session)
         # Convergence over the veths: the lockstep run's mean g error is 0.025 m at 10 s.
         wait_for(lambda: _sim_time(watch) >= 10.0, 120.0, "10 s of sim time")
         assert _mean_g_error(watch.truth[-1], meter) < 0.05
@@ -95,11 +96,12 @@ def test_agents_on_their_own_hosts_converge_survive_a_cut_link_and_rejoin(
         assert np.ptp(_track(watch, CUT, settled), axis=0).max() < 1e-9
         assert np.ptp(_track(watch, "r1", settled), axis=0).max() > 1e-3
         assert watch.alive == set(ROBOTS) - {CUT}
-        # On the robot's own computer, its base got one zero cmd_vel, and then nothing more.
+        # On the robot's own computer, its base got zeros from its guard, and only zeros.
         after = [m for m in twists(probe.output()) if m["t"] > cut_epoch]
         zeros = zeros_after_cut()
-        assert len(zeros) == 1, after
-        assert after[-1] == zeros[0]
+        stopped = after[after.index(zeros[0]) :]
+        assert len(stopped) > 10  # the steady rate: a base that keeps its last cmd_vel
+        assert all(m["v"] == m["w"] == 0.0 for m in stopped), stopped
         seq = watch.truth[-1].seq
         wait_for(
             lambda: all(watch.newest_frame_seq(r) > seq for r in ROBOTS if r != CUT),
