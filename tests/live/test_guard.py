@@ -235,3 +235,21 @@ def test_a_10khz_flood_of_commands_leaves_the_output_rate_bounded_and_counts_the
     )
     assert rate <= 2 * RATE * 1.1 + 5
     assert excess > 10 * received  # the flood was well above the output rate, and counted
+
+
+def test_the_command_line_fleet_up_uses_works_and_speed_scales_the_rate(
+    spawn: Spawn, router: str, bus: zenoh.Session, fleet_name: str
+) -> None:
+    """``robot-guard FILE --robot ID --connect ENDPOINT --fleet NAME --speed K``, as ``fleet up``
+    starts it: it joins, answers, and its heartbeat is the frame rate times K."""
+    with Recorder(bus, keys.base(fleet_name, "r2")) as base:
+        argv = ["-m", "robot_guard", str(PAIR), "--robot", "r2", "--connect", router]
+        spawn([*argv, "--fleet", fleet_name, "--speed", "2"])
+        wait_until(lambda: len(base) >= 50, START, "the guard's zeros")
+        start = len(base)
+        first = base.samples()[-1].at
+        wait_until(lambda: len(base) >= start + 200, 30.0, "200 more")
+        last = base.samples()[-1].at
+    rate = (len(base) - start) / (last - first)
+    print(f"--speed 2: heartbeat {rate:.0f} Hz")
+    assert 2 * RATE * 0.8 <= rate <= 2 * RATE * 1.2

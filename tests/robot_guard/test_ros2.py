@@ -19,7 +19,9 @@ PAIR = ROOT / "deploy" / "scenarios" / "pair.toml"
 
 
 def _pairs(recorder: Recorder, msgtype: str, stamped: bool) -> list[tuple[float, float]]:
-    messages: list[Any] = [TYPESTORE.deserialize_cdr(s.payload, msgtype) for s in recorder.samples()]
+    messages: list[Any] = [
+        TYPESTORE.deserialize_cdr(s.payload, msgtype) for s in recorder.samples()
+    ]
     twists = [m.twist if stamped else m for m in messages]
     return [(t.linear.x, t.angular.z) for t in twists]
 
