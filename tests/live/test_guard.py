@@ -132,7 +132,7 @@ def test_armed_it_forwards_and_the_agents_token_going_zeroes_at_once(
 ) -> None:
     rig.estop(engaged=False)
     wait_until(lambda: rig.state().armed, 10.0, "the go")
-    agent = spawn(["-m", "tests.live.fake_agent", router, rig.fleet, ROBOT, "50"])
+    agent = spawn(["-m", "fleet.bench.fake_agent", router, rig.fleet, ROBOT, "50"])
     wait_until(lambda: rig.drives(0.0), START, "the fake agent's commands at the base")
     forwarded = [c for _, c in rig.commands() if c.v == 0.1]
     assert all((c.w, c.frame_seq > 0) == (0.2, True) for c in forwarded)
@@ -219,7 +219,7 @@ def test_a_10khz_flood_of_commands_leaves_the_output_rate_bounded_and_counts_the
 ) -> None:
     rig.estop(engaged=False)
     wait_until(lambda: rig.state().armed, 10.0, "the go")
-    flood = spawn(["-m", "tests.live.fake_agent", router, rig.fleet, ROBOT, "10000"])
+    flood = spawn(["-m", "fleet.bench.fake_agent", router, rig.fleet, ROBOT, "10000"])
     wait_until(lambda: rig.drives(0.0), START, "the flood at the base")
     wait_until(lambda: rig.state().excess > 1000, 30.0, "the excess counted")
     start_state, start = rig.state(), time.time()

@@ -1,4 +1,5 @@
-"""``python -m tests.live.fake_agent ENDPOINT FLEET ROBOT HZ``: an agent as its guard sees it.
+"""``python -m fleet.bench.fake_agent ENDPOINT FLEET ROBOT HZ``: an agent as its guard sees it
+(tests/live/test_guard.py, fleet.bench.guard).
 
 It holds the agent's liveliness token and puts a ``Command`` (v = 0.1 m/s, w = 0.2 rad/s,
 frame_seq counting up) on ``robots/ROBOT/cmd`` HZ times a second (a 10 kHz flood as well as a

@@ -1,0 +1,154 @@
+"""``python -m fleet.bench.guard [--robots N] [--trials T]``: how fast the guards zero the bases.
+
+On loopback, a router in this process and N ``robot-guard`` children (a team of N robots at
+50 Hz); each robot's agent is a :mod:`fleet.bench.fake_agent` child (50 Hz commands, its
+liveliness token). Arrival times at this process's router session; every figure is the time to
+the first zero (v = w = 0) on ``robots/{id}/base`` after the event, in ms:
+
+- ``estop_to_zero_ms``: an ``EStop`` for every robot put -> the last robot's zero (the worst of
+  the N per trial), then a go and the bases driving again before the next trial;
+- ``kill_to_zero_ms``: ``kill -9`` of one agent (a different one each trial) -> its base's zero,
+  the agent then restarted.
+
+It prints JSON: ``{"robots", "trials", "estop_to_zero_ms": {"p50", "max"}, "kill_to_zero_ms":
+{"p50", "max"}}``. The targets (issue 12): 50 ms for both, worst of the trials.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Sequence
+from functools import partial
+from pathlib import Path
+from signal import SIGKILL
+
+import msgspec
+import zenoh
+
+from fleet.bench.children import Child, Children, local_router, wait_until
+from fleet.bench.transport import team_scenario
+from fleet.live.estop import make_estop, send
+from fleet.wire import keys
+from fleet.wire.messages import ENCODING, Command, encode
+from fleet.wire.zsession import child_args
+
+START = 60.0  # s, bound on a child's start-up
+
+
+class _Bases:
+    """Every base command heard, per robot: (arrival wall time, v, w)."""
+
+    def __init__(self, session: zenoh.Session, fleet: str) -> None:
+        self._lock = threading.Lock()
+        self.heard: dict[str, list[tuple[float, float, float]]] = {}
+        decoder = msgspec.msgpack.Decoder(Command)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            at = time.time()
+            robot = keys.robot_of(str(sample.key_expr))
+            c = decoder.decode(sample.payload.to_bytes())
+            if robot is not None:
+                with self._lock:
+                    self.heard.setdefault(robot, []).append((at, c.v, c.w))
+
+        self._sub = session.declare_subscriber(keys.all_bases(fleet), on_sample)
+
+    def first_zero(self, robot: str, after: float) -> float | None:
+        with self._lock:
+            heard = list(self.heard.get(robot, ()))
+        return next((t for t, v, w in heard if t >= after and v == w == 0.0), None)
+
+    def driving(self, robot: str, after: float) -> bool:
+        with self._lock:
+            heard = list(self.heard.get(robot, ()))
+        return any(t >= after and v != 0.0 for t, v, _ in heard)
+
+
+def _wait_zeros(bases: _Bases, robots: Sequence[str], after: float) -> list[float]:
+    """The wall time of each robot's first zero after ``after``, waiting for all."""
+    wait_until(
+        lambda: all(bases.first_zero(r, after) is not None for r in robots), 10.0, "the zeros"
+    )
+    return [bases.first_zero(r, after) or after for r in robots]
+
+
+def _figures(values_s: Sequence[float]) -> dict[str, float]:
+    return {
+        "p50": round(statistics.median(values_s) * 1e3, 2),
+        "max": round(max(values_s) * 1e3, 2),
+    }
+
+
+def bench_guard(robots: int = 5, trials: int = 20) -> dict[str, object]:
+    ids = [f"r{k + 1}" for k in range(robots)]
+    fleet = f"benchguard{int(time.time())}"
+    estops: list[float] = []
+    kills: list[float] = []
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        local_router() as (endpoint, session),
+        Children() as kids,
+    ):
+        path = Path(tmp) / "team.toml"
+        path.write_text(team_scenario(robots, 60.0))
+        bases = _Bases(session, fleet)
+        flags = child_args(endpoint, fleet)
+        for robot in ids:
+            kids.start("-m", "robot_guard", str(path), "--robot", robot, *flags)
+        agents: dict[str, Child] = {}
+
+        def start_agent(robot: str) -> None:
+            agents[robot] = kids.start("-m", "fleet.bench.fake_agent", endpoint, fleet, robot, "50")
+
+        for robot in ids:
+            start_agent(robot)
+
+        def arm() -> float:
+            since = time.time()
+            deadline = time.monotonic() + START
+            while send(session, fleet, make_estop(False, ids)).unconfirmed():
+                if time.monotonic() > deadline:
+                    raise TimeoutError("the guards did not confirm the go")
+            wait_until(lambda: all(bases.driving(r, since) for r in ids), START, "driving")
+            return since
+
+        arm()
+        for k in range(trials):
+            at = time.time()
+            stop = encode(make_estop(True))
+            session.put(keys.estop(fleet), stop, encoding=zenoh.Encoding(ENCODING))
+            zeros = _wait_zeros(bases, ids, at)
+            estops.append(max(zeros) - at)
+            arm()
+            victim = ids[k % robots]
+            at = time.time()
+            agents[victim].signal(SIGKILL)
+            kills.append(_wait_zeros(bases, [victim], at)[0] - at)
+            start_agent(victim)
+            since = time.time()
+            wait_until(partial(bases.driving, victim, since), START, f"{victim}'s agent back")
+    return {
+        "robots": robots,
+        "trials": trials,
+        "estop_to_zero_ms": _figures(estops),
+        "kill_to_zero_ms": _figures(kills),
+    }
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m fleet.bench.guard", description=__doc__)
+    parser.add_argument("--robots", type=int, default=5, help="guards (and agents) to run")
+    parser.add_argument("--trials", type=int, default=20, help="e-stops and kills, each")
+    args = parser.parse_args(argv)
+    print(json.dumps(bench_guard(args.robots, args.trials)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
