@@ -60,8 +60,8 @@ class Outcome(NamedTuple):
                     f"{robot}: NOT {word}: guard says armed={state.armed}, "
                     f"e-stop seq {state.estop_seq} < {self.estop.seq}"
                 )
-        if not self.targets:
-            out.append("no guard answered: nothing confirmed (is any robot-guard running?)")
+        if not self.states:
+            out.append("no guard answered at all: nothing confirmed (is any robot-guard running?)")
         elif self.unconfirmed():
             out.append(f"not confirmed: {', '.join(self.unconfirmed())}")
         return out

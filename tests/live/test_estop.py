@@ -14,7 +14,7 @@ from fleet.wire.messages import GuardState
 from fleet.wire.zsession import child_args
 from tests.conftest import ROOT, Spawn, wait_until
 
-PAIR = ROOT / "deploy" / "scenarios" / "pair.toml"  # robots r1, r2
+PAIR = ROOT / "deploy" / "scenarios" / "pair.toml"  # robots r1..r4; guards for r1, r2 here
 START = 60.0
 
 
@@ -66,7 +66,15 @@ def test_stop_and_go_are_confirmed_by_each_guard(
 def test_with_no_guard_it_says_so_and_fails(router: str, fleet_name: str) -> None:
     stop = fleet(router, fleet_name, "stop")
     assert stop.returncode == 1
-    assert "no guard answered" in stop.stdout
+    assert stop.stdout.splitlines() == [
+        "no guard answered at all: nothing confirmed (is any robot-guard running?)"
+    ]
+    named = fleet(router, fleet_name, "go", "--robot", "r1", "--timeout", "0.3")
+    assert named.returncode == 1
+    assert named.stdout.splitlines() == [
+        "r1: no answer from its guard",
+        "no guard answered at all: nothing confirmed (is any robot-guard running?)",
+    ]
 
 
 def test_a_bad_robot_id_is_a_usage_error(router: str, fleet_name: str) -> None:

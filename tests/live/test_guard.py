@@ -206,10 +206,11 @@ def test_a_restarted_guard_comes_back_disarmed(rig: Rig) -> None:
         assert (state.armed, state.zero, state.estop_seq) == (False, "disarmed", -1)
 
 
-def test_a_sigint_sends_a_last_zero_and_exits_0(rig: Rig) -> None:
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_sends_a_last_zero_and_exits_0(rig: Rig, signum: int) -> None:
     with arm_with_agent(rig):
         at = time.time()
-        assert rig.guard.stop(signal.SIGINT) == 0
+        assert rig.guard.stop(signum) == 0
         assert rig.first_zero_after(at) is not None
         assert rig.commands()[-1][1].v == 0.0
 
