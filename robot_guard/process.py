@@ -94,24 +94,34 @@ class _Node:
         self.wake = threading.Event()
         self._status = guard.status()
         self._state_at = -math.inf
+        self.planned = -math.inf  # when the clock loop means to wake next (monotonic s)
 
     def handle(self, event: Callable[[float], ToBase | None]) -> None:
         """Run one event of the guard now; send its output and, if it changed, the state."""
         with self.lock:
             now = time.monotonic()
             self._send(event(now), now)
-        self.wake.set()
+            sooner = self.guard.wake_at() < self.planned
+        if sooner:  # the event brought a deadline forward (a waiting slot): wake the loop
+            self.wake.set()
 
     def state(self) -> GuardState:
         with self.lock:
             return self.guard.state(time.time())
 
-    def due(self) -> float:
+    def plan(self, longest: float) -> float:
+        """How long the clock loop may sleep (at most ``longest`` s); from now until it wakes,
+        an event that brings the guard's deadline forward wakes it (:meth:`handle`)."""
         with self.lock:
-            return min(self.guard.wake_at(), self._state_at + STATE_PERIOD)
+            now = time.monotonic()
+            due = min(self.guard.wake_at(), self._state_at + STATE_PERIOD)
+            wait = min(due - now, longest)
+            self.planned = now + wait if wait > 0.0 else -math.inf
+            return wait
 
     def tick(self) -> None:
         with self.lock:
+            self.planned = -math.inf  # awake: the loop plans again after this
             now = time.monotonic()
             self._send(self.guard.tick(now), now)
             if now >= self._state_at + STATE_PERIOD:
@@ -224,9 +234,9 @@ def main(
 def _loop(node: _Node, stop: StopFlag) -> None:
     """Run the guard's clock: sleep to its next deadline (or an event), then tick."""
     while not stop.is_set():
-        wait = node.due() - time.monotonic()
+        wait = node.plan(MAX_WAIT)
         if wait > 0.0:
-            node.wake.wait(min(wait, MAX_WAIT))
+            node.wake.wait(wait)
             node.wake.clear()
         node.tick()
 
