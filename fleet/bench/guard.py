@@ -2,8 +2,9 @@
 
 On loopback, a router in this process and N ``robot-guard`` children (a team of N robots at
 50 Hz); each robot's agent is a :mod:`fleet.bench.fake_agent` child (50 Hz commands, its
-liveliness token). Arrival times at this process's router session; every figure is the time to
-the first zero (v = w = 0) on ``robots/{id}/base`` after the event, in ms:
+liveliness token). Every figure is the time from the event to the first zero (v = w = 0) the
+guard sent on ``robots/{id}/base`` after it, by that command's ``sent`` stamp (the guard's
+output, one machine so one clock), in ms; ``*_heard_ms`` the same by its arrival here:
 
 - ``estop_to_zero_ms``: an ``EStop`` for every robot put -> the last robot's zero (the worst of
   the N per trial), then a go and the bases driving again before the next trial;
@@ -11,7 +12,8 @@ the first zero (v = w = 0) on ``robots/{id}/base`` after the event, in ms:
   the agent then restarted.
 
 It prints JSON: ``{"robots", "trials", "estop_to_zero_ms": {"p50", "max"}, "kill_to_zero_ms":
-{"p50", "max"}}``. The targets (issue 12): 50 ms for both, worst of the trials.
+{"p50", "max"}, "estop_heard_ms": ..., "kill_heard_ms": ...}``. The targets (issue 12): 50 ms
+for both, worst of the trials.
 """
 
 from __future__ import annotations
@@ -42,11 +44,11 @@ START = 60.0  # s, bound on a child's start-up
 
 
 class _Bases:
-    """Every base command heard, per robot: (arrival wall time, v, w)."""
+    """Every base command heard, per robot: (arrival wall time, sent, v, w)."""
 
     def __init__(self, session: zenoh.Session, fleet: str) -> None:
         self._lock = threading.Lock()
-        self.heard: dict[str, list[tuple[float, float, float]]] = {}
+        self.heard: dict[str, list[tuple[float, float, float, float]]] = {}
         decoder = msgspec.msgpack.Decoder(Command)
 
         def on_sample(sample: zenoh.Sample) -> None:
@@ -55,27 +57,30 @@ class _Bases:
             c = decoder.decode(sample.payload.to_bytes())
             if robot is not None:
                 with self._lock:
-                    self.heard.setdefault(robot, []).append((at, c.v, c.w))
+                    self.heard.setdefault(robot, []).append((at, c.sent, c.v, c.w))
 
         self._sub = session.declare_subscriber(keys.all_bases(fleet), on_sample)
 
-    def first_zero(self, robot: str, after: float) -> float | None:
+    def first_zero(self, robot: str, after: float) -> tuple[float, float] | None:
+        """(sent, heard) of the first zero the guard sent after wall time ``after``."""
         with self._lock:
             heard = list(self.heard.get(robot, ()))
-        return next((t for t, v, w in heard if t >= after and v == w == 0.0), None)
+        zeros = ((sent, at) for at, sent, v, w in heard if sent >= after and v == w == 0.0)
+        return next(zeros, None)
 
     def driving(self, robot: str, after: float) -> bool:
         with self._lock:
             heard = list(self.heard.get(robot, ()))
-        return any(t >= after and v != 0.0 for t, v, _ in heard)
+        return any(sent >= after and v != 0.0 for _, sent, v, _ in heard)
 
 
-def _wait_zeros(bases: _Bases, robots: Sequence[str], after: float) -> list[float]:
-    """The wall time of each robot's first zero after ``after``, waiting for all."""
+def _wait_zeros(bases: _Bases, robots: Sequence[str], after: float) -> tuple[float, float]:
+    """Seconds from ``after`` to the last of the robots' first zeros: (sent, heard)."""
     wait_until(
         lambda: all(bases.first_zero(r, after) is not None for r in robots), 10.0, "the zeros"
     )
-    return [bases.first_zero(r, after) or after for r in robots]
+    zeros = [bases.first_zero(r, after) or (after, after) for r in robots]
+    return max(z[0] for z in zeros) - after, max(z[1] for z in zeros) - after
 
 
 def _figures(values_s: Sequence[float]) -> dict[str, float]:
@@ -88,8 +93,8 @@ def _figures(values_s: Sequence[float]) -> dict[str, float]:
 def bench_guard(robots: int = 5, trials: int = 20) -> dict[str, object]:
     ids = [f"r{k + 1}" for k in range(robots)]
     fleet = f"benchguard{int(time.time())}"
-    estops: list[float] = []
-    kills: list[float] = []
+    estops: list[tuple[float, float]] = []  # (to the guard's zero, to hearing it), s
+    kills: list[tuple[float, float]] = []
     with (
         tempfile.TemporaryDirectory() as tmp,
         local_router() as (endpoint, session),
@@ -123,21 +128,22 @@ def bench_guard(robots: int = 5, trials: int = 20) -> dict[str, object]:
             at = time.time()
             stop = encode(make_estop(True))
             session.put(keys.estop(fleet), stop, encoding=zenoh.Encoding(ENCODING))
-            zeros = _wait_zeros(bases, ids, at)
-            estops.append(max(zeros) - at)
+            estops.append(_wait_zeros(bases, ids, at))
             arm()
             victim = ids[k % robots]
             at = time.time()
             agents[victim].signal(SIGKILL)
-            kills.append(_wait_zeros(bases, [victim], at)[0] - at)
+            kills.append(_wait_zeros(bases, [victim], at))
             start_agent(victim)
             since = time.time()
             wait_until(partial(bases.driving, victim, since), START, f"{victim}'s agent back")
     return {
         "robots": robots,
         "trials": trials,
-        "estop_to_zero_ms": _figures(estops),
-        "kill_to_zero_ms": _figures(kills),
+        "estop_to_zero_ms": _figures([e[0] for e in estops]),
+        "kill_to_zero_ms": _figures([k[0] for k in kills]),
+        "estop_heard_ms": _figures([e[1] for e in estops]),
+        "kill_heard_ms": _figures([k[1] for k in kills]),
     }
 
 
