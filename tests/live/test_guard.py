@@ -132,7 +132,7 @@ def test_armed_it_forwards_and_the_agents_token_going_zeroes_at_once(
 ) -> None:
     rig.estop(engaged=False)
     wait_until(lambda: rig.state().armed, 10.0, "the go")
-    agent = spawn(["-m", "tests.live.fake_agent", router, rig.fleet, ROBOT, "50"])
+    agent = spawn(["-m", "fleet.bench.fake_agent", router, rig.fleet, ROBOT, "50"])
     wait_until(lambda: rig.drives(0.0), START, "the fake agent's commands at the base")
     forwarded = [c for _, c in rig.commands() if c.v == 0.1]
     assert all((c.w, c.frame_seq > 0) == (0.2, True) for c in forwarded)
@@ -206,10 +206,11 @@ def test_a_restarted_guard_comes_back_disarmed(rig: Rig) -> None:
         assert (state.armed, state.zero, state.estop_seq) == (False, "disarmed", -1)
 
 
-def test_a_sigint_sends_a_last_zero_and_exits_0(rig: Rig) -> None:
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_sends_a_last_zero_and_exits_0(rig: Rig, signum: int) -> None:
     with arm_with_agent(rig):
         at = time.time()
-        assert rig.guard.stop(signal.SIGINT) == 0
+        assert rig.guard.stop(signum) == 0
         assert rig.first_zero_after(at) is not None
         assert rig.commands()[-1][1].v == 0.0
 
@@ -219,7 +220,7 @@ def test_a_10khz_flood_of_commands_leaves_the_output_rate_bounded_and_counts_the
 ) -> None:
     rig.estop(engaged=False)
     wait_until(lambda: rig.state().armed, 10.0, "the go")
-    flood = spawn(["-m", "tests.live.fake_agent", router, rig.fleet, ROBOT, "10000"])
+    flood = spawn(["-m", "fleet.bench.fake_agent", router, rig.fleet, ROBOT, "10000"])
     wait_until(lambda: rig.drives(0.0), START, "the flood at the base")
     wait_until(lambda: rig.state().excess > 1000, 30.0, "the excess counted")
     start_state, start = rig.state(), time.time()
@@ -235,3 +236,21 @@ def test_a_10khz_flood_of_commands_leaves_the_output_rate_bounded_and_counts_the
     )
     assert rate <= 2 * RATE * 1.1 + 5
     assert excess > 10 * received  # the flood was well above the output rate, and counted
+
+
+def test_the_command_line_fleet_up_uses_works_and_speed_scales_the_rate(
+    spawn: Spawn, router: str, bus: zenoh.Session, fleet_name: str
+) -> None:
+    """``robot-guard FILE --robot ID --connect ENDPOINT --fleet NAME --speed K``, as ``fleet up``
+    starts it: it joins, answers, and its heartbeat is the frame rate times K."""
+    with Recorder(bus, keys.base(fleet_name, "r2")) as base:
+        argv = ["-m", "robot_guard", str(PAIR), "--robot", "r2", "--connect", router]
+        spawn([*argv, "--fleet", fleet_name, "--speed", "2"])
+        wait_until(lambda: len(base) >= 50, START, "the guard's zeros")
+        start = len(base)
+        first = base.samples()[-1].at
+        wait_until(lambda: len(base) >= start + 200, 30.0, "200 more")
+        last = base.samples()[-1].at
+    rate = (len(base) - start) / (last - first)
+    print(f"--speed 2: heartbeat {rate:.0f} Hz")
+    assert 2 * RATE * 0.8 <= rate <= 2 * RATE * 1.2
