@@ -136,6 +136,12 @@ class Controller:
         if isinstance(inputs, Rejected):
             self._restart_pid = True
             return self._zero(frame.seq, frame.stamp, inputs.status, inputs.reason, dropped)
+        if inputs.active is not None and not inputs.active[self.reader.index]:
+            # Out of the formation (dead guard, e-stop, lost in mocap, as the bridge sees it):
+            # the others re-form without it, and it stands still as an obstacle.
+            self._restart_pid = True
+            reason = f"frame {frame.seq}: robot {self.robot!r} is not in the active set"
+            return self._zero(frame.seq, frame.stamp, "inactive", reason, dropped)
         if self._step is None:
             if inputs.present is not None:
                 self._restart_pid = True
@@ -156,7 +162,12 @@ class Controller:
         started = self._timer()
         try:
             result, state = self._step(
-                self._pid, frame.stamp, inputs.robots, inputs.targets, inputs.present
+                self._pid,
+                frame.stamp,
+                inputs.robots,
+                inputs.targets,
+                inputs.present,
+                inputs.active,
             )
         except (ValueError, ArithmeticError) as err:
             return self._fault(frame, f"step failed: {err}", dropped)

@@ -3,7 +3,8 @@
 Pure: no I/O and no clock. Robots are matched to the team by id and put in the team's order
 (the formation order of the fleet file); targets are every valid target body, in frame order.
 A robot body that is not in the team is ignored, and so is a second body with an id already
-seen (the first one counts).
+seen (the first one counts). The frame's ``active`` ids (the robots in the formation, as the
+bridge sees them) become a mask in team order; ids that are not team robots are ignored.
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ class Inputs(NamedTuple):
     robots: list[tuple[float, float, float]]  # x m, y m, yaw rad in team order; NaN if absent
     present: tuple[bool, ...] | None  # which robots the frame has; None when it has all
     targets: list[tuple[float, ...]]  # x, y (and radius, m) of the valid targets, at least one
+    # Which robots are in the formation (Frame.active), in team order; None when every one is.
+    active: tuple[bool, ...] | None = None
 
 
 class Rejected(NamedTuple):
@@ -92,4 +95,21 @@ class FrameReader:
             return Rejected("invalid", f"frame {frame.seq}: body {self.own!r} is not valid")
         if not targets:
             return Rejected("no_targets", f"frame {frame.seq} has no valid target")
-        return Inputs(robots, None if all(present) else tuple(present), targets)
+        return Inputs(
+            robots,
+            None if all(present) else tuple(present),
+            targets,
+            self.active_mask(frame.active),
+        )
+
+    def active_mask(self, active: list[str] | None) -> tuple[bool, ...] | None:
+        """``Frame.active`` as a mask in team order; None when it is None or names every
+        robot. Ids that are not team robots are ignored."""
+        if active is None:
+            return None
+        mask = [False] * len(self.ids)
+        for ident in active:
+            k = self._slot.get(ident)
+            if k is not None:
+                mask[k] = True
+        return None if all(mask) else tuple(mask)

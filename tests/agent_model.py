@@ -12,7 +12,9 @@ carries its body's radius, as the agent's frame reader gives it (the target's ow
 else ``[safety] target_radius``). The PID state carries from frame to frame; it starts over
 after a frame the agent could not use, and after a stale period whose next frame is not within
 the stale window of frame time (frames were lost, or the source restarted). A frame without
-this robot (absent or ``valid = false``) or without a valid target gives a zero command.
+this robot (absent or ``valid = false``) or without a valid target gives a zero command, and
+so does a frame whose ``active`` ids leave this robot out; the others' step takes the active
+set's formation.
 
 :func:`check_stream` replays an agent's commands in the order they arrived (its stale zeros,
 ``frame_seq`` -1, included, which say when it went stale) and lists every command that is not
@@ -97,6 +99,14 @@ class AgentModel:
         zero = Expected(0.0, 0.0, False, math.nan, PidState())
         if not (own_seen and present[self.index] and targets):
             return zero
+        active = None
+        if frame.active is not None:  # ids of the formation; unknown ones ignored
+            named = set(frame.active)
+            active = tuple(ident in named for ident in self.ids)
+            if not active[self.index]:
+                return zero  # "inactive": zero, and the PID starts over
+            if all(active):
+                active = None
         step, slots = self.step, self.slots
         if step is None:  # order = "angular", no frame with every robot yet
             if not all(present):
@@ -105,7 +115,7 @@ class AgentModel:
             step = robot_step(self.team, self.index, slots)
         pid = PidState() if restart else self.pid
         mask = None if all(present) else tuple(present)
-        result, state = step(pid, frame.stamp, robots, targets, mask)
+        result, state = step(pid, frame.stamp, robots, targets, mask, active)
         return Expected(
             float(result.v), float(result.w), True, float(result.a_rot), state, step, slots
         )

@@ -21,6 +21,7 @@ from fleet.control.formation import (
     Aligner,
     Mask,
     Rows,
+    active_reference,
     center_scale,
     configuration_error,
     hull_scale,
@@ -121,7 +122,57 @@ class AgentStep(Protocol):
         robots: Rows,
         targets: Rows,
         present: Mask | None = None,
+        active: Mask | None = None,
     ) -> tuple[StepResult, PidState]: ...
+
+
+CACHED_FORMATIONS = 64  # active sets whose formation one step keeps (a bound on its memory)
+
+
+class Formation(NamedTuple):
+    """This robot's part of the formation of one active set, built once per set."""
+
+    members: tuple[int, ...]  # the active robots, in robot-list order
+    aligner: Aligner | None  # Kabsch over the members; None when this robot is alone
+    offset: Point  # q*_c - q*_i of this robot in the k-robot reference
+    ref_norm: float  # ||q*_c - q*_i||
+    fixed_scale: float  # s_i of method = "center"
+
+
+def active_formation(
+    params: ControlParams, active: Mask, index: int, slots: Sequence[int] | None
+) -> Formation:
+    """Robot ``index``'s formation when only the ``active`` robots form it (Sec. IV with n = k).
+
+    The reference is :func:`~fleet.control.formation.active_reference`: the k-robot circle in
+    the slot order, the same in every agent for the same mask. With one robot active the
+    reference is one point and eq. 10 is undefined (q*_c = q*_i): the circle's centre is taken
+    as q*_c, so the offset is -q*_1, and the step turns it toward the robot itself (the lone
+    robot keeps d on its own ray).
+    """
+    reference = active_reference(active, params.d0, slots)
+    members = tuple(j for j, a in enumerate(active) if a)
+    own = members.index(index)
+    if len(members) == 1:
+        center = (0.0, 0.0)  # the circle's centre
+        aligner = None
+    else:
+        mean = reference.mean(axis=0)
+        center = (float(mean[0]), float(mean[1]))
+        aligner = Aligner(reference)
+    offset = (center[0] - float(reference[own, 0]), center[1] - float(reference[own, 1]))
+    ref_norm = math.hypot(*offset)
+    return Formation(
+        members, aligner, offset, ref_norm, center_scale(params.center_radius, ref_norm)
+    )
+
+
+def lone_angle(offset: Point, center: Point, robot: Point) -> float:
+    """a_rot that turns R (q*_c - q*_i) = R ``offset`` to point from ``robot`` to ``center``:
+    the lone robot's goal stays on the ray from q_c through it (+x of q_c if it is on q_c)."""
+    dx, dy = robot[0] - center[0], robot[1] - center[1]
+    toward = math.atan2(dy, dx) if (dx, dy) != (0.0, 0.0) else 0.0
+    return toward - math.atan2(-offset[1], -offset[0])
 
 
 def surface_point(hull: list[Point], center: Point, robot: Point, fallback: Point) -> Point:
@@ -188,8 +239,16 @@ def make_agent_step(
 
     The returned step takes (state, frame stamp s, robot poses (n_robots, 3) as x, y, theta in
     the robot-list order, target positions (n_t, 2), or (n_t, 3) with each target's body
-    radius, and optionally which robots the frame has: the rows of absent ones are ignored)
-    and returns (result, next state). This robot itself must be present.
+    radius, optionally which robots the frame has: the rows of absent ones are ignored, and
+    optionally which robots are active) and returns (result, next state). This robot itself
+    must be present, and active.
+
+    ``active`` (None: every robot, the paper's law as it is) says which robots form the
+    formation: the k active ones take the k-robot reference in slot order
+    (:func:`active_formation`, built once per set and kept), the Kabsch rotation is taken over
+    the active robots that are present, and the inactive ones that are present stay in the
+    safety filter as the bodies they are. A mask with every robot active is the same as None,
+    bit for bit.
 
     ``slots`` gives each robot its place on the reference circle (:func:`angular_slots`); the
     default is the list order, the paper's. ``body_radii`` are the robots' body radii (m), for
@@ -224,6 +283,23 @@ def make_agent_step(
     safety = (
         None if params.safety is None else SafetyFilter(params.safety, radii, index, v_max, w_max)
     )
+    formations: dict[tuple[bool, ...], Formation] = {}
+    slot_list = None if slots is None else list(slots)
+
+    def formation_of(active: Mask) -> Formation:
+        key = tuple(bool(a) for a in active)
+        cached = formations.get(key)
+        if cached is None:
+            if len(key) != n_robots:
+                raise ValueError(
+                    f"agent step: active must have shape ({n_robots},), got {len(key)}"
+                )
+            if not key[index]:
+                raise ValueError(f"agent step: robot {index} is not active")
+            if len(formations) >= CACHED_FORMATIONS:
+                formations.clear()
+            cached = formations[key] = active_formation(params, key, index, slot_list)
+        return cached
 
     def step(
         state: PidState,
@@ -231,30 +307,47 @@ def make_agent_step(
         robots: Rows,
         targets: Rows,
         present: Mask | None = None,
+        active: Mask | None = None,
     ) -> tuple[StepResult, PidState]:
         _check_rows("robots", robots, 3, n_robots)
         _check_rows("targets", targets, 2, None, extra=1)
         hull = convex_hull(targets)
         center = hull_center(hull)
-        if present is None:
-            a_rot = aligner.angle(robots)
-        else:  # some robots are not in this frame: align the visible ones
-            a_rot = aligner.angle_of_subset(robots, present)
         x, y, theta = robots[index][:3]
         robot = (x, y)
-        rotated = rotate(a_rot, offset)  # R (q*_c - q*_i)
+        if active is not None and all(active) and len(active) == n_robots:
+            active = None  # every robot: the paper's formation, bit for bit
+        if active is None:
+            own_offset, own_norm, own_fixed = offset, ref_norm, fixed_scale
+            if present is None:
+                a_rot = aligner.angle(robots)
+            else:  # some robots are not in this frame: align the visible ones
+                a_rot = aligner.angle_of_subset(robots, present)
+        else:
+            f = formation_of(active)
+            own_offset, own_norm, own_fixed = f.offset, f.ref_norm, f.fixed_scale
+            if f.aligner is None:
+                a_rot = lone_angle(own_offset, center, robot)
+            else:
+                rows = [robots[j] for j in f.members]
+                seen = None if present is None else [bool(present[j]) for j in f.members]
+                if seen is None or all(seen):
+                    a_rot = f.aligner.angle(rows)
+                else:
+                    a_rot = f.aligner.angle_of_subset(rows, seen)
+        rotated = rotate(a_rot, own_offset)  # R (q*_c - q*_i)
         # Fallback direction at q_c: toward this robot's own goal, R (q*_i - q*_c).
         g_i = surface_point(hull, center, robot, (-rotated[0], -rotated[1]))
         if method == "hull":
-            s = hull_scale(center, g_i, d, ref_norm)
+            s = hull_scale(center, g_i, d, own_norm)
         elif method == "clearance":  # the same ray, where it is d from the hull polygon
             direction = (x - center[0], y - center[1])
             if direction == (0.0, 0.0):
                 direction = (-rotated[0], -rotated[1])
             goal = grown_exit(hull, center, direction, d)
-            s = math.hypot(goal[0] - center[0], goal[1] - center[1]) / ref_norm
+            s = math.hypot(goal[0] - center[0], goal[1] - center[1]) / own_norm
         else:
-            s = fixed_scale
+            s = own_fixed
         u = configuration_error(center, robot, s, rotated)
         velocity, terms, next_state = pid_step(pid_gains, state, u, stamp)
         v, w = unicycle_command(velocity, theta, kv, kw, v_max, w_max)

@@ -28,6 +28,36 @@ def reference_positions(n_robots: int, d0: float) -> FloatArray:
     return d0 * np.column_stack((np.cos(angles), np.sin(angles)))
 
 
+def active_members(active: Mask, slots: Sequence[int] | None = None) -> tuple[int, ...]:
+    """The active robots (indices in the robot list), in slot order: ``slots[j]`` ranks robot
+    ``j`` (:func:`fleet.control.agent.angular_slots`), the list order without ``slots``."""
+    members = [j for j, a in enumerate(active) if a]
+    if slots is None:
+        return tuple(members)
+    if len(slots) != len(active):
+        raise ValueError(f"active_members: expected {len(active)} slots, got {len(slots)}")
+    return tuple(sorted(members, key=lambda j: slots[j]))
+
+
+def active_reference(active: Mask, d0: float, slots: Sequence[int] | None = None) -> FloatArray:
+    """The reference of the active robots only: eq. 4 with n = k, the number active, shape (k, 2).
+
+    Row r belongs to the r-th active robot in robot-list order; that robot takes the point of
+    its rank among the active robots in slot order, so the k robots keep the cyclic order of
+    the n-robot formation. Any other cyclic shift of the ranks would only rotate the k-circle by
+    a multiple of 2 pi / k, which the Kabsch rotation undoes: every goal is the same. With every
+    robot active this is ``reference_positions(n, d0)[slots]``, the reference the step uses.
+    k = 2 gives two opposite points, k = 1 the single point (d0, 0).
+    """
+    ranked = active_members(active, slots)
+    k = len(ranked)
+    if k == 0:
+        raise ValueError("active_reference: no robot is active")
+    rank = {j: r for r, j in enumerate(ranked)}
+    circle = reference_positions(k, d0)
+    return circle[[rank[j] for j in sorted(ranked)]]
+
+
 def _check_team(name: str, positions: FloatArray, n: int | None = None) -> None:
     if positions.ndim != 2 or positions.shape[1] != 2 or (n is not None and len(positions) != n):
         want = f"({n}, 2)" if n is not None else "(n, 2)"

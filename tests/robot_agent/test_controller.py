@@ -234,8 +234,9 @@ class Spoiled:
         robots: Rows,
         targets: Rows,
         present: Mask | None = None,
+        active: Mask | None = None,
     ) -> tuple[StepResult, PidState]:
-        result, next_state = self.real(state, stamp, robots, targets, present)
+        result, next_state = self.real(state, stamp, robots, targets, present, active)
         if self.field is None:
             return result, next_state
         return result._replace(**{self.field: self.BAD[self.field]}), next_state
