@@ -26,7 +26,7 @@ from fleet.bench.transport import bench_transport
 from fleet.config.loader import ConfigError, load_scenario, load_team
 from fleet.config.schema import Scenario
 from fleet.eval.evaluate import Evaluation, evaluate
-from fleet.eval.metrics import FrameMetrics, Report
+from fleet.eval.metrics import REFORMED_E_A, FrameMetrics, Report
 from fleet.eval.paper import TABLE_II
 from fleet.eval.series import FILE_NAME as SERIES_NAME
 from fleet.eval.series import SUMMARY_NAME, RunSeries, from_trace, scene_fields
@@ -90,6 +90,19 @@ def format_row(report: Report) -> str:
     return "  ".join(cells)
 
 
+def format_reformation(report: Report) -> list[str]:
+    """One line per change of the active set (``[[dropouts]]``), below the run's row."""
+    lines = []
+    for r in report.reformation:
+        reform = "never" if r.reform_s is None else f"after {r.reform_s:.2f} s"
+        lines.append(
+            f"  {report.scenario} t = {r.t:.2f} s: active {' '.join(r.active)} "
+            f"({len(r.active)} of {report.n_r}), max goal jump {r.max_goal_jump_m:.3f} m, "
+            f"e_A <= {REFORMED_E_A} rad {reform}, {r.contacts} contact frames"
+        )
+    return lines
+
+
 def format_header() -> str:
     return "  ".join(name.rjust(width) for name, width, _ in _COLUMNS)
 
@@ -149,6 +162,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
         evaluation = evaluate(s, on_frame=show)
         progress.done()
         print(format_row(evaluation.report), flush=True)
+        for line in format_reformation(evaluation.report):
+            print(line, flush=True)
         if args.out is not None:
             out = Path(args.out) if len(scenarios) == 1 else Path(args.out) / s.name
             write_run(s, evaluation, out.with_name(out.name + suffix))

@@ -23,6 +23,7 @@ from fleet.control.robots import DEFAULT_MODEL, MODELS, ModelName, RobotModel
 
 __all__ = [
     "Control",
+    "Dropout",
     "FieldError",
     "FleetFile",
     "Method",
@@ -267,6 +268,28 @@ def _check_room(
                 )
 
 
+class Dropout(Table):
+    """``[[dropouts]]``: robot ``robot`` is out of the active set from ``start`` until ``end``
+    (for good without one): its command is zero, as its guard would make it, its body stays
+    where it stopped, and the others re-form without it (``fleet eval`` only)."""
+
+    robot: str
+    start: NonNegative
+    """s of simulated time."""
+    end: Positive | None = None
+    """s, after ``start``; left out: the robot does not come back."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _non_empty("robot", self.robot)
+        if self.end is not None and not self.end > self.start:
+            raise FieldError("end", f"must be after start = {self.start!r}, got {self.end!r}")
+
+    def covers(self, t: float) -> bool:
+        """Whether the robot is out at time ``t`` (s): ``start <= t < end``."""
+        return self.start <= t and (self.end is None or t < self.end)
+
+
 class Scenario(Table, cache_hash=True):
     """A whole scenario file."""
 
@@ -282,6 +305,7 @@ class Scenario(Table, cache_hash=True):
     obstacles: tuple[Obstacle, ...] = ()
     robots: tuple[Robot, ...]
     targets: tuple[Target, ...]
+    dropouts: tuple[Dropout, ...] = ()
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -300,6 +324,40 @@ class Scenario(Table, cache_hash=True):
         _unique_ids("targets", [t.id for t in self.targets], taken)
         _unique_ids("obstacles", [o.id for o in self.obstacles], taken)
         _check_room(self.robots, self.arena, self.obstacles)
+        ids = [r.id for r in self.robots]
+        for k, drop in enumerate(self.dropouts):
+            if drop.robot not in ids:
+                raise FieldError(
+                    f"dropouts[{k}].robot", f"{drop.robot!r} is not a robot of the scenario"
+                )
+            for j, other in enumerate(self.dropouts[:k]):
+                if other.robot == drop.robot and _overlap(other, drop):
+                    raise FieldError(
+                        f"dropouts[{k}]",
+                        f"overlaps dropouts[{j}] of the same robot {drop.robot!r}",
+                    )
+        for k, drop in enumerate(self.dropouts):  # the most are out at some dropout's start
+            if self.active_at(drop.start) == (False,) * len(self.robots):
+                raise FieldError(
+                    f"dropouts[{k}]", f"leaves no robot active at t = {drop.start!r} s"
+                )
+
+    def active_at(self, t: float) -> tuple[bool, ...] | None:
+        """Which robots are in the active set at time ``t`` (s), in robot order; None when
+        every one is (no dropout covers ``t``)."""
+        if not self.dropouts:
+            return None
+        out = {d.robot for d in self.dropouts if d.covers(t)}
+        if not out:
+            return None
+        return tuple(r.id not in out for r in self.robots)
+
+
+def _overlap(a: Dropout, b: Dropout) -> bool:
+    """Whether two dropouts share some time."""
+    a_end = math.inf if a.end is None else a.end
+    b_end = math.inf if b.end is None else b.end
+    return a.start < b_end and b.start < a_end
 
 
 class Ros2(Table):

@@ -5,6 +5,14 @@ runs, then every robot's base turns the command into what it runs (its model's 0
 limits, :meth:`~fleet.control.robots.RobotModel.executed`, as the simulator does), holds it for one
 frame period, and is integrated exactly with the unicycle kinematics the simulator uses. Same file,
 same numbers.
+
+A scenario's ``[[dropouts]]`` take robots out of the active set for a while: such a robot's
+command is zero (its guard's), its PID starts over (its agent's "inactive"), its body stays as
+an obstacle, and the others' steps take the active mask (the bridge's ``Frame.active``) and
+re-form without it. The metrics of those frames are taken against the active set's reference,
+and each change of the set is reported (:class:`~fleet.eval.metrics.Reformation`): the largest
+jump of a goal, measured on the frame of the change as the goal under the new set minus the
+goal under the old one, the time to re-form, and the contacts until the next change.
 """
 
 from __future__ import annotations
@@ -18,12 +26,21 @@ from numpy.typing import NDArray
 
 from fleet.config.paths import TargetPaths, frame_count, frame_times, robot_poses
 from fleet.config.schema import Scenario
-from fleet.control.agent import StepResult, first_frame_slots, robot_step
+from fleet.control.agent import AgentStep, StepResult, first_frame_slots, robot_step
 from fleet.control.formation import reference_positions
 from fleet.control.params import control_params
-from fleet.control.pid import PidState
+from fleet.control.pid import PidState, PidTerms
 from fleet.control.unicycle import Pose, integrate
-from fleet.eval.metrics import FrameMeter, FrameMetrics, Report, RunRecord, record_run, summarize
+from fleet.eval.metrics import (
+    Change,
+    FrameMeter,
+    FrameMetrics,
+    Report,
+    RunRecord,
+    record_run,
+    reformations,
+    summarize,
+)
 from fleet.eval.trace import Trace
 
 FloatArray = NDArray[np.float64]
@@ -36,6 +53,38 @@ class Evaluation(NamedTuple):
 
 
 FrameHook = Callable[[int, float, FrameMetrics], None]
+Mask = tuple[bool, ...] | None
+
+_STILL = PidTerms((0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+
+
+def idle_result(pose: list[float]) -> StepResult:
+    """What an inactive robot's agent reports in the trace: zero, its goal where it stands."""
+    here = (pose[0], pose[1])
+    return StepResult(0.0, 0.0, (0.0, 0.0), (0.0, 0.0), 0.0, here, here, here, 0.0, _STILL)
+
+
+def goal_jump(
+    agents: list[AgentStep],
+    states: list[PidState],
+    t: float,
+    robots: list[list[float]],
+    targets: list[list[float]],
+    before: Mask,
+    after: Mask,
+) -> float:
+    """The largest distance (m) between a robot's goal under ``before`` and under ``after``,
+    on the same frame, over the robots active in both (0 when none is)."""
+    n = len(agents)
+    old = before if before is not None else (True,) * n
+    new = after if after is not None else (True,) * n
+    jump = 0.0
+    for i, agent in enumerate(agents):
+        if old[i] and new[i]:
+            a = agent(states[i], t, robots, targets, None, before)[0].desired
+            b = agent(states[i], t, robots, targets, None, after)[0].desired
+            jump = max(jump, float(np.hypot(b[0] - a[0], b[1] - a[1])))
+    return jump
 
 
 def evaluate(scenario: Scenario, on_frame: FrameHook | None = None) -> Evaluation:
@@ -58,6 +107,8 @@ def evaluate(scenario: Scenario, on_frame: FrameHook | None = None) -> Evaluatio
     meter = FrameMeter(
         reference if slots is None else reference[list(slots)],
         params.d,
+        d0=params.d0,
+        slots=slots,
         body_radii=np.asarray(radii),
         target_radius=safety.target_radius,
         arena=None if scenario.arena is None else scenario.arena.bounds,
@@ -75,20 +126,30 @@ def evaluate(scenario: Scenario, on_frame: FrameHook | None = None) -> Evaluatio
     infeasible = np.zeros((steps, n_r), dtype=bool)
     internals: list[list[StepResult]] = []
     frames: list[FrameMetrics] = []
+    changes: list[Change] = []
+    previous: Mask = None
     for k in range(steps):
         t = float(times[k])
         targets = paths.at(t)
         robots_log[k] = poses
         targets_log[k] = targets
-        frames.append(meter(poses, targets, target_radii))
+        mask = scenario.active_at(t)
+        frames.append(meter(poses, targets, target_radii, mask))
         if on_frame is not None:
             on_frame(k, t, frames[-1])
         # The step takes Python rows: one conversion per frame, shared by every agent.
         pose_rows = poses.tolist()
         target_rows = [[x, y, r] for (x, y), r in zip(targets.tolist(), radius_column, strict=True)]
+        if mask != previous:
+            jump = goal_jump(agents, states, t, pose_rows, target_rows, previous, mask)
+            changes.append(Change(k, mask if mask is not None else (True,) * n_r, jump))
+            previous = mask
         results = []
         for i, agent in enumerate(agents):
-            result, states[i] = agent(states[i], t, pose_rows, target_rows)
+            if mask is not None and not mask[i]:  # out: zero, and a fresh PID when back
+                result, states[i] = idle_result(pose_rows[i]), PidState()
+            else:
+                result, states[i] = agent(states[i], t, pose_rows, target_rows, None, mask)
             results.append(result)
             commands[k, i] = (result.v, result.w)
             active[k, i] = result.safety_active
@@ -112,6 +173,7 @@ def evaluate(scenario: Scenario, on_frame: FrameHook | None = None) -> Evaluatio
         gains=dataclasses.asdict(params.gains),
         order=params.order,
         safety=params.safety is not None,
+        reformation=reformations(changes, record, [r.id for r in scenario.robots]),
     )
     trace = Trace(times, robots_log, targets_log, commands, internals, frames)
     return Evaluation(report, trace, record)

@@ -9,6 +9,7 @@ k >= steps / 2. Metrics never trust an agent's internals: g_i and the hull are r
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import msgspec
@@ -16,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fleet.control.agent import surface_point
+from fleet.control.formation import active_reference
 from fleet.control.geometry import convex_hull, distance_to_hull, hull_center
 from fleet.control.robots import COLLISION_DISTANCE, WAFFLE_PI
 
@@ -59,6 +61,11 @@ class FrameMeter:
     ``body_radii`` (default a Waffle Pi's), the targets' radii (given per frame, or
     ``target_radius``), the ``arena`` rectangle ``(x_min, x_max, y_min, y_max)`` and the
     ``obstacles`` ``(x, y, radius)``.
+
+    A frame may say which robots are active (re-formation): e_A is then taken over the pairs of
+    active robots against the active set's reference (``active_reference(active, d0, slots)``,
+    the one the agents build; ``d0`` and ``slots`` say how), g_i, clearance and c_error are
+    NaN for the inactive robots, and contacts count every body, the stopped ones too.
     """
 
     def __init__(
@@ -70,8 +77,16 @@ class FrameMeter:
         target_radius: float = WAFFLE_PI.body_radius,
         arena: tuple[float, float, float, float] | None = None,
         obstacles: tuple[tuple[float, float, float], ...] = (),
+        d0: float = 1.0,
+        slots: Sequence[int] | None = None,
     ) -> None:
         self.pairs = np.triu_indices(len(reference), k=1)
+        self.d0 = d0
+        self.slots = None if slots is None else list(slots)
+        # Per active set: (its pairs, as robot indices, and their reference angles).
+        self._formations: dict[
+            tuple[bool, ...], tuple[tuple[NDArray[np.intp], NDArray[np.intp]], FloatArray]
+        ] = {}
         self.alpha = pair_angles(reference - reference.mean(axis=0), self.pairs)
         self.d = d
         n = len(reference)
@@ -83,18 +98,41 @@ class FrameMeter:
         self.arena = arena
         self.obstacles = np.asarray(obstacles, dtype=np.float64).reshape(-1, 3)
 
+    def formation(
+        self, active: tuple[bool, ...]
+    ) -> tuple[tuple[NDArray[np.intp], NDArray[np.intp]], FloatArray]:
+        """The pairs of active robots (robot indices) and their angles in the active set's
+        reference, built once per set."""
+        cached = self._formations.get(active)
+        if cached is None:
+            members = np.flatnonzero(active)
+            reference = active_reference(active, self.d0, self.slots)
+            i, j = np.triu_indices(len(members), k=1)
+            alpha = pair_angles(reference - reference.mean(axis=0), (i, j))
+            cached = self._formations[active] = ((members[i], members[j]), alpha)
+        return cached
+
     def __call__(
-        self, robots: FloatArray, targets: FloatArray, target_radii: FloatArray | None = None
+        self,
+        robots: FloatArray,
+        targets: FloatArray,
+        target_radii: FloatArray | None = None,
+        active: tuple[bool, ...] | None = None,
     ) -> FrameMetrics:
         """``robots`` (n_r, 2 or 3), ``targets`` (n_t, 2), both in world coordinates;
-        ``target_radii`` (n_t,), m (default: the meter's ``target_radius`` for every one)."""
+        ``target_radii`` (n_t,), m (default: the meter's ``target_radius`` for every one);
+        ``active`` (n_r,) the robots in the formation (None: every one)."""
         xy = robots[:, :2]
         hull = convex_hull(targets.tolist())
         center = hull_center(hull)
-        angle_err = np.abs(pair_angles(xy - np.asarray(center), self.pairs) - self.alpha)
+        pairs, alpha = (self.pairs, self.alpha) if active is None else self.formation(active)
+        angle_err = np.abs(pair_angles(xy - np.asarray(center), pairs) - alpha)
         g_error = np.empty(len(xy))
         clearance = np.empty(len(xy))
         for k, (x, y) in enumerate(xy.tolist()):
+            if active is not None and not active[k]:
+                g_error[k] = clearance[k] = math.nan  # a stopped robot has no goal
+                continue
             gx, gy = surface_point(hull, center, (x, y), (1.0, 0.0))
             g_error[k] = abs(math.hypot(x - gx, y - gy) - self.d)
             clearance[k] = distance_to_hull(hull, (x, y))
@@ -119,8 +157,8 @@ class FrameMeter:
             ro = np.linalg.norm(xy[:, None, :] - self.obstacles[None, :, :2], axis=-1)
             obstacle_contact = bool(np.any(ro < body + self.obstacles[None, :, 2]))
         return FrameMetrics(
-            e_A=float(angle_err.mean()),
-            e_Amax=float(angle_err.max()),
+            e_A=float(angle_err.mean()) if len(angle_err) else 0.0,
+            e_Amax=float(angle_err.max()) if len(angle_err) else 0.0,
             g_error=g_error,
             clearance=clearance,
             min_robot_distance=float(rr[self.pairs].min()) if len(xy) > 1 else math.inf,
@@ -141,6 +179,68 @@ class RobotReport(msgspec.Struct, frozen=True, kw_only=True):
     turns_settled: float
     e_c: float  # m, mean |distance to the hull polygon - d|
     e_c_settled: float
+
+
+REFORMED_E_A = 0.02  # rad: the e_A below which a changed active set counts as re-formed
+
+
+class Reformation(msgspec.Struct, frozen=True, kw_only=True):
+    """One change of the active set in a run (``[[dropouts]]``), and how the team re-formed."""
+
+    t: float  # s, the first frame with the new set
+    active: list[str]  # the robots of the new set, in robot order
+    max_goal_jump_m: float  # m, the largest move of a goal (desired position) at the change,
+    # among the robots active before and after: the same frame's goal under each set
+    reform_s: float | None  # s from t to the first frame with e_A <= REFORMED_E_A against the
+    # new set's reference, before the next change; None if that never came
+    contacts: int  # frames from t to the next change with any contact (bodies, arena, obstacles)
+
+
+class Change(NamedTuple):
+    """Where the active set changed in a run, for :func:`reformations`."""
+
+    frame: int  # first frame with the new set
+    active: tuple[bool, ...]  # the new set, in robot order
+    max_goal_jump: float  # m
+
+
+def reformations(
+    changes: Sequence[Change], run: RunRecord, robot_ids: Sequence[str]
+) -> list[Reformation]:
+    """One :class:`Reformation` per change, from the run's per-frame series."""
+    steps = len(run.e_A)
+    out = []
+    for n, change in enumerate(changes):
+        k = change.frame
+        end = changes[n + 1].frame if n + 1 < len(changes) else steps
+        reached = np.flatnonzero(run.e_A[k:end] <= REFORMED_E_A)
+        out.append(
+            Reformation(
+                t=k / run.rate,
+                active=[rid for rid, a in zip(robot_ids, change.active, strict=True) if a],
+                max_goal_jump_m=float(change.max_goal_jump),
+                reform_s=float(reached[0] / run.rate) if len(reached) else None,
+                contacts=int(run.contacts[k:end].any(axis=1).sum()),
+            )
+        )
+    return out
+
+
+def _mean(x: FloatArray) -> float:
+    """The mean of ``x``, of its non-NaN entries when some are NaN (robots out of the active
+    set); NaN when all are. Without NaN, ``x.mean()`` itself (the same bits as before)."""
+    nan = np.isnan(x)
+    if not nan.any():
+        return float(x.mean())
+    return float(x[~nan].mean()) if not nan.all() else math.nan
+
+
+def _min(x: FloatArray) -> float:
+    """The minimum of ``x``'s non-NaN entries (see :func:`_mean`)."""
+    nan = np.isnan(x)
+    if not nan.any():
+        return float(x.min())
+    return float(x[~nan].min()) if not nan.all() else math.nan
 
 
 class Report(msgspec.Struct, frozen=True, kw_only=True):
@@ -181,6 +281,7 @@ class Report(msgspec.Struct, frozen=True, kw_only=True):
     turns_settled: float
     gains: dict[str, float]
     per_robot: dict[str, RobotReport]
+    reformation: list[Reformation] = msgspec.field(default_factory=list)  # active set changes
 
 
 class RunRecord(NamedTuple):
@@ -248,8 +349,11 @@ def summarize(
     characteristic_radius: float = WAFFLE_PI.characteristic_radius,
     order: str = "listed",
     safety: bool = False,
+    reformation: list[Reformation] | None = None,
 ) -> Report:
-    """Run values from the per-frame series, with the conventions of this module."""
+    """Run values from the per-frame series, with the conventions of this module. A robot
+    out of the active set has NaN g_i, clearance and c_error: those means and minima are over
+    the active robots' frames."""
     steps = len(run.e_A)
     if steps == 0:
         raise ValueError("summarize: the run has no frames")
@@ -260,13 +364,13 @@ def summarize(
     turns = np.abs(w[settled]).sum(axis=0) / run.rate / (2.0 * math.pi)
     per_robot = {
         rid: RobotReport(
-            e_g=float(run.g_error[:, k].mean()),
-            e_g_settled=float(run.g_error[settled, k].mean()),
+            e_g=_mean(run.g_error[:, k]),
+            e_g_settled=_mean(run.g_error[settled, k]),
             mean_V=float(V[:, k].mean()),
-            min_clearance=float(run.clearance[:, k].min()),
+            min_clearance=_min(run.clearance[:, k]),
             turns_settled=float(turns[k]),
-            e_c=float(run.c_error[:, k].mean()),
-            e_c_settled=float(run.c_error[settled, k].mean()),
+            e_c=_mean(run.c_error[:, k]),
+            e_c_settled=_mean(run.c_error[settled, k]),
         )
         for k, rid in enumerate(robot_ids)
     }
@@ -281,17 +385,17 @@ def summarize(
         steps=steps,
         e_At=float(run.e_A.mean()),
         e_Amax=float(run.e_Amax.max()),
-        e_g=float(run.g_error.mean()),
+        e_g=_mean(run.g_error),
         e_A_settled=float(run.e_A[settled].mean()),
-        e_g_settled=float(run.g_error[settled].mean()),
-        min_clearance=float(run.clearance.min()),
-        min_clearance_settled=float(run.clearance[settled].min()),
+        e_g_settled=_mean(run.g_error[settled]),
+        min_clearance=_min(run.clearance),
+        min_clearance_settled=_min(run.clearance[settled]),
         min_robot_distance=float(run.min_robot_distance.min()),
         min_target_distance=float(run.min_target_distance.min()),
         collisions=int((run.min_target_distance < COLLISION_DISTANCE).sum()),
         robot_collisions=int((run.min_robot_distance < COLLISION_DISTANCE).sum()),
-        e_c=float(run.c_error.mean()),
-        e_c_settled=float(run.c_error[settled].mean()),
+        e_c=_mean(run.c_error),
+        e_c_settled=_mean(run.c_error[settled]),
         min_robot_target_distance=float(run.min_target_distance.min()),
         target_contacts=int(run.contacts[:, 0].sum()),
         robot_contacts=int(run.contacts[:, 1].sum()),
@@ -306,4 +410,5 @@ def summarize(
         turns_settled=float(turns.max()),
         gains=gains,
         per_robot=per_robot,
+        reformation=list(reformation or []),
     )
