@@ -499,6 +499,38 @@ REJECTIONS: list[Any] = [
         "expected a table, got an integer 3",
         id="control-not-table",
     ),
+    pytest.param(
+        BASE + '[[dropouts]]\nrobot = "r9"\nstart = 1.0\n',
+        "dropouts[0].robot",
+        "'r9' is not a robot of the scenario",
+        id="dropout-unknown-robot",
+    ),
+    pytest.param(
+        BASE + '[[dropouts]]\nrobot = "r1"\nstart = 2.0\nend = 2.0\n',
+        "dropouts[0].end",
+        "must be after start = 2.0, got 2.0",
+        id="dropout-end-not-after-start",
+    ),
+    pytest.param(
+        BASE + '[[dropouts]]\nrobot = "r1"\nstart = -1.0\n',
+        "dropouts[0].start",
+        "must be >= 0",
+        id="dropout-negative-start",
+    ),
+    pytest.param(
+        BASE
+        + '[[dropouts]]\nrobot = "r1"\nstart = 1.0\nend = 3.0\n'
+        + '[[dropouts]]\nrobot = "r1"\nstart = 2.0\n',
+        "dropouts[1]",
+        "overlaps dropouts[0] of the same robot 'r1'",
+        id="dropout-overlap",
+    ),
+    pytest.param(
+        BASE + "".join(f'[[dropouts]]\nrobot = "r{k}"\nstart = {k}.0\n' for k in (1, 2, 3)),
+        "dropouts[2]",
+        "leaves no robot active at t = 3.0 s",
+        id="dropout-nobody-left",
+    ),
 ]
 
 
@@ -663,3 +695,21 @@ def test_the_room_and_safety_tables_decode_with_their_defaults() -> None:
     assert (s.safety.target_speed_max, s.safety.gamma) == (0.3, 4.0)
     assert s.control.order == "angular"
     assert decode_scenario(BASE, overrides=["safety.enabled=false"]).safety.enabled is False
+
+
+def test_dropouts_say_which_robots_are_active_when() -> None:
+    text = (
+        BASE
+        + '[[dropouts]]\nrobot = "r2"\nstart = 1.0\nend = 3.0\n'
+        + '[[dropouts]]\nrobot = "r3"\nstart = 2.0\n'
+    )
+    s = decode_scenario(text)
+    assert [s.active_at(t) for t in (0.0, 0.99, 1.0, 2.5, 3.0, 9.0)] == [
+        None,
+        None,
+        (True, False, True),
+        (True, False, False),
+        (True, True, False),
+        (True, True, False),
+    ]
+    assert decode_scenario(BASE).active_at(1.0) is None

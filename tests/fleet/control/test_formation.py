@@ -11,6 +11,8 @@ from hypothesis import strategies as st
 
 from fleet.control.formation import (
     Aligner,
+    active_members,
+    active_reference,
     center_scale,
     configuration_error,
     desired_position,
@@ -89,3 +91,30 @@ def test_subset_alignment_matches_full_alignment_and_ignores_absent_rows() -> No
     garbage = garbage_xy.tolist()
     assert aligner.angle_of_subset(garbage, some) == pytest.approx(0.7)
     assert aligner.angle_of_subset(team, np.eye(6, dtype=bool)[0]) == 0.0
+
+
+def test_active_members_are_in_slot_order() -> None:
+    active = (True, False, True, True, False)
+    assert active_members(active) == (0, 2, 3)
+    assert active_members(active, [4, 0, 1, 3, 2]) == (2, 3, 0)
+
+
+def test_the_active_reference_gives_each_robot_its_rank_on_the_k_circle() -> None:
+    active = (True, False, True, True, False)
+    # Slot order 2, 3, 0: robot 2 takes the first point, robot 3 the second, robot 0 the third.
+    ref = active_reference(active, 2.0, [4, 0, 1, 3, 2])
+    circle = reference_positions(3, 2.0)
+    assert np.array_equal(ref, circle[[2, 0, 1]])
+
+
+def test_the_active_reference_of_two_is_two_opposite_points_and_of_one_a_point() -> None:
+    two = active_reference((False, True, True), 1.5)
+    assert np.allclose(two, [[-1.5, 0.0], [1.5, 0.0]], atol=1e-12)
+    assert np.allclose(active_reference((False, True, False), 1.5), [[1.5, 0.0]], atol=1e-12)
+
+
+def test_the_active_reference_needs_an_active_robot() -> None:
+    with pytest.raises(ValueError, match="no robot is active"):
+        active_reference((False, False, False), 1.0)
+    with pytest.raises(ValueError, match="expected 3 slots, got 2"):
+        active_members((True, True, True), [0, 1])
