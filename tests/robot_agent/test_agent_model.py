@@ -125,3 +125,26 @@ def test_the_model_follows_angular_slots_and_the_filter_bit_for_bit(lab: Run) ->
     answers = {c.frame_seq: (c.v, c.w) for c in answered}
     checked, _, wrong = check_answers(lab.team, "r1", frames, answers)
     assert (checked, wrong) == (len(answers), [])
+
+
+def test_the_model_follows_the_active_set_bit_for_bit(run: Run) -> None:
+    """Frames whose active ids leave r4 out, then r2 itself (a zero, then a fresh PID), then
+    every robot again: the model gives each command of r2's controller."""
+    controller = Controller(run.team, "r2", start=0.0)
+    frames = {k: make_frame(run, k) for k in range(K, K + 12)}
+    for k in range(K + 3, K + 6):
+        frames[k] = msgspec.structs.replace(frames[k], active=["r1", "r2", "r3", "r5"])
+    frames[K + 7] = msgspec.structs.replace(frames[K + 7], active=["r1", "r3", "r4", "r5"])
+    commands = [
+        controller.on_frame(frames[k], 0.2 + 0.02 * n).command for n, k in enumerate(frames)
+    ]
+    assert check_stream(run.team, "r2", frames, commands) == (len(commands), [])
+    assert (commands[7].v, commands[7].w) == (0.0, 0.0)
+    full = AgentModel(run.team, "r2")
+    blind = [full.answer(msgspec.structs.replace(frames[k], active=None)) for k in frames]
+    differ = [
+        k
+        for n, k in enumerate(frames)
+        if (blind[n].v, blind[n].w) != (commands[n].v, commands[n].w)
+    ]
+    assert K + 3 in differ  # the 4-robot formation's commands are not the 5-robot ones

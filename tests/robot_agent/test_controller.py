@@ -390,3 +390,40 @@ def test_the_controller_runs_the_safety_filter_and_reports_it(lab: Run) -> None:
         assert (result.v - law.v, result.w - law.w) == (result.safety_dv, result.safety_dw)
         assert (result.v, result.w) != (law.v, law.w)
     assert ctl.pid == state
+
+
+def test_a_robot_out_of_the_active_set_gets_a_zero_inactive(run: Run) -> None:
+    ctl = controller(run, "r2")
+    frame = msgspec.structs.replace(make_frame(run, LATE), active=["r1", "r3", "r4", "r5"])
+    out = ctl.on_frame(frame, 0.0)
+    assert_zero(out, "inactive", LATE)
+    assert "'r2'" in out.telemetry.reason
+    assert "active set" in out.telemetry.reason
+
+
+def test_the_pid_starts_over_after_an_inactive_frame(run: Run) -> None:
+    ctl, step, state = controller(run), agent_step(run), PidState()
+    for k in range(LATE, LATE + 5):
+        _, state = step_on(run, step, state, k)
+        ctl.on_frame(make_frame(run, k), 0.0)
+    assert ctl.pid == state
+    out = ctl.on_frame(msgspec.structs.replace(make_frame(run, LATE + 5), active=["r2", "r3"]), 0.0)
+    assert_zero(out, "inactive", LATE + 5)
+    back = ctl.on_frame(make_frame(run, LATE + 6), 0.0)
+    fresh, _ = step_on(run, step, PidState(), LATE + 6)
+    carried, _ = step_on(run, step, state, LATE + 6)
+    assert (back.command.v, back.command.w) == (fresh.v, fresh.w)
+    assert (fresh.v, fresh.w) != (carried.v, carried.w)
+
+
+def test_an_active_robot_steps_with_the_active_set(run: Run) -> None:
+    ctl, step = controller(run, "r1"), agent_step(run, "r1")
+    frame = msgspec.structs.replace(make_frame(run, LATE), active=["r1", "r3", "r4", "r5", "x"])
+    out = ctl.on_frame(frame, 0.0)
+    mask = (True, False, True, True, True)
+    want, _ = step(
+        PidState(), frame.stamp, robot_rows(run, LATE), target_rows(run, LATE), None, mask
+    )
+    assert_same(out, want, frame)
+    full, _ = step_on(run, step, PidState(), LATE)
+    assert want.desired != full.desired  # the 4-robot formation, not the 5-robot one

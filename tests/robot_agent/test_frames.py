@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -129,3 +130,22 @@ def test_with_a_target_radius_each_target_row_carries_its_bodys_radius() -> None
     assert got.targets == [(0.5, 0.25, 0.22), (-0.5, 0.75, 0.4), (2.0, 1.0, 0.22)]
     without = inputs_of(FrameReader(IDS[:1], "r1"), Frame(seq=1, stamp=0.0, bodies=bodies))
     assert without.targets == [(0.5, 0.25), (-0.5, 0.75), (2.0, 1.0)]
+
+
+def test_the_active_ids_become_a_mask_in_team_order(run: Run) -> None:
+    reader = FrameReader(IDS, "r1")
+    frame = make_frame(run, 100)
+    active = ["r4", "r1", "intruder", "t1", "r2"]  # not team robots: ignored
+    got = inputs_of(reader, msgspec.structs.replace(frame, active=active))
+    assert got.active == (True, True, False, True, False)
+
+
+@pytest.mark.parametrize("active", [None, list(IDS), [*reversed(IDS), "r9"]])
+def test_every_robot_active_is_no_mask(run: Run, active: list[str] | None) -> None:
+    frame = msgspec.structs.replace(make_frame(run, 100), active=active)
+    assert inputs_of(FrameReader(IDS, "r1"), frame).active is None
+
+
+def test_no_active_id_is_a_mask_of_none_active(run: Run) -> None:
+    frame = msgspec.structs.replace(make_frame(run, 100), active=[])
+    assert inputs_of(FrameReader(IDS, "r1"), frame).active == (False,) * 5
