@@ -1,7 +1,8 @@
 """Issue 11's targets, measured in lockstep on every scenario the project ships.
 
 - ``method = "clearance"`` with the filter on: no contact of any kind, settled e_c <= 0.01 m,
-  settled e_A <= 0.015 rad, settled clearance >= 0.95 d (every shipped arena leaves room).
+  settled e_A <= 0.015 rad, settled clearance >= 0.95 d (every shipped arena leaves room); with
+  ``[[dropouts]]``, re-formed within 15 s after each change instead of the last two.
 - The paper's eight with the paper's law and the filter on: settled e_g <= 0.010 m, settled
   e_A <= 0.015 rad, no contact: the filter costs the paper's scenarios nothing.
 - The new scenarios with the paper's law: contacts without the filter, none with it.
@@ -35,6 +36,12 @@ def test_clearance_with_the_filter_is_safe_and_at_true_distance_d(name: str) -> 
     assert r.safety
     assert _contacts(r) == (0, 0, 0, 0)
     assert r.e_c_settled <= 0.010
+    if r.reformation:
+        # A robot drops out and comes back (reform-test3): it returns from where it stopped,
+        # 1.3 m from the hull that moved on, and the settled half holds the re-formation. The
+        # issue's targets for it instead: re-formed within 15 s after each change.
+        assert all(c.reform_s is not None and c.reform_s <= 15.0 for c in r.reformation)
+        return
     assert r.e_A_settled <= 0.015
     assert r.min_clearance_settled >= 0.95 * r.d
 
