@@ -8,7 +8,9 @@ frame): the lockstep evaluator and the robot-agent process call exactly this cod
 with its own s_i and PID state and the R it computes from the same frame as every other agent.
 
 The paper's law (``method = "hull"``, slots in list order, filter off) is unchanged by the
-additions: the filter is a separate stage after it, and the slots only permute the reference.
+additions: the filter is a separate stage after it, the slots only permute the reference, and
+an active set (re-formation: the robots that form the formation, :func:`active_formation`)
+changes nothing when it is None or holds every robot.
 """
 
 from __future__ import annotations
