@@ -12,6 +12,9 @@ stamps. After any interruption (stale inputs, an unusable frame, a fault) the PI
 its initial state, so no integral or derivative is carried across the gap; a stream that was
 only late by the wall clock (its stamps show no lost frame, as when a loaded machine runs a
 sped-up simulation) keeps its PID state: the robot was stopped meanwhile, nothing was missed.
+A live stream whose stamps jump (back, or on by more than ``STAMP_JUMP``) restarts the PID too:
+the source's clock jumped, and the PID would otherwise integrate the whole jump at once (+10 s
+winds the integral up to its bound) or freeze until the stamps pass the old ones (-10 s).
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from fleet.wire.messages import Command, Frame, Status, Telemetry
 from robot_agent.frames import FrameReader, Rejected
 
 STALE_PERIODS = 3  # a frame older than this many frame periods is stale
+STAMP_JUMP = 1.0  # s of frame time: a live stream's stamps moving on by more is a clock jump
 
 
 class Output(NamedTuple):
@@ -126,6 +130,8 @@ class Controller:
         if self._stale and not 0.0 < gap <= self.stale_frame_time:
             # Frames were really lost (a gap in frame time, not only late by the wall clock),
             # or the source restarted (time went back): the PID starts over.
+            self._restart_pid = True
+        elif gap < 0.0 or gap > STAMP_JUMP:  # live, but the source's clock jumped
             self._restart_pid = True
         self._last_seq = frame.seq
         self._last_stamp = frame.stamp

@@ -2,8 +2,9 @@
 
 Pure: no I/O and no clock. Robots are matched to the team by id and put in the team's order
 (the formation order of the fleet file); targets are every valid target body, in frame order.
-A robot body that is not in the team is ignored, and so is a second body with an id already
-seen (the first one counts).
+A robot body that is not in the team is ignored. A frame in which a body id appears twice is
+rejected as ``"invalid"``: which of the two poses is the real one cannot be told, and taking
+either would steer this robot, or place a teammate or a person, from a pose that may be false.
 """
 
 from __future__ import annotations
@@ -70,6 +71,9 @@ class FrameReader:
         targets: list[tuple[float, ...]] = []
         radius = self._radius
         for body in frame.bodies:
+            if body.id in seen:
+                return Rejected("invalid", f"frame {frame.seq}: body id {body.id!r} appears twice")
+            seen.add(body.id)
             if body.kind == "target":
                 if body.valid:
                     if radius is None:
@@ -78,9 +82,8 @@ class FrameReader:
                         targets.append((body.x, body.y, self._radii.get(body.id, radius)))
                 continue
             k = self._slot.get(body.id)
-            if k is None or body.id in seen:
+            if k is None:
                 continue
-            seen.add(body.id)
             if k == self.index:
                 own_seen = True
             if body.valid:

@@ -11,8 +11,10 @@ frame before it gets a zero (the agent's ``"missing"``, then a fresh PID). Each 
 carries its body's radius, as the agent's frame reader gives it (the target's own ``radius``,
 else ``[safety] target_radius``). The PID state carries from frame to frame; it starts over
 after a frame the agent could not use, and after a stale period whose next frame is not within
-the stale window of frame time (frames were lost, or the source restarted). A frame without
-this robot (absent or ``valid = false``) or without a valid target gives a zero command.
+the stale window of frame time (frames were lost, or the source restarted), and after stamps
+that jump (back, or on by more than ``STAMP_JUMP``) even without a stale period. A frame without
+this robot (absent or ``valid = false``), without a valid target, or with a body id twice gives
+a zero command.
 
 :func:`check_stream` replays an agent's commands in the order they arrived (its stale zeros,
 ``frame_seq`` -1, included, which say when it went stale) and lists every command that is not
@@ -32,7 +34,7 @@ from fleet.config.schema import Team
 from fleet.control.agent import AgentStep, first_frame_slots, robot_step
 from fleet.control.pid import PidState
 from fleet.wire.messages import Command, Frame
-from robot_agent.controller import STALE_PERIODS
+from robot_agent.controller import STALE_PERIODS, STAMP_JUMP
 
 _NAN3 = (math.nan, math.nan, math.nan)
 
@@ -76,20 +78,24 @@ class AgentModel:
     def compute(self, frame: Frame, *, stale: bool) -> Expected:
         """The command for ``frame`` (``stale``: the agent went stale before it); no state
         changes, see :meth:`take`."""
-        restart = self.restart or (stale and self.restarts_after(frame))
+        gap = frame.stamp - self.last_stamp
+        jumped = gap < 0.0 or gap > STAMP_JUMP  # the source's clock jumped: a restart, live too
+        restart = self.restart or jumped or (stale and self.restarts_after(frame))
         robots: list[tuple[float, float, float]] = [_NAN3] * len(self.ids)
         present = [False] * len(self.ids)
         own_seen = False
         targets: list[tuple[float, float, float]] = []
         seen: set[str] = set()
         for b in frame.bodies:
+            if b.id in seen:  # a repeated id: the frame cannot be used
+                return Expected(0.0, 0.0, False, math.nan, PidState())
+            seen.add(b.id)
             if b.kind == "target":
                 if b.valid:
                     targets.append((b.x, b.y, self.radii.get(b.id, self.radius)))
                 continue
-            if b.id not in self.ids or b.id in seen:
+            if b.id not in self.ids:
                 continue
-            seen.add(b.id)
             own_seen = own_seen or b.id == self.robot
             if b.valid:
                 k = self.ids.index(b.id)

@@ -180,6 +180,34 @@ def test_a_stream_only_late_by_the_wall_clock_keeps_the_pid(run: Run) -> None:
     assert_same(ctl.on_frame(frame, 2.0), carried, frame)
 
 
+@pytest.mark.parametrize("jump", [10.0, -10.0, 1.5, -0.05])
+def test_stamps_that_jump_on_a_live_stream_restart_the_pid(run: Run, jump: float) -> None:
+    """The source's clock jumped, no frame was late: carried, the PID would integrate the
+    jump at once (+10 s) or freeze until the stamps pass the old ones (back)."""
+    ctl, step, state = controller(run), agent_step(run), PidState()
+    for k in range(LATE, LATE + 5):
+        ctl.on_frame(make_frame(run, k), 0.02 * k)
+        _, state = step_on(run, step, state, k)
+    assert not ctl.is_stale(0.02 * (LATE + 5))
+    frame = msgspec.structs.replace(make_frame(run, LATE + 5), stamp=run.times[LATE + 5] + jump)
+    rows = robot_rows(run, LATE + 5), target_rows(run, LATE + 5)
+    fresh, _ = step(PidState(), frame.stamp, *rows)
+    carried, _ = step(state, frame.stamp, *rows)
+    assert_same(ctl.on_frame(frame, 0.02 * (LATE + 5)), fresh, frame)
+    assert fresh.pid.i == fresh.pid.d == (0.0, 0.0)
+    assert (carried.v, carried.w) != (fresh.v, fresh.w)
+
+
+def test_skipped_frames_within_the_jump_bound_keep_the_pid_of_a_live_stream(run: Run) -> None:
+    ctl, step, state = controller(run), agent_step(run), PidState()
+    for k in range(LATE, LATE + 5):
+        ctl.on_frame(make_frame(run, k), 0.0)
+        _, state = step_on(run, step, state, k)
+    frame = make_frame(run, LATE + 45)  # 0.8 s of frame time on, < STAMP_JUMP
+    carried, _ = step_on(run, step, state, LATE + 45)
+    assert_same(ctl.on_frame(frame, 0.0), carried, frame)
+
+
 @pytest.mark.parametrize(
     ("status", "absent", "invalid"),
     [

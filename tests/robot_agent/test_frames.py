@@ -89,11 +89,24 @@ def test_own_robot_missing_takes_precedence_over_no_targets(run: Run) -> None:
     assert got.status == "missing"
 
 
-def test_bodies_outside_the_team_and_repeated_ids_are_ignored() -> None:
+def test_bodies_outside_the_team_are_ignored() -> None:
     bodies = [robot(ident, float(k)) for k, ident in enumerate(IDS)]
-    bodies += [robot("r9", 99.0), robot("r2", 42.0), target("t1", 0.0)]
+    bodies += [robot("r9", 99.0), target("t1", 0.0)]
     got = inputs_of(FrameReader(IDS, "r1"), Frame(seq=0, stamp=0.0, bodies=bodies))
     np.testing.assert_array_equal(np.asarray(got.robots)[:, 0], [0.0, 1.0, 2.0, 3.0, 4.0])
+
+
+@pytest.mark.parametrize(
+    "twice",
+    [robot("r2", 42.0), robot("r1", 42.0), robot("r9", 9.0), target("t1", 3.0), target("r3", 1.0)],
+    ids=["teammate", "own", "outsider", "target", "target-named-like-a-robot"],
+)
+def test_a_body_id_that_appears_twice_rejects_the_frame_as_invalid_naming_it(twice: Body) -> None:
+    """Which of the two poses is real can't be told: no robot is steered from either."""
+    bodies = [robot(ident, float(k)) for k, ident in enumerate(IDS)]
+    bodies += [robot("r9", 99.0), target("t1", 0.0), twice]
+    got = FrameReader(IDS, "r4").read(Frame(seq=12, stamp=0.0, bodies=bodies))
+    assert got == Rejected("invalid", f"frame 12: body id {twice.id!r} appears twice")
 
 
 def test_a_target_body_never_counts_as_a_robot() -> None:
