@@ -10,7 +10,8 @@ Two kinds of file:
   of one stamp make one frame, numbered from 0 in stamp order.
 
 Frames go out at their recorded spacing divided by ``speed``, on the source's own thread, and
-the source stops after the last one. A CSV row that cannot be read is counted in ``dropped``.
+the source stops after the last one. A CSV row that cannot be read, and a frame in which a
+body id appears twice (left out, never played), are counted in ``dropped``.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import pyarrow as pa
 from rerun.chunk import RrdReader
 
 from fleet.wire.messages import Body, Frame
-from mocap_bridge.source import FrameCallback, SourceError, ThreadSource
+from mocap_bridge.source import FrameCallback, SourceError, ThreadSource, repeated_ids
 
 CSV_HEADER = ["stamp", "id", "kind", "x", "y", "yaw"]
 
@@ -118,14 +119,18 @@ def read_rrd(path: Path) -> list[Frame]:
 
 
 def read_session(path: Path) -> tuple[list[Frame], int]:
-    """The frames of a ``.rrd`` or ``.csv`` file, and the rows that could not be read."""
+    """The frames of a ``.rrd`` or ``.csv`` file, and how many rows could not be read plus
+    how many frames were left out for a body id that appears twice in them."""
     if not path.is_file():
         raise ReplayError(f"{path}: no such file")
     if path.suffix == ".rrd":
-        return read_rrd(path), 0
-    if path.suffix == ".csv":
-        return read_csv(path)
-    raise ReplayError(f"{path}: expected a .rrd recording or a .csv session")
+        frames, bad = read_rrd(path), 0
+    elif path.suffix == ".csv":
+        frames, bad = read_csv(path)
+    else:
+        raise ReplayError(f"{path}: expected a .rrd recording or a .csv session")
+    kept = [f for f in frames if not repeated_ids(f.bodies)]
+    return kept, bad + len(frames) - len(kept)
 
 
 class ReplaySource(ThreadSource):

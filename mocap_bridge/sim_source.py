@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import contextlib
+import math
 import threading
+import time
 from types import TracebackType
 from typing import Self
 
@@ -11,16 +13,17 @@ import zenoh
 
 from fleet.wire import keys
 from fleet.wire.messages import Frame, Inbox, LogFn
-from mocap_bridge.source import FrameCallback
+from mocap_bridge.source import FrameCallback, repeated_ids
 
 
 class SimSource:
     """Subscribes ``keys.truth(fleet)`` on ``session``; hands each valid frame on, in order.
 
-    The callback runs on the subscriber's thread; malformed payloads are counted in
-    :attr:`dropped` and never reach it. Zenoh keeps delivering samples already queued for an
-    indirect callback after ``undeclare``, so a lock and a flag make :meth:`close` wait for a
-    callback in progress and keep any later one from reaching ``on_frame``.
+    The callback runs on the subscriber's thread; malformed payloads, and frames in which a
+    body id appears twice, are counted in :attr:`dropped` and never reach it. Zenoh keeps
+    delivering samples already queued for an indirect callback after ``undeclare``, so a lock
+    and a flag make :meth:`close` wait for a callback in progress and keep any later one from
+    reaching ``on_frame``.
     """
 
     name = "sim"
@@ -29,6 +32,9 @@ class SimSource:
         self._session = session
         self._key = keys.truth(fleet)
         self._inbox = Inbox(Frame, log=log)
+        self._log = log
+        self._repeated = 0  # frames dropped for a repeated body id
+        self._said = -math.inf  # monotonic time the last one was logged
         self._resources = contextlib.ExitStack()  # the subscriber, once started
         self._started = False
         self._lock = threading.Lock()
@@ -40,7 +46,18 @@ class SimSource:
 
     @property
     def dropped(self) -> int:
-        return self._inbox.dropped
+        return self._inbox.dropped + self._repeated
+
+    def _refuse(self, frame: Frame, twice: list[str]) -> None:
+        """Count a frame with repeated ids; say so at most once a second."""
+        self._repeated += 1
+        now = time.monotonic()
+        if self._log is not None and now - self._said >= 1.0:
+            self._said = now
+            self._log(
+                f"dropped frame {frame.seq} on {self._key}: body id "
+                f"{', '.join(map(repr, twice))} appears twice ({self._repeated} so far)"
+            )
 
     def start(self, on_frame: FrameCallback) -> None:
         if self._started or self._closed:
@@ -52,6 +69,10 @@ class SimSource:
                 return
             frame = inbox.decode(str(sample.key_expr), sample.payload.to_bytes())
             if frame is None:
+                return
+            twice = repeated_ids(frame.bodies)
+            if twice:
+                self._refuse(frame, twice)
                 return
             with self._lock:
                 if not self._closed:

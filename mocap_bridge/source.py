@@ -10,7 +10,10 @@ Sources today: ``sim`` (:mod:`mocap_bridge.sim_source`), ``replay``
 (:mod:`mocap_bridge.replay_source`), ``motioncapture`` (:mod:`mocap_bridge.motioncapture_source`)
 and ``qualisys`` (:mod:`mocap_bridge.qualisys_source`, through qtm-rt). What the rig sources
 share lives here: :func:`rig_body` (one rig body in the world frame, or ``valid = false``) and
-:class:`RateMonitor` (the warning when the frame rate leaves the rig's band).
+:class:`RateMonitor` (the warning when the frame rate leaves the rig's band). A rig source has
+each rig body once (the rig file refuses a repeated id); a source that hands on frames made
+elsewhere (``sim``, ``replay``) drops, and counts in ``dropped``, a frame in which an id
+appears twice (:func:`repeated_ids`): it is never published.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from __future__ import annotations
 import math
 import threading
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from types import TracebackType
 from typing import Protocol, Self
 
@@ -111,6 +114,17 @@ class ThreadSource(ABC):
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+
+def repeated_ids(bodies: Iterable[Body]) -> list[str]:
+    """The ids that appear more than once among ``bodies``, in the order of their repeat."""
+    seen: set[str] = set()
+    twice: list[str] = []
+    for body in bodies:
+        if body.id in seen and body.id not in twice:
+            twice.append(body.id)
+        seen.add(body.id)
+    return twice
 
 
 def rig_body(rig: Rig, spec: RigBody, x: float, y: float, yaw: float) -> Body:
