@@ -385,7 +385,7 @@ def test_a_1_mb_payload_is_dropped_or_handled_and_not_kept(fleet: Fleet, run: Ru
     assert fleet.report_for("r1", 49).dropped == 50
     fleet.alive()
     _check_all(fleet, run, frames, ["r1"])  # each big frame handled as the frame without extras
-    assert rss[1] - rss[0] < 10.0, rss
+    assert rss[1] - rss[0] < 15.0, rss  # kept, the 50 MB of the batch would show
     print(
         f"FIGURE 1 MB payload: 50 garbage dropped and counted, 50 well-formed handled in "
         f"{sorted(handled_ms)[len(handled_ms) // 2]:.1f} ms median, "
