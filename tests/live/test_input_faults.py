@@ -19,6 +19,7 @@ import os
 import signal
 import time
 from collections.abc import Iterable, Iterator, Sequence
+from functools import partial
 from typing import Any
 
 import msgspec
@@ -478,7 +479,8 @@ def test_a_robot_occluded_for_1_s_stops_while_the_others_carry_on_without_it(
     assert after
     assert reports["r3"][after[0]].status == "ok"
     assert cmds["r3"][after[0]].v != 0.0
-    assert len({reports[r][99].a_rot for r in ROBOTS}) == 1
+    whole_team = model.compute(frames[99], stale=False).a_rot  # all five aligned as five again
+    assert {reports[r][99].a_rot for r in ROBOTS} == {whole_team}
     _check_all(fleet, run, frames, ROBOTS)
     onset = next(s for s in hidden if s in cmds["r3"])
     zero_ms = (cmds["r3"][onset].sent - fleet.sent_at[onset]) * 1e3
@@ -527,3 +529,43 @@ def test_the_bridge_never_publishes_bad_frames_from_its_source(
     last = bridge.output().strip().splitlines()[-1]
     assert "dropped 4 malformed" in last
     assert "body id 'r4' appears twice" in bridge.output()
+
+
+def _out(mocap: Recorder, seq: int) -> bool:
+    """Whether frame ``seq`` came out on ``mocap/frame``."""
+    return seq in {f.seq for f in mocap.decoded(Frame)}
+
+
+def test_the_bridge_drops_1_mb_payloads_from_its_source_without_keeping_them(
+    spawn: Spawn, router: str, bus: zenoh.Session, fleet_name: str, run: Run
+) -> None:
+    """50 MB of 1 MB garbage on ``sim/truth``, twice: each payload counted and dropped, a good
+    frame after each batch forwarded, and the bridge's memory flat over the second batch."""
+    with (
+        bus.declare_publisher(keys.truth(fleet_name), encoding=zenoh.Encoding(ENCODING)) as truth,
+        Recorder(bus, keys.frame(fleet_name)) as mocap,
+    ):
+        bridge = spawn(["-m", "mocap_bridge", "--source", "sim", *child_args(router, fleet_name)])
+        probe = iter(range(1000, 100_000))
+
+        def forwarded() -> bool:
+            assert bridge.poll() is None, "the bridge exited"
+            truth.put(encode(make_frame(run, K0, seq=next(probe))))
+            return len(mocap) > 0
+
+        wait_until(forwarded, START, "the bridge to forward a probe frame")
+        process = psutil.Process(bridge.pid)
+        rss = []
+        for batch in (1, 2):
+            for _ in range(50):
+                truth.put(os.urandom(MB))
+            truth.put(encode(make_frame(run, K0 + batch, seq=batch)))
+            wait_until(partial(_out, mocap, batch), WAIT, f"the good frame after batch {batch}")
+            rss.append(process.memory_info().rss / MB)
+        assert bridge.stop(signal.SIGINT) == 0
+    assert "dropped 100 malformed" in bridge.output().strip().splitlines()[-1]
+    assert rss[1] - rss[0] < 15.0, rss  # kept, the 50 MB of the batch would show
+    print(
+        f"FIGURE bridge 1 MB payloads: 100 dropped and counted; RSS {rss[0]:.1f} MB after 50 MB,"
+        f" {rss[1]:.1f} MB after 100 MB"
+    )
