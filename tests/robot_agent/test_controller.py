@@ -180,6 +180,34 @@ def test_a_stream_only_late_by_the_wall_clock_keeps_the_pid(run: Run) -> None:
     assert_same(ctl.on_frame(frame, 2.0), carried, frame)
 
 
+@pytest.mark.parametrize("jump", [10.0, -10.0, 1.5, -0.05])
+def test_stamps_that_jump_on_a_live_stream_restart_the_pid(run: Run, jump: float) -> None:
+    """The source's clock jumped, no frame was late: carried, the PID would integrate the
+    jump at once (+10 s) or freeze until the stamps pass the old ones (back)."""
+    ctl, step, state = controller(run), agent_step(run), PidState()
+    for k in range(LATE, LATE + 5):
+        ctl.on_frame(make_frame(run, k), 0.02 * k)
+        _, state = step_on(run, step, state, k)
+    assert not ctl.is_stale(0.02 * (LATE + 5))
+    frame = msgspec.structs.replace(make_frame(run, LATE + 5), stamp=run.times[LATE + 5] + jump)
+    rows = robot_rows(run, LATE + 5), target_rows(run, LATE + 5)
+    fresh, _ = step(PidState(), frame.stamp, *rows)
+    carried, _ = step(state, frame.stamp, *rows)
+    assert_same(ctl.on_frame(frame, 0.02 * (LATE + 5)), fresh, frame)
+    assert fresh.pid.i == fresh.pid.d == (0.0, 0.0)
+    assert (carried.v, carried.w) != (fresh.v, fresh.w)
+
+
+def test_skipped_frames_within_the_jump_bound_keep_the_pid_of_a_live_stream(run: Run) -> None:
+    ctl, step, state = controller(run), agent_step(run), PidState()
+    for k in range(LATE, LATE + 5):
+        ctl.on_frame(make_frame(run, k), 0.0)
+        _, state = step_on(run, step, state, k)
+    frame = make_frame(run, LATE + 45)  # 0.8 s of frame time on, < STAMP_JUMP
+    carried, _ = step_on(run, step, state, LATE + 45)
+    assert_same(ctl.on_frame(frame, 0.0), carried, frame)
+
+
 @pytest.mark.parametrize(
     ("status", "absent", "invalid"),
     [
@@ -234,8 +262,9 @@ class Spoiled:
         robots: Rows,
         targets: Rows,
         present: Mask | None = None,
+        active: Mask | None = None,
     ) -> tuple[StepResult, PidState]:
-        result, next_state = self.real(state, stamp, robots, targets, present)
+        result, next_state = self.real(state, stamp, robots, targets, present, active)
         if self.field is None:
             return result, next_state
         return result._replace(**{self.field: self.BAD[self.field]}), next_state
@@ -389,3 +418,40 @@ def test_the_controller_runs_the_safety_filter_and_reports_it(lab: Run) -> None:
         assert (result.v - law.v, result.w - law.w) == (result.safety_dv, result.safety_dw)
         assert (result.v, result.w) != (law.v, law.w)
     assert ctl.pid == state
+
+
+def test_a_robot_out_of_the_active_set_gets_a_zero_inactive(run: Run) -> None:
+    ctl = controller(run, "r2")
+    frame = msgspec.structs.replace(make_frame(run, LATE), active=["r1", "r3", "r4", "r5"])
+    out = ctl.on_frame(frame, 0.0)
+    assert_zero(out, "inactive", LATE)
+    assert "'r2'" in out.telemetry.reason
+    assert "active set" in out.telemetry.reason
+
+
+def test_the_pid_starts_over_after_an_inactive_frame(run: Run) -> None:
+    ctl, step, state = controller(run), agent_step(run), PidState()
+    for k in range(LATE, LATE + 5):
+        _, state = step_on(run, step, state, k)
+        ctl.on_frame(make_frame(run, k), 0.0)
+    assert ctl.pid == state
+    out = ctl.on_frame(msgspec.structs.replace(make_frame(run, LATE + 5), active=["r2", "r3"]), 0.0)
+    assert_zero(out, "inactive", LATE + 5)
+    back = ctl.on_frame(make_frame(run, LATE + 6), 0.0)
+    fresh, _ = step_on(run, step, PidState(), LATE + 6)
+    carried, _ = step_on(run, step, state, LATE + 6)
+    assert (back.command.v, back.command.w) == (fresh.v, fresh.w)
+    assert (fresh.v, fresh.w) != (carried.v, carried.w)
+
+
+def test_an_active_robot_steps_with_the_active_set(run: Run) -> None:
+    ctl, step = controller(run, "r1"), agent_step(run, "r1")
+    frame = msgspec.structs.replace(make_frame(run, LATE), active=["r1", "r3", "r4", "r5", "x"])
+    out = ctl.on_frame(frame, 0.0)
+    mask = (True, False, True, True, True)
+    want, _ = step(
+        PidState(), frame.stamp, robot_rows(run, LATE), target_rows(run, LATE), None, mask
+    )
+    assert_same(out, want, frame)
+    full, _ = step_on(run, step, PidState(), LATE)
+    assert want.desired != full.desired  # the 4-robot formation, not the 5-robot one

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -89,11 +90,24 @@ def test_own_robot_missing_takes_precedence_over_no_targets(run: Run) -> None:
     assert got.status == "missing"
 
 
-def test_bodies_outside_the_team_and_repeated_ids_are_ignored() -> None:
+def test_bodies_outside_the_team_are_ignored() -> None:
     bodies = [robot(ident, float(k)) for k, ident in enumerate(IDS)]
-    bodies += [robot("r9", 99.0), robot("r2", 42.0), target("t1", 0.0)]
+    bodies += [robot("r9", 99.0), target("t1", 0.0)]
     got = inputs_of(FrameReader(IDS, "r1"), Frame(seq=0, stamp=0.0, bodies=bodies))
     np.testing.assert_array_equal(np.asarray(got.robots)[:, 0], [0.0, 1.0, 2.0, 3.0, 4.0])
+
+
+@pytest.mark.parametrize(
+    "twice",
+    [robot("r2", 42.0), robot("r1", 42.0), robot("r9", 9.0), target("t1", 3.0), target("r3", 1.0)],
+    ids=["teammate", "own", "outsider", "target", "target-named-like-a-robot"],
+)
+def test_a_body_id_that_appears_twice_rejects_the_frame_as_invalid_naming_it(twice: Body) -> None:
+    """Which of the two poses is real can't be told: no robot is steered from either."""
+    bodies = [robot(ident, float(k)) for k, ident in enumerate(IDS)]
+    bodies += [robot("r9", 99.0), target("t1", 0.0), twice]
+    got = FrameReader(IDS, "r4").read(Frame(seq=12, stamp=0.0, bodies=bodies))
+    assert got == Rejected("invalid", f"frame 12: body id {twice.id!r} appears twice")
 
 
 def test_a_target_body_never_counts_as_a_robot() -> None:
@@ -129,3 +143,22 @@ def test_with_a_target_radius_each_target_row_carries_its_bodys_radius() -> None
     assert got.targets == [(0.5, 0.25, 0.22), (-0.5, 0.75, 0.4), (2.0, 1.0, 0.22)]
     without = inputs_of(FrameReader(IDS[:1], "r1"), Frame(seq=1, stamp=0.0, bodies=bodies))
     assert without.targets == [(0.5, 0.25), (-0.5, 0.75), (2.0, 1.0)]
+
+
+def test_the_active_ids_become_a_mask_in_team_order(run: Run) -> None:
+    reader = FrameReader(IDS, "r1")
+    frame = make_frame(run, 100)
+    active = ["r4", "r1", "intruder", "t1", "r2"]  # not team robots: ignored
+    got = inputs_of(reader, msgspec.structs.replace(frame, active=active))
+    assert got.active == (True, True, False, True, False)
+
+
+@pytest.mark.parametrize("active", [None, list(IDS), [*reversed(IDS), "r9"]])
+def test_every_robot_active_is_no_mask(run: Run, active: list[str] | None) -> None:
+    frame = msgspec.structs.replace(make_frame(run, 100), active=active)
+    assert inputs_of(FrameReader(IDS, "r1"), frame).active is None
+
+
+def test_no_active_id_is_a_mask_of_none_active(run: Run) -> None:
+    frame = msgspec.structs.replace(make_frame(run, 100), active=[])
+    assert inputs_of(FrameReader(IDS, "r1"), frame).active == (False,) * 5
