@@ -141,7 +141,9 @@ def test_an_agent_drives_its_robot_from_the_mock_rigs_frames(
     """From libmotioncapture's mock system through the bridge to a real robot-agent: r1 is
     seen, its teammate r2 is occluded (valid = false) and r3 is not in the rig at all. Every
     command r1's agent sent is the pure step's on the frame it answered (the rig transform
-    applied by the bridge, the PID carried from frame to frame)."""
+    applied by the bridge, the PID carried from frame to frame). Neither r2 nor r3 was ever
+    valid in a frame, so the bridge's active set is r1 alone, and that is the formation it
+    builds."""
     team = tmp_path / "team.toml"
     team.write_text(TEAM)
     options = [arg for k, v in NEAR_MOCK.items() for arg in ("--mocap-option", f"{k}={v}")]
@@ -161,6 +163,7 @@ def test_an_agent_drives_its_robot_from_the_mock_rigs_frames(
                 "mock",
                 "--rig",
                 str(_rig(tmp_path)),
+                "--no-guards",  # an agent without a guard
                 *options,
                 *child_args(router, fleet_name),
             ]
@@ -189,12 +192,14 @@ def test_an_agent_drives_its_robot_from_the_mock_rigs_frames(
     checked, wrong = check_stream(decode_team(TEAM), "r1", frames, commands)
     assert checked >= 20
     assert wrong == []
-    # The premise: inside the limits, so a step that returned them would not pass, and not
-    # the same at each frame of a fixed pose, since the PID's integral grows.
+    assert {tuple(f.active or ()) for f in frames.values()} == {("r1",)}
+    # The premise: inside the limits, so a step that returned them would not pass; turning,
+    # so a zero step would not; and not the same at each frame of a fixed pose, since the
+    # PID's integral grows.
     answered = [(c.v, c.w) for c in commands if c.frame_seq >= 0]
     limits = decode_team(TEAM).control
     assert all(
-        0.02 < v < 0.8 * limits.v_max and 0.02 < w < 0.8 * limits.w_max for v, w in answered
+        abs(v) < 0.8 * limits.v_max and 0.02 < abs(w) < 0.8 * limits.w_max for v, w in answered
     ), answered
     assert len(set(answered)) > 1
 

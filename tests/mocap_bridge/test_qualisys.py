@@ -433,6 +433,7 @@ def test_the_bridge_streams_qtm_to_an_agent_through_a_disconnect(
                 f"127.0.0.1:{emu.port}",
                 "--rig",
                 str(rig),
+                "--no-guards",  # an agent without a guard
                 *child_args(router, fleet_name),
             ]
         )
