@@ -15,7 +15,7 @@ from tests.live.procs import ROOT, Process, Processes, ended, free_port, pids_wi
 from tests.live.procs import wait_for as wait_until
 
 SCENARIO = ROOT / "deploy" / "scenarios" / "paper-test1.toml"
-CHILDREN = 9  # router, recorder, bridge, 5 agents, sim
+CHILDREN = 14  # router, recorder, bridge, 5 agents, 5 guards, sim
 BOUND = 60.0  # s, a bound for hanging
 
 
