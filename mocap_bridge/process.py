@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -139,6 +140,7 @@ class Membership:
         self._lock = threading.Lock()
         self._states = Inbox(GuardState, log=log.warning)
         self._mismatched = 0  # well-formed states whose robot is not their key's
+        self._mismatch_said = -math.inf  # monotonic s when that was last said
         self._said: list[str] | None = None
 
     @property
@@ -167,9 +169,14 @@ class Membership:
         if state is None or robot is None:
             return
         if state.robot != robot:
+            now = time.monotonic()
             with self._lock:
                 self._mismatched += 1
-            log.warning(f"dropped a guard state of {state.robot!r} on {key}")
+                say = now - self._mismatch_said >= 1.0
+                if say:
+                    self._mismatch_said = now
+            if say:  # at most once a second, as the Inbox does
+                log.warning(f"dropped a guard state of {state.robot!r} on {key}")
             return
         with self._lock:
             self._active.guard_state(robot, armed=state.armed, sent=state.sent)
