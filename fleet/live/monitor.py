@@ -18,8 +18,10 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import msgspec
 import numpy as np
@@ -27,8 +29,9 @@ import numpy as np
 from fleet.config.schema import Scenario
 from fleet.control.agent import first_frame_slots
 from fleet.control.formation import reference_positions
-from fleet.eval.metrics import FrameMeter, FrameMetrics, Report, record_run, summarize
+from fleet.eval.metrics import FrameMeter, Report, RunRecord, summarize
 from fleet.eval.series import FloatArray, RunSeries, scene_fields, velocity_norm
+from fleet.live.spool import Spool
 from fleet.wire.messages import Command, Frame, Inbox, Telemetry
 
 _PEEK = msgspec.msgpack.Decoder(Frame)
@@ -50,24 +53,168 @@ class LiveReport(Report, frozen=True, kw_only=True):
     slot_mismatch: list[str]  # agents whose first answered frame gives other slots
 
 
+HOLD = (
+    5.0  # s of wall time a frame's seq waits for its commands and telemetry before it is measured
+)
+
+
+@dataclass
+class _Slot:
+    """What arrived for one frame seq: the frame, each agent's first command for it and the
+    newest ok telemetry of each agent (a_rot, safety_active, safety_infeasible)."""
+
+    opened: float  # wall time of the first arrival
+    frame: tuple[float, Frame] | None = None
+    commands: dict[str, tuple[float, Command]] = field(default_factory=dict)
+    telemetry: dict[str, tuple[float, bool, bool]] = field(default_factory=dict)
+
+
+def _columns(n_r: int, n_t: int) -> dict[str, tuple[type, tuple[int, ...]]]:
+    """The spool's row of one measured frame: the series and the per-frame metrics."""
+    f8, b1 = np.float64, np.bool_
+    return {
+        "times": (f8, ()),
+        "robots": (f8, (n_r, 3)),
+        "targets": (f8, (n_t, 2)),
+        "commands": (f8, (n_r, 2)),
+        "a_rot": (f8, ()),
+        "latency": (f8, ()),  # s from the frame's sent to its last command; NaN: not timed
+        "e_A": (f8, ()),
+        "e_Amax": (f8, ()),
+        "g_error": (f8, (n_r,)),
+        "clearance": (f8, (n_r,)),
+        "c_error": (f8, (n_r,)),
+        "min_robot_distance": (f8, ()),
+        "min_target_distance": (f8, ()),
+        "contacts": (b1, (4,)),
+        "filter_active": (b1, (n_r,)),
+        "filter_infeasible": (b1, (n_r,)),
+        "told": (b1, (n_r,)),  # an ok telemetry says what the filter did
+    }
+
+
+class _Measure:
+    """The run's measurement, frame by frame in seq order: each measured frame's row goes to
+    the spool, and only counts stay here."""
+
+    def __init__(self, scenario: Scenario, parent: Path | None) -> None:
+        self.scenario = scenario
+        self.ids = [r.id for r in scenario.robots]
+        self.index = {rid: k for k, rid in enumerate(self.ids)}
+        self.radii, self.default_radius = target_radii(scenario), scenario.safety.target_radius
+        self.n_t = len(scenario.targets)
+        self.spool = Spool(_columns(len(self.ids), self.n_t), parent)
+        self.meter: FrameMeter | None = None  # at the first measured frame, with its slots
+        self.slots: tuple[int, ...] | None = None
+        self.missed = dict.fromkeys(self.ids, 0)
+        self.first_told: set[str] = set()  # agents whose first ok telemetry was seen
+        self.slot_mismatch: set[str] = set()
+
+    def add(self, slot: _Slot) -> None:
+        """One frame seq, complete or not (a frame without every robot or any target, or no
+        frame at all, is not measured)."""
+        robots: FloatArray | None = None
+        targets: FloatArray | None = None
+        seen_targets: list[str] = []
+        if slot.frame is not None:
+            robots, targets, seen_targets = _frame_rows(slot.frame[1], self.ids)
+            if np.isnan(robots).any() or len(targets) == 0:
+                robots = targets = None
+        if robots is not None and targets is not None and self.meter is None:
+            order = self.scenario.control.order
+            self.slots = first_frame_slots(order, robots.tolist(), targets.tolist())
+            self.meter = run_meter(self.scenario, self.slots)
+        self._first_steps(slot, robots, targets)
+        if robots is None or targets is None or slot.frame is None or self.meter is None:
+            return
+        frame = slot.frame[1]
+        m = self.meter(robots, targets, _radii_of(seen_targets, self.radii, self.default_radius))
+        n_r = len(self.ids)
+        applied = np.zeros((n_r, 2))
+        arrivals = []
+        for k, rid in enumerate(self.ids):
+            got = slot.commands.get(rid)
+            if got is None:
+                self.missed[rid] += 1
+                continue
+            arrivals.append(got[0])
+            applied[k] = (got[1].v, got[1].w)
+        told, active, infeasible = (np.zeros(n_r, dtype=bool) for _ in range(3))
+        for rid, (_, on, stuck) in slot.telemetry.items():
+            if rid in self.index:
+                k = self.index[rid]
+                told[k], active[k], infeasible[k] = True, on, stuck
+        timed = len(arrivals) == n_r and frame.sent > 0.0
+        padded = np.full((self.n_t, 2), np.nan)
+        padded[: min(len(targets), self.n_t)] = targets[: self.n_t]
+        c_error = m.c_error if m.c_error is not None else np.full(n_r, np.nan)
+        self.spool.append(
+            times=frame.stamp,
+            robots=robots,
+            targets=padded,
+            commands=applied,
+            a_rot=next(iter(slot.telemetry.values()))[0] if slot.telemetry else math.nan,
+            latency=max(arrivals) - frame.sent if timed else math.nan,
+            e_A=m.e_A,
+            e_Amax=m.e_Amax,
+            g_error=m.g_error,
+            clearance=m.clearance,
+            c_error=c_error,
+            min_robot_distance=m.min_robot_distance,
+            min_target_distance=m.min_target_distance,
+            contacts=(m.target_contact, m.robot_contact, m.arena_violation, m.obstacle_contact),
+            filter_active=active,
+            filter_infeasible=infeasible,
+            told=told,
+        )
+
+    def _first_steps(
+        self, slot: _Slot, robots: FloatArray | None, targets: FloatArray | None
+    ) -> None:
+        """The agents whose first ok telemetry is for this seq built their step (``order =
+        "angular"``) from this frame: named when it reached the monitor with every robot and
+        gives other slots than the monitor's (before it, an agent answers "missing")."""
+        new = [rid for rid in slot.telemetry if rid not in self.first_told]
+        self.first_told.update(new)
+        if not new or self.scenario.control.order == "listed":
+            return
+        if robots is None or targets is None:
+            return
+        if first_frame_slots("angular", robots.tolist(), targets.tolist()) != self.slots:
+            self.slot_mismatch.update(new)
+
+
 @dataclass
 class FlowLog:
-    """Fed by Zenoh callbacks, which only note the arrival time and the payload: decoding
-    waits for ``settle``, after the run, so that the monitor takes as little CPU as possible
-    from the agents it measures."""
+    """Fed by Zenoh callbacks, which only note the arrival time and the payload (a deque append,
+    safe across threads); :meth:`pump` decodes what arrived, gathers it per frame seq and,
+    :data:`HOLD` s after a seq's first arrival, measures that frame (in seq order) into the
+    spool of :meth:`measure`. What is held is bounded by ``HOLD``, not by the run's length:
+    a message for a seq already measured is late, counted and dropped."""
 
-    frames: dict[int, tuple[float, Frame]] = field(default_factory=dict)
-    commands: dict[tuple[int, str], tuple[float, Command]] = field(default_factory=dict)
-    a_rot: dict[int, dict[str, float]] = field(default_factory=dict)
-    # frame seq -> robot -> (safety_active, safety_infeasible) of its ok telemetry
-    safety: dict[int, dict[str, tuple[bool, bool]]] = field(default_factory=dict)
+    hold: float = HOLD
     frame_inbox: Inbox[Frame] = field(default_factory=lambda: Inbox(Frame))
     cmd_inbox: Inbox[Command] = field(default_factory=lambda: Inbox(Command))
     telemetry_inbox: Inbox[Telemetry] = field(default_factory=lambda: Inbox(Telemetry))
-    _raw: list[tuple[str, float, str, str, bytes]] = field(default_factory=list)
+    frames_received: int = 0  # distinct frame seqs measured (complete or not)
+    a_rot_mismatch_frames: int = 0  # seqs whose agents' a_rot disagree
+    late: int = 0  # messages for a seq already measured
+    _raw: deque[tuple[str, float, str, str, bytes]] = field(default_factory=deque)
+    _newest: bytes | None = None
+    _slots: dict[int, _Slot] = field(default_factory=dict)
+    _done: int | None = None  # the newest seq measured
+    _measure: _Measure | None = None
     _lock: threading.Lock = field(default_factory=threading.Lock)
 
+    def measure(self, scenario: Scenario, spool_parent: Path | None = None) -> None:
+        """Measure the frames of ``scenario``'s run, spooling their rows to a directory under
+        ``spool_parent`` (default: the system's temporary directory). Until it is called,
+        frames wait; past ``hold`` they are counted and dropped."""
+        if self._measure is None:
+            self._measure = _Measure(scenario, spool_parent)
+
     def on_frame(self, key: str, payload: bytes) -> None:
+        self._newest = payload
         self._raw.append(("frame", time.time(), "", key, payload))
 
     def on_command(self, robot: str, key: str, payload: bytes) -> None:
@@ -78,43 +225,90 @@ class FlowLog:
 
     def newest_frame(self) -> Frame | None:
         """The last frame that arrived, decoded apart from the run's counts (progress lines)."""
-        for kind, _, _, _, payload in reversed(self._raw[-200:]):
-            if kind == "frame":
-                try:
-                    return _PEEK.decode(payload)
-                except (msgspec.DecodeError, msgspec.ValidationError):
-                    return None
-        return None
+        payload = self._newest
+        if payload is None:
+            return None
+        try:
+            return _PEEK.decode(payload)
+        except (msgspec.DecodeError, msgspec.ValidationError):
+            return None
+
+    def pump(self) -> None:
+        """Decode what arrived and measure the seqs older than ``hold`` (and any before them)."""
+        with self._lock:
+            self._decode()
+            cutoff = time.time() - self.hold
+            old = [seq for seq, slot in self._slots.items() if slot.opened <= cutoff]
+            if old:
+                self._finish(max(old))
 
     def settle(self) -> None:
-        """Decode what arrived (list.append is atomic, so callbacks may still be running)."""
+        """Decode what arrived and measure every seq: the end of the run."""
         with self._lock:
-            raw, self._raw = self._raw, []
-            for kind, at, robot, key, payload in raw:
-                if kind == "frame":
-                    frame = self.frame_inbox.decode(key, payload)
-                    if frame is not None:
-                        self.frames.setdefault(frame.seq, (at, frame))
-                elif kind == "cmd":
-                    cmd = self.cmd_inbox.decode(key, payload)
-                    if cmd is not None and cmd.frame_seq >= 0:
-                        self.commands.setdefault((cmd.frame_seq, robot), (at, cmd))
-                else:
-                    tel = self.telemetry_inbox.decode(key, payload)
-                    if tel is not None and tel.status == "ok":
-                        self.a_rot.setdefault(tel.frame_seq, {})[robot] = tel.a_rot
-                        self.safety.setdefault(tel.frame_seq, {})[robot] = (
+            self._decode()
+            if self._slots:
+                self._finish(max(self._slots))
+
+    def _decode(self) -> None:
+        while self._raw:
+            kind, at, robot, key, payload = self._raw.popleft()
+            if kind == "frame":
+                frame = self.frame_inbox.decode(key, payload)
+                slot = None if frame is None else self._slot(frame.seq, at)
+                if frame is not None and slot is not None and slot.frame is None:
+                    slot.frame = (at, frame)
+            elif kind == "cmd":
+                cmd = self.cmd_inbox.decode(key, payload)
+                if cmd is not None and cmd.frame_seq >= 0:
+                    slot = self._slot(cmd.frame_seq, at)
+                    if slot is not None:
+                        slot.commands.setdefault(robot, (at, cmd))
+            else:
+                tel = self.telemetry_inbox.decode(key, payload)
+                if tel is not None and tel.status == "ok":
+                    slot = self._slot(tel.frame_seq, at)
+                    if slot is not None:
+                        slot.telemetry[robot] = (
+                            tel.a_rot,
                             tel.safety_active,
                             tel.safety_infeasible,
                         )
+
+    def _slot(self, seq: int, at: float) -> _Slot | None:
+        if self._done is not None and seq <= self._done:
+            self.late += 1
+            return None
+        slot = self._slots.get(seq)
+        if slot is None:
+            slot = self._slots[seq] = _Slot(at)
+        return slot
+
+    def _finish(self, upto: int) -> None:
+        """Measure every seq up to ``upto``, in order."""
+        for seq in sorted(s for s in self._slots if s <= upto):
+            slot = self._slots.pop(seq)
+            if slot.frame is not None:
+                self.frames_received += 1
+            angles = [a for a, _, _ in slot.telemetry.values()]
+            if len(angles) > 1 and _spread(angles) > 1e-9:
+                self.a_rot_mismatch_frames += 1
+            if self._measure is not None:
+                self._measure.add(slot)
+        self._done = upto if self._done is None else max(self._done, upto)
+
+    @property
+    def held(self) -> int:
+        """Messages and seqs held in memory now (bounded by ``hold``, not by the run)."""
+        slots = sum(1 + len(s.commands) + len(s.telemetry) for s in self._slots.values())
+        return len(self._raw) + slots
 
     @property
     def dropped(self) -> int:
         return self.frame_inbox.dropped + self.cmd_inbox.dropped + self.telemetry_inbox.dropped
 
 
-def _percentile_ms(values: list[float], q: float) -> float:
-    return float(np.percentile(values, q)) * 1e3 if values else math.nan
+def _percentile_ms(values: FloatArray, q: float) -> float:
+    return float(np.percentile(values, q)) * 1e3 if len(values) else math.nan
 
 
 def frame_arrays(frame: Frame, ids: Sequence[str]) -> tuple[FloatArray, FloatArray]:
@@ -180,144 +374,86 @@ def live_report(
     restarts: dict[str, int],
 ) -> tuple[LiveReport, RunSeries]:
     """Metrics of the frames that flowed, with the commands each agent sent for them, and the
-    per-frame series of the measured frames (every robot and a target seen)."""
-    ids = [r.id for r in scenario.robots]
-    index = {rid: k for k, rid in enumerate(ids)}
+    per-frame series of the measured frames (every robot and a target seen), read back from
+    the flow's spool (whose files are then removed: call it once, at the end)."""
+    flow.measure(scenario)
     flow.settle()
-    with flow._lock:
-        frames = sorted(flow.frames.items())
-        commands = dict(flow.commands)
-        a_rot = {k: dict(v) for k, v in flow.a_rot.items()}
-        safety = {k: dict(v) for k, v in flow.safety.items()}
-    if not frames:
-        raise RuntimeError("no frame reached the monitor: nothing to report")
-    measured = []
-    for seq, (_, frame) in frames:
-        robots, targets, seen_targets = _frame_rows(frame, ids)
-        if not (np.isnan(robots).any() or len(targets) == 0):
-            measured.append((seq, frame, robots, targets, seen_targets))
-    # a frame without every robot or any target is not measured
-    if not measured:
-        raise RuntimeError("no complete frame (every robot and a target) reached the monitor")
-    order = scenario.control.order
-    _, _, first_robots, first_targets, _ = measured[0]
-    slots = first_frame_slots(order, first_robots.tolist(), first_targets.tolist())
-    meter = run_meter(scenario, slots)
-    radii, default_radius = target_radii(scenario), scenario.safety.target_radius
-    n_r, n_t = len(ids), len(scenario.targets)
-    metrics: list[FrameMetrics] = []
-    applied = np.zeros((len(measured), n_r, 2))
-    active = np.zeros((len(measured), n_r), dtype=bool)
-    infeasible = np.zeros((len(measured), n_r), dtype=bool)
-    told = np.zeros((len(measured), n_r), dtype=bool)  # an ok telemetry says what the filter did
-    kept_robots: list[FloatArray] = []
-    kept_targets: list[FloatArray] = []
-    times: list[float] = []
-    rotations: list[float] = []
-    latencies: list[float] = []
-    missed = dict.fromkeys(ids, 0)
-    for kept, (seq, frame, robots, targets, seen_targets) in enumerate(measured):
-        metrics.append(meter(robots, targets, _radii_of(seen_targets, radii, default_radius)))
-        arrivals = []
-        for rid in ids:
-            got = commands.get((seq, rid))
-            if got is None:
-                missed[rid] += 1
-                continue
-            arrivals.append(got[0])
-            applied[kept, index[rid]] = (got[1].v, got[1].w)
-        for rid, (on, stuck) in safety.get(seq, {}).items():
-            if rid in index:
-                k = index[rid]
-                told[kept, k], active[kept, k], infeasible[kept, k] = True, on, stuck
-        if len(arrivals) == len(ids) and frame.sent > 0.0:
-            latencies.append(max(arrivals) - frame.sent)
-        times.append(frame.stamp)
-        kept_robots.append(robots)
-        padded = np.full((n_t, 2), np.nan)
-        padded[: min(len(targets), n_t)] = targets[:n_t]
-        kept_targets.append(padded)
-        rotations.append(next(iter(a_rot[seq].values())) if a_rot.get(seq) else math.nan)
-    mismatched = sum(
-        1 for values in a_rot.values() if len(values) > 1 and _spread(list(values.values())) > 1e-9
+    measure = flow._measure
+    assert measure is not None  # measure() above
+    try:
+        if flow.frames_received == 0:
+            raise RuntimeError("no frame reached the monitor: nothing to report")
+        if measure.spool.rows == 0:
+            # a frame without every robot or any target is not measured
+            raise RuntimeError("no complete frame (every robot and a target) reached the monitor")
+        col = measure.spool.read()
+    finally:
+        measure.spool.remove()
+    ids = measure.ids
+    record = RunRecord(
+        e_A=col["e_A"],
+        e_Amax=col["e_Amax"],
+        g_error=col["g_error"],
+        clearance=col["clearance"],
+        min_robot_distance=col["min_robot_distance"],
+        min_target_distance=col["min_target_distance"],
+        commands=col["commands"],
+        rate=scenario.rate,
+        c_error=col["c_error"],
+        contacts=col["contacts"],
+        filter_active=col["filter_active"],
+        filter_infeasible=col["filter_infeasible"],
     )
-    record = record_run(metrics, applied, scenario.rate, active, infeasible)
     base = summarize(
         record,
         scenario=scenario.name,
         method=scenario.control.method,
         robot_ids=ids,
-        n_t=n_t,
+        n_t=len(scenario.targets),
         d=scenario.control.d,
         duration=scenario.duration,
         gains=params_gains,
-        order=order,
+        order=scenario.control.order,
         safety=scenario.safety.enabled,
     )
     fields = msgspec.structs.asdict(base)
     # Of the agent steps whose telemetry came: a lost telemetry message is no step without
     # the filter (the lockstep evaluator knows every step; here they are the same when all came).
+    told, active = col["told"], col["filter_active"]
     fields["filter_active"] = float(active[told].mean()) if told.any() else 0.0
+    latency = col["latency"]
+    latencies = latency[np.isfinite(latency)]
     report = LiveReport(
         **fields,
         speed=speed,
-        frames_received=len(frames),
+        frames_received=flow.frames_received,
         latency_ms_p50=_percentile_ms(latencies, 50),
         latency_ms_p99=_percentile_ms(latencies, 99),
-        latency_ms_max=max(latencies) * 1e3 if latencies else math.nan,
-        frames_missed=missed,
-        a_rot_mismatch_frames=mismatched,
+        latency_ms_max=float(latencies.max()) * 1e3 if len(latencies) else math.nan,
+        frames_missed=measure.missed,
+        a_rot_mismatch_frames=flow.a_rot_mismatch_frames,
         dropped_messages=flow.dropped,
         agents_restarted=restarts,
-        slots=None if slots is None else list(slots),
-        slot_mismatch=_slot_mismatch(order, slots, ids, dict(frames), a_rot),
+        slots=None if measure.slots is None else list(measure.slots),
+        slot_mismatch=[rid for rid in ids if rid in measure.slot_mismatch],
     )
     series = RunSeries(
         scenario=scenario.name,
         method=scenario.control.method,
         d=scenario.control.d,
         robot_ids=ids,
-        times=np.asarray(times),
-        robots=np.asarray(kept_robots),
-        targets=np.asarray(kept_targets),
+        times=col["times"],
+        robots=col["robots"],
+        targets=col["targets"],
         commands=record.commands,
         e_A=record.e_A,
         e_Amax=record.e_Amax,
-        a_rot=np.asarray(rotations),
+        a_rot=col["a_rot"],
         clearance=record.clearance,
         V=velocity_norm(record.commands),
         **scene_fields(scenario),
     )
     return report, series
-
-
-def _slot_mismatch(
-    order: str,
-    slots: tuple[int, ...] | None,
-    ids: Sequence[str],
-    frames: Mapping[int, tuple[float, Frame]],
-    a_rot: Mapping[int, Mapping[str, float]],
-) -> list[str]:
-    """The robots whose agent built its step (``order = "angular"``) at a frame that gives
-    other slots than the monitor's: its first frame with an ok telemetry (before it, the agent
-    answers "missing"), when that frame reached the monitor with every robot."""
-    if order == "listed":
-        return []
-    first: dict[str, int] = {}
-    for seq in sorted(a_rot):
-        for rid in a_rot[seq]:
-            first.setdefault(rid, seq)
-    out = []
-    for rid in ids:
-        at = first.get(rid)
-        if at is None or at not in frames:
-            continue
-        robots, targets, _ = _frame_rows(frames[at][1], ids)
-        if np.isnan(robots).any() or len(targets) == 0:
-            continue
-        if first_frame_slots("angular", robots.tolist(), targets.tolist()) != slots:
-            out.append(rid)
-    return out
 
 
 def _spread(angles: list[float]) -> float:

@@ -198,6 +198,8 @@ def main(
         )
     fleet = Fleet([router])
     flow = FlowLog()
+    if out is not None:
+        flow.measure(scenario, out)  # each frame's row spooled under out/ until the report
     status = exits.OK
     router.start()
     try:
@@ -224,7 +226,7 @@ def main(
         last = [recorder] if recorder is not None else []
         fleet.stop([[sim], [bridge, *agents.values()], last, [router]])
     flow.settle()
-    if flow.frames and out is not None:
+    if flow.frames_received and out is not None:
         report, series = live_report(
             scenario,
             dataclasses.asdict(control_params(scenario.control).gains),
@@ -324,6 +326,7 @@ def _run(
         progress = Progress()
         meter = run_meter(scenario, _start_slots(scenario))
         while True:
+            flow.pump()
             if progress.enabled:
                 _show(progress, scenario, flow, meter, list(agents))
             if stop.wait(0.05):

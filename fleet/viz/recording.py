@@ -619,6 +619,48 @@ def open_recording(
     return rec
 
 
+class RrdWriter:
+    """Writes a recording to an .rrd file as rerun encodes it, from the stream's own bytes.
+
+    rerun 0.41's ``FileSink`` grew the recorder's memory by about 2.6 kB per frame (5 robots
+    at 50 Hz: 0.13 MB/s, issue 12) while a ``binary_stream`` read and written here stays flat:
+    between two :meth:`drain` calls the stream holds only what rerun's batcher flushed since
+    (its ``flush_tick``, 0.2 s by default), and the file gets it at once.
+    """
+
+    def __init__(self, rec: rr.RecordingStream, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.stream = rr.binary_stream(rec)  # replaces the sinks: call before logging anything
+        self.file = path.open("wb")
+        self.bytes = 0
+
+    def drain(self, final: bool = False) -> None:
+        """Append what the stream has encoded so far (all of it, flushed, when ``final``)."""
+        data = self.stream.read(flush=final)
+        if data:
+            self.file.write(data)
+            self.file.flush()
+            self.bytes += len(data)
+
+    def close(self) -> None:
+        """The last bytes, then the file closed (idempotent)."""
+        if not self.file.closed:
+            self.drain(final=True)
+            self.file.close()
+
+
+def open_file_recording(
+    name: str, robot_ids: Sequence[str], out: Path
+) -> tuple[rr.RecordingStream, RrdWriter]:
+    """:func:`open_recording` to ``out`` alone, written through an :class:`RrdWriter` (call its
+    ``drain`` now and then, and ``close`` at the end) instead of rerun's file sink."""
+    rec = rr.RecordingStream(APPLICATION, recording_id=name)
+    writer = RrdWriter(rec, out)
+    rec.send_recording_name(name)
+    rec.send_blueprint(blueprint(robot_ids))
+    return rec, writer
+
+
 def log_trace(logger: RunLogger, trace: Trace) -> None:
     """A lockstep run (``fleet eval``), frame by frame, as the live recorder would see it: each
     step as the telemetry its agent would publish. Its latencies are 0: nothing travels."""
