@@ -268,6 +268,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from fleet.bench.qualisys import bench_qualisys
 
         result = bench_qualisys(repeats=args.repeats)
+    elif args.what == "soak":
+        from fleet.bench.soak import DEFAULT_SCENARIO, bench_soak
+
+        try:
+            result = bench_soak(args.minutes, args.scenario or DEFAULT_SCENARIO)
+        except (FileNotFoundError, ValueError) as err:
+            print(f"fleet bench soak: {err}", file=sys.stderr)
+            return exits.USAGE
     else:
         result = bench_control(iterations=args.iterations)
     print(json.dumps(result, indent=2))
@@ -367,12 +375,26 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="benchmarks that print JSON figures")
     bench.add_argument(
         "what",
-        choices=("control", "transport", "record", "multihost", "timing", "qualisys"),
+        choices=("control", "transport", "record", "multihost", "timing", "qualisys", "soak"),
         help="control: one agent's full step; transport: latency and scale of the live fleet; "
         "record: the recorder's CPU share and completeness with 7 agents at 50 Hz; "
         "multihost: a cut link's token loss, zero at the base and rejoin, agents in network "
         "namespaces (root); timing: agent start/stop and stale period, sim frame period, "
-        "ticker; qualisys: reconnect, back-off and stop of the QTM source",
+        "ticker; qualisys: reconnect, back-off and stop of the QTM source; soak: every "
+        "process's RSS slope (MB/h) in a live run after a 1-minute warm-up",
+    )
+    bench.add_argument(
+        "scenario",
+        nargs="?",
+        metavar="SCENARIO",
+        help="soak: scenario file or deploy/scenarios name, stretched to the soak's length "
+        "(default paper-test3: 7 robots at 50 Hz)",
+    )
+    bench.add_argument(
+        "--minutes",
+        type=positive_float,
+        default=30.0,
+        help="soak: minutes measured after the warm-up",
     )
     bench.add_argument(
         "--duration", type=float, default=20.0, help="transport, record: s of each live run"

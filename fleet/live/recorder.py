@@ -3,7 +3,9 @@
 Subscribes to the fleet's frames, commands and telemetry and the agents' liveliness, and logs
 them with :class:`fleet.viz.recording.RunLogger`. Samples wait in FIFO channels (nothing is
 dropped, and no Python code runs per sample on Zenoh's threads); the main loop drains them
-every ``_DRAIN`` s and logs in batches. Once subscribed it holds the liveliness token
+every ``_DRAIN`` s and logs in batches. The file has no rerun footer (the manifest of every
+chunk, which rerun's file sink holds in memory until the end), so memory stays flat over hours
+(docs/runtime.md, Memory). Once subscribed it holds the liveliness token
 ``fleet/{fleet}/recorder/alive``, which ``fleet up`` waits for before the sim starts, so the
 recording has every frame. SIGINT or SIGTERM flushes and closes the file.
 
@@ -31,7 +33,7 @@ import zenoh
 
 from fleet.config.schema import Team
 from fleet.live.monitor import frame_arrays
-from fleet.viz.recording import RrdWriter, RunLogger, open_file_recording, open_recording
+from fleet.viz.recording import RunLogger, open_recording
 from fleet.wire import keys
 from fleet.wire.messages import Frame, Inbox, Telemetry
 from fleet.wire.runtime import StopFlag
@@ -93,7 +95,6 @@ class _Feed:
         self.d = team.control.d if team is not None else d
         self.sink = (out, spawn, connect)
         self.logger: RunLogger | None = None
-        self.writer: RrdWriter | None = None  # the file alone: written from rerun's stream
         self.frames = self.telemetry = 0
         self.first_seq = self.last_seq = -1
         self._sent: dict[int, float] = {}
@@ -111,10 +112,8 @@ class _Feed:
                 f"no --team file: robots {', '.join(ids)} from the first frame, d = {self.d:g} m"
             )
         out, spawn, connect = self.sink
-        if out is not None and not spawn and connect is None:
-            rec, self.writer = open_file_recording(name, ids, out)
-        else:  # a viewer as well: rerun's sinks (its file sink's memory grows with the run)
-            rec = open_recording(name, ids, out=out, spawn=spawn, connect=connect)
+        # No footer: rerun's file sink would hold every chunk's manifest until the end.
+        rec = open_recording(name, ids, out=out, spawn=spawn, connect=connect, footer=False)
         if self.team is not None:  # its arena, obstacles and bodies' radii too
             return RunLogger.of(rec, self.team)
         return RunLogger(rec, ids, d=self.d, d0=d0)
@@ -239,15 +238,11 @@ def main(
             _drain(tels.handler, feed.telemetry_sample)
             while liveliness:
                 feed.alive(*liveliness.pop(0))
-            if feed.writer is not None:
-                feed.writer.drain()
             if stopped:
                 break
         feed.release(everything=True)
         if feed.logger is not None:
             feed.logger.flush(final=True)
-        if feed.writer is not None:
-            feed.writer.close()
         stats = feed.stats(time.process_time() - cpu0, time.monotonic() - wall0)
     log.info(stats.line())
     if stats_path is not None:

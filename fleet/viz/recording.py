@@ -600,13 +600,19 @@ def open_recording(
     spawn: bool = False,
     connect: str | None = None,
     recording_id: str | None = None,
+    footer: bool = True,
 ) -> rr.RecordingStream:
-    """A recording stream for one run, to a file, a viewer, or both, with the blueprint."""
+    """A recording stream for one run, to a file, a viewer, or both, with the blueprint.
+
+    ``footer = False`` writes the file without rerun's manifest of every chunk, which its file
+    sink otherwise holds in memory until the end (about 2.6 kB a frame, 5 robots at 50 Hz:
+    the growth of ``fleet record`` in issue 12). Such a file reads in full (rerun warns that it
+    has no footer); ``rerun rrd optimize FILE -o OUT`` adds the index afterwards."""
     rec = rr.RecordingStream(APPLICATION, recording_id=recording_id or name)
     sinks: list[rr.FileSink | rr.GrpcSink] = []
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
-        sinks.append(rr.FileSink(str(out)))
+        sinks.append(rr.FileSink(str(out), write_footer=footer))
     if spawn:
         rec.spawn(connect=False)
         sinks.append(rr.GrpcSink())
@@ -617,48 +623,6 @@ def open_recording(
     rec.send_recording_name(name)
     rec.send_blueprint(blueprint(robot_ids))
     return rec
-
-
-class RrdWriter:
-    """Writes a recording to an .rrd file as rerun encodes it, from the stream's own bytes.
-
-    rerun 0.41's ``FileSink`` grew the recorder's memory by about 2.6 kB per frame (5 robots
-    at 50 Hz: 0.13 MB/s, issue 12) while a ``binary_stream`` read and written here stays flat:
-    between two :meth:`drain` calls the stream holds only what rerun's batcher flushed since
-    (its ``flush_tick``, 0.2 s by default), and the file gets it at once.
-    """
-
-    def __init__(self, rec: rr.RecordingStream, path: Path) -> None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        self.stream = rr.binary_stream(rec)  # replaces the sinks: call before logging anything
-        self.file = path.open("wb")
-        self.bytes = 0
-
-    def drain(self, final: bool = False) -> None:
-        """Append what the stream has encoded so far (all of it, flushed, when ``final``)."""
-        data = self.stream.read(flush=final)
-        if data:
-            self.file.write(data)
-            self.file.flush()
-            self.bytes += len(data)
-
-    def close(self) -> None:
-        """The last bytes, then the file closed (idempotent)."""
-        if not self.file.closed:
-            self.drain(final=True)
-            self.file.close()
-
-
-def open_file_recording(
-    name: str, robot_ids: Sequence[str], out: Path
-) -> tuple[rr.RecordingStream, RrdWriter]:
-    """:func:`open_recording` to ``out`` alone, written through an :class:`RrdWriter` (call its
-    ``drain`` now and then, and ``close`` at the end) instead of rerun's file sink."""
-    rec = rr.RecordingStream(APPLICATION, recording_id=name)
-    writer = RrdWriter(rec, out)
-    rec.send_recording_name(name)
-    rec.send_blueprint(blueprint(robot_ids))
-    return rec, writer
 
 
 def log_trace(logger: RunLogger, trace: Trace) -> None:
