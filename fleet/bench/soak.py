@@ -1,9 +1,9 @@
 """``fleet bench soak``: does any process of a live fleet grow with the length of the run?
 
-Runs ``fleet up`` (with its recorder) as a child process on a scenario stretched to a one-minute
-warm-up plus ``minutes``, samples the resident memory (RSS) of every process of its tree every
-few seconds while the sim runs, and prints each one's least-squares slope in MB per hour over
-the samples after the warm-up, with its RSS at the start and the end of that window. The
+Runs ``fleet up`` (with its recorder) as a child process on a stretched scenario for a
+one-minute warm-up plus ``minutes``, samples the resident memory (RSS) of every process of its
+tree every few seconds, and prints each one's least-squares slope in MB per hour over the
+samples after the warm-up, with its RSS at the start and the end of that window. The
 issue's target: every process under 20 MB/h, 7 robots at 50 Hz for 30 minutes (paper-test3,
 the default).
 
@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -28,6 +29,7 @@ import numpy as np
 import psutil  # type: ignore[import-untyped]  # pulled in by rerun-sdk; no stubs installed
 
 from fleet.bench.transport import free_port
+from fleet.wire import exits
 
 WARMUP_S = 60.0  # s of the run before the slope's samples
 INTERVAL_S = 5.0  # s between two samples
@@ -195,15 +197,18 @@ def bench_soak(
     warmup: float = WARMUP_S,
     interval: float = INTERVAL_S,
 ) -> dict[str, object]:
-    """Run ``scenario`` live for ``warmup`` s + ``minutes`` and report every process's slope."""
+    """Run ``scenario`` live for ``warmup`` s + ``minutes`` of wall time and report every
+    process's slope. The scenario is stretched to half as long again, so that a machine too
+    loaded to keep real time (the sim slows down rather than drop commands) never ends the
+    run early; the soak ends it with SIGINT, as Ctrl-C does (``fleet up`` exits 130)."""
     if not minutes > 0.0:
         raise ValueError(f"--minutes must be > 0, got {minutes}")
     source = scenario_path(scenario)
     raw = tomllib.loads(source.read_text())
-    duration = warmup + 60.0 * minutes
+    length = warmup + 60.0 * minutes
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / f"soak-{source.stem}.toml"
-        path.write_text(to_toml(stretch(raw, duration)))
+        path.write_text(to_toml(stretch(raw, 1.5 * length)))
         out = Path(tmp) / "up"
         argv = [sys.executable, "-m", "fleet", "up", str(path), "--out", str(out)]
         argv += ["--listen", f"tcp/127.0.0.1:{free_port()}", "--fleet", f"soak{os.getpid()}"]
@@ -211,6 +216,7 @@ def bench_soak(
         log = Path(tmp) / "up.log"
         with log.open("wb") as sink:
             child = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=sink)
+        ended_by = "fleet up"
         try:
             root = psutil.Process(child.pid)
             start: float | None = None
@@ -219,13 +225,17 @@ def bench_soak(
                 if "sim" in now and start is None:
                     start = time.monotonic()  # the run's clock starts with the sim
                 elif "sim" not in now and start is not None:
-                    break  # the sim is done: what follows is the report, not the run
+                    break  # the sim is gone: what follows is not the run
                 if start is not None:
                     t = time.monotonic() - start
                     for name, mb in now.items():
                         samples.setdefault(name, []).append((t, mb))
+                    if t >= length:
+                        ended_by = "soak"
+                        child.send_signal(signal.SIGINT)
+                        break
                 time.sleep(interval if start is not None else 0.5)
-            child.wait(timeout=300.0)  # the report of a long run takes a while
+            child.wait(timeout=600.0)  # its report of a long run takes a while
         finally:
             if child.poll() is None:
                 child.kill()
@@ -235,6 +245,7 @@ def bench_soak(
     processes = summarize(samples, warmup)
     slopes = [p["slope_mb_per_h"] for p in processes.values()]
     worst = max(slopes) if slopes else math.nan
+    ran = ended_by == "soak" and status == exits.INTERRUPTED
     result: dict[str, object] = {
         "scenario": raw.get("name", source.stem),
         "robots": len(raw.get("robots", [])),
@@ -242,12 +253,13 @@ def bench_soak(
         "minutes": minutes,
         "warmup_s": warmup,
         "interval_s": interval,
+        "ended_by": ended_by,
         "status": status,
         "processes": processes,
         "max_slope_mb_per_h": worst,
         "target_mb_per_h": TARGET_MB_PER_H,
-        "ok": status == 0 and worst < TARGET_MB_PER_H,
+        "ok": ran and worst < TARGET_MB_PER_H,
     }
-    if status != 0:
+    if not ran:
         result["stderr_tail"] = err[-2000:]
     return result
