@@ -1,9 +1,11 @@
 """What actually flowed through a live run, and the report computed from it.
 
 ``FlowLog`` is fed by Zenoh callbacks (frames, commands, telemetry) in the process that runs
-``fleet up``; ``live_report`` turns it into the same metrics as ``fleet eval`` plus transport
-figures: latency from a frame's publication by the bridge (its ``sent`` stamp) to the moment
-the last agent's command for that frame arrives here, and frames each agent missed.
+``fleet up``, measures each frame as the run streams (its row spooled to disk, so that memory
+does not grow with the run: docs/runtime.md, Memory), and ``live_report`` turns the rows into
+the same metrics as ``fleet eval`` plus transport figures: latency from a frame's publication
+by the bridge (its ``sent`` stamp) to the moment the last agent's command for that frame
+arrives here, and frames each agent missed.
 
 The metrics are those of the measured frames (every robot and a target seen), as the lockstep
 evaluator takes them: contacts with each body's own radius, the arena and the obstacles of the
