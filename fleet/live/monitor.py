@@ -17,6 +17,7 @@ figures come from the agents' telemetry of those frames.
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 import time
@@ -37,6 +38,8 @@ from fleet.live.spool import Spool
 from fleet.wire.messages import Command, Frame, Inbox, Telemetry
 
 _PEEK = msgspec.msgpack.Decoder(Frame)
+
+log = logging.getLogger(__name__)
 
 
 class LiveReport(Report, frozen=True, kw_only=True):
@@ -392,6 +395,11 @@ def live_report(
     finally:
         measure.spool.remove()
     ids = measure.ids
+    if flow.late:
+        log.warning(
+            f"{flow.late} messages came more than {flow.hold:g} s after their frame's first "
+            "and were not counted (their frames count as missed)"
+        )
     record = RunRecord(
         e_A=col["e_A"],
         e_Amax=col["e_Amax"],

@@ -158,7 +158,7 @@ def test_the_spool_is_removed_after_the_report(
 
 
 def test_a_message_for_a_frame_already_measured_is_late_and_dropped(
-    scenario: Scenario, clock: Clock, tmp_path: Path
+    scenario: Scenario, clock: Clock, tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
     flow = FlowLog()
     flow.measure(scenario, tmp_path)
@@ -170,6 +170,7 @@ def test_a_message_for_a_frame_already_measured_is_late_and_dropped(
     assert flow.late == 1
     _, series = live_report(scenario, {}, flow, speed=1.0, restarts={})
     assert series.commands[0, 0].tolist() == [0.1, 0.2]
+    assert "1 messages came more than 5 s after" in caplog.text
 
 
 # ---- the recorder -------------------------------------------------------------------------
