@@ -3,7 +3,9 @@
 Subscribes to the fleet's frames, commands and telemetry and the agents' liveliness, and logs
 them with :class:`fleet.viz.recording.RunLogger`. Samples wait in FIFO channels (nothing is
 dropped, and no Python code runs per sample on Zenoh's threads); the main loop drains them
-every ``_DRAIN`` s and logs in batches. Once subscribed it holds the liveliness token
+every ``_DRAIN`` s and logs in batches. The file has no rerun footer (the manifest of every
+chunk, which rerun's file sink holds in memory until the end), so memory stays flat over hours
+(docs/runtime.md, Memory). Once subscribed it holds the liveliness token
 ``fleet/{fleet}/recorder/alive``, which ``fleet up`` waits for before the sim starts, so the
 recording has every frame. SIGINT or SIGTERM flushes and closes the file.
 
@@ -110,7 +112,8 @@ class _Feed:
                 f"no --team file: robots {', '.join(ids)} from the first frame, d = {self.d:g} m"
             )
         out, spawn, connect = self.sink
-        rec = open_recording(name, ids, out=out, spawn=spawn, connect=connect)
+        # No footer: rerun's file sink would hold every chunk's manifest until the end.
+        rec = open_recording(name, ids, out=out, spawn=spawn, connect=connect, footer=False)
         if self.team is not None:  # its arena, obstacles and bodies' radii too
             return RunLogger.of(rec, self.team)
         return RunLogger(rec, ids, d=self.d, d0=d0)

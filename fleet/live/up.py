@@ -226,6 +226,8 @@ def main(
         )
     fleet = Fleet([router])
     flow = FlowLog()
+    if out is not None:
+        flow.measure(scenario, out)  # each frame's row spooled under out/ until the report
     status = exits.OK
     router.start()
     try:
@@ -255,7 +257,7 @@ def main(
         # the guards after the agents (each sends its base a last zero), with the recorder
         fleet.stop([[sim], [bridge, *agents.values()], [*guards.values(), *last], [router]])
     flow.settle()
-    if flow.frames and out is not None:
+    if flow.frames_received and out is not None:
         report, series = live_report(
             scenario,
             dataclasses.asdict(control_params(scenario.control).gains),
@@ -380,6 +382,7 @@ def _run(
         progress = Progress()
         meter = run_meter(scenario, _start_slots(scenario))
         while True:
+            flow.pump()
             if progress.enabled:
                 _show(progress, scenario, flow, meter, list(agents))
             if stop.wait(0.05):

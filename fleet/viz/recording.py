@@ -600,13 +600,19 @@ def open_recording(
     spawn: bool = False,
     connect: str | None = None,
     recording_id: str | None = None,
+    footer: bool = True,
 ) -> rr.RecordingStream:
-    """A recording stream for one run, to a file, a viewer, or both, with the blueprint."""
+    """A recording stream for one run, to a file, a viewer, or both, with the blueprint.
+
+    ``footer = False`` writes the file without rerun's manifest of every chunk, which its file
+    sink otherwise holds in memory until the end (about 2.6 kB a frame, 5 robots at 50 Hz:
+    the growth of ``fleet record`` in issue 12). Such a file reads in full (rerun warns that it
+    has no footer); ``rerun rrd optimize FILE -o OUT`` adds the index afterwards."""
     rec = rr.RecordingStream(APPLICATION, recording_id=recording_id or name)
     sinks: list[rr.FileSink | rr.GrpcSink] = []
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
-        sinks.append(rr.FileSink(str(out)))
+        sinks.append(rr.FileSink(str(out), write_footer=footer))
     if spawn:
         rec.spawn(connect=False)
         sinks.append(rr.GrpcSink())
