@@ -56,6 +56,10 @@ class LiveReport(Report, frozen=True, kw_only=True):
     agents_restarted: dict[str, int]
     slots: list[int] | None  # the formation slot of each robot (None: the list order)
     slot_mismatch: list[str]  # agents whose first answered frame gives other slots
+    # Each agent's telemetry by status ("ok", "stale", "estopped", "inactive", ...): how much
+    # of the run each robot drove, and why it did not.
+    statuses: dict[str, dict[str, int]] = msgspec.field(default_factory=dict)
+    frames_unformed: int = 0  # frames not measured: fewer than two robots in the active set
 
 
 HOLD = (
@@ -114,6 +118,7 @@ class _Measure:
         self.missed = dict.fromkeys(self.ids, 0)
         self.first_told: set[str] = set()  # agents whose first ok telemetry was seen
         self.slot_mismatch: set[str] = set()
+        self.unformed = 0  # frames not measured: fewer than two robots active
 
     def add(self, slot: _Slot) -> None:
         """One frame seq, complete or not (a frame without every robot or any target, or no
@@ -133,7 +138,13 @@ class _Measure:
         if robots is None or targets is None or slot.frame is None or self.meter is None:
             return
         frame = slot.frame[1]
-        m = self.meter(robots, targets, _radii_of(seen_targets, self.radii, self.default_radius))
+        formed = active_mask(frame, self.ids)
+        if formed is not None and sum(formed) < 2:
+            self.unformed += 1  # no formation to measure: robots stopped (e-stop, --no-arm)
+            return
+        m = self.meter(
+            robots, targets, _radii_of(seen_targets, self.radii, self.default_radius), formed
+        )
         n_r = len(self.ids)
         applied = np.zeros((n_r, 2))
         arrivals = []
@@ -204,6 +215,7 @@ class FlowLog:
     frames_received: int = 0  # distinct frame seqs measured (complete or not)
     a_rot_mismatch_frames: int = 0  # seqs whose agents' a_rot disagree
     late: int = 0  # messages for a seq already measured
+    statuses: dict[str, dict[str, int]] = field(default_factory=dict)  # robot -> status -> n
     _raw: deque[tuple[str, float, str, str, bytes]] = field(default_factory=deque)
     _newest: bytes | None = None
     _slots: dict[int, _Slot] = field(default_factory=dict)
@@ -270,6 +282,9 @@ class FlowLog:
                         slot.commands.setdefault(robot, (at, cmd))
             else:
                 tel = self.telemetry_inbox.decode(key, payload)
+                if tel is not None:
+                    counts = self.statuses.setdefault(robot, {})
+                    counts[tel.status] = counts.get(tel.status, 0) + 1
                 if tel is not None and tel.status == "ok":
                     slot = self._slot(tel.frame_seq, at)
                     if slot is not None:
@@ -346,6 +361,16 @@ def _frame_rows(frame: Frame, ids: Sequence[str]) -> tuple[FloatArray, FloatArra
     return robots, np.asarray(targets, dtype=np.float64).reshape(-1, 2), target_ids
 
 
+def active_mask(frame: Frame, ids: Sequence[str]) -> tuple[bool, ...] | None:
+    """The frame's active set (the bridge's) as a mask over ``ids``; None when it has every
+    robot or says nothing, so the metrics are the full formation's, as before re-formation."""
+    if frame.active is None:
+        return None
+    active = set(frame.active)
+    mask = tuple(rid in active for rid in ids)
+    return None if all(mask) else mask
+
+
 def run_meter(scenario: Scenario, slots: Sequence[int] | None) -> FrameMeter:
     """The lockstep evaluator's meter for ``scenario`` with the formation ``slots`` in use:
     each robot's body radius, the default target radius, the arena and the obstacles."""
@@ -357,6 +382,8 @@ def run_meter(scenario: Scenario, slots: Sequence[int] | None) -> FrameMeter:
         target_radius=scenario.safety.target_radius,
         arena=None if scenario.arena is None else scenario.arena.bounds,
         obstacles=tuple((o.center[0], o.center[1], o.radius) for o in scenario.obstacles),
+        d0=scenario.control.d0,
+        slots=slots,
     )
 
 
@@ -446,6 +473,8 @@ def live_report(
         agents_restarted=restarts,
         slots=None if measure.slots is None else list(measure.slots),
         slot_mismatch=[rid for rid in ids if rid in measure.slot_mismatch],
+        statuses={rid: dict(sorted(flow.statuses.get(rid, {}).items())) for rid in ids},
+        frames_unformed=measure.unformed,
     )
     series = RunSeries(
         scenario=scenario.name,

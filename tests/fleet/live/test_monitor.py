@@ -798,3 +798,43 @@ def test_frame_arrays_takes_a_robots_first_body_as_the_agents_do() -> None:
     robots, _ = frame_arrays(f, ["a", "b"])
     assert robots[0].tolist() == [1.0, 2.0, 0.5]
     assert np.isnan(robots[1]).all()  # robot_agent.frames: the first body counts, valid or not
+
+
+# ---- the active set (re-formation) and the agents' statuses --------------------------------
+
+THREE = {"a": 0.3, "b": 0.3 + 2 * math.pi / 3, "c": 0.3 + 4 * math.pi / 3, "d": 0.5}
+
+
+def test_e_a_is_against_the_active_sets_reference_and_lone_robots_are_not_measured(
+    wire: Wire,
+) -> None:
+    """a, b, c stand exactly on a 3-robot circle, d (stopped) beside a. With the frames saying
+    d is out, e_A is 0 (the k = 3 reference); a frame that names every robot is measured
+    against the 4-robot reference (far off); a frame with one robot active is not measured."""
+    ring = decode_scenario(RING.format(order='order = "listed"'), "ring.toml")
+    for k in range(3):
+        f = ring_frame(k, THREE)
+        wire.frame(msgspec.structs.replace(f, active=["a", "b", "c"]))
+    report, _ = live_report(ring, {}, wire.flow, speed=1.0, restarts={})
+    assert report.steps == 3
+    assert report.e_At == pytest.approx(0.0, abs=1e-12)
+    assert report.frames_unformed == 0
+
+    everyone = Wire(FlowLog(), wire.clock)
+    for k in range(3):
+        everyone.frame(msgspec.structs.replace(ring_frame(k, THREE), active=list(RING_IDS)))
+    everyone.frame(msgspec.structs.replace(ring_frame(3, THREE), active=["a"]))
+    full, _ = live_report(ring, {}, everyone.flow, speed=1.0, restarts={})
+    assert full.steps == 3  # frame 3 (a alone) is not measured
+    assert full.frames_unformed == 1
+    assert full.e_At > 0.3
+
+
+def test_the_report_counts_each_agents_telemetry_by_status(scenario: Scenario, wire: Wire) -> None:
+    for k in range(4):
+        wire.frame(frame(k))
+        wire.answer(k, {"a": 1.0, "b": 1.0, "c": 1.0})
+        wire.telemetry("a", k, 0.0, "ok" if k < 2 else "estopped", at=T0 + k * PERIOD)
+        wire.telemetry("b", k, 0.0, "inactive", at=T0 + k * PERIOD)
+    report, _ = report_of(scenario, wire.flow)
+    assert report.statuses == {"a": {"estopped": 2, "ok": 2}, "b": {"inactive": 4}, "c": {}}
