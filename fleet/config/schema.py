@@ -276,7 +276,8 @@ def _check_room(
 class Dropout(Table):
     """``[[dropouts]]``: robot ``robot`` is out of the active set from ``start`` until ``end``
     (for good without one): its command is zero, as its guard would make it, its body stays
-    where it stopped, and the others re-form without it (``fleet eval`` only)."""
+    where it stopped, and the others re-form without it. ``fleet eval`` plays it in lockstep;
+    ``fleet up`` kills the robot's agent at ``start`` and starts it again at ``end``."""
 
     robot: str
     start: NonNegative

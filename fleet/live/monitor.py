@@ -32,7 +32,7 @@ import numpy as np
 from fleet.config.schema import Scenario
 from fleet.control.agent import first_frame_slots
 from fleet.control.formation import reference_positions
-from fleet.eval.metrics import FrameMeter, Report, RunRecord, summarize
+from fleet.eval.metrics import Change, FrameMeter, Report, RunRecord, reformations, summarize
 from fleet.eval.series import FloatArray, RunSeries, scene_fields, velocity_norm
 from fleet.live.spool import Spool
 from fleet.wire.messages import Command, Frame, Inbox, Telemetry
@@ -70,12 +70,14 @@ HOLD = (
 @dataclass
 class _Slot:
     """What arrived for one frame seq: the frame, each agent's first command for it and the
-    newest ok telemetry of each agent (a_rot, safety_active, safety_infeasible)."""
+    newest ok telemetry of each agent (a_rot, safety_active, safety_infeasible, desired)."""
 
     opened: float  # wall time of the first arrival
     frame: tuple[float, Frame] | None = None
     commands: dict[str, tuple[float, Command]] = field(default_factory=dict)
-    telemetry: dict[str, tuple[float, bool, bool]] = field(default_factory=dict)
+    telemetry: dict[str, tuple[float, bool, bool, tuple[float, float]]] = field(
+        default_factory=dict
+    )
 
 
 def _columns(n_r: int, n_t: int) -> dict[str, tuple[type, tuple[int, ...]]]:
@@ -119,6 +121,11 @@ class _Measure:
         self.first_told: set[str] = set()  # agents whose first ok telemetry was seen
         self.slot_mismatch: set[str] = set()
         self.unformed = 0  # frames not measured: fewer than two robots active
+        # Re-formation: the measured rows where the active set changed, and the goals (the
+        # agents' telemetry ``desired``) of the last measured frame, to measure the jump.
+        self.changes: list[Change] = []
+        self._formed: tuple[bool, ...] = (True,) * len(self.ids)
+        self._goals: dict[str, tuple[float, float]] = {}
 
     def add(self, slot: _Slot) -> None:
         """One frame seq, complete or not (a frame without every robot or any target, or no
@@ -145,6 +152,7 @@ class _Measure:
         m = self.meter(
             robots, targets, _radii_of(seen_targets, self.radii, self.default_radius), formed
         )
+        self._note_change(formed, slot)
         n_r = len(self.ids)
         applied = np.zeros((n_r, 2))
         arrivals = []
@@ -156,7 +164,7 @@ class _Measure:
             arrivals.append(got[0])
             applied[k] = (got[1].v, got[1].w)
         told, active, infeasible = (np.zeros(n_r, dtype=bool) for _ in range(3))
-        for rid, (_, on, stuck) in slot.telemetry.items():
+        for rid, (_, on, stuck, _) in slot.telemetry.items():
             if rid in self.index:
                 k = self.index[rid]
                 told[k], active[k], infeasible[k] = True, on, stuck
@@ -183,6 +191,21 @@ class _Measure:
             filter_infeasible=infeasible,
             told=told,
         )
+
+    def _note_change(self, formed: tuple[bool, ...] | None, slot: _Slot) -> None:
+        """Record a change of the active set at the row about to be spooled: the largest move
+        of a goal, among the robots active before and after, from the last measured frame's
+        goal to this one's (one frame apart: the targets' motion in a frame is in it too)."""
+        now = formed if formed is not None else (True,) * len(self.ids)
+        goals = {rid: t[3] for rid, t in slot.telemetry.items()}
+        if now != self._formed:
+            both = [r for k, r in enumerate(self.ids) if now[k] and self._formed[k]]
+            jumps = [
+                math.dist(goals[r], self._goals[r]) for r in both if r in goals and r in self._goals
+            ]
+            self.changes.append(Change(self.spool.rows, now, max(jumps, default=math.nan)))
+            self._formed = now
+        self._goals.update(goals)
 
     def _first_steps(
         self, slot: _Slot, robots: FloatArray | None, targets: FloatArray | None
@@ -292,6 +315,7 @@ class FlowLog:
                             tel.a_rot,
                             tel.safety_active,
                             tel.safety_infeasible,
+                            tel.desired,
                         )
 
     def _slot(self, seq: int, at: float) -> _Slot | None:
@@ -309,7 +333,7 @@ class FlowLog:
             slot = self._slots.pop(seq)
             if slot.frame is not None:
                 self.frames_received += 1
-            angles = [a for a, _, _ in slot.telemetry.values()]
+            angles = [a for a, _, _, _ in slot.telemetry.values()]
             if len(angles) > 1 and _spread(angles) > 1e-9:
                 self.a_rot_mismatch_frames += 1
             if self._measure is not None:
@@ -441,6 +465,17 @@ def live_report(
         filter_active=col["filter_active"],
         filter_infeasible=col["filter_infeasible"],
     )
+    reformation = [
+        msgspec.structs.replace(
+            r,
+            t=float(col["times"][c.frame]),
+            reform_s=None
+            if r.reform_s is None
+            else float(col["times"][c.frame + round(r.reform_s * scenario.rate)])
+            - float(col["times"][c.frame]),
+        )
+        for c, r in zip(measure.changes, reformations(measure.changes, record, ids), strict=True)
+    ]  # the times of the measured rows: frames not measured are not counted as time
     base = summarize(
         record,
         scenario=scenario.name,
@@ -452,6 +487,7 @@ def live_report(
         gains=params_gains,
         order=scenario.control.order,
         safety=scenario.safety.enabled,
+        reformation=reformation,
     )
     fields = msgspec.structs.asdict(base)
     # Of the agent steps whose telemetry came: a lost telemetry message is no step without

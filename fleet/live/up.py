@@ -381,8 +381,12 @@ def _run(
         deadline = time.monotonic() + scenario.duration / speed + 60.0
         progress = Progress()
         meter = run_meter(scenario, _start_slots(scenario))
+        dropouts = Dropouts(scenario, agents)
         while True:
             flow.pump()
+            newest = flow.newest_frame()
+            if newest is not None:
+                dropouts.at(newest.stamp)
             if progress.enabled:
                 _show(progress, scenario, flow, meter, list(agents))
             if stop.wait(0.05):
@@ -407,6 +411,36 @@ def _run(
             if time.monotonic() > deadline:
                 log.error("the sim did not finish in time: stopping everything")
                 return exits.FAILURE
+
+
+class Dropouts:
+    """The scenario's ``[[dropouts]]``, live: at ``start`` (sim time) the robot's agent is
+    killed (``kill -9``, as a crash would), at ``end`` started again. The guard, the bridge and
+    the other agents then do what they do for a real crash: zero at the base, the robot out of
+    the active set, the others re-form (``fleet eval`` plays the same table in lockstep)."""
+
+    def __init__(self, scenario: Scenario, agents: dict[str, Child]) -> None:
+        self._agents = agents
+        self._pending = sorted(
+            [(d.start, "kill", d.robot) for d in scenario.dropouts]
+            + [(d.end, "start", d.robot) for d in scenario.dropouts if d.end is not None]
+        )
+
+    def at(self, stamp: float) -> None:
+        """Apply every kill and start due by sim time ``stamp``."""
+        while self._pending and self._pending[0][0] <= stamp:
+            when, what, robot = self._pending.pop(0)
+            child = self._agents[robot]
+            if what == "kill":
+                child.restart_at = float("inf")  # its exit is no failure: no restart, no warning
+                child.signal(signal.SIGKILL)
+                log.info(f"dropout: killed {child.name} at {stamp:.2f} s (due {when:g} s)")
+            else:
+                if child.proc is not None:
+                    child.proc.wait(5.0)
+                child.restart_at = None
+                child.start()
+                log.info(f"dropout over: started {child.name} at {stamp:.2f} s (due {when:g} s)")
 
 
 def _arm(session: zenoh.Session, fleet_name: str, robots: list[str], stop: StopFlag) -> list[str]:

@@ -389,3 +389,32 @@ def test_fleet_up_arms_every_guard_with_its_own_release(procs: Processes, tmp_pa
         assert run.frames[-1].active == ROBOTS_T1
     up.signal(signal.SIGINT)
     assert up.proc.wait(60) == 130, up.output()
+
+
+def test_dropouts_kill_and_restart_the_agent_and_the_team_re_forms_as_in_lockstep(
+    procs: Processes, tmp_path: Path
+) -> None:
+    """reform-test3 live: fleet up kills r3's agent (kill -9) at 20 s of sim time and starts it
+    again at 40 s. The guard zeroes r3's base, the bridge takes r3 out of the active set, the
+    other 6 re-form against the 6-robot reference, then the 7 again: within the issue's 15 s,
+    with no contact, each change where lockstep has it (issue 12's re-formation target)."""
+    fleet = unique_fleet("reform")
+    scenario = SCENARIOS / "reform-test3.toml"
+    _up(procs, scenario, tmp_path, fleet, "--speed", "3")
+    up = procs.started[0]
+    assert up.proc.wait(150) == 0, up.output()
+    assert "dropout: killed agent r3" in up.output()
+    assert "dropout over: started agent r3" in up.output()
+    report = json.loads((tmp_path / "report.json").read_text())
+    lockstep = evaluate(load_scenario(scenario)).report.reformation
+    changes = report["reformation"]
+    print(f"FIGURE live re-formation: {changes}")
+    assert [c["active"] for c in changes] == [c.active for c in lockstep]
+    assert all(r != "r3" for r in changes[0]["active"])
+    for live, step in zip(changes, lockstep, strict=True):
+        assert abs(live["t"] - step.t) <= 1.0  # the kill lands within the bridge's frames
+        assert live["reform_s"] is not None
+        assert live["reform_s"] <= 15.0
+        assert live["contacts"] == 0
+    assert report["statuses"]["r3"].get("ok", 0) < report["statuses"]["r1"]["ok"]
+    wait_for(lambda: not pids_with(fleet), 5.0, "no process of the run left")
