@@ -153,9 +153,10 @@ def slope_per_hour(times_s: Sequence[float], rss_mb: Sequence[float]) -> float:
 
 def summarize(
     samples: Mapping[str, list[tuple[float, float]]], warmup: float
-) -> dict[str, dict[str, float]]:
+) -> dict[str, dict[str, Any]]:
     """Per process: its samples (s since the start, MB) after ``warmup`` s reduced to the
-    slope (MB/h), the RSS at the window's start and end, and its peak."""
+    slope (MB/h), the RSS at the window's start and end, its peak, and ``trace_mb``: the RSS
+    at 11 evenly spaced samples of the window (a step shows apart from a slope)."""
     out = {}
     for name, rows in sorted(samples.items()):
         kept = [(t, m) for t, m in rows if t >= warmup]
@@ -168,6 +169,7 @@ def summarize(
             "rss_end_mb": round(mb[-1], 1),
             "rss_max_mb": round(max(mb), 1),
             "samples": len(kept),
+            "trace_mb": [round(mb[round(i * (len(mb) - 1) / 10)], 1) for i in range(11)],
         }
     return out
 
@@ -243,7 +245,7 @@ def bench_soak(
         status = child.returncode
         err = log.read_text(errors="replace")
     processes = summarize(samples, warmup)
-    slopes = [p["slope_mb_per_h"] for p in processes.values()]
+    slopes = [float(p["slope_mb_per_h"]) for p in processes.values()]
     worst = max(slopes) if slopes else math.nan
     ran = ended_by == "soak" and status == exits.INTERRUPTED
     result: dict[str, object] = {

@@ -102,3 +102,4 @@ def test_summarize_drops_the_warm_up() -> None:
     assert out["fleet up"]["slope_mb_per_h"] == 0.0
     assert (out["fleet up"]["rss_start_mb"], out["fleet up"]["rss_end_mb"]) == (100.0, 100.0)
     assert out["fleet up"]["samples"] == 2
+    assert out["fleet up"]["trace_mb"] == [100.0] * 11
