@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import quadprog
+import scipy.optimize
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
@@ -32,6 +33,9 @@ def _quadprog(u0: tuple[float, float], cons: list[HalfPlane]) -> np.ndarray | No
     (0.0, -2.25), [(0.0, 4.5, -5.960464477539063e-08), (0.00015324819211726132, -2.0625, 0.0)]
 )
 @example((2.0, 0.0), [(1.0, 0.0, 1.0), (1.0, -1.0, 0.0), (-1.0, -5.96e-08, -2.0)])  # far corner
+@example(  # a 3e-8 rad wedge: quadprog's point, 4e-9 outside it, is 4e-9 nearer than the optimum
+    (1.0, 0.0), [(0.0, -2.0, 0.0), (7.185249468110096e-08, 2.25, 0.0)]
+)
 def test_nearest_feasible_agrees_with_quadprog(
     u0: tuple[float, float], cons: list[HalfPlane]
 ) -> None:
@@ -55,8 +59,18 @@ def test_nearest_feasible_agrees_with_quadprog(
     x, y = ours
     for ax, ay, b in cons:
         assert ax * x + ay * y <= b + 1e-8 * (1.0 + abs(b) + abs(ax) + abs(ay))
+    # Optimal (KKT): u0 - ours is a non-negative combination of the constraints it touches.
+    gap = np.array([u0[0] - x, u0[1] - y])
+    touching = [(ax, ay) for ax, ay, b in cons if ax * x + ay * y >= b - 1e-8 * (1.0 + abs(b))]
+    if touching:
+        _, residual = scipy.optimize.nnls(np.array(touching).T, gap)
+    else:
+        residual = float(np.linalg.norm(gap))
+    assert residual <= 1e-6 * (1.0 + float(np.linalg.norm(gap)))
+    # And no farther than quadprog's optimum, up to how far quadprog's own point may lie
+    # outside a thin wedge (its tolerance; seen at 4e-9).
     best = math.dist(u0, (float(theirs[0]), float(theirs[1])))
-    assert math.dist(u0, ours) <= best + 1e-9 * (1.0 + best)
+    assert math.dist(u0, ours) <= best + 1e-6 * (1.0 + best)
 
 
 def test_a_feasible_point_comes_back_unchanged() -> None:
