@@ -127,7 +127,10 @@ class Controller:
     def on_frame(self, frame: Frame, now: float, dropped: int = 0) -> Output:
         """Run the step on ``frame`` (received at monotonic time ``now``)."""
         gap = frame.stamp - self._last_stamp
-        if self._stale and not 0.0 < gap <= self.stale_frame_time:
+        # Stale also when no stale tick came (the process was stopped, SIGSTOP, and resumed):
+        # the window is the wall clock's, whether or not ``on_stale`` ran in it.
+        stale = self._stale or self.is_stale(now)
+        if stale and not 0.0 < gap <= self.stale_frame_time:
             # Frames were really lost (a gap in frame time, not only late by the wall clock),
             # or the source restarted (time went back): the PID starts over.
             self._restart_pid = True

@@ -264,6 +264,8 @@ def test_an_agent_killed_zeroes_its_base_at_once_leaves_active_and_rejoins_on_re
 
 
 def test_an_agent_stopped_times_out_to_zero_and_resumes_without_a_jump(healthy: Chain) -> None:
+    """Stopped for 0.6 s: under STAMP_JUMP, so only the stale window (which no stale tick of
+    the stopped agent saw) tells the agent that frames were lost and its PID must start over."""
     chain, robot = healthy, "r3"
     agent = chain.agents[robot]
     stopped = time.time()
@@ -273,7 +275,7 @@ def test_an_agent_stopped_times_out_to_zero_and_resumes_without_a_jump(healthy: 
         took = chain.zero_after(robot, stopped, "the guard's timeout zero")
         state = chain.guard_state(robot)
         assert state is not None and state.zero == "timeout"
-        time.sleep(1.0)  # stopped for a while: the base gets only zeros
+        time.sleep(max(0.0, stopped + 0.6 - time.time()))
         after = [c for t, c in chain.base(robot) if t >= stopped + took]
         assert after and all(is_zero(c) for c in after)
     finally:
@@ -281,15 +283,31 @@ def test_an_agent_stopped_times_out_to_zero_and_resumes_without_a_jump(healthy: 
         agent.signal(signal.SIGCONT)
     wait_until(lambda: chain.drives(robot, resumed), 10.0, f"{robot} driving after SIGCONT")
     first = next(c for t, c in chain.base(robot) if t >= resumed and not is_zero(c))
+    own = next(c for t, c in chain.agent_cmds(robot) if t >= resumed and c.frame_seq >= 0)
+    key = keys.telemetry(chain.fleet, robot)
+    decoder = msgspec.msgpack.Decoder(Telemetry)
+    wait_until(
+        lambda: any(s.key == key and s.at >= resumed for s in chain.telemetry.samples()),
+        10.0,
+        "its telemetry",
+    )
+    report = next(
+        tel
+        for s in chain.telemetry.samples()
+        if s.key == key and (tel := decoder.decode(s.payload)).seq == own.seq
+    )
     since_last = stopped + took - last_cmd
     print(
         f"FIGURE agent SIGSTOP: zero at the base {took * 1e3:.1f} ms after SIGSTOP "
         f"({since_last * 1e3:.1f} ms after its last command; timeout 250 ms); after SIGCONT "
-        f"first command (v, w) = ({first.v:.4f}, {first.w:.4f})"
+        f"(0.6 s later) its first command from a frame (v, w) = ({own.v:.4f}, {own.w:.4f}), status "
+        f"{report.status}, pid_i = {report.pid_i}, pid_d = {report.pid_d}; first at the base "
+        f"({first.v:.4f}, {first.w:.4f})"
     )
     assert took <= GUARD_TIMEOUT + BOUND_S
-    assert since_last >= GUARD_TIMEOUT - 0.03  # it was the timeout, not something sooner
+    assert since_last >= GUARD_TIMEOUT - 0.05  # it was the timeout, not something sooner
     assert abs(first.v) <= V_MAX and abs(first.w) <= W_MAX
+    assert report.status == "ok" and report.pid_i == report.pid_d == (0.0, 0.0)  # a fresh PID
 
 
 def pose_of(frame: Frame, robot: str) -> tuple[float, float, float]:

@@ -169,6 +169,21 @@ def test_resuming_after_lost_frames_restarts_the_pid(run: Run) -> None:
     assert (carried.v, carried.w) != (fresh.v, fresh.w)
 
 
+def test_resuming_after_lost_frames_restarts_the_pid_without_a_stale_tick(run: Run) -> None:
+    """A process stopped (SIGSTOP) and resumed: no stale tick ran while frames were lost, but
+    the next frame comes after the stale window of wall time and a gap in frame time."""
+    ctl, step, state = controller(run), agent_step(run), PidState()
+    for k in range(LATE, LATE + 5):
+        ctl.on_frame(make_frame(run, k), 0.02 * k)
+        _, state = step_on(run, step, state, k)
+    frame = make_frame(run, LATE + 30)  # 0.5 s of frames lost: under STAMP_JUMP
+    out = ctl.on_frame(frame, 0.02 * (LATE + 30))
+    fresh, _ = step_on(run, step, PidState(), LATE + 30)
+    carried, _ = step_on(run, step, state, LATE + 30)
+    assert_same(out, fresh, frame)
+    assert (carried.v, carried.w) != (fresh.v, fresh.w)
+
+
 def test_a_stream_only_late_by_the_wall_clock_keeps_the_pid(run: Run) -> None:
     ctl, step, state = controller(run), agent_step(run), PidState()
     for k in range(LATE, LATE + 5):
