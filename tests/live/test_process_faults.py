@@ -17,6 +17,7 @@ docs/reliability.md; exact figures come from ``fleet bench faults``).
 
 from __future__ import annotations
 
+import itertools
 import math
 import re
 import signal
@@ -127,12 +128,13 @@ class Chain:
 
     def arm(self, robots: tuple[str, ...] = ()) -> None:
         outcome = send(self.bus, self.fleet, make_estop(False, robots, why="test"), timeout=20.0)
-        assert outcome.targets and not outcome.unconfirmed(), "\n".join(outcome.lines())
+        assert outcome.targets, "\n".join(outcome.lines())
+        assert not outcome.unconfirmed(), "\n".join(outcome.lines())
 
     def close(self) -> str:
         for r in (self.bases, self.cmds, self.frames, self.truth, self.telemetry):
             r.__exit__(None, None, None)
-        self.bus.close()
+        self.bus.close()  # type: ignore[no-untyped-call]  # untyped in zenoh's stubs
         return self.procs.close()
 
     # -- what the test sees ----------------------------------------------------------------
@@ -242,10 +244,12 @@ def test_an_agent_killed_zeroes_its_base_at_once_leaves_active_and_rejoins_on_re
     left = time.time() - killed
     assert chain.guard_state(robot) is not None
     state = chain.guard_state(robot)
-    assert state is not None and state.zero == "no_agent"
+    assert state is not None
+    assert state.zero == "no_agent"
     time.sleep(0.5)  # a window in which the base must get nothing but zeros
     after = [c for t, c in chain.base(robot) if t >= killed + took]
-    assert after and all(is_zero(c) for c in after)
+    assert after
+    assert all(is_zero(c) for c in after)
     since = time.time()
     wait_until(lambda: all(chain.drives(r, since) for r in others), 10.0, "the others driving")
     assert chain.active() == others
@@ -274,10 +278,12 @@ def test_an_agent_stopped_times_out_to_zero_and_resumes_without_a_jump(healthy: 
         last_cmd = max((t for t, _ in chain.agent_cmds(robot)), default=stopped)
         took = chain.zero_after(robot, stopped, "the guard's timeout zero")
         state = chain.guard_state(robot)
-        assert state is not None and state.zero == "timeout"
+        assert state is not None
+        assert state.zero == "timeout"
         time.sleep(max(0.0, stopped + 0.6 - time.time()))
         after = [c for t, c in chain.base(robot) if t >= stopped + took]
-        assert after and all(is_zero(c) for c in after)
+        assert after
+        assert all(is_zero(c) for c in after)
     finally:
         resumed = time.time()
         agent.signal(signal.SIGCONT)
@@ -306,8 +312,10 @@ def test_an_agent_stopped_times_out_to_zero_and_resumes_without_a_jump(healthy: 
     )
     assert took <= GUARD_TIMEOUT + BOUND_S
     assert since_last >= GUARD_TIMEOUT - 0.05  # it was the timeout, not something sooner
-    assert abs(first.v) <= V_MAX and abs(first.w) <= W_MAX
-    assert report.status == "ok" and report.pid_i == report.pid_d == (0.0, 0.0)  # a fresh PID
+    assert abs(first.v) <= V_MAX
+    assert abs(first.w) <= W_MAX
+    assert report.status == "ok"
+    assert report.pid_i == report.pid_d == (0.0, 0.0)
 
 
 def pose_of(frame: Frame, robot: str) -> tuple[float, float, float]:
@@ -328,7 +336,7 @@ def test_a_guard_killed_the_sim_stops_the_robot_and_a_restarted_guard_waits_for_
     decoder = msgspec.msgpack.Decoder(Frame)
     truth = [(s.at, decoder.decode(s.payload)) for s in chain.truth.samples() if s.at >= killed]
     at_kill = truth[0][1]
-    moved = [f for (_, f), (_, g) in zip(truth, truth[1:], strict=False) if pose_of(g, robot) !=
+    moved = [f for (_, f), (_, g) in itertools.pairwise(truth) if pose_of(g, robot) !=
              pose_of(f, robot)]  # fmt: skip
     last_move = moved[-1].stamp if moved else at_kill.stamp
     still = last_move - at_kill.stamp
@@ -337,7 +345,8 @@ def test_a_guard_killed_the_sim_stops_the_robot_and_a_restarted_guard_waits_for_
     chain.guards[robot] = chain.start_guard(robot)
     wait_until(lambda: chain.guard_state(robot) is not None, START, "the restarted guard")
     state = chain.guard_state(robot)
-    assert state is not None and (state.armed, state.zero) == (False, "disarmed")
+    assert state is not None
+    assert (state.armed, state.zero) == (False, "disarmed")
     wait_until(lambda: len(chain.base(robot, restarted)) > 0, 10.0, "the new guard's zeros")
     time.sleep(1.0)
     assert not chain.drives(robot, restarted), "a restarted guard drove before a go"
@@ -364,7 +373,8 @@ def test_the_bridge_killed_the_agents_go_stale_and_send_zeros_and_resume_on_rest
     time.sleep(1.0)
     for r in ROBOTS:
         after = [c for t, c in chain.base(r) if t >= killed + zeros[r]]
-        assert len(after) >= 20 and all(is_zero(c) for c in after), r
+        assert len(after) >= 20, r
+        assert all(is_zero(c) for c in after), r
         assert "stale" in chain.statuses(r, killed), r
     restarted = time.time()
     chain.bridge = chain.start_bridge()
@@ -407,9 +417,7 @@ def test_the_recorder_killed_and_restarted_the_fleet_goes_on_and_it_records(
 ) -> None:
     chain = healthy
     first = chain.start_recorder("first")
-    wait_until(
-        lambda: (chain.tmp / "first.rrd").exists(), START, "the first recorder's file"
-    )
+    wait_until(lambda: (chain.tmp / "first.rrd").exists(), START, "the first recorder's file")
     killed = time.time()
     first.kill()
     time.sleep(1.0)
@@ -428,25 +436,53 @@ def test_the_recorder_killed_and_restarted_the_fleet_goes_on_and_it_records(
         f"{stats['gaps']} missing"
     )
     assert cmds >= 4 * 50 * 0.8
-    assert stats["frames"] >= 100 and stats["gaps"] == 0
+    assert stats["frames"] >= 100
+    assert stats["gaps"] == 0
 
 
-def test_the_router_killed_and_restarted(healthy: Chain) -> None:
+def test_the_router_killed_the_peers_carry_on_and_reconnect_to_the_restarted_one(
+    healthy: Chain,
+) -> None:
+    """The children are peers that also listen on loopback (``child_args``): once the router
+    has told them of each other, frames, commands and base commands go peer to peer, so a dead
+    router stops nothing that already flows. What needs the router is joining: a client (or a
+    process started while it is gone) sees nothing until the peers are linked to the router
+    again, which they do by themselves (zenoh retries its ``connect`` endpoints: 1 s, then
+    doubling up to 4 s, by default)."""
     chain = healthy
     killed = time.time()
     chain.router.kill()
-    time.sleep(3.0)
-    during = {r: chain.drives(r, killed + 1.0) for r in ROBOTS}
-    frames_during = chain.frames_since(killed + 1.0)
+    time.sleep(2.0)
+    window = time.time() - (killed + 0.5)
+    frames_during = chain.frames_since(killed + 0.5)
+    during = {r: chain.drives(r, killed + 0.5) for r in ROBOTS}
+    zeros = {
+        r: sum(1 for t, c in chain.base(r) if t >= killed + 0.5 and is_zero(c)) for r in ROBOTS
+    }
     restarted = time.time()
     chain.router = chain.start_router()
-    chain.wait_healthy(START)
-    back = time.time() - restarted
+    config = zenoh_config(mode="client", connect=[chain.endpoint], multicast_scouting=False)
+    with (
+        open_when_up(config, timeout=30.0) as client,
+        Recorder(client, keys.frame(chain.fleet)) as seen,
+    ):
+        opened = time.time() - restarted
+        wait_until(lambda: len(seen) > 0, 30.0, "frames through the restarted router")
+        through = time.time() - restarted
+        robots: set[str] = set()
+        for reply in client.liveliness().get(keys.all_alive(chain.fleet), timeout=2.0):
+            if reply.ok is not None and (r := keys.robot_of(str(reply.ok.key_expr))):
+                robots.add(r)
     print(
-        f"FIGURE router kill -9: {frames_during} frames reached the test in the 2 s after the "
-        f"first second, bases driving {during}; restarted: every robot active and driving "
-        f"{back:.1f} s later"
+        f"FIGURE router kill -9: {frames_during} frames in {window:.1f} s while it was gone "
+        f"({frames_during / window:.0f} Hz), every base driving: {all(during.values())}, "
+        f"zeros {sum(zeros.values())}; restarted: a new client connected after {opened:.1f} s "
+        f"and got frames through it {through:.1f} s after the restart, tokens {sorted(robots)}"
     )
+    assert frames_during >= 0.8 * 50 * window
+    assert all(during.values()), during
+    assert sum(zeros.values()) == 0, zeros
+    assert robots == set(ROBOTS)
 
 
 # -- a robot occluded for 5 s: a chain fed by the test ----------------------------------------
@@ -482,7 +518,7 @@ class Feed:
     def close(self) -> None:
         self.stop.set()
         self.thread.join(5.0)
-        self.pub.undeclare()
+        self.pub.undeclare()  # type: ignore[no-untyped-call]  # untyped in zenoh's stubs
 
 
 def start_bodies() -> list[Body]:
