@@ -71,29 +71,39 @@ class Chain:
         self.procs = Processes()
         self.common = child_args(self.endpoint, self.fleet)
         self.router = self.start_router()
-        config = zenoh_config(
-            mode="peer",
-            connect=[self.endpoint],
-            listen=["tcp/127.0.0.1:0"],
-            multicast_scouting=False,
-        )
-        self.bus = open_when_up(config, timeout=30.0)
+        try:
+            self.bus = open_when_up(self.peer_config(), timeout=30.0)
+        except BaseException:
+            self.procs.close()
+            raise
         self.bases = Recorder(self.bus, keys.all_bases(self.fleet))
         self.cmds = Recorder(self.bus, keys.all_cmds(self.fleet))
         self.frames = Recorder(self.bus, keys.frame(self.fleet))
         self.truth = Recorder(self.bus, keys.truth(self.fleet))
         self.telemetry = Recorder(self.bus, keys.all_telemetry(self.fleet))
-        self.bridge = self.start_bridge()
-        self.guards = {r: self.start_guard(r) for r in ROBOTS}
-        self.agents = {r: self.start_agent(r) for r in ROBOTS}
-        wait_until(
-            lambda: self.tokens("alive") == set(ROBOTS) and self.tokens("guard") == set(ROBOTS),
-            START,
-            "every agent's and guard's token",
+        try:
+            self.bridge = self.start_bridge()
+            self.guards = {r: self.start_guard(r) for r in ROBOTS}
+            self.agents = {r: self.start_agent(r) for r in ROBOTS}
+            wait_until(
+                lambda: self.tokens("alive") == self.tokens("guard") == set(ROBOTS),
+                START,
+                "every agent's and guard's token",
+            )
+            self.arm()
+            self.sim = self.start_sim()
+            self.wait_healthy(START)
+        except BaseException:
+            print(self.close())  # every process ended, by pid, and what each said
+            raise
+
+    def peer_config(self) -> zenoh.Config:
+        return zenoh_config(
+            mode="peer",
+            connect=[self.endpoint],
+            listen=["tcp/127.0.0.1:0"],
+            multicast_scouting=False,
         )
-        self.arm()
-        self.sim = self.start_sim()
-        self.wait_healthy()
 
     # -- processes -------------------------------------------------------------------------
 
@@ -149,6 +159,11 @@ class Chain:
                     found.add(robot)
         return found
 
+    def recording(self) -> bool:
+        """Whether a recorder holds its token."""
+        replies = self.bus.liveliness().get(keys.recorder_alive(self.fleet), timeout=1.0)
+        return any(reply.ok is not None for reply in replies)
+
     def guard_state(self, robot: str) -> GuardState | None:
         for reply in self.bus.get(keys.guard(self.fleet, robot), timeout=1.0):
             if reply.ok is not None:
@@ -159,7 +174,11 @@ class Chain:
         """(arrival wall time, command) of each base command of ``robot`` from ``since`` on."""
         key = keys.base(self.fleet, robot)
         decoder = msgspec.msgpack.Decoder(Command)
-        return [(s.at, decoder.decode(s.payload)) for s in self.bases.samples() if s.key == key]
+        return [
+            (s.at, decoder.decode(s.payload))
+            for s in self.bases.samples()
+            if s.key == key and s.at >= since
+        ]
 
     def agent_cmds(self, robot: str) -> list[tuple[float, Command]]:
         key = keys.cmd(self.fleet, robot)
@@ -336,8 +355,9 @@ def test_a_guard_killed_the_sim_stops_the_robot_and_a_restarted_guard_waits_for_
     decoder = msgspec.msgpack.Decoder(Frame)
     truth = [(s.at, decoder.decode(s.payload)) for s in chain.truth.samples() if s.at >= killed]
     at_kill = truth[0][1]
-    moved = [f for (_, f), (_, g) in itertools.pairwise(truth) if pose_of(g, robot) !=
-             pose_of(f, robot)]  # fmt: skip
+    moved = [
+        f for (_, f), (_, g) in itertools.pairwise(truth) if pose_of(f, robot) != pose_of(g, robot)
+    ]
     last_move = moved[-1].stamp if moved else at_kill.stamp
     still = last_move - at_kill.stamp
     assert truth[-1][1].stamp - last_move >= 0.8, "the robot still moved"
@@ -417,7 +437,7 @@ def test_the_recorder_killed_and_restarted_the_fleet_goes_on_and_it_records(
 ) -> None:
     chain = healthy
     first = chain.start_recorder("first")
-    wait_until(lambda: (chain.tmp / "first.rrd").exists(), START, "the first recorder's file")
+    wait_until(lambda: chain.recording(), START, "the first recorder's token")
     killed = time.time()
     first.kill()
     time.sleep(1.0)
@@ -425,7 +445,8 @@ def test_the_recorder_killed_and_restarted_the_fleet_goes_on_and_it_records(
     for r in ROBOTS:
         assert chain.drives(r, killed), r
     second = chain.start_recorder("second")
-    wait_until(lambda: (chain.tmp / "second.rrd").exists(), START, "the second recorder's file")
+    wait_until(lambda: not chain.recording(), 10.0, "the first recorder's token to go")
+    wait_until(lambda: chain.recording(), START, "the second recorder's token")
     started = time.time()
     wait_until(lambda: chain.frames_since(started) >= 100, 10.0, "100 frames")
     assert second.stop() == 0
