@@ -448,7 +448,7 @@ def test_the_recorder_killed_and_restarted_the_fleet_goes_on_and_it_records(
     wait_until(lambda: not chain.recording(), 10.0, "the first recorder's token to go")
     wait_until(lambda: chain.recording(), START, "the second recorder's token")
     started = time.time()
-    wait_until(lambda: chain.frames_since(started) >= 100, 10.0, "100 frames")
+    wait_until(lambda: chain.frames_since(started) >= 100, 10.0, "100 frames (2 s)")
     assert second.stop() == 0
     stats = msgspec.json.decode((chain.tmp / "second.json").read_bytes())
     print(
@@ -457,7 +457,7 @@ def test_the_recorder_killed_and_restarted_the_fleet_goes_on_and_it_records(
         f"{stats['gaps']} missing"
     )
     assert cmds >= 4 * 50 * 0.8
-    assert stats["frames"] >= 100
+    assert stats["frames"] >= 80  # 2 s at 50 Hz, less what came before it subscribed
     assert stats["gaps"] == 0
 
 
