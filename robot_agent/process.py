@@ -192,6 +192,11 @@ def _loop(
                 break
             frame = slot.take(0.0)
         now = time.monotonic()
+        if ticker is None and frame is not None and controller.is_stale(now):
+            # A frame waits, but the window passed without a stale tick (the process was
+            # stopped, SIGSTOP then SIGCONT, or starved of CPU): the inputs were stale, and the
+            # stream says so before the frame (whose PID starts over if frames were lost).
+            publish(controller.on_stale(now, inbox.dropped))
         if frame is not None and controller.accepts(frame):
             reason = held()
             if reason is None:
