@@ -261,7 +261,6 @@ def test_an_agent_killed_zeroes_its_base_at_once_leaves_active_and_rejoins_on_re
     took = chain.zero_after(robot, killed, "the guard's zero after the agent's kill -9")
     wait_until(lambda: robot not in chain.active(), 10.0, f"{robot} to leave the active set")
     left = time.time() - killed
-    assert chain.guard_state(robot) is not None
     state = chain.guard_state(robot)
     assert state is not None
     assert state.zero == "no_agent"
