@@ -1,0 +1,404 @@
+"""``fleet bench faults [--trials N] [--reform-trials R]``: what a dead or frozen agent costs.
+
+A live fleet on loopback, run as the hardware runs it: a Zenoh router in this process, and as
+its clients ``mocap-bridge --source sim``, ``fleet-sim --start-when-alive`` (driven by the
+guards' ``robots/{id}/base``), one ``robot-guard`` and one ``robot-agent`` per robot. Once every
+guard answers, they are armed (an EStop release, as ``fleet up`` sends it) and the team forms.
+Then, ``trials`` times each:
+
+- **kill**: ``kill -9`` of a random agent.
+  ``kill_to_zero_ms``: to the first zero (v = w = 0) its guard sent on ``robots/{id}/base``, by
+  that command's ``sent`` stamp (the guard's clock; one machine, one clock);
+  ``kill_to_zero_heard_ms`` the same by its arrival here.
+  ``kill_to_still_ms``: to the first ``sim/truth`` frame (by its ``sent`` stamp) in which the
+  robot did not move.
+  On the first ``reform_trials`` kills also ``reform_s``: to the first frame whose active set
+  is the robots left and whose e_A (eq. 28, :class:`fleet.eval.metrics.FrameMeter` for an
+  active set, in the agents' slots) is ≤ 0.02 rad. The agent is then restarted; the trial goes
+  on once the robot is in ``Frame.active`` and drives again (and, on reform trials, once the
+  whole team re-formed: ``rejoin_s``).
+- **freeze**: ``SIGSTOP`` of a random agent. ``freeze_to_zero_ms``: to the first zero at its
+  base (the guard's ``--timeout``, 0.25 s by default); then ``SIGCONT`` and the wait until it
+  drives again.
+
+It prints JSON: ``{"trials", "kill_to_zero_ms": {"p50", "max"}, "freeze_to_zero_ms",
+"kill_to_still_ms", "reform_s", ...}`` and then the arrival-based figures, the robot count, the
+reform trials done and the run's length. Targets (issue 12): kill -9 -> zero ≤ 50 ms and
+freeze -> zero ≤ timeout + 50 ms, worst of 100 trials; re-formation ≤ 15 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import signal
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Sequence
+from functools import partial
+from pathlib import Path
+
+import msgspec
+import numpy as np
+import zenoh
+
+from fleet.bench.children import Child, Children, local_router, wait_for_value, wait_until
+from fleet.bench.transport import team_scenario
+from fleet.config.loader import load_scenario
+from fleet.config.schema import Scenario
+from fleet.control.agent import first_frame_slots
+from fleet.control.formation import reference_positions
+from fleet.eval.metrics import REFORMED_E_A, FrameMeter
+from fleet.live.estop import make_estop, send
+from fleet.wire import keys
+from fleet.wire.messages import Command, Frame
+
+START = 90.0  # s, bound on the fleet's start-up and on an agent's restart (2 busy cores)
+REFORM = 60.0  # s, bound on one re-formation
+_CLIENT = ("--mode", "client", "--no-multicast-scouting")
+
+Figures = dict[str, float | None]
+
+
+def figures(values: Sequence[float], digits: int = 1) -> Figures:
+    """``{"p50", "max"}`` of ``values`` rounded to ``digits``; None for both with no value."""
+    if not values:
+        return {"p50": None, "max": None}
+    return {"p50": round(statistics.median(values), digits), "max": round(max(values), digits)}
+
+
+def summary(
+    trials: int,
+    kill_zero: Sequence[float],
+    freeze_zero: Sequence[float],
+    kill_still: Sequence[float],
+    reform: Sequence[float],
+    **extra: object,
+) -> dict[str, object]:
+    """The printed result: the issue's keys in its order (ms, ms, ms, s), then ``extra``."""
+    return {
+        "trials": trials,
+        "kill_to_zero_ms": figures(kill_zero),
+        "freeze_to_zero_ms": figures(freeze_zero),
+        "kill_to_still_ms": figures(kill_still),
+        "reform_s": figures(reform, 2),
+        **extra,
+    }
+
+
+class TeamAngle:
+    """e_A of a frame against the reference of its active set, as the evaluator takes it.
+
+    The slots are those every agent takes (:func:`first_frame_slots` of the first frame with
+    every robot), and the meter is the evaluator's :class:`FrameMeter` with the active set's
+    reference (``active_reference``), so the figure is the one ``fleet eval`` and the report give.
+    """
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.robots = [r.id for r in scenario.robots]
+        self.control = scenario.control
+        self.meter: FrameMeter | None = None
+
+    def __call__(self, frame: Frame) -> tuple[tuple[str, ...], float] | None:
+        """(the frame's active robots in robot order, e_A), or None for a frame without every
+        robot valid, a target, or an active list."""
+        if frame.active is None:
+            return None
+        where = {b.id: b for b in frame.bodies if b.valid}
+        if any(r not in where for r in self.robots):
+            return None
+        robots = np.array([[where[r].x, where[r].y, where[r].yaw] for r in self.robots])
+        targets = np.array([[b.x, b.y] for b in frame.bodies if b.valid and b.kind == "target"])
+        if len(targets) == 0:
+            return None
+        if self.meter is None:
+            slots = first_frame_slots(self.control.order, robots.tolist(), targets.tolist())
+            reference = reference_positions(len(self.robots), self.control.d0)
+            self.meter = FrameMeter(
+                reference if slots is None else reference[list(slots)],
+                self.control.d,
+                d0=self.control.d0,
+                slots=slots,
+            )
+        mask = tuple(r in frame.active for r in self.robots)
+        if sum(mask) < 2:
+            return tuple(r for r in self.robots if r in frame.active), 0.0
+        e_A = self.meter(robots, targets, active=mask).e_A
+        return tuple(r for r, a in zip(self.robots, mask, strict=True) if a), e_A
+
+
+class _Watch:
+    """What this process hears of the fleet, from ``mark()`` on: each robot's base output,
+    the truth frames in which it stood still, the active set, and (while ``measuring``) e_A."""
+
+    def __init__(self, session: zenoh.Session, fleet: str, angle: TeamAngle) -> None:
+        self._lock = threading.Lock()
+        self.robots = list(angle.robots)
+        self.angle = angle
+        self.measuring = False
+        self.malformed = 0
+        self.zeros: dict[str, list[tuple[float, float]]] = {}  # (sent, heard), wall s
+        self.drives: dict[str, list[float]] = {}  # heard, wall s
+        self.still: dict[str, list[float]] = {}  # truth frames' sent, wall s
+        self.active: tuple[str, ...] = ()
+        self.e_A: list[tuple[float, tuple[str, ...], float]] = []  # (heard, active, e_A)
+        self._last: dict[str, tuple[float, float]] = {}
+        self.mark()
+        commands = msgspec.msgpack.Decoder(Command)
+        frames = msgspec.msgpack.Decoder(Frame)
+
+        def on_base(s: zenoh.Sample) -> None:
+            heard = time.time()
+            robot = keys.robot_of(str(s.key_expr))
+            try:
+                cmd = commands.decode(s.payload.to_bytes())
+            except (msgspec.DecodeError, msgspec.ValidationError):
+                self.malformed += 1
+                return
+            with self._lock:
+                if robot in self.zeros:
+                    if cmd.v == cmd.w == 0.0:
+                        self.zeros[robot].append((cmd.sent, heard))
+                    else:
+                        self.drives[robot].append(heard)
+
+        def on_truth(s: zenoh.Sample) -> None:
+            try:
+                f = frames.decode(s.payload.to_bytes())
+            except (msgspec.DecodeError, msgspec.ValidationError):
+                self.malformed += 1
+                return
+            with self._lock:
+                for b in f.bodies:
+                    if b.id in self.still:
+                        if self._last.get(b.id) == (b.x, b.y):
+                            self.still[b.id].append(f.sent)
+                        self._last[b.id] = (b.x, b.y)
+
+        def on_frame(s: zenoh.Sample) -> None:
+            heard = time.time()
+            try:
+                f = frames.decode(s.payload.to_bytes())
+            except (msgspec.DecodeError, msgspec.ValidationError):
+                self.malformed += 1
+                return
+            if f.active is None:
+                return
+            measured = self.angle(f) if self.measuring else None
+            with self._lock:
+                self.active = tuple(f.active)
+                if measured is not None:
+                    self.e_A.append((heard, *measured))
+
+        self._subs = [
+            session.declare_subscriber(keys.all_bases(fleet), on_base),
+            session.declare_subscriber(keys.truth(fleet), on_truth),
+            session.declare_subscriber(keys.frame(fleet), on_frame),
+        ]
+
+    def mark(self) -> None:
+        """Forget what was heard so far (the lists stay as short as one trial)."""
+        with self._lock:
+            self.zeros = {r: [] for r in self.robots}
+            self.drives = {r: [] for r in self.robots}
+            self.still = {r: [] for r in self.robots}
+            self.e_A = []
+
+    def first_zero(self, robot: str, since: float) -> tuple[float, float] | None:
+        """(sent, heard) of the first zero the guard sent at or after wall time ``since``."""
+        with self._lock:
+            return next(((s, h) for s, h in self.zeros[robot] if s >= since), None)
+
+    def first_still(self, robot: str, since: float) -> float | None:
+        with self._lock:
+            return next((t for t in self.still[robot] if t >= since), None)
+
+    def driving(self, robot: str, since: float) -> bool:
+        with self._lock:
+            return any(t >= since for t in self.drives[robot])
+
+    def reformed(self, since: float, active: tuple[str, ...]) -> float | None:
+        """Arrival of the first frame after ``since`` with exactly ``active`` and e_A ≤ 0.02."""
+        with self._lock:
+            return next(
+                (t for t, a, e in self.e_A if t >= since and a == active and e <= REFORMED_E_A),
+                None,
+            )
+
+    def is_active(self, robot: str) -> bool:
+        with self._lock:
+            return robot in self.active
+
+
+def _arm(session: zenoh.Session, fleet: str, robots: Sequence[str]) -> None:
+    """The release ``fleet up`` sends, repeated until every guard confirmed it."""
+    deadline = time.monotonic() + START
+    while send(session, fleet, make_estop(False, robots, "bench faults")).unconfirmed():
+        if time.monotonic() > deadline:
+            raise TimeoutError("the guards did not confirm the go")
+
+
+def bench_faults(
+    trials: int = 100,
+    reform_trials: int = 5,
+    n_robots: int = 7,
+    seed: int = 1,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, object]:
+    """Kill and freeze random agents of a live fleet ``trials`` times each (see the module
+    doc); ``progress`` gets a line per trial."""
+    robots = [f"r{k}" for k in range(1, n_robots + 1)]
+    rng = random.Random(seed)
+    kill_zero: list[float] = []
+    kill_heard: list[float] = []
+    kill_still: list[float] = []
+    freeze_zero: list[float] = []
+    freeze_heard: list[float] = []
+    reform: list[float] = []
+    rejoin: list[float] = []
+    fleet = f"faults{os.getpid()}"
+    began = time.monotonic()
+    # The targets walk for as long as the run may last (sim time = wall time at speed 1).
+    duration = 120.0 + trials * 20.0 + reform_trials * 2 * REFORM
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        local_router() as (endpoint, session),
+        Children() as kids,
+    ):
+        path = Path(tmp) / "faults.toml"
+        path.write_text(team_scenario(n_robots, duration))
+        watch = _Watch(session, fleet, TeamAngle(load_scenario(path)))
+        common = ["--connect", endpoint, "--fleet", fleet, *_CLIENT]
+
+        def start_agent(robot: str) -> Child:
+            return kids.start("-m", "robot_agent", str(path), "--robot", robot, *common)
+
+        kids.start("-m", "mocap_bridge", "--source", "sim", "--team", str(path), *common)
+        agents: dict[str, Child] = {}
+        for r in robots:
+            kids.start("-m", "robot_guard", str(path), "--robot", r, *common)
+            agents[r] = start_agent(r)
+        kids.start("-m", "sim", str(path), "--start-when-alive", *common)
+        _arm(session, fleet, robots)
+        everyone = tuple(robots)
+
+        def ready(robot: str, what: str) -> None:
+            """Wait until ``robot`` is active and its base drives (so a zero is news)."""
+            wait_until(lambda: watch.is_active(robot), START, f"{robot} active ({what})")
+            since = time.time()
+            wait_until(lambda: watch.driving(robot, since), START, f"{robot} driving ({what})")
+
+        watch.measuring = True
+        start = time.time()
+        wait_for_value(lambda: watch.reformed(start, everyone), START, "the first formation")
+        for trial in range(trials):
+            measure = trial < reform_trials
+            victim = rng.choice(robots)
+            watch.mark()
+            watch.measuring = measure
+            ready(victim, "before the kill")
+            at = time.time()
+            agents[victim].signal(signal.SIGKILL)
+            sent, heard = wait_for_value(
+                partial(watch.first_zero, victim, at), 10.0, f"{victim}'s zero after the kill"
+            )
+            still = wait_for_value(
+                partial(watch.first_still, victim, at), 10.0, f"{victim} still after the kill"
+            )
+            kill_zero.append((sent - at) * 1e3)
+            kill_heard.append((heard - at) * 1e3)
+            kill_still.append((still - at) * 1e3)
+            rest = tuple(r for r in robots if r != victim)
+            if measure:
+                back = wait_for_value(
+                    partial(watch.reformed, at, rest), REFORM, f"re-formation without {victim}"
+                )
+                reform.append(back - at)
+            agents[victim].proc.wait(5.0)
+            agents[victim] = start_agent(victim)
+            again = time.time()
+            ready(victim, "after the restart")
+            if measure:
+                joined = wait_for_value(
+                    partial(watch.reformed, again, everyone), REFORM, f"re-formation with {victim}"
+                )
+                rejoin.append(joined - again)
+            watch.measuring = False
+            victim = rng.choice(robots)
+            watch.mark()
+            ready(victim, "before the freeze")
+            at = time.time()
+            agents[victim].signal(signal.SIGSTOP)
+            try:
+                sent, heard = wait_for_value(
+                    partial(watch.first_zero, victim, at), 10.0, f"{victim}'s zero after SIGSTOP"
+                )
+            finally:
+                agents[victim].signal(signal.SIGCONT)
+            freeze_zero.append((sent - at) * 1e3)
+            freeze_heard.append((heard - at) * 1e3)
+            resumed = time.time()
+            wait_until(partial(watch.driving, victim, resumed), START, f"{victim} driving again")
+            if progress is not None:
+                progress(
+                    f"trial {trial + 1}/{trials}: kill {kill_zero[-1]:.1f} ms, still "
+                    f"{kill_still[-1]:.1f} ms, freeze {freeze_zero[-1]:.1f} ms"
+                    + (f", reform {reform[-1]:.2f} s, rejoin {rejoin[-1]:.2f} s" if measure else "")
+                )
+    return summary(
+        trials,
+        kill_zero,
+        freeze_zero,
+        kill_still,
+        reform,
+        kill_to_zero_heard_ms=figures(kill_heard),
+        freeze_to_zero_heard_ms=figures(freeze_heard),
+        rejoin_s=figures(rejoin, 2),
+        reform_trials=len(reform),
+        robots=n_robots,
+        malformed=watch.malformed,
+        wall_s=round(time.monotonic() - began, 1),
+    )
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--trials``, ``--reform-trials`` (also ``fleet bench``'s), ``--robots``, ``--seed``."""
+    parser.add_argument(
+        "--trials", type=int, default=100, help="faults: kills and freezes, each (default 100)"
+    )
+    parser.add_argument(
+        "--reform-trials",
+        type=int,
+        default=5,
+        metavar="R",
+        help="faults: kills that also time the re-formation, 5-15 s each (default 5)",
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m fleet.bench.faults", description=__doc__)
+    add_arguments(parser)
+    parser.add_argument("--robots", type=int, default=7, help="robots of the team (default 7)")
+    parser.add_argument("--seed", type=int, default=1, help="of the choice of robots")
+    parser.add_argument("--verbose", action="store_true", help="a line per trial on stderr")
+    args = parser.parse_args(argv)
+    if args.trials < 1 or args.reform_trials < 0 or args.robots < 3:
+        parser.error("--trials must be ≥ 1, --reform-trials ≥ 0 and --robots ≥ 3")
+
+    def say(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    result = bench_faults(
+        args.trials, args.reform_trials, args.robots, args.seed, say if args.verbose else None
+    )
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
