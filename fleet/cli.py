@@ -293,6 +293,24 @@ def cmd_bench(args: argparse.Namespace) -> int:
         except (FileNotFoundError, ValueError) as err:
             print(f"fleet bench soak: {err}", file=sys.stderr)
             return exits.USAGE
+    elif args.what == "faults":
+        from fleet.bench.faults import bench_faults
+
+        trials = 100 if args.trials is None else args.trials
+        if trials < 1 or args.reform_trials < 0:
+            print(
+                "fleet bench faults: --trials must be >= 1, --reform-trials >= 0", file=sys.stderr
+            )
+            return exits.USAGE
+        result = bench_faults(trials, args.reform_trials)
+    elif args.what == "estop":
+        from fleet.bench.guard import bench_guard
+
+        trials = 20 if args.trials is None else args.trials
+        if trials < 1 or args.robots < 1:
+            print("fleet bench estop: --trials and --robots must be >= 1", file=sys.stderr)
+            return exits.USAGE
+        result = bench_guard(args.robots, trials)
     else:
         result = bench_control(iterations=args.iterations)
     print(json.dumps(result, indent=2))
@@ -401,13 +419,26 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="benchmarks that print JSON figures")
     bench.add_argument(
         "what",
-        choices=("control", "transport", "record", "multihost", "timing", "qualisys", "soak"),
+        choices=(
+            "control",
+            "transport",
+            "record",
+            "multihost",
+            "timing",
+            "qualisys",
+            "soak",
+            "faults",
+            "estop",
+        ),
         help="control: one agent's full step; transport: latency and scale of the live fleet; "
         "record: the recorder's CPU share and completeness with 7 agents at 50 Hz; "
         "multihost: a cut link's token loss, zero at the base and rejoin, agents in network "
         "namespaces (root); timing: agent start/stop and stale period, sim frame period, "
         "ticker; qualisys: reconnect, back-off and stop of the QTM source; soak: every "
-        "process's RSS slope (MB/h) in a live run after a 1-minute warm-up",
+        "process's RSS slope (MB/h) in a live run after a 1-minute warm-up; faults: kill -9 and "
+        "SIGSTOP of random agents of a live 7-robot fleet, to a zero at the base, the robot "
+        "still and the team re-formed; estop: a fleet-wide e-stop and an agent's kill -9 to "
+        "every base's zero (python -m fleet.bench.guard)",
     )
     bench.add_argument(
         "scenario",
@@ -433,6 +464,22 @@ def build_parser() -> argparse.ArgumentParser:
         type=positive_int,
         default=3,
         help="multihost, timing, qualisys: repetitions, of which the medians are printed",
+    )
+    bench.add_argument(
+        "--trials",
+        type=int,
+        default=None,
+        help="faults: kills and freezes, each (default 100); estop: e-stops and kills (default 20)",
+    )
+    bench.add_argument(
+        "--reform-trials",
+        type=int,
+        default=5,
+        metavar="R",
+        help="faults: kills that also time the re-formation, 5-15 s each (default 5)",
+    )
+    bench.add_argument(
+        "--robots", type=int, default=20, help="estop: guards (and fake agents) (default 20)"
     )
     bench.set_defaults(func=cmd_bench)
     return parser

@@ -367,7 +367,7 @@ def bench_faults(
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--trials``, ``--reform-trials`` (also ``fleet bench``'s), ``--robots``, ``--seed``."""
+    """``--trials`` and ``--reform-trials``, as ``fleet bench`` has them."""
     parser.add_argument(
         "--trials", type=int, default=100, help="faults: kills and freezes, each (default 100)"
     )
