@@ -302,15 +302,20 @@ def cmd_bench(args: argparse.Namespace) -> int:
                 "fleet bench faults: --trials must be >= 1, --reform-trials >= 0", file=sys.stderr
             )
             return exits.USAGE
-        result = bench_faults(trials, args.reform_trials)
+        robots = 7 if args.robots is None else args.robots
+        if robots < 3:
+            print("fleet bench faults: --robots must be >= 3", file=sys.stderr)
+            return exits.USAGE
+        result = bench_faults(trials, args.reform_trials, robots)
     elif args.what == "estop":
         from fleet.bench.guard import bench_guard
 
         trials = 20 if args.trials is None else args.trials
-        if trials < 1 or args.robots < 1:
+        robots = 20 if args.robots is None else args.robots
+        if trials < 1 or robots < 1:
             print("fleet bench estop: --trials and --robots must be >= 1", file=sys.stderr)
             return exits.USAGE
-        result = bench_guard(args.robots, trials)
+        result = bench_guard(robots, trials)
     else:
         result = bench_control(iterations=args.iterations)
     print(json.dumps(result, indent=2))
@@ -479,7 +484,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="faults: kills that also time the re-formation, 5-15 s each (default 5)",
     )
     bench.add_argument(
-        "--robots", type=int, default=20, help="estop: guards (and fake agents) (default 20)"
+        "--robots",
+        type=int,
+        default=None,
+        help="faults: the team (default 7); estop: guards and fake agents (default 20)",
     )
     bench.set_defaults(func=cmd_bench)
     return parser
