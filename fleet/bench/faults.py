@@ -57,6 +57,7 @@ from fleet.eval.metrics import REFORMED_E_A, FrameMeter
 from fleet.live.estop import make_estop, send
 from fleet.wire import keys
 from fleet.wire.messages import Command, Frame
+from robot_guard.guard import DEFAULT_TIMEOUT
 
 START = 90.0  # s, bound on the fleet's start-up and on an agent's restart (2 busy cores)
 REFORM = 60.0  # s, bound on one re-formation
@@ -70,6 +71,11 @@ def figures(values: Sequence[float], digits: int = 1) -> Figures:
     if not values:
         return {"p50": None, "max": None}
     return {"p50": round(statistics.median(values), digits), "max": round(max(values), digits)}
+
+
+def percentile(values: Sequence[float], q: float, digits: int = 1) -> float | None:
+    """The ``q``-th percentile of ``values`` (linear), rounded; None with no value."""
+    return round(float(np.percentile(values, q)), digits) if len(values) else None
 
 
 def summary(
@@ -147,6 +153,7 @@ class _Watch:
         self.still: dict[str, list[float]] = {}  # truth frames' sent, wall s
         self.active: tuple[str, ...] = ()
         self.e_A: list[tuple[float, tuple[str, ...], float]] = []  # (heard, active, e_A)
+        self.gone: dict[str, list[float]] = {}  # agent tokens gone, heard (wall s)
         self._last: dict[str, tuple[float, float]] = {}
         self.mark()
         commands = msgspec.msgpack.Decoder(Command)
@@ -195,7 +202,15 @@ class _Watch:
                 if measured is not None:
                     self.e_A.append((heard, *measured))
 
+        def on_alive(s: zenoh.Sample) -> None:
+            heard = time.time()
+            robot = keys.robot_of(str(s.key_expr))
+            with self._lock:
+                if s.kind == zenoh.SampleKind.DELETE and robot in self.gone:
+                    self.gone[robot].append(heard)
+
         self._subs = [
+            session.liveliness().declare_subscriber(keys.all_alive(fleet), on_alive),
             session.declare_subscriber(keys.all_bases(fleet), on_base),
             session.declare_subscriber(keys.truth(fleet), on_truth),
             session.declare_subscriber(keys.frame(fleet), on_frame),
@@ -207,12 +222,18 @@ class _Watch:
             self.zeros = {r: [] for r in self.robots}
             self.drives = {r: [] for r in self.robots}
             self.still = {r: [] for r in self.robots}
+            self.gone = {r: [] for r in self.robots}
             self.e_A = []
 
     def first_zero(self, robot: str, since: float) -> tuple[float, float] | None:
         """(sent, heard) of the first zero the guard sent at or after wall time ``since``."""
         with self._lock:
             return next(((s, h) for s, h in self.zeros[robot] if s >= since), None)
+
+    def first_gone(self, robot: str, since: float) -> float | None:
+        """When this process (the router) heard ``robot``'s agent token go, after ``since``."""
+        with self._lock:
+            return next((t for t in self.gone[robot] if t >= since), None)
 
     def first_still(self, robot: str, since: float) -> float | None:
         with self._lock:
@@ -256,6 +277,7 @@ def bench_faults(
     rng = random.Random(seed)
     kill_zero: list[float] = []
     kill_heard: list[float] = []
+    kill_gone: list[float] = []
     kill_still: list[float] = []
     freeze_zero: list[float] = []
     freeze_heard: list[float] = []
@@ -264,6 +286,7 @@ def bench_faults(
     fleet = f"faults{os.getpid()}"
     began = time.monotonic()
     # The targets walk for as long as the run may last (sim time = wall time at speed 1).
+    timeout = DEFAULT_TIMEOUT
     duration = 120.0 + trials * 20.0 + reform_trials * 2 * REFORM
     with (
         tempfile.TemporaryDirectory() as tmp,
@@ -310,8 +333,12 @@ def bench_faults(
             still = wait_for_value(
                 partial(watch.first_still, victim, at), 10.0, f"{victim} still after the kill"
             )
+            gone = wait_for_value(
+                partial(watch.first_gone, victim, at), 10.0, f"{victim}'s token gone"
+            )
             kill_zero.append((sent - at) * 1e3)
             kill_heard.append((heard - at) * 1e3)
+            kill_gone.append((gone - at) * 1e3)
             kill_still.append((still - at) * 1e3)
             rest = tuple(r for r in robots if r != victim)
             if measure:
@@ -358,7 +385,12 @@ def bench_faults(
         reform,
         kill_to_zero_heard_ms=figures(kill_heard),
         freeze_to_zero_heard_ms=figures(freeze_heard),
+        kill_to_token_gone_ms=figures(kill_gone),
         rejoin_s=figures(rejoin, 2),
+        kill_to_zero_ms_p90=percentile(kill_zero, 90),
+        freeze_to_zero_ms_p90=percentile(freeze_zero, 90),
+        kill_over_50_ms=sum(v > 50.0 for v in kill_zero),
+        freeze_over_timeout_50_ms=sum(v > timeout * 1e3 + 50.0 for v in freeze_zero),
         reform_trials=len(reform),
         robots=n_robots,
         malformed=watch.malformed,
