@@ -107,6 +107,10 @@ class Children:
         return child
 
     def close(self) -> None:
+        """SIGINT every child at once (so that their shutdowns overlap), then wait for each,
+        newest first, and SIGKILL any still there after 10 s."""
+        for child in reversed(self.started):
+            child.signal(SIGINT)
         for child in reversed(self.started):
             child.stop()
             child.close()

@@ -12,7 +12,9 @@ output, one machine so one clock), in ms; ``*_heard_ms`` the same by its arrival
   the agent then restarted.
 
 It prints JSON: ``{"robots", "trials", "estop_to_zero_ms": {"p50", "max"}, "kill_to_zero_ms":
-{"p50", "max"}, "estop_heard_ms": ..., "kill_heard_ms": ...}``. The targets (issue 12): 50 ms
+{"p50", "max"}, "estop_heard_ms": ..., "kill_heard_ms": ..., "estop_first_zero_ms": ...}``
+(``estop_first_zero_ms``: to the first robot's zero, so the spread to the last one shows the
+guards waiting for a core). The targets (issue 12): 50 ms
 for both, worst of the trials.
 """
 
@@ -74,13 +76,15 @@ class _Bases:
         return any(sent >= after and v != 0.0 for _, sent, v, _ in heard)
 
 
-def _wait_zeros(bases: _Bases, robots: Sequence[str], after: float) -> tuple[float, float]:
-    """Seconds from ``after`` to the last of the robots' first zeros: (sent, heard)."""
+def _wait_zeros(bases: _Bases, robots: Sequence[str], after: float) -> tuple[float, float, float]:
+    """Seconds from ``after`` to the last of the robots' first zeros: (sent, heard), and to the
+    first robot's (sent): the spread between the two is the guards waiting for a core."""
     wait_until(
         lambda: all(bases.first_zero(r, after) is not None for r in robots), 10.0, "the zeros"
     )
     zeros = [bases.first_zero(r, after) or (after, after) for r in robots]
-    return max(z[0] for z in zeros) - after, max(z[1] for z in zeros) - after
+    last = max(z[0] for z in zeros) - after, max(z[1] for z in zeros) - after
+    return (*last, min(z[0] for z in zeros) - after)
 
 
 def _figures(values_s: Sequence[float]) -> dict[str, float]:
@@ -93,8 +97,8 @@ def _figures(values_s: Sequence[float]) -> dict[str, float]:
 def bench_guard(robots: int = 5, trials: int = 20) -> dict[str, object]:
     ids = [f"r{k + 1}" for k in range(robots)]
     fleet = f"benchguard{int(time.time())}"
-    estops: list[tuple[float, float]] = []  # (to the guard's zero, to hearing it), s
-    kills: list[tuple[float, float]] = []
+    estops: list[tuple[float, float, float]] = []  # (to the last zero, hearing it, the first)
+    kills: list[tuple[float, float, float]] = []
     with (
         tempfile.TemporaryDirectory() as tmp,
         local_router() as (endpoint, session),
@@ -143,6 +147,7 @@ def bench_guard(robots: int = 5, trials: int = 20) -> dict[str, object]:
         "estop_to_zero_ms": _figures([e[0] for e in estops]),
         "kill_to_zero_ms": _figures([k[0] for k in kills]),
         "estop_heard_ms": _figures([e[1] for e in estops]),
+        "estop_first_zero_ms": _figures([e[2] for e in estops]),
         "kill_heard_ms": _figures([k[1] for k in kills]),
     }
 
