@@ -306,7 +306,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         if robots < 3:
             print("fleet bench faults: --robots must be >= 3", file=sys.stderr)
             return exits.USAGE
-        result = bench_faults(trials, args.reform_trials, robots)
+        result = bench_faults(trials, args.reform_trials, robots, guard_nice=args.guard_nice)
     elif args.what == "estop":
         from fleet.bench.guard import bench_guard
 
@@ -315,7 +315,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         if trials < 1 or robots < 1:
             print("fleet bench estop: --trials and --robots must be >= 1", file=sys.stderr)
             return exits.USAGE
-        result = bench_guard(robots, trials)
+        result = bench_guard(robots, trials, args.guard_nice)
     else:
         result = bench_control(iterations=args.iterations)
     print(json.dumps(result, indent=2))
@@ -488,6 +488,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         help="faults: the team (default 7); estop: guards and fake agents (default 20)",
+    )
+    bench.add_argument(
+        "--guard-nice",
+        type=int,
+        metavar="N",
+        help="faults, estop: start the guards at niceness N, as a systemd Nice= would (negative "
+        "needs root; default: this process's)",
     )
     bench.set_defaults(func=cmd_bench)
     return parser

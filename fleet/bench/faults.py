@@ -48,6 +48,7 @@ import numpy as np
 import zenoh
 
 from fleet.bench.children import Child, Children, local_router, wait_for_value, wait_until
+from fleet.bench.guard import nice_prefix
 from fleet.bench.transport import team_scenario
 from fleet.config.loader import load_scenario
 from fleet.config.schema import Scenario
@@ -270,9 +271,10 @@ def bench_faults(
     n_robots: int = 7,
     seed: int = 1,
     progress: Callable[[str], None] | None = None,
+    guard_nice: int | None = None,
 ) -> dict[str, object]:
     """Kill and freeze random agents of a live fleet ``trials`` times each (see the module
-    doc); ``progress`` gets a line per trial."""
+    doc); ``progress`` gets a line per trial; ``guard_nice``: the guards' niceness."""
     robots = [f"r{k}" for k in range(1, n_robots + 1)]
     rng = random.Random(seed)
     kill_zero: list[float] = []
@@ -304,7 +306,10 @@ def bench_faults(
         kids.start("-m", "mocap_bridge", "--source", "sim", "--team", str(path), *common)
         agents: dict[str, Child] = {}
         for r in robots:
-            kids.start("-m", "robot_guard", str(path), "--robot", r, *common)
+            kids.start(
+                "-m", "robot_guard", str(path), "--robot", r, *common,
+                prefix=nice_prefix(guard_nice),
+            )  # fmt: skip
             agents[r] = start_agent(r)
         kids.start("-m", "sim", str(path), "--start-when-alive", *common)
         _arm(session, fleet, robots)
@@ -393,6 +398,7 @@ def bench_faults(
         freeze_over_timeout_50_ms=sum(v > timeout * 1e3 + 50.0 for v in freeze_zero),
         reform_trials=len(reform),
         robots=n_robots,
+        guard_nice=guard_nice,
         malformed=watch.malformed,
         wall_s=round(time.monotonic() - began, 1),
     )
@@ -418,6 +424,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--robots", type=int, default=7, help="robots of the team (default 7)")
     parser.add_argument("--seed", type=int, default=1, help="of the choice of robots")
     parser.add_argument("--verbose", action="store_true", help="a line per trial on stderr")
+    parser.add_argument(
+        "--guard-nice", type=int, metavar="N", help="the guards' niceness (negative needs root)"
+    )
     args = parser.parse_args(argv)
     if args.trials < 1 or args.reform_trials < 0 or args.robots < 3:
         parser.error("--trials must be ≥ 1, --reform-trials ≥ 0 and --robots ≥ 3")
@@ -426,7 +435,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(line, file=sys.stderr, flush=True)
 
     result = bench_faults(
-        args.trials, args.reform_trials, args.robots, args.seed, say if args.verbose else None
+        args.trials,
+        args.reform_trials,
+        args.robots,
+        args.seed,
+        say if args.verbose else None,
+        args.guard_nice,
     )
     print(json.dumps(result, indent=2))
     return 0

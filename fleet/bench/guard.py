@@ -94,7 +94,17 @@ def _figures(values_s: Sequence[float]) -> dict[str, float]:
     }
 
 
-def bench_guard(robots: int = 5, trials: int = 20) -> dict[str, object]:
+def nice_prefix(nice: int | None) -> list[str]:
+    """``nice -n N``, to start a guard at niceness N (negative: before the other processes;
+    needs root, as a systemd ``Nice=`` would give it), or nothing for None."""
+    return [] if nice is None else ["nice", "-n", str(nice)]
+
+
+def bench_guard(
+    robots: int = 5, trials: int = 20, guard_nice: int | None = None
+) -> dict[str, object]:
+    """Engage and release a fleet-wide e-stop, and kill an agent, ``trials`` times each over
+    ``robots`` guards (see the module doc); ``guard_nice``: the guards' niceness."""
     ids = [f"r{k + 1}" for k in range(robots)]
     fleet = f"benchguard{int(time.time())}"
     estops: list[tuple[float, float, float]] = []  # (to the last zero, hearing it, the first)
@@ -109,7 +119,10 @@ def bench_guard(robots: int = 5, trials: int = 20) -> dict[str, object]:
         bases = _Bases(session, fleet)
         flags = child_args(endpoint, fleet)
         for robot in ids:
-            kids.start("-m", "robot_guard", str(path), "--robot", robot, *flags)
+            kids.start(
+                "-m", "robot_guard", str(path), "--robot", robot, *flags,
+                prefix=nice_prefix(guard_nice),
+            )  # fmt: skip
         agents: dict[str, Child] = {}
 
         def start_agent(robot: str) -> None:
@@ -144,6 +157,7 @@ def bench_guard(robots: int = 5, trials: int = 20) -> dict[str, object]:
     return {
         "robots": robots,
         "trials": trials,
+        "guard_nice": guard_nice,
         "estop_to_zero_ms": _figures([e[0] for e in estops]),
         "kill_to_zero_ms": _figures([k[0] for k in kills]),
         "estop_heard_ms": _figures([e[1] for e in estops]),
@@ -156,8 +170,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m fleet.bench.guard", description=__doc__)
     parser.add_argument("--robots", type=int, default=5, help="guards (and agents) to run")
     parser.add_argument("--trials", type=int, default=20, help="e-stops and kills, each")
+    parser.add_argument(
+        "--guard-nice",
+        type=int,
+        metavar="N",
+        help="start the guards at niceness N (negative needs root; default: as this process)",
+    )
     args = parser.parse_args(argv)
-    print(json.dumps(bench_guard(args.robots, args.trials)))
+    print(json.dumps(bench_guard(args.robots, args.trials, args.guard_nice)))
     return 0
 
 
