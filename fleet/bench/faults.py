@@ -9,7 +9,8 @@ Then, ``trials`` times each:
 - **kill**: ``kill -9`` of a random agent.
   ``kill_to_zero_ms``: to the first zero (v = w = 0) its guard sent on ``robots/{id}/base``, by
   that command's ``sent`` stamp (the guard's clock; one machine, one clock);
-  ``kill_to_zero_heard_ms`` the same by its arrival here.
+  ``kill_to_zero_heard_ms`` the same by its arrival here; ``kill_to_token_gone_ms`` to this
+  process (the router) seeing the agent's token go, the part of the zero that is not the guard.
   ``kill_to_still_ms``: to the first ``sim/truth`` frame (by its ``sent`` stamp) in which the
   robot did not move.
   On the first ``reform_trials`` kills also ``reform_s``: to the first frame whose active set
@@ -22,9 +23,10 @@ Then, ``trials`` times each:
   drives again.
 
 It prints JSON: ``{"trials", "kill_to_zero_ms": {"p50", "max"}, "freeze_to_zero_ms",
-"kill_to_still_ms", "reform_s", ...}`` and then the arrival-based figures, the robot count, the
-reform trials done and the run's length. Targets (issue 12): kill -9 -> zero ≤ 50 ms and
-freeze -> zero ≤ timeout + 50 ms, worst of 100 trials; re-formation ≤ 15 s.
+"kill_to_still_ms", "reform_s", ...}`` and then the arrival-based figures, the p90s, how many
+trials missed the targets, the robot count, the reform trials done and the run's length.
+Targets (issue 12): kill -9 -> zero ≤ 50 ms and freeze -> zero ≤ timeout + 50 ms, worst of 100
+trials; re-formation ≤ 15 s.
 """
 
 from __future__ import annotations
