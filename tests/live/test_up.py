@@ -411,8 +411,12 @@ def test_dropouts_kill_and_restart_the_agent_and_the_team_re_forms_as_in_lockste
     print(f"FIGURE live re-formation: {changes}")
     assert [c["active"] for c in changes] == [c.active for c in lockstep]
     assert all(r != "r3" for r in changes[0]["active"])
-    for live, step in zip(changes, lockstep, strict=True):
-        assert abs(live["t"] - step.t) <= 1.0  # the kill lands within the bridge's frames
+    leave, back = changes
+    assert abs(leave["t"] - lockstep[0].t) <= 0.5  # the kill: the token goes at once
+    # The return waits for the restarted agent's start-up: up to 1 s of wall time on a loaded
+    # machine, 3 s of sim time at --speed 3.
+    assert 0.0 <= back["t"] - lockstep[1].t <= 3.0
+    for live in changes:
         assert live["reform_s"] is not None
         assert live["reform_s"] <= 15.0
         assert live["contacts"] == 0

@@ -192,7 +192,13 @@ def test_an_agent_drives_its_robot_from_the_mock_rigs_frames(
     checked, wrong = check_stream(decode_team(TEAM), "r1", frames, commands)
     assert checked >= 20
     assert wrong == []
-    assert {tuple(f.active or ()) for f in frames.values()} == {("r1",)}
+    # r1 is active from the first frame after the bridge heard its agent's token (the token
+    # may come a few frames after the first ones), and from then on in every frame.
+    actives = [tuple(frames[k].active or ()) for k in sorted(frames)]
+    first = actives.index(("r1",))
+    assert set(actives[:first]) <= {()}
+    assert set(actives[first:]) == {("r1",)}
+    assert first <= 10
     # The premise: inside the limits, so a step that returned them would not pass; turning,
     # so a zero step would not; and not the same at each frame of a fixed pose, since the
     # PID's integral grows.
