@@ -1,0 +1,227 @@
+"""The router's access-control config: which member may do what on which key (least privilege).
+
+Pure: a team and a fleet name in, a JSON-ready dict out. Each member (a certificate common
+name, :func:`members`) gets a list of :class:`Grant` (:func:`grants`); :func:`router_config`
+turns them into Zenoh 1.x ``access_control`` rules, subjects (by ``cert_common_names``) and
+policies under ``default_permission: "deny"``, beside the router's TLS settings.
+
+A grant is one of seven actions on one key expression, each the Zenoh messages it needs, seen from
+the router (``ingress``: from the member; ``egress``: to it):
+
+- ``put``: ingress ``put``;
+- ``subscribe``: ingress ``declare_subscriber``, egress ``put`` (the samples it receives);
+- ``token``: ingress ``liveliness_token`` (hold a liveliness token);
+- ``watch``: ingress ``declare_liveliness_subscriber`` and ``liveliness_query``, egress
+  ``liveliness_token`` (see tokens appear and go);
+- ``serve``: ingress ``declare_queryable`` and ``reply`` (answer queries);
+- ``asked``: egress ``query`` (be sent the queries on a key; a guard is asked on every guard's
+  key, ``robots/*/guard``, since that is what the operator asks, and a query carries no data);
+- ``query``: ingress ``query``, egress ``reply``.
+
+A member that puts also gets egress ``declare_subscriber`` on the whole fleet, and one that
+queries egress ``declare_queryable``: a client sends a put or a query only where it knows of a
+subscriber or a queryable, and knowing who listens gives no data away.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, Literal, NamedTuple
+
+from fleet.config.schema import Team
+from fleet.wire import keys
+from fleet.wire.ros2 import cmd_vel_key
+
+Action = Literal["put", "subscribe", "token", "watch", "serve", "asked", "query"]
+Flow = Literal["ingress", "egress"]
+
+# The Zenoh messages each action allows, per flow (see the module docstring).
+MESSAGES: dict[Action, dict[Flow, tuple[str, ...]]] = {
+    "put": {"ingress": ("put",)},
+    "subscribe": {"ingress": ("declare_subscriber",), "egress": ("put",)},
+    "token": {"ingress": ("liveliness_token",)},
+    "watch": {
+        "ingress": ("declare_liveliness_subscriber", "liveliness_query"),
+        "egress": ("liveliness_token",),
+    },
+    "serve": {"ingress": ("declare_queryable", "reply")},
+    "asked": {"egress": ("query",)},
+    "query": {"ingress": ("query",), "egress": ("reply",)},
+}
+# What a member that puts (queries) learns of the others: where they listen (answer).
+_LEARN: dict[Action, str] = {"put": "declare_subscriber", "query": "declare_queryable"}
+
+ROUTER = "router"
+BRIDGE = "bridge"
+SIM = "sim"
+RECORDER = "recorder"
+OPERATOR = "operator"
+FIXED = (ROUTER, BRIDGE, SIM, RECORDER, OPERATOR)
+
+
+class Grant(NamedTuple):
+    """One thing a member may do: ``action`` on the key expression ``key``."""
+
+    action: Action
+    key: str
+
+
+def agent(robot: str) -> str:
+    """The common name of robot ``robot``'s agent."""
+    return f"agent-{keys.check_name('robot id', robot)}"
+
+
+def guard(robot: str) -> str:
+    """The common name of robot ``robot``'s guard."""
+    return f"guard-{keys.check_name('robot id', robot)}"
+
+
+def members(robots: Sequence[str]) -> tuple[str, ...]:
+    """Every common name of a fleet with these robots: the fixed members, then each robot's
+    agent and guard."""
+    return FIXED + tuple(cn for r in robots for cn in (agent(r), guard(r)))
+
+
+def ros2_key(team: Team, robot: str) -> str | None:
+    """The ROS 2 cmd_vel key robot ``robot``'s guard puts, or None when it has no namespace."""
+    namespace = team.robot(robot).namespace
+    if namespace is None:
+        return None
+    ros2 = team.ros2
+    return cmd_vel_key(namespace, stamped=ros2.stamped, key_format=ros2.keys, domain=ros2.domain)
+
+
+def grants(team: Team, fleet: str, robots: Sequence[str] | None = None) -> dict[str, list[Grant]]:
+    """Each member's grants (common name -> grants), for ``robots`` of ``team`` (default: all).
+
+    The router has none: it opens no client session, and its own in-process publishers and
+    subscribers are not filtered."""
+    ids = team.ids if robots is None else tuple(robots)
+    out: dict[str, list[Grant]] = {
+        ROUTER: [],
+        BRIDGE: [
+            Grant("put", keys.frame(fleet)),
+            Grant("subscribe", keys.truth(fleet)),
+            Grant("subscribe", keys.all_guards(fleet)),
+            Grant("watch", keys.all_alive(fleet)),
+            Grant("watch", keys.all_guards(fleet)),
+        ],
+        SIM: [
+            Grant("put", keys.truth(fleet)),
+            Grant("subscribe", keys.all_bases(fleet)),
+            Grant("watch", keys.all_alive(fleet)),
+        ],
+        RECORDER: [
+            Grant("subscribe", keys.everything(fleet)),
+            Grant("watch", keys.everything(fleet)),
+            Grant("token", keys.recorder_alive(fleet)),
+        ],
+        OPERATOR: [
+            Grant("put", keys.estop(fleet)),
+            Grant("query", keys.all_guards(fleet)),
+            Grant("watch", keys.all_guards(fleet)),
+        ],
+    }
+    for r in ids:
+        out[agent(r)] = [
+            Grant("put", keys.cmd(fleet, r)),
+            Grant("put", keys.telemetry(fleet, r)),
+            Grant("token", keys.alive(fleet, r)),
+            Grant("subscribe", keys.frame(fleet)),
+            Grant("subscribe", keys.guard(fleet, r)),
+        ]
+        ros2 = ros2_key(team, r)
+        out[guard(r)] = [
+            Grant("put", keys.base(fleet, r)),
+            *([Grant("put", ros2)] if ros2 is not None else []),
+            Grant("put", keys.guard(fleet, r)),
+            Grant("token", keys.guard(fleet, r)),
+            Grant("serve", keys.guard(fleet, r)),
+            Grant("asked", keys.all_guards(fleet)),
+            Grant("subscribe", keys.cmd(fleet, r)),
+            Grant("subscribe", keys.estop(fleet)),
+            Grant("watch", keys.alive(fleet, r)),
+        ]
+    return out
+
+
+def access_control(team: Team, fleet: str, robots: Sequence[str] | None = None) -> dict[str, Any]:
+    """Zenoh's ``access_control`` section: one subject, one policy and a few rules per member,
+    everything else denied."""
+    rules: list[dict[str, Any]] = []
+    subjects: list[dict[str, Any]] = []
+    policies: list[dict[str, Any]] = []
+    for cn, granted in grants(team, fleet, robots).items():
+        ids: list[str] = []
+        for action in MESSAGES:
+            keys_of = [g.key for g in granted if g.action == action]
+            if not keys_of:
+                continue
+            for flow, messages in MESSAGES[action].items():
+                rule_id = f"{cn} {action} {flow}"
+                rules.append(_rule(rule_id, flow, messages, keys_of))
+                ids.append(rule_id)
+            if action in _LEARN:
+                rule_id = f"{cn} {action} learns"
+                rules.append(_rule(rule_id, "egress", (_LEARN[action],), [keys.everything(fleet)]))
+                ids.append(rule_id)
+        if not ids:
+            continue
+        subjects.append({"id": cn, "cert_common_names": [cn]})
+        policies.append({"id": cn, "rules": ids, "subjects": [cn]})
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    }
+
+
+def _rule(rule_id: str, flow: str, messages: Sequence[str], key_exprs: list[str]) -> dict[str, Any]:
+    return {
+        "id": rule_id,
+        "permission": "allow",
+        "flows": [flow],
+        "messages": list(messages),
+        "key_exprs": key_exprs,
+    }
+
+
+class TlsFiles(NamedTuple):
+    """The router's TLS files (absolute paths, as written in its config)."""
+
+    ca: str
+    certificate: str
+    private_key: str
+
+
+def router_config(
+    team: Team, fleet: str, listen: str, tls: TlsFiles, robots: Sequence[str] | None = None
+) -> dict[str, Any]:
+    """The secured router's whole Zenoh config: router mode, one ``tls/`` listen endpoint, mutual
+    TLS with the fleet's CA, and :func:`access_control`."""
+    return {
+        "mode": "router",
+        "listen": {"endpoints": [listen]},
+        "transport": {
+            "link": {
+                "tls": {
+                    "root_ca_certificate": tls.ca,
+                    "listen_certificate": tls.certificate,
+                    "listen_private_key": tls.private_key,
+                    "enable_mtls": True,
+                }
+            }
+        },
+        "access_control": access_control(team, fleet, robots),
+    }
+
+
+def tls_endpoint(endpoint: str) -> str:
+    """``endpoint`` on ``tls/``: ``tcp/HOST:PORT`` becomes ``tls/HOST:PORT``; a ``tls/`` one is
+    kept; any other protocol is a ValueError."""
+    protocol, sep, address = endpoint.partition("/")
+    if not sep or not address or protocol not in ("tcp", "tls"):
+        raise ValueError(f"expected a tcp/ or tls/ endpoint HOST:PORT, got {endpoint!r}")
+    return f"tls/{address}"
