@@ -1,5 +1,5 @@
 """The ``fleet`` command: eval (lockstep), up (live), record, view, compare, router, bench,
-stop and go (the e-stop).
+keys (TLS keys and the router's access control), stop and go (the e-stop).
 
 :func:`cli` parses, runs one ``cmd_*`` (each hands parsed values to the typed function that
 does the work: :func:`fleet.live.up.main`, :func:`fleet.live.recorder.main`, ...) and maps
@@ -328,6 +328,76 @@ def cmd_router(args: argparse.Namespace) -> int:
     return router.main(config, listen, stop=stop)
 
 
+def cmd_keys(args: argparse.Namespace) -> int:
+    """``fleet keys init`` / ``fleet keys add``: print the files written. Imported here, so no
+    other command loads cryptography."""
+    from fleet.security import keydir
+
+    directory = Path(args.dir)
+    try:
+        if args.keys_command == "init":
+            written = keydir.init(
+                directory,
+                args.team,
+                fleet=args.fleet,
+                listen=args.listen,
+                force=args.force,
+                days=args.days,
+            )
+        else:
+            written = keydir.add(directory, args.robot, team_file=args.team, days=args.days)
+    except keydir.KeyDirError as err:
+        print(f"fleet keys {args.keys_command}: {err}", file=sys.stderr)
+        return exits.USAGE
+    for path in written:
+        print(path)
+    return exits.OK
+
+
+def _add_keys_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    keys_p = sub.add_parser(
+        "keys",
+        help="make the fleet's TLS keys and the router's access-control config (docs/security.md)",
+    )
+    keys_sub = keys_p.add_subparsers(dest="keys_command", required=True)
+    init_p = keys_sub.add_parser(
+        "init",
+        help="a CA, a key and certificate per member, and DIR/router.json5",
+        description="Write DIR/ca.pem, DIR/ca.key (0600; it never leaves the operator's "
+        "machine), DIR/CN.pem and DIR/CN.key (0600) for router, bridge, sim, recorder, "
+        "operator and each robot's agent-ID and guard-ID, and DIR/router.json5: the router's "
+        "Zenoh config with mutual TLS and least-privilege access control.",
+    )
+    init_p.add_argument("dir", metavar="DIR", help="the key directory (new or empty)")
+    init_p.add_argument("--team", required=True, metavar="FILE", help="fleet or scenario file")
+    init_p.add_argument(
+        "--fleet",
+        default=DEFAULT_FLEET,
+        help=f"fleet name, the key prefix fleet/NAME/ the rules cover (default: {DEFAULT_FLEET})",
+    )
+    init_p.add_argument(
+        "--listen",
+        metavar="ENDPOINT",
+        help="the router's endpoint, put on tls/ (default: the fleet file's router, else "
+        "127.0.0.1:7447)",
+    )
+    init_p.add_argument("--force", action="store_true", help="overwrite a non-empty DIR")
+    add_p = keys_sub.add_parser(
+        "add",
+        help="keys for a robot added to the fleet file later; rewrites DIR/router.json5",
+    )
+    add_p.add_argument("dir", metavar="DIR", help="a key directory made by fleet keys init")
+    add_p.add_argument("--robot", required=True, metavar="ID", help="the new robot's id")
+    add_p.add_argument(
+        "--team", metavar="FILE", help="fleet file (default: the one keys init was given)"
+    )
+    for p in (init_p, add_p):
+        p.add_argument(
+            "--days", type=positive_int, default=365, help="certificate validity (default: 365)"
+        )
+    keys_p.set_defaults(func=cmd_keys)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="fleet", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -420,6 +490,8 @@ def build_parser() -> argparse.ArgumentParser:
     rtr = sub.add_parser("router", help="run a Zenoh router alone (multi-machine setups)")
     add_zenoh_args(rtr)
     rtr.set_defaults(func=cmd_router)
+
+    _add_keys_parser(sub)
 
     bench = sub.add_parser("bench", help="benchmarks that print JSON figures")
     bench.add_argument(

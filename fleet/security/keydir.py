@@ -24,6 +24,7 @@ from typing import Any
 from fleet.config.loader import load_team
 from fleet.config.schema import Team
 from fleet.security import acl, certs
+from fleet.wire import keys
 
 CA_CERT = "ca.pem"
 CA_KEY = "ca.key"
@@ -116,6 +117,10 @@ def init(
     """Write a fresh CA, every member's key and certificate and ``router.json5`` into
     ``directory``; the files written. An existing non-empty directory is refused unless
     ``force`` (then the files of the layout are overwritten; others are left)."""
+    try:
+        keys.check_name("fleet name", fleet)
+    except ValueError as err:
+        raise KeyDirError(str(err)) from None
     team = load_team(team_file)
     endpoint = listen_endpoint(team, listen)
     if directory.exists() and not directory.is_dir():
@@ -124,7 +129,7 @@ def init(
         raise KeyDirError(f"{directory} exists and is not empty (give --force to overwrite it)")
     directory.mkdir(mode=DIR_MODE, parents=True, exist_ok=True)
     os.chmod(directory, DIR_MODE)
-    when = now or dt.datetime.now(dt.timezone.utc)
+    when = now or dt.datetime.now(dt.UTC)
     ca = certs.new_ca(fleet, when, days)
     _write(directory / CA_KEY, ca.key_pem, KEY_MODE)
     _write(directory / CA_CERT, ca.cert_pem, CERT_MODE)
@@ -171,7 +176,7 @@ def add(
         if cert_path(directory, cn).exists() or key_path(directory, cn).exists():
             raise KeyDirError(f"{cn} already has keys in {directory}")
     ca = certs.Issued((directory / CA_KEY).read_bytes(), (directory / CA_CERT).read_bytes())
-    when = now or dt.datetime.now(dt.timezone.utc)
+    when = now or dt.datetime.now(dt.UTC)
     written: list[Path] = []
     for cn in (acl.agent(robot), acl.guard(robot)):
         _write_member(directory, certs.issue(ca, cn, when, days), cn)
