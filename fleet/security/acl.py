@@ -18,9 +18,11 @@ the router (``ingress``: from the member; ``egress``: to it):
   key, ``robots/*/guard``, since that is what the operator asks, and a query carries no data);
 - ``query``: ingress ``query``, egress ``reply``.
 
-A member that puts also gets egress ``declare_subscriber`` on the whole fleet, and one that
-queries egress ``declare_queryable``: a client sends a put or a query only where it knows of a
-subscriber or a queryable, and knowing who listens gives no data away.
+A member that puts also gets egress ``declare_subscriber`` on the whole fleet (and on the keys
+it puts outside it: a guard's ROS 2 cmd_vel), and one that queries egress
+``declare_queryable``: a client sends a put or a query only where it knows of a subscriber or
+a queryable (without these rules nothing arrives; tried with zenoh 1.10), and knowing who
+listens gives no data away.
 """
 
 from __future__ import annotations
@@ -163,7 +165,9 @@ def access_control(team: Team, fleet: str, robots: Sequence[str] | None = None) 
                 ids.append(rule_id)
             if action in _LEARN:
                 rule_id = f"{cn} {action} learns"
-                rules.append(_rule(rule_id, "egress", (_LEARN[action],), [keys.everything(fleet)]))
+                outside = [k for k in keys_of if not k.startswith(keys.prefix(fleet) + "/")]
+                learn = [keys.everything(fleet), *outside]  # outside: a guard's ROS 2 key
+                rules.append(_rule(rule_id, "egress", (_LEARN[action],), learn))
                 ids.append(rule_id)
         if not ids:
             continue

@@ -335,5 +335,7 @@ def test_members_that_put_or_query_learn_who_listens_or_answers(config: dict[str
         "operator",
         *(f"{k}-{r}" for r in ROBOTS for k in ("agent", "guard")),
     }
+    ros2 = _can(config, "egress", "declare_subscriber", ["tb3_1/cmd_vel"])
+    assert {cn for cn, ks in ros2.items() if ks} == {"guard-r1"}  # its base's bridge listens there
     answers = _can(config, "egress", "declare_queryable", [f"{P}/**"])
     assert {cn for cn, ks in answers.items() if ks} == {"operator"}
