@@ -339,3 +339,18 @@ def test_members_that_put_or_query_learn_who_listens_or_answers(config: dict[str
     assert {cn for cn, ks in ros2.items() if ks} == {"guard-r1"}  # its base's bridge listens there
     answers = _can(config, "egress", "declare_queryable", [f"{P}/**"])
     assert {cn for cn, ks in answers.items() if ks} == {"operator"}
+
+
+def test_a_scenario_without_router_or_namespaces(tmp_path: Path) -> None:
+    """A scenario file: the loopback endpoint, and guards with no ROS 2 key to put."""
+    scenario = LAB.parents[1] / "scenarios" / "big-team.toml"
+    assert cli(["keys", "init", str(tmp_path / "k"), "--team", str(scenario)]) == 0
+    config = json.loads((tmp_path / "k" / ROUTER_CONFIG).read_text())
+    assert config["listen"]["endpoints"] == ["tls/127.0.0.1:7447"]
+    guard_puts = [
+        r["key_exprs"]
+        for r in config["access_control"]["rules"]
+        if r["id"] == "guard-r1 put ingress"
+    ]
+    d = "fleet/default"
+    assert guard_puts == [[f"{d}/robots/r1/base", f"{d}/robots/r1/guard"]]
