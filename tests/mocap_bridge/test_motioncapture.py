@@ -202,7 +202,7 @@ def test_an_agent_drives_its_robot_from_the_mock_rigs_frames(
     # The premise: inside the limits, so a step that returned them would not pass; turning,
     # so a zero step would not; and not the same at each frame of a fixed pose, since the
     # PID's integral grows.
-    answered = [(c.v, c.w) for c in commands if c.frame_seq >= 0]
+    answered = [(c.v, c.w) for c in commands if c.frame_seq >= first]  # r1 active
     limits = decode_team(TEAM).control
     assert all(
         abs(v) < 0.8 * limits.v_max and 0.02 < abs(w) < 0.8 * limits.w_max for v, w in answered

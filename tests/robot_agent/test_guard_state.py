@@ -26,15 +26,20 @@ def _state(armed: bool, why: str) -> GuardState:
 def held_agent(
     spawn: Spawn, router: str, bus: zenoh.Session, fleet_name: str
 ) -> Iterator[tuple[Agent, zenoh.Session, str]]:
-    """An agent started while a (fake) guard answers queries with "e-stopped"."""
+    """An agent started while a (fake) guard answers queries with "e-stopped" and, as a real
+    guard does each second, publishes that state until the test takes over the key."""
     key = keys.guard(fleet_name, ROBOT)
+    held = encode(_state(False, "hands off"))
 
     def on_query(query: zenoh.Query) -> None:
-        query.reply(key, encode(_state(False, "hands off")), encoding=zenoh.Encoding(ENCODING))
+        query.reply(key, held, encoding=zenoh.Encoding(ENCODING))
 
     with bus.declare_queryable(key, on_query):
         agent = Agent(spawn, router, bus, fleet_name)
         agent.wait_alive()
+        # The agent's query at start may run before the route to this queryable exists; the
+        # guard's own publication then tells it (a real guard's comes each second).
+        bus.put(key, held, encoding=zenoh.Encoding(ENCODING))
         yield agent, bus, key
         agent.close()
 
@@ -54,15 +59,14 @@ def test_a_guard_that_holds_the_robot_gets_estopped_zeros_then_the_agent_drives_
     held_agent: tuple[Agent, zenoh.Session, str], run: Run
 ) -> None:
     agent, bus, key = held_agent
-    # The state came from the query at start: nothing was published on the key.
-    agent.send(make_frame(run, LATE, seq=1))
-    held = agent.report_for(1)
+    # The state came from the query at start, or from the guard's publication.
+    _, held = _until(agent, run, 1, "estopped")
     assert (held.status, held.v, held.w) == ("estopped", 0.0, 0.0)
     assert "hands off" in held.reason
-    assert (agent.command_for(1).v, agent.command_for(1).w) == (0.0, 0.0)
+    assert (agent.command_for(held.frame_seq).v, agent.command_for(held.frame_seq).w) == (0.0, 0.0)
     assert held.pid_i == (0.0, 0.0)
     bus.put(key, encode(_state(True, "go")), encoding=zenoh.Encoding(ENCODING))
-    seq, driving = _until(agent, run, 2, "ok")
+    seq, driving = _until(agent, run, held.frame_seq + 1, "ok")
     assert driving.v != 0.0
     bus.put(key, encode(_state(False, "stop again")), encoding=zenoh.Encoding(ENCODING))
     seq, again = _until(agent, run, seq, "estopped")
