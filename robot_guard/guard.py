@@ -128,7 +128,7 @@ class Guard:
     def tick(self, now: float) -> ToBase | None:
         """Time passed: a timeout, a waiting command's slot, or a heartbeat."""
         current = self._current(now)
-        if current.zero and current.zero != self._last.zero:  # the agent's command timed out
+        if current.zero and not self._last.zero:  # the driving command timed out: a stop
             return self._offer(current, now, urgent=True)
         if self._pending is not None and now >= self._last_at + self.gap:
             out, self._pending = self._pending, None

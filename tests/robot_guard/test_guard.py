@@ -6,7 +6,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from fleet.wire.messages import Command, EStop
@@ -257,6 +257,8 @@ def test_nothing_drives_unless_armed_with_an_agent_and_a_good_command(
 
 @settings(max_examples=300, deadline=None)
 @given(events)
+@example([("alive", 0.0, 0), ("go", 0.0, 0), ("cmd", 0.0, 0), ("tick", 0.0, 0)])  # back to driving
+@example([("alive", 0.0, 0), ("go", 0.0, 0), ("bad", 0.0, 0), ("tick", 0.0, 0)])  # zero to zero
 def test_outputs_keep_the_gap_except_for_stops_and_state_changes(stream: list[Event]) -> None:
     _, outs, _ = run(stream)
     last: Sent | None = None
