@@ -32,13 +32,13 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import zenoh
 
-from fleet.config.loader import ConfigError, load_team
 from fleet.config.schema import Team
 from fleet.wire import exits, keys
 from fleet.wire.argtypes import positive_float
 from fleet.wire.messages import ENCODING, Command, EStop, GuardState, Inbox, encode
+from fleet.wire.robot_start import robot_start
 from fleet.wire.runtime import StopFlag, setup_logging
-from fleet.wire.zsession import add_zenoh_args, config_from_args
+from fleet.wire.zsession import add_zenoh_args
 from robot_guard.guard import DEFAULT_TIMEOUT, Guard, ToBase
 
 if TYPE_CHECKING:
@@ -354,22 +354,10 @@ def cli(argv: Sequence[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         setup_logging(f"{NAME} {args.robot}")
-        try:
-            team = load_team(args.file, args.overrides)
-        except ConfigError as err:
-            log.error(str(err))
-            return exits.USAGE
-        if args.robot not in team.ids:
-            log.error(f"{args.file}: no robot {args.robot!r} (robots: {', '.join(team.ids)})")
-            return exits.USAGE
-        if not args.connect and args.config is None and team.router is not None:
-            args.connect = [team.router]  # the fleet file's router, unless told otherwise
-        try:
-            keys.check_name("robot id", args.robot)
-            config = config_from_args(args)
-        except (ValueError, zenoh.ZError) as err:
-            log.error(f"{args.file}: {err}")
-            return exits.USAGE
+        started = robot_start(args, log)
+        if isinstance(started, int):
+            return started
+        team, config = started
         stop = StopFlag()  # from here on SIGINT and SIGTERM stop the guard cleanly
         rate = args.rate if args.rate is not None else team.rate * args.speed
         main(
