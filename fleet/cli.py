@@ -37,7 +37,7 @@ from fleet.live.up import RRD_NAME
 from fleet.security import names
 from fleet.viz.plots import compare_figure, summary_figure
 from fleet.viz.recording import RunLogger, log_trace, open_recording
-from fleet.wire import dryrun, exits
+from fleet.wire import dryrun, exits, realtime
 from fleet.wire.argtypes import positive_float, positive_int
 from fleet.wire.keys import check_name
 from fleet.wire.runtime import StopFlag, setup_logging
@@ -299,6 +299,8 @@ def cmd_up(args: argparse.Namespace) -> int:
         zenoh_config(mode="router", listen=[args.listen])
         if args.secure:
             tls_endpoint(args.listen)
+        if args.realtime is not None and (why := realtime.refusal(args.realtime)) is not None:
+            raise ValueError(f"--realtime {args.realtime}: {why}")
     except (ValueError, zenoh.ZError) as err:
         print(f"fleet up: {err}", file=sys.stderr)
         return exits.USAGE
@@ -310,7 +312,8 @@ def cmd_up(args: argparse.Namespace) -> int:
             "fleet up",
             f"{args.scenario}: router on {args.listen}{secured}, "
             f"sim, bridge, recorder to {Path(args.out) / RRD_NAME}, {n} agents and {n} guards "
-            f"(restart {args.restart}{', armed' if not args.no_arm else ', not armed'}), "
+            f"(restart {args.restart}{', armed' if not args.no_arm else ', not armed'}"
+            f"{'' if args.realtime is None else f', agents at SCHED_FIFO {args.realtime}'}), "
             f"fleet {args.fleet}, x{args.speed:g}",
         )
         return exits.OK
@@ -326,17 +329,26 @@ def cmd_up(args: argparse.Namespace) -> int:
         secure=args.secure,
         engine=args.engine,
         per_process=args.agents_per_process,
+        realtime=args.realtime,
     )
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
+    if args.realtime is not None and not (args.what == "transport" and args.cases is not None):
+        print("fleet bench: --realtime is for transport --cases", file=sys.stderr)
+        return exits.USAGE
     if args.what == "transport" and args.cases is not None:
         try:
             cases = parse_cases(args.cases)
         except ValueError as err:
             print(f"fleet bench transport: {err}", file=sys.stderr)
             return exits.USAGE
-        result = bench_transport(duration=args.duration, secure=args.secure, cases=cases)
+        if args.realtime is not None and (why := realtime.refusal(args.realtime)) is not None:
+            print(f"fleet bench transport: --realtime {args.realtime}: {why}", file=sys.stderr)
+            return exits.USAGE
+        result = bench_transport(
+            duration=args.duration, secure=args.secure, cases=cases, realtime=args.realtime
+        )
     elif args.what == "transport":
         result = bench_transport(duration=args.duration, secure=args.secure)
     elif args.what == "record":
@@ -579,6 +591,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="simulation: run the agents K to a process, and the guards too (default 1, as on "
         "hardware; not with --secure)",
     )
+    realtime.add_realtime_arg(live, "the agents' threads that answer frames")
     live.set_defaults(func=cmd_up)
 
     rec = sub.add_parser("record", help="record a live fleet into rerun (file, viewer or both)")
@@ -682,6 +695,7 @@ def build_parser() -> argparse.ArgumentParser:
         "robot-agent against the ping-pong), comma-separated, or all (1x50 and 7, 20, 50 at 50 "
         "and 100 Hz; about 12 s + 2 x --duration a case: 25 min at the default 20 s)",
     )
+    realtime.add_realtime_arg(bench, "transport --cases: the agents' frame-answering threads")
     bench.add_argument(
         "--iterations", type=int, default=3000, help="frames per case (each timed 3 times)"
     )

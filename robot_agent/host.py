@@ -36,7 +36,7 @@ import zenoh
 
 from fleet.config.schema import Team
 from fleet.control.shared import StepShare
-from fleet.wire import dryrun, exits, keys
+from fleet.wire import dryrun, exits, keys, realtime
 from fleet.wire.messages import ENCODING, Frame, GuardState, Inbox, encode
 from fleet.wire.robot_start import host_start
 from fleet.wire.runtime import LatestSlot, StopFlag
@@ -90,9 +90,11 @@ def host_main(
     fleet: str,
     speed: float = 1.0,
     stop: StopFlag | None = None,
+    realtime_priority: int | None = None,
 ) -> list[Summary]:
     """Run the agents of ``robot_ids`` in this process until ``stop`` is set; each one's
-    summary, in the order of ``robot_ids``."""
+    summary, in the order of ``robot_ids``. ``realtime_priority``: as for one agent
+    (:func:`robot_agent.process.main`)."""
     if not robot_ids:
         raise ValueError("host_main: no robot to host")
     if len(set(robot_ids)) != len(robot_ids):
@@ -111,7 +113,8 @@ def host_main(
     encoding = zenoh.Encoding(ENCODING)
     guard_lock = threading.Lock()
 
-    work = Work([a.controller for a in agents], slot, stop)
+    promote = realtime.Promoter(realtime_priority, log.warning)
+    work = Work([a.controller for a in agents], slot, stop, promote)
 
     def on_sample(sample: zenoh.Sample) -> None:
         if sample.kind != zenoh.SampleKind.PUT:
@@ -137,7 +140,7 @@ def host_main(
     log.info(
         f"hosting {len(agents)} agents ({', '.join(robot_ids)}) of team {team.name!r}, "
         f"fleet {fleet!r}, frames every {lead.period * 1e3:.1f} ms "
-        f"(stale after {lead.stale_after * 1e3:.1f} ms)",
+        f"(stale after {lead.stale_after * 1e3:.1f} ms){realtime.clause(realtime_priority)}",
     )
     with zenoh.open(config) as session:
         undeclare: list[Callable[[], None]] = []
@@ -249,10 +252,18 @@ def host_cli(args: argparse.Namespace, robots: Sequence[str], stop_factory: type
         dryrun.say(
             "robot-agent",
             f"{','.join(robots)} of team {team.name} ({len(team.robots)} robots) in one process, "
-            f"fleet {args.fleet}, frames at {team.rate * args.speed:g} Hz, "
-            f"{dryrun.session(config)}",
+            f"fleet {args.fleet}, frames at {team.rate * args.speed:g} Hz"
+            f"{realtime.clause(args.realtime)}, {dryrun.session(config)}",
         )
         return exits.OK
     stop = stop_factory()  # from here on SIGINT and SIGTERM stop the host cleanly
-    host_main(team, robots, config, fleet=args.fleet, speed=args.speed, stop=stop)
+    host_main(
+        team,
+        robots,
+        config,
+        fleet=args.fleet,
+        speed=args.speed,
+        stop=stop,
+        realtime_priority=args.realtime,
+    )
     return exits.OK

@@ -34,7 +34,7 @@ from typing import NamedTuple
 import zenoh
 
 from fleet.config.schema import Team
-from fleet.wire import dryrun, exits, keys
+from fleet.wire import dryrun, exits, keys, realtime
 from fleet.wire.argtypes import RobotsAction, positive_float
 from fleet.wire.messages import ENCODING, Frame, GuardState, Inbox, encode
 from fleet.wire.robot_start import robot_start
@@ -93,8 +93,11 @@ def main(
     fleet: str,
     speed: float = 1.0,
     stop: StopFlag | None = None,
+    realtime_priority: int | None = None,
 ) -> Summary:
-    """Run the agent of ``robot_id`` until ``stop`` is set (by default, SIGINT or SIGTERM)."""
+    """Run the agent of ``robot_id`` until ``stop`` is set (by default, SIGINT or SIGTERM);
+    with ``realtime_priority``, the threads that answer frames at that SCHED_FIFO priority
+    (:mod:`fleet.wire.realtime`)."""
     stop = stop if stop is not None else StopFlag()
     controller = Controller(team, robot_id, speed=speed, start=time.monotonic())
     inbox: Inbox[Frame] = Inbox(Frame, log=log.warning)
@@ -103,7 +106,8 @@ def main(
     encoding = zenoh.Encoding(ENCODING)
     guard = GuardView()
     guard_inbox: Inbox[GuardState] = Inbox(GuardState, log=log.warning)
-    work = Work([controller], slot, stop)
+    promote = realtime.Promoter(realtime_priority, log.warning)
+    work = Work([controller], slot, stop, promote)
     commands = 0
 
     def on_sample(sample: zenoh.Sample) -> None:
@@ -125,7 +129,8 @@ def main(
     log.info(
         f"robot {controller.reader.index + 1} of {len(team.robots)} of team {team.name!r}, "
         f"fleet {fleet!r}, frames every {controller.period * 1e3:.1f} ms "
-        f"(stale after {controller.stale_after * 1e3:.1f} ms)",
+        f"(stale after {controller.stale_after * 1e3:.1f} ms)"
+        f"{realtime.clause(realtime_priority)}",
     )
     with (
         zenoh.open(config) as session,
@@ -189,7 +194,11 @@ class Work:
     turn (robot_agent/host.py)."""
 
     def __init__(
-        self, controllers: Sequence[Controller], slot: LatestSlot[Frame], stop: StopFlag
+        self,
+        controllers: Sequence[Controller],
+        slot: LatestSlot[Frame],
+        stop: StopFlag,
+        promote: Callable[[], None] | None = None,
     ) -> None:
         self.lock = threading.Lock()
         self.closed = False  # the final zero is out: no frame is answered after it
@@ -202,6 +211,8 @@ class Work:
         self._ticker: Ticker | None = None  # the main loop's, while the inputs are stale
         self._stop = stop
         self._failed: list[BaseException] = []  # an error in the callback's thread
+        # Called first in each thread that answers (fleet.wire.realtime.Promoter: --realtime)
+        self._promote = promote
 
     def start(self, answer: Callable[[Frame, float], bool]) -> None:
         """Frames are answered from here on by ``answer(frame, now)``, with :attr:`lock` held
@@ -220,6 +231,8 @@ class Work:
         answers the newest, as it does after a stale window. An error here stops the process:
         it is kept for :meth:`raise_failure` and the stop flag set."""
         try:
+            if self._promote is not None:
+                self._promote()
             self._offer(frame)
         except Exception as err:  # handed to the main thread: the process ends with it
             self._failed.append(err)
@@ -257,6 +270,8 @@ class Work:
         answer it, then ``turn(frame or None, answered, now)``, with :attr:`lock` held, sends
         the stale zeros and says whether the inputs are stale, which starts the ticks (a frame
         answered, here or in the callback, ends them)."""
+        if self._promote is not None:
+            self._promote()
         lead = self._controllers[0]
         while not self._stop.is_set():
             if self._ticker is None:
@@ -360,6 +375,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override a field of FILE, e.g. control.d=1.2 (repeatable)",
     )
+    realtime.add_realtime_arg(parser, "the threads that answer frames")
     dryrun.add_dry_run(parser)
     add_zenoh_args(parser)
     return parser
@@ -370,6 +386,9 @@ def cli(argv: Sequence[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         setup_logging(f"{NAME} {','.join(args.robots)}")
+        if args.realtime is not None and (why := realtime.refusal(args.realtime)) is not None:
+            log.error(f"--realtime {args.realtime}: {why}")
+            return exits.USAGE
         if len(args.robots) > 1:  # several robots hosted in this process
             from robot_agent.host import host_cli
 
@@ -382,12 +401,20 @@ def cli(argv: Sequence[str] | None = None) -> int:
             dryrun.say(
                 NAME,
                 f"{args.robot} of team {team.name} ({len(team.robots)} robots), fleet "
-                f"{args.fleet}, frames at {team.rate * args.speed:g} Hz, "
-                f"{dryrun.session(config)}",
+                f"{args.fleet}, frames at {team.rate * args.speed:g} Hz"
+                f"{realtime.clause(args.realtime)}, {dryrun.session(config)}",
             )
             return exits.OK
         stop = StopFlag()  # from here on SIGINT and SIGTERM stop the agent cleanly
-        main(team, args.robot, config, fleet=args.fleet, speed=args.speed, stop=stop)
+        main(
+            team,
+            args.robot,
+            config,
+            fleet=args.fleet,
+            speed=args.speed,
+            stop=stop,
+            realtime_priority=args.realtime,
+        )
     except zenoh.ZError as err:
         log.error(f"zenoh: {err}")
         return exits.FAILURE

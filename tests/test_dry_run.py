@@ -20,6 +20,7 @@ from fleet.bench.transport import free_port
 from fleet.cli import cli as fleet_cli
 from fleet.config.loader import load_scenario
 from fleet.security import keydir
+from fleet.wire import realtime
 from mocap_bridge.process import cli as bridge_cli
 from robot_agent.process import cli as agent_cli
 from robot_guard.process import cli as guard_cli
@@ -113,6 +114,35 @@ def test_each_program_says_what_it_would_run_in_one_line(
     ]
     for cli, argv, expected in cases:
         assert _run(cli, [*argv, "--dry-run"], capsys) == (0, expected)
+
+
+def test_realtime_is_in_the_line_or_refused_in_one(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setattr(realtime, "refusal", lambda prio: None)
+    n = len(load_scenario(PAIR).robots)
+    assert _run(agent_cli, [LAB, "--robot", "r3", "--realtime", "20", "--dry-run"], capsys) == (
+        0,
+        "dry run: robot-agent r3 of team lab (5 robots), fleet default, frames at 50 Hz, "
+        f"SCHED_FIFO priority 20, peer listening on tcp/[::]:0, connected to {LAB_ROUTER.replace('tls', 'tcp')}",
+    )
+    assert _run(fleet_cli, ["up", PAIR, "--realtime", "20", "--dry-run"], capsys) == (
+        0,
+        f"dry run: fleet up {PAIR}: router on tcp/127.0.0.1:7447, sim, bridge, recorder to "
+        f"out/up/run.rrd, {n} agents and {n} guards (restart never, armed, agents at SCHED_FIFO "
+        "20), fleet default, x1",
+    )
+    monkeypatch.setattr(realtime, "refusal", lambda prio: f"rtprio limit below {prio}")
+    for cli, argv in [
+        (agent_cli, [LAB, "--robot", "r3"]),
+        (agent_cli, [LAB, "--robot", "r3", "--robot", "r4"]),
+        (fleet_cli, ["up", PAIR]),
+    ]:
+        code, text = _run(cli, [*argv, "--realtime", "20", "--dry-run"], capsys)
+        assert (code, len(text.splitlines())) == (2, 1), (argv, text)
+        assert "--realtime 20: rtprio limit below 20" in text, (argv, text)
+    code, text = _run(fleet_cli, ["bench", "timing", "--realtime", "20"], capsys)
+    assert (code, text) == (2, "fleet bench: --realtime is for transport --cases")
 
 
 def test_a_dry_run_finds_what_a_start_would_refuse(

@@ -266,6 +266,7 @@ def bench_fleet(
     per_process: int = 1,
     guards_per_process: int | None = None,
     free_running: bool = False,
+    realtime: int | None = None,
 ) -> dict[str, object]:
     """``fleet up`` of :func:`team_scenario` at 1x, plain or (``secure``) over mutual TLS under
     the access control, with fresh keys, its agents and guards ``per_process`` to a process;
@@ -289,6 +290,7 @@ def bench_fleet(
             per_process=per_process,
             guards_per_process=guards_per_process,
             command_wait=0.0 if free_running else up.COMMAND_WAIT,
+            realtime=realtime,
         )
     reached = re.findall(r"ran at x([0-9.]+) real time", said())
     speed = float(reached[-1]) if reached else None
@@ -304,6 +306,7 @@ def bench_fleet(
             "latency_ms_p50": None,
             "latency_ms_p99": None,
             "frames_missed_max_percent": 100.0,
+            "realtime": realtime,
         }
     report = json.loads((out / "report.json").read_text())
     steps = round(duration * rate)
@@ -322,6 +325,7 @@ def bench_fleet(
         "frames_missed_max_percent": round(100.0 * max(missed.values()) / steps, 2),
         "frames_missed_total": sum(missed.values()),
         "e_g_settled": report["e_g_settled"],
+        "realtime": realtime,
     }
     if secure:
         row["secure"] = report["secure"]  # what the run's report says it was
@@ -362,12 +366,14 @@ def bench_transport(
     secure: bool = False,
     samples: int = 1000,
     cases: Sequence[Case] | None = None,
+    realtime: int | None = None,
 ) -> dict[str, object]:
     """The ping-pong and the ``fleet up`` runs (module docstring); with ``secure``, each also
     with TLS + access control, side by side in the same run (:func:`_with_secure`); with
-    ``cases``, those cases instead of the ``teams`` (:func:`bench_cases`)."""
+    ``cases``, those cases instead of the ``teams`` (:func:`bench_cases`), their agents at
+    SCHED_FIFO ``realtime`` when given."""
     if cases is not None:
-        return bench_cases(cases, duration)
+        return bench_cases(cases, duration, realtime)
     if secure:
         return _with_secure(duration, teams, samples)
     bare = bench_pingpong(samples)
@@ -441,10 +447,17 @@ def _case_row(run: dict[str, object], bare: dict[str, float]) -> dict[str, objec
         "pingpong_ms_p50": bare["rtt_ms_p50"],
         "sim_speed_reached": run.get("sim_speed_reached"),
         "sim_waits_for_commands": run.get("sim_waits_for_commands"),
+        "realtime": run.get("realtime"),
     } | ({"error": run["error"]} if "error" in run else {})
 
 
-def bench_cases(cases: Sequence[Case], duration: float) -> dict[str, object]:
+def _raised(realtime: int | None) -> list[str]:
+    return [] if realtime is None else ["--realtime", str(realtime)]
+
+
+def bench_cases(
+    cases: Sequence[Case], duration: float, realtime: int | None = None
+) -> dict[str, object]:
     """Each case right after a ping-pong of its own at its rate (the machine's load changes
     during a long run; each case is set beside the round trip measured just before it):
     ``cases`` rows as the issue asks, the ``fleet`` rows of the ``fleet up`` runs in full, and
@@ -460,7 +473,7 @@ def bench_cases(cases: Sequence[Case], duration: float) -> dict[str, object]:
             bare = bench_pingpong(samples, case.rate)
             pings.append(bare)
             if case.agents == 1:
-                one = bench_single_agent(samples, case.rate, Path(tmp))
+                one = bench_single_agent(samples, case.rate, Path(tmp), realtime)
                 rows.append(
                     {
                         "agents": 1,
@@ -475,6 +488,7 @@ def bench_cases(cases: Sequence[Case], duration: float) -> dict[str, object]:
                         <= bare["rtt_ms_p50"] + 0.3,
                         "load_average_1m": round(os.getloadavg()[0], 2),
                         "idle_wait_s": settled,
+                        "realtime": realtime,
                     }
                 )
                 continue
@@ -485,6 +499,7 @@ def bench_cases(cases: Sequence[Case], duration: float) -> dict[str, object]:
                 rate=case.rate,
                 per_process=case.per_process,
                 free_running=True,
+                realtime=realtime,
             )
             _versus_bare([run], bare)
             runs.append(run)
@@ -513,7 +528,9 @@ def _settle(busy: float = 50.0, longest: float = 90.0) -> float:
     return round(time.monotonic() - start, 1)
 
 
-def bench_single_agent(samples: int, rate: float, workdir: Path) -> dict[str, float]:
+def bench_single_agent(
+    samples: int, rate: float, workdir: Path, realtime: int | None = None
+) -> dict[str, float]:
     """One robot-agent (r1 of a 3-robot team) as the ping-pong's echo: this process puts a frame
     on ``mocap/frame`` and waits for r1's command for it on ``robots/r1/cmd``, peers joined
     through a router as in the ping-pong (and as ``fleet up`` joins them), at ``rate``; the
@@ -535,7 +552,7 @@ def bench_single_agent(samples: int, rate: float, workdir: Path) -> dict[str, fl
         _wait_listening(port, 15.0)
         agent = subprocess.Popen(
             [sys.executable, "-m", "robot_agent", str(team), "--robot", "r1",
-             *child_args(endpoint, name)],
+             *child_args(endpoint, name), *_raised(realtime)],
             start_new_session=True,
             stderr=subprocess.DEVNULL,
         )  # fmt: skip

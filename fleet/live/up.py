@@ -204,6 +204,7 @@ def main(
     per_process: int = 1,
     guards_per_process: int | None = None,
     command_wait: float = _COMMAND_WAIT,
+    realtime: int | None = None,
 ) -> int:
     """Run ``scenario_path`` live; the exit status: OK, FAILURE (a process died, a guard did
     not arm, or the router cannot be reached) or INTERRUPTED. ``engine``: the sim's world,
@@ -225,7 +226,9 @@ def main(
     ``[[dropouts]]`` entry kills its robot's process) takes all its robots.
     ``guards_per_process`` groups the guards otherwise (None: as the agents; benchmarks).
     ``command_wait``: the sim's ``--wait-for-commands`` (s; 0: the sim runs at its own rate
-    whatever the agents do, as a mocap system does; benchmarks).
+    whatever the agents do, as a mocap system does; benchmarks). ``realtime``: the agents'
+    ``--realtime`` (their frame-answering threads at that SCHED_FIFO priority,
+    :mod:`fleet.wire.realtime`; the caller checks that it is allowed).
     """
     scenario = load_scenario(scenario_path)
     if not speed > 0.0:
@@ -266,6 +269,7 @@ def main(
             per_process,
             guards_k,
             command_wait,
+            realtime,
         )
 
 
@@ -308,6 +312,7 @@ def _main(
     per_process: int = 1,
     guards_per_process: int = 1,
     command_wait: float = _COMMAND_WAIT,
+    realtime: int | None = None,
 ) -> int:
     stop = StopFlag()
     if secured is None:
@@ -336,7 +341,10 @@ def _main(
         essential=True,
     )
     ids = [r.id for r in scenario.robots]
-    agents = _hosts("agent", "robot_agent", ids, per_process, scenario_path, speed, common)
+    raised = [] if realtime is None else ["--realtime", str(realtime)]
+    agents = _hosts(
+        "agent", "robot_agent", ids, per_process, scenario_path, speed, [*common, *raised]
+    )
     guards = _hosts("guard", "robot_guard", ids, guards_per_process, scenario_path, speed, common)
     wait = command_wait  # by default _COMMAND_WAIT, docs/runtime.md: measured at --speed 4
     sim = Child(

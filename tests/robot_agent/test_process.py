@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from types import TracebackType
 from typing import TYPE_CHECKING
 
@@ -15,7 +16,7 @@ import zenoh
 
 from fleet.control.agent import first_frame_slots, robot_step
 from fleet.control.pid import PidState
-from fleet.wire import keys
+from fleet.wire import keys, realtime
 from fleet.wire.messages import ENCODING, Command, Frame, Telemetry, encode
 from fleet.wire.zsession import child_args
 from robot_agent.process import cli
@@ -66,7 +67,14 @@ class Alive:
 class Agent:
     """One robot-agent child, what it publishes, and a publisher of frames to it."""
 
-    def __init__(self, spawn: Spawn, router: str, bus: zenoh.Session, fleet: str) -> None:
+    def __init__(
+        self,
+        spawn: Spawn,
+        router: str,
+        bus: zenoh.Session,
+        fleet: str,
+        extra: Sequence[str] = (),
+    ) -> None:
         self._resources = contextlib.ExitStack()
         enter = self._resources.enter_context
         self.alive = enter(Alive(bus, keys.alive(fleet, ROBOT)))
@@ -76,7 +84,15 @@ class Agent:
             bus.declare_publisher(keys.frame(fleet), encoding=zenoh.Encoding(ENCODING))
         )
         self.proc: Spawned = spawn(
-            ["-m", "robot_agent", str(SCENARIO), "--robot", ROBOT, *child_args(router, fleet)]
+            [
+                "-m",
+                "robot_agent",
+                str(SCENARIO),
+                "--robot",
+                ROBOT,
+                *child_args(router, fleet),
+                *extra,
+            ]
         )
 
     def wait_alive(self) -> None:
@@ -121,6 +137,37 @@ def agent(spawn: Spawn, router: str, bus: zenoh.Session, fleet_name: str) -> Ite
     started = Agent(spawn, router, bus, fleet_name)
     yield started
     started.close()
+
+
+def _policies(pid: int) -> dict[int, tuple[int, int]]:
+    """Each thread of process ``pid``: its scheduling policy and priority."""
+    found = {}
+    for name in os.listdir(f"/proc/{pid}/task"):
+        with contextlib.suppress(ProcessLookupError):
+            tid = int(name)
+            found[tid] = (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
+    return found
+
+
+@pytest.mark.skipif(realtime.refusal(5) is not None, reason="may not use SCHED_FIFO here")
+@pytest.mark.parametrize("hosted", [[], ["--robot", "r2"]], ids=["alone", "hosted"])
+def test_realtime_raises_the_threads_that_answer_frames_and_no_other(
+    spawn: Spawn, router: str, bus: zenoh.Session, fleet_name: str, run: Run, hosted: list[str]
+) -> None:
+    agent = Agent(spawn, router, bus, fleet_name, ["--realtime", "5", *hosted])
+    try:
+        agent.wait_alive()
+        for seq in (1000, 1001):
+            agent.send(make_frame(run, LATE + seq - 1000, seq=seq))
+            agent.command_for(seq)
+        threads = _policies(agent.proc.pid)
+        raised = {tid for tid, policy in threads.items() if policy == (os.SCHED_FIFO, 5)}
+        assert agent.proc.pid in raised  # the main loop
+        assert len(raised) >= 2  # and the thread Zenoh runs the frame's callback in
+        assert any(policy == (os.SCHED_OTHER, 0) for policy in threads.values())  # Zenoh's own
+        assert "SCHED_FIFO priority 5" in agent.proc.output()
+    finally:
+        agent.close()
 
 
 def test_the_liveliness_token_lives_until_sigint(agent: Agent) -> None:
@@ -242,3 +289,17 @@ def test_a_bad_file_or_robot_is_one_line_and_exit_2(
     said = "\n".join(caplog.messages) + "\n"
     assert message in said
     assert said.count("\n") == 1
+
+
+@pytest.mark.parametrize("robots", [["r1"], ["r1", "r2"]], ids=["alone", "hosted"])
+def test_realtime_that_may_not_be_had_is_one_line_and_exit_2_before_any_session(
+    robots: list[str], monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    monkeypatch.setattr(realtime, "refusal", lambda prio: f"no priority {prio} for you")
+    opened: list[object] = []
+    monkeypatch.setattr(zenoh, "open", lambda config: opened.append(config))
+    flags = [flag for rid in robots for flag in ("--robot", rid)]
+    assert cli([str(SCENARIO), *flags, "--realtime", "10"]) == 2
+    said = "\n".join(caplog.messages) + "\n"
+    assert said == "--realtime 10: no priority 10 for you\n"
+    assert opened == []

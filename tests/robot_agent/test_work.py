@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 import time
 from typing import cast
 
@@ -116,3 +117,29 @@ def test_a_host_answers_a_frame_in_step_for_every_agent_commands_first(run: Run)
     waiting = slot.take(0.0)
     assert waiting is not None
     assert waiting.seq == 1
+
+
+def test_each_thread_that_answers_calls_promote_first(run: Run) -> None:
+    """--realtime: Zenoh's callback thread (offer) and the main loop (run) each call the
+    promoter before they answer anything; other threads never do."""
+    threads: list[int] = []
+    controller = Controller(run.team, "r1", start=time.monotonic())
+    slot: LatestSlot[Frame] = LatestSlot()
+    stop = StopFlag(install=False)
+    work = Work([controller], slot, stop, lambda: threads.append(threading.get_native_id()))
+    sent: list[Output] = []
+    work.start(one_answer(work, controller, Inbox(Frame), lambda: None, sent.append))
+    callback = threading.Thread(target=work.offer, args=(make_frame(run, 0),))
+    callback.start()
+    callback.join()
+    assert [o.command.frame_seq for o in sent] == [0]
+    assert threads == [callback.native_id]
+
+    def main_loop() -> None:
+        stop.set()  # one pass of the loop's set-up, no turn
+        work.run(lambda frame, handled, now: False)
+
+    loop = threading.Thread(target=main_loop)
+    loop.start()
+    loop.join()
+    assert threads == [callback.native_id, loop.native_id]
