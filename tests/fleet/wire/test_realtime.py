@@ -37,7 +37,8 @@ def test_without_root_or_cap_sys_nice_the_rtprio_limit_decides(
     monkeypatch.setattr(resource, "getrlimit", lambda which: (0, 0))
     why = realtime.refusal(10)
     assert why is not None
-    assert "rtprio limit is 0" in why and "LimitRTPRIO" in why
+    assert "rtprio limit is 0" in why
+    assert "LimitRTPRIO" in why
     monkeypatch.setattr(resource, "getrlimit", lambda which: (20, 20))
     assert realtime.refusal(10) is None
     assert realtime.refusal(20) is None
