@@ -124,7 +124,8 @@ def test_realtime_is_in_the_line_or_refused_in_one(
     assert _run(agent_cli, [LAB, "--robot", "r3", "--realtime", "20", "--dry-run"], capsys) == (
         0,
         "dry run: robot-agent r3 of team lab (5 robots), fleet default, frames at 50 Hz, "
-        f"SCHED_FIFO priority 20, peer listening on tcp/[::]:0, connected to {LAB_ROUTER.replace('tls', 'tcp')}",
+        "SCHED_FIFO priority 20, peer listening on tcp/[::]:0, connected to "
+        "tcp/192.168.1.10:7447",
     )
     assert _run(fleet_cli, ["up", PAIR, "--realtime", "20", "--dry-run"], capsys) == (
         0,
