@@ -4,9 +4,9 @@ On hardware each robot's computer runs one agent. In simulation 20 to 50 agents 
 and one process per agent costs each of them a process's wake-up and cold caches on every frame
 (docs/runtime.md). A host runs them in one process: one Zenoh session, ONE subscriber on
 ``mocap/frame`` whose frame is decoded once and read once (:class:`robot_agent.frames.SharedRead`),
-then every hosted agent computes its step on it in turn (in the order of ``--robot``) and puts
-its command before the next one starts; the telemetry of the frame goes out after the last
-command (it is not on the way from frame to robot: the last command comes sooner).
+then every hosted agent computes its step on it in turn (in the order of ``--robot``), and then
+the commands go out back to back, then the telemetry (:func:`host_answer` says why: one wake of
+Zenoh's sending thread for the lot, not one per command).
 
 Each hosted agent keeps everything a separate agent has: its own :class:`Controller` (PID state,
 slots, sequence numbers, staleness), its publishers on ``robots/{id}/cmd`` and
@@ -32,6 +32,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 
+import msgspec
 import zenoh
 
 from fleet.config.schema import Team
@@ -71,9 +72,11 @@ class Hosted:
         self.telemetry(out)
 
     def command(self, out: Output) -> None:
+        """The command, its ``sent`` the wall clock now (the host puts it after every hosted
+        agent's step, not right after its own: :func:`host_answer`)."""
         if self._cmd is None:
             raise RuntimeError(f"hosted agent {self.robot}: no publishers yet")
-        self._cmd.put(encode(out.command))
+        self._cmd.put(encode(msgspec.structs.replace(out.command, sent=time.time())))
         self.commands += 1
 
     def telemetry(self, out: Output) -> None:
@@ -145,6 +148,10 @@ def host_main(
     with zenoh.open(config) as session:
         undeclare: list[Callable[[], None]] = []
         try:
+            # Frames first, as one agent does: once a token is seen, frames reach the host (one
+            # that comes before the start waits in the slot).
+            frames = session.declare_subscriber(keys.frame(fleet), on_sample)
+            undeclare.append(frames.undeclare)
             for agent in agents:
                 cmd = session.declare_publisher(keys.cmd(fleet, agent.robot), encoding=encoding)
                 tel = session.declare_publisher(
@@ -157,8 +164,6 @@ def host_main(
                 token = session.liveliness().declare_token(keys.alive(fleet, agent.robot))
                 undeclare += [sub.undeclare, token.undeclare]
                 session.get(keys.guard(fleet, agent.robot), _on_reply(on_guard), timeout=1.0)
-            frames = session.declare_subscriber(keys.frame(fleet), on_sample)
-            undeclare.append(frames.undeclare)
             work.start(host_answer(work, agents, inbox))
             try:
                 host_loop(agents, work, inbox)
@@ -193,13 +198,22 @@ def host_answer(
     work: Work, agents: Sequence[Hosted], inbox: Inbox[Frame]
 ) -> Callable[[Frame, float], bool]:
     """The host's answer to a frame, for :meth:`~robot_agent.process.Work.start`: every agent
-    answers in turn, each as it would alone (:func:`robot_agent.process.one_answer`), every
-    command before any telemetry; True when one of them took the frame."""
+    answers in turn, each as it would alone (:func:`robot_agent.process.one_answer`); every
+    step first, then every command, then every telemetry; True when one of them took the frame.
+
+    The commands go out together, after the last step, not each after its own step: each put
+    wakes Zenoh's sending thread, and a put between two steps woke it (and the kernel switched
+    to it) about once a command, 50 times a frame with 50 agents. Put back to back, the puts
+    find that thread still busy and are batched. 50 agents at 100 Hz on the 2-core VM, one host,
+    the sim not waiting: missed frames 2.5 % -> 0.04-0.44 %, frame -> last command p50 5.9 ->
+    4.2 ms (docs/runtime.md). The first agent's command leaves later by the other agents' steps
+    (about 2.5 ms for 50); the last one's, sooner. Each command's ``sent`` is stamped at its put.
+    """
 
     def answer(frame: Frame, now: float) -> bool:
         handled = False
         dropped = inbox.dropped
-        told: list[tuple[Hosted, Output]] = []  # telemetry goes out after every command
+        told: list[tuple[Hosted, Output]] = []  # put after every step: see above
         for agent in agents:
             controller = agent.controller
             if not work.stale_ticking and controller.is_stale(now):
@@ -210,11 +224,12 @@ def host_answer(
                     out = controller.on_frame(frame, now, dropped)
                 else:
                     out = controller.on_estopped(frame, now, reason, dropped)
-                agent.command(out)
                 told.append((agent, out))
                 handled = True
             elif controller.is_stale(now):
                 agent.publish(controller.on_stale(now, dropped))
+        for agent, out in told:
+            agent.command(out)
         for agent, out in told:
             agent.telemetry(out)
         if handled:

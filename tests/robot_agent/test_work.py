@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import cast
+from typing import Any, cast
 
+import msgspec
+import pytest
 import zenoh
 
-from fleet.wire.messages import Frame, Inbox
+from fleet.wire.messages import Command, Frame, Inbox
 from fleet.wire.runtime import LatestSlot, StopFlag
 from robot_agent.controller import Controller, Output
 from robot_agent.host import Hosted, host_answer
@@ -89,31 +91,51 @@ def test_a_frame_before_the_start_waits_for_the_main_loop(run: Run) -> None:
 
 
 class _Put:
-    """A publisher's stand-in: what was put, in order."""
+    """A publisher's stand-in: what was put, in order, and each command's ``sent``."""
 
-    def __init__(self, name: str, log: list[str]) -> None:
-        self.name, self.log = name, log
+    def __init__(self, name: str, log: list[str], stamps: list[float] | None = None) -> None:
+        self.name, self.log, self.stamps = name, log, stamps
 
     def put(self, payload: bytes) -> None:
         self.log.append(self.name)
+        if self.stamps is not None:
+            self.stamps.append(msgspec.msgpack.decode(payload, type=Command).sent)
 
 
-def test_a_host_answers_a_frame_in_step_for_every_agent_commands_first(run: Run) -> None:
+def test_a_host_answers_a_frame_in_step_for_every_agent_commands_first(
+    run: Run, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Every agent's step, then every command back to back, then every telemetry (one wake of
+    Zenoh's sending thread for the commands, robot_agent.host.host_answer), at once."""
     start = time.monotonic()
-    agents = [Hosted(Controller(run.team, r, start=start)) for r in ("r1", "r2")]
+    agents = [Hosted(Controller(run.team, r, start=start)) for r in ("r1", "r2", "r3")]
     puts: list[str] = []
+    stamps: list[float] = []
     for agent in agents:
+        step = agent.controller.on_frame
+
+        def logged(*args: Any, _step: Any = step, _robot: str = agent.robot) -> Output:
+            puts.append(f"{_robot}/step")
+            return cast(Output, _step(*args))
+
+        monkeypatch.setattr(agent.controller, "on_frame", logged)
         agent.attach(
-            cast(zenoh.Publisher, _Put(f"{agent.robot}/cmd", puts)),
+            cast(zenoh.Publisher, _Put(f"{agent.robot}/cmd", puts, stamps)),
             cast(zenoh.Publisher, _Put(f"{agent.robot}/tel", puts)),
         )
     slot: LatestSlot[Frame] = LatestSlot()
     work = Work([a.controller for a in agents], slot, StopFlag(install=False))
     work.start(host_answer(work, agents, Inbox(Frame)))
+    before = time.time()
     work.offer(make_frame(run, 0))
-    assert puts == ["r1/cmd", "r2/cmd", "r1/tel", "r2/tel"]  # at once, in the caller's thread
+    assert puts == [  # at once, in the caller's thread
+        *("r1/step", "r2/step", "r3/step"),
+        *("r1/cmd", "r2/cmd", "r3/cmd"),
+        *("r1/tel", "r2/tel", "r3/tel"),
+    ]
+    assert all(before <= sent <= time.time() for sent in stamps)  # each stamped at its put
     work.offer(make_frame(run, 1))  # bunched: left for the main loop
-    assert len(puts) == 4
+    assert len(puts) == 9
     waiting = slot.take(0.0)
     assert waiting is not None
     assert waiting.seq == 1
