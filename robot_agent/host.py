@@ -116,9 +116,7 @@ def host_main(
     encoding = zenoh.Encoding(ENCODING)
     guard_lock = threading.Lock()
 
-    promote = (
-        None if realtime_priority is None else realtime.Promoter(realtime_priority, log.warning)
-    )
+    promote = realtime.promoter(realtime_priority, log.warning)
     work = Work([a.controller for a in agents], slot, stop, promote)
 
     def on_sample(sample: zenoh.Sample) -> None:

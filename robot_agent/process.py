@@ -106,9 +106,7 @@ def main(
     encoding = zenoh.Encoding(ENCODING)
     guard = GuardView()
     guard_inbox: Inbox[GuardState] = Inbox(GuardState, log=log.warning)
-    promote = (
-        None if realtime_priority is None else realtime.Promoter(realtime_priority, log.warning)
-    )
+    promote = realtime.promoter(realtime_priority, log.warning)
     work = Work([controller], slot, stop, promote)
     commands = 0
 

@@ -29,7 +29,7 @@ from collections.abc import Callable, Sequence
 import zenoh
 
 from fleet.config.schema import Team
-from fleet.wire import dryrun, exits, keys
+from fleet.wire import dryrun, exits, keys, realtime
 from fleet.wire.robot_start import host_start
 from fleet.wire.runtime import StopFlag
 from robot_guard.guard import DEFAULT_TIMEOUT
@@ -58,12 +58,15 @@ def host_main(
     rate: float,
     timeout: float = DEFAULT_TIMEOUT,
     stop: StopFlag | None = None,
+    realtime_priority: int | None = None,
 ) -> list[Summary]:
-    """Guard each of ``robots`` (id, its ROS 2 output) until ``stop`` is set; the summaries."""
+    """Guard each of ``robots`` (id, its ROS 2 output) until ``stop`` is set; the summaries.
+    ``realtime_priority``: as for one guard (:func:`robot_guard.process.main`)."""
     if not robots:
         raise ValueError("host_main: no robot to guard")
     stop = stop if stop is not None else StopFlag()
     wake = threading.Event()
+    promote = realtime.promoter(realtime_priority, log.warning)
     served: list[Served] = []
     # One subscriber on every robot's commands for the whole host, when the host guards a
     # quarter of the team or more (docstring above): handlers by robot id.
@@ -86,6 +89,7 @@ def host_main(
                     ros2=ros2,
                     wake=wake,
                     commands_from=table,
+                    promote=promote,
                 )
             )
         try:
@@ -153,9 +157,18 @@ def host_cli(args: argparse.Namespace, robots: Sequence[str], stop_factory: type
         dryrun.say(
             "robot-guard",
             f"{','.join(robots)} of team {team.name} in one process, fleet {args.fleet}, "
-            f"commands at {rate:g} Hz, {dryrun.session(config)}",
+            f"commands at {rate:g} Hz{realtime.clause(args.realtime)}, {dryrun.session(config)}",
         )
         return exits.OK
     stop = stop_factory()  # from here on SIGINT and SIGTERM stop the host cleanly
-    host_main(team, outputs, config, fleet=args.fleet, rate=rate, timeout=args.timeout, stop=stop)
+    host_main(
+        team,
+        outputs,
+        config,
+        fleet=args.fleet,
+        rate=rate,
+        timeout=args.timeout,
+        stop=stop,
+        realtime_priority=args.realtime,
+    )
     return exits.OK

@@ -38,7 +38,7 @@ import zenoh
 
 from fleet.config.digest import team_hash
 from fleet.config.schema import Team
-from fleet.wire import dryrun, exits, keys
+from fleet.wire import dryrun, exits, keys, realtime
 from fleet.wire.argtypes import RobotsAction, positive_float
 from fleet.wire.messages import ENCODING, Command, EStop, GuardState, Inbox, encode
 from fleet.wire.robot_start import robot_start
@@ -95,8 +95,12 @@ class _Node:
         to_base: BaseSink,
         to_state: Callable[[GuardState], None],
         wake: threading.Event | None = None,
+        promote: Callable[[], None] | None = None,
     ) -> None:
         self.guard = guard
+        # Called first in each thread that runs the guard (fleet.wire.realtime.Promoter:
+        # --realtime): Zenoh's callback threads and the clock loop.
+        self._promote = promote
         self._to_base = to_base
         self._to_state = to_state
         self.lock = threading.Lock()
@@ -107,6 +111,8 @@ class _Node:
 
     def handle(self, event: Callable[[float], ToBase | None]) -> None:
         """Run one event of the guard now; send its output and, if it changed, the state."""
+        if self._promote is not None:
+            self._promote()
         with self.lock:
             now = time.monotonic()
             self._send(event(now), now)
@@ -129,6 +135,8 @@ class _Node:
             return wait
 
     def tick(self) -> None:
+        if self._promote is not None:
+            self._promote()
         with self.lock:
             self.planned = -math.inf  # awake: the loop plans again after this
             now = time.monotonic()
@@ -158,12 +166,23 @@ def main(
     timeout: float = DEFAULT_TIMEOUT,
     ros2: Ros2Out | None = None,
     stop: StopFlag | None = None,
+    realtime_priority: int | None = None,
 ) -> Summary:
-    """Guard ``robot_id``'s base until ``stop`` is set (by default, SIGINT or SIGTERM)."""
+    """Guard ``robot_id``'s base until ``stop`` is set (by default, SIGINT or SIGTERM); with
+    ``realtime_priority``, the threads that run the guard at that SCHED_FIFO priority
+    (:mod:`fleet.wire.realtime`)."""
     stop = stop if stop is not None else StopFlag()
     with zenoh.open(config) as session, contextlib.ExitStack() as extra:
         served = serve(
-            session, extra, team, robot_id, fleet=fleet, rate=rate, timeout=timeout, ros2=ros2
+            session,
+            extra,
+            team,
+            robot_id,
+            fleet=fleet,
+            rate=rate,
+            timeout=timeout,
+            ros2=ros2,
+            promote=realtime.promoter(realtime_priority, log.warning),
         )
         try:
             _loop(served.node, stop)
@@ -196,13 +215,15 @@ def serve(
     ros2: Ros2Out | None = None,
     wake: threading.Event | None = None,
     commands_from: dict[str, Callable[[zenoh.Sample], None]] | None = None,
+    promote: Callable[[], None] | None = None,
 ) -> Served:
     """Declare ``robot_id``'s guard on ``session`` (its publishers, subscribers, queryable and
     token, undeclared by ``extra``) and send its first zero and state. ``wake``: the event its
     node sets when an event brings its deadline forward (a host's, shared by its guards).
     ``commands_from``: a host's table of command handlers by robot id, fed by the host's one
     subscriber on every robot's ``cmd``; this guard's handler goes there instead of a
-    subscriber of its own on ``robots/{id}/cmd``."""
+    subscriber of its own on ``robots/{id}/cmd``. ``promote``: called first in each thread that
+    runs the guard (``--realtime``)."""
     guard = Guard(
         robot_id, rate=rate, timeout=timeout, start=time.monotonic(), team_hash=team_hash(team)
     )
@@ -233,7 +254,7 @@ def serve(
         if ros_put is not None:
             ros_put(v, w, wall)
 
-    node = _Node(guard, to_base, lambda s: state_pub.put(encode(s)), wake)
+    node = _Node(guard, to_base, lambda s: state_pub.put(encode(s)), wake, promote)
 
     def on_cmd(sample: zenoh.Sample) -> None:
         if sample.kind != zenoh.SampleKind.PUT:
@@ -408,6 +429,9 @@ def build_parser() -> argparse.ArgumentParser:
         "zenoh-bridge-ros2dds or rmw_zenohd, e.g. tcp/127.0.0.1:7448), instead of the fleet's "
         "session: what a --tls guard, whose fleet session reaches the lab router only, needs",
     )
+    realtime.add_realtime_arg(
+        parser, "the threads that run the guard (commands, e-stops, its clock)"
+    )
     dryrun.add_dry_run(parser)
     add_zenoh_args(parser)
     return parser
@@ -463,6 +487,9 @@ def cli(argv: Sequence[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         setup_logging(f"{NAME} {','.join(args.robots)}")
+        if args.realtime is not None and (why := realtime.refusal(args.realtime)) is not None:
+            log.error(f"--realtime {args.realtime}: {why}")
+            return exits.USAGE
         if len(args.robots) > 1:  # several robots' guards hosted in this process
             from robot_guard.host import host_cli
 
@@ -486,8 +513,8 @@ def cli(argv: Sequence[str] | None = None) -> int:
         if args.dry_run:
             dryrun.say(
                 NAME,
-                f"{args.robot} of team {team.name}, fleet {args.fleet}, commands at {rate:g} Hz, "
-                f"{dryrun.session(config)}, {base}",
+                f"{args.robot} of team {team.name}, fleet {args.fleet}, commands at {rate:g} Hz"
+                f"{realtime.clause(args.realtime)}, {dryrun.session(config)}, {base}",
             )
             return exits.OK
         stop = StopFlag()  # from here on SIGINT and SIGTERM stop the guard cleanly
@@ -500,6 +527,7 @@ def cli(argv: Sequence[str] | None = None) -> int:
             timeout=args.timeout,
             ros2=ros2,
             stop=stop,
+            realtime_priority=args.realtime,
         )
     except zenoh.ZError as err:
         log.error(f"zenoh: {err}")

@@ -60,6 +60,16 @@ if os.environ.get("FLEET_HYPOTHESIS_PROFILE"):
 T = TypeVar("T")
 
 
+def thread_policies(pid: int) -> dict[int, tuple[int, int]]:
+    """Each thread of process ``pid``: its scheduling policy and priority (``--realtime``)."""
+    found = {}
+    for name in os.listdir(f"/proc/{pid}/task"):
+        with contextlib.suppress(ProcessLookupError):
+            tid = int(name)
+            found[tid] = (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
+    return found
+
+
 def wait_until(condition: Callable[[], bool], timeout: float, what: str) -> None:
     """Poll ``condition`` until it holds; AssertionError naming ``what`` after ``timeout`` s."""
     deadline = time.monotonic() + timeout

@@ -127,6 +127,12 @@ def test_realtime_is_in_the_line_or_refused_in_one(
         "SCHED_FIFO priority 20, peer listening on tcp/[::]:0, connected to "
         "tcp/192.168.1.10:7447",
     )
+    code, text = _run(guard_cli, [PAIR, "--robot", "r1", "--realtime", "30", "--dry-run"], capsys)
+    assert code == 0
+    assert text.startswith(
+        "dry run: robot-guard r1 of team pair, fleet default, commands at 50 Hz, "
+        "SCHED_FIFO priority 30, peer listening on"
+    )
     assert _run(fleet_cli, ["up", PAIR, "--realtime", "20", "--dry-run"], capsys) == (
         0,
         f"dry run: fleet up {PAIR}: router on tcp/127.0.0.1:7447, sim, bridge, recorder to "
@@ -137,6 +143,8 @@ def test_realtime_is_in_the_line_or_refused_in_one(
     for cli, argv in [
         (agent_cli, [LAB, "--robot", "r3"]),
         (agent_cli, [LAB, "--robot", "r3", "--robot", "r4"]),
+        (guard_cli, [LAB, "--robot", "r3"]),
+        (guard_cli, [LAB, "--robot", "r3", "--robot", "r4"]),
         (fleet_cli, ["up", PAIR]),
     ]:
         code, text = _run(cli, [*argv, "--realtime", "20", "--dry-run"], capsys)

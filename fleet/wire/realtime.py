@@ -112,6 +112,11 @@ class Promoter:
                 self.raised += 1
 
 
+def promoter(prio: int | None, warn: Callable[[str], None]) -> Promoter | None:
+    """A :class:`Promoter` for ``prio``, or None without one (nothing to call per event)."""
+    return None if prio is None else Promoter(prio, warn)
+
+
 def clause(prio: int | None) -> str:
     """For the start and dry-run lines: ``, SCHED_FIFO priority 10``, or nothing without."""
     return "" if prio is None else f", SCHED_FIFO priority {prio}"

@@ -6,20 +6,21 @@ targets are 50 ms for a kill or an e-stop; the exact figures come from benchmark
 
 from __future__ import annotations
 
+import os
 import signal
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 
 import msgspec
 import pytest
 import zenoh
 
 from fleet.live.estop import make_estop
-from fleet.wire import keys
+from fleet.wire import keys, realtime
 from fleet.wire.messages import ENCODING, Command, GuardState, encode
 from fleet.wire.zsession import child_args
 from robot_guard.guard import HEARTBEAT_PERIODS
-from tests.conftest import ROOT, Recorder, Spawn, Spawned, wait_until
+from tests.conftest import ROOT, Recorder, Spawn, Spawned, thread_policies, wait_until
 
 PAIR = ROOT / "deploy" / "scenarios" / "pair.toml"  # 50 Hz
 ROBOT = "r1"
@@ -32,14 +33,16 @@ ENC = zenoh.Encoding(ENCODING)
 class Rig:
     """A guard for r1 and what it sends; the test's bus publishes agent commands and e-stops."""
 
-    def __init__(self, spawn: Spawn, router: str, bus: zenoh.Session, fleet: str) -> None:
+    def __init__(
+        self, spawn: Spawn, router: str, bus: zenoh.Session, fleet: str, extra: Sequence[str] = ()
+    ) -> None:
         self.spawn, self.router, self.bus, self.fleet = spawn, router, bus, fleet
         self.base = Recorder(bus, keys.base(fleet, ROBOT))
         self.states = Recorder(bus, keys.guard(fleet, ROBOT))
-        self.guard = self.start_guard()
+        self.guard = self.start_guard(extra)
 
-    def start_guard(self) -> Spawned:
-        args = ["-m", "robot_guard", str(PAIR), "--robot", ROBOT]
+    def start_guard(self, extra: Sequence[str] = ()) -> Spawned:
+        args = ["-m", "robot_guard", str(PAIR), "--robot", ROBOT, *extra]
         guard = self.spawn([*args, *child_args(self.router, self.fleet)])
         wait_until(lambda: self.query() is not None, START, "the guard's answer to a query")
         return guard
@@ -257,3 +260,20 @@ def test_the_command_line_fleet_up_uses_works_and_speed_scales_the_rate(
     heartbeat = 2 * RATE / HEARTBEAT_PERIODS
     print(f"--speed 2: heartbeat {rate:.1f} Hz (expected {heartbeat:g})")
     assert heartbeat * 0.8 <= rate <= heartbeat * 1.2
+
+
+@pytest.mark.skipif(realtime.refusal(6) is not None, reason="may not use SCHED_FIFO here")
+@pytest.mark.parametrize("hosted", [[], ["--robot", "r2"]], ids=["alone", "hosted"])
+def test_realtime_raises_the_threads_that_run_the_guard_and_no_other(
+    spawn: Spawn, router: str, bus: zenoh.Session, fleet_name: str, hosted: list[str]
+) -> None:
+    rig = Rig(spawn, router, bus, fleet_name, ["--realtime", "6", *hosted])
+    try:
+        with arm_with_agent(rig):  # commands, a go and the clock's zeros: every thread ran
+            threads = thread_policies(rig.guard.pid)
+        raised = {tid for tid, policy in threads.items() if policy == (os.SCHED_FIFO, 6)}
+        assert rig.guard.pid in raised  # the clock loop
+        assert len(raised) >= 2  # and the thread Zenoh runs the commands' callback in
+        assert any(policy == (os.SCHED_OTHER, 0) for policy in threads.values())  # Zenoh's own
+    finally:
+        rig.close()

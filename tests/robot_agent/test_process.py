@@ -20,7 +20,7 @@ from fleet.wire import keys, realtime
 from fleet.wire.messages import ENCODING, Command, Frame, Telemetry, encode
 from fleet.wire.zsession import child_args
 from robot_agent.process import cli
-from tests.conftest import Recorder, Spawn, Spawned, wait_until
+from tests.conftest import Recorder, Spawn, Spawned, thread_policies, wait_until
 from tests.robot_agent.helpers import SCENARIO, Run, make_frame, robot_rows, target_rows
 
 if TYPE_CHECKING:
@@ -139,16 +139,6 @@ def agent(spawn: Spawn, router: str, bus: zenoh.Session, fleet_name: str) -> Ite
     started.close()
 
 
-def _policies(pid: int) -> dict[int, tuple[int, int]]:
-    """Each thread of process ``pid``: its scheduling policy and priority."""
-    found = {}
-    for name in os.listdir(f"/proc/{pid}/task"):
-        with contextlib.suppress(ProcessLookupError):
-            tid = int(name)
-            found[tid] = (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
-    return found
-
-
 @pytest.mark.skipif(realtime.refusal(5) is not None, reason="may not use SCHED_FIFO here")
 @pytest.mark.parametrize("hosted", [[], ["--robot", "r2"]], ids=["alone", "hosted"])
 def test_realtime_raises_the_threads_that_answer_frames_and_no_other(
@@ -160,7 +150,7 @@ def test_realtime_raises_the_threads_that_answer_frames_and_no_other(
         for seq in (1000, 1001):
             agent.send(make_frame(run, LATE + seq - 1000, seq=seq))
             agent.command_for(seq)
-        threads = _policies(agent.proc.pid)
+        threads = thread_policies(agent.proc.pid)
         raised = {tid for tid, policy in threads.items() if policy == (os.SCHED_FIFO, 5)}
         assert agent.proc.pid in raised  # the main loop
         assert len(raised) >= 2  # and the thread Zenoh runs the frame's callback in

@@ -10,6 +10,7 @@ import pytest
 
 from fleet import cli as fleet_cli
 from fleet.bench.transport import Case, hosted_k, parse_cases
+from fleet.wire import realtime
 
 
 def test_a_case_without_k_runs_hosted_and_then_one_per_process() -> None:
@@ -53,8 +54,17 @@ def test_the_cli_hands_the_cases_to_the_bench(
     monkeypatch.setattr(fleet_cli, "bench_transport", fake)
     argv = ["bench", "transport", "--duration", "4", "--cases", "20x100k5"]
     assert fleet_cli.cli(argv) == 0
-    assert asked == [{"duration": 4.0, "secure": False, "cases": [Case(20, 100.0, 5)]}]
+    assert asked == [
+        {"duration": 4.0, "secure": False, "cases": [Case(20, 100.0, 5)], "realtime": None}
+    ]
     assert json.loads(capsys.readouterr().out) == {"cases": []}
+    monkeypatch.setattr(realtime, "refusal", lambda prio: None)
+    assert fleet_cli.cli([*argv, "--realtime", "10"]) == 0
+    assert asked[-1]["realtime"] == 10
+    monkeypatch.setattr(realtime, "refusal", lambda prio: "not here")
+    assert fleet_cli.cli([*argv, "--realtime", "10"]) == 2
+    assert capsys.readouterr().err == "fleet bench transport: --realtime 10: not here\n"
+    assert len(asked) == 2
 
 
 def test_fleet_up_refuses_hosting_with_secure(capsys: pytest.CaptureFixture[str]) -> None:
