@@ -299,8 +299,8 @@ def cmd_up(args: argparse.Namespace) -> int:
         zenoh_config(mode="router", listen=[args.listen])
         if args.secure:
             tls_endpoint(args.listen)
-        if args.realtime is not None and (why := realtime.refusal(args.realtime)) is not None:
-            raise ValueError(f"--realtime {args.realtime}: {why}")
+        if (refused := realtime.refused(args.realtime)) is not None:
+            raise ValueError(refused)
     except (ValueError, zenoh.ZError) as err:
         print(f"fleet up: {err}", file=sys.stderr)
         return exits.USAGE
@@ -343,8 +343,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         except ValueError as err:
             print(f"fleet bench transport: {err}", file=sys.stderr)
             return exits.USAGE
-        if args.realtime is not None and (why := realtime.refusal(args.realtime)) is not None:
-            print(f"fleet bench transport: --realtime {args.realtime}: {why}", file=sys.stderr)
+        if (refused := realtime.refused(args.realtime)) is not None:
+            print(f"fleet bench transport: {refused}", file=sys.stderr)
             return exits.USAGE
         result = bench_transport(
             duration=args.duration, secure=args.secure, cases=cases, realtime=args.realtime

@@ -487,8 +487,8 @@ def cli(argv: Sequence[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         setup_logging(f"{NAME} {','.join(args.robots)}")
-        if args.realtime is not None and (why := realtime.refusal(args.realtime)) is not None:
-            log.error(f"--realtime {args.realtime}: {why}")
+        if (refused := realtime.refused(args.realtime)) is not None:
+            log.error(refused)
             return exits.USAGE
         if len(args.robots) > 1:  # several robots' guards hosted in this process
             from robot_guard.host import host_cli

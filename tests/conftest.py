@@ -43,6 +43,8 @@ import zenoh
 from hypothesis import settings
 
 from fleet.bench.transport import free_port
+from fleet.wire import realtime
+from tests.live.netns import REQUIRE, required
 
 if TYPE_CHECKING:
     from typing_extensions import Self  # typing.Self from Python 3.11
@@ -58,6 +60,18 @@ settings.register_profile("ci", derandomize=True, database=None)
 if os.environ.get("FLEET_HYPOTHESIS_PROFILE"):
     settings.load_profile(os.environ["FLEET_HYPOTHESIS_PROFILE"])
 T = TypeVar("T")
+
+
+def need_fifo(prio: int) -> None:
+    """Return if this process may run threads at SCHED_FIFO ``prio`` (``--realtime``); else skip
+    the calling test, or fail it under ``FLEET_REQUIRE_NETNS=1``: CI runs as root (it makes
+    network namespaces) and must run these tests, not skip them."""
+    why = realtime.refusal(prio)
+    if why is None:
+        return
+    if required():
+        pytest.fail(f"{REQUIRE} is set and {why}", pytrace=False)
+    pytest.skip(f"{why} (set {REQUIRE}=1 to fail instead)")
 
 
 def thread_policies(pid: int) -> dict[int, tuple[int, int]]:

@@ -42,6 +42,7 @@ from fleet.live import up
 from fleet.security import keydir, names
 from fleet.wire import keys
 from fleet.wire.messages import Body, Command, Frame, encode
+from fleet.wire.realtime import flags
 from fleet.wire.zsession import child_args, matching, secure_files, tls_endpoint, zenoh_config
 
 
@@ -451,10 +452,6 @@ def _case_row(run: dict[str, object], bare: dict[str, float]) -> dict[str, objec
     } | ({"error": run["error"]} if "error" in run else {})
 
 
-def _raised(realtime: int | None) -> list[str]:
-    return [] if realtime is None else ["--realtime", str(realtime)]
-
-
 def bench_cases(
     cases: Sequence[Case], duration: float, realtime: int | None = None
 ) -> dict[str, object]:
@@ -552,7 +549,7 @@ def bench_single_agent(
         _wait_listening(port, 15.0)
         agent = subprocess.Popen(
             [sys.executable, "-m", "robot_agent", str(team), "--robot", "r1",
-             *child_args(endpoint, name), *_raised(realtime)],
+             *child_args(endpoint, name), *flags(realtime)],
             start_new_session=True,
             stderr=subprocess.DEVNULL,
         )  # fmt: skip

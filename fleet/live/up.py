@@ -53,6 +53,7 @@ from fleet.security import keydir, names
 from fleet.security.member import MemberFiles
 from fleet.viz.plots import summary_figure
 from fleet.wire import exits, keys
+from fleet.wire.realtime import flags
 from fleet.wire.runtime import StopFlag
 from fleet.wire.zsession import (
     child_args,
@@ -341,9 +342,8 @@ def _main(
         essential=True,
     )
     ids = [r.id for r in scenario.robots]
-    raised = [] if realtime is None else ["--realtime", str(realtime)]
     agents = _hosts(
-        "agent", "robot_agent", ids, per_process, scenario_path, speed, [*common, *raised]
+        "agent", "robot_agent", ids, per_process, scenario_path, speed, [*common, *flags(realtime)]
     )
     guards = _hosts("guard", "robot_guard", ids, guards_per_process, scenario_path, speed, common)
     wait = command_wait  # by default _COMMAND_WAIT, docs/runtime.md: measured at --speed 4

@@ -64,6 +64,19 @@ def refusal(prio: int) -> str | None:
     )
 
 
+def refused(prio: int | None) -> str | None:
+    """The one-line error for ``--realtime prio`` when this process may not have it (every
+    command that takes the flag says this, exit 2, before any session); None when it may, or
+    without the flag."""
+    why = None if prio is None else refusal(prio)
+    return None if why is None else f"--realtime {prio}: {why}"
+
+
+def flags(prio: int | None) -> list[str]:
+    """``--realtime prio`` for a child's command line, or nothing without."""
+    return [] if prio is None else ["--realtime", str(prio)]
+
+
 def _has_cap_sys_nice() -> bool:
     try:
         with open("/proc/self/status", encoding="ascii") as status:

@@ -16,11 +16,19 @@ import pytest
 import zenoh
 
 from fleet.live.estop import make_estop
-from fleet.wire import keys, realtime
+from fleet.wire import keys
 from fleet.wire.messages import ENCODING, Command, GuardState, encode
 from fleet.wire.zsession import child_args
 from robot_guard.guard import HEARTBEAT_PERIODS
-from tests.conftest import ROOT, Recorder, Spawn, Spawned, thread_policies, wait_until
+from tests.conftest import (
+    ROOT,
+    Recorder,
+    Spawn,
+    Spawned,
+    need_fifo,
+    thread_policies,
+    wait_until,
+)
 
 PAIR = ROOT / "deploy" / "scenarios" / "pair.toml"  # 50 Hz
 ROBOT = "r1"
@@ -262,11 +270,11 @@ def test_the_command_line_fleet_up_uses_works_and_speed_scales_the_rate(
     assert heartbeat * 0.8 <= rate <= heartbeat * 1.2
 
 
-@pytest.mark.skipif(realtime.refusal(6) is not None, reason="may not use SCHED_FIFO here")
 @pytest.mark.parametrize("hosted", [[], ["--robot", "r2"]], ids=["alone", "hosted"])
 def test_realtime_raises_the_threads_that_run_the_guard_and_no_other(
     spawn: Spawn, router: str, bus: zenoh.Session, fleet_name: str, hosted: list[str]
 ) -> None:
+    need_fifo(6)
     rig = Rig(spawn, router, bus, fleet_name, ["--realtime", "6", *hosted])
     try:
         with arm_with_agent(rig):  # commands, a go and the clock's zeros: every thread ran

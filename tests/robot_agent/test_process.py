@@ -20,7 +20,7 @@ from fleet.wire import keys, realtime
 from fleet.wire.messages import ENCODING, Command, Frame, Telemetry, encode
 from fleet.wire.zsession import child_args
 from robot_agent.process import cli
-from tests.conftest import Recorder, Spawn, Spawned, thread_policies, wait_until
+from tests.conftest import Recorder, Spawn, Spawned, need_fifo, thread_policies, wait_until
 from tests.robot_agent.helpers import SCENARIO, Run, make_frame, robot_rows, target_rows
 
 if TYPE_CHECKING:
@@ -139,11 +139,11 @@ def agent(spawn: Spawn, router: str, bus: zenoh.Session, fleet_name: str) -> Ite
     started.close()
 
 
-@pytest.mark.skipif(realtime.refusal(5) is not None, reason="may not use SCHED_FIFO here")
 @pytest.mark.parametrize("hosted", [[], ["--robot", "r2"]], ids=["alone", "hosted"])
 def test_realtime_raises_the_threads_that_answer_frames_and_no_other(
     spawn: Spawn, router: str, bus: zenoh.Session, fleet_name: str, run: Run, hosted: list[str]
 ) -> None:
+    need_fifo(5)
     agent = Agent(spawn, router, bus, fleet_name, ["--realtime", "5", *hosted])
     try:
         agent.wait_alive()

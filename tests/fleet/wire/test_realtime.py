@@ -9,10 +9,7 @@ import threading
 import pytest
 
 from fleet.wire import realtime
-
-needs_fifo = pytest.mark.skipif(
-    realtime.refusal(5) is not None, reason="this process may not use SCHED_FIFO"
-)
+from tests.conftest import need_fifo
 
 
 @pytest.mark.parametrize("text", ["0", "100", "-1", "ten", "1.5"])
@@ -67,8 +64,8 @@ def _policy_in_thread(promote: realtime.Promoter, times: int = 1) -> tuple[int, 
     return seen[0]
 
 
-@needs_fifo
 def test_the_promoter_raises_the_thread_it_is_called_in_and_no_other() -> None:
+    need_fifo(7)
     warned: list[str] = []
     promote = realtime.Promoter(7, warned.append)
     assert _policy_in_thread(promote, times=3) == (os.SCHED_FIFO, 7)
@@ -97,3 +94,22 @@ def test_a_refusal_by_the_kernel_is_said_once_and_the_thread_runs_on(
     assert len(warned) == 1
     assert "--realtime 7: SCHED_FIFO refused" in warned[0]
     assert promote.raised == 0
+
+
+def test_the_refusal_line_and_the_child_flags() -> None:
+    assert realtime.refused(None) is None
+    assert realtime.flags(None) == []
+    assert realtime.flags(10) == ["--realtime", "10"]
+
+
+def test_a_fifo_test_skips_here_but_fails_under_ci_where_it_must_run(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setattr(realtime, "refusal", lambda prio: f"no {prio} here")
+    assert realtime.refused(3) == "--realtime 3: no 3 here"
+    monkeypatch.delenv("FLEET_REQUIRE_NETNS", raising=False)
+    with pytest.raises(pytest.skip.Exception, match="no 3 here"):
+        need_fifo(3)
+    monkeypatch.setenv("FLEET_REQUIRE_NETNS", "1")
+    with pytest.raises(pytest.fail.Exception, match="FLEET_REQUIRE_NETNS is set and no 3 here"):
+        need_fifo(3)
