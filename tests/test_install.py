@@ -358,6 +358,9 @@ def test_the_core_alone_runs_an_agent_and_a_guard(
         wait_until(armed_with_agent, START, "the guard armed and seeing the agent")
         seq = 0
 
+        def answered() -> list[Command]:
+            return [c for c in cmds.decoded(Command) if c.frame_seq > 0]
+
         def driving() -> bool:
             nonlocal seq
             seq += 1
@@ -368,12 +371,13 @@ def test_the_core_alone_runs_an_agent_and_a_guard(
                 TYPESTORE.deserialize_cdr(s.payload, TWIST) for s in cmd_vel.samples()
             ]
             turning = [t for t in twists if (t.linear.x, t.angular.z) != (0.0, 0.0)]
-            return bool(moving and turning)
+            # The agent's command reaches the guard on their own link and this test's bus
+            # through the router, so the base can move before the bus sees an answer (one
+            # fresh-clone CI run): frames go on until both are seen.
+            return bool(moving and turning and answered())
 
-        wait_until(driving, 30.0, "a non-zero command at the base and on cmd_vel")
-        answered = [c for c in cmds.decoded(Command) if c.frame_seq > 0]
-        assert answered, "the agent answered no frame"
-        assert any((c.v, c.w) != (0.0, 0.0) for c in answered)
+        wait_until(driving, 30.0, "a non-zero command at the base and on cmd_vel, and here")
+        assert any((c.v, c.w) != (0.0, 0.0) for c in answered())
         for child in children:
             assert child.stop() == 0, child.output()
 
