@@ -1,25 +1,47 @@
-"""The guard's rules, pure: agent commands, its liveliness, e-stops and ticks in; what the base
-gets out. No Zenoh, no clock of its own (every call takes ``now``, monotonic seconds).
+"""The guard's rules, pure: agent commands, its liveliness, e-stops, the e-stop latch, frames
+and ticks in; what the base gets out. No Zenoh, no clock of its own (every call takes ``now``,
+monotonic seconds).
 
 What the base gets (:class:`ToBase`) is the agent's command, or zero with a
 :data:`~fleet.wire.messages.ZeroReason`, chosen in this order:
 
 1. ``"estopped"``: an engaged :class:`~fleet.wire.messages.EStop` naming this robot (or every
-   robot) was applied, and no release since: the stop is latched;
-2. ``"disarmed"``: the guard has not been armed since it started (a release arms it);
-3. ``"no_agent"``: the agent's liveliness token is not there (zero at once when it goes);
-4. ``"malformed"``: the agent's last command did not decode, or was not finite (counted);
-5. ``"timeout"``: no command for ``timeout`` s (or none since the agent came or the robot was
+   robot) was applied, from the operator's put or from the latch, and no release since: the
+   stop is latched;
+2. ``"link"``: the guard was armed and then heard no latch for ``link_timeout`` s (the
+   deadman), or it is armed and the latch is not heard yet;
+3. ``"disarmed"``: the guard has not been armed since it started (a release arms it);
+4. ``"no_agent"``: the agent's liveliness token is not there (zero at once when it goes);
+5. ``"malformed"``: the agent's last command did not decode, or was not finite (counted);
+6. ``"timeout"``: no command for ``timeout`` s (or none since the agent came or the robot was
    armed);
-6. otherwise ``""``: the agent's last command drives.
+7. otherwise ``""``: the agent's last command drives, scaled into ``v_max`` and ``w_max``.
 
 An e-stop is applied only if it names this robot (``robots`` empty: every robot) and its
 ``seq`` (the sender's wall clock in ns) is newer than the last applied one's.
 
+The deadman (``link_timeout``, :mod:`fleet.live.latch`): the latch holder puts the latched
+state at 20 Hz. An armed guard that hears none for ``link_timeout`` s disarms, and every event
+checks this first, so a guard that was frozen and resumes zeroes before it passes on any
+command it finds queued. It arms again only when the latch, heard again over
+:data:`RELINK` s (so a burst of heartbeats queued during a freeze does not count), says the
+robot is armed under the very ``seq`` it was armed under. A newer engaged stop in the latch is
+applied; a newer go that the guard missed does not arm it (``fleet go`` reported it
+unconfirmed), and nor does the latch ever arm a guard that was not armed. A missed stop is
+never a silent go.
+
+The last line: a command beyond ``v_max`` or ``w_max`` is scaled down, both speeds by one
+factor so the robot keeps its arc (counted in ``clamped``). Once the guard has heard a frame,
+a command whose ``frame_seq`` runs more than ``frame_allowance`` frames, or whose stamp more
+than ``stamp_allowance`` s, ahead of the newest frame heard is refused: counted in
+``refused`` and dropped, the output unchanged (a forged ``frame_seq`` neither drives nor
+stops the robot). Before its first frame the guard has no bound: the agent has no frame to
+answer either.
+
 Pacing: a fresh agent command goes out at once, but outputs are at least ``1 / (2 rate)`` s
 apart: a command that comes sooner waits for the slot, and a newer one replaces it (each
 replaced command counts in ``excess``). A stop (the output turns from driving to zero) and a
-change of the e-stop or the agent's liveliness never wait.
+change of the e-stop, the link or the agent's liveliness never wait.
 
 Heartbeat: when no output went out for :data:`HEARTBEAT_PERIODS` periods (``2 / rate`` s), the
 current output is repeated, and again every ``2 / rate`` s while nothing fresh comes: the
@@ -37,9 +59,12 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from fleet.wire.messages import Command, EStop, GuardState, ZeroReason
+from fleet.wire.messages import Command, EStop, GuardState, Latch, ZeroReason
 
 DEFAULT_TIMEOUT = 0.25  # s without an agent command before the base gets zero
+DEFAULT_LINK_TIMEOUT = 0.5  # s without the e-stop latch before an armed guard disarms
+RELINK = 0.2  # s of latch heard again before the link counts as back
+FRAME_ALLOWANCE = 1.0  # s: how far a command's frame may run ahead of the newest frame heard
 HEARTBEAT_PERIODS = 2
 """Periods (``1 / rate``) without an output before the guard repeats it: one missed period."""
 STARTED = "guard started"
@@ -72,11 +97,20 @@ class Guard:
         timeout: float = DEFAULT_TIMEOUT,
         start: float = 0.0,
         team_hash: str = "",
+        v_max: float = math.inf,
+        w_max: float = math.inf,
+        link_timeout: float | None = None,
+        frame_allowance: int | None = None,
+        stamp_allowance: float = math.inf,
     ) -> None:
         if not (math.isfinite(rate) and rate > 0.0):
             raise ValueError(f"Guard: rate must be finite and > 0, got {rate}")
         if not (math.isfinite(timeout) and timeout > 0.0):
             raise ValueError(f"Guard: timeout must be finite and > 0, got {timeout}")
+        if not (v_max > 0.0 and w_max > 0.0):
+            raise ValueError(f"Guard: v_max and w_max must be > 0, got {v_max}, {w_max}")
+        if link_timeout is not None and not (math.isfinite(link_timeout) and link_timeout > 0):
+            raise ValueError(f"Guard: link_timeout must be finite and > 0, got {link_timeout}")
         self.robot = robot
         self.team_hash = team_hash  # of its fleet file (fleet.config.digest), in every state
         self.period = 1.0 / rate  # s between two of the agent's commands
@@ -101,11 +135,32 @@ class Guard:
         self.dropped = 0
         self.excess = 0
         self.ignored_estops = 0  # e-stops not newer than the last applied one
+        # The last line: the robot's limits, and how far ahead of the frames a command may be.
+        self.v_max, self.w_max = v_max, w_max
+        self.clamped = 0
+        self.frame_allowance = frame_allowance
+        self.stamp_allowance = stamp_allowance
+        self.refused = 0
+        self.newest_frame = -1  # seq of the newest frame heard (-1: none yet)
+        self.newest_stamp = -math.inf
+        # The deadman: the latch heard (link), when last, and since when without a gap.
+        self.link_timeout = link_timeout
+        self.link = link_timeout is None
+        self._link_at = start
+        self._relink_since: float | None = None
+        self._rearm_seq: int | None = None  # the go it was armed under when the link went
+        self.links_lost = 0
 
     # -- inputs -------------------------------------------------------------------------------
 
     def on_command(self, cmd: Command | None, now: float) -> ToBase | None:
         """An agent command; None for one that did not decode or was not finite."""
+        lost = self._check_link(now)
+        if cmd is not None and self._ahead(cmd):
+            self.refused += 1
+            return self._offer(self._current(now), now, urgent=True) if lost else None
+        if cmd is not None:
+            cmd = self._clamp(cmd)
         if cmd is None:
             self.dropped += 1
             self._cmd = None
@@ -122,8 +177,9 @@ class Guard:
 
     def on_agent(self, alive: bool, now: float) -> ToBase | None:
         """The agent's liveliness token appeared (``alive``) or went away."""
+        lost = self._check_link(now)
         if alive == self.agent_alive:
-            return None
+            return self._offer(self._current(now), now, urgent=True) if lost else None
         self.agent_alive = alive
         self._cmd = None  # a command from before the change never drives again
         self._cmd_at = now
@@ -131,21 +187,57 @@ class Guard:
 
     def on_estop(self, estop: EStop, now: float) -> ToBase | None:
         """An e-stop or a release: applied if it names this robot and is newer."""
-        if estop.robots and self.robot not in estop.robots:
-            return None
-        if estop.seq <= self.estop_seq:
-            self.ignored_estops += 1
-            return None
-        self.estop_seq = estop.seq
-        self.estopped = estop.engaged
-        self.armed = not estop.engaged
-        self.why = estop.why or ("e-stop" if estop.engaged else "go")
-        self._cmd = None  # after a stop or a go, only a fresh command drives
-        self._cmd_at = now
+        lost = self._check_link(now)
+        if (estop.robots and self.robot not in estop.robots) or estop.seq <= self.estop_seq:
+            if estop.seq <= self.estop_seq:
+                self.ignored_estops += 1
+            return self._offer(self._current(now), now, urgent=True) if lost else None
+        self._apply(estop, now)
         return self._offer(self._current(now), now, urgent=True)
 
+    def on_latch(self, latch: Latch, now: float) -> ToBase | None:
+        """The latch holder's heartbeat: the deadman's, and the stop this robot is held to."""
+        before = self.status()
+        self._check_link(now)
+        if self.link_timeout is not None:
+            if self._relink_since is None or now - self._link_at > self.link_timeout:
+                self._relink_since = now
+            # The first latch links at once; after a loss, only heartbeats heard over RELINK s
+            # (not a burst that queued up while the guard was frozen).
+            if not self.link and (self.links_lost == 0 or now - self._relink_since >= RELINK):
+                self.link = True
+        self._link_at = now
+        mine = latch.for_robot(self.robot)
+        if mine is not None and mine.engaged and mine.seq > self.estop_seq:
+            self._apply(mine, now)  # a stop this guard missed
+        if self.link and self._rearm_seq is not None:
+            if mine is not None and not mine.engaged and mine.seq == self._rearm_seq:
+                self.armed = True  # the latch still holds the go it was armed under
+                self.why = f"link back, armed under go seq {mine.seq}"
+                self._cmd = None
+                self._cmd_at = now
+            elif mine is not None and mine.seq != self._rearm_seq:
+                self.why = f"link lost; latch now at seq {mine.seq}: a new fleet go arms it"
+            else:
+                self.why = "link lost; the latch holds no go for it: a new fleet go arms it"
+            self._rearm_seq = None
+        if self.status() == before:
+            return None
+        return self._offer(self._current(now), now, urgent=True)
+
+    def on_frame(self, seq: int, stamp: float, now: float) -> ToBase | None:
+        """A mocap frame heard (only its ``seq`` and ``stamp``): the bound on commands."""
+        lost = self._check_link(now)
+        if seq > self.newest_frame:
+            self.newest_frame = seq
+        if stamp > self.newest_stamp:
+            self.newest_stamp = stamp
+        return self._offer(self._current(now), now, urgent=True) if lost else None
+
     def tick(self, now: float) -> ToBase | None:
-        """Time passed: a timeout, a waiting command's slot, or a heartbeat."""
+        """Time passed: the deadman, a timeout, a waiting command's slot, or a heartbeat."""
+        if self._check_link(now):
+            return self._offer(self._current(now), now, urgent=True)
         current = self._current(now)
         if current.zero and not self._last.zero:  # the driving command timed out: a stop
             return self._offer(current, now, urgent=True)
@@ -172,6 +264,8 @@ class Guard:
             due = min(due, self._last_at + self.gap)
         if self._cmd is not None and self._last.zero == "":
             due = min(due, self._cmd_at + self.timeout)
+        if self.link_timeout is not None and self.link:
+            due = min(due, self._link_at + self.link_timeout)
         return due
 
     @property
@@ -179,9 +273,10 @@ class Guard:
         """Why the base gets zero now (as last sent)."""
         return self._last.zero
 
-    def status(self) -> tuple[bool, str, int, ZeroReason, bool]:
-        """What a change of which is published at once: armed, why, estop_seq, zero, agent."""
-        return (self.armed, self.why, self.estop_seq, self._last.zero, self.agent_alive)
+    def status(self) -> tuple[bool, str, int, ZeroReason, bool, bool]:
+        """What a change of which is published at once: armed, why, estop_seq, zero, agent,
+        link."""
+        return (self.armed, self.why, self.estop_seq, self._last.zero, self.agent_alive, self.link)
 
     def state(self, sent: float = 0.0) -> GuardState:
         """What the guard holds, as published on ``robots/{id}/guard`` (``sent``: wall clock)."""
@@ -200,16 +295,67 @@ class Guard:
             excess=self.excess,
             sent=sent,
             team_hash=self.team_hash,
+            clamped=self.clamped,
+            refused=self.refused,
+            link=self.link,
         )
 
     # -- inside -------------------------------------------------------------------------------
 
+    def _apply(self, estop: EStop, now: float) -> None:
+        self.estop_seq = estop.seq
+        self.estopped = estop.engaged
+        self.armed = not estop.engaged
+        self._rearm_seq = None  # an applied stop or go is newer than the one it was armed under
+        self.why = estop.why or ("e-stop" if estop.engaged else "go")
+        self._cmd = None  # after a stop or a go, only a fresh command drives
+        self._cmd_at = now
+
+    def _check_link(self, now: float) -> bool:
+        """The deadman: True when the latch has just been lost (an armed guard disarms)."""
+        if self.link_timeout is None or not self.link or now - self._link_at <= self.link_timeout:
+            return False
+        self.link = False
+        self.links_lost += 1
+        self._relink_since = None
+        if self.armed:
+            self.armed = False
+            self._rearm_seq = self.estop_seq
+            self.why = f"link lost: no e-stop latch for {self.link_timeout:g} s"
+            self._cmd = None
+            self._cmd_at = now
+        return True
+
+    def _ahead(self, cmd: Command) -> bool:
+        """Whether ``cmd`` answers a frame further ahead of the newest heard than allowed."""
+        if self.frame_allowance is None or self.newest_frame < 0:
+            return False
+        return (
+            cmd.frame_seq > self.newest_frame + self.frame_allowance
+            or cmd.stamp > self.newest_stamp + self.stamp_allowance
+        )
+
+    def _clamp(self, cmd: Command) -> Command:
+        """``cmd`` scaled into the limits, both speeds by one factor (the same arc)."""
+        scale = min(1.0, self.v_max / abs(cmd.v) if cmd.v else 1.0)
+        scale = min(scale, self.w_max / abs(cmd.w) if cmd.w else 1.0)
+        if scale >= 1.0:
+            return cmd
+        self.clamped += 1
+        v = math.copysign(min(abs(cmd.v) * scale, self.v_max), cmd.v)
+        w = math.copysign(min(abs(cmd.w) * scale, self.w_max), cmd.w)
+        return Command(
+            seq=cmd.seq, stamp=cmd.stamp, frame_seq=cmd.frame_seq, v=v, w=w, sent=cmd.sent
+        )
+
     def _blocked(self) -> ZeroReason | None:
-        """The reason that zeroes any command now (e-stop, disarmed, no agent), or None."""
+        """The reason that zeroes any command now (e-stop, link, disarmed, no agent), or None."""
         if self.estopped:
             return "estopped"
         if not self.armed:
-            return "disarmed"
+            return "link" if self._rearm_seq is not None else "disarmed"
+        if not self.link:
+            return "link"
         if not self.agent_alive:
             return "no_agent"
         return None

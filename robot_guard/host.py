@@ -32,7 +32,7 @@ from fleet.config.schema import Team
 from fleet.wire import dryrun, exits, keys, realtime
 from fleet.wire.robot_start import host_start
 from fleet.wire.runtime import StopFlag
-from robot_guard.guard import DEFAULT_TIMEOUT
+from robot_guard.guard import DEFAULT_LINK_TIMEOUT, DEFAULT_TIMEOUT
 from robot_guard.process import MAX_WAIT, Ros2Out, Served, Summary, ros2_out, serve
 
 log = logging.getLogger(__name__)
@@ -59,6 +59,8 @@ def host_main(
     timeout: float = DEFAULT_TIMEOUT,
     stop: StopFlag | None = None,
     realtime_priority: int | None = None,
+    link_timeout: float = DEFAULT_LINK_TIMEOUT,
+    speed: float = 1.0,
 ) -> list[Summary]:
     """Guard each of ``robots`` (id, its ROS 2 output) until ``stop`` is set; the summaries.
     ``realtime_priority``: as for one guard (:func:`robot_guard.process.main`)."""
@@ -90,6 +92,8 @@ def host_main(
                     wake=wake,
                     commands_from=table,
                     promote=promote,
+                    link_timeout=link_timeout,
+                    speed=speed,
                 )
             )
         try:
@@ -170,5 +174,7 @@ def host_cli(args: argparse.Namespace, robots: Sequence[str], stop_factory: type
         timeout=args.timeout,
         stop=stop,
         realtime_priority=args.realtime,
+        link_timeout=args.link_timeout,
+        speed=args.speed,
     )
     return exits.OK

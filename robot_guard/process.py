@@ -40,11 +40,27 @@ from fleet.config.digest import team_hash
 from fleet.config.schema import Team
 from fleet.wire import dryrun, exits, keys, realtime
 from fleet.wire.argtypes import RobotsAction, positive_float
-from fleet.wire.messages import ENCODING, Command, EStop, GuardState, Inbox, encode
+from fleet.wire.messages import (
+    ENCODING,
+    Command,
+    EStop,
+    FrameHead,
+    GuardState,
+    Inbox,
+    Latch,
+    encode,
+)
 from fleet.wire.robot_start import robot_start
 from fleet.wire.runtime import StopFlag, setup_logging
 from fleet.wire.zsession import add_zenoh_args, zenoh_config
-from robot_guard.guard import DEFAULT_TIMEOUT, HEARTBEAT_PERIODS, Guard, ToBase
+from robot_guard.guard import (
+    DEFAULT_LINK_TIMEOUT,
+    DEFAULT_TIMEOUT,
+    FRAME_ALLOWANCE,
+    HEARTBEAT_PERIODS,
+    Guard,
+    ToBase,
+)
 
 if TYPE_CHECKING:
     from fleet.wire.ros2 import KeyFormat
@@ -52,6 +68,7 @@ if TYPE_CHECKING:
 NAME = "robot-guard"
 MAX_WAIT = 0.05  # s, longest the loop sleeps before it looks at the stop flag again
 STATE_PERIOD = 1.0  # s between two GuardState publications when nothing changes
+SAY_PERIOD = 1.0  # s, the least time between two lines about clamped or refused commands
 
 log = logging.getLogger(__name__)
 
@@ -70,15 +87,20 @@ class Ros2Out(NamedTuple):
 class Summary(NamedTuple):
     forwarded: int  # agent commands passed on
     zeros: int  # zeros sent
-    dropped: int  # malformed commands (and e-stops) dropped
+    dropped: int  # malformed commands (and e-stops, latches, frames) dropped
     excess: int  # agent commands replaced before their slot
     repeats: int = 0  # heartbeats: the current output sent again after a missed period
+    clamped: int = 0  # agent commands scaled into v_max / w_max
+    refused: int = 0  # agent commands whose frame ran ahead of the frames heard
+    links_lost: int = 0  # times the deadman fired (no e-stop latch for --link-timeout)
 
     def line(self) -> str:
         return (
             f"{self.forwarded} commands forwarded, {self.zeros} zeros, "
             f"{self.repeats} heartbeat repeats, "
-            f"{self.dropped} malformed dropped, {self.excess} above the output rate"
+            f"{self.dropped} malformed dropped, {self.excess} above the output rate, "
+            f"{self.clamped} clamped, {self.refused} refused ahead of the frames, "
+            f"{self.links_lost} links lost"
         )
 
 
@@ -108,6 +130,8 @@ class _Node:
         self._status = guard.status()
         self._state_at = -math.inf
         self.planned = -math.inf  # when the clock loop means to wake next (monotonic s)
+        self._said = (0, 0, 0)  # clamped, refused, links lost, as last said
+        self._said_at = -math.inf
 
     def handle(self, event: Callable[[float], ToBase | None]) -> None:
         """Run one event of the guard now; send its output and, if it changed, the state."""
@@ -149,6 +173,27 @@ class _Node:
             self._to_base(out.v, out.w, out.frame_seq, out.stamp)
         if self.guard.status() != self._status:
             self._publish_state(now)
+        counts = (self.guard.clamped, self.guard.refused, self.guard.links_lost)
+        if counts != self._said and now >= self._said_at + SAY_PERIOD:
+            self._say(counts, now)
+
+    def _say(self, counts: tuple[int, int, int], now: float) -> None:
+        """One line about what changed in the last-line counts (at most once a second)."""
+        g = self.guard
+        clamped, refused, lost = (new - old for new, old in zip(counts, self._said, strict=True))
+        if clamped:
+            log.warning(
+                f"{g.robot}: {clamped} commands clamped to v_max {g.v_max:g} m/s, "
+                f"w_max {g.w_max:g} rad/s ({g.clamped} so far)"
+            )
+        if refused:
+            log.warning(
+                f"{g.robot}: {refused} commands refused: frame ahead of the newest heard "
+                f"(seq {g.newest_frame}) ({g.refused} so far)"
+            )
+        if lost:
+            log.warning(f"{g.robot}: {g.why}; base zeroed ({g.links_lost} links lost so far)")
+        self._said, self._said_at = counts, now
 
     def _publish_state(self, now: float) -> None:
         self._status = self.guard.status()
@@ -167,6 +212,8 @@ def main(
     ros2: Ros2Out | None = None,
     stop: StopFlag | None = None,
     realtime_priority: int | None = None,
+    link_timeout: float = DEFAULT_LINK_TIMEOUT,
+    speed: float = 1.0,
 ) -> Summary:
     """Guard ``robot_id``'s base until ``stop`` is set (by default, SIGINT or SIGTERM); with
     ``realtime_priority``, the threads that run the guard at that SCHED_FIFO priority
@@ -183,6 +230,8 @@ def main(
             timeout=timeout,
             ros2=ros2,
             promote=realtime.promoter(realtime_priority, log.warning),
+            link_timeout=link_timeout,
+            speed=speed,
         )
         try:
             _loop(served.node, stop)
@@ -216,6 +265,8 @@ def serve(
     wake: threading.Event | None = None,
     commands_from: dict[str, Callable[[zenoh.Sample], None]] | None = None,
     promote: Callable[[], None] | None = None,
+    link_timeout: float = DEFAULT_LINK_TIMEOUT,
+    speed: float = 1.0,
 ) -> Served:
     """Declare ``robot_id``'s guard on ``session`` (its publishers, subscribers, queryable and
     token, undeclared by ``extra``) and send its first zero and state. ``wake``: the event its
@@ -223,12 +274,25 @@ def serve(
     ``commands_from``: a host's table of command handlers by robot id, fed by the host's one
     subscriber on every robot's ``cmd``; this guard's handler goes there instead of a
     subscriber of its own on ``robots/{id}/cmd``. ``promote``: called first in each thread that
-    runs the guard (``--realtime``)."""
+    runs the guard (``--realtime``). ``link_timeout``: the deadman's (s without the e-stop
+    latch before an armed guard disarms); ``speed``: the simulation time factor (frame stamps
+    run that much faster than the wall clock)."""
     guard = Guard(
-        robot_id, rate=rate, timeout=timeout, start=time.monotonic(), team_hash=team_hash(team)
+        robot_id,
+        rate=rate,
+        timeout=timeout,
+        start=time.monotonic(),
+        team_hash=team_hash(team),
+        v_max=team.control.v_max,
+        w_max=team.control.w_max,
+        link_timeout=link_timeout,
+        frame_allowance=max(1, math.ceil(FRAME_ALLOWANCE * team.rate)),
+        stamp_allowance=FRAME_ALLOWANCE * speed,
     )
     commands: Inbox[Command] = Inbox(Command, log=log.warning)
     estops: Inbox[EStop] = Inbox(EStop, log=log.warning)
+    latches: Inbox[Latch] = Inbox(Latch, log=log.warning)
+    frames: Inbox[FrameHead] = Inbox(FrameHead, log=log.warning)
     encoding = zenoh.Encoding(ENCODING)
     state_key = keys.guard(fleet, robot_id)
     sent = 0
@@ -236,7 +300,8 @@ def serve(
     log.info(
         f"guarding {robot_id!r} of team {team.name!r}, fleet {fleet!r}: commands at {rate:g} Hz, "
         f"heartbeat after {HEARTBEAT_PERIODS / rate * 1e3:.0f} ms without an output, "
-        f"timeout {timeout * 1e3:.0f} ms, disarmed until a go"
+        f"timeout {timeout * 1e3:.0f} ms, link timeout {link_timeout * 1e3:.0f} ms, "
+        f"limits {team.control.v_max:g} m/s and {team.control.w_max:g} rad/s, disarmed until a go"
     )
     base_pub = extra.enter_context(
         session.declare_publisher(keys.base(fleet, robot_id), encoding=encoding)
@@ -279,6 +344,20 @@ def serve(
             word = "e-stop engaged" if estop.engaged else "armed"
             log.info(f"{robot_id}: {word} (seq {estop.seq}): {guard.why}")
 
+    def on_latch(sample: zenoh.Sample) -> None:
+        if sample.kind != zenoh.SampleKind.PUT:
+            return
+        latch = latches.decode(str(sample.key_expr), sample.payload.to_bytes())
+        if latch is not None:
+            node.handle(lambda now: guard.on_latch(latch, now))
+
+    def on_frame(sample: zenoh.Sample) -> None:
+        if sample.kind != zenoh.SampleKind.PUT:
+            return
+        head = frames.decode(str(sample.key_expr), sample.payload.to_bytes())
+        if head is not None:
+            node.handle(lambda now: guard.on_frame(head.seq, head.stamp, now))
+
     def on_query(query: zenoh.Query) -> None:
         query.reply(state_key, encode(node.state()), encoding=encoding)
 
@@ -287,6 +366,8 @@ def serve(
     else:
         commands_from[robot_id] = on_cmd
     extra.enter_context(session.declare_subscriber(keys.estop(fleet), on_estop))
+    extra.enter_context(session.declare_subscriber(keys.latch(fleet), on_latch))
+    extra.enter_context(session.declare_subscriber(keys.frame(fleet), on_frame))
     extra.enter_context(session.declare_queryable(state_key, on_query))
     extra.enter_context(session.liveliness().declare_token(state_key))
     extra.enter_context(
@@ -302,9 +383,12 @@ def serve(
         return Summary(
             guard.forwarded,
             guard.zeros,
-            commands.dropped + estops.dropped,
+            commands.dropped + estops.dropped + latches.dropped + frames.dropped,
             guard.excess,
             guard.repeats,
+            guard.clamped,
+            guard.refused,
+            guard.links_lost,
         )
 
     return Served(node, finish, summary)
@@ -367,6 +451,15 @@ def build_parser() -> argparse.ArgumentParser:
         default=DEFAULT_TIMEOUT,
         metavar="S",
         help=f"s without an agent command before the base gets zero (default: {DEFAULT_TIMEOUT})",
+    )
+    parser.add_argument(
+        "--link-timeout",
+        type=positive_float,
+        default=DEFAULT_LINK_TIMEOUT,
+        metavar="S",
+        help="the deadman: s without the e-stop latch (fleet router's heartbeat, 20 Hz) before "
+        "an armed guard zeroes its base and disarms; it arms again only under the same go "
+        f"(default: {DEFAULT_LINK_TIMEOUT})",
     )
     parser.add_argument(
         "--rate",
@@ -528,6 +621,8 @@ def cli(argv: Sequence[str] | None = None) -> int:
             ros2=ros2,
             stop=stop,
             realtime_priority=args.realtime,
+            link_timeout=args.link_timeout,
+            speed=args.speed,
         )
     except zenoh.ZError as err:
         log.error(f"zenoh: {err}")

@@ -43,6 +43,7 @@ import zenoh
 from hypothesis import settings
 
 from fleet.bench.transport import free_port
+from fleet.live import latch
 from fleet.wire import realtime
 from tests.live.netns import REQUIRE, required
 
@@ -110,7 +111,7 @@ class Router:
 @pytest.fixture(scope="session")
 def zenoh_router() -> Iterator[Router]:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    with zenoh.open(router_config(endpoint)) as session:
+    with zenoh.open(router_config(endpoint)) as session, latch.hold(session):
         yield Router(endpoint, session)
 
 

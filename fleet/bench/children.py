@@ -17,6 +17,7 @@ from typing import IO, Protocol, TypeVar
 
 import zenoh
 
+from fleet.live import latch
 from fleet.wire.zsession import zenoh_config
 
 T = TypeVar("T")
@@ -139,10 +140,11 @@ def open_when_up(config: zenoh.Config, timeout: float = 15.0) -> zenoh.Session:
 @contextlib.contextmanager
 def local_router() -> Iterator[tuple[str, zenoh.Session]]:
     """A Zenoh router in this process on a free loopback port, scouting off: its endpoint (for
-    children's ``--connect``) and its session (to publish and subscribe from the benchmark)."""
+    children's ``--connect``) and its session (to publish and subscribe from the benchmark); it
+    holds the e-stop latch, as ``fleet router`` does (the guards' deadman)."""
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
     config = zenoh_config(mode="router", listen=[endpoint], multicast_scouting=False)
-    with zenoh.open(config) as session:
+    with zenoh.open(config) as session, latch.hold(session):
         yield endpoint, session

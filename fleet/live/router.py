@@ -1,4 +1,5 @@
-"""``fleet router``: a Zenoh router alone, for multi-machine setups (and for ``fleet up``).
+"""``fleet router``: a Zenoh router alone, for multi-machine setups (and for ``fleet up``), and
+the e-stop latch holder (:mod:`fleet.live.latch`): the guards' deadman heartbeat.
 
 zenoh-python runs as a router with ``mode: "router"``; there is no zenohd on PyPI or Debian.
 With ``--tls DIR`` it is the fleet's secured router: ``DIR/router.json5`` (written by ``fleet
@@ -16,6 +17,7 @@ from pathlib import Path
 
 import zenoh
 
+from fleet.live import latch
 from fleet.security.keydir import ROUTER_CONFIG
 from fleet.security.names import ROUTER as ROUTER_MEMBER
 from fleet.wire import exits
@@ -70,8 +72,10 @@ def main(config: zenoh.Config, listen: Sequence[str], *, stop: StopFlag | None =
     """Run a router opened from ``config`` (listening on ``listen``) until ``stop`` is set (by
     default, SIGINT or SIGTERM); the exit status."""
     stop = stop if stop is not None else StopFlag()
-    with zenoh.open(config) as session:
-        log.info(f"listening on {', '.join(listen)} (zid {session.zid()})")
+    with zenoh.open(config) as session, latch.hold(session):
+        log.info(
+            f"listening on {', '.join(listen)} (zid {session.zid()}), holding the e-stop latch"
+        )
         while not stop.wait(3600.0):
             pass
     log.info("stopped")

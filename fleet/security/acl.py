@@ -108,6 +108,8 @@ def grants(team: Team, fleet: str, robots: Sequence[str] | None = None) -> dict[
         OPERATOR: [  # fleet stop / go; fleet status (reads, never holds a token)
             Grant("put", keys.estop(fleet)),
             Grant("query", keys.all_guards(fleet)),
+            Grant("query", keys.latch(fleet)),  # what the latch holds for the unreachable
+            Grant("subscribe", keys.latch(fleet)),
             Grant("watch", keys.all_guards(fleet)),
             Grant("watch", keys.all_alive(fleet)),
             Grant("watch", keys.recorder_alive(fleet)),
@@ -137,6 +139,8 @@ def grants(team: Team, fleet: str, robots: Sequence[str] | None = None) -> dict[
             Grant("asked", keys.all_guards(fleet)),
             Grant("subscribe", keys.cmd(fleet, r)),
             Grant("subscribe", keys.estop(fleet)),
+            Grant("subscribe", keys.latch(fleet)),  # the latch holder's heartbeat: the deadman
+            Grant("subscribe", keys.frame(fleet)),  # seq and stamp: the bound on commands
             Grant("watch", keys.alive(fleet, r)),
         ]
     return out

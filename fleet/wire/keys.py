@@ -11,6 +11,8 @@ Everything of one fleet lives under ``fleet/{fleet}/``:
 - ``robots/{id}/guard``: the guard's ``GuardState`` (published on change, and answered to a
   query), and the liveliness token the guard holds while it runs
 - ``estop``: the operator's ``EStop`` (``fleet stop`` / ``fleet go``)
+- ``estop/latch``: the latched e-stop state (``Latch``), put by the latch holder (``fleet
+  router``) as a heartbeat and answered to a query: the guards' deadman
 - ``recorder/alive``: liveliness token held by ``fleet record`` once it subscribes
 """
 
@@ -73,6 +75,24 @@ def guard(fleet: str, robot: str) -> str:
 
 def estop(fleet: str) -> str:
     return f"{prefix(fleet)}/estop"
+
+
+def latch(fleet: str) -> str:
+    """The latched e-stop state (a heartbeat, and a queryable)."""
+    return f"{prefix(fleet)}/estop/latch"
+
+
+ALL_ESTOPS = f"{ROOT}/*/estop"
+"""Every fleet's e-stop key: what the latch holder subscribes to."""
+ALL_LATCHES = f"{ROOT}/*/estop/latch"
+
+
+def fleet_of(key: str) -> str | None:
+    """The fleet name in ``fleet/{fleet}/...``, or None for another key."""
+    parts = key.split("/")
+    if len(parts) >= 3 and parts[0] == ROOT:
+        return parts[1]
+    return None
 
 
 def all_bases(fleet: str) -> str:

@@ -23,8 +23,11 @@ Kind = Literal["robot", "target"]
 Status = Literal[
     "ok", "stale", "missing", "invalid", "no_targets", "fault", "stopped", "estopped", "inactive"
 ]
-ZeroReason = Literal["disarmed", "estopped", "no_agent", "timeout", "malformed", "stopping", ""]
-"""Why a guard sends zero to its base ("" while it passes the agent's commands on)."""
+ZeroReason = Literal[
+    "disarmed", "estopped", "no_agent", "timeout", "malformed", "stopping", "link", ""
+]
+"""Why a guard sends zero to its base ("" while it passes the agent's commands on); "link":
+nothing heard from the e-stop latch for ``--link-timeout`` (the guard's deadman)."""
 
 
 def _finite(owner: str, **values: float) -> None:
@@ -70,6 +73,14 @@ class Frame(msgspec.Struct, frozen=True, kw_only=True):
     def __post_init__(self) -> None:
         if not math.isfinite(self.stamp + self.sent):
             _finite("frame", stamp=self.stamp, sent=self.sent)
+
+
+class FrameHead(msgspec.Struct, frozen=True, kw_only=True):
+    """A :class:`Frame` read for its ``seq`` and ``stamp`` only (its bodies skipped): what a
+    guard needs of the frames to bound the commands it passes."""
+
+    seq: int
+    stamp: float
 
 
 class Command(msgspec.Struct, frozen=True, kw_only=True):
@@ -159,16 +170,47 @@ class GuardState(msgspec.Struct, frozen=True, kw_only=True):
     sent: float = 0.0
     schema: int = SCHEMA
     team_hash: str = ""  # the hash of the guard's fleet file (fleet.config.digest); "": unknown
+    # The guard as the last line (added later, so defaulted and last).
+    clamped: int = 0  # agent commands clamped to the robot's v_max / w_max
+    refused: int = 0  # agent commands refused: their frame_seq or stamp ran ahead of the frames
+    link: bool = False  # the e-stop latch is heard (the deadman holds while False and armed)
 
 
-M = TypeVar("M", Frame, Command, Telemetry, EStop, GuardState)
+class Latch(msgspec.Struct, frozen=True, kw_only=True):
+    """``fleet/{fleet}/estop/latch``: the latched e-stop state, put by the latch holder (``fleet
+    router``) at :data:`LATCH_RATE` Hz, and answered to a query on the same key.
+
+    ``stops`` holds, for every robot, the newest :class:`EStop` that names it (or every robot):
+    the newest all-robots one, and each robot-named one newer than it. A guard takes its own
+    robot's (:meth:`for_robot`); hearing no latch for ``--link-timeout`` is its deadman."""
+
+    fleet: str
+    stops: list[EStop] = []
+    seq: int = 0  # the holder's heartbeat count, from 1
+    holder: str = ""  # the holder's Zenoh id: a new one after a router restart
+    sent: float = 0.0  # s, wall clock
+    schema: int = SCHEMA
+
+    def for_robot(self, robot: str) -> EStop | None:
+        """The newest stop or go that names ``robot`` (or every robot), or None."""
+        best: EStop | None = None
+        for stop in self.stops:
+            if (not stop.robots or robot in stop.robots) and (best is None or stop.seq > best.seq):
+                best = stop
+        return best
+
+
+LATCH_RATE = 20.0  # Hz, the latch holder's heartbeat
+
+
+M = TypeVar("M", Frame, FrameHead, Command, Telemetry, EStop, GuardState, Latch)
 LogFn = Callable[[str], None]
 """Where a component says something: a logger's method (``log.warning``), or a test's list."""
 
 _ENCODER = msgspec.msgpack.Encoder()
 
 
-def encode(message: Frame | Command | Telemetry | EStop | GuardState) -> bytes:
+def encode(message: Frame | Command | Telemetry | EStop | GuardState | Latch) -> bytes:
     return _ENCODER.encode(message)
 
 

@@ -1,0 +1,253 @@
+"""The guard as the last line (robot_guard.guard), on an injected clock: the deadman on the
+e-stop latch, a stop learnt from the latch, the re-arm under the same go only, the speed
+limits, and the commands that run ahead of the frames."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from fleet.wire.messages import Command, EStop, Latch
+from robot_guard.guard import RELINK, Guard
+
+RATE = 50.0
+LINK = 0.5  # s, the deadman's timeout in these tests
+V_MAX, W_MAX = 0.26, 1.82  # TurtleBot3 Waffle Pi
+
+
+def cmd(frame_seq: int, v: float = 0.1, w: float = 0.2, stamp: float | None = None) -> Command:
+    at = frame_seq * 0.02 if stamp is None else stamp
+    return Command(seq=frame_seq, stamp=at, frame_seq=frame_seq, v=v, w=w)
+
+
+def go(seq: int, robots: list[str] | None = None) -> EStop:
+    return EStop(seq=seq, stamp=0.0, engaged=False, robots=robots or [])
+
+
+def stop(seq: int, robots: list[str] | None = None) -> EStop:
+    return EStop(seq=seq, stamp=0.0, engaged=True, robots=robots or [], why="test stop")
+
+
+def latch(*stops: EStop) -> Latch:
+    return Latch(fleet="f", stops=list(stops))
+
+
+def linked_guard(robot: str = "r1") -> Guard:
+    """Armed under go seq 10 at t = 0, the latch heard at t = 0 and holding that go."""
+    g = Guard(robot, rate=RATE, timeout=0.25, start=0.0, link_timeout=LINK)
+    g.tick(0.0)
+    g.on_agent(True, 0.0)
+    g.on_estop(go(10), 0.0)
+    g.on_latch(latch(go(10)), 0.0)
+    return g
+
+
+def beats(g: Guard, held: Latch, start: float, end: float, period: float = 0.05) -> None:
+    """The latch heard every ``period`` s from ``start`` to ``end``, and once more (rounding)."""
+    for k in range(round((end - start) / period) + 2):
+        g.on_latch(held, start + k * period)
+
+
+def test_with_the_latch_heard_an_armed_guard_drives() -> None:
+    g = linked_guard()
+    beats(g, latch(go(10)), 0.05, 1.0)
+    out = g.on_command(cmd(50), 1.0)
+    assert out is not None
+    assert (out.v, out.zero) == (0.1, "")
+
+
+def test_no_latch_for_the_link_timeout_zeroes_and_disarms_from_the_clock() -> None:
+    g = linked_guard()
+    g.on_command(cmd(1), 0.1)
+    assert g.wake_at() <= LINK  # the clock loop wakes for the deadman
+    g.tick(0.49)  # the command's timeout, not the deadman
+    assert (g.armed, g.zero) == (True, "timeout")
+    out = g.tick(LINK + 0.01)
+    assert out is not None
+    assert (out.v, out.w, out.zero) == (0.0, 0.0, "link")
+    assert (g.armed, g.link, g.links_lost) == (False, False, 1)
+    assert "link lost" in g.why
+
+
+def test_a_resumed_guard_zeroes_before_it_passes_a_queued_command() -> None:
+    """Frozen 12 s: the first thing it does on waking is a command queued during the freeze;
+    the deadman is checked first, so the command never drives."""
+    g = linked_guard()
+    g.on_command(cmd(1), 0.01)
+    out = g.on_command(cmd(2), 12.0)
+    assert out is not None
+    assert out.zero == "link"
+    assert g.forwarded == 1  # only the command before the freeze
+
+
+def test_a_burst_of_queued_heartbeats_does_not_bring_the_link_back() -> None:
+    g = linked_guard()
+    g.tick(1.0)  # the link went
+    for k in range(20):  # heartbeats queued during a freeze, delivered within 2 ms
+        g.on_latch(latch(go(10)), 1.0 + k * 1e-4)
+    assert (g.link, g.armed) == (False, False)
+    before = g.forwarded
+    g.on_command(cmd(60), 1.003)
+    out = g.tick(1.05)
+    assert out is not None
+    assert (out.zero, g.forwarded) == ("link", before)
+
+
+def test_the_link_back_re_arms_under_the_same_go() -> None:
+    g = linked_guard()
+    g.tick(1.0)
+    assert g.zero == "link"
+    beats(g, latch(go(10)), 2.0, 2.0 + RELINK)
+    assert (g.link, g.armed) == (True, True)
+    assert "armed under go seq 10" in g.why
+    out = g.on_command(cmd(200), 2.3)
+    assert out is not None
+    assert out.zero == ""
+
+
+def test_a_stop_missed_during_the_cut_is_applied_from_the_latch() -> None:
+    g = linked_guard()
+    g.tick(1.0)
+    beats(g, latch(go(10), stop(20)), 2.0, 2.0 + RELINK)
+    assert (g.estopped, g.armed, g.estop_seq, g.zero) == (True, False, 20, "estopped")
+    out = g.on_command(cmd(300), 2.5)
+    assert out is not None
+    assert out.zero == "estopped"
+
+
+def test_a_stop_in_the_latch_is_applied_even_without_a_cut() -> None:
+    """The operator's put never reached this guard, but the latch's heartbeat does."""
+    g = linked_guard()
+    out = g.on_latch(latch(stop(11, ["r1"])), 0.05)
+    assert out is not None
+    assert (out.zero, g.estop_seq) == ("estopped", 11)
+
+
+def test_a_go_missed_during_the_cut_does_not_arm() -> None:
+    g = linked_guard()
+    g.tick(1.0)
+    beats(g, latch(go(30)), 2.0, 2.0 + RELINK)  # a newer go this guard never confirmed
+    assert (g.link, g.armed, g.zero) == (True, False, "disarmed")
+    assert "a new fleet go arms it" in g.why
+
+
+def test_an_empty_latch_after_a_router_restart_does_not_arm() -> None:
+    g = linked_guard()
+    g.tick(1.0)
+    beats(g, latch(), 2.0, 2.0 + RELINK)
+    assert (g.link, g.armed) == (True, False)
+
+
+def test_the_latch_never_arms_a_guard_that_was_not_armed() -> None:
+    g = Guard("r1", rate=RATE, start=0.0, link_timeout=LINK)
+    g.on_agent(True, 0.0)
+    beats(g, latch(go(10)), 0.0, 1.0)
+    out = g.on_command(cmd(20), 1.0)
+    assert out is not None
+    assert (g.armed, out.zero) == (False, "disarmed")
+
+
+def test_a_go_heard_while_the_link_is_down_waits_for_the_link() -> None:
+    g = linked_guard()
+    g.tick(1.0)
+    g.on_estop(go(40), 1.1)  # the operator's go reaches it, the latch does not yet
+    out = g.on_command(cmd(100), 1.15)
+    assert g.armed
+    assert out is not None
+    assert out.zero == "link"
+    beats(g, latch(go(40)), 1.2, 1.2 + RELINK)
+    out = g.on_command(cmd(101), 1.5)
+    assert out is not None
+    assert out.zero == ""
+
+
+def test_a_guard_without_a_link_timeout_has_no_deadman() -> None:
+    g = Guard("r1", rate=RATE, start=0.0)
+    g.on_agent(True, 0.0)
+    g.on_estop(go(1), 0.0)
+    out = g.on_command(cmd(1), 100.0)
+    assert out is not None
+    assert out.zero == ""
+
+
+def test_a_command_beyond_the_limits_is_scaled_into_them_on_its_arc() -> None:
+    g = Guard("r1", rate=RATE, start=0.0, v_max=V_MAX, w_max=W_MAX)
+    g.on_agent(True, 0.0)
+    g.on_estop(go(1), 0.0)
+    out = g.on_command(cmd(1, v=5.0, w=20.0), 0.1)
+    assert out is not None
+    assert abs(out.v) <= V_MAX
+    assert abs(out.w) <= W_MAX
+    assert out.v / out.w == pytest.approx(5.0 / 20.0)  # the same arc, slower
+    assert g.clamped == 1
+    assert g.state().clamped == 1
+
+
+finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)
+
+
+@given(st.lists(st.tuples(finite, finite, st.floats(min_value=0.0, max_value=0.05)), max_size=60))
+def test_nothing_above_the_limits_reaches_the_base(
+    stream: list[tuple[float, float, float]],
+) -> None:
+    g = Guard("r1", rate=RATE, start=0.0, v_max=V_MAX, w_max=W_MAX)
+    g.on_agent(True, 0.0)
+    g.on_estop(go(1), 0.0)
+    t, outs = 0.0, []
+    for k, (v, w, dt) in enumerate(stream):
+        t += dt
+        outs.append(g.on_command(cmd(k, v=v, w=w), t))
+        outs.append(g.tick(t))
+    sent = [o for o in outs if o is not None]
+    assert all(abs(o.v) <= V_MAX and abs(o.w) <= W_MAX for o in sent)
+    over = sum(1 for v, w, _ in stream if abs(v) > V_MAX or abs(w) > W_MAX)
+    assert g.clamped == over
+
+
+def frame_guard() -> Guard:
+    g = Guard("r1", rate=RATE, start=0.0, frame_allowance=50, stamp_allowance=1.0)
+    g.on_agent(True, 0.0)
+    g.on_estop(go(1), 0.0)
+    return g
+
+
+def test_a_command_ahead_of_the_frames_is_refused_and_changes_nothing() -> None:
+    g = frame_guard()
+    g.on_frame(100, 2.0, 0.0)
+    driving = g.on_command(cmd(100, stamp=2.0), 0.01)
+    assert driving is not None
+    assert driving.zero == ""
+    assert g.on_command(cmd(987654321, v=0.2, stamp=2.0), 0.02) is None
+    assert g.on_command(cmd(101, v=0.2, stamp=1e9), 0.03) is None  # a stamp far ahead
+    assert g.refused == 2
+    assert g.state().refused == 2
+    later = g.on_command(cmd(101, v=0.15, stamp=2.02), 0.04)  # the agent's next one
+    assert later is not None
+    assert (later.v, later.frame_seq) == (0.15, 101)
+
+
+def test_a_command_a_little_ahead_of_the_frames_heard_passes() -> None:
+    """The agent may answer a frame before the guard hears it: the allowance."""
+    g = frame_guard()
+    g.on_frame(100, 2.0, 0.0)
+    out = g.on_command(cmd(103, stamp=2.06), 0.01)
+    assert out is not None
+    assert out.zero == ""
+    assert g.refused == 0
+
+
+def test_before_any_frame_there_is_no_bound() -> None:
+    g = frame_guard()
+    out = g.on_command(cmd(5000), 0.01)
+    assert out is not None
+    assert out.zero == ""
+
+
+def test_bad_limits_are_refused() -> None:
+    with pytest.raises(ValueError, match="v_max"):
+        Guard("r1", rate=RATE, v_max=0.0)
+    with pytest.raises(ValueError, match="link_timeout"):
+        Guard("r1", rate=RATE, link_timeout=math.nan)
