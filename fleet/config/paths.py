@@ -76,7 +76,7 @@ class TargetPaths:
             raise ValueError("t must not be NaN")
         else:
             j = bisect.bisect_right(times, t) - 1  # times[j] <= t < times[j + 1]
-            out = self._table[j] + (t - times[j]) * self._slope[j]
+            out = np.asarray(self._table[j] + (t - times[j]) * self._slope[j], dtype=np.float64)
         return out
 
 

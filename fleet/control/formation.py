@@ -25,7 +25,8 @@ def reference_positions(n_robots: int, d0: float) -> FloatArray:
     if not d0 > 0.0:
         raise ValueError(f"reference_positions: d0 must be > 0, got {d0}")
     angles = 2.0 * np.pi * np.arange(1, n_robots + 1) / n_robots
-    return d0 * np.column_stack((np.cos(angles), np.sin(angles)))
+    positions: FloatArray = d0 * np.column_stack((np.cos(angles), np.sin(angles)))
+    return positions
 
 
 def active_members(active: Mask, slots: Sequence[int] | None = None) -> tuple[int, ...]:
