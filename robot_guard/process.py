@@ -348,8 +348,14 @@ def serve(
         if sample.kind != zenoh.SampleKind.PUT:
             return
         latch = latches.decode(str(sample.key_expr), sample.payload.to_bytes())
-        if latch is not None:
-            node.handle(lambda now: guard.on_latch(latch, now))
+        if latch is None:
+            return
+        before = guard.estop_seq
+        node.handle(lambda now: guard.on_latch(latch, now))
+        if guard.estop_seq != before:
+            log.info(
+                f"{robot_id}: e-stop engaged from the latch (seq {guard.estop_seq}): {guard.why}"
+            )
 
     def on_frame(sample: zenoh.Sample) -> None:
         if sample.kind != zenoh.SampleKind.PUT:

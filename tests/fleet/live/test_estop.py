@@ -13,7 +13,7 @@ import msgspec
 
 from fleet.live.estop import MAX_ROUND, Outcome, applied, make_estop, send
 from fleet.wire import keys
-from fleet.wire.messages import EStop, GuardState, ZeroReason
+from fleet.wire.messages import EStop, GuardState, Latch, ZeroReason
 from tests.conftest import ROOT
 
 
@@ -44,8 +44,52 @@ def test_the_lines_name_each_robot_and_what_is_missing() -> None:
     assert outcome.lines() == [
         "r1: armed (guard: timeout, 'w')",
         "r2: NOT armed: guard says armed=False, e-stop seq 4 < 5",
-        "r3: no answer from its guard",
+        "r3: NOT armed: its guard did not answer (frozen, cut off or not running)",
         "not confirmed: r2, r3",
+        "the team is unknown (no --team, no mocap frame heard): only the guards heard were asked",
+    ]
+
+
+TEAM = ("r1", "r2", "r3")
+
+
+def test_a_robot_outside_the_team_is_named_as_such_and_fails() -> None:
+    stop = EStop(seq=5, stamp=0.0, engaged=True, robots=["r1", "r9"])
+    states = {"r1": _state("r1", False, 5, "estopped")}
+    outcome = Outcome(stop, states, ["r1"], team=TEAM, team_from="the fleet file")
+    assert not outcome.ok()
+    assert outcome.unconfirmed() == ["r9"]
+    assert outcome.lines() == [
+        "r1: stopped (guard: estopped, 'w')",
+        "r9: NOT stopped: not in the team (r1, r2, r3, from the fleet file)",
+        "not confirmed: r9",
+    ]
+
+
+def test_a_silent_guard_is_named_with_what_the_latch_holds() -> None:
+    stop = EStop(seq=5, stamp=0.0, engaged=True)
+    states = {"r1": _state("r1", False, 5, "estopped")}
+    held = Latch(fleet="f", stops=[stop])
+    for latch, tail in (
+        (held, "the latch holds the stop: it stays stopped when its guard is back"),
+        (None, "no latch holder heard (fleet router): nothing holds the stop for it"),
+        (Latch(fleet="f"), "the latch holder does not hold this stop yet"),
+    ):
+        outcome = Outcome(stop, states, ["r1", "r2"], team=("r1", "r2"), latch=latch)
+        assert outcome.lines()[1:] == [
+            f"r2: NOT stopped: its guard did not answer (frozen, cut off or not running); {tail}",
+            "not confirmed: r2",
+        ]
+
+
+def test_nothing_of_the_fleet_heard_is_its_own_line() -> None:
+    outcome = Outcome(
+        EStop(seq=5, stamp=0.0, engaged=True), {}, [], heard=False, fleet="lab", where="tcp/x:1"
+    )
+    assert not outcome.ok()
+    assert outcome.lines() == [
+        "no fleet 'lab' heard at tcp/x:1: no guard, no mocap frame; nothing confirmed "
+        "(check --fleet and --connect)"
     ]
 
 
@@ -61,7 +105,7 @@ def test_fleet_stop_does_not_import_the_rest_of_fleet() -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60
     )
     assert json.loads(run.stdout.splitlines()[-1]) == [1, []]
-    assert "no guard answered at all" in run.stdout
+    assert "no fleet 'default' heard at tcp/127.0.0.1:1" in run.stdout
 
 
 class _Reply:
@@ -91,6 +135,10 @@ class _SlowFleet:
     @contextlib.contextmanager
     def declare_publisher(self, key: str, encoding: object) -> Iterator[_SlowFleet]:
         yield self
+
+    @contextlib.contextmanager
+    def declare_subscriber(self, key: str, handler: object) -> Iterator[None]:
+        yield None  # no frames, no latch
 
     def put(self, payload: bytes) -> None:
         self.round += 1
@@ -165,3 +213,14 @@ def test_rounds_that_hear_no_guard_do_not_end_the_wait() -> None:
     session = _LateFleet("f")
     outcome = send(session, "f", make_estop(False, ()), timeout=30.0)  # type: ignore[arg-type]
     assert outcome.confirmed() == ["r1", "r2"]
+
+
+def test_with_the_team_known_every_robot_of_it_must_answer() -> None:
+    """r3 is in the fleet file but its guard is never heard: the go is not done, and says so."""
+    session = _SlowReplies("f")
+    outcome = send(  # type: ignore[arg-type]
+        session, "f", make_estop(False, ()), timeout=1.0, team=("r1", "r2", "r3")
+    )
+    assert outcome.targets == ["r1", "r2", "r3"]
+    assert (outcome.confirmed(), outcome.unconfirmed()) == (["r1", "r2"], ["r3"])
+    assert not outcome.ok()
