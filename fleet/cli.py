@@ -382,16 +382,23 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from fleet.bench.faults import bench_faults
 
         trials = 100 if args.trials is None else args.trials
-        if trials < 1 or args.reform_trials < 0:
+        if trials < 0 or args.reform_trials < 0 or args.stop_trials < 0:
             print(
-                "fleet bench faults: --trials must be >= 1, --reform-trials >= 0", file=sys.stderr
+                "fleet bench faults: --trials, --reform-trials and --stop-trials must be >= 0",
+                file=sys.stderr,
             )
             return exits.USAGE
         robots = 7 if args.robots is None else args.robots
         if robots < 3:
             print("fleet bench faults: --robots must be >= 3", file=sys.stderr)
             return exits.USAGE
-        result = bench_faults(trials, args.reform_trials, robots, guard_nice=args.guard_nice)
+        result = bench_faults(
+            trials,
+            args.reform_trials,
+            robots,
+            guard_nice=args.guard_nice,
+            stop_trials=args.stop_trials,
+        )
     elif args.what == "sim":
         from fleet.bench.sim import bench_sim
 
@@ -717,6 +724,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=5,
         metavar="R",
         help="faults: kills that also time the re-formation, 5-15 s each (default 5)",
+    )
+    bench.add_argument(
+        "--stop-trials",
+        type=int,
+        default=30,
+        metavar="S",
+        help="faults: missed stops, a guard frozen during fleet stop (default 30)",
     )
     bench.add_argument(
         "--robots",

@@ -18,6 +18,12 @@ Then, ``trials`` times each:
   active set, in the agents' slots) is ≤ 0.02 rad. The agent is then restarted; the trial goes
   on once the robot is in ``Frame.active`` and drives again (and, on reform trials, once the
   whole team re-formed: ``rejoin_s``).
+- **missed stop** (``--stop-trials``, after the rest): ``SIGSTOP`` of a random robot's
+  *guard*, ``fleet stop`` of every robot while it is frozen (it must be named, unconfirmed and
+  latched), ``SIGCONT`` after 1.5 s (beyond its ``--link-timeout``): its guard must come back
+  e-stopped (``missed_stop_to_estopped_s``), and its base must get no non-zero command in the
+  next second while its agent commands all along (``missed_stop_drove``: target 0); then a
+  go for all, confirmed.
 - **freeze**: ``SIGSTOP`` of a random agent. ``freeze_to_zero_ms``: to the first zero at its
   base (the guard's ``--timeout``, 0.25 s by default); then ``SIGCONT`` and the wait until it
   drives again.
@@ -32,6 +38,7 @@ trials; re-formation ≤ 15 s.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import random
@@ -59,7 +66,7 @@ from fleet.control.formation import reference_positions
 from fleet.eval.metrics import REFORMED_E_A, FrameMeter
 from fleet.live.estop import make_estop, send
 from fleet.wire import keys
-from fleet.wire.messages import Command, Frame
+from fleet.wire.messages import Command, Frame, GuardState
 from robot_guard.guard import DEFAULT_TIMEOUT
 
 START = 90.0  # s, bound on the fleet's start-up and on an agent's restart (2 busy cores)
@@ -267,6 +274,65 @@ def _arm(session: zenoh.Session, fleet: str, robots: Sequence[str]) -> None:
             raise TimeoutError("the guards did not confirm the go")
 
 
+MISSED_FREEZE = 1.5  # s a guard stays frozen in a missed-stop trial: beyond its link timeout
+MISSED_WATCH = 1.0  # s its base is watched once it knows of the stop
+
+
+class MissedStop:
+    """One missed-stop trial's outcome: the stop's confirmations, what the guard did after."""
+
+    def __init__(self, unconfirmed: bool, latched: bool, to_estopped: float, drove: bool) -> None:
+        self.unconfirmed = unconfirmed  # fleet stop named the frozen robot's guard as silent
+        self.latched = latched  # ... and said the latch holds the stop for it
+        self.to_estopped = to_estopped  # s from the resume to its guard's state "estopped"
+        self.drove = drove  # its base was sent a non-zero command after the resume
+
+
+def _guard_zero(session: zenoh.Session, fleet: str, robot: str) -> str | None:
+    """The zero reason ``robot``'s guard answers a query with, or None for no answer."""
+    decoder = msgspec.msgpack.Decoder(GuardState)
+    for reply in session.get(keys.guard(fleet, robot), timeout=0.5):
+        if reply.ok is not None:
+            with contextlib.suppress(msgspec.DecodeError, msgspec.ValidationError):
+                return decoder.decode(reply.ok.payload.to_bytes()).zero
+    return None
+
+
+def missed_stop_trial(
+    session: zenoh.Session,
+    fleet: str,
+    robots: Sequence[str],
+    victim: str,
+    guard: Child,
+    watch: _Watch,
+) -> MissedStop:
+    """Freeze ``victim``'s guard (SIGSTOP), stop every robot while it is frozen, resume it:
+    fleet stop must name it (latched), and its base must never drive again until a go."""
+    guard.signal(signal.SIGSTOP)
+    frozen = time.monotonic()
+    try:
+        outcome = send(
+            session, fleet, make_estop(True, (), "bench: missed stop"), timeout=1.0, team=robots
+        )
+        time.sleep(max(0.0, MISSED_FREEZE - (time.monotonic() - frozen)))  # the fault itself
+    finally:
+        resumed, resumed_at = time.time(), time.monotonic()
+        guard.signal(signal.SIGCONT)
+    wait_until(
+        lambda: _guard_zero(session, fleet, victim) == "estopped",
+        START,
+        f"{victim}'s guard e-stopped after the resume",
+    )
+    to_estopped = time.monotonic() - resumed_at
+    time.sleep(MISSED_WATCH)  # its agent goes on commanding all along: nothing may drive
+    return MissedStop(
+        victim in outcome.unconfirmed(),
+        outcome.latched(victim),
+        to_estopped,
+        watch.driving(victim, resumed),
+    )
+
+
 def bench_faults(
     trials: int = 100,
     reform_trials: int = 5,
@@ -274,9 +340,11 @@ def bench_faults(
     seed: int = 1,
     progress: Callable[[str], None] | None = None,
     guard_nice: int | None = None,
+    stop_trials: int = 30,
 ) -> dict[str, object]:
     """Kill and freeze random agents of a live fleet ``trials`` times each (see the module
-    doc); ``progress`` gets a line per trial; ``guard_nice``: the guards' niceness."""
+    doc); ``progress`` gets a line per trial; ``guard_nice``: the guards' niceness;
+    ``stop_trials``: missed-stop trials (a guard frozen during fleet stop), after the rest."""
     robots = [f"r{k}" for k in range(1, n_robots + 1)]
     rng = random.Random(seed)
     kill_zero: list[float] = []
@@ -307,8 +375,9 @@ def bench_faults(
 
         kids.start("-m", "mocap_bridge", "--source", "sim", "--team", str(path), *common)
         agents: dict[str, Child] = {}
+        guards: dict[str, Child] = {}
         for r in robots:
-            kids.start(
+            guards[r] = kids.start(
                 "-m", "robot_guard", str(path), "--robot", r, *common,
                 prefix=nice_prefix(guard_nice),
             )  # fmt: skip
@@ -384,6 +453,21 @@ def bench_faults(
                     f"{kill_still[-1]:.1f} ms, freeze {freeze_zero[-1]:.1f} ms"
                     + (f", reform {reform[-1]:.2f} s, rejoin {rejoin[-1]:.2f} s" if measure else "")
                 )
+        missed: list[MissedStop] = []
+        for trial in range(stop_trials):
+            victim = rng.choice(robots)
+            watch.mark()
+            ready(victim, "before the missed stop")
+            missed.append(missed_stop_trial(session, fleet, robots, victim, guards[victim], watch))
+            _arm(session, fleet, robots)
+            ready(victim, "after the go")
+            if progress is not None:
+                m = missed[-1]
+                progress(
+                    f"missed stop {trial + 1}/{stop_trials} ({victim}): named "
+                    f"{m.unconfirmed}, latched {m.latched}, e-stopped {m.to_estopped:.2f} s "
+                    f"after the resume, drove {m.drove}"
+                )
     return summary(
         trials,
         kill_zero,
@@ -401,6 +485,11 @@ def bench_faults(
         reform_trials=len(reform),
         robots=n_robots,
         guard_nice=guard_nice,
+        missed_stop_trials=len(missed),
+        missed_stop_drove=sum(m.drove for m in missed),
+        missed_stop_named=sum(m.unconfirmed for m in missed),
+        missed_stop_latched=sum(m.latched for m in missed),
+        missed_stop_to_estopped_s=figures([m.to_estopped for m in missed], 2),
         malformed=watch.malformed,
         wall_s=round(time.monotonic() - began, 1),
     )
@@ -410,6 +499,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """``--trials`` and ``--reform-trials``, as ``fleet bench`` has them."""
     parser.add_argument(
         "--trials", type=int, default=100, help="faults: kills and freezes, each (default 100)"
+    )
+    parser.add_argument(
+        "--stop-trials",
+        type=int,
+        default=30,
+        metavar="S",
+        help="faults: missed stops, a guard frozen during fleet stop (default 30)",
     )
     parser.add_argument(
         "--reform-trials",
@@ -430,8 +526,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--guard-nice", type=int, metavar="N", help="the guards' niceness (negative needs root)"
     )
     args = parser.parse_args(argv)
-    if args.trials < 1 or args.reform_trials < 0 or args.robots < 3:
-        parser.error("--trials must be ≥ 1, --reform-trials ≥ 0 and --robots ≥ 3")
+    if args.trials < 0 or args.reform_trials < 0 or args.stop_trials < 0 or args.robots < 3:
+        parser.error("--trials, --reform-trials and --stop-trials must be ≥ 0, --robots ≥ 3")
 
     def say(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
@@ -443,6 +539,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.seed,
         say if args.verbose else None,
         args.guard_nice,
+        args.stop_trials,
     )
     print(json.dumps(result, indent=2))
     return 0

@@ -17,7 +17,7 @@ import zenoh
 
 from fleet.live.estop import make_estop
 from fleet.wire import keys
-from fleet.wire.messages import ENCODING, Command, GuardState, encode
+from fleet.wire.messages import ENCODING, Command, Frame, GuardState, encode
 from fleet.wire.zsession import child_args
 from robot_guard.guard import HEARTBEAT_PERIODS
 from tests.conftest import (
@@ -285,3 +285,50 @@ def test_realtime_raises_the_threads_that_run_the_guard_and_no_other(
         assert any(policy == (os.SCHED_OTHER, 0) for policy in threads.values())  # Zenoh's own
     finally:
         rig.close()
+
+
+def test_a_command_beyond_the_limits_reaches_the_base_clamped_and_counted(rig: Rig) -> None:
+    """The lab's finding: v = 5, w = 20 on robots/r1/cmd reached r1/base unchanged. The guard
+    now scales it into pair.toml's 0.26 m/s and 1.82 rad/s (the same arc) and counts it."""
+    token = arm_with_agent(rig)
+    try:
+        since = time.time()
+        k = 1000
+
+        def clamped_heard() -> bool:
+            nonlocal k
+            k += 1
+            rig.cmd(k, v=5.0, w=20.0)
+            return any(t >= since and c.frame_seq >= 1000 for t, c in rig.commands())
+
+        wait_until(clamped_heard, 10.0, "the base to get the fast command")
+        fast = [c for t, c in rig.commands() if t >= since and c.frame_seq >= 1000]
+        assert all(abs(c.v) <= 0.26 and abs(c.w) <= 1.82 for c in fast), fast
+        assert any(c.v > 0.0 for c in fast)
+        wait_until(lambda: rig.state().clamped >= 1, 10.0, "the clamped count")
+    finally:
+        token.undeclare()
+
+
+def test_a_command_ahead_of_the_frames_is_refused_and_the_robot_drives_on(rig: Rig) -> None:
+    """One forged frame_seq far ahead of the frames heard neither drives nor stops the robot."""
+    frame = Frame(seq=100, stamp=2.0, bodies=[])
+    rig.bus.put(keys.frame(rig.fleet), encode(frame), encoding=ENC)
+    token = arm_with_agent(rig)  # its commands (frame_seq 1, 2, ...) are behind frame 100
+    try:
+        forged = Command(seq=1, stamp=2.0, frame_seq=987654321, v=0.2, w=0.0)
+        rig.bus.put(keys.cmd(rig.fleet, ROBOT), encode(forged), encoding=ENC)
+        wait_until(lambda: rig.state().refused == 1, 10.0, "the forged command refused")
+        assert not any(c.frame_seq == 987654321 for _, c in rig.commands())
+        since = time.time()
+        k = 50
+
+        def driving_on() -> bool:
+            nonlocal k
+            k += 1
+            rig.cmd(k)
+            return rig.drives(since)
+
+        wait_until(driving_on, 10.0, "the base to drive on after the forged command")
+    finally:
+        token.undeclare()
