@@ -115,12 +115,16 @@ class Outcome(NamedTuple):
             out.append("no guard answered at all: nothing confirmed (is any robot-guard running?)")
         elif self.unconfirmed():
             out.append(f"not confirmed: {', '.join(self.unconfirmed())}")
-        if self.team is None and self.targets:
-            out.append(
-                "the team is unknown (no --team, no mocap frame heard): only the guards heard "
-                "were asked"
-            )
         return out
+
+    def notes(self) -> list[str]:
+        """What the operator should know beside the lines (printed on stderr)."""
+        if self.team is None and self.targets:
+            return [
+                "the team is unknown (no --team, no mocap frame heard): only the guards heard "
+                "were asked; a robot whose guard was not heard at all is not named"
+            ]
+        return []
 
     def _silent(self, robot: str) -> str:
         """Why ``robot``'s guard did not confirm, and what holds it now."""
@@ -317,6 +321,8 @@ def run(args: argparse.Namespace) -> int:
         )
     for line in outcome.lines():
         print(line)
+    for note in outcome.notes():
+        print(f"fleet {args.command}: {note}", file=sys.stderr)
     return exits.OK if outcome.ok() else exits.FAILURE
 
 

@@ -49,13 +49,13 @@ def test_stop_and_go_are_confirmed_by_each_guard(
     assert go.stdout.splitlines() == [
         "r1: armed (guard: no_agent, 'go')",
         "r2: armed (guard: no_agent, 'go')",
-        "the team is unknown (no --team, no mocap frame heard): only the guards heard were asked",
     ]
+    assert "the team is unknown" in go.stderr
     assert all(s.armed for s in states(bus, fleet_name).values())
 
     stop = fleet(router, fleet_name, "stop", "--robot", "r2", "--why", "hands off")
     assert stop.returncode == 0, stop.stdout + stop.stderr
-    assert stop.stdout.splitlines()[0] == "r2: stopped (guard: estopped, 'hands off')"
+    assert stop.stdout.splitlines() == ["r2: stopped (guard: estopped, 'hands off')"]
     now = states(bus, fleet_name)
     assert (now["r1"].armed, now["r2"].armed, now["r2"].why) == (True, False, "hands off")
 
@@ -65,7 +65,6 @@ def test_stop_and_go_are_confirmed_by_each_guard(
         "r2: armed (guard: no_agent, 'go')",
         "r9: NOT armed: its guard did not answer (frozen, cut off or not running)",
         "not confirmed: r9",
-        "the team is unknown (no --team, no mocap frame heard): only the guards heard were asked",
     ]
     outside = fleet(router, fleet_name, "go", "--robot", "r9", "--team", str(PAIR))
     assert outside.returncode == 1

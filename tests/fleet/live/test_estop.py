@@ -46,7 +46,10 @@ def test_the_lines_name_each_robot_and_what_is_missing() -> None:
         "r2: NOT armed: guard says armed=False, e-stop seq 4 < 5",
         "r3: NOT armed: its guard did not answer (frozen, cut off or not running)",
         "not confirmed: r2, r3",
-        "the team is unknown (no --team, no mocap frame heard): only the guards heard were asked",
+    ]
+    assert outcome.notes() == [
+        "the team is unknown (no --team, no mocap frame heard): only the guards heard were "
+        "asked; a robot whose guard was not heard at all is not named"
     ]
 
 

@@ -235,6 +235,7 @@ PROBES = [
     f"{P}/mocap/frame",
     f"{P}/sim/truth",
     f"{P}/estop",
+    f"{P}/estop/latch",
     f"{P}/recorder/alive",
     *(
         f"{P}/robots/{r}/{k}"
@@ -288,13 +289,18 @@ def test_the_named_denials(config: dict[str, Any]) -> None:
 
 def test_each_member_receives_exactly_what_it_subscribes(config: dict[str, Any]) -> None:
     agents = {f"agent_{r}": {f"{P}/mocap/frame", f"{P}/robots/{r}/guard"} for r in ROBOTS}
-    guards = {f"guard_{r}": {f"{P}/robots/{r}/cmd", f"{P}/estop"} for r in ROBOTS}
+    # and the latch (the deadman) and the frames (their seq and stamp bound the commands)
+    guards = {
+        f"guard_{r}": {f"{P}/robots/{r}/cmd", f"{P}/estop", f"{P}/estop/latch", f"{P}/mocap/frame"}
+        for r in ROBOTS
+    }
     fleet_keys = {k for k in PROBES if k.startswith(f"{P}/")}
     # fleet status: what each robot's agent and guard say, and the frames; not the base
     # commands, the e-stops or the recorder's token
     status = {
         f"{P}/mocap/frame",
         f"{P}/sim/truth",
+        f"{P}/estop/latch",
         *(f"{P}/robots/{r}/{k}" for r in ROBOTS for k in ("cmd", "telemetry", "guard")),
     }
     assert _can(config, "egress", "put", PROBES) == _expect(
@@ -335,12 +341,12 @@ def test_the_operator_the_bridge_and_each_agent_query_guards_and_only_guards_ans
     every_guard = {f"{P}/robots/*/guard", *(f"{P}/robots/{r}/guard" for r in ROBOTS)}
     asks = _can(config, "ingress", "query", [f"{P}/robots/*/guard", *PROBES])
     assert asks == _expect(
-        operator=every_guard,
+        operator=every_guard | {f"{P}/estop/latch"},  # and what the latch holds
         bridge=every_guard,
         **{f"agent_{r}": {f"{P}/robots/{r}/guard"} for r in ROBOTS},
     )
     assert _can(config, "egress", "reply", PROBES) == _expect(
-        operator=every_guard - {f"{P}/robots/*/guard"},
+        operator=every_guard - {f"{P}/robots/*/guard"} | {f"{P}/estop/latch"},
         bridge=every_guard - {f"{P}/robots/*/guard"},
         **{f"agent_{r}": {f"{P}/robots/{r}/guard"} for r in ROBOTS},
     )
