@@ -33,7 +33,16 @@ from fleet.wire import dryrun, exits, keys, realtime
 from fleet.wire.robot_start import host_start
 from fleet.wire.runtime import StopFlag
 from robot_guard.guard import DEFAULT_LINK_TIMEOUT, DEFAULT_TIMEOUT
-from robot_guard.process import MAX_WAIT, Ros2Out, Served, Summary, ros2_out, serve
+from robot_guard.process import (
+    MAX_WAIT,
+    Feeds,
+    Ros2Out,
+    Served,
+    Summary,
+    fan_out,
+    ros2_out,
+    serve,
+)
 
 log = logging.getLogger(__name__)
 HORIZON = 1.0  # s, the longest a guard's plan looks ahead (its state goes out each second)
@@ -75,6 +84,7 @@ def host_main(
     table: dict[str, Callable[[zenoh.Sample], None]] | None = None
     if len(robots) > 1 and len(robots) * WILDCARD_SHARE >= len(team.robots):
         table = {}
+    feeds = Feeds([], [])  # one subscriber on the frames and one on the latch for the host
     with zenoh.open(config) as session, contextlib.ExitStack() as extra:
         if table is not None:
             extra.enter_context(session.declare_subscriber(keys.all_cmds(fleet), _dispatch(table)))
@@ -94,8 +104,11 @@ def host_main(
                     promote=promote,
                     link_timeout=link_timeout,
                     speed=speed,
+                    feeds=feeds,
                 )
             )
+        extra.enter_context(session.declare_subscriber(keys.frame(fleet), fan_out(feeds.frames)))
+        extra.enter_context(session.declare_subscriber(keys.latch(fleet), fan_out(feeds.latches)))
         try:
             host_loop(served, wake, stop)
         except KeyboardInterrupt:  # SIGINT before the StopFlag was installed

@@ -244,6 +244,22 @@ def main(
     return summary
 
 
+class Feeds(NamedTuple):
+    """A host's handlers of the frames and the latch, one per hosted guard: one subscriber
+    each for the whole host calls them all (:func:`fan_out`)."""
+
+    frames: list[Callable[[zenoh.Sample], None]]
+    latches: list[Callable[[zenoh.Sample], None]]
+
+
+def fan_out(handlers: list[Callable[[zenoh.Sample], None]]) -> Callable[[zenoh.Sample], None]:
+    def on_sample(sample: zenoh.Sample) -> None:
+        for handler in handlers:
+            handler(sample)
+
+    return on_sample
+
+
 class Served(NamedTuple):
     """One guarded robot on a session: its node, its last words, its counts."""
 
@@ -267,6 +283,7 @@ def serve(
     promote: Callable[[], None] | None = None,
     link_timeout: float = DEFAULT_LINK_TIMEOUT,
     speed: float = 1.0,
+    feeds: Feeds | None = None,
 ) -> Served:
     """Declare ``robot_id``'s guard on ``session`` (its publishers, subscribers, queryable and
     token, undeclared by ``extra``) and send its first zero and state. ``wake``: the event its
@@ -372,8 +389,12 @@ def serve(
     else:
         commands_from[robot_id] = on_cmd
     extra.enter_context(session.declare_subscriber(keys.estop(fleet), on_estop))
-    extra.enter_context(session.declare_subscriber(keys.latch(fleet), on_latch))
-    extra.enter_context(session.declare_subscriber(keys.frame(fleet), on_frame))
+    if feeds is None:
+        extra.enter_context(session.declare_subscriber(keys.latch(fleet), on_latch))
+        extra.enter_context(session.declare_subscriber(keys.frame(fleet), on_frame))
+    else:
+        feeds.latches.append(on_latch)
+        feeds.frames.append(on_frame)
     extra.enter_context(session.declare_queryable(state_key, on_query))
     extra.enter_context(session.liveliness().declare_token(state_key))
     extra.enter_context(

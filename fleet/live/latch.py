@@ -4,7 +4,8 @@
 guards that answer. A guard that is frozen or cut off at that moment misses the put. So the
 router process (``fleet router``, which every ``fleet up`` and every lab runs) also holds the
 latch. It subscribes to every fleet's ``estop``, and keeps for every robot the newest stop or
-go that names it. It puts that state (:class:`~fleet.wire.messages.Latch`) on
+go that names it. For every fleet it has had an e-stop for, or whose guards' liveliness tokens
+it sees (an empty latch until the first e-stop), it puts that state (:class:`~fleet.wire.messages.Latch`) on
 ``fleet/{fleet}/estop/latch`` at :data:`~fleet.wire.messages.LATCH_RATE` Hz, and answers a
 query on that key.
 
@@ -90,6 +91,15 @@ class Holder:
             book = self._books.setdefault(fleet, LatchBook())
             return book.apply(estop)
 
+    def learn(self, fleet: str) -> bool:
+        """A fleet heard of (a guard's token): its latch is put from now on, empty until an
+        e-stop. True when it is new."""
+        with self._lock:
+            if fleet in self._books:
+                return False
+            self._books[fleet] = LatchBook()
+            return True
+
     def fleets(self) -> list[str]:
         with self._lock:
             return list(self._books)
@@ -132,6 +142,11 @@ def hold(session: zenoh.Session, rate: float = LATCH_RATE) -> Iterator[Holder]:
             log.info(f"latched for fleet {fleet!r}: {word} (seq {estop.seq}) for {who}")
             put(fleet)  # at once: a guard that reconnects now hears it
 
+    def on_guard(sample: zenoh.Sample) -> None:
+        fleet = keys.fleet_of(str(sample.key_expr))
+        if sample.kind == zenoh.SampleKind.PUT and fleet is not None and holder.learn(fleet):
+            put(fleet)
+
     def on_query(query: zenoh.Query) -> None:
         asked = zenoh.KeyExpr(str(query.key_expr))
         for fleet in holder.fleets():
@@ -155,6 +170,7 @@ def hold(session: zenoh.Session, rate: float = LATCH_RATE) -> Iterator[Holder]:
     with (
         session.declare_subscriber(keys.ALL_ESTOPS, on_estop),
         session.declare_queryable(keys.ALL_LATCHES, on_query),
+        session.liveliness().declare_subscriber(keys.ALL_GUARDS, on_guard, history=True),
     ):
         thread = threading.Thread(target=beat, name="latch", daemon=True)
         thread.start()

@@ -85,6 +85,8 @@ def latch(fleet: str) -> str:
 ALL_ESTOPS = f"{ROOT}/*/estop"
 """Every fleet's e-stop key: what the latch holder subscribes to."""
 ALL_LATCHES = f"{ROOT}/*/estop/latch"
+ALL_GUARDS = f"{ROOT}/*/robots/*/guard"
+"""Every fleet's guards' tokens: how the latch holder learns a fleet before its first e-stop."""
 
 
 def fleet_of(key: str) -> str | None:

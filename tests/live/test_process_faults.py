@@ -34,6 +34,7 @@ from fleet.live.estop import make_estop, send
 from fleet.wire import keys
 from fleet.wire.messages import ENCODING, Body, Command, Frame, GuardState, Telemetry, encode
 from fleet.wire.zsession import child_args, zenoh_config
+from robot_guard.guard import DEFAULT_LINK_TIMEOUT
 from tests.conftest import Recorder, wait_until
 from tests.live.procs import ROOT, Process, Processes, free_port, open_when_up, unique_fleet
 
@@ -460,25 +461,27 @@ def test_the_recorder_killed_and_restarted_the_fleet_goes_on_and_it_records(
     assert stats["gaps"] == 0
 
 
-def test_the_router_killed_the_peers_carry_on_and_reconnect_to_the_restarted_one(
+def test_the_router_killed_the_guards_deadman_stops_every_robot_until_a_go(
     healthy: Chain,
 ) -> None:
     """The children are peers that also listen on loopback (``child_args``): once the router
-    has told them of each other, frames, commands and base commands go peer to peer, so a dead
-    router stops nothing that already flows. What needs the router is joining: a client (or a
-    process started while it is gone) sees nothing until the peers are linked to the router
-    again, which they do by themselves (zenoh retries its ``connect`` endpoints: 1 s, then
-    doubling up to 4 s, by default)."""
+    has told them of each other, frames and commands go peer to peer, so a dead router stops
+    none of them. But the router holds the e-stop latch (fleet.live.latch), and a guard that
+    hears no latch for its ``--link-timeout`` (0.5 s) cannot know whether a stop was sent:
+    it zeroes its base and disarms (the deadman; "losing the stop signal is itself a stop").
+    The restarted router's latch is empty, so the guards hear it again but stay disarmed until
+    a ``fleet go``; then every robot drives again. The peers link to the restarted router by
+    themselves (zenoh retries its ``connect`` endpoints: 1 s, then doubling up to 4 s)."""
     chain = healthy
     killed = time.time()
     chain.router.kill()
     time.sleep(2.0)
     window = time.time() - (killed + 0.5)
     frames_during = chain.frames_since(killed + 0.5)
-    during = {r: chain.drives(r, killed + 0.5) for r in ROBOTS}
-    zeros = {
-        r: sum(1 for t, c in chain.base(r) if t >= killed + 0.5 and is_zero(c)) for r in ROBOTS
-    }
+    zero_at = {r: chain.first_zero_after(r, killed) for r in ROBOTS}
+    still = killed + DEFAULT_LINK_TIMEOUT + 0.5  # the deadman, with room for a loaded machine
+    driving_after = {r: chain.drives(r, still) for r in ROBOTS}
+    states = {r: chain.guard_state(r) for r in ROBOTS}
     restarted = time.time()
     chain.router = chain.start_router()
     config = zenoh_config(mode="client", connect=[chain.endpoint], multicast_scouting=False)
@@ -493,15 +496,27 @@ def test_the_router_killed_the_peers_carry_on_and_reconnect_to_the_restarted_one
         for reply in client.liveliness().get(keys.all_alive(chain.fleet), timeout=2.0):
             if reply.ok is not None and (r := keys.robot_of(str(reply.ok.key_expr))):
                 robots.add(r)
+
+        def linked_disarmed() -> bool:
+            now = [chain.guard_state(r) for r in ROBOTS]
+            return all(s is not None and s.link and not s.armed for s in now)
+
+        wait_until(linked_disarmed, 30.0, "every guard hearing the new latch, still disarmed")
+        back = time.time()
+        assert not any(chain.drives(r, back) for r in ROBOTS)
+    chain.arm()  # fleet go: through the new router, latched there
     print(
         f"FIGURE router kill -9: {frames_during} frames in {window:.1f} s while it was gone "
-        f"({frames_during / window:.0f} Hz), every base driving: {all(during.values())}, "
-        f"zeros {sum(zeros.values())}; restarted: a new client connected after {opened:.1f} s "
-        f"and got frames through it {through:.1f} s after the restart, tokens {sorted(robots)}"
+        f"({frames_during / window:.0f} Hz); bases zeroed "
+        f"{max((t or math.inf) - killed for t in zero_at.values()):.2f} s after it at the "
+        f"latest; restarted: a new client connected after {opened:.1f} s and got frames "
+        f"through it {through:.1f} s after the restart, tokens {sorted(robots)}"
     )
     assert frames_during >= 0.8 * 50 * window
-    assert all(during.values()), during
-    assert sum(zeros.values()) == 0, zeros
+    assert all(t is not None and t - killed <= still - killed for t in zero_at.values()), zero_at
+    assert not any(driving_after.values()), driving_after
+    assert all(s is not None and (s.armed, s.link) == (False, False) for s in states.values())
+    assert all(s is not None and s.zero == "link" for s in states.values()), states
     assert robots == set(ROBOTS)
 
 
