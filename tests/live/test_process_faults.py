@@ -493,9 +493,14 @@ def test_the_router_killed_the_guards_deadman_stops_every_robot_until_a_go(
         wait_until(lambda: len(seen) > 0, 30.0, "frames through the restarted router")
         through = time.time() - restarted
         robots: set[str] = set()
-        for reply in client.liveliness().get(keys.all_alive(chain.fleet), timeout=2.0):
-            if reply.ok is not None and (r := keys.robot_of(str(reply.ok.key_expr))):
-                robots.add(r)
+
+        def every_token() -> bool:  # the peers relink one by one (their retry back-off)
+            for reply in client.liveliness().get(keys.all_alive(chain.fleet), timeout=1.0):
+                if reply.ok is not None and (r := keys.robot_of(str(reply.ok.key_expr))):
+                    robots.add(r)
+            return robots == set(ROBOTS)
+
+        wait_until(every_token, 30.0, "every agent's token through the restarted router")
 
         def linked_disarmed() -> bool:
             now = [chain.guard_state(r) for r in ROBOTS]
