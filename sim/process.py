@@ -13,6 +13,15 @@ for two frame periods (``robot_guard.guard.HEARTBEAT_PERIODS``): a repeat only r
 in the same integration run, so it neither moves the robot differently nor counts as a new
 answer; a command for an older frame than one already taken (overtaken on the way) is ignored.
 
+A command for a frame the sim has not produced yet (its ``frame_seq`` above the newest frame's
+``seq``, or its ``stamp`` above that frame's ``stamp`` by more than :data:`STAMP_SLACK`) is
+refused: counted (``refused ahead`` in the summary), logged once per robot, and dropped, so one
+forged message with a huge ``frame_seq`` cannot make every later command look overtaken (which
+would stall the robot). No allowance in frames is needed: the sim notes each frame as produced
+before it publishes it, so no honest answer can be ahead of it. A refused command that is a
+zero (v = w = 0) still stops the robot, as a stop without a frame: a stop is never refused, it
+only takes no place in the order.
+
 ``--dry-run`` checks everything a start would and says in one line what would run, without
 opening a session (:mod:`fleet.wire.dryrun`); every argument error is found before the session
 opens, so it is exit 2 even with the router down.
@@ -34,6 +43,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import msgspec
 import zenoh
 
 from fleet.config.loader import ConfigError, load_scenario
@@ -59,6 +69,7 @@ DEFAULT_ALIVE_TIMEOUT = 30.0  # s of wall time
 
 _POLL = 0.02  # s, how often the liveliness wait looks at what arrived
 _SUBSCRIBER_WAIT = 5.0  # s of wall time the clock waits for a first subscriber of the truth
+STAMP_SLACK = 1e-6  # s a command's stamp may exceed the newest frame's (float rounding only)
 
 log = logging.getLogger(__name__)
 
@@ -69,6 +80,7 @@ class SimStats:
     commands: int = 0  # commands applied to a scenario robot
     repeats: int = 0  # repeats of the command a robot holds (heartbeats): the hold renewed
     overtaken: int = 0  # commands for an older frame than one already applied: ignored
+    refused: int = 0  # commands for a frame not produced yet (frame_seq or stamp ahead)
     unknown: int = 0  # well-formed commands for a robot the scenario does not have
     malformed: int = 0  # dropped by the Inbox
     timeouts: int = 0  # robots stopped because their newest command went stale
@@ -80,7 +92,8 @@ class SimStats:
     def summary(self) -> str:
         return (
             f"published {self.frames} frames, received {self.commands} commands "
-            f"({self.repeats} repeats, {self.overtaken} overtaken ignored), "
+            f"({self.repeats} repeats, {self.overtaken} overtaken ignored, "
+            f"{self.refused} refused ahead of the frames), "
             f"dropped {self.malformed} malformed, ignored {self.unknown} for unknown robots, "
             f"stopped {self.timeouts} robots by timeout, {self.late_frames} frames without "
             f"every command, {self.pause_stops} stops caused by its own pauses ignored; "
@@ -104,6 +117,8 @@ class _CommandSink:
         self._unknown_said: set[str] = set()
         self._taken: dict[str, tuple[int, float, float]] = {}  # robot -> its newest command
         self._newest: dict[str, int] = {}  # robot -> the newest frame_seq it was commanded
+        self._produced: tuple[int, float] = (-1, 0.0)  # the newest frame's (seq, stamp)
+        self._ahead_said: set[str] = set()
 
     @property
     def malformed(self) -> int:
@@ -117,10 +132,37 @@ class _CommandSink:
         if command is not None:
             self.take(key, command)
 
+    def produced(self, seq: int, stamp: float) -> None:
+        """Note that frame ``seq`` (at ``stamp``) exists: called before it is published, so an
+        answer to it can never find it missing."""
+        self._produced = (seq, stamp)
+
+    def ahead(self, command: Command) -> bool:
+        """Whether ``command`` answers a frame the sim has not produced: its ``frame_seq``
+        above the newest frame's seq, or its ``stamp`` above that frame's by more than
+        :data:`STAMP_SLACK` (before frame 0: any frame_seq >= 0, any stamp > 0)."""
+        seq, stamp = self._produced
+        return command.frame_seq > seq or command.stamp > stamp + STAMP_SLACK
+
     def take(self, key: str, command: Command) -> None:
         """Hold ``command``, which came on ``key``, unless it is a stop caused by the sim's own
-        pause, a repeat (the hold renewed) or overtaken."""
+        pause, a repeat (the hold renewed), overtaken, or ahead of the frames (refused; a zero
+        among those is held as a stop without a frame)."""
         robot = keys.robot_of(key)
+        if self.ahead(command):
+            with self._lock:
+                self._stats.refused += 1
+            if key not in self._ahead_said:
+                self._ahead_said.add(key)
+                seq, stamp = self._produced
+                log.warning(
+                    f"refusing commands on {key} ahead of the frames: frame_seq "
+                    f"{command.frame_seq}, stamp {command.stamp:g} s, the newest frame is "
+                    f"{seq} at {stamp:g} s (counted in the summary, not logged again)"
+                )
+            if command.v != 0.0 or command.w != 0.0:
+                return
+            command = msgspec.structs.replace(command, frame_seq=-1)
         if command.frame_seq < 0 and robot is not None and self._pause_stop(robot):
             return
         with self._lock:
@@ -295,6 +337,8 @@ def run(
         stats.wall, stats.sim_time = time.monotonic() - start, stamp
         with lock:
             bodies = world.bodies(stamp)
+        if sink is not None:
+            sink.produced(k, stamp)
         publisher.put(encode(Frame(seq=k, stamp=stamp, bodies=bodies, sent=time.time())))
         stats.frames += 1
         if sink is not None and wait_for_commands > 0.0:

@@ -283,9 +283,14 @@ def test_a_bad_scenario_is_one_line_and_exit_2(
     assert "bad.toml: rate: must be > 0" in lines[0]
 
 
+PRODUCED = 10  # the frame the unit tests' sinks have produced: their commands are not ahead
+
+
 def _sink() -> _CommandSink:
     scenario = decode_scenario(SCENARIO.format(duration=1.0, rate=20.0), "s.toml", [])
-    return _CommandSink(SimWorld.from_scenario(scenario, 0.5), threading.Lock(), SimStats())
+    sink = _CommandSink(SimWorld.from_scenario(scenario, 0.5), threading.Lock(), SimStats())
+    sink.produced(PRODUCED, PRODUCED / 20.0)
+    return sink
 
 
 def test_the_frame_wait_returns_once_every_active_agent_answered() -> None:
@@ -377,7 +382,9 @@ def _world_sink(cmd_timeout: float = 0.5) -> tuple[_CommandSink, SimWorld, SimSt
     scenario = decode_scenario(SCENARIO.format(duration=1.0, rate=20.0), "s.toml", [])
     world = SimWorld.from_scenario(scenario, cmd_timeout)
     stats = SimStats()
-    return _CommandSink(world, threading.Lock(), stats), world, stats
+    sink = _CommandSink(world, threading.Lock(), stats)
+    sink.produced(PRODUCED, PRODUCED / 20.0)
+    return sink, world, stats
 
 
 def test_a_guards_repeat_renews_the_hold_in_one_integration_run() -> None:
@@ -418,6 +425,45 @@ def test_a_command_for_an_older_frame_after_a_newer_one_is_ignored() -> None:
     sink.take(R1, _cmd(4, v=0.2))  # a heartbeat of frame 4 overtaken by frame 5's command
     assert _held_v(world) == 0.1
     assert (stats.commands, stats.overtaken) == (1, 1)
+
+
+def test_a_forged_frame_seq_is_refused_and_the_later_commands_still_move_the_robot() -> None:
+    """One command with frame_seq 987654321 (a valid member's, passed by its guard) is ahead of
+    every frame the sim produced: refused and counted, so r1's next command for frame 6 is
+    held, not ignored as overtaken; a stamp ahead is refused the same way."""
+    sink, world, stats = _world_sink()
+    sink.take(R1, _cmd(5, v=0.1))
+    sink.take(R1, _cmd(987654321, v=0.26))
+    assert _held_v(world) == 0.1
+    for k in (6, 7):
+        sink.take(R1, _cmd(k, v=0.05 * k))
+        assert _held_v(world) == pytest.approx(0.05 * k)
+    sink.take(R1, Command(seq=0, stamp=1e6, frame_seq=8, v=0.2, w=0.0))  # its stamp ahead
+    assert _held_v(world) == pytest.approx(0.35)
+    assert (stats.commands, stats.refused, stats.overtaken) == (3, 2, 0)
+    assert "2 refused ahead of the frames" in stats.summary()
+
+
+def test_a_command_for_the_newest_frame_is_taken_and_one_for_the_next_refused() -> None:
+    sink, world, stats = _world_sink()
+    sink.take(R1, _cmd(PRODUCED + 1, v=0.1))  # the next frame is not out yet
+    assert world.held("r1") is None
+    sink.take(R1, Command(seq=0, stamp=PRODUCED / 20.0, frame_seq=PRODUCED, v=0.1, w=0.0))
+    assert _held_v(world) == 0.1
+    assert (stats.commands, stats.refused) == (1, 1)
+    before = _CommandSink(world, threading.Lock(), SimStats())  # no frame produced yet
+    assert before.ahead(_cmd(0))
+    assert not before.ahead(_cmd(-1))
+
+
+def test_a_zero_ahead_of_the_frames_still_stops_the_robot_but_takes_no_place_in_order() -> None:
+    sink, world, stats = _world_sink()
+    sink.take(R1, _cmd(5))
+    sink.take(R1, _cmd(987654321, v=0.0, w=0.0))
+    assert world.held("r1") == (0.0, 0.0, 0.0)
+    sink.take(R1, _cmd(6, v=0.1))  # not overtaken by the forged zero
+    assert _held_v(world) == 0.1
+    assert (stats.refused, stats.overtaken) == (1, 0)
 
 
 def test_a_robot_whose_guard_sends_only_repeats_and_stops_is_not_waited_for() -> None:
