@@ -13,6 +13,14 @@ scenario, e_c, and e_A against the reference in the slots the agents use, which 
 "angular"`` come from the first measured frame (:func:`fleet.control.agent.first_frame_slots`:
 the first frame with every robot, the one each agent builds its step at). The safety filter's
 figures come from the agents' telemetry of those frames.
+
+What the monitor cannot count is counted as such, never as nothing: a command or telemetry for
+a frame more than :data:`AHEAD` seqs beyond the newest frame that arrived is refused (counted
+in ``refused_messages``; one forged ``frame_seq`` of 987654321 would otherwise make every later
+message "late"); a message for a frame already measured is late (``late_messages``); a frame
+of the run (between the first and the newest seq that arrived) that was never measured is
+lost (``frames_lost``) and counts as missed for every robot, since none of its commands could
+be counted either.
 """
 
 from __future__ import annotations
@@ -38,6 +46,11 @@ from fleet.live.spool import Spool
 from fleet.wire.messages import Command, Frame, Inbox, Telemetry
 
 _PEEK = msgspec.msgpack.Decoder(Frame)
+# Frames a command or telemetry may run ahead of the newest frame that reached the monitor:
+# an agent's answer can overtake its frame on the way here (they come over different links),
+# by a frame or two. Messages further ahead are refused. 50 frames is 1 s at 50 Hz, far less
+# than HOLD: a message up to AHEAD ahead is measured with the frames around it.
+AHEAD = 50
 
 log = logging.getLogger(__name__)
 
@@ -61,6 +74,13 @@ class LiveReport(Report, frozen=True, kw_only=True):
     statuses: dict[str, dict[str, int]] = msgspec.field(default_factory=dict)
     frames_unformed: int = 0  # frames not measured: fewer than two robots in the active set
     secure: bool = False  # the run went over mutual TLS and the router's access control
+    # How the run ended (fleet up): "completed", "interrupted", or "failed: <what died>", and
+    # fleet up's exit status; ``duration`` is the sim time of the frames that flowed.
+    ended: str = "completed"
+    exit_code: int = 0
+    frames_lost: int = 0  # frames of the run never measured (never came, or came late)
+    refused_messages: int = 0  # commands and telemetry for a frame far ahead (AHEAD): dropped
+    late_messages: int = 0  # messages for a frame already measured (more than HOLD late)
 
 
 HOLD = (
@@ -239,6 +259,9 @@ class FlowLog:
     frames_received: int = 0  # distinct frame seqs measured (complete or not)
     a_rot_mismatch_frames: int = 0  # seqs whose agents' a_rot disagree
     late: int = 0  # messages for a seq already measured
+    refused: int = 0  # commands and telemetry more than AHEAD frames ahead of the newest frame
+    first_seq: int | None = None  # the lowest frame seq that arrived (late ones too)
+    newest_seq: int = -1  # the highest frame seq that arrived (late ones too)
     statuses: dict[str, dict[str, int]] = field(default_factory=dict)  # robot -> status -> n
     _raw: deque[tuple[str, float, str, str, bytes]] = field(default_factory=deque)
     _newest: bytes | None = None
@@ -295,17 +318,23 @@ class FlowLog:
             kind, at, robot, key, payload = self._raw.popleft()
             if kind == "frame":
                 frame = self.frame_inbox.decode(key, payload)
+                if frame is not None:
+                    self._note_frame(frame.seq)
                 slot = None if frame is None else self._slot(frame.seq, at)
                 if frame is not None and slot is not None and slot.frame is None:
                     slot.frame = (at, frame)
             elif kind == "cmd":
                 cmd = self.cmd_inbox.decode(key, payload)
+                if cmd is not None and self._ahead(cmd.frame_seq):
+                    continue
                 if cmd is not None and cmd.frame_seq >= 0:
                     slot = self._slot(cmd.frame_seq, at)
                     if slot is not None:
                         slot.commands.setdefault(robot, (at, cmd))
             else:
                 tel = self.telemetry_inbox.decode(key, payload)
+                if tel is not None and self._ahead(tel.frame_seq):
+                    continue
                 if tel is not None:
                     counts = self.statuses.setdefault(robot, {})
                     counts[tel.status] = counts.get(tel.status, 0) + 1
@@ -318,6 +347,29 @@ class FlowLog:
                             tel.safety_infeasible,
                             tel.desired,
                         )
+
+    def _note_frame(self, seq: int) -> None:
+        self.newest_seq = max(self.newest_seq, seq)
+        self.first_seq = seq if self.first_seq is None else min(self.first_seq, seq)
+
+    def _ahead(self, frame_seq: int) -> bool:
+        """Whether a message for ``frame_seq`` runs more than :data:`AHEAD` frames ahead of the
+        newest frame that arrived: then it is counted in ``refused`` (and dropped)."""
+        if frame_seq > self.newest_seq + AHEAD:
+            self.refused += 1
+            return True
+        return False
+
+    @property
+    def frames_span(self) -> int:
+        """Frame seqs from the first to the newest that arrived: the frames the run produced
+        while the monitor listened (0 before any)."""
+        return 0 if self.first_seq is None else self.newest_seq - self.first_seq + 1
+
+    @property
+    def frames_lost(self) -> int:
+        """Frames of :attr:`frames_span` never measured: they did not come, or came late."""
+        return max(self.frames_span - self.frames_received, 0)
 
     def _slot(self, seq: int, at: float) -> _Slot | None:
         if self._done is not None and seq <= self._done:
@@ -430,10 +482,14 @@ def live_report(
     speed: float,
     restarts: dict[str, int],
     secure: bool = False,
+    ended: str = "completed",
+    exit_code: int = 0,
 ) -> tuple[LiveReport, RunSeries]:
     """Metrics of the frames that flowed, with the commands each agent sent for them, and the
     per-frame series of the measured frames (every robot and a target seen), read back from
-    the flow's spool (whose files are then removed: call it once, at the end)."""
+    the flow's spool (whose files are then removed: call it once, at the end). ``ended`` and
+    ``exit_code``: how the run ended, as ``fleet up`` tells it; ``duration`` is the sim time
+    of the frames that flowed (first to newest seq), not the scenario's."""
     flow.measure(scenario)
     flow.settle()
     measure = flow._measure
@@ -453,6 +509,12 @@ def live_report(
             f"{flow.late} messages came more than {flow.hold:g} s after their frame's first "
             "and were not counted (their frames count as missed)"
         )
+    if flow.refused:
+        log.warning(
+            f"{flow.refused} commands or telemetry ran more than {AHEAD} frames ahead of the "
+            "newest frame and were refused"
+        )
+    lost = flow.frames_lost
     record = RunRecord(
         e_A=col["e_A"],
         e_Amax=col["e_Amax"],
@@ -485,7 +547,7 @@ def live_report(
         robot_ids=ids,
         n_t=len(scenario.targets),
         d=scenario.control.d,
-        duration=scenario.duration,
+        duration=flow.frames_span / scenario.rate,
         gains=params_gains,
         order=scenario.control.order,
         safety=scenario.safety.enabled,
@@ -505,7 +567,7 @@ def live_report(
         latency_ms_p50=_percentile_ms(latencies, 50),
         latency_ms_p99=_percentile_ms(latencies, 99),
         latency_ms_max=float(latencies.max()) * 1e3 if len(latencies) else math.nan,
-        frames_missed=measure.missed,
+        frames_missed={rid: n + lost for rid, n in measure.missed.items()},
         a_rot_mismatch_frames=flow.a_rot_mismatch_frames,
         dropped_messages=flow.dropped,
         agents_restarted=restarts,
@@ -514,6 +576,11 @@ def live_report(
         statuses={rid: dict(sorted(flow.statuses.get(rid, {}).items())) for rid in ids},
         frames_unformed=measure.unformed,
         secure=secure,
+        ended=ended,
+        exit_code=exit_code,
+        frames_lost=lost,
+        refused_messages=flow.refused,
+        late_messages=flow.late,
     )
     series = RunSeries(
         scenario=scenario.name,

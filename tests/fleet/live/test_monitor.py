@@ -446,6 +446,86 @@ def test_a_frame_without_telemetry_has_nan_a_rot_in_the_series(
     assert series.a_rot[1] == pytest.approx(0.25)
 
 
+# ---- forged, lost and late: counted, never reported as nothing ---------------------------
+
+SPACED = 2.0  # s between the frames' publications: HOLD passes while the run goes on
+
+
+def spaced(k: int) -> Frame:
+    return frame(k, sent=T0 + SPACED * k)
+
+
+def test_a_forged_frame_seq_is_refused_and_every_later_frame_is_measured(
+    scenario: Scenario, wire: Wire
+) -> None:
+    """Issue 22: one command with frame_seq 987654321 opened a seq far ahead, which was measured
+    HOLD s later, so every message after it was "late" and the report said frames_missed 0
+    for frames it never counted. Refused, it changes nothing but the count."""
+    wire.flow.measure(scenario)  # as fleet up does: frames measured as the run goes
+    for k in range(FRAMES):
+        wire.frame(spaced(k))
+        wire.answer(k, {rid: 1.0 for rid in IDS}, sent=T0 + SPACED * k)
+        if k == 2:
+            wire.command("a", 987654321, T0 + SPACED * k + 0.01, v=0.26)
+        wire.flow.pump()
+    report, series = report_of(scenario, wire.flow)
+    assert report.frames_received == FRAMES
+    assert report.refused_messages == 1
+    assert (report.late_messages, report.frames_lost) == (0, 0)
+    assert report.frames_missed == {"a": 0, "b": 0, "c": 0}
+    assert series.commands[:, 0, 0].tolist() == [vw(k, 0)[0] for k in range(FRAMES)]
+
+
+def test_a_command_a_frame_or_two_ahead_of_its_frame_is_not_refused(
+    scenario: Scenario, wire: Wire
+) -> None:
+    """An agent's answer may overtake its frame on the way to the monitor: within AHEAD it is
+    kept, and counted for its frame once that arrives."""
+    for k in range(FRAMES):
+        wire.answer(k, {rid: 0.1 for rid in IDS}, sent=T0 + k * PERIOD - 0.001)
+        wire.frame(frame(k))
+    report, _ = report_of(scenario, wire.flow)
+    assert report.refused_messages == 0
+    assert report.frames_missed == {"a": 0, "b": 0, "c": 0}
+    assert report.frames_received == FRAMES
+
+
+def test_frames_lost_or_late_count_as_missed_for_every_robot(
+    scenario: Scenario, wire: Wire
+) -> None:
+    """Frame 3 never reaches the monitor and frame 4 comes after its seq was measured (the
+    robots' commands for both came): neither is measured, so neither can count a command,
+    and frames_missed says so for every robot instead of 0."""
+    wire.flow.measure(scenario)
+    for k in range(FRAMES):
+        if k not in (3, 4):
+            wire.frame(spaced(k))
+        wire.answer(k, {rid: 1.0 for rid in IDS}, sent=T0 + SPACED * k)
+        wire.flow.pump()
+    wire.frame(spaced(4), at=T0 + SPACED * FRAMES + monitor.HOLD)  # long after seq 4 was measured
+    report, _ = report_of(scenario, wire.flow)
+    assert report.frames_received == FRAMES - 2
+    assert report.frames_lost == 2
+    assert report.late_messages == 1
+    assert report.frames_missed == {"a": 2, "b": 2, "c": 2}
+
+
+def test_the_duration_is_the_sim_time_that_flowed_not_the_scenarios(
+    scenario: Scenario, wire: Wire
+) -> None:
+    """The run ended after 4 of the scenario's 10 frames: 4 frames of 40 ms ran."""
+    for k in range(4):
+        wire.frame(frame(k))
+        wire.answer(k, {rid: 1.0 for rid in IDS})
+    report, _ = report_of(scenario, wire.flow)
+    assert report.duration == pytest.approx(4 * PERIOD)
+    assert scenario.duration == pytest.approx(FRAMES * PERIOD)
+    full = FlowLog()
+    for k in range(FRAMES):
+        Wire(full, wire.clock).frame(frame(k))
+    assert report_of(scenario, full)[0].duration == pytest.approx(scenario.duration)
+
+
 # ---- malformed messages -------------------------------------------------------------------
 
 
