@@ -9,8 +9,10 @@ files checked first, ``--listen`` (put on ``tls/``) replacing the endpoint there
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
+import socket
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -64,6 +66,40 @@ def _secure_config(args: argparse.Namespace) -> tuple[zenoh.Config, list[str]]:
     if args.lease is not None:
         config.insert_json5("transport/link/tx/lease", json.dumps(round(args.lease * 1000)))
     return config, listen
+
+
+_STREAMS = {"tcp": socket.SOCK_STREAM, "tls": socket.SOCK_STREAM, "ws": socket.SOCK_STREAM}
+_DATAGRAMS = {"udp": socket.SOCK_DGRAM, "quic": socket.SOCK_DGRAM}
+
+
+def cannot_listen(endpoint: str) -> str | None:
+    """Why a router could not listen on ``endpoint`` (``tcp/HOST:PORT``, ``tls/...``,
+    ``udp/...``, ``quic/...``, ``ws/...``), found by binding it for a moment as Zenoh would
+    (``SO_REUSEADDR``, so a port in TIME_WAIT is free): e.g. ``"Address already in use"``;
+    None when it can, or for a locator this cannot try (``unixsock-stream/...``)."""
+    proto, _, rest = endpoint.partition("/")
+    kind = {**_STREAMS, **_DATAGRAMS}.get(proto)
+    if kind is None or not rest:
+        return None
+    address = rest.split("?", 1)[0].split("#", 1)[0]
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit() or int(port) > 65535:
+        return f"not HOST:PORT: {address!r}"
+    host = host.removeprefix("[").removesuffix("]")
+    try:
+        found = socket.getaddrinfo(host or None, int(port), type=kind, flags=socket.AI_PASSIVE)
+    except socket.gaierror as err:
+        return f"{host}: {err.strerror}"
+    family, socktype, protocol, _, where = found[0]
+    try:
+        with contextlib.closing(socket.socket(family, socktype, protocol)) as probe:
+            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            probe.bind(where)
+            if socktype == socket.SOCK_STREAM:
+                probe.listen(1)
+    except OSError as err:
+        return err.strerror or str(err)
+    return None
 
 
 def main(config: zenoh.Config, listen: Sequence[str], *, stop: StopFlag | None = None) -> int:

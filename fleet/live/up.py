@@ -13,6 +13,13 @@ agent or guard that dies (and restarts it with ``--restart on-failure``: a resta
 comes back disarmed, until ``fleet go``); and writes ``DIR/run.rrd``, ``DIR/report.json``,
 ``DIR/series.npz`` and ``DIR/summary.png``.
 
+Before it starts anything it checks that its router can listen at ``--listen`` (a moment's
+bind, :func:`fleet.live.router.cannot_listen`) and exits FAILURE at once, in one line, when it
+cannot (``Address already in use``); a router that dies before it listens ends the run at once
+too. Its last line says how the run ended (``completed``, ``interrupted`` or ``failed: <what
+died>``, and the exit status) before any figure, and report.json says it too (``ended``,
+``exit_code``; its ``duration`` is the sim time that ran).
+
 With ``--secure`` every link is mutual TLS under the router's access control: a fresh ``fleet
 keys init`` in ``DIR/keys`` (a temporary folder without ``DIR``), the router started with
 ``--tls``, and each child a client of it with its own certificate (docs/security.md). ``fleet
@@ -49,6 +56,7 @@ from fleet.eval.series import SUMMARY_NAME
 from fleet.live.estop import make_estop, send
 from fleet.live.monitor import FlowLog, LiveReport, frame_arrays, live_report, run_meter
 from fleet.live.progress import Progress
+from fleet.live.router import cannot_listen
 from fleet.security import keydir, names
 from fleet.security.member import MemberFiles
 from fleet.viz.plots import summary_figure
@@ -80,6 +88,30 @@ ARM_WHY = "fleet up"  # the ``why`` of the release that arms the fleet at start
 
 log = logging.getLogger(__name__)
 
+COMPLETED = "completed"
+INTERRUPTED = "interrupted"
+
+
+@dataclass(frozen=True)
+class Ending:
+    """How a run ended: fleet up's exit status and, for report.json's ``ended`` and the last
+    line, ``"completed"``, ``"interrupted"`` or ``"failed: <what died>"``."""
+
+    code: int
+    why: str
+
+    @classmethod
+    def failed(cls, what: str) -> Ending:
+        return cls(exits.FAILURE, f"failed: {what}")
+
+
+_DONE = Ending(exits.OK, COMPLETED)
+_STOPPED = Ending(exits.INTERRUPTED, INTERRUPTED)
+
+
+class RouterDiedError(Exception):
+    """The router ``fleet up`` started exited before it listened (its status)."""
+
 
 @dataclass
 class Child:
@@ -108,6 +140,10 @@ class Child:
 @dataclass
 class Fleet:
     children: list[Child] = field(default_factory=list)
+
+    def dead(self) -> Child | None:
+        """The first essential child that has exited, if any."""
+        return next((c for c in self.children if c.essential and c.poll() is not None), None)
 
     def stop(self, waves: list[list[Child]]) -> None:
         """End the children wave by wave (sim; bridge and agents; recorder; router): SIGINT to
@@ -161,9 +197,15 @@ def _unique(children: dict[str, Child]) -> list[Child]:
     return list({id(child): child for child in children.values()}.values())
 
 
-def _open_monitor(endpoint: str, timeout: float, tls: MemberFiles | None = None) -> zenoh.Session:
+def _open_monitor(
+    endpoint: str,
+    timeout: float,
+    tls: MemberFiles | None = None,
+    router: Child | None = None,
+) -> zenoh.Session:
     """A session of ``fleet up`` itself: a peer like its children, or with ``tls`` a client of
-    the secured router; retried until the router is up, for ``timeout`` s."""
+    the secured router; retried until the router is up, for ``timeout`` s, unless ``router``
+    exits first (:class:`RouterDiedError`)."""
     if tls is None:
         config = zenoh_config(
             mode="peer", connect=[endpoint], listen=["tcp/127.0.0.1:0"], multicast_scouting=False
@@ -175,6 +217,9 @@ def _open_monitor(endpoint: str, timeout: float, tls: MemberFiles | None = None)
         try:
             return zenoh.open(config)
         except zenoh.ZError:
+            code = None if router is None else router.poll()
+            if code is not None:
+                raise RouterDiedError(code) from None
             if time.monotonic() > deadline:
                 raise
             time.sleep(0.1)
@@ -244,6 +289,11 @@ def main(
             "--agents-per-process > 1 with --secure: each agent and guard is a member with its "
             "own certificate, and a process shows one"
         )
+    endpoint = tls_endpoint(listen) if secure else listen
+    cause = cannot_listen(endpoint)
+    if cause is not None:  # before anything starts: no run, no report
+        log.error(f"the router cannot listen on {endpoint}: {cause}")
+        return exits.FAILURE
     with contextlib.ExitStack() as scratch:
         secured = None
         if secure:
@@ -386,17 +436,19 @@ def _main(
     flow = FlowLog()
     if out is not None:
         flow.measure(scenario, out)  # each frame's row spooled under out/ until the report
-    status = exits.OK
+    ending = _DONE
     router.start()
     try:
         with contextlib.ExitStack() as sessions:
             session = sessions.enter_context(
-                _open_monitor(endpoint, 15.0, secured.monitor if secured else None)
+                _open_monitor(endpoint, 15.0, secured.monitor if secured else None, router)
             )
             control = session
             if secured is not None:  # the same session, unless it must be another member
-                control = sessions.enter_context(_open_monitor(endpoint, 15.0, secured.operator))
-            status = _run(
+                control = sessions.enter_context(
+                    _open_monitor(endpoint, 15.0, secured.operator, router)
+                )
+            ending = _run(
                 scenario,
                 session,
                 control,
@@ -414,14 +466,20 @@ def _main(
                 arm,
             )
             time.sleep(0.2)  # the last commands in flight
+    except RouterDiedError as died:
+        ending = Ending.failed(f"router exited with status {died.args[0]} before it listened")
+        log.error(f"the router cannot listen on {endpoint}: {ending.why.removeprefix('failed: ')}")
     except zenoh.ZError as err:
-        log.error(f"cannot reach the router at {endpoint}: {err}")
-        status = exits.FAILURE
+        ending = Ending.failed(f"cannot reach the router at {endpoint}: {err}")
+        log.error(ending.why.removeprefix("failed: "))
     finally:
         last = [recorder] if recorder is not None else []
         # the guards after the agents (each sends its base a last zero), with the recorder
         fleet.stop([[sim], [bridge, *_unique(agents)], [*_unique(guards), *last], [router]])
     flow.settle()
+    ran = f" after {flow.frames_span / scenario.rate:.1f} of {scenario.duration:g} s of sim time"
+    head = f"{ending.why} (exit {ending.code}){ran if flow.frames_span else ''}"
+    tail = ""
     if flow.frames_received and out is not None:
         report, series = live_report(
             scenario,
@@ -430,17 +488,41 @@ def _main(
             speed=speed,
             restarts={rid: a.restarts for rid, a in agents.items()},
             secure=secured is not None,
+            ended=ending.why,
+            exit_code=ending.code,
         )
         report = msgspec.structs.replace(report, engine=engine)  # contacts: the sim's log
         _write(report, out / "report.json")
         series.save(out / SERIES_NAME)
         summary_figure(series, out / SUMMARY_NAME)
-        log.info(
-            f"wrote {out / 'report.json'}: e_g settled {report.e_g_settled:.4f} m, latency "
-            f"p50 {report.latency_ms_p50:.2f} ms, p99 {report.latency_ms_p99:.2f} ms; "
-            f"{out / RRD_NAME}, {out / SUMMARY_NAME}",
+        tail = (
+            f"; wrote {out / 'report.json'}: e_g settled {report.e_g_settled:.4f} m, latency "
+            f"p50 {report.latency_ms_p50:.2f} ms, p99 {report.latency_ms_p99:.2f} ms, "
+            f"{_lost(report)}; {out / RRD_NAME}, {out / SUMMARY_NAME}"
         )
-    return status
+    _say_end(ending, head + tail)
+    return ending.code
+
+
+def _lost(report: LiveReport) -> str:
+    """What the report could not count, in a few words (``0 frames missed`` when nothing)."""
+    missed = sum(report.frames_missed.values())
+    words = [f"{missed} frames missed ({report.frames_lost} lost)"]
+    if report.refused_messages:
+        words.append(f"{report.refused_messages} messages refused")
+    if report.late_messages:
+        words.append(f"{report.late_messages} late")
+    return ", ".join(words)
+
+
+def _say_end(ending: Ending, line: str) -> None:
+    """fleet up's last line: how the run ended first, at the level that fits it."""
+    if ending.why == COMPLETED:
+        log.info(line)
+    elif ending.why == INTERRUPTED:
+        log.warning(line)
+    else:
+        log.error(line)
 
 
 def _write(report: LiveReport, path: Path) -> None:
@@ -464,7 +546,7 @@ def _run(
     speed: float,
     restart: str,
     arm: bool,
-) -> int:
+) -> Ending:
     alive: set[str] = set()
     guarded: set[str] = set()
     recording: list[bool] = []
@@ -514,32 +596,54 @@ def _run(
         for child in (*first, bridge, *_unique(agents), *_unique(guards)):
             fleet.children.append(child)
             child.start()
-        if not _wait(lambda: matching(truth_probe), _START_WAIT, stop):
-            log.error(f"the bridge did not subscribe to the sim's truth in {_START_WAIT:g} s")
-            return exits.INTERRUPTED if stop.is_set() else exits.FAILURE
-        if not _wait(lambda: alive >= set(agents), _START_WAIT, stop):
-            missing = ", ".join(sorted(set(agents) - alive))
-            log.error(f"agents not alive after {_START_WAIT:g} s: {missing}")
-            return exits.INTERRUPTED if stop.is_set() else exits.FAILURE
-        if not _wait(lambda: guarded >= set(guards), _START_WAIT, stop):
-            missing = ", ".join(sorted(set(guards) - guarded))
-            log.error(f"guards not alive after {_START_WAIT:g} s: {missing}")
-            return exits.INTERRUPTED if stop.is_set() else exits.FAILURE
+
+        def starting(condition: Callable[[], bool], what: str) -> Ending | None:
+            """None once ``condition`` holds; else how the start ended: interrupted, an
+            essential process dead (at once, not after the wait), or ``what`` timed out."""
+            if _wait(lambda: condition() or fleet.dead() is not None, _START_WAIT, stop):
+                died = fleet.dead()
+                if died is None:
+                    return None
+                return _died(died)
+            if stop.is_set():
+                return _STOPPED
+            log.error(what)
+            return Ending.failed(what)
+
+        ended = starting(
+            lambda: matching(truth_probe),
+            f"the bridge did not subscribe to the sim's truth in {_START_WAIT:g} s",
+        )
+        if ended is None:
+            ended = starting(
+                lambda: alive >= set(agents),
+                f"agents not alive after {_START_WAIT:g} s: {_missing(agents, alive)}",
+            )
+        if ended is None:
+            ended = starting(
+                lambda: guarded >= set(guards),
+                f"guards not alive after {_START_WAIT:g} s: {_missing(guards, guarded)}",
+            )
+        if ended is not None:
+            return ended
         if arm:
             unarmed = _arm(control, fleet_name, list(guards), stop)
             if stop.is_set():
-                return exits.INTERRUPTED
+                return _STOPPED
             if unarmed:
-                log.error(f"guards not armed after {_ARM_TIMEOUT:g} s: {', '.join(unarmed)}")
-                return exits.FAILURE
+                what = f"guards not armed after {_ARM_TIMEOUT:g} s: {', '.join(unarmed)}"
+                log.error(what)
+                return Ending.failed(what)
             log.info(f"armed {len(guards)} guards")
         else:
             log.info("not armed (--no-arm): the robots stay stopped until fleet go")
-        if recorder is not None and not _wait(
-            lambda: bool(recording and recording[-1]), _START_WAIT, stop
-        ):
-            log.error(f"the recorder did not subscribe in {_START_WAIT:g} s")
-            return exits.INTERRUPTED if stop.is_set() else exits.FAILURE
+        if recorder is not None:
+            ended = starting(
+                lambda: bool(recording and recording[-1]),
+                f"the recorder did not subscribe in {_START_WAIT:g} s",
+            )
+            if ended is not None:
+                return ended
         fleet.children.append(sim)
         sim.start()
         log.info(
@@ -560,25 +664,34 @@ def _run(
             if stop.wait(0.05):
                 progress.done()
                 log.warning("interrupted: stopping everything")
-                return exits.INTERRUPTED
+                return _STOPPED
             code = sim.poll()
             if code is not None:
                 progress.done()
                 if code == exits.OK:
-                    return exits.OK
-                log.error(f"sim exited with status {code}: stopping everything")
-                return exits.FAILURE
+                    return _DONE
+                return _died(sim)
             for child in fleet.children:
                 code = child.poll()
                 if code is None or child is sim:
                     continue
                 if child.essential:
-                    log.error(f"{child.name} exited with status {code}: stopping everything")
-                    return exits.FAILURE
+                    return _died(child)
                 _robot_process_exited(child, code, restart)
             if time.monotonic() > deadline:
                 log.error("the sim did not finish in time: stopping everything")
-                return exits.FAILURE
+                return Ending.failed("the sim did not finish in time")
+
+
+def _died(child: Child) -> Ending:
+    """An essential ``child`` has exited: say so; the run failed."""
+    what = f"{child.name} exited with status {child.poll()}"
+    log.error(f"{what}: stopping everything")
+    return Ending.failed(what)
+
+
+def _missing(wanted: dict[str, Child], present: set[str]) -> str:
+    return ", ".join(sorted(set(wanted) - present))
 
 
 class Dropouts:
