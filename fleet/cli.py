@@ -378,6 +378,15 @@ def cmd_bench(args: argparse.Namespace) -> int:
         except (FileNotFoundError, ValueError) as err:
             print(f"fleet bench soak: {err}", file=sys.stderr)
             return exits.USAGE
+    elif args.what == "faults" and args.case == "forged-frame-seq":
+        from fleet.bench.faults import bench_forged
+
+        trials = 30 if args.trials is None else args.trials
+        robots = 3 if args.robots is None else args.robots
+        if trials < 1 or robots < 3:
+            print("fleet bench faults: --trials must be >= 1, --robots >= 3", file=sys.stderr)
+            return exits.USAGE
+        result = bench_forged(trials, robots)
     elif args.what == "faults":
         from fleet.bench.faults import bench_faults
 
@@ -723,6 +732,14 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         help="faults: the team (default 7); estop: guards and fake agents (default 20)",
+    )
+    bench.add_argument(
+        "--case",
+        choices=("kill-freeze", "forged-frame-seq"),
+        default="kill-freeze",
+        help="faults: kill-freeze (kill -9 and SIGSTOP of agents, the default) or "
+        "forged-frame-seq (one command with a huge frame_seq, then the frames the robot lost; "
+        "3 robots, 30 trials by default)",
     )
     bench.add_argument(
         "--guard-nice",

@@ -27,12 +27,26 @@ It prints JSON: ``{"trials", "kill_to_zero_ms": {"p50", "max"}, "freeze_to_zero_
 trials missed the targets, the robot count, the reform trials done and the run's length.
 Targets (issue 12): kill -9 -> zero ≤ 50 ms and freeze -> zero ≤ timeout + 50 ms, worst of 100
 trials; re-formation ≤ 15 s.
+
+``fleet bench faults --case forged-frame-seq`` (:func:`bench_forged`, 30 trials by default):
+the same fleet (3 robots), and in each trial one forged ``Command`` for a random robot, its
+``frame_seq`` 987654321 + trial (the stamp the newest frame's, v = 0.05 m/s), put on
+``robots/{id}/cmd`` (even trials: a member's own key, passed on by its guard) or
+``robots/{id}/base`` (odd trials: straight to the sim). ``frames_lost``: the ``sim/truth``
+frames of the :data:`FORGED_WINDOW` s after it over which that robot moved less than half of
+what its guard's later base commands say (:func:`frames_lost`: it was not moved by them; before
+issue 22 a forged ``frame_seq`` made the sim take every later command as overtaken, so it
+crept at the forged 0.05 m/s, then stopped at the sim's command timeout for good);
+``lost_before`` the same count over the window before it, the baseline. Target (issue 22): 0
+frames lost in each of 30 trials.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
+import math
 import os
 import random
 import signal
@@ -59,7 +73,7 @@ from fleet.control.formation import reference_positions
 from fleet.eval.metrics import REFORMED_E_A, FrameMeter
 from fleet.live.estop import make_estop, send
 from fleet.wire import keys
-from fleet.wire.messages import Command, Frame
+from fleet.wire.messages import ENCODING, Command, Frame, encode
 from robot_guard.guard import DEFAULT_TIMEOUT
 
 START = 90.0  # s, bound on the fleet's start-up and on an agent's restart (2 busy cores)
@@ -404,6 +418,164 @@ def bench_faults(
         malformed=watch.malformed,
         wall_s=round(time.monotonic() - began, 1),
     )
+
+
+FORGED = "forged-frame-seq"  # ``fleet bench faults --case``
+FORGED_SEQ = 987654321  # the issue's forged frame_seq (plus the trial's number)
+FORGED_WINDOW = 1.5  # s after the forged command: over the sim's 0.5 s command timeout
+_FORGED_V = 0.05  # m/s, the forged command's speed (slow: a robot held by it still moves)
+_JUDGED = 1e-3  # m: a frame is judged when its commands say the robot covers this at least
+
+Track = list[tuple[float, float, int, tuple[float, float]]]  # (sent, stamp, seq, (x, y))
+
+
+def frames_lost(track: Track, speeds: dict[int, float], since: float, until: float) -> int:
+    """Frames of ``track`` sent in (``since``, ``until``] over which the robot moved less than
+    half what its base commands say (the kinematic sim integrates them exactly): between frames
+    j and j + 1 it holds the answer to frame j - 1, then the answer to j (``speeds``: the base's
+    v by frame_seq), so it covers at least the smaller of the two |v| times the frame period.
+    Frames whose commands were not heard, or say less than :data:`_JUDGED` (the truth's poses
+    come rounded to 0.05 mm), are not judged."""
+    lost = 0
+    for (_, t_a, seq, a), (sent, t_b, _, b) in itertools.pairwise(track):
+        if not since < sent <= until:
+            continue
+        v = [speeds.get(seq - 1), speeds.get(seq)]
+        if v[0] is None or v[1] is None:
+            continue
+        least = min(abs(v[0]), abs(v[1])) * (t_b - t_a)
+        if least >= _JUDGED and math.dist(a, b) < 0.5 * least:
+            lost += 1
+    return lost
+
+
+class _Tracks:
+    """Every robot's pose in each ``sim/truth`` frame, and the v its guard put on its base for
+    each frame_seq (not the forged ones)."""
+
+    def __init__(self, session: zenoh.Session, fleet: str, robots: Sequence[str]) -> None:
+        self._lock = threading.Lock()
+        self._tracks: dict[str, Track] = {r: [] for r in robots}
+        self._speeds: dict[str, dict[int, float]] = {r: {} for r in robots}
+        frames = msgspec.msgpack.Decoder(Frame)
+        commands = msgspec.msgpack.Decoder(Command)
+
+        def on_truth(s: zenoh.Sample) -> None:
+            try:
+                f = frames.decode(s.payload.to_bytes())
+            except (msgspec.DecodeError, msgspec.ValidationError):
+                return
+            with self._lock:
+                for b in f.bodies:
+                    if b.id in self._tracks:
+                        self._tracks[b.id].append((f.sent, f.stamp, f.seq, (b.x, b.y)))
+
+        def on_base(s: zenoh.Sample) -> None:
+            robot = keys.robot_of(str(s.key_expr))
+            try:
+                c = commands.decode(s.payload.to_bytes())
+            except (msgspec.DecodeError, msgspec.ValidationError):
+                return
+            if robot in self._speeds and 0 <= c.frame_seq < FORGED_SEQ:
+                with self._lock:
+                    self._speeds[robot][c.frame_seq] = c.v
+
+        self._subs = [
+            session.declare_subscriber(keys.truth(fleet), on_truth),
+            session.declare_subscriber(keys.all_bases(fleet), on_base),
+        ]
+
+    def track(self, robot: str) -> tuple[Track, dict[int, float]]:
+        with self._lock:
+            return list(self._tracks[robot]), dict(self._speeds[robot])
+
+    def keep(self, since: float) -> None:
+        """Forget the frames sent before ``since``, and their commands (a trial's worth stays)."""
+        with self._lock:
+            for robot, track in self._tracks.items():
+                self._tracks[robot] = kept = [t for t in track if t[0] >= since]
+                first = kept[0][2] - 1 if kept else -1
+                self._speeds[robot] = {k: v for k, v in self._speeds[robot].items() if k >= first}
+
+    def moving(self, robot: str, since: float) -> bool:
+        """Whether ``robot`` moved between two frames sent after ``since``."""
+        track = [t for t in self.track(robot)[0] if t[0] > since]
+        return any(a[3] != b[3] for a, b in itertools.pairwise(track))
+
+    def newest(self, robot: str) -> tuple[float, float] | None:
+        """(sent, stamp) of the newest frame, if any."""
+        track = self.track(robot)[0]
+        return (track[-1][0], track[-1][1]) if track else None
+
+
+def bench_forged(
+    trials: int = 30,
+    n_robots: int = 3,
+    seed: int = 1,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, object]:
+    """One forged command with a huge ``frame_seq`` per trial (module doc), and the frames
+    the robot then lost to it."""
+    robots = [f"r{k}" for k in range(1, n_robots + 1)]
+    rng = random.Random(seed)
+    fleet = f"forged{os.getpid()}"
+    began = time.monotonic()
+    lost: list[int] = []
+    before: list[int] = []
+    duration = 120.0 + trials * (2 * FORGED_WINDOW + 10.0)
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        local_router() as (endpoint, session),
+        Children() as kids,
+    ):
+        path = Path(tmp) / "forged.toml"
+        path.write_text(team_scenario(n_robots, duration))
+        tracks = _Tracks(session, fleet, robots)
+        common = ["--connect", endpoint, "--fleet", fleet, *_CLIENT]
+        kids.start("-m", "mocap_bridge", "--source", "sim", "--team", str(path), *common)
+        for r in robots:
+            kids.start("-m", "robot_guard", str(path), "--robot", r, *common)
+            kids.start("-m", "robot_agent", str(path), "--robot", r, *common)
+        kids.start("-m", "sim", str(path), "--start-when-alive", *common)
+        _arm(session, fleet, robots)
+        encoding = zenoh.Encoding(ENCODING)
+        for trial in range(trials):
+            victim = rng.choice(robots)
+            key = (keys.cmd if trial % 2 == 0 else keys.base)(fleet, victim)
+            start = time.time()
+            wait_until(partial(tracks.moving, victim, start), START, f"{victim} driving")
+            at = time.time()
+            newest = wait_for_value(partial(tracks.newest, victim), START, "a truth frame")
+            forged = Command(
+                seq=0, stamp=newest[1], frame_seq=FORGED_SEQ + trial, v=_FORGED_V, w=0.0, sent=at
+            )
+            session.put(key, encode(forged), encoding=encoding)
+            end = at + FORGED_WINDOW
+
+            def through(victim: str = victim, end: float = end) -> bool:
+                newest = tracks.newest(victim)
+                return newest is not None and newest[0] > end
+
+            wait_until(through, START, f"the frames of {FORGED_WINDOW:g} s after the forgery")
+            track, speeds = tracks.track(victim)
+            lost.append(frames_lost(track, speeds, at, end))
+            before.append(frames_lost(track, speeds, at - FORGED_WINDOW, at))
+            tracks.keep(end - FORGED_WINDOW)
+            if progress is not None:
+                progress(
+                    f"trial {trial + 1}/{trials}: {victim} via {key}: {lost[-1]} frames lost "
+                    f"({before[-1]} in the window before it)"
+                )
+    return {
+        "trials": trials,
+        "case": FORGED,
+        "frames_lost": {"p50": statistics.median(lost), "max": max(lost)},
+        "trials_with_loss": sum(n > 0 for n in lost),
+        "lost_before": {"p50": statistics.median(before), "max": max(before)},
+        "window_s": FORGED_WINDOW,
+        "robots": n_robots,
+        "wall_s": round(time.monotonic() - began, 1),
+    }
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
