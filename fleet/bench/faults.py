@@ -434,15 +434,15 @@ def frames_lost(track: Track, speeds: dict[int, float], since: float, until: flo
     half what its base commands say (the kinematic sim integrates them exactly): between frames
     j and j + 1 it holds the answer to frame j - 1, then the answer to j (``speeds``: the base's
     v by frame_seq), so it covers at least the smaller of the two |v| times the frame period.
-    Frames whose commands were not heard, or say less than :data:`_JUDGED` (the truth's poses
-    come rounded to 0.05 mm), are not judged."""
+    Frames whose commands were not heard, change sign, or say less than :data:`_JUDGED` (the
+    truth's poses come rounded to 0.05 mm) are not judged."""
     lost = 0
     for (_, t_a, seq, a), (sent, t_b, _, b) in itertools.pairwise(track):
         if not since < sent <= until:
             continue
         v = [speeds.get(seq - 1), speeds.get(seq)]
-        if v[0] is None or v[1] is None:
-            continue
+        if v[0] is None or v[1] is None or v[0] * v[1] <= 0.0:
+            continue  # not heard, or a reversal (forward, then back: little net motion)
         least = min(abs(v[0]), abs(v[1])) * (t_b - t_a)
         if least >= _JUDGED and math.dist(a, b) < 0.5 * least:
             lost += 1
@@ -571,6 +571,7 @@ def bench_forged(
         "case": FORGED,
         "frames_lost": {"p50": statistics.median(lost), "max": max(lost)},
         "trials_with_loss": sum(n > 0 for n in lost),
+        "lost_per_trial": lost,
         "lost_before": {"p50": statistics.median(before), "max": max(before)},
         "window_s": FORGED_WINDOW,
         "robots": n_robots,

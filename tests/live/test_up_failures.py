@@ -5,7 +5,9 @@ a dead guard: its robot leaves the active set, and a restarted guard is disarmed
 
 Each test starts ``fleet up`` on loopback on a port of its own, finds its children by process
 id among the descendants of that ``fleet up`` (by their command lines) and kills only those.
-Every wait is on a condition, with a bound for hanging; nothing here is timed.
+Every wait is on a condition, with a bound for hanging; nothing here is timed, but for the
+router that cannot listen, which must end ``fleet up`` well inside the 60 s start wait it used
+to sit out.
 """
 
 from __future__ import annotations
@@ -13,6 +15,8 @@ from __future__ import annotations
 import json
 import re
 import signal
+import socket
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -116,6 +120,39 @@ def test_a_dead_router_bridge_or_recorder_ends_the_run_with_exit_1_naming_it(
     assert f"{name} exited with status -9: stopping everything" in up.output()
     # and it stopped everything else itself (the test's cleanup has not run yet)
     wait_for(lambda: all(ended(p) for p in tree), BOUND, "every process of the run to end")
+    # how it ended: first on the last line, before any figure, and in report.json
+    why = f"failed: {name} exited with status -9"
+    last = up.output().strip().splitlines()[-1]
+    assert last.startswith(f"[fleet up] {why} (exit 1) after "), last
+    assert last.index("e_g settled") > len(why)
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert (report["ended"], report["exit_code"]) == (why, 1)
+    ran = (report["frames_received"] + report["frames_lost"]) / report["rate"]
+    assert report["duration"] == pytest.approx(ran)
+    assert 0 < report["duration"] < 600.0  # what ran, not the scenario's 600 s
+
+
+def test_a_router_that_cannot_listen_ends_fleet_up_at_once_in_one_line(
+    procs: Processes, tmp_path: Path
+) -> None:
+    """Its port taken: ``fleet up`` starts nothing (no recorder, no keys, no out folder) and
+    exits 1 with one line naming the endpoint and the cause. (It used to start everything and
+    fail after the 60 s start wait with "the bridge did not subscribe to the sim's truth".)"""
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        endpoint = f"tcp/127.0.0.1:{taken.getsockname()[1]}"
+        began = time.monotonic()
+        up = procs.start(
+            "-m", "fleet", "up", str(SCENARIO), "--out", str(tmp_path / "out"),
+            "--listen", endpoint, "--fleet", unique_fleet("taken"),
+        )  # fmt: skip
+        assert up.proc.wait(BOUND) == 1, up.output()
+        took = time.monotonic() - began
+    lines = up.output().strip().splitlines()
+    assert lines == [f"[fleet up] the router cannot listen on {endpoint}: Address already in use"]
+    assert not (tmp_path / "out").exists()
+    assert took < BOUND / 2, f"{took:.1f} s"
 
 
 class _Watch:

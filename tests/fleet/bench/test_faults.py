@@ -13,7 +13,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from fleet.bench.faults import TeamAngle, figures, summary
+from fleet.bench.faults import TeamAngle, Track, figures, frames_lost, summary
 from fleet.bench.transport import team_scenario
 from fleet.cli import cli
 from fleet.config.loader import decode_scenario
@@ -111,3 +111,65 @@ def test_one_trial_on_three_robots_prints_every_figure_as_a_number() -> None:
             assert isinstance(value, float), (key, value)
             assert math.isfinite(value), (key, value)
             assert value >= 0, (key, value)
+
+
+# ---- forged frame_seq ---------------------------------------------------------------------
+
+
+def _track(steps: list[float]) -> Track:
+    """A robot driving along x, ``steps[k]`` m between frames k and k + 1 (50 Hz)."""
+    track, x = [], 0.0
+    for k, step in enumerate([0.0, *steps]):
+        x += step
+        track.append((100.0 + k * 0.02, k * 0.02, k, (x, 0.0)))
+    return track
+
+
+def test_a_frame_over_which_the_robot_moved_less_than_its_commands_say_is_lost() -> None:
+    speeds = dict.fromkeys(range(-1, 10), 0.2)  # 4 mm per frame
+    moving = _track([0.004] * 9)
+    assert frames_lost(moving, speeds, 0.0, 1e9) == 0
+    held = _track([0.004] * 3 + [0.001] * 3 + [0.0] * 3)  # held by a slow forgery, then stopped
+    assert frames_lost(held, speeds, 0.0, 1e9) == 6
+    assert frames_lost(held, speeds, 100.0 + 5 * 0.02, 1e9) == 4  # only the frames after since
+    still = dict.fromkeys(range(-1, 10), 0.0)  # told to stand: standing loses nothing
+    assert frames_lost(held, still, 0.0, 1e9) == 0
+    assert frames_lost(held, {}, 0.0, 1e9) == 0  # commands not heard: not judged
+
+
+def test_bad_counts_of_the_forged_case_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli(["bench", "faults", "--case", "forged-frame-seq", "--trials", "0"]) == 2
+    assert "--trials must be >= 1" in capsys.readouterr().err
+
+
+@pytest.mark.live
+def test_a_forged_frame_seq_costs_a_live_robot_no_frame() -> None:
+    """Two trials (one forgery on robots/ID/cmd through the guard, one on robots/ID/base):
+    the robot is moved by its later commands in every frame after each. Before the sim refused
+    commands ahead of its frames, the first forgery left the robot crawling at the forged
+    0.05 m/s, then stopped for good at the sim's command timeout."""
+    bench = Process(
+        ["-m", "fleet", "bench", "faults", "--case", "forged-frame-seq", "--trials", "2"]
+    )
+    try:
+        code = bench.proc.wait(90.0)  # the bound: ~10 s on the 2-core VM
+    except subprocess.TimeoutExpired:
+        bench.stop()
+        pytest.fail(f"fleet bench faults --case forged-frame-seq took over 90 s:\n{bench.output()}")
+    finally:
+        bench.stop()
+    out = bench.output()
+    bench.close()
+    assert code == 0, out
+    result = json.loads(out[out.index("{") :])
+    assert result["case"] == "forged-frame-seq"
+    assert result["trials"] == 2
+    assert result["frames_lost"] == {"p50": 0, "max": 0}, out
+    assert result["lost_before"]["max"] == 0, out
+
+
+def test_a_reversal_between_two_frames_is_not_judged() -> None:
+    """Forward at 0.2 m/s, then back at 0.2 m/s within one frame: little net motion, no loss."""
+    speeds = {-1: 0.2, 0: 0.2, 1: -0.2, 2: -0.2}
+    assert frames_lost(_track([0.004, 0.0, 0.004]), speeds, 0.0, 1e9) == 0
+    assert frames_lost(_track([0.004, 0.004, 0.0]), speeds, 0.0, 1e9) == 1
