@@ -5,9 +5,9 @@ guards that answer. A guard that is frozen or cut off at that moment misses the 
 router process (``fleet router``, which every ``fleet up`` and every lab runs) also holds the
 latch. It subscribes to every fleet's ``estop``, and keeps for every robot the newest stop or
 go that names it. For every fleet it has had an e-stop for, or whose guards' liveliness tokens
-it sees (an empty latch until the first e-stop), it puts that state (:class:`~fleet.wire.messages.Latch`) on
-``fleet/{fleet}/estop/latch`` at :data:`~fleet.wire.messages.LATCH_RATE` Hz, and answers a
-query on that key.
+it sees (an empty latch until the first e-stop), it puts that state
+(:class:`~fleet.wire.messages.Latch`) on ``fleet/{fleet}/estop/latch`` at
+:data:`~fleet.wire.messages.LATCH_RATE` Hz, and answers a query on that key.
 
 The heartbeat is the guards' deadman. An armed guard that hears no latch for ``--link-timeout``
 zeroes its base and disarms. It arms again only when the latch, heard again, says that the

@@ -152,7 +152,7 @@ def test_a_stop_that_a_frozen_guard_missed_holds_it_when_it_resumes(
         done.set()
         driver.join(5.0)
         for token in tokens:
-            token.undeclare()
+            token.undeclare()  # type: ignore[no-untyped-call]  # untyped in zenoh's stubs
     after = [c for at, c in bases if at >= resumed]
     assert after, "r2's base heard nothing after the resume"
     assert [c for c in after if c.v != 0.0 or c.w != 0.0] == []

@@ -307,7 +307,7 @@ def test_a_command_beyond_the_limits_reaches_the_base_clamped_and_counted(rig: R
         assert any(c.v > 0.0 for c in fast)
         wait_until(lambda: rig.state().clamped >= 1, 10.0, "the clamped count")
     finally:
-        token.undeclare()
+        token.undeclare()  # type: ignore[no-untyped-call]  # untyped in zenoh's stubs
 
 
 def test_a_command_ahead_of_the_frames_is_refused_and_the_robot_drives_on(rig: Rig) -> None:
@@ -331,4 +331,4 @@ def test_a_command_ahead_of_the_frames_is_refused_and_the_robot_drives_on(rig: R
 
         wait_until(driving_on, 10.0, "the base to drive on after the forged command")
     finally:
-        token.undeclare()
+        token.undeclare()  # type: ignore[no-untyped-call]  # untyped in zenoh's stubs

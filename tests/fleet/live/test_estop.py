@@ -221,9 +221,9 @@ def test_rounds_that_hear_no_guard_do_not_end_the_wait() -> None:
 def test_with_the_team_known_every_robot_of_it_must_answer() -> None:
     """r3 is in the fleet file but its guard is never heard: the go is not done, and says so."""
     session = _SlowReplies("f")
-    outcome = send(  # type: ignore[arg-type]
-        session, "f", make_estop(False, ()), timeout=1.0, team=("r1", "r2", "r3")
-    )
+    estop = make_estop(False, ())
+    team = ("r1", "r2", "r3")
+    outcome = send(session, "f", estop, timeout=1.0, team=team)  # type: ignore[arg-type]
     assert outcome.targets == ["r1", "r2", "r3"]
     assert (outcome.confirmed(), outcome.unconfirmed()) == (["r1", "r2"], ["r3"])
     assert not outcome.ok()
