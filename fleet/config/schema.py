@@ -11,6 +11,7 @@ these structs and turns every problem into one line. See ``docs/scenarios.md`` f
 
 from __future__ import annotations
 
+import itertools
 import math
 import re
 import sys
@@ -299,6 +300,77 @@ def _check_room(
                 )
 
 
+_TOUCH = 1e-9  # m: bodies that only touch (to rounding) at the start are not refused
+
+
+def _start_xy(target: Target) -> tuple[float, float]:
+    """Where ``target`` is at t = 0: linear between knots, its first knot held before it and
+    its last after it (as :class:`fleet.config.paths.TargetPaths`, without numpy)."""
+    path = target.path
+    if path[0][0] >= 0.0:
+        return path[0][1], path[0][2]
+    for (t0, x0, y0), (t1, x1, y1) in itertools.pairwise(path):
+        if t1 >= 0.0:
+            u = (0.0 - t0) / (t1 - t0)
+            return x0 + u * (x1 - x0), y0 + u * (y1 - y0)
+    return path[-1][1], path[-1][2]
+
+
+def _check_starts(
+    robots: Sequence[Robot], targets: Sequence[Target] = (), target_radius: float = 0.0
+) -> None:
+    """Every robot starts with its body clear of every other robot's and of every target's at
+    t = 0 (a target's own ``radius``, else ``target_radius``): bodies that start overlapping
+    are in contact from the first frame (the metrics count distance < r_i + r_j)."""
+    for k, robot in enumerate(robots):
+        x, y, _ = robot.pose
+        r = robot.spec.body_radius
+        for j, other in enumerate(robots[:k]):
+            ox, oy, _ = other.pose
+            r_other = other.spec.body_radius
+            gap = math.hypot(x - ox, y - oy) - r - r_other
+            if gap < -_TOUCH:
+                same = " (the same position)" if (x, y) == (ox, oy) else ""
+                raise FieldError(
+                    f"robots[{k}].pose",
+                    f"{robot.id!r} starts at ({x}, {y}) with its body (radius {r} m) "
+                    f"overlapping that of {other.id!r} (robots[{j}], radius {r_other} m) by "
+                    f"{-gap:.3f} m{same}",
+                )
+        for j, target in enumerate(targets):
+            tx, ty = _start_xy(target)
+            r_target = target.radius if target.radius is not None else target_radius
+            gap = math.hypot(x - tx, y - ty) - r - r_target
+            if gap < -_TOUCH:
+                raise FieldError(
+                    f"robots[{k}].pose",
+                    f"{robot.id!r} starts at ({x}, {y}) with its body (radius {r} m) "
+                    f"overlapping target {target.id!r} (targets[{j}], radius {r_target} m, at "
+                    f"({tx:.3f}, {ty:.3f}) at t = 0) by {-gap:.3f} m",
+                )
+
+
+def _check_one_each(robots: Sequence[Robot]) -> None:
+    """No two robots share a mocap ``body`` or a ROS 2 ``namespace`` (``/a`` and ``a`` are one):
+    two robots on one body would steer by one robot's pose, and on one namespace both guards
+    would put the same cmd_vel key."""
+    for what, label in (("body", "mocap body"), ("namespace", "ROS 2 namespace")):
+        first: dict[str, int] = {}
+        for k, robot in enumerate(robots):
+            value: str | None = getattr(robot, what)
+            if value is None:
+                continue
+            key = value.strip("/") if what == "namespace" else value
+            if key in first:
+                j = first[key]
+                raise FieldError(
+                    "robots",
+                    f"{label} {value!r} is given to two robots: {robots[j].id!r} (robots[{j}]) "
+                    f"and {robot.id!r} (robots[{k}])",
+                )
+            first[key] = k
+
+
 class Dropout(Table):
     """``[[dropouts]]``: robot ``robot`` is out of the active set from ``start`` until ``end``
     (for good without one): its command is zero, as its guard would make it, its body stays
@@ -356,6 +428,8 @@ class Scenario(Table, cache_hash=True):
         _unique_ids("targets", [t.id for t in self.targets], taken)
         _unique_ids("obstacles", [o.id for o in self.obstacles], taken)
         _check_room(self.robots, self.arena, self.obstacles)
+        _check_starts(self.robots, self.targets, self.safety.target_radius)
+        _check_one_each(self.robots)
         ids = [r.id for r in self.robots]
         for k, drop in enumerate(self.dropouts):
             if drop.robot not in ids:
@@ -447,10 +521,8 @@ class FleetFile(Table):
         _unique_ids("robots", [r.id for r in self.robots], taken)
         _unique_ids("obstacles", [o.id for o in self.obstacles], taken)
         _check_room(self.robots, self.arena, self.obstacles)
-        bodies = [r.body for r in self.robots if r.body is not None]
-        twice = sorted({b for b in bodies if bodies.count(b) > 1})
-        if twice:
-            raise FieldError("robots", f"mocap body {twice[0]!r} is given to two robots")
+        _check_starts(self.robots)
+        _check_one_each(self.robots)
 
 
 class Team(NamedTuple):
