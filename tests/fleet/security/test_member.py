@@ -13,6 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from cryptography import x509
 
 from fleet.security import certs, keydir, names
 from fleet.security.keydir import CA_CERT, CA_KEY, ROUTER_CONFIG, cert_path, key_path
@@ -23,7 +24,6 @@ PAIR = ROOT / "deploy" / "scenarios" / "pair.toml"  # robots r1..r4
 FLEET = "sec"
 CN = "agent-r1"
 MEMBERS = names.members(("r1", "r2", "r3", "r4"))
-NOW = dt.datetime.now(dt.timezone.utc)
 
 
 @pytest.fixture(scope="module")
@@ -70,8 +70,21 @@ def the_ca(directory: Path) -> certs.Issued:
     return certs.Issued((directory / CA_KEY).read_bytes(), (directory / CA_CERT).read_bytes())
 
 
+def made_at(directory: Path, cn: str = CN) -> dt.datetime:
+    """A moment at which the CA's and ``cn``'s certificates in ``directory`` are both valid,
+    read from the certificates themselves: the later of their not-valid-before dates.
+
+    The tests take their clock from here, not from the time the module was imported: the
+    module's key directory is made when its first test runs, which on a loaded machine can be
+    minutes after the import (more than the certificates are backdated)."""
+    return max(
+        x509.load_pem_x509_certificate(path.read_bytes()).not_valid_before_utc
+        for path in (directory / CA_CERT, cert_path(directory, cn))
+    )
+
+
 def test_a_good_member_passes_with_absolute_paths(keys: Path) -> None:
-    files = member_files(keys, CN, members=MEMBERS, now=NOW)
+    files = member_files(keys, CN, members=MEMBERS, now=made_at(keys))
     root = keys.resolve()
     assert files == MemberFiles(root / CA_CERT, root / f"{CN}.pem", root / f"{CN}.key")
     for cn in MEMBERS:  # and every member of the fleet, the router included
@@ -140,8 +153,8 @@ def test_another_members_certificate(keys: Path) -> None:
 
 def test_a_certificate_of_someone_not_in_the_fleet(keys: Path) -> None:
     # Signed by the fleet's CA, for a robot the fleet file no longer has (or never had).
-    replace_member(keys, CN, certs.issue(the_ca(keys), "agent-r9", NOW))
-    message = refusal(keys, members=MEMBERS)
+    replace_member(keys, CN, certs.issue(the_ca(keys), "agent-r9", made_at(keys)))
+    message = refusal(keys, members=MEMBERS, now=made_at(keys))
     assert message.startswith(f"{keys.resolve() / CN}.pem is for 'agent-r9', who is not in the")
     assert "members: router, bridge, sim, recorder, operator, agent-r1," in message
     # Without the fleet's members the process still refuses it: it is not agent-r1's.
@@ -157,9 +170,10 @@ def test_a_certificate_of_another_ca(keys: Path, other_ca: Path) -> None:
 
 
 def test_an_expired_certificate_is_named_with_its_date(keys: Path) -> None:
-    issued_at = NOW - dt.timedelta(days=3)
+    now = made_at(keys)
+    issued_at = now - dt.timedelta(days=3)
     replace_member(keys, CN, certs.issue(the_ca(keys), CN, issued_at, days=1))
-    message = refusal(keys, members=MEMBERS)
+    message = refusal(keys, members=MEMBERS, now=now)
     until = issued_at + dt.timedelta(days=1)
     assert message.startswith(f"{keys.resolve() / CN}.pem expired on {until:%Y-%m-%d %H:%M} UTC")
     assert "fleet keys init --force" in message
@@ -167,17 +181,18 @@ def test_an_expired_certificate_is_named_with_its_date(keys: Path) -> None:
 
 def test_a_whole_directory_made_long_ago_has_an_expired_ca(tmp_path: Path) -> None:
     old = tmp_path / "old"
-    keydir.init(old, PAIR, fleet=FLEET, days=1, now=NOW - dt.timedelta(days=10))
-    message = refusal(old, members=MEMBERS)
+    keydir.init(old, PAIR, fleet=FLEET, days=1, now=dt.datetime.now(dt.timezone.utc))
+    message = refusal(old, members=MEMBERS, now=made_at(old) + dt.timedelta(days=10))
     assert message.startswith(f"{old.resolve() / CA_CERT} expired on "), message
 
 
 def test_a_certificate_not_valid_yet_names_the_clock(keys: Path) -> None:
-    message = refusal(keys, now=NOW - dt.timedelta(days=30))
+    now = made_at(keys)
+    message = refusal(keys, now=now - dt.timedelta(days=30))
     assert message.startswith(f"{keys.resolve() / CA_CERT} is not valid before ")
     assert "clock" in message
-    replace_member(keys, CN, certs.issue(the_ca(keys), CN, NOW + dt.timedelta(days=2)))
-    message = refusal(keys, now=NOW)
+    replace_member(keys, CN, certs.issue(the_ca(keys), CN, now + dt.timedelta(days=2)))
+    message = refusal(keys, now=now)
     assert message.startswith(f"{keys.resolve() / CN}.pem is not valid before ")
 
 
