@@ -172,7 +172,7 @@ def test_units_are_ordered_after_what_they_need_and_never_locked_out() -> None:
     guard, agent = by_name["fleet-guard@.service"], by_name["fleet-agent@.service"]
     ros2dds = f"{ROS2DDS}@%i.service"
     assert ros2dds in " ".join(setting(guard, "After"))
-    assert setting(guard, "Requires") == [ros2dds]
+    assert ros2dds in " ".join(setting(guard, "Wants"))  # started with it, if there is one
     assert (setting(guard, "Nice"), setting(guard, "Restart")) == (["-10"], ["always"])
     after = " ".join(setting(agent, "After")).split()
     assert {ros2dds, "fleet-guard@%i.service"} <= set(after)
@@ -181,6 +181,42 @@ def test_units_are_ordered_after_what_they_need_and_never_locked_out() -> None:
     bridge = by_name["fleet-bridge.service"]
     assert setting(bridge, "Requires") == ["fleet-router.service"]
     assert "fleet-router.service" in setting(bridge, "After")
+
+
+ROBOT_UNITS = [u for u in UNITS if "@" in u.name and not u.name.startswith(ROS2DDS)]
+HARD = ("Requires", "Requisite", "BindsTo")  # a missing unit stops these from starting
+
+
+def test_no_robot_unit_needs_zenoh_bridge_ros2dds() -> None:
+    """docs/hardware.md tells rmw_zenoh users to run no zenoh-bridge-ros2dds: a robot's own
+    units may want it and start after it, never require it."""
+    assert {u.name for u in ROBOT_UNITS} == {"fleet-guard@.service", "fleet-agent@.service"}
+    text = (ROOT / "docs" / "hardware.md").read_text()
+    assert re.search(r"run\s+no\s+zenoh-bridge-ros2dds", text), "the doc no longer says so"
+    for unit in ROBOT_UNITS:
+        for key in HARD:
+            assert not any(ROS2DDS in value for value in setting(unit, key)), (unit.name, key)
+
+
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="no systemd-analyze here")
+def test_a_robots_units_start_where_no_zenoh_bridge_ros2dds_is_installed(tmp_path: Path) -> None:
+    """A robot on rmw_zenoh: its units installed without zenoh-bridge-ros2dds@.service, systemd
+    can still make each one's start job (``Requires=`` of a missing unit cannot)."""
+    for unit in UNITS:
+        if not unit.name.startswith(ROS2DDS):
+            text = re.sub(
+                r"^ExecStart=\S+", "ExecStart=/usr/bin/true", unit.read_text(), flags=re.M
+            )
+            (tmp_path / unit.name).write_text(text)
+    for unit in ROBOT_UNITS:
+        name = unit.name.replace("@.", "@r1.")
+        done = subprocess.run(
+            ["systemd-analyze", "verify", "--man=no", str(tmp_path / name)],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert (done.returncode, done.stdout + done.stderr) == (0, ""), name
 
 
 def test_the_units_user_is_the_one_sysusers_creates() -> None:
