@@ -12,6 +12,10 @@ directories a scratch one made by the page's own ``fleet keys init`` line:
 - a line ending in ``# hardware only`` runs another tool (systemctl, ros2, chronyc, scp, ...):
   not run, but the ``deploy/`` files, the units, robot ids, key files and ROS 2 topics it names
   must exist. Any other program on a line is a failure: mark it, or make it ours.
+
+On every page (docs/*.md and README.md), a command of ours against the lab's fleet (it names
+the lab's fleet file, router or keys) that joins a fleet by name gives ``--fleet`` with the
+fleet file's name: without it the program joins fleet ``default`` and hears nothing.
 """
 
 from __future__ import annotations
@@ -30,9 +34,13 @@ import zenoh
 from fleet.cli import build_parser as fleet_parser
 from fleet.config.loader import load_team
 from fleet.entry import cli as fleet_cli
+from mocap_bridge.process import build_parser as bridge_parser
 from mocap_bridge.process import cli as bridge_cli
+from robot_agent.process import build_parser as agent_parser
 from robot_agent.process import cli as agent_cli
+from robot_guard.process import build_parser as guard_parser
 from robot_guard.process import cli as guard_cli
+from sim.process import build_parser as sim_parser
 from sim.process import cli as sim_cli
 from tests.test_deploy import env
 
@@ -77,9 +85,9 @@ class Command:
         return [w.removeprefix(".venv/bin/") for w in words]
 
 
-def commands() -> Iterator[Command]:
+def commands(page: Path = PAGE) -> Iterator[Command]:
     """The page's commands, in order."""
-    for block in re.findall(r"^ *```sh\n(.*?)^ *```", PAGE.read_text(), flags=re.M | re.S):
+    for block in re.findall(r"^ *```sh\n(.*?)^ *```", page.read_text(), flags=re.M | re.S):
         for line in block.replace("\\\n", " ").splitlines():
             text, _, comment = line.strip().partition("   #")
             if text and not text.startswith("#"):
@@ -251,3 +259,117 @@ def test_every_link_within_the_page_has_its_heading() -> None:
 def test_the_pages_table_of_settings_is_the_env_file() -> None:
     rows = re.findall(r"^\| `([A-Z][A-Z0-9_]*)` \| `([^`]*)` \|", PAGE.read_text(), flags=re.M)
     assert dict(rows) == env()
+
+
+# ---------------------------------------------------------------------------------------------
+# Every page: a command against the lab's fleet names it.
+
+PAGES = [*sorted((ROOT / "docs").glob("*.md")), ROOT / "README.md"]
+NO_FLEET = {("fleet", "router")}
+"""Commands whose ``--fleet`` does nothing: a router carries every fleet's keys (a secured one
+the rules its ``router.json5`` was written with)."""
+
+
+def _fleet_paths(
+    parser: argparse.ArgumentParser, path: tuple[str, ...]
+) -> Iterator[tuple[str, ...]]:
+    """The command paths (``("fleet", "keys", "init")``) under ``parser`` that take ``--fleet``."""
+    if any("--fleet" in a.option_strings for a in parser._actions):
+        yield path
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield from _fleet_paths(sub, (*path, name))
+
+
+def fleet_users() -> set[tuple[str, ...]]:
+    """Every program and ``fleet`` subcommand that joins a fleet by its name (``--fleet``)."""
+    parsers = {
+        "fleet": fleet_parser(),
+        "robot-agent": agent_parser(),
+        "robot-guard": guard_parser(),
+        "mocap-bridge": bridge_parser(),
+        "fleet-sim": sim_parser(),
+    }
+    return {p for name, parser in parsers.items() for p in _fleet_paths(parser, (name,))} - NO_FLEET
+
+
+def the_lab(values: dict[str, str]) -> tuple[str, list[str]]:
+    """The lab fleet's name and what on a command line says it is meant for that fleet: its
+    fleet file, its router's host, its key directories."""
+    team = load_team(ROOT / values["FLEET_FILE"])
+    assert team.router is not None
+    host = team.router.split("/", 1)[1].rsplit(":", 1)[0]
+    return team.name, [values["FLEET_FILE"], host, values["FLEET_TLS_DIR"], OPERATOR_KEYS]
+
+
+def fleet_of(words: Sequence[str]) -> str | None:
+    """The value of the command's ``--fleet`` (``--fleet X`` or ``--fleet=X``), None without."""
+    for k, word in enumerate(words):
+        if word == "--fleet" and k + 1 < len(words):
+            return words[k + 1]
+        if word.startswith("--fleet="):
+            return word.split("=", 1)[1]
+    return None
+
+
+def unnamed_fleet_commands(pages: Sequence[Path]) -> list[str]:
+    """The commands of ``pages`` that run against the lab's fleet (they name its fleet file,
+    router or keys) as a program that joins a fleet by name, without ``--fleet`` of that name:
+    the program would join fleet ``default``, where the lab's fleet is not. A ``--dry-run``
+    opens no session and is left out."""
+    values = env()
+    name, markers = the_lab(values)
+    users = fleet_users()
+    found = []
+    for page in pages:
+        for command in commands(page):
+            if command.hardware:
+                continue
+            # other pages put a comment after one space: shlex drops it as a comment
+            uncommented = shlex.join(shlex.split(command.text, comments=True))
+            words = Command(uncommented, command.hardware).words(values)
+            path = next(
+                (p for p in sorted(users, key=len, reverse=True) if tuple(words[: len(p)]) == p),
+                None,
+            )
+            if path is None or "--dry-run" in words:
+                continue
+            if any(m in w for w in words for m in markers) and fleet_of(words) != name:
+                found.append(f"{page.name}: {command.text}")
+    return found
+
+
+def test_the_programs_that_join_a_fleet_by_name_are_known() -> None:
+    users = fleet_users()
+    assert {("robot-agent",), ("robot-guard",), ("mocap-bridge",), ("fleet-sim",)} <= users
+    assert {("fleet", s) for s in ("up", "record", "stop", "go", "status")} <= users
+    assert ("fleet", "keys", "init") in users
+
+
+def test_every_command_against_the_lab_fleet_names_it_with_fleet() -> None:
+    """hardware.md's fleet is ``lab`` ($FLEET_NAME): a documented command of ours that reaches
+    it without ``--fleet lab`` joins fleet ``default`` and hears nothing (issue 22)."""
+    assert unnamed_fleet_commands(PAGES) == []
+
+
+def test_the_rule_catches_a_command_without_fleet_and_passes_one_with_it(tmp_path: Path) -> None:
+    page = tmp_path / "page.md"
+    page.write_text(
+        "```sh\n"
+        ".venv/bin/fleet status --connect $ROUTER --tls ~/.fleet-keys --watch\n"
+        ".venv/bin/fleet stop --tls ~/.fleet-keys --connect $ROUTER --fleet $FLEET_NAME\n"
+        ".venv/bin/fleet go --tls ~/.fleet-keys --connect $ROUTER --fleet default\n"
+        ".venv/bin/robot-agent deploy/fleets/lab.toml --robot r1 \\\n"
+        "    --connect tcp/192.168.1.10:7447\n"
+        ".venv/bin/mocap-bridge --rig $RIG_FILE --team $FLEET_FILE --dry-run\n"
+        ".venv/bin/fleet router --tls $FLEET_TLS_DIR --lease 0.5\n"
+        "fleet up deploy/scenarios/paper-test5.toml --out out/up\n"
+        "```\n"
+    )
+    assert unnamed_fleet_commands([page]) == [
+        "page.md: .venv/bin/fleet status --connect $ROUTER --tls ~/.fleet-keys --watch",
+        "page.md: .venv/bin/fleet go --tls ~/.fleet-keys --connect $ROUTER --fleet default",
+        "page.md: .venv/bin/robot-agent deploy/fleets/lab.toml --robot r1 --connect "
+        "tcp/192.168.1.10:7447",
+    ]
