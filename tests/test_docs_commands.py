@@ -373,3 +373,112 @@ def test_the_rule_catches_a_command_without_fleet_and_passes_one_with_it(tmp_pat
         "page.md: .venv/bin/robot-agent deploy/fleets/lab.toml --robot r1 --connect "
         "tcp/192.168.1.10:7447",
     ]
+
+
+# ---------------------------------------------------------------------------------------------
+# The key recipes: what the units read ends as their user's.
+
+KEY_PAGES = [ROOT / "docs" / "hardware.md", ROOT / "docs" / "security.md"]
+UNIT_USER = "fleet"  # User= of every unit (tests/test_deploy.py checks it)
+
+
+def _simple(words: Sequence[str]) -> list[tuple[str | None, list[str]]]:
+    """A shell line's simple commands (split at ``&&``, ``||``, ``|``, ``;``), each as
+    (the user ``sudo -u`` runs it as, else None; its words without ``sudo`` and ``.venv/bin/``);
+    ``ssh [-t] HOST 'CMD'`` is taken as CMD, run on HOST."""
+    parts: list[list[str]] = [[]]
+    for word in words:
+        if word in ("&&", "||", "|", ";"):
+            parts.append([])
+        else:
+            parts[-1].append(word)
+    out: list[tuple[str | None, list[str]]] = []
+    for part in parts:
+        user = None
+        if part[:2] == ["sudo", "-u"]:
+            user, part = part[2], part[3:]
+        elif part[:1] == ["sudo"]:
+            part = part[1:]
+        part = [w.removeprefix(".venv/bin/") for w in part]
+        if part[:1] == ["ssh"]:
+            host = next(k for k, w in enumerate(part) if k > 0 and not w.startswith("-"))
+            out += _simple(shlex.split(" ".join(part[host + 1 :])))
+        elif part:
+            out.append((user, part))
+    return out
+
+
+def _into(word: str, folder: str) -> bool:
+    """Whether ``word`` (a path, or ``HOST:PATH``) is ``folder`` or in it."""
+    path = word.split(":", 1)[1] if ":" in word and not word.startswith("/") else word
+    return path.rstrip("/") == folder or path.startswith(folder + "/")
+
+
+def keys_left_unreadable(pages: Sequence[Path]) -> list[str]:
+    """The commands of ``pages`` that leave files in the units' key folder ($FLEET_TLS_DIR) that
+    the units' user may not own: an ``install`` into it without ``-o fleet``; a ``cp``, ``scp``,
+    ``mv``, ``rsync`` or ``tar -x`` into it with no ``chown`` to fleet after it on the line (the
+    copier owns what they write); ``fleet keys init`` of it run as anyone but fleet."""
+    values = env()
+    folder = values["FLEET_TLS_DIR"]
+    found = []
+    for page in pages:
+        for command in commands(page):
+            text = command.text
+            for name in sorted(values, key=len, reverse=True):
+                text = text.replace("$" + name, values[name])
+            steps = _simple(shlex.split(text, comments=True))
+            for k, (user, words) in enumerate(steps):
+                program = words[0]
+                chowned = any(
+                    w[0] == "chown" and any(a.split(":")[0] == UNIT_USER for a in w[1:])
+                    for _, w in steps[k + 1 :]
+                )
+                owner = words[words.index("-o") + 1] if "-o" in words[:-1] else None
+                into = _into(words[-1], folder)
+                untar = (
+                    program == "tar"
+                    and "-C" in words[:-1]
+                    and _into(words[words.index("-C") + 1], folder)
+                    and any(w.startswith("-") and "x" in w for w in words)
+                )
+                init = words[:3] == ["fleet", "keys", "init"] and _into(words[3], folder)
+                bad = (
+                    (program == "install" and into and owner != UNIT_USER)
+                    or (program in ("cp", "scp", "mv", "rsync") and into and not chowned)
+                    or (untar and not chowned)
+                    or (init and user != UNIT_USER)
+                )
+                if bad:
+                    found.append(f"{page.name}: {' '.join(words)}")
+    return found
+
+
+def test_the_key_recipes_leave_the_units_keys_to_their_user() -> None:
+    """security.md's recipe left root-owned 0600 keys that ``User=fleet`` cannot read, against
+    hardware.md's (issue 22): both pages' recipes now end with the keys fleet's."""
+    assert keys_left_unreadable(KEY_PAGES) == []
+    assert any("-o fleet" in c.text for p in KEY_PAGES for c in commands(p))
+
+
+def test_the_key_recipe_rule_catches_a_copy_the_units_cannot_read(tmp_path: Path) -> None:
+    page = tmp_path / "page.md"
+    page.write_text(
+        "```sh\n"
+        "fleet keys init /etc/fleet/keys --team deploy/fleets/lab.toml --fleet lab\n"
+        "sudo -u fleet fleet keys init /etc/fleet/keys --team deploy/fleets/lab.toml --fleet lab\n"
+        "ssh tb3-1 install -d -m 700 /etc/fleet/keys\n"
+        "scp -p /etc/fleet/keys/{ca.pem,agent-r1.key} tb3-1:/etc/fleet/keys/\n"
+        "ssh -t tb3-1 'sudo install -m 600 -o fleet -g fleet ~/k/* /etc/fleet/keys/'\n"
+        "sudo tar -c ca.pem | ssh tb3-1 'sudo tar -C /etc/fleet/keys -xp'\n"
+        "sudo tar -c ca.pem | ssh tb3-1 'sudo tar -C /etc/fleet/keys -xp && sudo chown -R "
+        "fleet:fleet /etc/fleet/keys'\n"
+        "sudo install -m 600 -o $USER /etc/fleet/keys/ca.pem ~/.fleet-keys/\n"
+        "```\n"
+    )
+    assert keys_left_unreadable([page]) == [
+        "page.md: fleet keys init /etc/fleet/keys --team deploy/fleets/lab.toml --fleet lab",
+        "page.md: install -d -m 700 /etc/fleet/keys",
+        "page.md: scp -p /etc/fleet/keys/{ca.pem,agent-r1.key} tb3-1:/etc/fleet/keys/",
+        "page.md: tar -C /etc/fleet/keys -xp",
+    ]
