@@ -482,3 +482,72 @@ def test_the_key_recipe_rule_catches_a_copy_the_units_cannot_read(tmp_path: Path
         "page.md: scp -p /etc/fleet/keys/{ca.pem,agent-r1.key} tb3-1:/etc/fleet/keys/",
         "page.md: tar -C /etc/fleet/keys -xp",
     ]
+
+
+# ---------------------------------------------------------------------------------------------
+# protocol.md's outside-tool example runs, on the core install's packages alone.
+
+PROTOCOL = ROOT / "docs" / "protocol.md"
+EXAMPLE_HEADING = "## Driving the agents from an outside tool"
+EXAMPLE_ROUTER = "tcp/127.0.0.1:7447"
+EXAMPLE_KEY = "fleet/default/"
+
+
+def protocol_example() -> str:
+    """The ``python`` block of protocol.md's section on driving the agents from a tool."""
+    section = PROTOCOL.read_text().split(EXAMPLE_HEADING, 1)[1].split("\n## ", 1)[0]
+    (code,) = re.findall(r"^```python\n(.*?)^```", section, flags=re.M | re.S)
+    return str(code)
+
+
+def core_modules() -> set[str]:
+    """The top-level modules of the core package's dependencies (pyproject's dependencies)."""
+    from importlib.metadata import packages_distributions
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    names = {re.split(r"[<>=!~; \[]", d, maxsplit=1)[0].lower() for d in project["dependencies"]}
+    return {
+        module
+        for module, dists in packages_distributions().items()
+        if any(d.lower() in names for d in dists)
+    }
+
+
+def test_the_protocol_example_imports_only_the_core_installs() -> None:
+    import ast
+
+    tree = ast.parse(protocol_example())
+    imported = {
+        alias.name.split(".")[0]
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Import)
+        for alias in node.names
+    } | {
+        (node.module or "").split(".")[0]
+        for node in ast.walk(tree)
+        if isinstance(node, ast.ImportFrom)
+    }
+    outside = imported - set(sys.stdlib_module_names) - core_modules()
+    assert not outside, f"protocol.md's example imports {outside}, which the core does not install"
+    assert {"zenoh", "msgspec"} <= imported
+
+
+def test_the_protocol_example_puts_a_frame_the_agents_decode(
+    router: str, bus: zenoh.Session, fleet_name: str
+) -> None:
+    """The example as written, pointed at the test router and a fleet of its own: what it puts
+    is a ``Frame`` with its bodies."""
+    from fleet.wire.messages import Frame
+    from tests.conftest import Recorder, wait_until
+
+    code = protocol_example()
+    assert code.count(EXAMPLE_ROUTER) == 1
+    assert code.count(EXAMPLE_KEY) == 1
+    code = code.replace(EXAMPLE_ROUTER, router).replace(EXAMPLE_KEY, f"fleet/{fleet_name}/")
+    with Recorder(bus, f"fleet/{fleet_name}/mocap/frame") as seen:
+        exec(compile(code, str(PROTOCOL), "exec"), {"__name__": "protocol_example"})
+        wait_until(lambda: len(seen) > 0, 5.0, "the example's frame at the router")
+        (frame,) = seen.decoded(Frame)
+        assert seen.samples()[0].encoding == "application/msgpack"
+    assert (frame.seq, frame.stamp) == (1, 0.02)
+    assert [(b.id, b.kind) for b in frame.bodies] == [("r1", "robot"), ("t1", "target")]
