@@ -15,28 +15,16 @@ import os
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, cast
 
 import msgspec
 import zenoh
 
-from fleet.bench.control import bench_control
-from fleet.bench.recorder import bench_record
-from fleet.bench.transport import bench_transport, parse_cases
 from fleet.config.loader import ConfigError, load_scenario, load_team
-from fleet.config.schema import Scenario
-from fleet.eval.evaluate import ENGINES, Evaluation, evaluate
-from fleet.eval.metrics import REFORMED_E_A, FrameMetrics, Report
-from fleet.eval.paper import TABLE_II
-from fleet.eval.series import FILE_NAME as SERIES_NAME
-from fleet.eval.series import SUMMARY_NAME, RunSeries, from_trace, scene_fields
-from fleet.live import check_rig, estop, recorder, router, status, up
-from fleet.live.progress import Progress
-from fleet.live.up import RRD_NAME
+from fleet.live import check_rig, estop, status
 from fleet.security import names
-from fleet.viz.plots import compare_figure, summary_figure
-from fleet.viz.recording import RunLogger, log_trace, open_recording
 from fleet.wire import dryrun, exits, realtime
 from fleet.wire.argtypes import positive_float, positive_int
 from fleet.wire.keys import check_name
@@ -45,10 +33,21 @@ from fleet.wire.zsession import (
     DEFAULT_FLEET,
     DEFAULT_ROUTER,
     add_zenoh_args,
-    config_from_args,
+    operator_config,
     tls_endpoint,
     zenoh_config,
 )
+
+if TYPE_CHECKING:  # each command imports what it needs when it runs (numpy, rerun, ...)
+    from fleet.config.schema import Scenario
+    from fleet.eval.evaluate import Engine, Evaluation
+    from fleet.eval.metrics import Report
+
+ENGINES: tuple[Engine, ...] = ("kinematic", "pybullet")
+"""The worlds of ``--engine``: :data:`fleet.eval.evaluate.ENGINES` (tests/test_cli.py holds them
+equal), spelled here so that building the parser imports no numpy."""
+RRD_NAME = "run.rrd"
+""":data:`fleet.live.up.RRD_NAME` (held equal the same way)."""
 
 _COLUMNS = (
     ("scenario", 14, "{}"),
@@ -76,6 +75,8 @@ _ENGINE_COLUMNS = (("engine", 9, "{}"), ("phys", 4, "{}"))
 def format_row(report: Report, engines: bool = False) -> str:
     """One Table II-style row: ours, and the paper's published value beside it when known;
     ``engines``: with the engine and its physical contacts at the end."""
+    from fleet.eval.paper import TABLE_II
+
     paper = TABLE_II.get((report.scenario, report.method))
     values = (
         report.scenario,
@@ -111,6 +112,8 @@ def format_row(report: Report, engines: bool = False) -> str:
 
 def format_reformation(report: Report) -> list[str]:
     """One line per change of the active set (``[[dropouts]]``), below the run's row."""
+    from fleet.eval.metrics import REFORMED_E_A
+
     lines = []
     for r in report.reformation:
         reform = "never" if r.reform_s is None else f"after {r.reform_s:.2f} s"
@@ -160,6 +163,10 @@ def _filter_variants(scenarios: list[Scenario], choice: str) -> list[tuple[Scena
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
+    from fleet.eval.evaluate import evaluate
+    from fleet.eval.metrics import FrameMetrics
+    from fleet.live.progress import Progress
+
     overrides = list(args.set)
     if args.method is not None:
         overrides.append(f"control.method={args.method}")
@@ -196,6 +203,11 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 def write_run(scenario: Scenario, evaluation: Evaluation, out: Path) -> None:
     """DIR/report.json, DIR/run.rrd, DIR/series.npz and DIR/summary.png of a lockstep run."""
+    from fleet.eval.series import FILE_NAME as SERIES_NAME
+    from fleet.eval.series import SUMMARY_NAME, from_trace, scene_fields
+    from fleet.viz.plots import summary_figure
+    from fleet.viz.recording import RunLogger, log_trace, open_recording
+
     ids = [r.id for r in scenario.robots]
     write_report(evaluation.report, out / "report.json")
     rec = open_recording(
@@ -219,6 +231,8 @@ def write_run(scenario: Scenario, evaluation: Evaluation, out: Path) -> None:
 
 
 def cmd_record(args: argparse.Namespace) -> int:
+    from fleet.live import recorder
+
     team = load_team(args.team) if args.team is not None else None
     try:
         args.connect, viewer = recorder.split_connect(args.connect)
@@ -226,7 +240,7 @@ def cmd_record(args: argparse.Namespace) -> int:
             raise ValueError("--spawn and --connect URL: choose one viewer")
         if args.out is None and viewer is None and not args.spawn:
             raise ValueError("nowhere to record: give --out FILE.rrd, --spawn or --connect URL")
-        config = config_from_args(args, names.RECORDER, team)
+        config = operator_config(args, names.RECORDER, team)
     except (ValueError, zenoh.ZError) as err:
         print(f"fleet record: {err}", file=sys.stderr)
         return exits.USAGE
@@ -269,6 +283,9 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
+    from fleet.eval.series import RunSeries
+    from fleet.viz.plots import compare_figure
+
     try:
         a, b = RunSeries.load(Path(args.run_a)), RunSeries.load(Path(args.run_b))
     except (FileNotFoundError, KeyError, ValueError) as err:
@@ -281,6 +298,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_up(args: argparse.Namespace) -> int:
+    from fleet.live import recorder, up
+
     if args.agents_per_process > 1 and args.secure:
         print(
             "fleet up: --agents-per-process > 1 with --secure: each agent and guard is a member "
@@ -337,7 +356,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.realtime is not None and not (args.what == "transport" and args.cases is not None):
         print("fleet bench: --realtime is for transport --cases", file=sys.stderr)
         return exits.USAGE
+    # Each case imports what only it needs (numpy, the sim, qtm-rt) when asked for.
     if args.what == "transport" and args.cases is not None:
+        from fleet.bench.transport import bench_transport, parse_cases
+
         try:
             cases = parse_cases(args.cases)
         except ValueError as err:
@@ -350,10 +372,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
             duration=args.duration, secure=args.secure, cases=cases, realtime=args.realtime
         )
     elif args.what == "transport":
+        from fleet.bench.transport import bench_transport
+
         result = bench_transport(duration=args.duration, secure=args.secure)
     elif args.what == "record":
+        from fleet.bench.recorder import bench_record
+
         result = bench_record(duration=args.duration)
-    # The next three import what only they need (the sim, qtm-rt) when asked for.
     elif args.what == "multihost":
         from fleet.bench.multihost import UnavailableError, bench_multihost
 
@@ -406,12 +431,16 @@ def cmd_bench(args: argparse.Namespace) -> int:
             return exits.USAGE
         result = bench_guard(robots, trials, args.guard_nice)
     else:
+        from fleet.bench.control import bench_control
+
         result = bench_control(iterations=args.iterations)
     print(json.dumps(result, indent=2))
     return exits.OK
 
 
 def cmd_router(args: argparse.Namespace) -> int:
+    from fleet.live import router
+
     stop = StopFlag()
     try:
         config, listen = router.router_config(args)
@@ -469,8 +498,8 @@ def _add_keys_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -
     init_p.add_argument("--team", required=True, metavar="FILE", help="fleet or scenario file")
     init_p.add_argument(
         "--fleet",
-        default=DEFAULT_FLEET,
-        help=f"fleet name, the key prefix fleet/NAME/ the rules cover (default: {DEFAULT_FLEET})",
+        help="fleet name, the key prefix fleet/NAME/ the rules cover (default: the fleet file's "
+        f"name, as its processes take it; {DEFAULT_FLEET} for a scenario)",
     )
     init_p.add_argument(
         "--listen",
@@ -495,9 +524,42 @@ def _add_keys_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -
     keys_p.set_defaults(func=cmd_keys)
 
 
+class _Parser(argparse.ArgumentParser):
+    """A parser whose flags may come from a module that needs an extra: ``fill(parser)`` adds
+    them (and imports it) only when this subcommand is parsed, so ``fleet --help`` and the
+    other commands run on the core install (docs/install.md)."""
+
+    def __init__(
+        self,
+        *args: Any,
+        fill: Callable[[argparse.ArgumentParser], None] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(*args, **kwargs)
+        self._fill = fill
+
+    def parse_known_args(self, *args: Any, **kwargs: Any) -> Any:
+        if self._fill is not None:
+            fill, self._fill = self._fill, None
+            fill(self)
+        return super().parse_known_args(*args, **kwargs)
+
+
+def _record_args(rec: argparse.ArgumentParser) -> None:
+    from fleet.live import recorder  # rerun: the [viz] extra
+
+    recorder.add_args(rec)
+    dryrun.add_dry_run(rec)
+    add_zenoh_args(rec)
+    rec.set_defaults(func=cmd_record)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="fleet", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = _Parser(prog="fleet", description=__doc__)
+    sub = cast(
+        "argparse._SubParsersAction[argparse.ArgumentParser]",
+        parser.add_subparsers(dest="command", required=True, parser_class=_Parser),
+    )
 
     ev = sub.add_parser("eval", help="run scenarios in lockstep and report Table II metrics")
     ev.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario TOML files")
@@ -557,7 +619,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="ENDPOINT",
         help=f"where the router listens; outside clients connect here (default {DEFAULT_ROUTER})",
     )
-    live.add_argument("--fleet", default=DEFAULT_FLEET, help="fleet name (key prefix fleet/NAME/)")
+    live.add_argument(
+        "--fleet",
+        default=DEFAULT_FLEET,
+        help=f"fleet name, the key prefix fleet/NAME/ (default: {DEFAULT_FLEET}; a scenario "
+        "names no fleet)",
+    )
     live.add_argument(
         "--restart",
         choices=("never", "on-failure"),
@@ -594,11 +661,9 @@ def build_parser() -> argparse.ArgumentParser:
     realtime.add_realtime_arg(live, "the agents' threads that answer frames")
     live.set_defaults(func=cmd_up)
 
-    rec = sub.add_parser("record", help="record a live fleet into rerun (file, viewer or both)")
-    recorder.add_args(rec)
-    dryrun.add_dry_run(rec)
-    add_zenoh_args(rec)
-    rec.set_defaults(func=cmd_record)
+    sub.add_parser(
+        "record", help="record a live fleet into rerun (file, viewer or both)", fill=_record_args
+    )
 
     view_p = sub.add_parser("view", help="open the rerun viewer on a recording")
     view_p.add_argument("recording", metavar="RUN.rrd")
@@ -735,15 +800,28 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-# The name in the log lines of each subcommand that logs; ``bench`` logs only through the
-# ``fleet up`` runs it makes.
-_LOG_NAMES = {"up": up.NAME, "bench": up.NAME, "record": recorder.NAME, "router": router.NAME}
+def _log_name(command: str) -> str:
+    """The name in the log lines of each subcommand that logs; ``bench`` logs only through the
+    ``fleet up`` runs it makes. Imports only the module the command runs anyway."""
+    if command in ("up", "bench"):
+        from fleet.live.up import NAME
+
+        return NAME
+    if command == "record":
+        from fleet.live.recorder import NAME
+
+        return NAME
+    if command == "router":
+        from fleet.live.router import NAME
+
+        return NAME
+    return "fleet"
 
 
 def cli(argv: Sequence[str] | None = None) -> int:
     """``fleet``: parse, run the subcommand; its exit status."""
     args = build_parser().parse_args(argv)
-    setup_logging(_LOG_NAMES.get(args.command, "fleet"))
+    setup_logging(_log_name(args.command))
     try:
         code: int = args.func(args)
     except ConfigError as err:

@@ -1,7 +1,9 @@
 """The ``fleet`` console script: ``fleet stop`` and ``fleet go`` straight to their small module,
-everything else through :func:`fleet.cli.cli` (whose imports take about 2 s: numpy,
-rerun, matplotlib; an e-stop must not wait for them). Without the [viz] extra (a robot's
-computer) every command but stop and go says, in one line, which extra it needs."""
+everything else through :func:`fleet.cli.cli`, which imports a command's modules only when that
+command runs (an e-stop must not wait even for the parser of the others). ``fleet --help``,
+``fleet status`` and ``fleet stop``/``go`` run on the core install (a robot's computer, an
+operator's laptop); a command that needs an extra that is not installed says, in one line,
+which one."""
 
 from __future__ import annotations
 
@@ -20,12 +22,13 @@ def cli(argv: Sequence[str] | None = None) -> int:
         from fleet.live.estop import main
 
         return main(args)
+    from fleet.cli import cli as full
+
     try:
-        from fleet.cli import cli as full
-    except ModuleNotFoundError as err:  # a robot's computer: the core only (docs/install.md)
+        return full(args)
+    except ModuleNotFoundError as err:  # the core only (docs/install.md)
         line = missing_extra(err, f"fleet {args[0]}" if args else "fleet")
         if line is None:
             raise
         print(line, file=sys.stderr)
         return FAILURE
-    return full(args)

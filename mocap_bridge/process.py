@@ -59,6 +59,7 @@ from fleet.wire import dryrun, exits, keys
 from fleet.wire.argtypes import non_negative_float, positive_float
 from fleet.wire.messages import ENCODING, Frame, GuardState, Inbox, encode
 from fleet.wire.runtime import StopFlag, setup_logging
+from fleet.wire.silence import Silence
 from fleet.wire.zsession import add_zenoh_args, config_from_args, wait_for_subscriber
 from mocap_bridge.active import DEFAULT_DROP_AFTER, ActiveSet
 from mocap_bridge.sim_source import SimSource
@@ -329,9 +330,21 @@ def main(
         log.error(f"cannot open the zenoh session: {err}")
         return exits.FAILURE
     liveliness = session.liveliness()
+    silence = Silence(
+        fleet,
+        f"an agent's token on {keys.all_alive(fleet)}",
+        dryrun.session(config),
+        log=log,
+        start=time.monotonic(),
+    )
+
+    def on_agent(sample: zenoh.Sample) -> None:
+        silence.hear()
+        membership.on_agent(sample)
+
     with (
         session,
-        liveliness.declare_subscriber(keys.all_alive(fleet), membership.on_agent, history=True),
+        liveliness.declare_subscriber(keys.all_alive(fleet), on_agent, history=True),
         liveliness.declare_subscriber(
             keys.all_guards(fleet), membership.on_guard_token, history=True
         ),
@@ -339,6 +352,7 @@ def main(
         session.declare_publisher(keys.frame(fleet), encoding=zenoh.Encoding(ENCODING)) as pub,
         # closed first: no forwarding after
         built if built is not None else make_source(session, fleet, options) as frames,
+        silence.started(),  # one warning when no agent came in 5 s: a wrong fleet or router
     ):
         # the tokens and the guards' states so far; the subscribers have the changes from here on
         if (

@@ -39,6 +39,7 @@ from fleet.wire.argtypes import RobotsAction, positive_float
 from fleet.wire.messages import ENCODING, Frame, GuardState, Inbox, encode
 from fleet.wire.robot_start import robot_start
 from fleet.wire.runtime import LatestSlot, StopFlag, Ticker, setup_logging
+from fleet.wire.silence import Silence
 from fleet.wire.zsession import add_zenoh_args
 from robot_agent.controller import Controller, Output
 
@@ -109,10 +110,18 @@ def main(
     promote = realtime.promoter(realtime_priority, log.warning)
     work = Work([controller], slot, stop, promote)
     commands = 0
+    silence = Silence(
+        fleet,
+        f"a frame on {keys.frame(fleet)}",
+        dryrun.session(config),
+        log=log,
+        start=time.monotonic(),
+    )
 
     def on_sample(sample: zenoh.Sample) -> None:
         if sample.kind != zenoh.SampleKind.PUT:
             return
+        silence.hear()
         with inbox_lock:
             frame = inbox.decode(str(sample.key_expr), sample.payload.to_bytes())
         if frame is not None:
@@ -139,6 +148,7 @@ def main(
         session.declare_subscriber(keys.frame(fleet), on_sample),
         session.declare_subscriber(keys.guard(fleet, robot_id), on_guard),
         session.liveliness().declare_token(keys.alive(fleet, robot_id)),
+        silence.started(),  # one warning when no frame came in 5 s: a wrong fleet or router
     ):
         # The guard's state as it is now (it publishes changes, and each second, from then on).
         session.get(keys.guard(fleet, robot_id), _on_reply(on_guard), timeout=1.0)

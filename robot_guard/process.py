@@ -43,6 +43,7 @@ from fleet.wire.argtypes import RobotsAction, positive_float
 from fleet.wire.messages import ENCODING, Command, EStop, GuardState, Inbox, encode
 from fleet.wire.robot_start import robot_start
 from fleet.wire.runtime import StopFlag, setup_logging
+from fleet.wire.silence import Silence
 from fleet.wire.zsession import add_zenoh_args, zenoh_config
 from robot_guard.guard import DEFAULT_TIMEOUT, HEARTBEAT_PERIODS, Guard, ToBase
 
@@ -184,6 +185,21 @@ def main(
             ros2=ros2,
             promote=realtime.promoter(realtime_priority, log.warning),
         )
+        guard = served.node.guard
+        silence = Silence(
+            fleet,
+            f"its agent ({keys.alive(fleet, robot_id)}) or an e-stop on {keys.estop(fleet)}",
+            dryrun.session(config),
+            log=log,
+            start=time.monotonic(),
+            heard=lambda: (
+                guard.agent_alive
+                or guard.forwarded + guard.dropped > 0
+                or guard.estop_seq >= 0
+                or guard.ignored_estops > 0
+            ),
+        )
+        extra.enter_context(silence.started())  # one warning when nothing came in 5 s
         try:
             _loop(served.node, stop)
         except KeyboardInterrupt:  # SIGINT before the StopFlag was installed

@@ -467,6 +467,7 @@ class Team(NamedTuple):
     obstacles: tuple[Obstacle, ...] = ()
     target_radii: tuple[tuple[str, float], ...] = ()  # (id, m) of targets with their own radius
     security_dir: str | None = None  # the fleet file's [security] dir, as it wrote it
+    fleet: str | None = None  # the fleet file's name, the default --fleet (scenarios have none)
 
     @property
     def ids(self) -> tuple[str, ...]:
@@ -493,6 +494,7 @@ class Team(NamedTuple):
                 arena=spec.arena,
                 obstacles=spec.obstacles,
                 security_dir=spec.security.dir if spec.security is not None else None,
+                fleet=spec.name,
             )
         return cls(
             spec.name,

@@ -26,7 +26,7 @@ from fleet.security import names
 from fleet.wire import exits, keys
 from fleet.wire.argtypes import positive_float
 from fleet.wire.messages import ENCODING, EStop, GuardState, encode
-from fleet.wire.zsession import DEFAULT_ROUTER, add_zenoh_args, config_from_args
+from fleet.wire.zsession import DEFAULT_ROUTER, add_zenoh_args, operator_config
 
 TIMEOUT = 1.0  # s to wait for the guards' confirmations
 ROUND = 0.1  # s, each query's first timeout (and so the period of the repeats)
@@ -166,9 +166,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         for robot in args.robots:
             keys.check_name("robot id", robot)
-        if not args.connect and args.config is None and not args.tls:
-            args.connect = [DEFAULT_ROUTER]  # the router of a fleet up on this machine
-        config = config_from_args(args, names.OPERATOR)
+        config = operator_config(args, names.OPERATOR)  # a client of the router it is told
     except (ValueError, zenoh.ZError) as err:
         print(f"fleet {args.command}: {err}", file=sys.stderr)
         return exits.USAGE

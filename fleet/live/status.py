@@ -30,7 +30,7 @@ from fleet.security import names
 from fleet.wire import exits, keys
 from fleet.wire.argtypes import positive_float
 from fleet.wire.messages import Command, Frame, GuardState, Inbox, Telemetry
-from fleet.wire.zsession import DEFAULT_ROUTER, add_zenoh_args, config_from_args
+from fleet.wire.zsession import DEFAULT_ROUTER, add_zenoh_args, operator_config
 
 WAIT = 2.0  # s a one-shot status listens (a guard states itself at 1 Hz; rates over 2 s)
 INTERVAL = 1.0  # s between two redraws with --watch
@@ -119,12 +119,7 @@ def run(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
     """``fleet status``: listen, print, exit 0 / 1 (see the module doc); ``--watch``: redraw."""
     team = _team(args)  # a ConfigError is fleet's exit 2
     try:
-        if not args.connect and args.config is None and not args.tls:
-            if team is not None and team.router is not None:
-                args.connect = [team.router]  # the fleet file's router
-            elif team is None or team.security_dir is None:
-                args.connect = [DEFAULT_ROUTER]  # else the secured router of its key files
-        config = config_from_args(args, names.OPERATOR, team)
+        config = operator_config(args, names.OPERATOR, team)
     except (ValueError, zenoh.ZError) as err:
         print(f"fleet status: {err}", file=sys.stderr)
         return exits.USAGE
@@ -165,8 +160,9 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         description="Listen to the fleet for --wait s and print one line per robot (! marks one "
         "flagged, the reasons last) and one per process; exit 0 when nothing is flagged, 1 when "
         "something is. With --watch, redraw every --interval s until Ctrl-C. Joins as the "
-        "operator (its --tls files). Without --connect, the --team file's router, else the "
-        f"router of a fleet up on this machine ({DEFAULT_ROUTER}).",
+        "operator (its --tls files). Without --connect, a client (no multicast scouting) of the "
+        "--team file's router, else of the router of a fleet up on this machine "
+        f"({DEFAULT_ROUTER}). The fleet is --fleet, else the --team fleet file's name.",
     )
     p.add_argument("--watch", action="store_true", help="redraw until Ctrl-C")
     p.add_argument(

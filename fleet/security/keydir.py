@@ -25,7 +25,7 @@ from fleet.config.loader import load_team
 from fleet.config.schema import Team
 from fleet.security import acl, certs, names
 from fleet.wire import keys
-from fleet.wire.zsession import tls_endpoint
+from fleet.wire.zsession import DEFAULT_FLEET, tls_endpoint
 
 CA_CERT = "ca.pem"
 CA_KEY = "ca.key"
@@ -109,7 +109,7 @@ def init(
     directory: Path,
     team_file: str | os.PathLike[str],
     *,
-    fleet: str,
+    fleet: str | None = None,
     listen: str | None = None,
     force: bool = False,
     days: int = certs.DEFAULT_DAYS,
@@ -117,12 +117,15 @@ def init(
 ) -> list[Path]:
     """Write a fresh CA, every member's key and certificate and ``router.json5`` into
     ``directory``; the files written. An existing non-empty directory is refused unless
-    ``force`` (then the files of the layout are overwritten; others are left)."""
+    ``force`` (then the files of the layout are overwritten; others are left). ``fleet``: the
+    fleet name the rules cover; None, the fleet file's name (what its processes join, unless
+    given ``--fleet``), else ``default`` for a scenario."""
+    team = load_team(team_file)
+    fleet = fleet if fleet is not None else team.fleet or DEFAULT_FLEET
     try:
         keys.check_name("fleet name", fleet)
     except ValueError as err:
         raise KeyDirError(str(err)) from None
-    team = load_team(team_file)
     endpoint = listen_endpoint(team, listen)
     if directory.exists() and not directory.is_dir():
         raise KeyDirError(f"{directory} exists and is not a directory")

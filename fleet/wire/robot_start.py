@@ -1,6 +1,7 @@
 """The start-up a robot's processes share (``robot-agent``, ``robot-guard``): the team from FILE
 with its ``--set`` overrides, this robot in it, the fleet file's router unless the flags give
-one, and the Zenoh config; each problem one line and exit status USAGE."""
+one, its name as the fleet unless ``--fleet`` gives one, and the Zenoh config; each problem one
+line and exit status USAGE."""
 
 from __future__ import annotations
 
@@ -77,6 +78,7 @@ def host_start(
             return exits.USAGE
         config = robot_config if config is None else config
         args.connect = one.connect  # the fleet file's router, as robot_start chose it
+        args.fleet = one.fleet  # and its name, unless --fleet
         each.append(one)
     if config is None or team is None:  # no robot (the parsers require one)
         return exits.USAGE

@@ -10,7 +10,12 @@ control, zenoh issue #2137), over ``tls/`` (a ``tcp/`` endpoint becomes ``tls/``
 own certificate ``DIR/<cn>.pem`` (mutual TLS), with multicast scouting off. docs/security.md.
 With no flags a process is a Zenoh peer with Zenoh's defaults, which finds the others on the
 same machine by multicast scouting; ``fleet up`` instead starts a router and has every child
-join through it (``child_args``) with multicast scouting off.
+join through it (``child_args``) with multicast scouting off. The operator's tools (``fleet
+stop``, ``go``, ``status``, ``record``) are clients instead, with no multicast scouting, of the
+router they are pointed at (:func:`operator_config`): a stop must reach that fleet and no other.
+
+The fleet name is ``--fleet``, else the fleet file's ``name``, else :data:`DEFAULT_FLEET`
+(:func:`resolve_fleet`, which :func:`config_from_args` applies).
 """
 
 from __future__ import annotations
@@ -32,6 +37,8 @@ if TYPE_CHECKING:
     from fleet.security.member import MemberFiles
 
 DEFAULT_FLEET = "default"
+"""The fleet of a process given no ``--fleet`` and no fleet file (a scenario has no fleet name:
+``fleet up`` runs it as this fleet unless told another)."""
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 
 
@@ -76,9 +83,9 @@ def add_zenoh_args(parser: argparse.ArgumentParser, *, mode: bool = True) -> Non
     )
     group.add_argument(
         "--fleet",
-        default=DEFAULT_FLEET,
         type=_fleet_name,
-        help=f"fleet name, the key prefix fleet/NAME/ (default: {DEFAULT_FLEET})",
+        help="fleet name, the key prefix fleet/NAME/ (default: the fleet file's name, else "
+        f"{DEFAULT_FLEET})",
     )
     group.add_argument(
         "--tls",
@@ -202,12 +209,32 @@ def secure_endpoint(directory: Path) -> str:
         return tls_endpoint(DEFAULT_ROUTER)
 
 
+def resolve_fleet(args: argparse.Namespace, team: Team | None = None) -> str:
+    """The fleet a process joins, set on ``args.fleet``: ``--fleet``, else the name of the
+    fleet file of ``team`` (a scenario has none), else :data:`DEFAULT_FLEET`. ValueError (one
+    line) when the file's name cannot be a fleet name."""
+    given = getattr(args, "fleet", None)
+    if given is None:
+        named = team.fleet if team is not None else None
+        if named is None:
+            given = DEFAULT_FLEET
+        else:
+            try:
+                given = check_name("fleet name", named)
+            except ValueError as err:
+                raise ValueError(f"the fleet file's name: {err}; give --fleet NAME") from None
+    args.fleet = given
+    return given
+
+
 def config_from_args(
     args: argparse.Namespace, member: str | None = None, team: Team | None = None
 ) -> zenoh.Config:
     """The Zenoh config of the shared flags; with a key directory (:func:`tls_dir`), that of
     member ``member`` (its common name; None: this command cannot join a secured fleet) of the
-    fleet of ``team``. ValueError (one line) for flags or key files that cannot be used."""
+    fleet of ``team``. Also sets ``args.fleet`` (:func:`resolve_fleet`). ValueError (one line)
+    for flags or key files that cannot be used."""
+    resolve_fleet(args, team)
     directory = tls_dir(args, team)
     tls = None
     connect = list(args.connect)
@@ -225,6 +252,32 @@ def config_from_args(
         lease=args.lease,
         tls=tls,
     )
+
+
+def operator_config(
+    args: argparse.Namespace, member: str | None, team: Team | None = None
+) -> zenoh.Config:
+    """The Zenoh config of an operator's tool (``fleet stop``, ``go``, ``status``, ``record``):
+    it reaches the fleet it is pointed at and no other.
+
+    Without ``--connect`` or ``--config``, it connects to the fleet file's ``router``, else to
+    the secured router of its key files (``--tls``, ``[security] dir``), else to
+    :data:`DEFAULT_ROUTER` (a ``fleet up`` on this machine). Without ``--mode`` or
+    ``--config``, it is a client with no multicast scouting: a peer that scouts by multicast
+    would find, and stop or arm, another fleet on the network when its router is not there.
+    An explicit ``--mode`` or ``--config`` is kept as given. Sets ``args.connect``, ``mode``,
+    ``no_multicast_scouting`` and ``fleet`` to what it chose; ValueError (one line) as
+    :func:`config_from_args`."""
+    secured = tls_dir(args, team) is not None
+    if not args.connect and args.config is None:
+        if team is not None and team.router is not None:
+            args.connect = [team.router]
+        elif not secured:
+            args.connect = [DEFAULT_ROUTER]
+    if args.mode is None and args.config is None:
+        args.mode = "client"
+        args.no_multicast_scouting = True
+    return config_from_args(args, member, team)
 
 
 def child_args(endpoint: str, fleet: str) -> list[str]:
