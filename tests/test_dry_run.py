@@ -123,7 +123,7 @@ def test_realtime_is_in_the_line_or_refused_in_one(
     n = len(load_scenario(PAIR).robots)
     assert _run(agent_cli, [LAB, "--robot", "r3", "--realtime", "20", "--dry-run"], capsys) == (
         0,
-        "dry run: robot-agent r3 of team lab (5 robots), fleet default, frames at 50 Hz, "
+        "dry run: robot-agent r3 of team lab (5 robots), fleet lab, frames at 50 Hz, "
         "SCHED_FIFO priority 20, peer listening on tcp/[::]:0, connected to "
         "tcp/192.168.1.10:7447",
     )
@@ -152,6 +152,34 @@ def test_realtime_is_in_the_line_or_refused_in_one(
         assert "--realtime 20: rtprio limit below 20" in text, (argv, text)
     code, text = _run(fleet_cli, ["bench", "timing", "--realtime", "20"], capsys)
     assert (code, text) == (2, "fleet bench: --realtime is for transport --cases")
+
+
+def test_the_fleet_is_the_fleet_files_name_unless_fleet_says_another(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """lab.toml says ``name = "lab"``: each process given it joins fleet lab (a robot-agent
+    given it ran as fleet default and handled no frame), ``--fleet`` wins, and a scenario, which
+    names no fleet, runs as ``default`` as fleet up does."""
+    for cli, argv in [
+        (agent_cli, [LAB, "--robot", "r2"]),
+        (agent_cli, [LAB, "--robot", "r2", "--robot", "r3"]),
+        (guard_cli, [LAB, "--robot", "r2"]),
+        (guard_cli, [LAB, "--robot", "r2", "--robot", "r3"]),
+        (bridge_cli, ["--rig", RIG, "--team", LAB]),
+        (fleet_cli, ["record", "--team", LAB, "--out", "run.rrd"]),
+    ]:
+        code, text = _run(cli, [*argv, "--dry-run"], capsys)
+        assert (code, ", fleet lab, " in text or " fleet lab (" in text) == (0, True), text
+        code, text = _run(cli, [*argv, "--fleet", "other", "--dry-run"], capsys)
+        assert (code, "fleet other" in text, "fleet lab" in text) == (0, True, False), text
+    code, text = _run(agent_cli, [PAIR, "--robot", "r1", "--dry-run"], capsys)
+    assert (code, ", fleet default, " in text) == (0, True), text
+    spaced = tmp_path / "spaced.toml"
+    spaced.write_text(Path(LAB).read_text().replace('name = "lab"', 'name = "the lab"'))
+    code, text = _run(guard_cli, [str(spaced), "--robot", "r1", "--dry-run"], capsys)
+    assert (code, len(text.splitlines())) == (2, 1), text
+    assert "the fleet file's name" in text and "give --fleet NAME" in text, text
+    assert _run(guard_cli, [str(spaced), "--robot", "r1", "--fleet", "x", "--dry-run"], capsys)[0] == 0
 
 
 def test_a_dry_run_finds_what_a_start_would_refuse(

@@ -61,7 +61,8 @@ def test_fleet_stop_does_not_import_the_rest_of_fleet() -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60
     )
     assert json.loads(run.stdout.splitlines()[-1]) == [1, []]
-    assert "no guard answered at all" in run.stdout
+    # a client of the router it was pointed at: nothing listens there, so nothing is reached
+    assert "tcp/127.0.0.1:1" in run.stderr, run.stdout + run.stderr
 
 
 class _Reply:
