@@ -178,8 +178,10 @@ def test_the_fleet_is_the_fleet_files_name_unless_fleet_says_another(
     spaced.write_text(Path(LAB).read_text().replace('name = "lab"', 'name = "the lab"'))
     code, text = _run(guard_cli, [str(spaced), "--robot", "r1", "--dry-run"], capsys)
     assert (code, len(text.splitlines())) == (2, 1), text
-    assert "the fleet file's name" in text and "give --fleet NAME" in text, text
-    assert _run(guard_cli, [str(spaced), "--robot", "r1", "--fleet", "x", "--dry-run"], capsys)[0] == 0
+    assert "the fleet file's name" in text, text
+    assert "give --fleet NAME" in text, text
+    renamed = [str(spaced), "--robot", "r1", "--fleet", "x", "--dry-run"]
+    assert _run(guard_cli, renamed, capsys)[0] == 0
 
 
 def test_a_dry_run_finds_what_a_start_would_refuse(

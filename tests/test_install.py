@@ -386,14 +386,21 @@ def test_the_core_alone_runs_an_agent_and_a_guard(
 def test_without_an_extra_a_command_says_which_to_install(
     core_venv: Path, router: str, fleet_name: str
 ) -> None:
-    """In the core venv, ``fleet router`` (the [viz] extra) and mocap-bridge's qualisys source
-    (the [mocap] extra) each end with one line naming the extra, not a traceback."""
+    """In the core venv, ``fleet record`` (the [viz] extra) and mocap-bridge's qualisys source
+    (the [mocap] extra) each end with one line naming the extra, not a traceback; ``fleet
+    --help`` and the operator's commands (status, stop, go) run (tests/test_core_cli.py checks
+    the same with the extras blocked)."""
+    for argv in (["--help"], ["status", "--help"], ["stop", "--help"], ["go", "--help"]):
+        ran = subprocess.run(
+            [str(core_venv / "fleet"), *argv], capture_output=True, text=True, timeout=60
+        )
+        assert (ran.returncode, ran.stderr) == (0, ""), (argv, ran.stderr)
     fleet = subprocess.run(
-        [str(core_venv / "fleet"), "router", "--help"], capture_output=True, text=True, timeout=60
+        [str(core_venv / "fleet"), "record", "--help"], capture_output=True, text=True, timeout=60
     )
     assert fleet.returncode == exits.FAILURE, fleet.stdout + fleet.stderr
     assert re.fullmatch(
-        r"fleet router needs the \[viz\] extra \(no module '(rerun|pyarrow|matplotlib)' here\): "
+        r"fleet record needs the \[viz\] extra \(no module '(rerun|pyarrow|matplotlib)' here\): "
         r"pip install 'encirclement-fleet\[viz\]' \(docs/install.md\)\n",
         fleet.stderr,
     ), fleet.stderr

@@ -39,7 +39,8 @@ def test_stop_go_and_status_pointed_at_a_dead_port_find_no_fleet_by_multicast(
         cwd=ROOT,
         check=True,
     ).stdout
-    assert line.startswith(dryrun.PREFIX) and "no multicast scouting" not in line, line
+    assert line.startswith(dryrun.PREFIX), line
+    assert "no multicast scouting" not in line, line
     spawn(["-m", "robot_guard", *guard_argv])
     wait_until(lambda: "r1" in states(bus, fleet_name), START, "the guard")
 
@@ -49,7 +50,8 @@ def test_stop_go_and_status_pointed_at_a_dead_port_find_no_fleet_by_multicast(
     assert go.returncode == 1, go.stdout + go.stderr
     assert not states(bus, fleet_name)["r1"].armed, go.stdout + go.stderr  # not armed by it
     status = _fleet("status", *pointed, "--wait", "1")
-    assert status.returncode != 0 and "r1" not in status.stdout, status.stdout + status.stderr
+    assert status.returncode != 0, status.stdout + status.stderr
+    assert "r1" not in status.stdout, status.stdout
 
     reached = _fleet("go", "--connect", router, "--fleet", fleet_name)
     assert reached.returncode == 0, reached.stdout + reached.stderr
