@@ -420,12 +420,15 @@ class FleetFile(Table):
     """A fleet file: a scenario without targets and duration, the team that runs live."""
 
     name: str
+    """The fleet's name: every process given this file joins ``fleet/NAME/`` unless ``--fleet``
+    names another (:func:`fleet.wire.zsession.resolve_fleet`)."""
     description: str = ""
     rate: Positive
     """Mocap frame and control rate, Hz (> 0)."""
     router: str | None = None
-    """Zenoh endpoint of the lab's router, e.g. ``tcp/192.168.1.10:7447``: where agents and the
-    bridge connect when given no ``--connect`` or ``--config``."""
+    """Zenoh endpoint of the lab's router, e.g. ``tcp/192.168.1.10:7447``: where agents, guards,
+    the bridge and the operator's tools (``fleet status``/``record --team``) connect when given
+    no ``--connect`` or ``--config``."""
     control: Control
     safety: Safety = Safety()
     arena: Arena | None = None
