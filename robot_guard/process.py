@@ -52,6 +52,7 @@ from fleet.wire.messages import (
 )
 from fleet.wire.robot_start import robot_start
 from fleet.wire.runtime import StopFlag, setup_logging
+from fleet.wire.silence import Silence
 from fleet.wire.zsession import add_zenoh_args, zenoh_config
 from robot_guard.guard import (
     DEFAULT_LINK_TIMEOUT,
@@ -233,6 +234,21 @@ def main(
             link_timeout=link_timeout,
             speed=speed,
         )
+        guard = served.node.guard
+        silence = Silence(
+            fleet,
+            f"its agent ({keys.alive(fleet, robot_id)}) or an e-stop on {keys.estop(fleet)}",
+            dryrun.session(config),
+            log=log,
+            start=time.monotonic(),
+            heard=lambda: (
+                guard.agent_alive
+                or guard.forwarded + guard.dropped > 0
+                or guard.estop_seq >= 0
+                or guard.ignored_estops > 0
+            ),
+        )
+        extra.enter_context(silence.started())  # one warning when nothing came in 5 s
         try:
             _loop(served.node, stop)
         except KeyboardInterrupt:  # SIGINT before the StopFlag was installed

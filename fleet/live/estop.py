@@ -31,7 +31,7 @@ from fleet.security import names
 from fleet.wire import exits, keys
 from fleet.wire.argtypes import positive_float
 from fleet.wire.messages import ENCODING, EStop, Frame, GuardState, Latch, encode
-from fleet.wire.zsession import DEFAULT_ROUTER, add_zenoh_args, config_from_args, tls_dir
+from fleet.wire.zsession import DEFAULT_ROUTER, add_zenoh_args, operator_config
 
 if TYPE_CHECKING:
     from fleet.config.schema import Team
@@ -302,22 +302,29 @@ def run(args: argparse.Namespace) -> int:
         for robot in args.robots:
             keys.check_name("robot id", robot)
         team = _team(args.team)
-        if not args.connect and args.config is None and tls_dir(args, team) is None:
-            # the fleet file's router, else the router of a fleet up on this machine
-            args.connect = [team.router if team is not None and team.router else DEFAULT_ROUTER]
-        config = config_from_args(args, names.OPERATOR, team)
+        config = operator_config(args, names.OPERATOR, team)  # a client of the router it is told
     except (ValueError, zenoh.ZError) as err:
         print(f"fleet {args.command}: {err}", file=sys.stderr)
         return exits.USAGE
     message = make_estop(engaged, args.robots, getattr(args, "why", "") or "")
-    with zenoh.open(config) as session:
+    where = ", ".join(args.connect) or "the configured router"
+    try:
+        session = zenoh.open(config)
+    except zenoh.ZError:  # a client whose router is not there: nothing was sent
+        print(
+            f"fleet {args.command}: cannot reach the router at {where}: nothing sent, nothing "
+            "confirmed (check --connect, and that the fleet's router runs)",
+            file=sys.stderr,
+        )
+        return exits.FAILURE
+    with session:
         outcome = send(
             session,
             args.fleet,
             message,
             timeout=args.timeout,
             team=team.ids if team is not None else None,
-            where=", ".join(args.connect) or "the configured router",
+            where=where,
         )
     for line in outcome.lines():
         print(line)
@@ -335,8 +342,9 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser], name: s
         description="Send an EStop on fleet/NAME/estop and wait for each robot of the team "
         "(or each --robot) to confirm it; exit 0 when all did, 1 naming each that did not and "
         "why: not in the team, its guard silent (a stop stays latched at the router for it), "
-        "or no such fleet heard. Without --connect, joins the --team file's router, else the "
-        f"router of a fleet up on this machine ({DEFAULT_ROUTER}).",
+        "or no such fleet heard. A client of the router it is pointed at, with no multicast "
+        "scouting: without --connect, the --team file's router, else the router of a fleet up "
+        f"on this machine ({DEFAULT_ROUTER}).",
     )
     p.add_argument(
         "--robot",
