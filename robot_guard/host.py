@@ -29,11 +29,19 @@ from collections.abc import Callable, Sequence
 import zenoh
 
 from fleet.config.schema import Team
-from fleet.wire import dryrun, exits, keys, realtime
+from fleet.wire import dryrun, exits, keys, realtime, sdnotify
 from fleet.wire.robot_start import host_start
 from fleet.wire.runtime import StopFlag
 from robot_guard.guard import DEFAULT_TIMEOUT
-from robot_guard.process import MAX_WAIT, Ros2Out, Served, Summary, ros2_out, serve
+from robot_guard.process import (
+    MAX_WAIT,
+    LoopClock,
+    Ros2Out,
+    Served,
+    Summary,
+    ros2_out,
+    serve,
+)
 
 log = logging.getLogger(__name__)
 HORIZON = 1.0  # s, the longest a guard's plan looks ahead (its state goes out each second)
@@ -59,12 +67,16 @@ def host_main(
     timeout: float = DEFAULT_TIMEOUT,
     stop: StopFlag | None = None,
     realtime_priority: int | None = None,
+    notifier: sdnotify.Notifier | None = None,
 ) -> list[Summary]:
     """Guard each of ``robots`` (id, its ROS 2 output) until ``stop`` is set; the summaries.
-    ``realtime_priority``: as for one guard (:func:`robot_guard.process.main`)."""
+    ``realtime_priority``, ``notifier``: as for one guard (:func:`robot_guard.process.main`;
+    the one clock loop is every hosted guard's, and the keep-alive's)."""
     if not robots:
         raise ValueError("host_main: no robot to guard")
     stop = stop if stop is not None else StopFlag()
+    notifier = notifier if notifier is not None else sdnotify.Notifier(None)
+    clock = LoopClock(notifier)
     wake = threading.Event()
     promote = realtime.promoter(realtime_priority, log.warning)
     served: list[Served] = []
@@ -92,11 +104,15 @@ def host_main(
                     promote=promote,
                 )
             )
+        for one in served:
+            one.node.clock = clock
+        notifier.ready()
         try:
             host_loop(served, wake, stop)
         except KeyboardInterrupt:  # SIGINT before the StopFlag was installed
             pass
         finally:
+            notifier.stopping()
             for one in served:
                 one.finish()
     summaries = [one.summary() for one in served]
@@ -129,10 +145,13 @@ def host_loop(served: Sequence[Served], wake: threading.Event, stop: StopFlag) -
     ticked (which does nothing yet) and planned again then. Planning every guard at every wake
     would cost N plans per wake, and the wakes come at about the command rate: N² work a
     period. An event that brings a deadline forward (:meth:`_Node.handle` sets ``wake``) makes
-    every guard plan again, as it is not known whose it was."""
+    every guard plan again, as it is not known whose it was. Each turn is the guards' clock's
+    (:class:`robot_guard.process.LoopClock`, shared: the first guard's)."""
     nodes = [one.node for one in served]
+    clock = nodes[0].clock
     due = [time.monotonic() + node.plan(HORIZON) for node in nodes]
     while not stop.is_set():
+        clock.turn()
         wait = min(min(due) - time.monotonic(), MAX_WAIT)  # the stop flag: at least 20 Hz
         if wait > 0.0 and wake.wait(wait):
             wake.clear()
@@ -145,8 +164,14 @@ def host_loop(served: Sequence[Served], wake: threading.Event, stop: StopFlag) -
                 due[k] = time.monotonic() + node.plan(HORIZON)
 
 
-def host_cli(args: argparse.Namespace, robots: Sequence[str], stop_factory: type[StopFlag]) -> int:
-    """The CLI of a host of several ``robots`` (``args`` parsed by robot-guard's parser)."""
+def host_cli(
+    args: argparse.Namespace,
+    robots: Sequence[str],
+    stop_factory: type[StopFlag],
+    notifier: sdnotify.Notifier | None = None,
+) -> int:
+    """The CLI of a host of several ``robots`` (``args`` parsed by robot-guard's parser);
+    ``notifier``: its watchdog's."""
     started = host_start(args, robots, log, "guard", _NO_TLS)
     if isinstance(started, int):
         return started
@@ -170,5 +195,6 @@ def host_cli(args: argparse.Namespace, robots: Sequence[str], stop_factory: type
         timeout=args.timeout,
         stop=stop,
         realtime_priority=args.realtime,
+        notifier=notifier,
     )
     return exits.OK

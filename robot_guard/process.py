@@ -13,6 +13,13 @@ E-stops, commands and the agent's token are handled in the Zenoh callbacks, so a
 the base without waiting for the main loop, which only runs the clock (timeouts, slots,
 heartbeats). SIGINT and SIGTERM stop it after one last zero.
 
+Under a watchdog (systemd's ``Type=notify`` with ``WatchdogSec=``, or ``fleet up``): ``READY=1``
+once its session and declarations are up, ``WATCHDOG=1`` from the clock loop itself
+(:class:`LoopClock`, :mod:`fleet.wire.sdnotify`), ``STOPPING=1`` on the way out; a loop that
+stops turning (a deadlock, a ``kill -STOP``) stops the keep-alives, and the watchdog kills and
+restarts the guard. Each ``GuardState`` carries the wall time of the loop's last turn
+(``clock``), so ``fleet status`` sees a stuck loop even while Zenoh's threads still answer.
+
 It imports zenoh and msgspec only; rosbags only when ROS 2 output is on.
 
 ``--dry-run`` checks everything a start would and says in one line what would run, without
@@ -34,11 +41,12 @@ import time
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, NamedTuple
 
+import msgspec
 import zenoh
 
 from fleet.config.digest import team_hash
 from fleet.config.schema import Team
-from fleet.wire import dryrun, exits, keys, realtime
+from fleet.wire import dryrun, exits, keys, realtime, sdnotify
 from fleet.wire.argtypes import RobotsAction, positive_float
 from fleet.wire.messages import ENCODING, Command, EStop, GuardState, Inbox, encode
 from fleet.wire.robot_start import robot_start
@@ -86,6 +94,21 @@ BaseSink = Callable[[float, float, int, float], None]
 """Sends (v, w, frame_seq, stamp) to the base."""
 
 
+class LoopClock:
+    """The clock loop's pulse, set by the loop at each turn (:meth:`turn`): ``wall``, the wall
+    time of its last turn (every GuardState's ``clock``), and the watchdog's keep-alive
+    (``notifier``, rate-limited to its interval). A loop that stops turning stops both."""
+
+    def __init__(self, notifier: sdnotify.Notifier | None = None) -> None:
+        self.wall = time.time()
+        self._notifier = notifier
+
+    def turn(self) -> None:
+        self.wall = time.time()
+        if self._notifier is not None:
+            self._notifier.keepalive(time.monotonic())
+
+
 class _Node:
     """The guard between Zenoh's threads and the clock loop: one lock, outputs sent at once."""
 
@@ -108,6 +131,7 @@ class _Node:
         self._status = guard.status()
         self._state_at = -math.inf
         self.planned = -math.inf  # when the clock loop means to wake next (monotonic s)
+        self.clock = LoopClock()  # its clock loop's (a host's is shared by its guards)
 
     def handle(self, event: Callable[[float], ToBase | None]) -> None:
         """Run one event of the guard now; send its output and, if it changed, the state."""
@@ -122,7 +146,11 @@ class _Node:
 
     def state(self) -> GuardState:
         with self.lock:
-            return self.guard.state(time.time())
+            return self._stamped()
+
+    def _stamped(self) -> GuardState:
+        """The guard's state now, with its clock loop's last turn (the lock held)."""
+        return msgspec.structs.replace(self.guard.state(time.time()), clock=self.clock.wall)
 
     def plan(self, longest: float) -> float:
         """How long the clock loop may sleep (at most ``longest`` s); from now until it wakes,
@@ -153,7 +181,7 @@ class _Node:
     def _publish_state(self, now: float) -> None:
         self._status = self.guard.status()
         self._state_at = now
-        self._to_state(self.guard.state(time.time()))
+        self._to_state(self._stamped())
 
 
 def main(
@@ -167,11 +195,14 @@ def main(
     ros2: Ros2Out | None = None,
     stop: StopFlag | None = None,
     realtime_priority: int | None = None,
+    notifier: sdnotify.Notifier | None = None,
 ) -> Summary:
     """Guard ``robot_id``'s base until ``stop`` is set (by default, SIGINT or SIGTERM); with
     ``realtime_priority``, the threads that run the guard at that SCHED_FIFO priority
-    (:mod:`fleet.wire.realtime`)."""
+    (:mod:`fleet.wire.realtime`); ``notifier``: its watchdog's (READY=1 once served,
+    WATCHDOG=1 from the clock loop, STOPPING=1)."""
     stop = stop if stop is not None else StopFlag()
+    notifier = notifier if notifier is not None else sdnotify.Notifier(None)
     with zenoh.open(config) as session, contextlib.ExitStack() as extra:
         served = serve(
             session,
@@ -184,11 +215,14 @@ def main(
             ros2=ros2,
             promote=realtime.promoter(realtime_priority, log.warning),
         )
+        served.node.clock = LoopClock(notifier)
+        notifier.ready()
         try:
             _loop(served.node, stop)
         except KeyboardInterrupt:  # SIGINT before the StopFlag was installed
             pass
         finally:
+            notifier.stopping()
             served.finish()
     summary = served.summary()
     log.info(f"stopped: {summary.line()}")
@@ -311,8 +345,10 @@ def serve(
 
 
 def _loop(node: _Node, stop: StopFlag) -> None:
-    """Run the guard's clock: sleep to its next deadline (or an event), then tick."""
+    """Run the guard's clock: sleep to its next deadline (or an event), then tick; each turn
+    is the node's clock's (its GuardState's ``clock``, the watchdog's keep-alive)."""
     while not stop.is_set():
+        node.clock.turn()
         wait = node.plan(MAX_WAIT)
         if wait > 0.0:
             node.wake.wait(wait)
@@ -490,10 +526,15 @@ def cli(argv: Sequence[str] | None = None) -> int:
         if (refused := realtime.refused(args.realtime)) is not None:
             log.error(refused)
             return exits.USAGE
+        try:  # a watchdog's variables (systemd's, fleet up's); none: no notifications
+            notifier = sdnotify.from_env()
+        except ValueError as err:
+            log.error(str(err))
+            return exits.USAGE
         if len(args.robots) > 1:  # several robots' guards hosted in this process
             from robot_guard.host import host_cli
 
-            return host_cli(args, args.robots, StopFlag)
+            return host_cli(args, args.robots, StopFlag, notifier)
         started = robot_start(args, log, "guard")
         if isinstance(started, int):
             return started
@@ -528,6 +569,7 @@ def cli(argv: Sequence[str] | None = None) -> int:
             ros2=ros2,
             stop=stop,
             realtime_priority=args.realtime,
+            notifier=notifier,
         )
     except zenoh.ZError as err:
         log.error(f"zenoh: {err}")

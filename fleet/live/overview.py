@@ -6,7 +6,11 @@ arrival time on this process's monotonic clock) and gives a :class:`Snapshot` at
 no clock of its own.
 
 What flags a robot (:func:`robot_rows`, in this order of reasons): its agent's liveliness token
-is gone; its guard's is; its guard says it is not armed (e-stopped, with the operator's why, or
+is gone; its guard's is (``LOST`` when it had stopped answering before its token went: hung,
+or cut off; else ``DEAD``); its guard is ``HUNG`` (its token is there, but it has not answered
+for :data:`HUNG_AFTER` s while ``fleet status`` asks it every :data:`POLL` s, or its state says
+its clock loop has not turned for that long: the token outlives a frozen process by the Zenoh
+lease, 10 s by default); its guard says it is not armed (e-stopped, with the operator's why, or
 not yet armed); its guard gave no state; its body is not in the latest frame, or occluded
 (``valid = false``); it is not in the frame's ``active`` list; no command came from its agent for
 :data:`STALE_COMMAND` s; its agent's newest telemetry says it stops (``stale``, ``missing``,
@@ -37,6 +41,8 @@ _FRAMES_KEPT = 512  # frames' sent kept by seq, to time the commands that answer
 _STOPS = ("stale", "missing", "invalid", "no_targets", "fault", "stopped")
 """Telemetry statuses of an agent that stops its robot for a reason of its own (``estopped`` and
 ``inactive`` are the guard's and the bridge's, flagged from them)."""
+HUNG_AFTER = 0.5  # s a guard may go without answering (or its clock loop without turning)
+POLL = 0.2  # s between two queries of every guard's state (fleet status)
 _HASH_SHOWN = 12  # hex digits of a fleet-file hash in the table (all that is sent)
 _REASON_CHARS = 60  # of an agent's telemetry reason, in a flag
 
@@ -58,6 +64,8 @@ class Snapshot(NamedTuple):
     commands: dict[str, tuple[float, Command]]
     telemetry: dict[str, tuple[float, Telemetry]]
     latency: dict[str, float]  # s, a frame's sent -> the sent of the robot's newest command for it
+    queried: float | None = None  # when the guards were first asked (None: never, nothing HUNG)
+    lapsed: frozenset[str] = frozenset()  # guards whose token went after they stopped answering
 
 
 class Tracker:
@@ -80,6 +88,8 @@ class Tracker:
         self._commands: dict[str, tuple[float, Command]] = {}
         self._telemetry: dict[str, tuple[float, Telemetry]] = {}
         self._latency: dict[str, float] = {}
+        self._queried: float | None = None
+        self._lapsed: set[str] = set()
 
     def on_frame(self, at: float, frame: Frame) -> None:
         with self._lock:
@@ -118,9 +128,24 @@ class Tracker:
         with self._lock:
             (self._agents.add if alive else self._agents.discard)(robot)
 
-    def on_guard_token(self, robot: str, alive: bool) -> None:
+    def on_guard_token(self, robot: str, alive: bool, at: float | None = None) -> None:
+        """A guard's token came or went (``at``: when; without it, a gone guard is never
+        ``LOST``)."""
         with self._lock:
             (self._guards.add if alive else self._guards.discard)(robot)
+            self._lapsed.discard(robot)
+            if not alive and at is not None and self._queried is not None:
+                held = self._states.get(robot)
+                answered = held[0] if held is not None else self._queried
+                if at - answered > HUNG_AFTER:
+                    self._lapsed.add(robot)
+
+    def on_query(self, at: float) -> None:
+        """The guards were asked for their state (from then on, one that does not answer
+        within :data:`HUNG_AFTER` s is ``HUNG``)."""
+        with self._lock:
+            if self._queried is None:
+                self._queried = at
 
     def on_recorder_token(self, alive: bool) -> None:
         with self._lock:
@@ -143,6 +168,8 @@ class Tracker:
                 commands=dict(self._commands),
                 telemetry=dict(self._telemetry),
                 latency=dict(self._latency),
+                queried=self._queried,
+                lapsed=frozenset(self._lapsed),
             )
 
 
@@ -168,8 +195,8 @@ class RobotRow(NamedTuple):
 
     robot: str
     agent: str  # "up" / "DEAD"
-    guard: str
-    arm: str  # "armed", "ESTOP", "disarmed", "?" (no state), "-" (guard dead)
+    guard: str  # "up", "HUNG", "DEAD", "LOST" (its token went after it stopped answering)
+    arm: str  # "armed", "ESTOP", "disarmed", "?" (no state, or hung), "-" (guard dead)
     mocap: str  # "ok", "occluded", "absent", "-" (no frame)
     active: str  # "yes", "no", "-" (no frame, or a frame without an active list)
     command: str  # "v w age", or "-"
@@ -218,12 +245,15 @@ def robot_rows(snap: Snapshot) -> list[RobotRow]:
         agent_up, guard_up = robot in snap.agents, robot in snap.guards
         if not agent_up:
             flags.append("agent not alive")
-        if not guard_up:
-            flags.append("guard not alive")
         held = snap.states.get(robot)
         state = held[1] if held is not None else None
+        guard, hung = _guard_column(snap, robot, guard_up, held)
+        if hung:
+            flags.append(hung)
         if not guard_up:
             arm = "-"
+        elif guard == "HUNG":
+            arm = "?"  # what it last said is no longer what it does
         elif state is None:
             arm = "?"
             flags.append("no state from its guard")
@@ -265,7 +295,7 @@ def robot_rows(snap: Snapshot) -> list[RobotRow]:
             RobotRow(
                 robot,
                 "up" if agent_up else "DEAD",
-                "up" if guard_up else "DEAD",
+                guard,
                 arm,
                 mocap,
                 active,
@@ -276,6 +306,26 @@ def robot_rows(snap: Snapshot) -> list[RobotRow]:
             )
         )
     return rows
+
+
+def _guard_column(
+    snap: Snapshot, robot: str, up: bool, held: tuple[float, GuardState] | None
+) -> tuple[str, str]:
+    """The guard column of ``robot`` and its flag ("" for none): DEAD or LOST without its
+    token; HUNG when its token is there but it does not answer, or its clock loop is stuck."""
+    if not up:
+        if robot in snap.lapsed:
+            return "LOST", "guard stopped answering before its token went (hung, or cut off)"
+        return "DEAD", "guard not alive"
+    if held is not None and held[1].clock > 0.0:
+        stuck = held[1].sent - held[1].clock
+        if stuck > HUNG_AFTER:
+            return "HUNG", f"guard hung: its clock loop has not turned for {stuck:.1f} s"
+    if snap.queried is not None:
+        silent = snap.now - (held[0] if held is not None else snap.queried)
+        if silent > HUNG_AFTER:
+            return "HUNG", f"guard hung: no answer for {silent:.1f} s"
+    return "up", ""
 
 
 def _in_frame(frame: Frame | None, robot: str, flags: list[str]) -> tuple[str, str]:

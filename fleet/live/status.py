@@ -25,7 +25,7 @@ import zenoh
 from fleet.config.digest import team_hash
 from fleet.config.loader import load_team
 from fleet.config.schema import Team
-from fleet.live.overview import Tracker, flagged, lines
+from fleet.live.overview import POLL, Tracker, flagged, lines
 from fleet.security import names
 from fleet.wire import exits, keys
 from fleet.wire.argtypes import positive_float
@@ -35,6 +35,7 @@ from fleet.wire.zsession import DEFAULT_ROUTER, add_zenoh_args, config_from_args
 WAIT = 2.0  # s a one-shot status listens (a guard states itself at 1 Hz; rates over 2 s)
 INTERVAL = 1.0  # s between two redraws with --watch
 QUERY_WAIT = 1.0  # s the guards have to answer the query at start
+ANSWER_WAIT = 0.5  # s each POLL's query waits for answers (the guards are asked every POLL s)
 CLEAR = "\x1b[H\x1b[2J"  # cursor home, clear the screen
 
 
@@ -95,7 +96,11 @@ def listen(
         tracker.on_recorder_token(sample.kind == zenoh.SampleKind.PUT)
 
     live = session.liveliness()
-    agent_token, guard_token = token(tracker.on_agent_token), token(tracker.on_guard_token)
+
+    def on_guard_token(robot: str, alive: bool) -> None:
+        tracker.on_guard_token(robot, alive, clock())
+
+    agent_token, guard_token = token(tracker.on_agent_token), token(on_guard_token)
     with (
         session.declare_subscriber(keys.frame(fleet), on_frame),
         session.declare_subscriber(keys.truth(fleet), on_truth),
@@ -106,8 +111,21 @@ def listen(
         live.declare_subscriber(keys.all_guards(fleet), guard_token, history=True),
         live.declare_subscriber(keys.recorder_alive(fleet), on_recorder, history=True),
     ):
-        session.get(keys.all_guards(fleet), on_reply, timeout=QUERY_WAIT)
+        # Every guard is asked every POLL s, each answer passed on as it comes (no
+        # consolidation, which would hold them all back for a guard that does not answer): a
+        # guard whose token is there but that stops answering is HUNG within a second.
+        due = clock()
         while not until():
+            now = clock()
+            if now >= due:
+                tracker.on_query(now)
+                session.get(
+                    keys.all_guards(fleet),
+                    on_reply,
+                    timeout=ANSWER_WAIT,
+                    consolidation=zenoh.ConsolidationMode.NONE,
+                )
+                due = now + POLL
             time.sleep(0.05)
 
 

@@ -10,7 +10,10 @@ carrying the active set. Once every agent and guard holds its token it arms the 
 ends everything cleanly when the scenario is over, on Ctrl-C or SIGTERM (exit INTERRUPTED,
 130), or when the router, sim, bridge or recorder dies (exit FAILURE, 1, naming it); reports an
 agent or guard that dies (and restarts it with ``--restart on-failure``: a restarted guard
-comes back disarmed, until ``fleet go``); and writes ``DIR/run.rrd``, ``DIR/report.json``,
+comes back disarmed, until ``fleet go``); runs each guard under a watchdog as its systemd unit
+does (:mod:`fleet.live.watchdog`: a guard whose clock loop sends no keep-alive for
+:data:`WATCHDOG_PERIOD` s is hung, killed by pid and logged, and with ``--restart on-failure``
+started again at once); and writes ``DIR/run.rrd``, ``DIR/report.json``,
 ``DIR/series.npz`` and ``DIR/summary.png``.
 
 With ``--secure`` every link is mutual TLS under the router's access control: a fresh ``fleet
@@ -49,6 +52,7 @@ from fleet.eval.series import SUMMARY_NAME
 from fleet.live.estop import make_estop, send
 from fleet.live.monitor import FlowLog, LiveReport, frame_arrays, live_report, run_meter
 from fleet.live.progress import Progress
+from fleet.live.watchdog import Watchdog
 from fleet.security import keydir, names
 from fleet.security.member import MemberFiles
 from fleet.viz.plots import summary_figure
@@ -77,6 +81,9 @@ _ARM_TIMEOUT = 20.0  # s the guards get to confirm that they are armed
 # machine took over 20 s for the bridge with 5 robots)
 _START_WAIT = 60.0
 ARM_WHY = "fleet up"  # the ``why`` of the release that arms the fleet at start
+# s without a keep-alive from a guard's clock loop before it is killed as hung: the guard unit's
+# WatchdogSec (deploy/systemd/fleet-guard@.service)
+WATCHDOG_PERIOD = 1.0
 
 log = logging.getLogger(__name__)
 
@@ -92,9 +99,14 @@ class Child:
     proc: subprocess.Popen[bytes] | None = None
     restarts: int = 0
     restart_at: float | None = None
+    watchdog: Watchdog | None = None  # runs it with NOTIFY_SOCKET and WATCHDOG_USEC of its own
 
     def start(self) -> None:
-        self.proc = subprocess.Popen(self.argv, start_new_session=True)
+        env = None
+        if self.watchdog is not None:
+            self.watchdog.started(self.name)
+            env = {**os.environ, **self.watchdog.env(self.name)}
+        self.proc = subprocess.Popen(self.argv, start_new_session=True, env=env)
 
     def poll(self) -> int | None:
         return None if self.proc is None else self.proc.poll()
@@ -108,6 +120,31 @@ class Child:
 @dataclass
 class Fleet:
     children: list[Child] = field(default_factory=list)
+    watchdog: Watchdog | None = None  # the guards'
+
+    def kill_hung(self, restart: str) -> None:
+        """The children the watchdog finds silent for its period: each killed by pid (SIGKILL,
+        as systemd's watchdog does), said, and with ``restart`` = ``on-failure`` started again
+        at once (a hung guard's base has had no command since it hung); else its exit is
+        reported as any other's."""
+        if self.watchdog is None:
+            return
+        period = self.watchdog.period
+        for name in self.watchdog.poll(time.monotonic()):
+            child = next((c for c in self.children if c.name == name), None)
+            if child is None or child.proc is None or child.poll() is not None:
+                continue  # it exited meanwhile: the exit is reported as such
+            pid = child.proc.pid
+            log.error(f"{name} hung: no watchdog keep-alive for {period:g} s; killing pid {pid}")
+            child.signal(signal.SIGKILL)
+            child.proc.wait(5.0)
+            if restart == "on-failure":
+                child.restarts += 1
+                child.start()
+                log.warning(f"restarted {name} after its hang: it is disarmed until fleet go")
+            else:
+                log.warning(f"{name} was killed as hung; not restarted (--restart never)")
+                child.restart_at = float("inf")  # its exit is said: not again
 
     def stop(self, waves: list[list[Child]]) -> None:
         """End the children wave by wave (sim; bridge and agents; recorder; router): SIGINT to
@@ -382,7 +419,10 @@ def _main(
             essential=True,
             grace=_RECORDER_GRACE,
         )
-    fleet = Fleet([router])
+    watchdog = Watchdog(WATCHDOG_PERIOD)
+    for child in _unique(guards):
+        child.watchdog = watchdog
+    fleet = Fleet([router], watchdog)
     flow = FlowLog()
     if out is not None:
         flow.measure(scenario, out)  # each frame's row spooled under out/ until the report
@@ -421,6 +461,7 @@ def _main(
         last = [recorder] if recorder is not None else []
         # the guards after the agents (each sends its base a last zero), with the recorder
         fleet.stop([[sim], [bridge, *_unique(agents)], [*_unique(guards), *last], [router]])
+        watchdog.close()
     flow.settle()
     if flow.frames_received and out is not None:
         report, series = live_report(
@@ -568,6 +609,7 @@ def _run(
                     return exits.OK
                 log.error(f"sim exited with status {code}: stopping everything")
                 return exits.FAILURE
+            fleet.kill_hung(restart)
             for child in fleet.children:
                 code = child.poll()
                 if code is None or child is sim:

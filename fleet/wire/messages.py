@@ -159,6 +159,9 @@ class GuardState(msgspec.Struct, frozen=True, kw_only=True):
     sent: float = 0.0
     schema: int = SCHEMA
     team_hash: str = ""  # the hash of the guard's fleet file (fleet.config.digest); "": unknown
+    # Wall s of the guard's clock loop's last turn (sent - clock > 0.5 s: the loop is stuck,
+    # fleet status says HUNG); 0.0 from a guard older than the field.
+    clock: float = 0.0
 
 
 M = TypeVar("M", Frame, Command, Telemetry, EStop, GuardState)
