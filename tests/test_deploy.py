@@ -253,3 +253,19 @@ def test_only_the_guard_unit_writes_to_the_base() -> None:
             agent_parser().parse_args(argv[1:])
     args = guard_parser().parse_args(["f.toml", "--robot", "r1", "--ros2-namespace", "tb3_1"])
     assert args.ros2_namespace == "tb3_1"
+
+
+def test_the_guard_runs_under_a_watchdog_as_fleet_up_runs_it() -> None:
+    """Type=notify with a watchdog of fleet up's period, fed by the main process only; killed
+    with SIGKILL (a stopped process takes no SIGABRT) and started again within half a second."""
+    from fleet.live.up import WATCHDOG_PERIOD
+
+    guard = SYSTEMD / "fleet-guard@.service"
+    assert setting(guard, "Type") == ["notify"]
+    assert setting(guard, "NotifyAccess") == ["main"]
+    (watchdog,) = setting(guard, "WatchdogSec")
+    assert float(watchdog) == WATCHDOG_PERIOD
+    assert setting(guard, "WatchdogSignal") == ["SIGKILL"]
+    assert setting(guard, "Restart") == ["always"]
+    (delay,) = setting(guard, "RestartSec")
+    assert float(delay) <= 0.5

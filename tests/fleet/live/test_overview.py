@@ -299,3 +299,64 @@ def test_hearing_nothing_says_where_to_look() -> None:
     )
     assert flagged(snap)  # the bridge sends no frames
     assert not lines(fleet().snapshot(NOW), "lab")[-1].startswith("nothing heard")
+
+
+def _asked(t: Tracker, since: float) -> None:
+    """fleet status asks the guards from ``since`` on; r1 and r3 answer just before NOW."""
+    t.on_query(since)
+    for r in ("r1", "r3"):
+        t.on_guard_state(NOW - 0.1, GuardState(robot=r, armed=True, zero="", why="go", sent=5.0))
+
+
+def test_a_guard_that_stops_answering_is_hung_not_armed() -> None:
+    t = fleet()  # r2's last state came at NOW - 1.0
+    _asked(t, NOW - 2.0)
+    got = rows(t)
+    assert (got["r2"].guard, got["r2"].arm) == ("HUNG", "?")
+    assert got["r2"].flags == ("guard hung: no answer for 1.0 s",)
+    assert (got["r1"].guard, got["r1"].arm, got["r1"].flags) == ("up", "armed", ())
+    assert got["r3"].flags == ()
+    assert flagged(t.snapshot(NOW))
+    t.on_guard_state(NOW, GuardState(robot="r2", armed=True, zero="", why="go", sent=6.0))
+    assert (rows(t)["r2"].guard, rows(t)["r2"].flags) == ("up", ())  # it answers again
+
+
+def test_a_guard_that_never_answered_since_it_was_asked_is_hung() -> None:
+    t = fleet(robots=("r1", "r2"))
+    t.on_guard_token("r3", True)
+    t.on_agent_token("r3", True)
+    t.on_query(NOW - 0.3)  # asked, not yet HUNG_AFTER ago: no state yet
+    assert (rows(t)["r3"].guard, rows(t)["r3"].arm) == ("up", "?")
+    assert rows(t, NOW + 0.3)["r3"].guard == "HUNG"
+    assert rows(t, NOW + 0.3)["r3"].flags[0] == "guard hung: no answer for 0.6 s"
+
+
+def test_a_guard_whose_clock_loop_is_stuck_is_hung_though_it_answers() -> None:
+    t = fleet()
+    _asked(t, NOW - 2.0)
+    stuck = GuardState(robot="r2", armed=True, zero="", why="go", sent=9.0, clock=8.2)
+    t.on_guard_state(NOW, stuck)  # Zenoh's thread answered; the loop last turned 0.8 s before
+    assert rows(t)["r2"].guard == "HUNG"
+    assert rows(t)["r2"].flags == ("guard hung: its clock loop has not turned for 0.8 s",)
+    turning = GuardState(robot="r2", armed=True, zero="", why="go", sent=9.5, clock=9.45)
+    t.on_guard_state(NOW, turning)
+    assert rows(t)["r2"].guard == "up"
+
+
+def test_a_token_that_lapses_after_the_guard_went_silent_is_lost_not_dead() -> None:
+    t = fleet()
+    _asked(t, NOW - 12.0)
+    t.on_guard_token("r2", False, NOW)  # 1 s after its last answer: a lease that ran out
+    assert (rows(t)["r2"].guard, rows(t)["r2"].arm) == ("LOST", "-")
+    assert rows(t)["r2"].flags == (
+        "guard stopped answering before its token went (hung, or cut off)",
+    )
+    t.on_guard_token("r3", False, NOW - 0.05)  # went right after answering: it exited
+    assert (rows(t)["r3"].guard, rows(t)["r3"].flags) == ("DEAD", ("guard not alive",))
+    t.on_guard_token("r2", True, NOW)
+    assert rows(t)["r2"].guard != "LOST"
+
+
+def test_without_queries_a_guard_heard_a_while_ago_is_no_hang() -> None:
+    t = fleet()  # states 1 s old, nobody asked: another user of the tracker
+    assert all(r.guard == "up" for r in rows(t, NOW + 5.0).values())
