@@ -73,6 +73,7 @@ class Watchdog:
     def started(self, name: str) -> None:
         """Child ``name`` is about to be (re)started (call it before the start): what its last
         run sent is forgotten, and its watchdog waits for the new run's ``READY=1``."""
+        self.env(name)  # its socket, if it has none yet
         watched = self._watched[name]
         self._drain(watched, -math.inf)
         watched.ready = watched.overdue = watched.stopping = False

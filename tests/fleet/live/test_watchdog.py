@@ -85,6 +85,14 @@ def test_a_restart_forgets_the_last_run_and_waits_for_ready(dog: Watchdog) -> No
     assert dog.poll(11.2) == ["guard r1"]
 
 
+def test_a_first_start_makes_the_childs_socket(dog: Watchdog) -> None:
+    dog.started("guard r1")  # as fleet up's Child.start: before it asks for the environment
+    n = child(dog, "guard r1")
+    n.ready()
+    assert dog.poll(0.0) == []
+    assert dog.is_ready("guard r1")
+
+
 def test_children_are_watched_apart(dog: Watchdog) -> None:
     r1, r2 = child(dog, "guard r1"), child(dog, "guard r2")
     r1.ready()
