@@ -378,6 +378,15 @@ def cmd_bench(args: argparse.Namespace) -> int:
         except (FileNotFoundError, ValueError) as err:
             print(f"fleet bench soak: {err}", file=sys.stderr)
             return exits.USAGE
+    elif args.what == "faults" and args.case == "hung":
+        from fleet.bench.faults import bench_hung
+
+        trials = 30 if args.trials is None else args.trials
+        robots = 3 if args.robots is None else args.robots
+        if trials < 1 or robots < 1:
+            print("fleet bench faults --case hung: --trials and --robots >= 1", file=sys.stderr)
+            return exits.USAGE
+        result = bench_hung(trials, robots, guard_nice=args.guard_nice)
     elif args.what == "faults":
         from fleet.bench.faults import bench_faults
 
@@ -730,6 +739,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="faults, estop: start the guards at niceness N, as a systemd Nice= would (negative "
         "needs root; default: this process's)",
+    )
+    bench.add_argument(
+        "--case",
+        choices=("agents", "hung"),
+        default="agents",
+        help="faults: agents, kill -9 and SIGSTOP of agents (default); hung, SIGSTOP of a guard "
+        "under fleet up's watchdog to its base's zero (30 trials, 3 guards by default)",
     )
     bench.set_defaults(func=cmd_bench)
     return parser

@@ -55,7 +55,11 @@ class Child:
     """``python ARGS`` in its own process group (pgid = pid), stdout and stderr in a temp file."""
 
     def __init__(
-        self, args: Sequence[str], prefix: Sequence[str] = (), cwd: str | None = None
+        self,
+        args: Sequence[str],
+        prefix: Sequence[str] = (),
+        cwd: str | None = None,
+        env: dict[str, str] | None = None,
     ) -> None:
         self.args = list(args)
         self._log: IO[bytes] = tempfile.TemporaryFile()  # noqa: SIM115 - closed by close()
@@ -66,6 +70,7 @@ class Child:
             stdout=self._log,
             stderr=subprocess.STDOUT,
             start_new_session=True,
+            env=None if env is None else {**os.environ, **env},
         )
 
     @property
@@ -101,8 +106,11 @@ class Children:
     def __init__(self) -> None:
         self.started: list[Child] = []
 
-    def start(self, *args: str, prefix: Sequence[str] = ()) -> Child:
-        child = Child(args, prefix)
+    def start(
+        self, *args: str, prefix: Sequence[str] = (), env: dict[str, str] | None = None
+    ) -> Child:
+        """``python ARGS`` behind ``prefix``, with ``env`` added to this process's environment."""
+        child = Child(args, prefix, env=env)
         self.started.append(child)
         return child
 

@@ -22,6 +22,15 @@ Then, ``trials`` times each:
   base (the guard's ``--timeout``, 0.25 s by default); then ``SIGCONT`` and the wait until it
   drives again.
 
+- **hung** (``--case hung``, :func:`bench_hung`): ``SIGSTOP`` of a random guard run under the
+  watchdog ``fleet up`` runs its guards under (:class:`fleet.live.watchdog.Watchdog`, the
+  period the guard unit's ``WatchdogSec``), each guard with a 50 Hz
+  :mod:`fleet.bench.fake_agent` and armed, its base driving. The watchdog finds it silent, the
+  bench kills it by pid and starts it again at once (``Restart=always``), and
+  ``hung_to_zero_ms`` is the hang to the first zero on ``robots/{id}/base`` (the new guard's
+  first output: it starts disarmed), by its ``sent`` stamp; ``hung_to_kill_ms`` the part that
+  is the watchdog's. Target (issue 22): ≤ ``WatchdogSec`` + 0.5 s, worst of 30.
+
 It prints JSON: ``{"trials", "kill_to_zero_ms": {"p50", "max"}, "freeze_to_zero_ms",
 "kill_to_still_ms", "reform_s", ...}`` and then the arrival-based figures, the p90s, how many
 trials missed the targets, the robot count, the reform trials done and the run's length.
@@ -50,7 +59,7 @@ import numpy as np
 import zenoh
 
 from fleet.bench.children import Child, Children, local_router, wait_for_value, wait_until
-from fleet.bench.guard import nice_prefix
+from fleet.bench.guard import _Bases, nice_prefix
 from fleet.bench.transport import team_scenario
 from fleet.config.loader import load_scenario
 from fleet.config.schema import Scenario
@@ -58,8 +67,11 @@ from fleet.control.agent import first_frame_slots
 from fleet.control.formation import reference_positions
 from fleet.eval.metrics import REFORMED_E_A, FrameMeter
 from fleet.live.estop import make_estop, send
+from fleet.live.up import WATCHDOG_PERIOD
+from fleet.live.watchdog import Watchdog
 from fleet.wire import keys
 from fleet.wire.messages import Command, Frame
+from fleet.wire.zsession import child_args
 from robot_guard.guard import DEFAULT_TIMEOUT
 
 START = 90.0  # s, bound on the fleet's start-up and on an agent's restart (2 busy cores)
@@ -406,6 +418,110 @@ def bench_faults(
     )
 
 
+HUNG_SLACK = 0.5  # s past the watchdog's period the base's zero may come (issue 22)
+
+
+def bench_hung(
+    trials: int = 30,
+    n_robots: int = 3,
+    period: float = WATCHDOG_PERIOD,
+    seed: int = 1,
+    progress: Callable[[str], None] | None = None,
+    guard_nice: int | None = None,
+) -> dict[str, object]:
+    """``SIGSTOP`` a random guard of ``n_robots``, run under a :class:`Watchdog` of ``period``
+    s, ``trials`` times (see the module doc)."""
+    robots = [f"r{k}" for k in range(1, n_robots + 1)]
+    rng = random.Random(seed)
+    fleet = f"hung{os.getpid()}"
+    to_zero: list[float] = []
+    to_zero_heard: list[float] = []
+    to_kill: list[float] = []
+    false_kills = 0
+    began = time.monotonic()
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        local_router() as (endpoint, session),
+        Children() as kids,
+        Watchdog(period) as dog,
+    ):
+        path = Path(tmp) / "team.toml"
+        path.write_text(team_scenario(n_robots, 60.0))
+        bases = _Bases(session, fleet)
+        flags = child_args(endpoint, fleet)
+        guards: dict[str, Child] = {}
+
+        def start_guard(robot: str) -> None:
+            dog.started(robot)
+            guards[robot] = kids.start(
+                "-m", "robot_guard", str(path), "--robot", robot, *flags,
+                prefix=nice_prefix(guard_nice), env=dog.env(robot),
+            )  # fmt: skip
+
+        def arm(robot: str) -> None:
+            """The go, until every guard confirmed it; then ``robot``'s base drives."""
+            deadline = time.monotonic() + START
+            while send(session, fleet, make_estop(False, robots, "bench hung")).unconfirmed():
+                if time.monotonic() > deadline:
+                    raise TimeoutError("the guards did not confirm the go")
+            since = time.time()
+            wait_until(lambda: bases.driving(robot, since), START, f"{robot} driving")
+
+        def ready(robot: str) -> bool:
+            """Whether ``robot``'s guard said READY=1 (what arrived is read first)."""
+            nonlocal false_kills
+            false_kills += len(dog.poll(time.monotonic()))  # none is hung here
+            return dog.is_ready(robot)
+
+        for robot in robots:
+            start_guard(robot)
+            kids.start("-m", "fleet.bench.fake_agent", endpoint, fleet, robot, "50")
+        wait_until(lambda: all(ready(r) for r in robots), START, "every guard ready")
+        for trial in range(trials):
+            victim = rng.choice(robots)
+            arm(victim)
+            at = time.time()
+            guards[victim].signal(signal.SIGSTOP)
+            while True:
+                overdue = dog.poll(time.monotonic())
+                false_kills += sum(r != victim for r in overdue)  # a guard that was not hung
+                if victim in overdue:
+                    break
+                if time.time() - at > period + START:
+                    raise TimeoutError(f"the watchdog did not find {victim} hung")
+                time.sleep(0.005)
+            killed = time.time()
+            guards[victim].signal(signal.SIGKILL)  # by its pid (its group's): it is stopped
+            guards[victim].proc.wait(5.0)
+            start_guard(victim)
+            sent, heard = wait_for_value(
+                partial(bases.first_zero, victim, at), START, f"{victim}'s zero after the hang"
+            )
+            to_kill.append((killed - at) * 1e3)
+            to_zero.append((sent - at) * 1e3)
+            to_zero_heard.append((heard - at) * 1e3)
+            wait_until(partial(ready, victim), START, f"{victim} ready again")
+            if progress is not None:
+                progress(
+                    f"trial {trial + 1}/{trials}: {victim} hung, killed after "
+                    f"{to_kill[-1]:.0f} ms, zero after {to_zero[-1]:.0f} ms"
+                )
+    target = (period + HUNG_SLACK) * 1e3
+    return {
+        "trials": trials,
+        "watchdog_s": period,
+        "hung_to_zero_ms": figures(to_zero),
+        "hung_to_zero_heard_ms": figures(to_zero_heard),
+        "hung_to_kill_ms": figures(to_kill),
+        "target_ms": round(target),
+        "over_target": sum(v > target for v in to_zero),
+        "false_kills": false_kills,
+        "robots": n_robots,
+        "guard_nice": guard_nice,
+        "wall_s": round(time.monotonic() - began, 1),
+    }
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """``--trials`` and ``--reform-trials``, as ``fleet bench`` has them."""
     parser.add_argument(
@@ -429,6 +545,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--guard-nice", type=int, metavar="N", help="the guards' niceness (negative needs root)"
     )
+    parser.add_argument(
+        "--case",
+        choices=("agents", "hung"),
+        default="agents",
+        help="agents: kill -9 and SIGSTOP of agents (default); hung: SIGSTOP of a guard under "
+        "the watchdog (--trials default 30, --robots default 3)",
+    )
     args = parser.parse_args(argv)
     if args.trials < 1 or args.reform_trials < 0 or args.robots < 3:
         parser.error("--trials must be ≥ 1, --reform-trials ≥ 0 and --robots ≥ 3")
@@ -436,6 +559,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     def say(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
+    if args.case == "hung":  # its own defaults unless given: 30 trials, 3 guards
+        given = set(sys.argv[1:] if argv is None else argv)
+        hung = bench_hung(
+            args.trials if "--trials" in given else 30,
+            args.robots if "--robots" in given else 3,
+            progress=say if args.verbose else None,
+            guard_nice=args.guard_nice,
+        )
+        print(json.dumps(hung, indent=2))
+        return 0
     result = bench_faults(
         args.trials,
         args.reform_trials,

@@ -80,6 +80,7 @@ class Watchdog:
         watched.last = -math.inf
 
     def is_ready(self, name: str) -> bool:
+        """Whether child ``name`` has said ``READY=1``, as of the last :meth:`poll`."""
         return self._watched[name].ready
 
     def keepalives(self, name: str) -> int:

@@ -120,8 +120,9 @@ def test_fleet_ups_watchdog_kills_a_hung_guard_and_its_restart_zeroes_the_base(
         assert not hung.is_running()  # killed, by its pid
         restarted = _one(up, "robot_guard", robot="r2")
         assert restarted.pid != hung.pid
-        # No keep-alive for the period: it cannot be killed sooner, and it was not much later.
-        assert WATCHDOG_PERIOD <= zero_after <= WATCHDOG_PERIOD + 10.0, zero_after
+        # Killed a period after its last keep-alive, which came at most half a period before
+        # the hang (WATCHDOG_USEC / 2): never sooner than that.
+        assert WATCHDOG_PERIOD / 2 <= zero_after <= WATCHDOG_PERIOD + 10.0, zero_after
         t = time.monotonic()
         wait_until(lambda: len(since(t)) >= 5, BOUND, "the new guard's heartbeats")
         assert all(v == w == 0.0 for _, v, w in since(t))  # disarmed until fleet go
