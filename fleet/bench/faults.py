@@ -437,6 +437,7 @@ def bench_hung(
     to_zero: list[float] = []
     to_zero_heard: list[float] = []
     to_kill: list[float] = []
+    restart: list[float] = []  # the kill to the new guard's zero: its start-up
     false_kills = 0
     began = time.monotonic()
     with (
@@ -500,6 +501,7 @@ def bench_hung(
             to_kill.append((killed - at) * 1e3)
             to_zero.append((sent - at) * 1e3)
             to_zero_heard.append((heard - at) * 1e3)
+            restart.append((sent - killed) * 1e3)
             wait_until(partial(ready, victim), START, f"{victim} ready again")
             if progress is not None:
                 progress(
@@ -513,6 +515,7 @@ def bench_hung(
         "hung_to_zero_ms": figures(to_zero),
         "hung_to_zero_heard_ms": figures(to_zero_heard),
         "hung_to_kill_ms": figures(to_kill),
+        "kill_to_zero_ms": figures(restart),
         "target_ms": round(target),
         "over_target": sum(v > target for v in to_zero),
         "false_kills": false_kills,
