@@ -412,6 +412,15 @@ def cmd_bench(args: argparse.Namespace) -> int:
             print("fleet bench faults: --trials must be >= 1, --robots >= 3", file=sys.stderr)
             return exits.USAGE
         result = bench_forged(trials, robots)
+    elif args.what == "faults" and args.case == "hung":
+        from fleet.bench.faults import bench_hung
+
+        trials = 30 if args.trials is None else args.trials
+        robots = 3 if args.robots is None else args.robots
+        if trials < 1 or robots < 1:
+            print("fleet bench faults --case hung: --trials and --robots >= 1", file=sys.stderr)
+            return exits.USAGE
+        result = bench_hung(trials, robots, guard_nice=args.guard_nice)
     elif args.what == "faults":
         from fleet.bench.faults import bench_faults
 
@@ -814,11 +823,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument(
         "--case",
-        choices=("kill-freeze", "forged-frame-seq"),
+        choices=("kill-freeze", "hung", "forged-frame-seq"),
         default="kill-freeze",
-        help="faults: kill-freeze (kill -9 and SIGSTOP of agents, the default) or "
-        "forged-frame-seq (one command with a huge frame_seq, then the frames the robot lost; "
-        "3 robots, 30 trials by default)",
+        help="faults: kill-freeze (kill -9 and SIGSTOP of agents, then --stop-trials missed "
+        "stops; the default), hung (SIGSTOP of a guard under fleet up's watchdog to its base's "
+        "zero) or forged-frame-seq (one command with a huge frame_seq, then the frames the robot "
+        "lost); hung and forged: 3 robots, 30 trials by default",
     )
     bench.add_argument(
         "--guard-nice",

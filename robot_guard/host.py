@@ -29,13 +29,14 @@ from collections.abc import Callable, Sequence
 import zenoh
 
 from fleet.config.schema import Team
-from fleet.wire import dryrun, exits, keys, realtime
+from fleet.wire import dryrun, exits, keys, realtime, sdnotify
 from fleet.wire.robot_start import host_start
 from fleet.wire.runtime import StopFlag
 from robot_guard.guard import DEFAULT_LINK_TIMEOUT, DEFAULT_TIMEOUT
 from robot_guard.process import (
     MAX_WAIT,
     Feeds,
+    LoopClock,
     Ros2Out,
     Served,
     Summary,
@@ -70,12 +71,16 @@ def host_main(
     realtime_priority: int | None = None,
     link_timeout: float = DEFAULT_LINK_TIMEOUT,
     speed: float = 1.0,
+    notifier: sdnotify.Notifier | None = None,
 ) -> list[Summary]:
     """Guard each of ``robots`` (id, its ROS 2 output) until ``stop`` is set; the summaries.
-    ``realtime_priority``: as for one guard (:func:`robot_guard.process.main`)."""
+    ``realtime_priority``, ``notifier``: as for one guard (:func:`robot_guard.process.main`;
+    the one clock loop is every hosted guard's, and the keep-alive's)."""
     if not robots:
         raise ValueError("host_main: no robot to guard")
     stop = stop if stop is not None else StopFlag()
+    notifier = notifier if notifier is not None else sdnotify.Notifier(None)
+    clock = LoopClock(notifier)
     wake = threading.Event()
     promote = realtime.promoter(realtime_priority, log.warning)
     served: list[Served] = []
@@ -109,11 +114,15 @@ def host_main(
             )
         extra.enter_context(session.declare_subscriber(keys.frame(fleet), fan_out(feeds.frames)))
         extra.enter_context(session.declare_subscriber(keys.latch(fleet), fan_out(feeds.latches)))
+        for one in served:
+            one.node.clock = clock
+        notifier.ready()
         try:
             host_loop(served, wake, stop)
         except KeyboardInterrupt:  # SIGINT before the StopFlag was installed
             pass
         finally:
+            notifier.stopping()
             for one in served:
                 one.finish()
     summaries = [one.summary() for one in served]
@@ -146,10 +155,13 @@ def host_loop(served: Sequence[Served], wake: threading.Event, stop: StopFlag) -
     ticked (which does nothing yet) and planned again then. Planning every guard at every wake
     would cost N plans per wake, and the wakes come at about the command rate: N² work a
     period. An event that brings a deadline forward (:meth:`_Node.handle` sets ``wake``) makes
-    every guard plan again, as it is not known whose it was."""
+    every guard plan again, as it is not known whose it was. Each turn is the guards' clock's
+    (:class:`robot_guard.process.LoopClock`, shared: the first guard's)."""
     nodes = [one.node for one in served]
+    clock = nodes[0].clock
     due = [time.monotonic() + node.plan(HORIZON) for node in nodes]
     while not stop.is_set():
+        clock.turn()
         wait = min(min(due) - time.monotonic(), MAX_WAIT)  # the stop flag: at least 20 Hz
         if wait > 0.0 and wake.wait(wait):
             wake.clear()
@@ -162,8 +174,14 @@ def host_loop(served: Sequence[Served], wake: threading.Event, stop: StopFlag) -
                 due[k] = time.monotonic() + node.plan(HORIZON)
 
 
-def host_cli(args: argparse.Namespace, robots: Sequence[str], stop_factory: type[StopFlag]) -> int:
-    """The CLI of a host of several ``robots`` (``args`` parsed by robot-guard's parser)."""
+def host_cli(
+    args: argparse.Namespace,
+    robots: Sequence[str],
+    stop_factory: type[StopFlag],
+    notifier: sdnotify.Notifier | None = None,
+) -> int:
+    """The CLI of a host of several ``robots`` (``args`` parsed by robot-guard's parser);
+    ``notifier``: its watchdog's."""
     started = host_start(args, robots, log, "guard", _NO_TLS)
     if isinstance(started, int):
         return started
@@ -189,5 +207,6 @@ def host_cli(args: argparse.Namespace, robots: Sequence[str], stop_factory: type
         realtime_priority=args.realtime,
         link_timeout=args.link_timeout,
         speed=args.speed,
+        notifier=notifier,
     )
     return exits.OK

@@ -174,6 +174,9 @@ class GuardState(msgspec.Struct, frozen=True, kw_only=True):
     clamped: int = 0  # agent commands clamped to the robot's v_max / w_max
     refused: int = 0  # agent commands refused: their frame_seq or stamp ran ahead of the frames
     link: bool = False  # the e-stop latch is heard (the deadman holds while False and armed)
+    # Wall s of the guard's clock loop's last turn (sent - clock > 0.5 s: the loop is stuck,
+    # fleet status says HUNG); 0.0 from a guard older than the field.
+    clock: float = 0.0
 
 
 class Latch(msgspec.Struct, frozen=True, kw_only=True):
