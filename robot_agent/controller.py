@@ -33,6 +33,7 @@ from fleet.control.agent import (
     robot_step,
     step_numbers,
 )
+from fleet.control.occlusion import DROP_AFTER, LastSeen
 from fleet.control.params import control_params
 from fleet.control.pid import PidState
 from fleet.control.shared import StepShare
@@ -57,6 +58,9 @@ class Controller:
     first frame. ``step`` replaces the agent step (tests); ``wall`` and ``timer`` are the clocks
     for ``sent`` and for the step's compute time. ``share``: what a host's agents compute alike
     from a frame (fleet.control.shared), shared by every Controller of the host.
+    ``drop_after`` (s of frame time): how long a teammate that the frames lack stays in this
+    robot's safety filter, at its last valid pose, its body grown by its v_max times the time
+    since (fleet.control.occlusion).
     """
 
     def __init__(
@@ -70,6 +74,7 @@ class Controller:
         wall: Callable[[], float] = time.time,
         timer: Callable[[], float] = time.perf_counter,
         share: StepShare | None = None,
+        drop_after: float = DROP_AFTER,
     ) -> None:
         if not (math.isfinite(speed) and speed > 0.0):
             raise ValueError(f"Controller: speed must be finite and > 0, got {speed}")
@@ -87,6 +92,11 @@ class Controller:
         self.stale_frame_time = STALE_PERIODS / team.rate
         base = team.robots[self.reader.index].spec
         self.params = control_params(team.control, base, team)
+        self.last_seen = LastSeen(
+            [control_params(team.control, r.spec, team).v_max for r in team.robots],
+            [r.spec.body_radius for r in team.robots],
+            drop_after,
+        )
         self._team = team
         self._share = share
         self.team_hash = team_hash(team)  # in every telemetry: which fleet file this agent runs
@@ -148,6 +158,8 @@ class Controller:
         self._stale = False
         self.frames += 1
         inputs = self.reader.read(frame)
+        if not isinstance(inputs, Rejected):
+            ghosts = self.last_seen.update(frame.stamp, inputs.robots, inputs.present)
         if isinstance(inputs, Rejected):
             self._restart_pid = True
             return self._zero(frame.seq, frame.stamp, inputs.status, inputs.reason, dropped)
@@ -183,6 +195,7 @@ class Controller:
                 inputs.targets,
                 inputs.present,
                 inputs.active,
+                ghosts,
             )
         except (ValueError, ArithmeticError) as err:
             return self._fault(frame, f"step failed: {err}", dropped)

@@ -31,6 +31,7 @@ from fleet.control.formation import (
     rotate,
 )
 from fleet.control.geometry import Point, convex_hull, grown_exit, hull_center, ray_exit
+from fleet.control.occlusion import Ghost
 from fleet.control.params import ControlParams, Order, control_params
 from fleet.control.pid import PidGains, PidState, PidTerms, pid_step
 from fleet.control.robots import WAFFLE_PI
@@ -126,6 +127,7 @@ class AgentStep(Protocol):
         targets: Rows,
         present: Mask | None = None,
         active: Mask | None = None,
+        ghosts: Sequence[Ghost] = (),
     ) -> tuple[StepResult, PidState]: ...
 
 
@@ -254,6 +256,10 @@ def make_agent_step(
     safety filter as the bodies they are. A mask with every robot active is the same as None,
     bit for bit.
 
+    ``ghosts`` are the robots the frame lacks, where they may be
+    (:class:`fleet.control.occlusion.LastSeen`): each one stays in the safety filter as a disc
+    at its last valid pose that grows at its ``v_max``. They change nothing without the filter.
+
     ``slots`` gives each robot its place on the reference circle (:func:`angular_slots`); the
     default is the list order, the paper's. ``body_radii`` are the robots' body radii (m), for
     the safety filter; the default is a Waffle Pi's for every robot.
@@ -316,6 +322,7 @@ def make_agent_step(
         targets: Rows,
         present: Mask | None = None,
         active: Mask | None = None,
+        ghosts: Sequence[Ghost] = (),
     ) -> tuple[StepResult, PidState]:
         _check_rows("robots", robots, 3, n_robots)
         _check_rows("targets", targets, 2, None, extra=1)
@@ -370,7 +377,7 @@ def make_agent_step(
                 StepResult(v, w, velocity, u, s, g_i, desired, center, a_rot, terms),
                 next_state,
             )
-        out = safety(v, w, robots, targets, present)
+        out = safety(v, w, robots, targets, present, ghosts)
         result = StepResult(
             out.v,
             out.w,

@@ -17,6 +17,9 @@ Robotarium's unicycle barrier certificates, but solved per robot, in each agent:
   holds against the worst one, ``dh/dt >= 2 (p - q) . u - 2 |p - q| v_t``;
 - the actuator limits ``|v| <= v_max`` and ``|w| <= w_max`` are constraints too, so the result
   is what the base runs;
+- an occluded robot (a :class:`~fleet.control.occlusion.Ghost`: its last valid centre, its
+  radius growing at its ``v_max``) is a disc whose ``D`` grows: ``dh/dt = 2 (p - q) . u -
+  2 D v_j``, all of it this agent's (the occluded robot's own filter has no frame to run on);
 - neighbours whose constraint cannot bind for any command within the limits are left out.
 
 The quadratic program (2 variables) is solved exactly by :func:`fleet.control.qp.nearest_feasible`.
@@ -32,6 +35,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from fleet.control.formation import Mask, Rows
+from fleet.control.occlusion import Ghost
 from fleet.control.qp import HalfPlane, nearest_feasible
 
 LOOKAHEAD = 0.05  # m, distance of the look-ahead point in front of the wheel axle's centre
@@ -111,6 +115,7 @@ class SafetyFilter:
         self._target_reach = self.reach + params.target_speed_max
         # The cut radius of a target depends on its radius only: kept for the last one seen.
         self._target_default = self._target_cut(params.target_radius)
+        self._own_radius = own
         self._obstacle_cuts = [
             (ox, oy, contact, _cut_radius(self.reach, g, contact) ** 2)
             for ox, oy, contact in self._obstacles
@@ -122,14 +127,24 @@ class SafetyFilter:
         return contact, _cut_radius(self._target_reach, self.params.gamma, contact) ** 2
 
     def constraints(
-        self, robots: Rows, targets: Rows, present: Mask | None = None
+        self,
+        robots: Rows,
+        targets: Rows,
+        present: Mask | None = None,
+        ghosts: Sequence[Ghost] = (),
     ) -> list[HalfPlane]:
         """The half-planes ``a . u <= b`` on this robot's look-ahead velocity, for one frame."""
         th = robots[self.index][2]
-        return self._half_planes(robots, targets, present, math.cos(th), math.sin(th))
+        return self._half_planes(robots, targets, present, math.cos(th), math.sin(th), ghosts)
 
     def _half_planes(
-        self, robots: Rows, targets: Rows, present: Mask | None, c: float, s: float
+        self,
+        robots: Rows,
+        targets: Rows,
+        present: Mask | None,
+        c: float,
+        s: float,
+        ghosts: Sequence[Ghost] = (),
     ) -> list[HalfPlane]:
         """:meth:`constraints`, with ``(c, s)`` the cos and sin of this robot's heading.
 
@@ -178,6 +193,18 @@ class SafetyFilter:
                 continue
             rho = math.sqrt(rho2)
             out.append((-2.0 * dx, -2.0 * dy, g * (rho2 - contact * contact) - 2.0 * rho * vt))
+        for ghost in ghosts:
+            if ghost.robot == index:
+                continue
+            dx, dy = px - ghost.x, py - ghost.y
+            rho2 = dx * dx + dy * dy
+            contact = self._own_radius + ghost.radius + p.margin + lk
+            # Beyond the cut of a contact closing in at reach + growth, nothing can bind
+            # (rho >= contact there, so 2 rho growth >= 2 D growth).
+            if rho2 > _cut_radius(self.reach + ghost.growth, g, contact) ** 2:
+                continue
+            bound = g * (rho2 - contact * contact) - 2.0 * contact * ghost.growth
+            out.append((-2.0 * dx, -2.0 * dy, bound))
         for ox, oy, contact, cut2 in self._obstacle_cuts:
             dx, dy = px - ox, py - oy
             rho2 = dx * dx + dy * dy
@@ -204,13 +231,14 @@ class SafetyFilter:
         robots: Rows,
         targets: Rows,
         present: Mask | None = None,
+        ghosts: Sequence[Ghost] = (),
     ) -> Filtered:
         """The command nearest ``(v, w)`` (in look-ahead velocity) that meets every constraint."""
         th = robots[self.index][2]
         c, s = math.cos(th), math.sin(th)
         lk = self.params.lookahead
         u0 = (c * v - lk * s * w, s * v + lk * c * w)
-        u = nearest_feasible(u0, self._half_planes(robots, targets, present, c, s))
+        u = nearest_feasible(u0, self._half_planes(robots, targets, present, c, s, ghosts))
         if u is u0:
             return Filtered(v, w, False, False)
         if u is None:

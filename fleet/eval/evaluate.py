@@ -28,6 +28,7 @@ from fleet.config.paths import TargetPaths, frame_count, frame_times, robot_pose
 from fleet.config.schema import Scenario
 from fleet.control.agent import AgentStep, StepResult, first_frame_slots, robot_step
 from fleet.control.formation import reference_positions
+from fleet.control.occlusion import LastSeen
 from fleet.control.params import control_params
 from fleet.control.pid import PidState, PidTerms
 from fleet.control.unicycle import Pose, integrate
@@ -112,6 +113,11 @@ def evaluate(
     slots = first_frame_slots(params.order, poses.tolist(), paths.at(float(times[0])).tolist())
     agents = [robot_step(scenario, k, slots) for k in range(n_r)]
     states = [PidState() for _ in range(n_r)]
+    # The agents' memory of where each robot was last seen (fleet.control.occlusion): every
+    # frame here has every robot, so it gives no ghost, but it is the robot-agent's path.
+    last_seen = LastSeen(
+        [control_params(scenario.control, base, scenario).v_max for base in bases], radii
+    )
     reference = reference_positions(n_r, params.d0)
     safety = scenario.safety
     meter = FrameMeter(
@@ -170,12 +176,13 @@ def evaluate(
             jump = goal_jump(agents, states, t, pose_rows, target_rows, previous, mask)
             changes.append(Change(k, mask if mask is not None else (True,) * n_r, jump))
             previous = mask
+        ghosts = last_seen.update(t, pose_rows, None)
         results = []
         for i, agent in enumerate(agents):
             if mask is not None and not mask[i]:  # out: zero, and a fresh PID when back
                 result, states[i] = idle_result(pose_rows[i]), PidState()
             else:
-                result, states[i] = agent(states[i], t, pose_rows, target_rows, None, mask)
+                result, states[i] = agent(states[i], t, pose_rows, target_rows, None, mask, ghosts)
             results.append(result)
             commands[k, i] = (result.v, result.w)
             active[k, i] = result.safety_active

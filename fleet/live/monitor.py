@@ -267,7 +267,7 @@ class FlowLog:
     def newest_frame(self) -> Frame | None:
         """The last frame that arrived, decoded apart from the run's counts (progress lines)."""
         payload = self._newest
-        if payload is None:
+        if payload is None or len(payload) > Inbox.MAX_FRAME_BYTES:  # as the run's counts
             return None
         try:
             return _PEEK.decode(payload)

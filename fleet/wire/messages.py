@@ -174,21 +174,51 @@ def encode(message: Frame | Command | Telemetry | EStop | GuardState) -> bytes:
 
 class Inbox(Generic[M]):
     """Decodes one message type; counts what fails and says so to ``log`` (the process's module
-    logger's ``warning``) at most once per key per second; silent without ``log``."""
+    logger's ``warning``) at most once per key per second; silent without ``log``.
 
-    def __init__(self, kind: type[M], log: LogFn | None = None) -> None:
+    A payload longer than ``max_bytes`` is counted (``dropped``, and ``oversized`` of them) and
+    dropped before it is decoded: decoding a well-formed 1 MB frame costs a receiver tens of ms.
+    The default is the kind's limit: :attr:`MAX_FRAME_BYTES` for a :class:`Frame`, none for the
+    others (their size is bounded by their fields)."""
+
+    MAX_FRAME_BYTES = 64 * 1024
+    """A frame's limit (docs/protocol.md): 500 bodies with 32-character ids, every robot of
+    them in ``active``, and every other field at its longest, encode to 62,668 bytes
+    (``tests/fleet/wire/test_messages.py``)."""
+
+    def __init__(
+        self,
+        kind: type[M],
+        log: LogFn | None = None,
+        *,
+        max_bytes: int | None = None,
+    ) -> None:
         self._decoder: msgspec.msgpack.Decoder[M] = msgspec.msgpack.Decoder(kind)
-        self.dropped = 0
+        if max_bytes is None and kind is Frame:
+            max_bytes = self.MAX_FRAME_BYTES
+        if max_bytes is not None and not max_bytes > 0:
+            raise ValueError(f"Inbox: max_bytes must be > 0, got {max_bytes!r}")
+        self.max_bytes = max_bytes
+        self.dropped = 0  # every payload dropped, the oversized ones included
+        self.oversized = 0
         self._log = log
         self._last_said: dict[str, float] = {}
 
     def decode(self, key: str, payload: bytes) -> M | None:
+        limit = self.max_bytes
+        if limit is not None and len(payload) > limit:
+            self.oversized += 1
+            self._drop(key, f"{len(payload)} bytes, over the limit of {limit}")
+            return None
         try:
             return self._decoder.decode(payload)
         except (msgspec.DecodeError, msgspec.ValidationError) as err:
-            self.dropped += 1
-            now = time.monotonic()
-            if self._log is not None and now - self._last_said.get(key, -math.inf) >= 1.0:
-                self._last_said[key] = now
-                self._log(f"dropped malformed message on {key} ({self.dropped} so far): {err}")
+            self._drop(key, str(err))
             return None
+
+    def _drop(self, key: str, why: str) -> None:
+        self.dropped += 1
+        now = time.monotonic()
+        if self._log is not None and now - self._last_said.get(key, -math.inf) >= 1.0:
+            self._last_said[key] = now
+            self._log(f"dropped malformed message on {key} ({self.dropped} so far): {why}")

@@ -361,13 +361,14 @@ def _big_frame(frame: Frame, size: int) -> Frame:
     return msgspec.structs.replace(frame, bodies=[*frame.bodies, *extra])
 
 
-def test_a_1_mb_payload_is_dropped_or_handled_and_not_kept(fleet: Fleet, run: Run) -> None:
-    """1 MB of garbage is dropped and counted; a well-formed 1 MB frame (thousands of bodies
-    outside the team) is handled as the frame without them. Sent 25 times each, twice over: the
-    agent's resident memory does not grow with the second batch, so nothing is kept."""
+def test_a_1_mb_payload_is_dropped_before_decoding_and_not_kept(fleet: Fleet, run: Run) -> None:
+    """1 MB of garbage, and a well-formed 1 MB frame (thousands of bodies outside the team),
+    are each over the frame size limit: counted and dropped before decoding, so the good frame
+    sent right after is answered at once. Sent 25 times each, twice over: the agent's resident
+    memory does not grow with the second batch, so nothing is kept."""
     fleet.start(["r1"])
     agent = psutil.Process(fleet.agents["r1"].pid)
-    frames: dict[int, Frame] = {}  # as sent, without the extra bodies
+    frames: dict[int, Frame] = {}
     rss = []
     handled_ms = []
     for batch in range(2):
@@ -378,19 +379,20 @@ def test_a_1_mb_payload_is_dropped_or_handled_and_not_kept(fleet: Fleet, run: Ru
             payload = encode(_big_frame(frames[seq], MB))
             assert len(payload) >= MB
             fleet.put(payload)
+            fleet.put(frames[seq])
             fleet.sent_at[seq] = time.time()
             command = fleet.command_for("r1", seq)
             handled_ms.append((command.sent - fleet.sent_at[seq]) * 1e3)
             assert fleet.report_for("r1", seq).status == "ok"
         rss.append(agent.memory_info().rss / MB)
-    assert fleet.report_for("r1", 49).dropped == 50
+    assert fleet.report_for("r1", 49).dropped == 100  # each big frame too: before, 50
     fleet.alive()
-    _check_all(fleet, run, frames, ["r1"])  # each big frame handled as the frame without extras
+    _check_all(fleet, run, frames, ["r1"])
     assert rss[1] - rss[0] < 15.0, rss  # kept, the 50 MB of the batch would show
     print(
-        f"FIGURE 1 MB payload: 50 garbage dropped and counted, 50 well-formed handled in "
-        f"{sorted(handled_ms)[len(handled_ms) // 2]:.1f} ms median, "
-        f"{max(handled_ms):.1f} ms max; agent RSS {rss[0]:.1f} MB after 50 MB, "
+        f"FIGURE 1 MB payload: 50 garbage and 50 well-formed dropped and counted, the good "
+        f"frame after each answered in {sorted(handled_ms)[len(handled_ms) // 2]:.1f} ms "
+        f"median, {max(handled_ms):.1f} ms max; agent RSS {rss[0]:.1f} MB after 50 MB, "
         f"{rss[1]:.1f} MB after 100 MB"
     )
 

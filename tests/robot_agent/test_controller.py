@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Sequence
 from typing import Any, ClassVar
 
 import msgspec
@@ -16,6 +17,7 @@ from fleet.config.digest import team_hash
 from fleet.config.loader import load_team
 from fleet.control.agent import AgentStep, StepResult, first_frame_slots, robot_step, step_numbers
 from fleet.control.formation import Mask, Rows
+from fleet.control.occlusion import Ghost, occluded_body
 from fleet.control.pid import PidState, PidTerms
 from fleet.wire.messages import Command, Frame, Telemetry, encode
 from robot_agent.controller import Controller, Output
@@ -279,8 +281,9 @@ class Spoiled:
         targets: Rows,
         present: Mask | None = None,
         active: Mask | None = None,
+        ghosts: Sequence[Ghost] = (),
     ) -> tuple[StepResult, PidState]:
-        result, next_state = self.real(state, stamp, robots, targets, present, active)
+        result, next_state = self.real(state, stamp, robots, targets, present, active, ghosts)
         if self.field is None:
             return result, next_state
         return result._replace(**{self.field: self.BAD[self.field]}), next_state
@@ -502,3 +505,37 @@ def test_non_finite_names_each_bad_number_and_no_finite_one_whose_sum_overflows(
     huge = good | {"u": (1.7e308, 1.7e308), "s": 1.7e308}  # finite, their sum is not
     assert _non_finite(huge, state, 12.0) == []
     assert _non_finite(good | {"v": "fast"}, state, 12.0) == ["v"]  # type: ignore[arg-type]
+
+
+def test_an_occluded_teammate_reaches_the_step_as_a_ghost_until_drop_after(run: Run) -> None:
+    """r3 occluded from frame LATE + 1: r1's step gets it at its last valid pose, its body
+    grown by v_max times the frame time since, until drop_after; then no more."""
+    seen: list[tuple[Ghost, ...]] = []
+    real = agent_step(run)
+
+    def step(
+        state: PidState,
+        stamp: float,
+        robots: Rows,
+        targets: Rows,
+        present: Mask | None = None,
+        active: Mask | None = None,
+        ghosts: Sequence[Ghost] = (),
+    ) -> tuple[StepResult, PidState]:
+        seen.append(tuple(ghosts))
+        return real(state, stamp, robots, targets, present, active, ghosts)
+
+    ctl = Controller(run.team, "r1", start=0.0, step=step, drop_after=0.1, wall=lambda: WALL)
+    ctl.on_frame(make_frame(run, LATE), now=0.0)
+    for k in range(LATE + 1, LATE + 10):
+        ctl.on_frame(make_frame(run, k, invalid={"r3"}), now=0.0)
+    last = robot_rows(run, LATE)[2]
+    v_max, radius = run.team.control.v_max, run.team.robots[2].spec.body_radius
+    assert seen[0] == ()
+    for k, ghosts in zip(range(LATE + 1, LATE + 10), seen[1:], strict=True):
+        age = float(run.times[k] - run.times[LATE])
+        if age <= 0.1:
+            assert ghosts == (occluded_body(last, age, v_max, radius, 2),)
+        else:
+            assert ghosts == ()
+    assert seen[-1] == ()  # 9 frames at 50 Hz: past drop_after

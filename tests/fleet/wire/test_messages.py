@@ -389,3 +389,63 @@ def test_the_drop_count_adds_up_over_keys() -> None:
         assert inbox.decode(key, b"\xc1") is None
     assert inbox.decode("a", encode(_frame())) is not None
     assert inbox.dropped == 3
+
+
+def _widest_frame(n_bodies: int, id_chars: int = 32) -> Frame:
+    """A frame of ``n_bodies`` robots with ids of ``id_chars`` characters, every one of them in
+    ``active``, every number at its longest msgpack form."""
+    ids = [f"{k:0{id_chars}d}" for k in range(n_bodies)]
+    bodies = [Body(id=i, kind="robot", x=-123.456789, y=98.7654321, yaw=3.0) for i in ids]
+    return Frame(
+        seq=2**62,
+        stamp=1e9 + 0.123,
+        bodies=bodies,
+        sent=1.8e9 + 0.5,
+        mocap_frame=2**62,
+        active=ids,
+        team_hash="f" * 64,
+    )
+
+
+def test_the_frame_size_limit_covers_500_bodies() -> None:
+    size = len(encode(_widest_frame(500)))
+    assert size == 62_668  # the figure quoted in messages.py and docs/protocol.md
+    assert size <= Inbox.MAX_FRAME_BYTES == 64 * 1024
+    inbox: Inbox[Frame] = Inbox(Frame)
+    assert inbox.decode("k", encode(_widest_frame(500))) == _widest_frame(500)
+    assert inbox.dropped == 0
+
+
+class _Spy:
+    """A decoder that says whether it was asked."""
+
+    calls = 0
+
+    def decode(self, payload: bytes) -> None:
+        self.calls += 1
+
+
+def test_a_frame_over_the_limit_is_counted_and_dropped_before_decoding() -> None:
+    said: list[str] = []
+    inbox: Inbox[Frame] = Inbox(Frame, log=said.append)
+    big = encode(_widest_frame(600))
+    assert len(big) > Inbox.MAX_FRAME_BYTES  # well-formed, only too long
+    assert inbox.decode("fleet/x/mocap/frame", big) is None
+    assert (inbox.dropped, inbox.oversized) == (1, 1)
+    assert said
+    assert f"{len(big)} bytes, over the limit of 65536" in said[0]
+    spy = _Spy()
+    inbox._decoder = spy  # type: ignore[assignment]
+    inbox.decode("k", big)
+    assert spy.calls == 0
+    assert inbox.dropped == 2
+    inbox.decode("k", encode(_widest_frame(3)))
+    assert spy.calls == 1
+
+
+def test_only_frames_have_a_default_limit_and_a_bad_one_is_refused() -> None:
+    assert Inbox(Frame).max_bytes == Inbox.MAX_FRAME_BYTES
+    assert Inbox(Command).max_bytes is None
+    assert Inbox(Command, max_bytes=10).decode("k", b"x" * 11) is None
+    with pytest.raises(ValueError, match="max_bytes must be > 0"):
+        Inbox(Frame, max_bytes=0)
