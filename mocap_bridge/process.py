@@ -59,7 +59,12 @@ from fleet.wire import dryrun, exits, keys
 from fleet.wire.argtypes import non_negative_float, positive_float
 from fleet.wire.messages import ENCODING, Frame, GuardState, Inbox, encode
 from fleet.wire.runtime import StopFlag, setup_logging
-from fleet.wire.zsession import add_zenoh_args, config_from_args, wait_for_subscriber
+from fleet.wire.zsession import (
+    add_zenoh_args,
+    config_from_args,
+    open_session,
+    wait_for_subscriber,
+)
 from mocap_bridge.active import DEFAULT_DROP_AFTER, ActiveSet
 from mocap_bridge.sim_source import SimSource
 from mocap_bridge.source import Source, SourceError, ThreadSource
@@ -322,7 +327,11 @@ def main(
     # Every source but sim before the session: a bad file, type or address is said first.
     built = None if source == "sim" else make_source(None, fleet, options)
     try:
-        session = zenoh.open(config)
+        session = open_session(config, stop, log=log.warning)
+    except KeyboardInterrupt:  # stopped while it waited for its router
+        if built is not None:
+            built.close()
+        return exits.OK
     except zenoh.ZError as err:
         if built is not None:
             built.close()

@@ -41,6 +41,7 @@ from fleet.wire import dryrun, exits, keys, realtime
 from fleet.wire.messages import ENCODING, Frame, GuardState, Inbox, encode
 from fleet.wire.robot_start import host_start
 from fleet.wire.runtime import LatestSlot, StopFlag
+from fleet.wire.zsession import open_session
 from robot_agent.controller import Controller, Output
 from robot_agent.frames import SharedRead
 from robot_agent.process import GuardView, Summary, Work, _on_reply
@@ -145,7 +146,7 @@ def host_main(
         f"fleet {fleet!r}, frames every {lead.period * 1e3:.1f} ms "
         f"(stale after {lead.stale_after * 1e3:.1f} ms){realtime.clause(realtime_priority)}",
     )
-    with zenoh.open(config) as session:
+    with open_session(config, stop, log=log.warning) as session:
         undeclare: list[Callable[[], None]] = []
         try:
             # Frames first, as one agent does: once a token is seen, frames reach the host (one

@@ -39,7 +39,7 @@ from fleet.wire.argtypes import RobotsAction, positive_float
 from fleet.wire.messages import ENCODING, Frame, GuardState, Inbox, encode
 from fleet.wire.robot_start import robot_start
 from fleet.wire.runtime import LatestSlot, StopFlag, Ticker, setup_logging
-from fleet.wire.zsession import add_zenoh_args
+from fleet.wire.zsession import add_zenoh_args, open_session
 from robot_agent.controller import Controller, Output
 
 NAME = "robot-agent"
@@ -133,7 +133,7 @@ def main(
         f"{realtime.clause(realtime_priority)}",
     )
     with (
-        zenoh.open(config) as session,
+        open_session(config, stop, log=log.warning) as session,
         session.declare_publisher(keys.cmd(fleet, robot_id), encoding=encoding) as cmd_pub,
         session.declare_publisher(keys.telemetry(fleet, robot_id), encoding=encoding) as tel_pub,
         session.declare_subscriber(keys.frame(fleet), on_sample),

@@ -43,7 +43,7 @@ from fleet.wire.argtypes import RobotsAction, positive_float
 from fleet.wire.messages import ENCODING, Command, EStop, GuardState, Inbox, encode
 from fleet.wire.robot_start import robot_start
 from fleet.wire.runtime import StopFlag, setup_logging
-from fleet.wire.zsession import add_zenoh_args, zenoh_config
+from fleet.wire.zsession import add_zenoh_args, open_session, zenoh_config
 from robot_guard.guard import DEFAULT_TIMEOUT, HEARTBEAT_PERIODS, Guard, ToBase
 
 if TYPE_CHECKING:
@@ -172,7 +172,10 @@ def main(
     ``realtime_priority``, the threads that run the guard at that SCHED_FIFO priority
     (:mod:`fleet.wire.realtime`)."""
     stop = stop if stop is not None else StopFlag()
-    with zenoh.open(config) as session, contextlib.ExitStack() as extra:
+    with (
+        open_session(config, stop, log=log.warning) as session,
+        contextlib.ExitStack() as extra,
+    ):
         served = serve(
             session,
             extra,

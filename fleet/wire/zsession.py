@@ -18,7 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -263,3 +263,43 @@ def wait_for_subscriber(publisher: zenoh.Publisher, timeout: float, stop: StopFl
         if remaining <= 0.0 or stop.wait(min(0.02, remaining)):
             return False
     return True
+
+
+ROUTER_WAIT = 30.0  # s a client waits for its router at start-up before it gives up
+RETRY_FIRST, RETRY_MAX = 0.25, 2.0  # s between attempts: doubling from the first to the most
+
+
+def open_session(
+    config: zenoh.Config,
+    stop: StopFlag | None = None,
+    *,
+    wait: float = ROUTER_WAIT,
+    log: Callable[[str], None] | None = None,
+) -> zenoh.Session:
+    """``zenoh.open(config)``, retried while the router is not up yet, as a peer does.
+
+    A client (every ``--tls`` process, or ``--mode client``) fails at once when nothing answers
+    at its ``connect`` endpoints; a peer opens and connects later. This tries again every
+    0.25 s, then 0.5, 1, 2 s, for up to ``wait`` s; then the last ``zenoh.ZError`` is raised.
+    ``log`` hears one line when the first attempt fails. Each attempt returns at once (a
+    refused connection), and the waits between them are ``stop``'s: SIGINT or SIGTERM (a
+    ``StopFlag``) or Ctrl-C (without one) ends the wait with KeyboardInterrupt."""
+    deadline = time.monotonic() + wait
+    pause = RETRY_FIRST
+    while True:
+        try:
+            return zenoh.open(config)
+        except zenoh.ZError:
+            left = deadline - time.monotonic()
+            if left <= 0.0:
+                raise
+            if log is not None and pause == RETRY_FIRST:
+                where = ", ".join(json.loads(config.get_json("connect/endpoints")) or ["-"])
+                log(f"no router answers at {where} yet: trying again for up to {wait:g} s")
+            nap = min(pause, left)
+            if stop is not None:
+                if stop.wait(nap):
+                    raise KeyboardInterrupt from None
+            else:
+                time.sleep(nap)  # Ctrl-C raises KeyboardInterrupt here
+            pause = min(2.0 * pause, RETRY_MAX)

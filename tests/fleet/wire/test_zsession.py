@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -11,7 +13,14 @@ import zenoh
 
 from fleet.config.loader import load_team
 from fleet.security import keydir
-from fleet.wire.zsession import add_zenoh_args, config_from_args, tls_dir, zenoh_config
+from fleet.wire.runtime import StopFlag
+from fleet.wire.zsession import (
+    add_zenoh_args,
+    config_from_args,
+    open_session,
+    tls_dir,
+    zenoh_config,
+)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -121,3 +130,30 @@ def test_without_tls_or_security_dir_nothing_changes() -> None:
     config = config_from_args(_parser().parse_args([]), "agent-r1", team)
     assert _get(config, "transport/link/tls/connect_certificate") is None
     assert _get(config, "transport/link/tls/enable_mtls") is None
+
+
+def _nobody() -> zenoh.Config:
+    """A client of a router that is not there."""
+    from tests.conftest import free_port
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    return zenoh_config(mode="client", connect=[endpoint], multicast_scouting=False)
+
+
+def test_open_session_gives_up_after_its_bound_with_zenohs_error() -> None:
+    said: list[str] = []
+    started = time.monotonic()
+    with pytest.raises(zenoh.ZError):
+        open_session(_nobody(), StopFlag(install=False), wait=0.6, log=said.append)
+    assert 0.6 <= time.monotonic() - started < 3.0
+    assert len(said) == 1
+    assert "trying again for up to 0.6 s" in said[0]
+
+
+def test_a_stop_ends_open_sessions_wait_at_once() -> None:
+    stop = StopFlag(install=False)
+    threading.Timer(0.3, stop.set).start()
+    started = time.monotonic()
+    with pytest.raises(KeyboardInterrupt):
+        open_session(_nobody(), stop, wait=30.0)
+    assert time.monotonic() - started < 2.0
