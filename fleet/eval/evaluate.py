@@ -151,6 +151,7 @@ def evaluate(
     commands = np.empty((steps, n_r, 2))
     active = np.zeros((steps, n_r), dtype=bool)
     infeasible = np.zeros((steps, n_r), dtype=bool)
+    in_set = np.ones((steps, n_r), dtype=bool) if scenario.dropouts else None
     internals: list[list[StepResult]] = []
     frames: list[FrameMetrics] = []
     changes: list[Change] = []
@@ -166,6 +167,8 @@ def evaluate(
         robots_log[k] = poses
         targets_log[k] = targets
         mask = scenario.active_at(t)
+        if in_set is not None and mask is not None:
+            in_set[k] = mask
         frames.append(meter(poses, targets, target_radii, mask))
         if on_frame is not None:
             on_frame(k, t, frames[-1])
@@ -227,5 +230,6 @@ def evaluate(
         internals,
         frames,
         contacts=None if world is None else contact_points,
+        active=in_set,
     )
     return Evaluation(report, trace, record)

@@ -26,3 +26,6 @@ class Trace(NamedTuple):
     contacts: list[FloatArray] | None = None  # [frame] (n, 2) engine contact points, m
     # (robot-robot, robot-target, robot-wall, robot-obstacle) of the physics steps leading to
     # that frame; None for the kinematic engine
+    # (steps, n_r): whether each robot is in the active set at each frame ([[dropouts]]); None
+    # when every robot is, in every frame
+    active: NDArray[np.bool_] | None = None

@@ -636,15 +636,23 @@ def open_recording(
 def log_trace(logger: RunLogger, trace: Trace) -> None:
     """A lockstep run (``fleet eval``), frame by frame, as the live recorder would see it: each
     step as the telemetry its agent would publish. Its latencies are 0: nothing travels. A
-    physics run (``--engine pybullet``) also gets ``world/contacts``."""
+    physics run (``--engine pybullet``) also gets ``world/contacts``. A robot out of the active
+    set (``[[dropouts]]``) is logged as its agent answers then: status ``inactive``, a zero
+    command, no internals."""
     for k, stamp in enumerate(trace.times.tolist()):
         logger.frame(k, stamp, trace.robots[k], trace.targets[k])
         if trace.contacts is not None:
             logger.contacts(k, stamp, trace.contacts[k])
-        for rid, r in zip(logger.ids, trace.steps[k], strict=True):
-            t = Telemetry(
-                robot=rid, seq=k, frame_seq=k, stamp=stamp, status="ok", **step_numbers(r)
-            )
+        for i, (rid, r) in enumerate(zip(logger.ids, trace.steps[k], strict=True)):
+            if trace.active is not None and not trace.active[k, i]:
+                reason = f"robot {rid!r} is not in the active set"  # logged once, at the change
+                t = Telemetry(
+                    robot=rid, seq=k, frame_seq=k, stamp=stamp, status="inactive", reason=reason
+                )
+            else:
+                t = Telemetry(
+                    robot=rid, seq=k, frame_seq=k, stamp=stamp, status="ok", **step_numbers(r)
+                )
             logger.command(rid, k, t.v, t.w, 0.0)
             logger.telemetry(rid, t)
     logger.flush(final=True)

@@ -399,3 +399,30 @@ def test_the_series_of_the_room_has_its_scene_and_the_reports_closest_distances(
     assert float(series.min_target_distance().min()) == pytest.approx(
         report.min_robot_target_distance, abs=1e-12
     )
+
+
+def test_a_dropped_out_robot_is_logged_inactive_with_no_numbers(tmp_path: Path) -> None:
+    """``[[dropouts]]``: b is out of the active set from frame 10 to 20 (20 Hz); its
+    status says ``inactive`` then, and none of its internals is logged for those frames, as a
+    live agent answers (robot_agent/controller.py), not ``ok`` with zeros."""
+    text = SCENARIO + '[[dropouts]]\nrobot = "b"\nstart = 0.5\nend = 1.0\n'
+    scenario = decode_scenario(text, "drop.toml", [])
+    evaluation = evaluate(scenario)
+    ids = [r.id for r in scenario.robots]
+    out = tmp_path / "drop.rrd"
+    rec = open_recording(scenario.name, ids, out=out)
+    log_trace(RunLogger.of(rec, scenario), evaluation.trace)
+    rec.disconnect()
+    rows = _rows(out)
+    texts = [(seq, cell[0]) for seq, cell in rows["robots/b/status"]["TextLog:text"]]  # type: ignore[index]
+    assert [(seq, text.split(":")[0]) for seq, text in texts] == [
+        (0, "ok"),
+        (10, "inactive"),
+        (20, "ok"),
+    ]
+    assert "not in the active set" in texts[1][1]
+    s_frames = [seq for seq, _ in rows["robots/b/s"]["Scalars:scalars"]]
+    assert s_frames == [k for k in range(40) if not 10 <= k < 20]
+    v = [cell[0] for _, cell in rows["robots/b/cmd/v"]["Scalars:scalars"]]  # type: ignore[index]
+    assert v[10:20] == [0.0] * 10  # its command is zero, as its guard's
+    assert [seq for seq, _ in rows["robots/a/s"]["Scalars:scalars"]] == list(range(40))
