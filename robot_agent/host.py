@@ -36,6 +36,7 @@ import msgspec
 import zenoh
 
 from fleet.config.schema import Team
+from fleet.control.occlusion import DROP_AFTER
 from fleet.control.shared import StepShare
 from fleet.wire import dryrun, exits, keys, realtime
 from fleet.wire.messages import ENCODING, Frame, GuardState, Inbox, encode
@@ -95,6 +96,7 @@ def host_main(
     speed: float = 1.0,
     stop: StopFlag | None = None,
     realtime_priority: int | None = None,
+    drop_after: float = DROP_AFTER,
 ) -> list[Summary]:
     """Run the agents of ``robot_ids`` in this process until ``stop`` is set; each one's
     summary, in the order of ``robot_ids``. ``realtime_priority``: as for one agent
@@ -108,7 +110,8 @@ def host_main(
     shared = SharedRead()
     share = StepShare()  # the hull, q_c and Kabsch angle of a frame, computed once for all
     agents = [
-        Hosted(Controller(team, rid, speed=speed, start=start, share=share)) for rid in robot_ids
+        Hosted(Controller(team, rid, speed=speed, start=start, share=share, drop_after=drop_after))
+        for rid in robot_ids
     ]
     for agent in agents:
         agent.controller.reader.share(shared)
@@ -279,6 +282,7 @@ def host_cli(args: argparse.Namespace, robots: Sequence[str], stop_factory: type
         config,
         fleet=args.fleet,
         speed=args.speed,
+        drop_after=args.drop_after,
         stop=stop,
         realtime_priority=args.realtime,
     )

@@ -34,8 +34,9 @@ from typing import NamedTuple
 import zenoh
 
 from fleet.config.schema import Team
+from fleet.control.occlusion import DROP_AFTER
 from fleet.wire import dryrun, exits, keys, realtime
-from fleet.wire.argtypes import RobotsAction, positive_float
+from fleet.wire.argtypes import RobotsAction, non_negative_float, positive_float
 from fleet.wire.messages import ENCODING, Frame, GuardState, Inbox, encode
 from fleet.wire.robot_start import robot_start
 from fleet.wire.runtime import LatestSlot, StopFlag, Ticker, setup_logging
@@ -94,12 +95,16 @@ def main(
     speed: float = 1.0,
     stop: StopFlag | None = None,
     realtime_priority: int | None = None,
+    drop_after: float = DROP_AFTER,
 ) -> Summary:
     """Run the agent of ``robot_id`` until ``stop`` is set (by default, SIGINT or SIGTERM);
     with ``realtime_priority``, the threads that answer frames at that SCHED_FIFO priority
-    (:mod:`fleet.wire.realtime`)."""
+    (:mod:`fleet.wire.realtime`); ``drop_after``: how long (s of frame time) an occluded
+    teammate stays in this robot's safety filter (:mod:`fleet.control.occlusion`)."""
     stop = stop if stop is not None else StopFlag()
-    controller = Controller(team, robot_id, speed=speed, start=time.monotonic())
+    controller = Controller(
+        team, robot_id, speed=speed, start=time.monotonic(), drop_after=drop_after
+    )
     inbox: Inbox[Frame] = Inbox(Frame, log=log.warning)
     inbox_lock = threading.Lock()
     slot: LatestSlot[Frame] = LatestSlot()
@@ -375,6 +380,15 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override a field of FILE, e.g. control.d=1.2 (repeatable)",
     )
+    parser.add_argument(
+        "--drop-after",
+        type=non_negative_float,
+        default=DROP_AFTER,
+        metavar="S",
+        help="a teammate whose body is invalid stays in this robot's safety filter for S s of "
+        "frame time, at its last valid pose, grown by its v_max times the time since; give "
+        f"the bridge's --drop-after (default: {DROP_AFTER:g})",
+    )
     realtime.add_realtime_arg(parser, "the threads that answer frames")
     dryrun.add_dry_run(parser)
     add_zenoh_args(parser)
@@ -414,6 +428,7 @@ def cli(argv: Sequence[str] | None = None) -> int:
             speed=args.speed,
             stop=stop,
             realtime_priority=args.realtime,
+            drop_after=args.drop_after,
         )
     except zenoh.ZError as err:
         log.error(f"zenoh: {err}")

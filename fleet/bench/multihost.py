@@ -19,7 +19,9 @@ Each time it measures (wall s unless said):
 - ``standstill_sim_s``: sim s from the cut to r3's last movement in the truth (the sim's
   ``--cmd-timeout``, 0.5 s of sim time);
 - ``token_back_s``: link up -> the token back at the observer;
-- ``commands_back_s``: link up -> r3's first command for a frame at the observer.
+- ``commands_back_s``: link up -> r3's first command for a frame at the observer;
+- ``cut_command_s``, ``up_command_s``: how long ``ip link set`` took to return (each figure
+  above counts from that return, when the link is down or up).
 
 It prints the median of each over the repetitions, and every repetition's figures.
 """
@@ -266,14 +268,18 @@ def _zero_after(output: str, epoch: float) -> float | None:
 
 def _cycle(rig: CutLink, seen: _Observer, probe: Started, settle: float) -> dict[str, float]:
     """Cut the link, wait for the robot to stop, restore it, wait for the team to settle."""
-    sim_at, cut_epoch, cut_at = seen.sim_time(), time.time(), time.monotonic()
+    sim_at, asked = seen.sim_time(), time.monotonic()
     rig.set_link(up=False)
+    # From when ``ip link set`` returned: the link is down by then. Its own start-up (a fork
+    # and exec, and the kernel's RTNL lock) is not the fleet's time, and is given apart.
+    cut_epoch, cut_at = time.time(), time.monotonic()
     gone = wait_for_value(lambda: seen.token_after(cut_at, alive=False), 60.0, "token to go")
     zero = wait_for_value(lambda: _zero_after(probe.output(), cut_epoch), 60.0, "a zero")
     wait_until(lambda: seen.sim_time() > sim_at + rig.cmd_timeout + 2.0, 60.0, "2 s more")
     standstill = seen.last_move(sim_at) - sim_at
-    up_at = time.monotonic()
+    asked_up = time.monotonic()
     rig.set_link(up=True)
+    up_at = time.monotonic()
     back = wait_for_value(lambda: seen.token_after(up_at, alive=True), 60.0, "the token back")
     command = wait_for_value(lambda: seen.command_after(up_at), 60.0, "commands back")
     resumed = seen.sim_time()
@@ -284,6 +290,8 @@ def _cycle(rig: CutLink, seen: _Observer, probe: Started, settle: float) -> dict
         "standstill_sim_s": round(standstill, 3),
         "token_back_s": round(back - up_at, 3),
         "commands_back_s": round(command - up_at, 3),
+        "cut_command_s": round(cut_at - asked, 3),
+        "up_command_s": round(up_at - asked_up, 3),
     }
 
 

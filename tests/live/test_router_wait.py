@@ -8,12 +8,12 @@ from __future__ import annotations
 import signal
 from pathlib import Path
 
-import psutil
+import psutil  # type: ignore[import-untyped]  # pulled in by rerun-sdk; no stubs installed
 import pytest
 
 from fleet.security import keydir
-from tests.conftest import free_port, wait_until
-from tests.live.procs import ROOT, Processes, unique_fleet
+from tests.conftest import wait_until
+from tests.live.procs import ROOT, Processes, free_port, unique_fleet
 
 PAIR = ROOT / "deploy" / "scenarios" / "pair.toml"
 

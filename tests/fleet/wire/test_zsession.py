@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from fleet.bench.transport import free_port
 from fleet.config.loader import load_team
 from fleet.security import keydir
 from fleet.wire.runtime import StopFlag
@@ -134,8 +135,6 @@ def test_without_tls_or_security_dir_nothing_changes() -> None:
 
 def _nobody() -> zenoh.Config:
     """A client of a router that is not there."""
-    from tests.conftest import free_port
-
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     return zenoh_config(mode="client", connect=[endpoint], multicast_scouting=False)
 
