@@ -15,7 +15,8 @@ the stale window of frame time (frames were lost, or the source restarted), and 
 that jump (back, or on by more than ``STAMP_JUMP``) even without a stale period. A frame without
 this robot (absent or ``valid = false``), without a valid target, or with a body id twice gives
 a zero command, and so does a frame whose ``active`` ids leave this robot out; the others'
-step takes the active set's formation.
+step takes the active set's formation. A teammate the frame lacks is a ghost of the step
+(:class:`fleet.control.occlusion.LastSeen`, fed every frame that has this robot and a target).
 
 :func:`check_stream` replays an agent's commands in the order they arrived (its stale zeros,
 ``frame_seq`` -1, included, which say when it went stale) and lists every command that is not
@@ -27,12 +28,15 @@ test_agent_model.py holds the model to the controller itself.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Iterable, Mapping
 from typing import NamedTuple
 
 from fleet.config.schema import Team
 from fleet.control.agent import AgentStep, first_frame_slots, robot_step
+from fleet.control.occlusion import LastSeen
+from fleet.control.params import control_params
 from fleet.control.pid import PidState
 from fleet.wire.messages import Command, Frame
 from robot_agent.controller import STALE_PERIODS, STAMP_JUMP
@@ -48,6 +52,7 @@ class Expected(NamedTuple):
     pid: PidState  # the state after this frame
     step: AgentStep | None = None  # the step that ran (built at this frame, or before)
     slots: tuple[int, ...] | None = None  # its formation slots (None: the list order)
+    seen: LastSeen | None = None  # where each robot was last seen, after this frame
 
 
 class AgentModel:
@@ -71,6 +76,11 @@ class AgentModel:
         self.restart = False
         self.stale = False
         self.last_stamp = 0.0
+        # Where each robot was last seen: the occluded ones are the step's ghosts.
+        self.seen = LastSeen(
+            [control_params(team.control, r.spec, team).v_max for r in team.robots],
+            [r.spec.body_radius for r in team.robots],
+        )
 
     def restarts_after(self, frame: Frame) -> bool:
         """Whether the PID starts over at ``frame`` if the agent was stale before it."""
@@ -104,6 +114,10 @@ class AgentModel:
         zero = Expected(0.0, 0.0, False, math.nan, PidState())
         if not (own_seen and present[self.index] and targets):
             return zero
+        mask = None if all(present) else tuple(present)
+        seen = copy.deepcopy(self.seen)  # compute changes nothing: take() keeps it
+        ghosts = seen.update(frame.stamp, robots, mask)
+        zero = zero._replace(seen=seen)
         active = None
         if frame.active is not None:  # ids of the formation; unknown ones ignored
             named = set(frame.active)
@@ -119,16 +133,17 @@ class AgentModel:
             slots = first_frame_slots(self.order, robots, targets)
             step = robot_step(self.team, self.index, slots)
         pid = PidState() if restart else self.pid
-        mask = None if all(present) else tuple(present)
-        result, state = step(pid, frame.stamp, robots, targets, mask, active)
+        result, state = step(pid, frame.stamp, robots, targets, mask, active, ghosts)
         return Expected(
-            float(result.v), float(result.w), True, float(result.a_rot), state, step, slots
+            float(result.v), float(result.w), True, float(result.a_rot), state, step, slots, seen
         )
 
     def take(self, frame: Frame, expected: Expected) -> None:
         """Move on past ``frame``, whose command was ``expected``."""
         self.last_stamp = frame.stamp
         self.stale = False
+        if expected.seen is not None:
+            self.seen = expected.seen
         if expected.ok:
             self.pid, self.restart = expected.pid, False
             self.step, self.slots = expected.step, expected.slots

@@ -150,3 +150,33 @@ def test_the_model_follows_the_active_set_bit_for_bit(run: Run) -> None:
         if (blind[n].v, blind[n].w) != (commands[n].v, commands[n].w)
     ]
     assert K + 3 in differ  # the 4-robot formation's commands are not the 5-robot ones
+
+
+def _placed(frame: Frame, robot: str, x: float, y: float) -> Frame:
+    """``frame`` with ``robot``'s body at ``(x, y)`` (if it is valid there)."""
+    bodies = [
+        msgspec.structs.replace(b, x=x, y=y) if b.id == robot and b.valid else b
+        for b in frame.bodies
+    ]
+    return msgspec.structs.replace(frame, bodies=bodies)
+
+
+def test_the_model_follows_the_ghost_of_an_occluded_teammate(lab: Run) -> None:
+    """lab-room (the filter at work): r2 stands 0.8 m beside r1, then is occluded for 40
+    frames. The model gives every command, and the ghost mattered: without it (drop_after 0)
+    r1 drives otherwise."""
+    k0 = 150
+    x, y = float(lab.robots[k0, 0, 0]) + 0.8, float(lab.robots[k0, 0, 1])
+    frames = {
+        k: _placed(make_frame(lab, k, invalid=["r2"] if k > k0 + 5 else []), "r2", x, y)
+        for k in range(k0, k0 + 45)
+    }
+
+    def commands(drop_after: float) -> list[Command]:
+        controller = Controller(lab.team, "r1", start=0.0, drop_after=drop_after)
+        return [controller.on_frame(frames[k], 0.02 * n).command for n, k in enumerate(frames)]
+
+    sent = commands(2.0)
+    assert check_stream(lab.team, "r1", frames, sent) == (len(sent), [])
+    without = commands(0.0)
+    assert [(c.v, c.w) for c in sent] != [(c.v, c.w) for c in without]
