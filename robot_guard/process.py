@@ -61,7 +61,7 @@ from fleet.wire.messages import (
 from fleet.wire.robot_start import robot_start
 from fleet.wire.runtime import StopFlag, setup_logging
 from fleet.wire.silence import Silence
-from fleet.wire.zsession import add_zenoh_args, zenoh_config
+from fleet.wire.zsession import add_zenoh_args, open_session, zenoh_config
 from robot_guard.guard import (
     DEFAULT_LINK_TIMEOUT,
     DEFAULT_TIMEOUT,
@@ -251,7 +251,10 @@ def main(
     WATCHDOG=1 from the clock loop, STOPPING=1)."""
     stop = stop if stop is not None else StopFlag()
     notifier = notifier if notifier is not None else sdnotify.Notifier(None)
-    with zenoh.open(config) as session, contextlib.ExitStack() as extra:
+    with (
+        open_session(config, stop, log=log.warning) as session,
+        contextlib.ExitStack() as extra,
+    ):
         served = serve(
             session,
             extra,
