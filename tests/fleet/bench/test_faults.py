@@ -80,22 +80,23 @@ def test_the_json_has_the_issue_keys_in_order_then_the_extras() -> None:
 
 
 def test_bad_counts_exit_2_naming_the_flag(capsys: pytest.CaptureFixture[str]) -> None:
-    assert cli(["bench", "faults", "--trials", "0"]) == 2
-    assert "--trials must be >= 1" in capsys.readouterr().err
+    assert cli(["bench", "faults", "--trials", "-1"]) == 2
+    assert "--trials, --reform-trials and --stop-trials must be >= 0" in capsys.readouterr().err
+    assert cli(["bench", "faults", "--stop-trials", "-1"]) == 2
+    assert "--stop-trials must be >= 0" in capsys.readouterr().err
     assert cli(["bench", "faults", "--robots", "2"]) == 2
     assert "--robots must be >= 3" in capsys.readouterr().err
 
 
 @pytest.mark.live
 def test_one_trial_on_three_robots_prints_every_figure_as_a_number() -> None:
-    bench = Process(
-        ["-m", "fleet", "bench", "faults", "--trials", "1", "--reform-trials", "1", "--robots", "3"]
-    )
+    counts = ["--trials", "1", "--reform-trials", "1", "--stop-trials", "1", "--robots", "3"]
+    bench = Process(["-m", "fleet", "bench", "faults", *counts])
     try:
-        code = bench.proc.wait(60.0)  # the bound: ~15 s on the 2-core VM
+        code = bench.proc.wait(90.0)  # the bound: ~20 s on the 2-core VM
     except subprocess.TimeoutExpired:
         bench.stop()
-        pytest.fail(f"fleet bench faults took over 60 s:\n{bench.output()}")
+        pytest.fail(f"fleet bench faults took over 90 s:\n{bench.output()}")
     finally:
         bench.stop()
     out = bench.output()
@@ -111,6 +112,9 @@ def test_one_trial_on_three_robots_prints_every_figure_as_a_number() -> None:
             assert isinstance(value, float), (key, value)
             assert math.isfinite(value), (key, value)
             assert value >= 0, (key, value)
+    # the missed stop: the frozen guard was named and latched, and its base never drove
+    assert (result["missed_stop_trials"], result["missed_stop_drove"]) == (1, 0)
+    assert (result["missed_stop_named"], result["missed_stop_latched"]) == (1, 1)
 
 
 # ---- forged frame_seq ---------------------------------------------------------------------

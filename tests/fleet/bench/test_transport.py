@@ -14,7 +14,7 @@ from typing import Any
 import pytest
 
 from fleet import cli as fleet_cli
-from fleet.bench import pingpong
+from fleet.bench import pingpong, transport
 from fleet.bench.transport import TARGET_SECURE_P50, bench_transport
 
 PINGPONG_FIGURES = {"samples", "payload_bytes", "rtt_ms_p50", "rtt_ms_p99"}
@@ -33,7 +33,7 @@ def test_the_cli_asks_for_the_secure_side_only_with_secure(
         asked.append(kwargs)
         return {"figures": len(asked)}
 
-    monkeypatch.setattr(fleet_cli, "bench_transport", fake)
+    monkeypatch.setattr(transport, "bench_transport", fake)  # fleet.cli imports it when run
     assert fleet_cli.cli(["bench", "transport", "--duration", "4", *argv]) == 0
     assert asked == [{"duration": 4.0, "secure": secure}]
     assert json.loads(capsys.readouterr().out) == {"figures": 1}
