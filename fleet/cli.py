@@ -563,11 +563,16 @@ class _Parser(argparse.ArgumentParser):
         super().__init__(*args, **kwargs)
         self._fill = fill
 
-    def parse_known_args(self, *args: Any, **kwargs: Any) -> Any:
+    def filled(self) -> _Parser:
+        """This parser with its flags added (``fill`` run, once): what parsing it does first,
+        and what a tool that reads the flags (the docs' test) asks for."""
         if self._fill is not None:
             fill, self._fill = self._fill, None
             fill(self)
-        return super().parse_known_args(*args, **kwargs)
+        return self
+
+    def parse_known_args(self, *args: Any, **kwargs: Any) -> Any:
+        return super(_Parser, self.filled()).parse_known_args(*args, **kwargs)
 
 
 def _record_args(rec: argparse.ArgumentParser) -> None:

@@ -273,7 +273,11 @@ the rules its ``router.json5`` was written with)."""
 def _fleet_paths(
     parser: argparse.ArgumentParser, path: tuple[str, ...]
 ) -> Iterator[tuple[str, ...]]:
-    """The command paths (``("fleet", "keys", "init")``) under ``parser`` that take ``--fleet``."""
+    """The command paths (``("fleet", "keys", "init")``) under ``parser`` that take ``--fleet``
+    (a parser whose flags are added when it parses, ``fleet record``'s, is filled first)."""
+    filled = getattr(parser, "filled", None)
+    if filled is not None:
+        filled()
     if any("--fleet" in a.option_strings for a in parser._actions):
         yield path
     for action in parser._actions:

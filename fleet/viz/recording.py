@@ -18,8 +18,6 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import rerun as rr
-import rerun.blueprint as rrb
 from numpy.typing import NDArray
 
 from fleet.config.schema import Safety, Scenario, Team
@@ -30,7 +28,12 @@ from fleet.control.params import Order
 from fleet.control.robots import WAFFLE_PI
 from fleet.eval.metrics import FrameMeter
 from fleet.eval.trace import Trace
+from fleet.viz.rerun_log import import_rerun
 from fleet.wire.messages import Telemetry
+
+import_rerun()  # rerun's first import, with its write_footer warning filtered (rerun_log)
+import rerun as rr  # noqa: E402
+import rerun.blueprint as rrb  # noqa: E402
 
 FloatArray = NDArray[np.float64]
 

@@ -110,11 +110,14 @@ class Truth:
         self._decoder = msgspec.msgpack.Decoder(Frame)
         self._lock = threading.Lock()
         self.pose: tuple[float, float] | None = None
+        self.frame = (-1, 0.0)  # the newest frame's seq and stamp
         self.changed_at = time.monotonic()  # when r1 last moved
         self._sub = session.declare_subscriber(keys.truth(fleet), self._on_sample)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         frame = self._decoder.decode(sample.payload.to_bytes())
+        with self._lock:
+            self.frame = (frame.seq, frame.stamp)
         for body in frame.bodies:
             if body.id == "r1":
                 with self._lock:
@@ -130,6 +133,12 @@ class Truth:
         with self._lock:
             assert self.pose is not None, "no sim/truth yet"
             return self.pose
+
+    def mark(self) -> tuple[int, float]:
+        """A command's frame: the newest the sim made (the sim refuses one ahead of its frames,
+        and its seq, growing at 50 Hz, tells one test command from another)."""
+        with self._lock:
+            return self.frame
 
     def moved_from(self, pose: tuple[float, float]) -> float:
         """How far (m) r1 is now from ``pose``."""
@@ -347,16 +356,14 @@ def test_a_certificate_of_another_ca_is_refused(secured: Secured, variant: Varia
 # c.: another robot's command.
 
 
-def driving(frame_seq: int) -> bytes:
-    now = time.time()
-    return encode(Command(seq=frame_seq, stamp=now, frame_seq=frame_seq, v=0.1, w=0.2, sent=now))
+def driving(frame: tuple[int, float]) -> bytes:
+    """A command for ``frame`` (its seq and stamp: the sim's, so not ahead of its frames)."""
+    seq, stamp = frame
+    return encode(Command(seq=seq, stamp=stamp, frame_seq=seq, v=0.1, w=0.2, sent=time.time()))
 
 
 def seen(recorder: Recorder, kind: type[Command], frame_seq: int) -> bool:
     return any(c.frame_seq == frame_seq and c.v != 0.0 for c in recorder.decoded(kind))
-
-
-_marks = iter(range(10_000, 1_000_000, 10))
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
@@ -370,9 +377,10 @@ def test_agent_r2_cannot_command_r1(secured: Secured, variant: Variant) -> None:
     truth = secured.truth[variant]
     wait_for(truth.still, ARRIVES, "r1 standing still in the sim")
 
-    rogue = next(_marks)
+    rogue_frame = truth.mark()
+    rogue = rogue_frame[0]
     pose = truth.now()
-    put(router.session(names.agent("r2")), keys.cmd(fleet, "r1"), driving(rogue))
+    put(router.session(names.agent("r2")), keys.cmd(fleet, "r1"), driving(rogue_frame))
     if variant == "secured":
         time.sleep(QUIET)
         assert not seen(cmds, Command, rogue), "agent-r2's command reached a subscriber of r1/cmd"
@@ -384,9 +392,11 @@ def test_agent_r2_cannot_command_r1(secured: Secured, variant: Variant) -> None:
         assert seen(cmds, Command, rogue)
         wait_for(lambda: truth.moved_from(pose) > MOVED, ARRIVES, "r1 moving in the sim")
 
-    own = next(_marks)  # the positive control: r1's own agent drives it
+    wait_for(lambda: truth.mark()[0] > rogue, ARRIVES, "a newer frame than the rogue's")
+    own_frame = truth.mark()  # the positive control: r1's own agent drives it
+    own = own_frame[0]
     pose = truth.now()
-    put(router.session(names.agent("r1")), keys.cmd(fleet, "r1"), driving(own))
+    put(router.session(names.agent("r1")), keys.cmd(fleet, "r1"), driving(own_frame))
     wait_for(lambda: seen(bases, Command, own), ARRIVES, "agent-r1's command on r1/base")
     assert current(secured, variant).forwarded > before
     wait_for(lambda: truth.moved_from(pose) > MOVED, ARRIVES, "r1 moving in the sim")

@@ -9,6 +9,7 @@ import json
 import pytest
 
 from fleet import cli as fleet_cli
+from fleet.bench import transport
 from fleet.bench.transport import Case, hosted_k, parse_cases
 from fleet.wire import realtime
 
@@ -51,7 +52,7 @@ def test_the_cli_hands_the_cases_to_the_bench(
         asked.append(kwargs)
         return {"cases": []}
 
-    monkeypatch.setattr(fleet_cli, "bench_transport", fake)
+    monkeypatch.setattr(transport, "bench_transport", fake)  # fleet.cli imports it when run
     argv = ["bench", "transport", "--duration", "4", "--cases", "20x100k5"]
     assert fleet_cli.cli(argv) == 0
     assert asked == [
