@@ -59,9 +59,10 @@ class StepResult(NamedTuple):
     a_rot: float  # eq. 8
     pid: PidTerms
     safety_active: bool = False  # the filter changed the law's command
-    safety_infeasible: bool = False  # no command met every constraint: the robot brakes
+    safety_infeasible: bool = False  # no command met every constraint: the least violation
     safety_dv: float = 0.0  # m/s, the filter's correction: v - the law's v
     safety_dw: float = 0.0  # rad/s, w - the law's w
+    safety_slack: float = 0.0  # m/s, the largest constraint violation the filter chose
 
 
 class StepNumbers(TypedDict):
@@ -84,6 +85,7 @@ class StepNumbers(TypedDict):
     safety_infeasible: bool
     safety_dv: float
     safety_dw: float
+    safety_slack: float
 
 
 def step_numbers(result: StepResult) -> StepNumbers:
@@ -110,6 +112,7 @@ def step_numbers(result: StepResult) -> StepNumbers:
         safety_infeasible=bool(result.safety_infeasible),
         safety_dv=float(result.safety_dv),
         safety_dw=float(result.safety_dw),
+        safety_slack=float(result.safety_slack),
     )
 
 
@@ -128,6 +131,7 @@ class AgentStep(Protocol):
         present: Mask | None = None,
         active: Mask | None = None,
         ghosts: Sequence[Ghost] = (),
+        target_speeds: Sequence[float] | None = None,
     ) -> tuple[StepResult, PidState]: ...
 
 
@@ -259,6 +263,9 @@ def make_agent_step(
     ``ghosts`` are the robots the frame lacks, where they may be
     (:class:`fleet.control.occlusion.LastSeen`): each one stays in the safety filter as a disc
     at its last valid pose that grows at its ``v_max``. They change nothing without the filter.
+    ``target_speeds`` (m/s, one per target row; :class:`fleet.control.target_speed.TargetSpeeds`)
+    bound each target's speed in the filter (never above ``target_speed_max``); None: every
+    target at ``target_speed_max``. The law never uses them.
 
     ``slots`` gives each robot its place on the reference circle (:func:`angular_slots`); the
     default is the list order, the paper's. ``body_radii`` are the robots' body radii (m), for
@@ -323,6 +330,7 @@ def make_agent_step(
         present: Mask | None = None,
         active: Mask | None = None,
         ghosts: Sequence[Ghost] = (),
+        target_speeds: Sequence[float] | None = None,
     ) -> tuple[StepResult, PidState]:
         _check_rows("robots", robots, 3, n_robots)
         _check_rows("targets", targets, 2, None, extra=1)
@@ -377,7 +385,11 @@ def make_agent_step(
                 StepResult(v, w, velocity, u, s, g_i, desired, center, a_rot, terms),
                 next_state,
             )
-        out = safety(v, w, robots, targets, present, ghosts)
+        if target_speeds is not None and len(target_speeds) != len(targets):
+            raise ValueError(
+                f"agent step: {len(target_speeds)} target speeds for {len(targets)} targets"
+            )
+        out = safety(v, w, robots, targets, present, ghosts, target_speeds)
         result = StepResult(
             out.v,
             out.w,
@@ -393,6 +405,7 @@ def make_agent_step(
             out.infeasible,
             out.v - v,
             out.w - w,
+            out.slack,
         )
         return (result, next_state)
 

@@ -23,8 +23,12 @@ Robotarium's unicycle barrier certificates, but solved per robot, in each agent:
 - neighbours whose constraint cannot bind for any command within the limits are left out.
 
 The quadratic program (2 variables) is solved exactly by :func:`fleet.control.qp.nearest_feasible`.
-When the constraints conflict, the robot brakes: ``v = 0``, the controller's turn kept (a turn
-in place moves no part of the body closer to anything). Pure: numbers in, numbers out.
+When the constraints conflict, the actuator limits stay hard and the others are relaxed by one
+slack, each by its weight (:data:`PAIR_WEIGHT` for a robot pair, :data:`BODY_WEIGHT` for the
+bodies that do not filter): the command that violates them least, then nearest the
+controller's, :func:`fleet.control.qp.least_violation` (3 variables, exact). A target's speed
+bound is ``target_speed_max``, or its own estimate (:mod:`fleet.control.target_speed`) when the
+step gives one. Pure: numbers in, numbers out.
 """
 
 from __future__ import annotations
@@ -36,10 +40,16 @@ from typing import NamedTuple
 
 from fleet.control.formation import Mask, Rows
 from fleet.control.occlusion import Ghost
-from fleet.control.qp import HalfPlane, nearest_feasible
+from fleet.control.qp import HalfPlane, least_violation, nearest_feasible
 
 LOOKAHEAD = 0.05  # m, distance of the look-ahead point in front of the wheel axle's centre
 _ROUNDING = 1e-6  # m, kept on top of a bound that prunes without the exact distance
+# When the constraints conflict, each one may be violated by its weight times one slack (a
+# speed): a robot pair gives way first (the other robot's filter takes its half too), the
+# bodies that do not filter (targets, obstacles, walls, occluded robots) ten times less.
+PAIR_WEIGHT = 1.0
+BODY_WEIGHT = 0.1
+_ACTUATOR = 4  # the first half-planes: the actuator limits, never relaxed
 
 
 @dataclass(frozen=True)
@@ -72,7 +82,8 @@ class Filtered(NamedTuple):
     v: float  # m/s
     w: float  # rad/s
     active: bool  # the command differs from the controller's
-    infeasible: bool  # no command met every constraint: the robot brakes
+    infeasible: bool  # no command met every constraint: the least violation was chosen
+    slack: float = 0.0  # m/s, the largest violation chosen: max_k (a_k . u - b_k) / |a_k|
 
 
 def _cut_radius(reach: float, gamma: float, contact: float) -> float:
@@ -132,10 +143,15 @@ class SafetyFilter:
         targets: Rows,
         present: Mask | None = None,
         ghosts: Sequence[Ghost] = (),
+        target_speeds: Sequence[float] | None = None,
     ) -> list[HalfPlane]:
-        """The half-planes ``a . u <= b`` on this robot's look-ahead velocity, for one frame."""
+        """The half-planes ``a . u <= b`` on this robot's look-ahead velocity, for one frame:
+        the four actuator limits first, then the robot pairs, then the other bodies.
+        ``target_speeds`` (m/s, one per target row) bound each target's speed; None:
+        ``target_speed_max`` for every one."""
         th = robots[self.index][2]
-        return self._half_planes(robots, targets, present, math.cos(th), math.sin(th), ghosts)
+        c, s = math.cos(th), math.sin(th)
+        return self._half_planes(robots, targets, present, c, s, ghosts, target_speeds)[0]
 
     def _half_planes(
         self,
@@ -145,8 +161,10 @@ class SafetyFilter:
         c: float,
         s: float,
         ghosts: Sequence[Ghost] = (),
-    ) -> list[HalfPlane]:
-        """:meth:`constraints`, with ``(c, s)`` the cos and sin of this robot's heading.
+        target_speeds: Sequence[float] | None = None,
+    ) -> tuple[list[HalfPlane], int]:
+        """:meth:`constraints`, with ``(c, s)`` the cos and sin of this robot's heading, and
+        where the robot pairs' half-planes end in the list (they start after the actuators').
 
         Every neighbour costs a squared distance against a squared cut radius computed
         beforehand; only those within it cost more."""
@@ -179,10 +197,11 @@ class SafetyFilter:
             contact = contacts[j]
             # -2 (p_i - p_j) . u_i <= gamma h / 2: this agent's half of the pair.
             out.append((-2.0 * dx, -2.0 * dy, 0.5 * g * (rho2 - contact * contact)))
-        vt = p.target_speed_max
+        pairs_end = len(out)
+        vt = vt_max = p.target_speed_max
         default = radius = p.target_radius
         contact, cut2 = self._target_default
-        for row in targets:
+        for t, row in enumerate(targets):
             dx, dy = px - row[0], py - row[1]
             rho2 = dx * dx + dy * dy
             r = row[2] if len(row) > 2 else default
@@ -192,6 +211,8 @@ class SafetyFilter:
             if rho2 > cut2:
                 continue
             rho = math.sqrt(rho2)
+            if target_speeds is not None:  # its own bound (the cut radius stays vt_max's)
+                vt = min(target_speeds[t], vt_max)
             out.append((-2.0 * dx, -2.0 * dy, g * (rho2 - contact * contact) - 2.0 * rho * vt))
         for ghost in ghosts:
             if ghost.robot == index:
@@ -222,7 +243,7 @@ class SafetyFilter:
             ):
                 if g * room < self.reach:  # otherwise no command can reach the wall's bound
                     out.append((ax, ay, g * room))
-        return out
+        return out, pairs_end
 
     def __call__(
         self,
@@ -232,19 +253,35 @@ class SafetyFilter:
         targets: Rows,
         present: Mask | None = None,
         ghosts: Sequence[Ghost] = (),
+        target_speeds: Sequence[float] | None = None,
     ) -> Filtered:
-        """The command nearest ``(v, w)`` (in look-ahead velocity) that meets every constraint."""
+        """The command nearest ``(v, w)`` (in look-ahead velocity) that meets every constraint;
+        when none does, the one that violates them least (weighted), then nearest ``(v, w)``."""
         th = robots[self.index][2]
         c, s = math.cos(th), math.sin(th)
         lk = self.params.lookahead
         u0 = (c * v - lk * s * w, s * v + lk * c * w)
-        u = nearest_feasible(u0, self._half_planes(robots, targets, present, c, s, ghosts))
+        planes, pairs_end = self._half_planes(
+            robots, targets, present, c, s, ghosts, target_speeds
+        )
+        u = nearest_feasible(u0, planes)
         if u is u0:
             return Filtered(v, w, False, False)
+        slack, infeasible = 0.0, u is None
         if u is None:
-            return Filtered(0.0, w, True, True)
+            soft = planes[_ACTUATOR:]
+            weights = [PAIR_WEIGHT] * (pairs_end - _ACTUATOR)
+            weights += [BODY_WEIGHT] * (len(planes) - pairs_end)
+            relaxed = least_violation(u0, planes[:_ACTUATOR], soft, weights)
+            if relaxed is None:  # the actuator box is never empty: kept as a last resort
+                return Filtered(0.0, w, True, True)
+            u = relaxed[0]
+            for ax, ay, b in soft:
+                norm = math.hypot(ax, ay)
+                if norm > 0.0:
+                    slack = max(slack, (ax * u[0] + ay * u[1] - b) / norm)
         fv = c * u[0] + s * u[1]
         fw = (-s * u[0] + c * u[1]) / lk
         fv = min(max(fv, -self.v_max), self.v_max)
         fw = min(max(fw, -self.w_max), self.w_max)
-        return Filtered(fv, fw, True, False)
+        return Filtered(fv, fw, True, infeasible, slack)

@@ -125,10 +125,11 @@ class Telemetry(msgspec.Struct, frozen=True, kw_only=True):
     schema: int = SCHEMA
     # The safety filter (added later, so defaulted and last: old and new processes still talk).
     safety_active: bool = False  # the filter changed the law's command
-    safety_infeasible: bool = False  # no command met every constraint: the robot braked
+    safety_infeasible: bool = False  # no command met every constraint: the least violation
     safety_dv: float = 0.0  # m/s, the filter's correction of v
     safety_dw: float = 0.0  # rad/s, the filter's correction of w
     team_hash: str = ""  # the hash of the agent's fleet file (fleet.config.digest); "": unknown
+    safety_slack: float = 0.0  # m/s, the largest constraint violation the filter chose
 
 
 class EStop(msgspec.Struct, frozen=True, kw_only=True):

@@ -11,7 +11,7 @@ import scipy.optimize
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from fleet.control.qp import HalfPlane, nearest_feasible
+from fleet.control.qp import HalfPlane, least_violation, nearest_feasible
 
 num = st.floats(min_value=-5.0, max_value=5.0, allow_nan=False, allow_infinity=False)
 half_planes = st.lists(st.tuples(num, num, num), min_size=1, max_size=12)
@@ -100,3 +100,81 @@ def test_a_met_constraint_with_a_zero_normal_is_ignored() -> None:
 def test_a_normal_too_small_to_square_counts_as_zero() -> None:
     assert nearest_feasible((2.0, 0.0), [(1e-160, 0.0, 1.0), (1.0, 0.0, 1.0)]) == (1.0, 0.0)
     assert nearest_feasible((2.0, 0.0), [(1e-160, 0.0, -1.0), (1.0, 0.0, 1.0)]) is None
+
+
+def _box(theta: float, v_max: float, lateral: float) -> list[HalfPlane]:
+    """The filter's actuator limits: a rectangle in u, turned by the heading ``theta``."""
+    c, s = math.cos(theta), math.sin(theta)
+    return [(c, s, v_max), (-c, -s, v_max), (-s, c, lateral), (s, -c, lateral)]
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    st.tuples(num, num),
+    st.floats(min_value=-math.pi, max_value=math.pi),
+    st.lists(st.tuples(num, num, num), min_size=1, max_size=7),
+    st.lists(st.sampled_from([1.0, 0.1]), min_size=7, max_size=7),
+)
+def test_least_violation_agrees_with_linprog_and_quadprog(
+    u0: tuple[float, float], theta: float, soft: list[HalfPlane], weights: list[float]
+) -> None:
+    soft = [(ax, ay, b) for ax, ay, b in soft if math.hypot(ax, ay) > 1e-3]
+    if not soft:
+        return
+    weights = weights[: len(soft)]
+    hard = _box(theta, 0.26, 0.09)
+    out = least_violation(u0, hard, soft, weights)
+    assert out is not None  # the box is never empty
+    (x, y), sigma = out
+    # 1. The least slack: min sigma over (u, sigma) s.t. a.u - w|a| sigma <= b, hard, by HiGHS.
+    rows = [[ax, ay, 0.0] for ax, ay, _ in hard]
+    rows += [[ax, ay, -w * math.hypot(ax, ay)] for (ax, ay, _), w in zip(soft, weights)]
+    rhs = [b for _, _, b in hard] + [b for _, _, b in soft]
+    lp = scipy.optimize.linprog(
+        [0.0, 0.0, 1.0], A_ub=rows, b_ub=rhs, bounds=[(None, None), (None, None), (0.0, None)]
+    )
+    assert lp.status == 0
+    assert sigma == pytest.approx(lp.fun, abs=1e-7)
+    # The command is within the limits and violates each constraint by no more than sigma.
+    for ax, ay, b in hard:
+        assert ax * x + ay * y <= b + 1e-8
+    for (ax, ay, b), w in zip(soft, weights):
+        assert ax * x + ay * y <= b + w * math.hypot(ax, ay) * sigma + 1e-7 * (1.0 + abs(b))
+    # 2. Nearest u0 among those: quadprog on the problem relaxed by that sigma, and KKT.
+    relaxed = hard + [
+        (ax, ay, b + w * math.hypot(ax, ay) * (sigma + 1e-9)) for (ax, ay, b), w in zip(soft, weights)
+    ]
+    theirs = _quadprog(u0, relaxed)
+    if theirs is not None:  # None only at a single point, to quadprog's tolerance
+        best = math.dist(u0, (float(theirs[0]), float(theirs[1])))
+        assert math.dist(u0, (x, y)) <= best + 1e-6 * (1.0 + best)
+    gap = np.array([u0[0] - x, u0[1] - y])
+    touching = [(ax, ay) for ax, ay, b in relaxed if ax * x + ay * y >= b - 1e-7 * (1.0 + abs(b))]
+    if touching:
+        _, residual = scipy.optimize.nnls(np.array(touching).T, gap)
+    else:
+        residual = float(np.linalg.norm(gap))
+    assert residual <= 1e-6 * (1.0 + float(np.linalg.norm(gap)))
+
+
+def test_least_violation_of_a_feasible_problem_is_the_nearest_point() -> None:
+    u0 = (0.5, 0.0)
+    out = least_violation(u0, _box(0.0, 0.26, 0.09), [(1.0, 0.0, 0.1)], [1.0])
+    assert out is not None
+    assert out[0] == pytest.approx((0.1, 0.0)) and out[1] == 0.0
+
+
+def test_the_lighter_weight_gives_way_less() -> None:
+    # Two opposite constraints that cannot both hold: u_x <= -0.1 and u_x >= 0.1. With
+    # weights 1 and 0.1 the violation splits 10:1, so u_x = 0.1 - 2/11 * 0.1 * ... exactly:
+    # u_x + 0.1 = sigma, 0.1 - u_x = 0.1 sigma: sigma = 0.2 / 1.1.
+    out = least_violation((0.0, 0.0), _box(0.0, 0.26, 0.09), [(1.0, 0.0, -0.1), (-1.0, 0.0, -0.1)], [1.0, 0.1])
+    assert out is not None
+    (x, _), sigma = out
+    assert sigma == pytest.approx(0.2 / 1.1)
+    assert x == pytest.approx(0.1 - 0.1 * 0.2 / 1.1)
+
+
+def test_least_violation_names_a_bad_weight() -> None:
+    with pytest.raises(ValueError, match="weights"):
+        least_violation((0.0, 0.0), _box(0.0, 0.26, 0.09), [(1.0, 0.0, -1.0)], [0.0])

@@ -93,13 +93,40 @@ def test_an_obstacle_is_not_touched() -> None:
         assert math.dist(robot[:2], (1.0, 0.05)) >= R + 0.15
 
 
-def test_conflicting_constraints_brake_and_keep_the_turn() -> None:
+def test_conflicting_constraints_violate_least_and_keep_the_turn() -> None:
     # Boxed in by two robots 0.3 m away on either side (already inside the contact distance):
-    # no velocity moves away from both, so the robot brakes.
+    # no velocity moves away from both; the least violation is to stand (either way closes in
+    # on one of them), with the controller's turn, which moves no part of the body along x.
     f = _filter(3)
     robots = [(0.0, 0.0, 0.0), (0.3, 0.0, 0.0), (-0.3, 0.0, 0.0)]
     out = f(0.2, 0.7, robots, [(9.0, 9.0)])
-    assert (out.v, out.w, out.active, out.infeasible) == (0.0, 0.7, True, True)
+    assert (out.active, out.infeasible) == (True, True)
+    assert out.v == pytest.approx(0.0, abs=1e-8)
+    assert out.w == pytest.approx(0.7)
+    # The violation of each pair's constraint at v = 0, in m/s: gamma h / 2 / |a|.
+    rho = 0.3
+    contact = 2 * R + 0.05 + 2 * f.params.lookahead
+    assert out.slack == pytest.approx(-f.params.gamma * (rho**2 - contact**2) / 2 / (2 * rho))
+
+
+def test_a_target_walking_at_a_stopped_robot_against_a_wall_is_fled() -> None:
+    # The controller says: stand. A target walks at 0.08 m/s straight at the robot, whose back
+    # is 0.2 m from a wall; the filter assumes every target may move at 0.3 m/s, faster than
+    # the robot (0.26), so near the target no command meets every constraint. Braking (the
+    # old filter) let the target walk over the robot (0.04 m apart); the least violation turns
+    # the robot and drives it away along the wall, within its limits, and no contact happens.
+    f = _filter(1, arena=(-3.0, 0.45 + R + 0.05, -3.0, 3.0))
+    robot = Pose(0.0, 0.0, math.pi / 2)
+    nearest, conflicts = math.inf, 0
+    for k in range(1500):
+        target = (-0.9 + 0.08 * DT * k, 0.0)
+        out = f(0.0, 0.0, [tuple(robot)], [target])
+        assert abs(out.v) <= V and abs(out.w) <= W
+        conflicts += out.infeasible
+        robot = integrate(robot, *WAFFLE_PI.executed(out.v, out.w), DT)
+        nearest = min(nearest, math.dist(robot[:2], target))
+    assert conflicts > 0  # the constraints did conflict
+    assert nearest >= 2 * 0.22 + f.params.margin  # the contact distance held
 
 
 coord = st.floats(min_value=-3.0, max_value=3.0, allow_nan=False, allow_infinity=False)
@@ -123,14 +150,16 @@ def test_the_filtered_command_meets_every_constraint_and_the_limits(
     out = f(v, w, robots, targets)
     assert abs(out.v) <= V + 1e-12
     assert abs(out.w) <= W + 1e-12
-    if out.infeasible:
-        assert out.v == 0.0
-        return
     th = robots[0][2]
     lk = f.params.lookahead
     ux = math.cos(th) * out.v - lk * math.sin(th) * out.w
     uy = math.sin(th) * out.v + lk * math.cos(th) * out.w
+    # Every constraint met, or (infeasible) violated by no more than the slack reported.
+    assert out.slack >= 0.0 and (out.slack > 0.0) <= out.infeasible
     for ax, ay, b in f.constraints(robots, targets):
-        assert ax * ux + ay * uy <= b + 1e-7 * (1.0 + abs(b))
+        if (ax, ay) == (0.0, 0.0):
+            continue  # two bodies at one point: no command changes 0 <= b
+        allowed = out.slack * math.hypot(ax, ay)
+        assert ax * ux + ay * uy <= b + allowed + 1e-7 * (1.0 + abs(b))
     if not out.active:
         assert (out.v, out.w) == (v, w)
