@@ -37,6 +37,7 @@ from fleet.control.occlusion import DROP_AFTER, LastSeen
 from fleet.control.params import control_params
 from fleet.control.pid import PidState
 from fleet.control.shared import StepShare
+from fleet.control.target_speed import TargetSpeeds
 from fleet.wire.messages import Command, Frame, Status, Telemetry
 from robot_agent.frames import FrameReader, Rejected
 
@@ -97,6 +98,8 @@ class Controller:
             [r.spec.body_radius for r in team.robots],
             drop_after,
         )
+        # Each target's speed bound for the filter, from its last frames (the law never uses it).
+        self.target_speeds = TargetSpeeds(team.safety.target_speed_max)
         self._team = team
         self._share = share
         self.team_hash = team_hash(team)  # in every telemetry: which fleet file this agent runs
@@ -160,6 +163,7 @@ class Controller:
         inputs = self.reader.read(frame)
         if not isinstance(inputs, Rejected):
             ghosts = self.last_seen.update(frame.stamp, inputs.robots, inputs.present)
+            speeds = self.target_speeds.update(frame.stamp, inputs.targets, inputs.target_ids)
         if isinstance(inputs, Rejected):
             self._restart_pid = True
             return self._zero(frame.seq, frame.stamp, inputs.status, inputs.reason, dropped)
@@ -196,6 +200,7 @@ class Controller:
                 inputs.present,
                 inputs.active,
                 ghosts,
+                speeds,
             )
         except (ValueError, ArithmeticError) as err:
             return self._fault(frame, f"step failed: {err}", dropped)

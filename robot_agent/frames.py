@@ -32,6 +32,8 @@ class Inputs(NamedTuple):
     targets: list[tuple[float, ...]]  # x, y (and radius, m) of the valid targets, at least one
     # Which robots are in the formation (Frame.active), in team order; None when every one is.
     active: tuple[bool, ...] | None = None
+    # The ids of ``targets``' rows, in their order (the filter's target speed bounds).
+    target_ids: tuple[str, ...] = ()
 
 
 class Rejected(NamedTuple):
@@ -115,6 +117,7 @@ class FrameReader:
         seen: set[str] = set()
         own_seen = False
         targets: list[tuple[float, ...]] = []
+        target_ids: list[str] = []
         radius = self._radius
         for body in frame.bodies:
             if body.id in seen:
@@ -122,6 +125,7 @@ class FrameReader:
             seen.add(body.id)
             if body.kind == "target":
                 if body.valid:
+                    target_ids.append(body.id)
                     if radius is None:
                         targets.append((body.x, body.y))
                     else:
@@ -146,6 +150,7 @@ class FrameReader:
             None if all(present) else tuple(present),
             targets,
             self.active_mask(frame.active),
+            tuple(target_ids),
         )
 
     def _own(self, scan: Scan | Rejected, frame: Frame) -> Inputs | Rejected:
@@ -169,6 +174,7 @@ class FrameReader:
         listed = [False] * n
         seen: set[str] = set()
         targets: list[tuple[float, ...]] = []
+        target_ids: list[str] = []
         radius = self._radius
         for body in frame.bodies:
             if body.id in seen:
@@ -176,6 +182,7 @@ class FrameReader:
             seen.add(body.id)
             if body.kind == "target":
                 if body.valid:
+                    target_ids.append(body.id)
                     if radius is None:
                         targets.append((body.x, body.y))
                     else:
@@ -193,6 +200,7 @@ class FrameReader:
             None if all(present) else tuple(present),
             targets,
             self.active_mask(frame.active),
+            tuple(target_ids),
         )
         return Scan(inputs, listed, present)
 

@@ -16,7 +16,9 @@ that jump (back, or on by more than ``STAMP_JUMP``) even without a stale period.
 this robot (absent or ``valid = false``), without a valid target, or with a body id twice gives
 a zero command, and so does a frame whose ``active`` ids leave this robot out; the others'
 step takes the active set's formation. A teammate the frame lacks is a ghost of the step
-(:class:`fleet.control.occlusion.LastSeen`, fed every frame that has this robot and a target).
+(:class:`fleet.control.occlusion.LastSeen`, fed every frame that has this robot and a target),
+and each valid target's speed bound comes from the same frames
+(:class:`fleet.control.target_speed.TargetSpeeds`, by target id).
 
 :func:`check_stream` replays an agent's commands in the order they arrived (its stale zeros,
 ``frame_seq`` -1, included, which say when it went stale) and lists every command that is not
@@ -38,6 +40,7 @@ from fleet.control.agent import AgentStep, first_frame_slots, robot_step
 from fleet.control.occlusion import LastSeen
 from fleet.control.params import control_params
 from fleet.control.pid import PidState
+from fleet.control.target_speed import TargetSpeeds
 from fleet.wire.messages import Command, Frame
 from robot_agent.controller import STALE_PERIODS, STAMP_JUMP
 
@@ -53,6 +56,7 @@ class Expected(NamedTuple):
     step: AgentStep | None = None  # the step that ran (built at this frame, or before)
     slots: tuple[int, ...] | None = None  # its formation slots (None: the list order)
     seen: LastSeen | None = None  # where each robot was last seen, after this frame
+    speeds: TargetSpeeds | None = None  # the targets' histories, after this frame
 
 
 class AgentModel:
@@ -81,6 +85,7 @@ class AgentModel:
             [control_params(team.control, r.spec, team).v_max for r in team.robots],
             [r.spec.body_radius for r in team.robots],
         )
+        self.speeds = TargetSpeeds(team.safety.target_speed_max)
 
     def restarts_after(self, frame: Frame) -> bool:
         """Whether the PID starts over at ``frame`` if the agent was stale before it."""
@@ -96,6 +101,7 @@ class AgentModel:
         present = [False] * len(self.ids)
         own_seen = False
         targets: list[tuple[float, float, float]] = []
+        target_ids: list[str] = []
         ids_seen: set[str] = set()
         for b in frame.bodies:
             if b.id in ids_seen:  # a repeated id: the frame cannot be used
@@ -104,6 +110,7 @@ class AgentModel:
             if b.kind == "target":
                 if b.valid:
                     targets.append((b.x, b.y, self.radii.get(b.id, self.radius)))
+                    target_ids.append(b.id)
                 continue
             if b.id not in self.ids:
                 continue
@@ -117,7 +124,9 @@ class AgentModel:
         mask = None if all(present) else tuple(present)
         seen = copy.deepcopy(self.seen)  # compute changes nothing: take() keeps it
         ghosts = seen.update(frame.stamp, robots, mask)
-        zero = zero._replace(seen=seen)
+        speeds = copy.deepcopy(self.speeds)
+        bounds = speeds.update(frame.stamp, targets, target_ids)
+        zero = zero._replace(seen=seen, speeds=speeds)
         active = None
         if frame.active is not None:  # ids of the formation; unknown ones ignored
             named = set(frame.active)
@@ -133,9 +142,17 @@ class AgentModel:
             slots = first_frame_slots(self.order, robots, targets)
             step = robot_step(self.team, self.index, slots)
         pid = PidState() if restart else self.pid
-        result, state = step(pid, frame.stamp, robots, targets, mask, active, ghosts)
+        result, state = step(pid, frame.stamp, robots, targets, mask, active, ghosts, bounds)
         return Expected(
-            float(result.v), float(result.w), True, float(result.a_rot), state, step, slots, seen
+            float(result.v),
+            float(result.w),
+            True,
+            float(result.a_rot),
+            state,
+            step,
+            slots,
+            seen,
+            speeds,
         )
 
     def take(self, frame: Frame, expected: Expected) -> None:
@@ -144,6 +161,8 @@ class AgentModel:
         self.stale = False
         if expected.seen is not None:
             self.seen = expected.seen
+        if expected.speeds is not None:
+            self.speeds = expected.speeds
         if expected.ok:
             self.pid, self.restart = expected.pid, False
             self.step, self.slots = expected.step, expected.slots

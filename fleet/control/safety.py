@@ -261,9 +261,7 @@ class SafetyFilter:
         c, s = math.cos(th), math.sin(th)
         lk = self.params.lookahead
         u0 = (c * v - lk * s * w, s * v + lk * c * w)
-        planes, pairs_end = self._half_planes(
-            robots, targets, present, c, s, ghosts, target_speeds
-        )
+        planes, pairs_end = self._half_planes(robots, targets, present, c, s, ghosts, target_speeds)
         u = nearest_feasible(u0, planes)
         if u is u0:
             return Filtered(v, w, False, False)

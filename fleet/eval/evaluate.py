@@ -31,6 +31,7 @@ from fleet.control.formation import reference_positions
 from fleet.control.occlusion import LastSeen
 from fleet.control.params import control_params
 from fleet.control.pid import PidState, PidTerms
+from fleet.control.target_speed import TargetSpeeds
 from fleet.control.unicycle import Pose, integrate
 from fleet.eval.metrics import (
     Change,
@@ -120,6 +121,8 @@ def evaluate(
     )
     reference = reference_positions(n_r, params.d0)
     safety = scenario.safety
+    # Each target's speed bound for the filters, from its last frames, as every agent's.
+    target_speeds = TargetSpeeds(safety.target_speed_max)
     meter = FrameMeter(
         reference if slots is None else reference[list(slots)],
         params.d,
@@ -151,6 +154,7 @@ def evaluate(
     commands = np.empty((steps, n_r, 2))
     active = np.zeros((steps, n_r), dtype=bool)
     infeasible = np.zeros((steps, n_r), dtype=bool)
+    slack = np.zeros((steps, n_r))
     in_set = np.ones((steps, n_r), dtype=bool) if scenario.dropouts else None
     internals: list[list[StepResult]] = []
     frames: list[FrameMetrics] = []
@@ -180,16 +184,20 @@ def evaluate(
             changes.append(Change(k, mask if mask is not None else (True,) * n_r, jump))
             previous = mask
         ghosts = last_seen.update(t, pose_rows, None)
+        speeds = target_speeds.update(t, target_rows)
         results = []
         for i, agent in enumerate(agents):
             if mask is not None and not mask[i]:  # out: zero, and a fresh PID when back
                 result, states[i] = idle_result(pose_rows[i]), PidState()
             else:
-                result, states[i] = agent(states[i], t, pose_rows, target_rows, None, mask, ghosts)
+                result, states[i] = agent(
+                    states[i], t, pose_rows, target_rows, None, mask, ghosts, speeds
+                )
             results.append(result)
             commands[k, i] = (result.v, result.w)
             active[k, i] = result.safety_active
             infeasible[k, i] = result.safety_infeasible
+            slack[k, i] = result.safety_slack
         internals.append(results)
         if world is not None:
             for i, (v, w) in enumerate(commands[k].tolist()):
@@ -205,7 +213,7 @@ def evaluate(
         )
     if world is not None:
         world.close()
-    record = record_run(frames, commands, scenario.rate, active, infeasible)
+    record = record_run(frames, commands, scenario.rate, active, infeasible, slack)
     report = summarize(
         record,
         scenario=scenario.name,

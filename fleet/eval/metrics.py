@@ -284,6 +284,9 @@ class Report(msgspec.Struct, frozen=True, kw_only=True):
     # (distance <= 0) between two robots or a robot and a target in the physics steps that
     # led to the frame; None for the kinematic engine, which has only the geometric counts
     physical_scene_contacts: int | None = None  # likewise, a robot and a wall or obstacle
+    # m/s, the largest violation the filter chose when its constraints conflicted (0: none):
+    # max over steps and constraints of (a . u - b) / |a|, a speed (docs/safety.md)
+    filter_slack_max: float = 0.0
 
 
 class RunRecord(NamedTuple):
@@ -301,6 +304,7 @@ class RunRecord(NamedTuple):
     contacts: NDArray[np.bool_]  # (steps, 4): target, robot, arena, obstacle contact per frame
     filter_active: NDArray[np.bool_]  # (steps, n_r): the filter changed that agent's command
     filter_infeasible: NDArray[np.bool_]  # (steps, n_r)
+    filter_slack: FloatArray | None = None  # (steps, n_r) m/s, the violation chosen; None: 0
 
 
 def record_run(
@@ -309,6 +313,7 @@ def record_run(
     rate: float,
     filter_active: NDArray[np.bool_] | None = None,
     filter_infeasible: NDArray[np.bool_] | None = None,
+    filter_slack: FloatArray | None = None,
 ) -> RunRecord:
     """The per-frame series of ``frames``; ``filter_*`` (steps, n_r) from the agents' steps."""
     shape = commands.shape[:2]
@@ -335,6 +340,7 @@ def record_run(
         filter_infeasible=(
             np.zeros(shape, bool) if filter_infeasible is None else filter_infeasible
         ),
+        filter_slack=filter_slack,
     )
 
 
@@ -408,6 +414,11 @@ def summarize(
         obstacle_contacts=int(run.contacts[:, 3].sum()),
         filter_active=float(run.filter_active.mean()) if run.filter_active.size else 0.0,
         filter_infeasible=int(run.filter_infeasible.sum()),
+        filter_slack_max=(
+            float(run.filter_slack.max())
+            if run.filter_slack is not None and run.filter_slack.size
+            else 0.0
+        ),
         order=order,
         safety=safety,
         mean_V=float(V.mean()),

@@ -96,7 +96,7 @@ class _Slot:
     opened: float  # wall time of the first arrival
     frame: tuple[float, Frame] | None = None
     commands: dict[str, tuple[float, Command]] = field(default_factory=dict)
-    telemetry: dict[str, tuple[float, bool, bool, tuple[float, float]]] = field(
+    telemetry: dict[str, tuple[float, bool, bool, tuple[float, float], float]] = field(
         default_factory=dict
     )
 
@@ -121,6 +121,7 @@ def _columns(n_r: int, n_t: int) -> dict[str, tuple[type, tuple[int, ...]]]:
         "contacts": (b1, (4,)),
         "filter_active": (b1, (n_r,)),
         "filter_infeasible": (b1, (n_r,)),
+        "filter_slack": (f8, (n_r,)),  # m/s, the violation the filter chose (0: none)
         "told": (b1, (n_r,)),  # an ok telemetry says what the filter did
     }
 
@@ -185,10 +186,11 @@ class _Measure:
             arrivals.append(got[0])
             applied[k] = (got[1].v, got[1].w)
         told, active, infeasible = (np.zeros(n_r, dtype=bool) for _ in range(3))
-        for rid, (_, on, stuck, _) in slot.telemetry.items():
+        slack = np.zeros(n_r)
+        for rid, (_, on, stuck, _, relaxed) in slot.telemetry.items():
             if rid in self.index:
                 k = self.index[rid]
-                told[k], active[k], infeasible[k] = True, on, stuck
+                told[k], active[k], infeasible[k], slack[k] = True, on, stuck, relaxed
         timed = len(arrivals) == n_r and frame.sent > 0.0
         padded = np.full((self.n_t, 2), np.nan)
         padded[: min(len(targets), self.n_t)] = targets[: self.n_t]
@@ -210,6 +212,7 @@ class _Measure:
             contacts=(m.target_contact, m.robot_contact, m.arena_violation, m.obstacle_contact),
             filter_active=active,
             filter_infeasible=infeasible,
+            filter_slack=slack,
             told=told,
         )
 
@@ -346,6 +349,7 @@ class FlowLog:
                             tel.safety_active,
                             tel.safety_infeasible,
                             tel.desired,
+                            tel.safety_slack,
                         )
 
     def _note_frame(self, seq: int) -> None:
@@ -386,7 +390,7 @@ class FlowLog:
             slot = self._slots.pop(seq)
             if slot.frame is not None:
                 self.frames_received += 1
-            angles = [a for a, _, _, _ in slot.telemetry.values()]
+            angles = [a for a, _, _, _, _ in slot.telemetry.values()]
             if len(angles) > 1 and _spread(angles) > 1e-9:
                 self.a_rot_mismatch_frames += 1
             if self._measure is not None:
@@ -528,6 +532,7 @@ def live_report(
         contacts=col["contacts"],
         filter_active=col["filter_active"],
         filter_infeasible=col["filter_infeasible"],
+        filter_slack=col["filter_slack"],
     )
     reformation = [
         msgspec.structs.replace(

@@ -128,7 +128,9 @@ def test_least_violation_agrees_with_linprog_and_quadprog(
     (x, y), sigma = out
     # 1. The least slack: min sigma over (u, sigma) s.t. a.u - w|a| sigma <= b, hard, by HiGHS.
     rows = [[ax, ay, 0.0] for ax, ay, _ in hard]
-    rows += [[ax, ay, -w * math.hypot(ax, ay)] for (ax, ay, _), w in zip(soft, weights)]
+    rows += [
+        [ax, ay, -w * math.hypot(ax, ay)] for (ax, ay, _), w in zip(soft, weights, strict=True)
+    ]
     rhs = [b for _, _, b in hard] + [b for _, _, b in soft]
     lp = scipy.optimize.linprog(
         [0.0, 0.0, 1.0], A_ub=rows, b_ub=rhs, bounds=[(None, None), (None, None), (0.0, None)]
@@ -138,11 +140,12 @@ def test_least_violation_agrees_with_linprog_and_quadprog(
     # The command is within the limits and violates each constraint by no more than sigma.
     for ax, ay, b in hard:
         assert ax * x + ay * y <= b + 1e-8
-    for (ax, ay, b), w in zip(soft, weights):
+    for (ax, ay, b), w in zip(soft, weights, strict=True):
         assert ax * x + ay * y <= b + w * math.hypot(ax, ay) * sigma + 1e-7 * (1.0 + abs(b))
     # 2. Nearest u0 among those: quadprog on the problem relaxed by that sigma, and KKT.
     relaxed = hard + [
-        (ax, ay, b + w * math.hypot(ax, ay) * (sigma + 1e-9)) for (ax, ay, b), w in zip(soft, weights)
+        (ax, ay, b + w * math.hypot(ax, ay) * (sigma + 1e-9))
+        for (ax, ay, b), w in zip(soft, weights, strict=True)
     ]
     theirs = _quadprog(u0, relaxed)
     if theirs is not None:  # None only at a single point, to quadprog's tolerance
@@ -161,14 +164,16 @@ def test_least_violation_of_a_feasible_problem_is_the_nearest_point() -> None:
     u0 = (0.5, 0.0)
     out = least_violation(u0, _box(0.0, 0.26, 0.09), [(1.0, 0.0, 0.1)], [1.0])
     assert out is not None
-    assert out[0] == pytest.approx((0.1, 0.0)) and out[1] == 0.0
+    assert out[0] == pytest.approx((0.1, 0.0))
+    assert out[1] == 0.0
 
 
 def test_the_lighter_weight_gives_way_less() -> None:
     # Two opposite constraints that cannot both hold: u_x <= -0.1 and u_x >= 0.1. With
-    # weights 1 and 0.1 the violation splits 10:1, so u_x = 0.1 - 2/11 * 0.1 * ... exactly:
-    # u_x + 0.1 = sigma, 0.1 - u_x = 0.1 sigma: sigma = 0.2 / 1.1.
-    out = least_violation((0.0, 0.0), _box(0.0, 0.26, 0.09), [(1.0, 0.0, -0.1), (-1.0, 0.0, -0.1)], [1.0, 0.1])
+    # weights 1 and 0.1 the violation splits 10:1: u_x + 0.1 = sigma, 0.1 - u_x = 0.1 sigma,
+    # so sigma = 0.2 / 1.1.
+    soft = [(1.0, 0.0, -0.1), (-1.0, 0.0, -0.1)]
+    out = least_violation((0.0, 0.0), _box(0.0, 0.26, 0.09), soft, [1.0, 0.1])
     assert out is not None
     (x, _), sigma = out
     assert sigma == pytest.approx(0.2 / 1.1)

@@ -121,7 +121,8 @@ def test_a_target_walking_at_a_stopped_robot_against_a_wall_is_fled() -> None:
     for k in range(1500):
         target = (-0.9 + 0.08 * DT * k, 0.0)
         out = f(0.0, 0.0, [tuple(robot)], [target])
-        assert abs(out.v) <= V and abs(out.w) <= W
+        assert abs(out.v) <= V
+        assert abs(out.w) <= W
         conflicts += out.infeasible
         robot = integrate(robot, *WAFFLE_PI.executed(out.v, out.w), DT)
         nearest = min(nearest, math.dist(robot[:2], target))
@@ -155,7 +156,8 @@ def test_the_filtered_command_meets_every_constraint_and_the_limits(
     ux = math.cos(th) * out.v - lk * math.sin(th) * out.w
     uy = math.sin(th) * out.v + lk * math.cos(th) * out.w
     # Every constraint met, or (infeasible) violated by no more than the slack reported.
-    assert out.slack >= 0.0 and (out.slack > 0.0) <= out.infeasible
+    assert out.slack >= 0.0
+    assert (out.slack > 0.0) <= out.infeasible
     for ax, ay, b in f.constraints(robots, targets):
         if (ax, ay) == (0.0, 0.0):
             continue  # two bodies at one point: no command changes 0 <= b
