@@ -119,11 +119,13 @@ def test_the_model_follows_angular_slots_and_the_filter_bit_for_bit(lab: Run) ->
         if c.frame_seq >= 0:
             model.answer(frames[c.frame_seq])
     assert model.slots == controller.slots == (3, 2, 1, 0)
-    # The premise: a model in list order, or without the filter, gives other commands here.
-    for overrides in (["control.order=listed"], ["safety.enabled=false"]):
+    # The premise: a model in list order, or without the filter, gives other commands here
+    # (but for the first zeros, and, without the filter, the last two frames, where each
+    # target's speed bound comes from 0.25 s of its motion and the filter leaves r1 alone).
+    for overrides, agree in ((["control.order=listed"], 3), (["safety.enabled=false"], 4)):
         other = load_team(LAB_ROOM, [*LAB_ROOM_HULL, *overrides])
         _, wrong = check_stream(other, "r1", frames, commands)
-        assert len(wrong) >= len(answered) - 3, overrides
+        assert len(wrong) >= len(answered) - agree, overrides
     answers = {c.frame_seq: (c.v, c.w) for c in answered}
     checked, _, wrong = check_answers(lab.team, "r1", frames, answers)
     assert (checked, wrong) == (len(answers), [])
