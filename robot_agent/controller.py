@@ -37,6 +37,7 @@ from fleet.control.occlusion import DROP_AFTER, LastSeen
 from fleet.control.params import control_params
 from fleet.control.pid import PidState
 from fleet.control.shared import StepShare
+from fleet.control.standoff import Progress
 from fleet.wire.messages import Command, Frame, Status, Telemetry
 from robot_agent.frames import FrameReader, Rejected
 
@@ -109,6 +110,9 @@ class Controller:
         self._wall = wall
         self._timer = timer
         self._pid = PidState()
+        # The stand-off rule's state (fleet.control.standoff): carried with the PID state, and
+        # started over with it.
+        self._progress: Progress | None = None
         self._last_seq: int | None = None
         self._last_stamp = 0.0
         self._last_arrival = start
@@ -184,7 +188,7 @@ class Controller:
                 first_frame_slots(self.params.order, inputs.robots, inputs.targets)
             )
         if self._restart_pid:
-            self._pid = PidState()
+            self._pid, self._progress = PidState(), None
             self._restart_pid = False
         started = self._timer()
         try:
@@ -196,6 +200,7 @@ class Controller:
                 inputs.present,
                 inputs.active,
                 ghosts,
+                self._progress,
             )
         except (ValueError, ArithmeticError) as err:
             return self._fault(frame, f"step failed: {err}", dropped)
@@ -204,7 +209,7 @@ class Controller:
         bad = _non_finite(numbers, state, compute_us)
         if bad:
             return self._fault(frame, f"non-finite {', '.join(bad)}", dropped)
-        self._pid = state
+        self._pid, self._progress = state, result.progress
         seq, sent = self._next_seq(), self._wall()
         v, w = numbers["v"], numbers["w"]
         return Output(
@@ -250,7 +255,7 @@ class Controller:
         self._last_arrival = now
         self._stale = False
         self.frames += 1
-        self._pid = PidState()
+        self._pid, self._progress = PidState(), None
         self._restart_pid = True
         return self._zero(frame.seq, frame.stamp, "estopped", reason, dropped)
 

@@ -9,7 +9,8 @@ body radii, the slots) and :func:`fleet.control.agent.first_frame_slots`. With `
 at the first usable frame that has every robot, with the slots of that frame, and every usable
 frame before it gets a zero (the agent's ``"missing"``, then a fresh PID). Each target row
 carries its body's radius, as the agent's frame reader gives it (the target's own ``radius``,
-else ``[safety] target_radius``). The PID state carries from frame to frame; it starts over
+else ``[safety] target_radius``). The PID state (and with it the stand-off rule's
+:class:`fleet.control.standoff.Progress`) carries from frame to frame; it starts over
 after a frame the agent could not use, and after a stale period whose next frame is not within
 the stale window of frame time (frames were lost, or the source restarted), and after stamps
 that jump (back, or on by more than ``STAMP_JUMP``) even without a stale period. A frame without
@@ -38,6 +39,7 @@ from fleet.control.agent import AgentStep, first_frame_slots, robot_step
 from fleet.control.occlusion import LastSeen
 from fleet.control.params import control_params
 from fleet.control.pid import PidState
+from fleet.control.standoff import Progress
 from fleet.wire.messages import Command, Frame
 from robot_agent.controller import STALE_PERIODS, STAMP_JUMP
 
@@ -53,6 +55,7 @@ class Expected(NamedTuple):
     step: AgentStep | None = None  # the step that ran (built at this frame, or before)
     slots: tuple[int, ...] | None = None  # its formation slots (None: the list order)
     seen: LastSeen | None = None  # where each robot was last seen, after this frame
+    progress: Progress | None = None  # the stand-off rule's state after this frame
 
 
 class AgentModel:
@@ -73,6 +76,7 @@ class AgentModel:
         )
         self.window = STALE_PERIODS / team.rate  # s of frame time
         self.pid = PidState()
+        self.progress: Progress | None = None  # the stand-off rule's, carried with the PID's
         self.restart = False
         self.stale = False
         self.last_stamp = 0.0
@@ -132,10 +136,18 @@ class AgentModel:
                 return zero
             slots = first_frame_slots(self.order, robots, targets)
             step = robot_step(self.team, self.index, slots)
-        pid = PidState() if restart else self.pid
-        result, state = step(pid, frame.stamp, robots, targets, mask, active, ghosts)
+        pid, progress = (PidState(), None) if restart else (self.pid, self.progress)
+        result, state = step(pid, frame.stamp, robots, targets, mask, active, ghosts, progress)
         return Expected(
-            float(result.v), float(result.w), True, float(result.a_rot), state, step, slots, seen
+            float(result.v),
+            float(result.w),
+            True,
+            float(result.a_rot),
+            state,
+            step,
+            slots,
+            seen,
+            result.progress,
         )
 
     def take(self, frame: Frame, expected: Expected) -> None:
@@ -146,6 +158,7 @@ class AgentModel:
             self.seen = expected.seen
         if expected.ok:
             self.pid, self.restart = expected.pid, False
+            self.progress = expected.progress
             self.step, self.slots = expected.step, expected.slots
         else:
             self.restart = True

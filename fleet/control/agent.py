@@ -37,6 +37,8 @@ from fleet.control.pid import PidGains, PidState, PidTerms, pid_step
 from fleet.control.robots import WAFFLE_PI
 from fleet.control.safety import SafetyFilter
 from fleet.control.shared import StepShare
+from fleet.control.standoff import Progress, stalled, turn_right
+from fleet.control.standoff import progress as next_progress
 from fleet.control.unicycle import unicycle_command
 
 if TYPE_CHECKING:
@@ -62,6 +64,8 @@ class StepResult(NamedTuple):
     safety_infeasible: bool = False  # no command met every constraint: the robot brakes
     safety_dv: float = 0.0  # m/s, the filter's correction: v - the law's v
     safety_dw: float = 0.0  # rad/s, w - the law's w
+    progress: Progress | None = None  # the stand-off rule's state after this step (filter on)
+    standoff: bool = False  # the stand-off rule turned the law's command (fleet.control.standoff)
 
 
 class StepNumbers(TypedDict):
@@ -128,6 +132,7 @@ class AgentStep(Protocol):
         present: Mask | None = None,
         active: Mask | None = None,
         ghosts: Sequence[Ghost] = (),
+        progress: Progress | None = None,
     ) -> tuple[StepResult, PidState]: ...
 
 
@@ -260,6 +265,12 @@ def make_agent_step(
     (:class:`fleet.control.occlusion.LastSeen`): each one stays in the safety filter as a disc
     at its last valid pose that grows at its ``v_max``. They change nothing without the filter.
 
+    ``progress`` is the stand-off rule's state (:mod:`fleet.control.standoff`): the caller
+    passes the ``progress`` of this agent's previous result (None at the start and whenever the
+    PID starts over), as it passes the PID state. With the filter on, a robot stalled far from
+    its goal whose filtered command lies on a robot-pair constraint is filtered again from the
+    law's command turned to its right (``standoff`` in the result).
+
     ``slots`` gives each robot its place on the reference circle (:func:`angular_slots`); the
     default is the list order, the paper's. ``body_radii`` are the robots' body radii (m), for
     the safety filter; the default is a Waffle Pi's for every robot.
@@ -323,6 +334,7 @@ def make_agent_step(
         present: Mask | None = None,
         active: Mask | None = None,
         ghosts: Sequence[Ghost] = (),
+        progress: Progress | None = None,
     ) -> tuple[StepResult, PidState]:
         _check_rows("robots", robots, 3, n_robots)
         _check_rows("targets", targets, 2, None, extra=1)
@@ -378,6 +390,17 @@ def make_agent_step(
                 next_state,
             )
         out = safety(v, w, robots, targets, present, ghosts)
+        distance = math.hypot(u[0], u[1])
+        moved = next_progress(progress, stamp, distance)
+        turned = (
+            out.active
+            and stalled(moved, stamp, distance)
+            and safety.pair_binds(out.v, out.w, robots, present)
+        )
+        if turned:  # a stand-off: the right-hand rule (fleet.control.standoff)
+            out = safety(
+                *turn_right(v, w, safety.params.lookahead), robots, targets, present, ghosts
+            )
         result = StepResult(
             out.v,
             out.w,
@@ -393,6 +416,8 @@ def make_agent_step(
             out.infeasible,
             out.v - v,
             out.w - w,
+            moved,
+            turned,
         )
         return (result, next_state)
 

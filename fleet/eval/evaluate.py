@@ -18,6 +18,7 @@ goal under the old one, the time to re-form, and the contacts until the next cha
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from typing import Literal, NamedTuple
 
@@ -31,6 +32,7 @@ from fleet.control.formation import reference_positions
 from fleet.control.occlusion import LastSeen
 from fleet.control.params import control_params
 from fleet.control.pid import PidState, PidTerms
+from fleet.control.standoff import Progress
 from fleet.control.unicycle import Pose, integrate
 from fleet.eval.metrics import (
     Change,
@@ -113,6 +115,8 @@ def evaluate(
     slots = first_frame_slots(params.order, poses.tolist(), paths.at(float(times[0])).tolist())
     agents = [robot_step(scenario, k, slots) for k in range(n_r)]
     states = [PidState() for _ in range(n_r)]
+    # Each agent's stand-off state (fleet.control.standoff), carried as the agent carries it.
+    progress: list[Progress | None] = [None] * n_r
     # The agents' memory of where each robot was last seen (fleet.control.occlusion): every
     # frame here has every robot, so it gives no ghost, but it is the robot-agent's path.
     last_seen = LastSeen(
@@ -151,6 +155,7 @@ def evaluate(
     commands = np.empty((steps, n_r, 2))
     active = np.zeros((steps, n_r), dtype=bool)
     infeasible = np.zeros((steps, n_r), dtype=bool)
+    goal_distance = np.full((steps, n_r), np.nan)  # m, each agent's |u_i|: NaN when out
     in_set = np.ones((steps, n_r), dtype=bool) if scenario.dropouts else None
     internals: list[list[StepResult]] = []
     frames: list[FrameMetrics] = []
@@ -184,8 +189,13 @@ def evaluate(
         for i, agent in enumerate(agents):
             if mask is not None and not mask[i]:  # out: zero, and a fresh PID when back
                 result, states[i] = idle_result(pose_rows[i]), PidState()
+                progress[i] = None
             else:
-                result, states[i] = agent(states[i], t, pose_rows, target_rows, None, mask, ghosts)
+                result, states[i] = agent(
+                    states[i], t, pose_rows, target_rows, None, mask, ghosts, progress[i]
+                )
+                progress[i] = result.progress
+                goal_distance[k, i] = math.hypot(*result.u)
             results.append(result)
             commands[k, i] = (result.v, result.w)
             active[k, i] = result.safety_active
@@ -205,7 +215,9 @@ def evaluate(
         )
     if world is not None:
         world.close()
-    record = record_run(frames, commands, scenario.rate, active, infeasible)
+    record = record_run(
+        frames, commands, scenario.rate, active, infeasible, robots_log[..., :2], goal_distance
+    )
     report = summarize(
         record,
         scenario=scenario.name,

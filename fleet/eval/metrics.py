@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from fleet.control.formation import active_reference
 from fleet.control.geometry import convex_hull, hull_center
 from fleet.control.robots import COLLISION_DISTANCE, WAFFLE_PI
+from fleet.control.standoff import FAR_M
 from fleet.eval.hull_arrays import hull_distances, surface_points
 
 FloatArray = NDArray[np.float64]
@@ -176,6 +177,51 @@ class RobotReport(msgspec.Struct, frozen=True, kw_only=True):
     turns_settled: float
     e_c: float  # m, mean |distance to the hull polygon - d|
     e_c_settled: float
+    stuck_s: float = 0.0  # s, the robot's longest stuck span (stuck_spans)
+
+
+# A robot is stuck while its net speed, its displacement over the last STUCK_WINDOW_S divided by
+# that window, stays under STUCK_SPEED while it is more than FAR_M from its goal; it counts in
+# ``stuck_robots`` when that lasts more than STUCK_S (docs/safety.md, Stand-offs).
+STUCK_WINDOW_S = 1.0  # s
+STUCK_SPEED = 0.01  # m/s
+STUCK_S = 10.0  # s
+
+
+def stuck_spans(
+    positions: FloatArray,
+    goal_distance: FloatArray,
+    rate: float,
+    *,
+    window_s: float = STUCK_WINDOW_S,
+    speed: float = STUCK_SPEED,
+    far: float = FAR_M,
+) -> FloatArray:
+    """Each robot's longest stuck span, s: shape (n_r,), from its ``positions`` (steps, n_r, 2),
+    m, and its distance to its goal (steps, n_r), m (NaN: no goal, never stuck), at ``rate`` Hz.
+
+    Frame k is stuck when the net speed ``|x_k - x_{k-W}| / window_s`` (W = round(window_s *
+    rate) frames; frames k < W have no window and are not stuck) is under ``speed`` and the goal
+    is more than ``far`` away; a span is a run of stuck frames, its length (frames) / rate."""
+    steps, n = goal_distance.shape
+    if positions.shape != (steps, n, 2):
+        raise ValueError(
+            f"stuck_spans: positions must have shape ({steps}, {n}, 2), got {positions.shape}"
+        )
+    if not (math.isfinite(rate) and rate > 0.0 and math.isfinite(window_s) and window_s > 0.0):
+        raise ValueError(f"stuck_spans: rate and window_s must be > 0, got {rate}, {window_s}")
+    w = max(1, round(window_s * rate))
+    stuck = np.zeros((steps, n), dtype=bool)
+    if steps > w:
+        step = positions[w:] - positions[:-w]
+        net = np.hypot(step[..., 0], step[..., 1]) / (w / rate)
+        with np.errstate(invalid="ignore"):
+            stuck[w:] = (net < speed) & (goal_distance[w:] > far)
+    edges = np.diff(np.pad(stuck, ((1, 1), (0, 0))).astype(np.int8), axis=0).T  # (n, steps+1)
+    starts, ends = np.argwhere(edges == 1), np.argwhere(edges == -1)  # by robot, then frame
+    longest = np.zeros(n)
+    np.maximum.at(longest, starts[:, 0], (ends[:, 1] - starts[:, 1]) / rate)
+    return longest
 
 
 REFORMED_E_A = 0.02  # rad: the e_A below which a changed active set counts as re-formed
@@ -271,6 +317,8 @@ class Report(msgspec.Struct, frozen=True, kw_only=True):
     obstacle_contacts: int  # frames with a robot's body touching an obstacle
     filter_active: float  # fraction of agent steps in which the safety filter changed the command
     filter_infeasible: int  # agent steps in which no command met every constraint
+    stuck_robots: int = 0  # robots stuck (stuck_spans) for more than STUCK_S at some time
+    stuck_s_max: float = 0.0  # s, the longest stuck span of any robot
     order: str  # the slot assignment that ran: "angular" or "listed"
     safety: bool  # whether the safety filter ran
     mean_V: float
@@ -301,6 +349,8 @@ class RunRecord(NamedTuple):
     contacts: NDArray[np.bool_]  # (steps, 4): target, robot, arena, obstacle contact per frame
     filter_active: NDArray[np.bool_]  # (steps, n_r): the filter changed that agent's command
     filter_infeasible: NDArray[np.bool_]  # (steps, n_r)
+    positions: FloatArray | None = None  # (steps, n_r, 2) m, the robots' centres
+    goal_distance: FloatArray | None = None  # (steps, n_r) m, each agent's |u_i| (NaN: none)
 
 
 def record_run(
@@ -309,8 +359,11 @@ def record_run(
     rate: float,
     filter_active: NDArray[np.bool_] | None = None,
     filter_infeasible: NDArray[np.bool_] | None = None,
+    positions: FloatArray | None = None,
+    goal_distance: FloatArray | None = None,
 ) -> RunRecord:
-    """The per-frame series of ``frames``; ``filter_*`` (steps, n_r) from the agents' steps."""
+    """The per-frame series of ``frames``; ``filter_*`` (steps, n_r) from the agents' steps;
+    ``positions`` (steps, n_r, 2) and ``goal_distance`` (steps, n_r), for the stuck figures."""
     shape = commands.shape[:2]
     return RunRecord(
         e_A=np.array([f.e_A for f in frames]),
@@ -335,6 +388,8 @@ def record_run(
         filter_infeasible=(
             np.zeros(shape, bool) if filter_infeasible is None else filter_infeasible
         ),
+        positions=positions,
+        goal_distance=goal_distance,
     )
 
 
@@ -367,6 +422,12 @@ def summarize(
     v, w = run.commands[..., 0], run.commands[..., 1]
     V = np.sqrt(v**2 + (characteristic_radius * w) ** 2)  # (steps, n_r)
     turns = np.abs(w[settled]).sum(axis=0) / run.rate / (2.0 * math.pi)
+    n_r = len(robot_ids)
+    stuck = (
+        np.zeros(n_r)
+        if run.positions is None or run.goal_distance is None
+        else stuck_spans(run.positions, run.goal_distance, run.rate)
+    )
     per_robot = {
         rid: RobotReport(
             e_g=_mean(run.g_error[:, k]),
@@ -376,6 +437,7 @@ def summarize(
             turns_settled=float(turns[k]),
             e_c=_mean(run.c_error[:, k]),
             e_c_settled=_mean(run.c_error[settled, k]),
+            stuck_s=float(stuck[k]),
         )
         for k, rid in enumerate(robot_ids)
     }
@@ -408,6 +470,8 @@ def summarize(
         obstacle_contacts=int(run.contacts[:, 3].sum()),
         filter_active=float(run.filter_active.mean()) if run.filter_active.size else 0.0,
         filter_infeasible=int(run.filter_infeasible.sum()),
+        stuck_robots=int((stuck > STUCK_S).sum()),
+        stuck_s_max=float(stuck.max()) if n_r else 0.0,
         order=order,
         safety=safety,
         mean_V=float(V.mean()),

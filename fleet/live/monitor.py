@@ -122,6 +122,7 @@ def _columns(n_r: int, n_t: int) -> dict[str, tuple[type, tuple[int, ...]]]:
         "filter_active": (b1, (n_r,)),
         "filter_infeasible": (b1, (n_r,)),
         "told": (b1, (n_r,)),  # an ok telemetry says what the filter did
+        "goal_distance": (f8, (n_r,)),  # m, robot to its agent's goal (telemetry); NaN: none
     }
 
 
@@ -185,10 +186,12 @@ class _Measure:
             arrivals.append(got[0])
             applied[k] = (got[1].v, got[1].w)
         told, active, infeasible = (np.zeros(n_r, dtype=bool) for _ in range(3))
-        for rid, (_, on, stuck, _) in slot.telemetry.items():
+        goal_distance = np.full(n_r, np.nan)
+        for rid, (_, on, stuck, goal) in slot.telemetry.items():
             if rid in self.index:
                 k = self.index[rid]
                 told[k], active[k], infeasible[k] = True, on, stuck
+                goal_distance[k] = math.hypot(goal[0] - robots[k, 0], goal[1] - robots[k, 1])
         timed = len(arrivals) == n_r and frame.sent > 0.0
         padded = np.full((self.n_t, 2), np.nan)
         padded[: min(len(targets), self.n_t)] = targets[: self.n_t]
@@ -211,6 +214,7 @@ class _Measure:
             filter_active=active,
             filter_infeasible=infeasible,
             told=told,
+            goal_distance=goal_distance,
         )
 
     def _note_change(self, formed: tuple[bool, ...] | None, slot: _Slot) -> None:
@@ -528,6 +532,8 @@ def live_report(
         contacts=col["contacts"],
         filter_active=col["filter_active"],
         filter_infeasible=col["filter_infeasible"],
+        positions=col["robots"][..., :2],
+        goal_distance=col["goal_distance"],
     )
     reformation = [
         msgspec.structs.replace(

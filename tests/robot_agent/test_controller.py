@@ -19,6 +19,7 @@ from fleet.control.agent import AgentStep, StepResult, first_frame_slots, robot_
 from fleet.control.formation import Mask, Rows
 from fleet.control.occlusion import Ghost, occluded_body
 from fleet.control.pid import PidState, PidTerms
+from fleet.control.standoff import Progress
 from fleet.wire.messages import Command, Frame, Telemetry, encode
 from robot_agent.controller import Controller, Output
 from tests.robot_agent.helpers import (
@@ -282,8 +283,11 @@ class Spoiled:
         present: Mask | None = None,
         active: Mask | None = None,
         ghosts: Sequence[Ghost] = (),
+        progress: Progress | None = None,
     ) -> tuple[StepResult, PidState]:
-        result, next_state = self.real(state, stamp, robots, targets, present, active, ghosts)
+        result, next_state = self.real(
+            state, stamp, robots, targets, present, active, ghosts, progress
+        )
         if self.field is None:
             return result, next_state
         return result._replace(**{self.field: self.BAD[self.field]}), next_state
@@ -521,9 +525,10 @@ def test_an_occluded_teammate_reaches_the_step_as_a_ghost_until_drop_after(run: 
         present: Mask | None = None,
         active: Mask | None = None,
         ghosts: Sequence[Ghost] = (),
+        progress: Progress | None = None,
     ) -> tuple[StepResult, PidState]:
         seen.append(tuple(ghosts))
-        return real(state, stamp, robots, targets, present, active, ghosts)
+        return real(state, stamp, robots, targets, present, active, ghosts, progress)
 
     ctl = Controller(run.team, "r1", start=0.0, step=step, drop_after=0.1, wall=lambda: WALL)
     ctl.on_frame(make_frame(run, LATE), now=0.0)
