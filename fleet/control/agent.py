@@ -268,7 +268,7 @@ def make_agent_step(
     ``progress`` is the stand-off rule's state (:mod:`fleet.control.standoff`): the caller
     passes the ``progress`` of this agent's previous result (None at the start and whenever the
     PID starts over), as it passes the PID state. With the filter on, a robot stalled far from
-    its goal whose filtered command lies on a robot-pair constraint is filtered again from the
+    its goal whose filtered command lies on a contact's constraint is filtered again from the
     law's command turned to its right (``standoff`` in the result).
 
     ``slots`` gives each robot its place on the reference circle (:func:`angular_slots`); the
@@ -395,7 +395,7 @@ def make_agent_step(
         turned = (
             out.active
             and stalled(moved, stamp, distance)
-            and safety.pair_binds(out.v, out.w, robots, present)
+            and safety.binds(out.v, out.w, robots, targets, present, ghosts)
         )
         if turned:  # a stand-off: the right-hand rule (fleet.control.standoff)
             out = safety(

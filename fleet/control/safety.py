@@ -40,7 +40,7 @@ from fleet.control.qp import HalfPlane, nearest_feasible
 
 LOOKAHEAD = 0.05  # m, distance of the look-ahead point in front of the wheel axle's centre
 _ROUNDING = 1e-6  # m, kept on top of a bound that prunes without the exact distance
-_BINDS = 1e-3  # relative slack within which a command is on a pair constraint's line
+_BINDS = 1e-3  # relative slack within which a command is on a constraint's line
 
 
 @dataclass(frozen=True)
@@ -225,30 +225,26 @@ class SafetyFilter:
                     out.append((ax, ay, g * room))
         return out
 
-    def pair_binds(self, v: float, w: float, robots: Rows, present: Mask | None = None) -> bool:
-        """Whether the command ``(v, w)`` lies on (or beyond) the line of some robot-pair
-        half-plane of this frame, within a small tolerance: the pair binds. Only the
-        stand-off rule (:mod:`fleet.control.standoff`) asks, and only while the robot is
-        stalled, so this repeats the pair loop of :meth:`_half_planes` rather than slow it."""
-        g, lk = self.params.gamma, self.params.lookahead
-        index = self.index
-        own = robots[index]
-        c, s = math.cos(own[2]), math.sin(own[2])
-        px, py = own[0] + lk * c, own[1] + lk * s
+    def binds(
+        self,
+        v: float,
+        w: float,
+        robots: Rows,
+        targets: Rows,
+        present: Mask | None = None,
+        ghosts: Sequence[Ghost] = (),
+    ) -> bool:
+        """Whether the command ``(v, w)`` lies on (or beyond) the line of some contact's
+        half-plane of this frame (a robot, a target, a ghost, an obstacle or a wall; not the
+        actuator limits), within a small tolerance. Only the stand-off rule
+        (:mod:`fleet.control.standoff`) asks, and only while the robot is stalled."""
+        lk = self.params.lookahead
+        th = robots[self.index][2]
+        c, s = math.cos(th), math.sin(th)
         ux, uy = c * v - lk * s * w, s * v + lk * c * w
-        for j, row in enumerate(robots):
-            if j == index or (present is not None and not present[j]):
-                continue
-            th = row[2]
-            dx, dy = px - (row[0] + lk * math.cos(th)), py - (row[1] + lk * math.sin(th))
-            rho2 = dx * dx + dy * dy
-            if rho2 > self._robot_cut2:
-                continue
-            contact = self._robot_contact[j]
-            bound = 0.5 * g * (rho2 - contact * contact)
-            if -2.0 * (dx * ux + dy * uy) >= bound - _BINDS * (1.0 + abs(bound)):
-                return True
-        return False
+        planes = self._half_planes(robots, targets, present, c, s, ghosts)
+        # The first four are the actuator limits (see _half_planes).
+        return any(ax * ux + ay * uy >= b - _BINDS * (1.0 + abs(b)) for ax, ay, b in planes[4:])
 
     def __call__(
         self,
