@@ -918,3 +918,35 @@ def test_the_report_counts_each_agents_telemetry_by_status(scenario: Scenario, w
         wire.telemetry("b", k, 0.0, "inactive", at=T0 + k * PERIOD)
     report, _ = report_of(scenario, wire.flow)
     assert report.statuses == {"a": {"estopped": 2, "ok": 2}, "b": {"inactive": 4}, "c": {}}
+
+
+# ---- stand-offs ---------------------------------------------------------------------------
+
+
+def test_a_robot_still_far_from_its_agents_goal_for_over_ten_s_is_counted_stuck(
+    scenario: Scenario, wire: Wire
+) -> None:
+    # 12 s of frames at 25 Hz with every robot still; a's agent says its goal is 1 m away,
+    # b's and c's that they are at theirs (0.2 m: under the 0.3 m of "at its goal").
+    frames = 300
+    for k in range(frames):
+        f = frame(k, bodies(0))
+        wire.frame(f)
+        for i, rid in enumerate(IDS):
+            x, y, _ = robot_pose(0, i)
+            goal = (x + 1.0, y) if rid == "a" else (x, y + 0.2)
+            tel = Telemetry(
+                robot=rid,
+                seq=k,
+                frame_seq=k,
+                stamp=f.stamp,
+                status="ok",
+                desired=goal,
+            )
+            wire.flow.on_telemetry(rid, keys.telemetry(FLEET, rid), encode(tel))
+    report, _ = report_of(scenario, wire.flow)
+    assert report.stuck_robots == 1
+    # Stuck from the first frame whose 1 s window (25 frames) is full to the last.
+    assert report.stuck_s_max == pytest.approx((frames - 25) * PERIOD)
+    assert report.per_robot["a"].stuck_s == report.stuck_s_max
+    assert report.per_robot["b"].stuck_s == 0.0
