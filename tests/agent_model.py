@@ -9,7 +9,8 @@ body radii, the slots) and :func:`fleet.control.agent.first_frame_slots`. With `
 at the first usable frame that has every robot, with the slots of that frame, and every usable
 frame before it gets a zero (the agent's ``"missing"``, then a fresh PID). Each target row
 carries its body's radius, as the agent's frame reader gives it (the target's own ``radius``,
-else ``[safety] target_radius``). The PID state carries from frame to frame; it starts over
+else ``[safety] target_radius``). The PID state (and with it the stand-off rule's
+:class:`fleet.control.standoff.Progress`) carries from frame to frame; it starts over
 after a frame the agent could not use, and after a stale period whose next frame is not within
 the stale window of frame time (frames were lost, or the source restarted), and after stamps
 that jump (back, or on by more than ``STAMP_JUMP``) even without a stale period. A frame without
@@ -40,6 +41,7 @@ from fleet.control.agent import AgentStep, first_frame_slots, robot_step
 from fleet.control.occlusion import LastSeen
 from fleet.control.params import control_params
 from fleet.control.pid import PidState
+from fleet.control.standoff import Progress
 from fleet.control.target_speed import TargetSpeeds
 from fleet.wire.messages import Command, Frame
 from robot_agent.controller import STALE_PERIODS, STAMP_JUMP
@@ -57,6 +59,7 @@ class Expected(NamedTuple):
     slots: tuple[int, ...] | None = None  # its formation slots (None: the list order)
     seen: LastSeen | None = None  # where each robot was last seen, after this frame
     speeds: TargetSpeeds | None = None  # the targets' histories, after this frame
+    progress: Progress | None = None  # the stand-off rule's state after this frame
 
 
 class AgentModel:
@@ -77,6 +80,7 @@ class AgentModel:
         )
         self.window = STALE_PERIODS / team.rate  # s of frame time
         self.pid = PidState()
+        self.progress: Progress | None = None  # the stand-off rule's, carried with the PID's
         self.restart = False
         self.stale = False
         self.last_stamp = 0.0
@@ -141,8 +145,10 @@ class AgentModel:
                 return zero
             slots = first_frame_slots(self.order, robots, targets)
             step = robot_step(self.team, self.index, slots)
-        pid = PidState() if restart else self.pid
-        result, state = step(pid, frame.stamp, robots, targets, mask, active, ghosts, bounds)
+        pid, progress = (PidState(), None) if restart else (self.pid, self.progress)
+        result, state = step(
+            pid, frame.stamp, robots, targets, mask, active, ghosts, bounds, progress
+        )
         return Expected(
             float(result.v),
             float(result.w),
@@ -153,6 +159,7 @@ class AgentModel:
             slots,
             seen,
             speeds,
+            result.progress,
         )
 
     def take(self, frame: Frame, expected: Expected) -> None:
@@ -165,6 +172,7 @@ class AgentModel:
             self.speeds = expected.speeds
         if expected.ok:
             self.pid, self.restart = expected.pid, False
+            self.progress = expected.progress
             self.step, self.slots = expected.step, expected.slots
         else:
             self.restart = True

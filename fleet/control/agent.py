@@ -37,6 +37,8 @@ from fleet.control.pid import PidGains, PidState, PidTerms, pid_step
 from fleet.control.robots import WAFFLE_PI
 from fleet.control.safety import SafetyFilter
 from fleet.control.shared import StepShare
+from fleet.control.standoff import Progress, stalled, turn_right
+from fleet.control.standoff import progress as next_progress
 from fleet.control.unicycle import unicycle_command
 
 if TYPE_CHECKING:
@@ -63,6 +65,8 @@ class StepResult(NamedTuple):
     safety_dv: float = 0.0  # m/s, the filter's correction: v - the law's v
     safety_dw: float = 0.0  # rad/s, w - the law's w
     safety_slack: float = 0.0  # m/s, the largest constraint violation the filter chose
+    progress: Progress | None = None  # the stand-off rule's state after this step (filter on)
+    standoff: bool = False  # the stand-off rule turned the law's command (fleet.control.standoff)
 
 
 class StepNumbers(TypedDict):
@@ -132,6 +136,7 @@ class AgentStep(Protocol):
         active: Mask | None = None,
         ghosts: Sequence[Ghost] = (),
         target_speeds: Sequence[float] | None = None,
+        progress: Progress | None = None,
     ) -> tuple[StepResult, PidState]: ...
 
 
@@ -267,6 +272,12 @@ def make_agent_step(
     bound each target's speed in the filter (never above ``target_speed_max``); None: every
     target at ``target_speed_max``. The law never uses them.
 
+    ``progress`` is the stand-off rule's state (:mod:`fleet.control.standoff`): the caller
+    passes the ``progress`` of this agent's previous result (None at the start and whenever the
+    PID starts over), as it passes the PID state. With the filter on, a robot stalled far from
+    its goal whose filtered command lies on a contact's constraint is filtered again from the
+    law's command turned to its right (``standoff`` in the result).
+
     ``slots`` gives each robot its place on the reference circle (:func:`angular_slots`); the
     default is the list order, the paper's. ``body_radii`` are the robots' body radii (m), for
     the safety filter; the default is a Waffle Pi's for every robot.
@@ -331,6 +342,7 @@ def make_agent_step(
         active: Mask | None = None,
         ghosts: Sequence[Ghost] = (),
         target_speeds: Sequence[float] | None = None,
+        progress: Progress | None = None,
     ) -> tuple[StepResult, PidState]:
         _check_rows("robots", robots, 3, n_robots)
         _check_rows("targets", targets, 2, None, extra=1)
@@ -390,6 +402,16 @@ def make_agent_step(
                 f"agent step: {len(target_speeds)} target speeds for {len(targets)} targets"
             )
         out = safety(v, w, robots, targets, present, ghosts, target_speeds)
+        distance = math.hypot(u[0], u[1])
+        moved = next_progress(progress, stamp, distance)
+        turned = (
+            out.active
+            and stalled(moved, stamp, distance)
+            and safety.binds(out.v, out.w, robots, targets, present, ghosts, target_speeds)
+        )
+        if turned:  # a stand-off: the right-hand rule (fleet.control.standoff)
+            turned_v, turned_w = turn_right(v, w, safety.params.lookahead)
+            out = safety(turned_v, turned_w, robots, targets, present, ghosts, target_speeds)
         result = StepResult(
             out.v,
             out.w,
@@ -406,6 +428,8 @@ def make_agent_step(
             out.v - v,
             out.w - w,
             out.slack,
+            moved,
+            turned,
         )
         return (result, next_state)
 

@@ -50,6 +50,7 @@ _ROUNDING = 1e-6  # m, kept on top of a bound that prunes without the exact dist
 PAIR_WEIGHT = 1.0
 BODY_WEIGHT = 0.1
 _ACTUATOR = 4  # the first half-planes: the actuator limits, never relaxed
+_BINDS = 1e-3  # relative slack within which a command is on a constraint's line
 
 
 @dataclass(frozen=True)
@@ -244,6 +245,30 @@ class SafetyFilter:
                 if g * room < self.reach:  # otherwise no command can reach the wall's bound
                     out.append((ax, ay, g * room))
         return out, pairs_end
+
+    def binds(
+        self,
+        v: float,
+        w: float,
+        robots: Rows,
+        targets: Rows,
+        present: Mask | None = None,
+        ghosts: Sequence[Ghost] = (),
+        target_speeds: Sequence[float] | None = None,
+    ) -> bool:
+        """Whether the command ``(v, w)`` lies on (or beyond) the line of some contact's
+        half-plane of this frame (a robot, a target, a ghost, an obstacle or a wall; not the
+        actuator limits), within a small tolerance. Only the stand-off rule
+        (:mod:`fleet.control.standoff`) asks, and only while the robot is stalled."""
+        lk = self.params.lookahead
+        th = robots[self.index][2]
+        c, s = math.cos(th), math.sin(th)
+        ux, uy = c * v - lk * s * w, s * v + lk * c * w
+        planes, _ = self._half_planes(robots, targets, present, c, s, ghosts, target_speeds)
+        # The first four are the actuator limits (see _half_planes).
+        return any(
+            ax * ux + ay * uy >= b - _BINDS * (1.0 + abs(b)) for ax, ay, b in planes[_ACTUATOR:]
+        )
 
     def __call__(
         self,

@@ -123,6 +123,7 @@ def _columns(n_r: int, n_t: int) -> dict[str, tuple[type, tuple[int, ...]]]:
         "filter_infeasible": (b1, (n_r,)),
         "filter_slack": (f8, (n_r,)),  # m/s, the violation the filter chose (0: none)
         "told": (b1, (n_r,)),  # an ok telemetry says what the filter did
+        "goal_distance": (f8, (n_r,)),  # m, robot to its agent's goal (telemetry); NaN: none
     }
 
 
@@ -187,10 +188,12 @@ class _Measure:
             applied[k] = (got[1].v, got[1].w)
         told, active, infeasible = (np.zeros(n_r, dtype=bool) for _ in range(3))
         slack = np.zeros(n_r)
-        for rid, (_, on, stuck, _, relaxed) in slot.telemetry.items():
+        goal_distance = np.full(n_r, np.nan)
+        for rid, (_, on, stuck, goal, relaxed) in slot.telemetry.items():
             if rid in self.index:
                 k = self.index[rid]
                 told[k], active[k], infeasible[k], slack[k] = True, on, stuck, relaxed
+                goal_distance[k] = math.hypot(goal[0] - robots[k, 0], goal[1] - robots[k, 1])
         timed = len(arrivals) == n_r and frame.sent > 0.0
         padded = np.full((self.n_t, 2), np.nan)
         padded[: min(len(targets), self.n_t)] = targets[: self.n_t]
@@ -214,6 +217,7 @@ class _Measure:
             filter_infeasible=infeasible,
             filter_slack=slack,
             told=told,
+            goal_distance=goal_distance,
         )
 
     def _note_change(self, formed: tuple[bool, ...] | None, slot: _Slot) -> None:
@@ -533,6 +537,8 @@ def live_report(
         filter_active=col["filter_active"],
         filter_infeasible=col["filter_infeasible"],
         filter_slack=col["filter_slack"],
+        positions=col["robots"][..., :2],
+        goal_distance=col["goal_distance"],
     )
     reformation = [
         msgspec.structs.replace(

@@ -19,6 +19,7 @@ from fleet.control.agent import AgentStep, StepResult, first_frame_slots, robot_
 from fleet.control.formation import Mask, Rows
 from fleet.control.occlusion import Ghost, occluded_body
 from fleet.control.pid import PidState, PidTerms
+from fleet.control.standoff import Progress
 from fleet.wire.messages import Command, Frame, Telemetry, encode
 from robot_agent.controller import Controller, Output
 from tests.robot_agent.helpers import (
@@ -283,9 +284,10 @@ class Spoiled:
         active: Mask | None = None,
         ghosts: Sequence[Ghost] = (),
         target_speeds: Sequence[float] | None = None,
+        progress: Progress | None = None,
     ) -> tuple[StepResult, PidState]:
         result, next_state = self.real(
-            state, stamp, robots, targets, present, active, ghosts, target_speeds
+            state, stamp, robots, targets, present, active, ghosts, target_speeds, progress
         )
         if self.field is None:
             return result, next_state
@@ -525,9 +527,10 @@ def test_an_occluded_teammate_reaches_the_step_as_a_ghost_until_drop_after(run: 
         active: Mask | None = None,
         ghosts: Sequence[Ghost] = (),
         target_speeds: Sequence[float] | None = None,
+        progress: Progress | None = None,
     ) -> tuple[StepResult, PidState]:
         seen.append(tuple(ghosts))
-        return real(state, stamp, robots, targets, present, active, ghosts, target_speeds)
+        return real(state, stamp, robots, targets, present, active, ghosts, target_speeds, progress)
 
     ctl = Controller(run.team, "r1", start=0.0, step=step, drop_after=0.1, wall=lambda: WALL)
     ctl.on_frame(make_frame(run, LATE), now=0.0)
