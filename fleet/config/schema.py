@@ -130,7 +130,10 @@ class Table(msgspec.Struct, metaclass=_TableMeta, frozen=True, forbid_unknown_fi
 class Control(Table):
     """``[control]``: controller settings. Gains left out are ``None`` (tuned defaults apply)."""
 
-    method: Method = "hull"
+    method: Method = "clearance"
+    """The goal law: ``"clearance"`` (the default), d from the targets' hull polygon along the
+    paper's ray; ``"hull"``, the paper's law (the paper's eight files name it); ``"center"``,
+    the fixed-radius baseline."""
     d: Positive
     """Social safety distance between each robot and the targets' convex hull, m (> 0)."""
     d0: Positive = 1.0

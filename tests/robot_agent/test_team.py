@@ -135,7 +135,7 @@ def test_a_fleet_file_keeps_the_robot_order() -> None:
     team = decode_team(FLEET)
     assert team.ids == ("a", "b", "c")
     assert team.robots[1].pose == (-1.0, 1.0, 0.0)
-    assert team.control.method == "hull"
+    assert team.control.method == "clearance"  # the default of a file that names none
 
 
 def test_overrides_apply_to_a_fleet_file() -> None:

@@ -47,7 +47,7 @@ id = "r3"
 pose = [-1.0, 0.0, 3.0]
 
 [control]
-method = "hull"  # the default
+method = "clearance"  # the default
 d0 = 1
 d = 0.9
 
@@ -106,7 +106,7 @@ def test_the_router_and_the_key_directory_do_not_count() -> None:
 
 def test_the_canonical_form_is_json_of_the_settings_by_name() -> None:
     text = canonical(decode_team(TEAM, "<test>")).decode()
-    assert text.startswith('{"name":"t","rate":50.0,"control":{"method":"hull","d":0.9,')
+    assert text.startswith('{"name":"t","rate":50.0,"control":{"method":"clearance","d":0.9,')
     assert "router" not in text
     assert "security_dir" not in text
 

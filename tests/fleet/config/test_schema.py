@@ -157,7 +157,7 @@ def test_base_decodes_with_defaults() -> None:
     assert s.description == ""
     assert s.control == Control(d=1.5)
     c = s.control
-    assert (c.method, c.d0, c.center_radius, c.v_max, c.w_max) == ("hull", 1.0, 1.5, 0.26, 1.82)
+    assert (c.method, c.d0, c.center_radius, c.v_max, c.w_max) == ("clearance", 1.0, 1.5, 0.26, 1.82)
     assert (c.kp, c.ki, c.kd, c.kv, c.kw, c.i_max, c.d_tau) == (None,) * 7
 
 
