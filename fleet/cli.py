@@ -446,6 +446,15 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from fleet.bench.sim import bench_sim
 
         result = bench_sim(args.engine, duration=args.duration)
+    elif args.what == "groups":
+        from fleet.bench.groups import bench_groups
+
+        if args.count is not None and args.count < 0:
+            print("fleet bench groups: --count must be >= 0", file=sys.stderr)
+            return exits.USAGE
+        result = bench_groups(
+            count=200 if args.count is None else args.count, seed=args.seed, workers=args.workers
+        )
     elif args.what == "estop":
         from fleet.bench.guard import bench_guard
 
@@ -461,6 +470,41 @@ def cmd_bench(args: argparse.Namespace) -> int:
         result = bench_control(iterations=args.iterations)
     print(json.dumps(result, indent=2))
     return exits.OK
+
+
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    """``fleet scenarios random``: write the groups' scenario files and print their paths.
+    The generator is pure stdlib (fleet.eval.groups), imported here, when it runs."""
+    from fleet.eval.groups import random_groups, scenario_text
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        print(f"fleet scenarios random: --out {out}: not a directory", file=sys.stderr)
+        return exits.USAGE
+    out.mkdir(parents=True, exist_ok=True)
+    for group in random_groups(args.seed, args.count):
+        path = out / f"{group.name}.toml"
+        path.write_text(scenario_text(group), encoding="utf-8")
+        print(path)
+    return exits.OK
+
+
+def _add_scenarios_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    scen = sub.add_parser("scenarios", help="write scenario files: random unseen groups")
+    scen_sub = scen.add_subparsers(dest="scenarios_command", required=True)
+    rnd = scen_sub.add_parser(
+        "random",
+        help="random groups: 1-8 targets, compact to 6:1, drifting and splitting at up to "
+        "0.15 m/s, 3-10 robots on a ring",
+        description="Write DIR/random-SEED-K.toml for K = 0 .. N-1: group K of SEED is the same "
+        "file, byte for byte, whatever N (fleet.eval.groups). `fleet eval DIR/*.toml` runs them.",
+    )
+    rnd.add_argument("--seed", type=int, required=True, metavar="S", help="the groups' seed")
+    rnd.add_argument(
+        "--count", type=positive_int, default=20, metavar="N", help="groups (default 20)"
+    )
+    rnd.add_argument("--out", required=True, metavar="DIR", help="where the files go")
+    scen.set_defaults(func=cmd_scenarios)
 
 
 def cmd_router(args: argparse.Namespace) -> int:
@@ -723,6 +767,7 @@ def build_parser() -> argparse.ArgumentParser:
     rtr.set_defaults(func=cmd_router)
 
     _add_keys_parser(sub)
+    _add_scenarios_parser(sub)
 
     bench = sub.add_parser("bench", help="benchmarks that print JSON figures")
     bench.add_argument(
@@ -738,6 +783,7 @@ def build_parser() -> argparse.ArgumentParser:
             "faults",
             "estop",
             "sim",
+            "groups",
         ),
         help="control: one agent's full step; transport: latency and scale of the live fleet; "
         "record: the recorder's CPU share and completeness with 7 agents at 50 Hz; "
@@ -748,7 +794,10 @@ def build_parser() -> argparse.ArgumentParser:
         "SIGSTOP of random agents of a live 7-robot fleet, to a zero at the base, the robot "
         "still and the team re-formed; estop: a fleet-wide e-stop and an agent's kill -9 to "
         "every base's zero (python -m fleet.bench.guard); sim: the real-time factor of the "
-        "lockstep evaluation and of the world alone, 5, 7 and 24 robots (--engine)",
+        "lockstep evaluation and of the world alone, 5, 7 and 24 robots (--engine); groups: the "
+        "safety filter on every shipped scenario and --count random groups, order angular and "
+        "listed, method hull and clearance: contacts, closest distances, stuck robots "
+        "(in-process lockstep, not in CI)",
     )
     bench.add_argument(
         "--engine",
@@ -841,6 +890,23 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="faults, estop: start the guards at niceness N, as a systemd Nice= would (negative "
         "needs root; default: this process's)",
+    )
+    bench.add_argument(
+        "--count",
+        type=int,
+        default=None,
+        metavar="N",
+        help="groups: random groups (default 200), besides the shipped scenarios",
+    )
+    bench.add_argument(
+        "--seed", type=int, default=0, metavar="S", help="groups: the random groups' seed"
+    )
+    bench.add_argument(
+        "--workers",
+        type=int,
+        choices=(1, 2),
+        default=2,
+        help="groups: worker processes (default 2, the most)",
     )
     bench.set_defaults(func=cmd_bench)
     return parser
