@@ -3,6 +3,7 @@ rejection as one line, overrides."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
@@ -12,6 +13,7 @@ import pytest
 from fleet.config.loader import ConfigError, apply_overrides, decode_scenario, load_scenario
 from fleet.config.paths import frame_count, robot_poses, target_positions
 from fleet.config.schema import Control, Scenario
+from tests.conftest import ROOT
 
 SCENARIO_DIR = Path(__file__).resolve().parents[3] / "deploy" / "scenarios"
 SCENARIO_FILES = sorted(SCENARIO_DIR.glob("*.toml"))
@@ -157,7 +159,8 @@ def test_base_decodes_with_defaults() -> None:
     assert s.description == ""
     assert s.control == Control(d=1.5)
     c = s.control
-    assert (c.method, c.d0, c.center_radius, c.v_max, c.w_max) == ("clearance", 1.0, 1.5, 0.26, 1.82)
+    assert c.method == "clearance"  # a file that names no method (issue 23)
+    assert (c.d0, c.center_radius, c.v_max, c.w_max) == (1.0, 1.5, 0.26, 1.82)
     assert (c.kp, c.ki, c.kd, c.kv, c.kw, c.i_max, c.d_tau) == (None,) * 7
 
 
@@ -713,3 +716,15 @@ def test_dropouts_say_which_robots_are_active_when() -> None:
         (True, True, False),
     ]
     assert decode_scenario(BASE).active_at(1.0) is None
+
+
+def test_the_papers_eight_name_the_hull_method_and_listed_order_in_their_files() -> None:
+    """Table II is the paper's law: its files say so themselves, not through a default."""
+    papers = sorted((ROOT / "deploy" / "scenarios").glob("paper-*.toml"))
+    assert len(papers) == 8
+    for path in papers:
+        control = path.read_text().partition("[control]\n")[2].partition("\n[")[0]
+        written = re.findall(r'^(method|order) = "(\w+)"', control, re.MULTILINE)
+        assert sorted(written) == [("method", "hull"), ("order", "listed")], path.name
+        c = load_scenario(path).control
+        assert (c.method, c.order) == ("hull", "listed")

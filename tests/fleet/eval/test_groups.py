@@ -117,8 +117,8 @@ def test_the_ranges_hold_on_the_loaded_file(seed: int, number: int) -> None:
         for p in starts:
             gap = math.dist(r.pose[:2], p) - r.spec.body_radius - radius
             assert gap >= groups.RING_CLEAR - 0.002
-    for a, b in itertools.combinations(s.robots, 2):
-        assert math.dist(a.pose[:2], b.pose[:2]) >= groups.ROBOT_SPACING
+    for r1, r2 in itertools.combinations(s.robots, 2):
+        assert math.dist(r1.pose[:2], r2.pose[:2]) >= groups.ROBOT_SPACING
     # splitting: the two halves never close in on each other
     knots = sorted({k[0] for t in s.targets for k in t.path})
     spacing = [
