@@ -159,7 +159,8 @@ def bench_groups(
     shipped: Sequence[Path] | None = None,
 ) -> dict[str, Any]:
     """Run every :func:`tasks` run on ``workers`` processes (1 or 2: 1 runs them here) and
-    summarize them; progress on stderr when it is a terminal."""
+    summarize them; progress on stderr (a line rewritten on a terminal, else a log line every 25
+    runs)."""
     if count < 0:
         raise ValueError(f"count must be >= 0, got {count}")
     if not 1 <= workers <= WORKERS_MAX:
@@ -171,9 +172,10 @@ def bench_groups(
 
     def took(row: dict[str, Any]) -> None:
         rows.append(row)
-        progress.update(
-            f"[{len(rows)}/{len(todo)}] {row['order']} {row['method']} {row['scenario']}"
-        )
+        line = f"[{len(rows)}/{len(todo)}] {row['order']} {row['method']} {row['scenario']}"
+        progress.update(line)
+        if not progress.enabled and len(rows) % 25 == 0:  # a log, not a terminal: now and then
+            log.info("bench groups: %s, %.0f s", line, time.perf_counter() - start)
 
     if workers == 1:
         for task in todo:

@@ -239,6 +239,7 @@ def team_scenario(n_robots: int, duration: float, rate: float = 50.0) -> str:
         f"duration = {duration}",
         f"rate = {rate}",
         "[control]",
+        'method = "hull"',  # the benches' figures in the docs are of the paper's law
         "d = 1.5",
     ]
     radius = max(3.2, 0.5 * n_robots / math.pi)
