@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -104,3 +105,14 @@ def test_the_parsers_constants_are_the_modules() -> None:
     from fleet.live.up import RRD_NAME as UP_RRD_NAME
 
     assert (ENGINES, RRD_NAME) == (EVAL_ENGINES, UP_RRD_NAME)
+
+
+def test_scenarios_random_runs_on_the_core(tmp_path: Path) -> None:
+    """``fleet scenarios random`` is stdlib alone: it writes its files without numpy or an
+    extra (fleet.cli imports the generator only when the command runs)."""
+    code, out, err, modules = run_core(
+        "scenarios", "random", "--seed", "1", "--count", "2", "--out", str(tmp_path)
+    )
+    assert (code, err) == (0, ""), err
+    assert out.splitlines() == [str(tmp_path / f"random-1-00{k}.toml") for k in range(2)]
+    assert [m for m in ("numpy", *EXTRA_OF) if m in modules] == []
