@@ -34,6 +34,7 @@ from fleet.live.estop import make_estop, send
 from fleet.wire import keys
 from fleet.wire.messages import ENCODING, Body, Command, Frame, GuardState, Telemetry, encode
 from fleet.wire.zsession import child_args, zenoh_config
+from robot_agent.controller import STALE_PERIODS
 from robot_guard.guard import DEFAULT_LINK_TIMEOUT
 from tests.conftest import Recorder, wait_until
 from tests.live.procs import ROOT, Process, Processes, free_port, open_when_up, unique_fleet
@@ -42,6 +43,7 @@ PAIR = ROOT / "deploy" / "scenarios" / "pair.toml"  # 4 robots, 50 Hz
 ROBOTS = ("r1", "r2", "r3", "r4")
 V_MAX, W_MAX = 0.26, 1.82  # pair.toml's [control]
 GUARD_TIMEOUT = 0.25  # s, robot-guard's default --timeout
+RATE = 50.0  # Hz, the chain's frame rate
 SIM_CMD_TIMEOUT = 0.5  # s of sim time, fleet-sim's default --cmd-timeout
 DROP_AFTER = 2.0  # s of frame time, the bridge's default --drop-after
 BOUND_S = 0.15  # s: room for a loaded test machine above each target
@@ -334,7 +336,14 @@ def test_an_agent_stopped_times_out_to_zero_and_resumes_without_a_jump(healthy: 
     assert abs(first.v) <= V_MAX
     assert abs(first.w) <= W_MAX
     assert report.status == "ok"
-    assert report.pid_i == report.pid_d == (0.0, 0.0)
+    # The frames sent while it was stopped may wait in its socket and be answered in order on
+    # the resume: the first answered is then the frame right after its last one, no frame was
+    # lost and the PID goes on (no jump: within the limits, above). When the first answered
+    # frame is beyond the stale window from its last one, the PID must start over.
+    before = [c for t, c in chain.agent_cmds(robot) if t < stopped and c.frame_seq >= 0]
+    gap = own.stamp - before[-1].stamp if before else math.inf
+    if gap > STALE_PERIODS / RATE + 1e-9:
+        assert report.pid_i == report.pid_d == (0.0, 0.0), f"frame-time gap {gap:.3f} s"
 
 
 def pose_of(frame: Frame, robot: str) -> tuple[float, float, float]:
