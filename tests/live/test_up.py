@@ -210,7 +210,10 @@ def test_lab_room_live_has_the_contact_counts_of_its_lockstep_run(
     evaluation = evaluate(load_scenario(LAB_ROOM, sets))
     lockstep = json.loads(msgspec.json.encode(evaluation.report))  # as report.json has it
     assert lockstep["robot_contacts"] == robot_contacts  # the premise
-    assert (lockstep["filter_active"] > 0.05) == lockstep["safety"]
+    # The filter is on as-is and off for the paper's law. (Since the filter bounds each
+    # target's speed from its motion, it no longer acts on lab-room as-is; SAME_RUN still
+    # compares its figures with the lockstep run's when every command came in time.)
+    assert lockstep["safety"] == (not sets)
     out = tmp_path / "up"
     _up(procs, scenario, out, fleet, "--speed", speed)
     up = procs.started[0]
