@@ -37,7 +37,18 @@ from fleet.control.pid import PidGains, PidState, PidTerms, pid_step
 from fleet.control.robots import WAFFLE_PI
 from fleet.control.safety import SafetyFilter
 from fleet.control.shared import StepShare
-from fleet.control.standoff import Progress, stalled, turn_right
+from fleet.control.standoff import (
+    FAR_M,
+    Progress,
+    around_distance,
+    around_sense,
+    around_waypoint,
+    goes_around,
+    group_between,
+    stalled,
+    toward,
+    turn_right,
+)
 from fleet.control.standoff import progress as next_progress
 from fleet.control.unicycle import unicycle_command
 
@@ -67,6 +78,7 @@ class StepResult(NamedTuple):
     safety_slack: float = 0.0  # m/s, the largest constraint violation the filter chose
     progress: Progress | None = None  # the stand-off rule's state after this step (filter on)
     standoff: bool = False  # the stand-off rule turned the law's command (fleet.control.standoff)
+    around: bool = False  # the robot goes around the group (fleet.control.standoff)
 
 
 class StepNumbers(TypedDict):
@@ -401,9 +413,27 @@ def make_agent_step(
             raise ValueError(
                 f"agent step: {len(target_speeds)} target speeds for {len(targets)} targets"
             )
-        out = safety(v, w, robots, targets, present, ghosts, target_speeds)
+        law_v, law_w = v, w
         distance = math.hypot(u[0], u[1])
-        moved = next_progress(progress, stamp, distance)
+        # Around the group (fleet.control.standoff): from when the group is in the way to the
+        # goal, until it no longer is and the goal is near along the ring.
+        keep = max(0.5 * d, safety.target_contact)
+        sense = 0 if progress is None else progress.around
+        if sense and (
+            distance <= FAR_M or not goes_around(hull, center, robot, desired, keep, sense)
+        ):
+            sense, progress = 0, Progress(distance, stamp)  # the law again, from here and now
+        elif not sense and distance > FAR_M and group_between(hull, robot, desired, keep):
+            sense = around_sense(center, robot, desired)
+            progress = Progress(around_distance(center, robot, desired), stamp, sense)
+        if sense:
+            waypoint = around_waypoint(hull, center, robot, sense, d)
+            v, w = toward(robot, theta, waypoint, kv, kw, v_max, w_max)
+            measured = around_distance(center, robot, desired)
+        else:
+            measured = distance
+        out = safety(v, w, robots, targets, present, ghosts, target_speeds)
+        moved = next_progress(progress, stamp, measured)
         turned = (
             out.active
             and stalled(moved, stamp, distance)
@@ -425,11 +455,12 @@ def make_agent_step(
             terms,
             out.active,
             out.infeasible,
-            out.v - v,
-            out.w - w,
+            out.v - law_v,
+            out.w - law_w,
             out.slack,
             moved,
             turned,
+            bool(sense),
         )
         return (result, next_state)
 

@@ -174,6 +174,30 @@ def distance_to_hull(vertices: Sequence[Point], point: Point) -> float:
     return 0.0 if inside else best
 
 
+def segment_to_hull(vertices: Sequence[Point], a: Point, b: Point) -> float:
+    """Euclidean distance from the segment ``a``-``b`` to the hull polygon: 0 when they meet.
+
+    Two convex sets that do not meet are nearest at a vertex of one of them (an end of the
+    segment, or a vertex of the hull); they meet when an end lies in the hull or the segment
+    crosses one of its edges.
+    """
+    n = len(vertices)
+    if n == 0:
+        raise ValueError("segment_to_hull: the hull has no vertices")
+    best = min(distance_to_hull(vertices, a), distance_to_hull(vertices, b))
+    if best == 0.0:
+        return 0.0
+    for k, v in enumerate(vertices):
+        best = min(best, _segment_distance(v, a, b))
+        if n >= 2:
+            w = vertices[(k + 1) % n]
+            c1, c2 = _cross(a, b, v), _cross(a, b, w)
+            c3, c4 = _cross(v, w, a), _cross(v, w, b)
+            if c1 * c2 < 0.0 and c3 * c4 < 0.0:
+                return 0.0  # the segment crosses this edge
+    return best
+
+
 def offset_curve(
     vertices: Sequence[Point], d: float, max_step: float = math.pi / 18
 ) -> list[Point]:

@@ -133,6 +133,12 @@ class SafetyFilter:
             for ox, oy, contact in self._obstacles
         ]
 
+    @property
+    def target_contact(self) -> float:
+        """The contact distance (m, look-ahead point to centre) of a target of the default
+        radius, margin and look-ahead included."""
+        return self._target_base + self.params.target_radius
+
     def _target_cut(self, radius: float) -> tuple[float, float]:
         """A target's contact distance and squared cut radius, for its body ``radius``."""
         contact = self._target_base + radius

@@ -18,6 +18,17 @@ that waits for a good reason, so the rule looks at the robot's own progress:
   meets another head-on slides to its right, the other to its own right, and they pass left
   side to left side; a ring's robots turn the middle into a roundabout.
 
+A robot whose way to its goal runs through the group (its goal across the group, as the
+paper's list order sends some) is stopped by the targets' constraints, not by a robot, and
+turning right only slides it into the notch between two targets. For it the *around* rule
+comes first: when a stalled robot's filtered command lies on a contact's line and the segment
+to its goal passes within ``keep`` of the group's hull (:func:`group_between`), it goes around
+the group instead, the shorter way (:func:`around_sense`), on a lane :data:`LANE_M` outside the
+ring at ``d`` (:func:`around_waypoint`, :data:`LOOK_M` ahead of it along the ring). Its progress
+is then measured along the ring (:func:`around_distance`), and it takes the law's command again
+as soon as the segment to its goal clears the group. A robot parked in its slot on the ring is
+passed on the outer lane; two that meet on the lane keep to their right as above.
+
 The rule changes the law's command, never a constraint: the filter's guarantees
 (docs/safety.md) hold as they are. It acts only while the filter has already changed the command
 and progress has stopped, so a run whose filter never acts (the paper's eight) is unchanged.
@@ -26,12 +37,20 @@ and progress has stopped, so a run whose filter never acts (the paper's eight) i
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import NamedTuple
+
+from fleet.control.geometry import Point, distance_to_hull, grown_exit, segment_to_hull
+from fleet.control.unicycle import unicycle_command
 
 STALL_S = 2.0  # s without progress before the rule acts
 PROGRESS_M = 0.05  # m nearer the goal that counts as progress
 FAR_M = 0.3  # m: a robot nearer its goal than this is at it, not stalled (report's stuck too)
 BIAS = math.pi / 4  # rad: the clockwise turn of the law's look-ahead velocity while stalled
+LANE_M = 0.7  # m from the ring at d: the lanes of robots going around the group
+NEAR_M = 1.0  # m along the ring: a robot nearer its goal than this goes straight to it
+TURN_BACK = math.radians(20.0)  # rad past the half turn: a goal this far the other way ends it
+LOOK_M = 0.5  # m ahead along the ring: the waypoint of a robot going around the group
 
 
 class Progress(NamedTuple):
@@ -40,14 +59,17 @@ class Progress(NamedTuple):
 
     distance: float
     since: float
+    around: int = 0  # going around the group: +1 counter-clockwise, -1 clockwise; 0 not
 
 
 def progress(state: Progress | None, stamp: float, distance: float) -> Progress:
     """The state after a step ``distance`` m from the goal at ``stamp`` s: it starts over on
     the first step (``state`` None), on a stamp that goes back, and when the robot came
-    :data:`PROGRESS_M` nearer than it was then."""
-    if state is None or stamp < state.since or distance <= state.distance - PROGRESS_M:
+    :data:`PROGRESS_M` nearer than it was then. The sense it goes around in is kept."""
+    if state is None:
         return Progress(distance, stamp)
+    if stamp < state.since or distance <= state.distance - PROGRESS_M:
+        return Progress(distance, stamp, state.around)
     return state
 
 
@@ -64,3 +86,84 @@ def turn_right(v: float, w: float, lookahead: float) -> tuple[float, float]:
     cb, sb = math.cos(BIAS), math.sin(BIAS)
     lw = lookahead * w
     return cb * v + sb * lw, (-sb * v + cb * lw) / lookahead
+
+
+def group_between(hull: Sequence[Point], robot: Point, goal: Point, keep: float) -> bool:
+    """Whether the straight way from ``robot`` to ``goal`` passes within ``keep`` m of the
+    group's hull while the goal itself does not: a goal within ``keep`` of the group (as the
+    fixed radius of ``method = "center"`` may put it) is not reached by going around."""
+    return segment_to_hull(hull, robot, goal) < keep <= distance_to_hull(hull, goal)
+
+
+def around_sense(center: Point, robot: Point, goal: Point) -> int:
+    """The shorter way around ``center`` from ``robot`` to ``goal``: +1 counter-clockwise,
+    -1 clockwise (also when the goal is straight across: the same for every robot)."""
+    rx, ry = robot[0] - center[0], robot[1] - center[1]
+    gx, gy = goal[0] - center[0], goal[1] - center[1]
+    return 1 if rx * gy - ry * gx > 0.0 else -1
+
+
+def around_distance(center: Point, robot: Point, goal: Point) -> float:
+    """How far ``robot`` is from ``goal`` along the circle around ``center`` through it (m):
+    the angle between them seen from ``center`` times the robot's distance from it."""
+    rx, ry = robot[0] - center[0], robot[1] - center[1]
+    gx, gy = goal[0] - center[0], goal[1] - center[1]
+    angle = abs(math.atan2(rx * gy - ry * gx, rx * gx + ry * gy))
+    return angle * math.hypot(rx, ry)
+
+
+def around_waypoint(
+    hull: Sequence[Point], center: Point, robot: Point, sense: int, d: float
+) -> Point:
+    """The next point of a robot going around the group in ``sense``: on its lane, the hull
+    grown by ``d`` + :data:`LANE_M` counter-clockwise and by ``d`` + 2 :data:`LANE_M`
+    clockwise (two lanes, so that robots going opposite ways never meet head-on, both outside
+    the ring, so that they pass the robots in their slots), :data:`LOOK_M` ahead of the robot
+    along the circle through it around ``center`` (or around the lane, when the robot is
+    inside it)."""
+    rx, ry = robot[0] - center[0], robot[1] - center[1]
+    r = math.hypot(rx, ry)
+    if r == 0.0:
+        rx, ry, r = 1.0, 0.0, 1.0
+    offset = d + (LANE_M if sense > 0 else 2.0 * LANE_M)
+    lane = grown_exit(hull, center, (rx, ry), offset)
+    step = sense * LOOK_M / max(r, math.hypot(lane[0] - center[0], lane[1] - center[1]))
+    c, s = math.cos(step), math.sin(step)
+    return grown_exit(hull, center, (c * rx - s * ry, s * rx + c * ry), offset)
+
+
+def goes_around(
+    hull: Sequence[Point],
+    center: Point,
+    robot: Point,
+    goal: Point,
+    keep: float,
+    sense: int = 0,
+) -> bool:
+    """Whether a stalled robot should go around on a lane, or one going around in ``sense``
+    go on: the group lies on its way (:func:`group_between`), or its goal is more than
+    :data:`NEAR_M` away along the ring; and, going around, the goal is not now more than
+    :data:`TURN_BACK` past the half turn ahead (the formation turned: the other way is
+    shorter)."""
+    if sense:
+        rx, ry = robot[0] - center[0], robot[1] - center[1]
+        gx, gy = goal[0] - center[0], goal[1] - center[1]
+        ahead = math.atan2(rx * gy - ry * gx, rx * gx + ry * gy) * sense % (2.0 * math.pi)
+        if ahead > math.pi + TURN_BACK:
+            return False
+    return around_distance(center, robot, goal) > NEAR_M or group_between(hull, robot, goal, keep)
+
+
+def toward(
+    robot: Point, theta: float, point: Point, kv: float, kw: float, v_max: float, w_max: float
+) -> tuple[float, float]:
+    """The unicycle command that drives a robot at ``robot`` heading ``theta`` toward
+    ``point`` at its full speed: the planar velocity of speed ``v_max / kv`` toward it, mapped
+    as the law's is (eq. 13, :func:`fleet.control.unicycle.unicycle_command`)."""
+    dx, dy = point[0] - robot[0], point[1] - robot[1]
+    norm = math.hypot(dx, dy)
+    if norm == 0.0:
+        return 0.0, 0.0
+    speed = v_max / kv
+    velocity = (speed * dx / norm, speed * dy / norm)
+    return unicycle_command(velocity, theta, kv, kw, v_max, w_max)

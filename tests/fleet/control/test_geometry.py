@@ -256,3 +256,42 @@ def test_grown_exit_rejects_a_non_positive_d(d: float) -> None:
 def test_grown_exit_rejects_a_zero_direction() -> None:
     with pytest.raises(ValueError, match="zero vector"):
         grown_exit(SQUARE, (0.0, 0.0), (0.0, 0.0), 1.0)
+
+
+def test_segment_to_hull_is_zero_when_they_meet_and_the_nearest_gap_otherwise() -> None:
+    from fleet.control.geometry import segment_to_hull
+
+    square: list[Point] = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]
+    assert segment_to_hull(square, (-1.0, 0.5), (2.0, 0.5)) == 0.0  # crosses two edges
+    assert segment_to_hull(square, (0.5, 0.5), (3.0, 3.0)) == 0.0  # one end inside
+    assert segment_to_hull(square, (-1.0, 2.0), (2.0, 2.0)) == pytest.approx(1.0)  # above
+    # Past a corner: the gap is the corner's distance to the segment.
+    assert segment_to_hull(square, (3.0, 0.0), (0.0, 3.0)) == pytest.approx(math.sqrt(0.5))
+    # A point hull and a segment hull.
+    assert segment_to_hull([(0.0, 0.0)], (-1.0, 1.0), (1.0, 1.0)) == pytest.approx(1.0)
+    assert segment_to_hull([(0.0, -1.0), (0.0, 1.0)], (-1.0, 0.0), (1.0, 0.0)) == 0.0
+    assert segment_to_hull([(0.0, -1.0), (0.0, 1.0)], (1.0, 0.0), (2.0, 0.0)) == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="no vertices"):
+        segment_to_hull([], (0.0, 0.0), (1.0, 0.0))
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.tuples(st.floats(-3, 3), st.floats(-3, 3)), min_size=1, max_size=8),
+    st.tuples(st.floats(-5, 5), st.floats(-5, 5)),
+    st.tuples(st.floats(-5, 5), st.floats(-5, 5)),
+)
+def test_segment_to_hull_is_the_least_distance_of_points_along_the_segment(
+    points: list[Point], a: Point, b: Point
+) -> None:
+    from fleet.control.geometry import distance_to_hull, segment_to_hull
+
+    hull = convex_hull(points)
+    sampled = min(
+        distance_to_hull(hull, (a[0] + (b[0] - a[0]) * k / 400, a[1] + (b[1] - a[1]) * k / 400))
+        for k in range(401)
+    )
+    exact = segment_to_hull(hull, a, b)
+    assert exact <= sampled + 1e-9
+    # 400 samples of a segment at most ~14 m long: within half a step (~0.018 m) of the least.
+    assert exact >= sampled - 0.5 * math.hypot(b[0] - a[0], b[1] - a[1]) / 400 - 1e-9

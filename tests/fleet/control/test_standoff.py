@@ -7,15 +7,25 @@ import math
 
 import pytest
 
+from fleet.control.geometry import distance_to_hull, grown_exit
 from fleet.control.safety import LOOKAHEAD, SafetyFilter, SafetyParams
 from fleet.control.standoff import (
     BIAS,
     FAR_M,
+    LANE_M,
+    LOOK_M,
+    NEAR_M,
     PROGRESS_M,
     STALL_S,
     Progress,
+    around_distance,
+    around_sense,
+    around_waypoint,
+    goes_around,
+    group_between,
     progress,
     stalled,
+    toward,
     turn_right,
 )
 
@@ -73,3 +83,74 @@ def test_a_contact_binds_when_the_filtered_command_is_on_its_line_and_not_when_i
     out = filt(0.2, 0.0, robots, target, [True, False, True])
     assert out.active
     assert filt.binds(out.v, out.w, robots, target, [True, False, True])
+
+
+# ---- the around rule ----------------------------------------------------------------------
+
+GRID: list[tuple[float, float]] = [(-0.7, -0.35), (0.7, -0.35), (0.7, 0.35), (-0.7, 0.35)]
+
+
+def test_the_group_is_between_when_the_way_passes_near_it_and_the_goal_does_not() -> None:
+    keep = 0.6
+    assert group_between(GRID, (-3.0, 0.0), (3.0, 0.0), keep)  # straight through it
+    assert group_between(GRID, (-3.0, 0.9), (3.0, 0.9), keep)  # 0.55 m above its edge
+    assert not group_between(GRID, (-3.0, 1.0), (3.0, 1.0), keep)  # 0.65 m above it
+    # A goal within keep of the group (method = "center" may put it there) is not gone round.
+    assert not group_between(GRID, (-3.0, 0.0), (1.0, 0.0), keep)
+
+
+def test_the_sense_is_the_shorter_way_and_clockwise_straight_across() -> None:
+    center = (0.0, 0.0)
+    assert around_sense(center, (2.0, 0.0), (0.0, 2.0)) == 1  # a quarter turn anticlockwise
+    assert around_sense(center, (2.0, 0.0), (0.0, -2.0)) == -1
+    assert around_sense(center, (2.0, 0.0), (-2.0, 0.0)) == -1  # straight across: the same
+
+
+def test_the_distance_around_is_the_angle_times_the_robots_radius() -> None:
+    assert around_distance((0.0, 0.0), (2.0, 0.0), (0.0, 5.0)) == pytest.approx(math.pi)
+    assert around_distance((1.0, 1.0), (1.0, 4.0), (1.0, -1.0)) == pytest.approx(3.0 * math.pi)
+
+
+@pytest.mark.parametrize(("sense", "lane"), [(1, LANE_M), (-1, 2.0 * LANE_M)])
+def test_the_waypoint_is_on_the_senses_lane_look_m_ahead(sense: int, lane: float) -> None:
+    d = 1.2
+    center = (0.0, 0.0)
+    robot = (0.0, -3.0)  # below the group, on neither lane
+    point = around_waypoint(GRID, center, robot, sense, d)
+    assert distance_to_hull(GRID, point) == pytest.approx(d + lane)
+    # Ahead in its sense: anticlockwise from below is to the right (+x).
+    assert math.copysign(1.0, point[0]) == sense
+    radius = max(3.0, math.hypot(*grown_exit(GRID, center, robot, d + lane)))
+    assert math.atan2(abs(point[0]), -point[1]) == pytest.approx(LOOK_M / radius)
+
+
+def test_going_around_goes_on_while_the_goal_is_far_along_the_ring_and_ends_past_a_half_turn() -> (
+    None
+):
+    center, keep = (0.0, 0.0), 0.6
+    robot = (0.0, -3.0)
+    goal_ahead = (3.0, 0.5)  # a quarter turn anticlockwise, the group not in the way
+    assert not group_between(GRID, robot, goal_ahead, keep)
+    assert goes_around(GRID, center, robot, goal_ahead, keep, 1)  # 4.7 m along the ring
+    near = (math.sin(0.2) * 3.0, -math.cos(0.2) * 3.0)  # 0.6 m along the ring
+    assert not goes_around(GRID, center, robot, near, keep, 1)
+    # The formation turned: going anticlockwise, the goal is now 200 + 10 degrees ahead.
+    behind = (3.0 * math.sin(math.radians(-30.0)), -3.0 * math.cos(math.radians(-30.0)))
+    assert around_distance(center, robot, behind) > NEAR_M
+    assert not goes_around(GRID, center, robot, behind, keep, 1)
+    assert goes_around(GRID, center, robot, behind, keep, -1)  # the short way, clockwise
+
+
+def test_toward_drives_at_full_speed_to_a_point_ahead_and_turns_to_one_beside() -> None:
+    v, w = toward((0.0, 0.0), 0.0, (1.0, 0.0), 1.0, 2.0, V_MAX, W_MAX)
+    assert (v, w) == pytest.approx((V_MAX, 0.0))
+    v, w = toward((0.0, 0.0), 0.0, (0.0, 1.0), 1.0, 2.0, V_MAX, W_MAX)
+    assert v == pytest.approx(0.0, abs=1e-12)
+    assert w == pytest.approx(2.0 * V_MAX)
+    assert toward((1.0, 1.0), 0.3, (1.0, 1.0), 1.0, 2.0, V_MAX, W_MAX) == (0.0, 0.0)
+
+
+def test_progress_keeps_the_sense_it_goes_around_in() -> None:
+    state = Progress(2.0, 1.0, -1)
+    assert progress(state, 2.0, 2.0 - PROGRESS_M) == Progress(2.0 - PROGRESS_M, 2.0, -1)
+    assert progress(None, 2.0, 1.0).around == 0

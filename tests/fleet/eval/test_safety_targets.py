@@ -6,12 +6,16 @@
 - The paper's eight with the paper's law and the filter on: settled e_g <= 0.010 m, settled
   e_A <= 0.015 rad, no contact: the filter costs the paper's scenarios nothing.
 - The new scenarios with the paper's law: contacts without the filter, none with it.
+- The paper's eight as written: the filter and its rules change nothing, bit for bit (issue 23).
 """
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
+from fleet.config.loader import load_scenario
+from fleet.eval.evaluate import evaluate
 from fleet.eval.metrics import Report
 from tests.fleet.eval.paper_runs import SCENARIOS, paper_report
 
@@ -67,3 +71,15 @@ def test_without_the_filter_the_papers_law_touches_targets_on_these_groups(name:
     assert not r.safety
     assert r.target_contacts > 100
     assert r.filter_active == 0.0
+
+
+@pytest.mark.parametrize("name", PAPER)
+def test_on_the_papers_eight_as_written_the_filter_changes_nothing_bit_for_bit(name: str) -> None:
+    # Table II's runs: each file as it is (hull, listed), with and without the filter. Neither
+    # the filter nor its rules (the right-hand turn, going around the group) may act.
+    on = evaluate(load_scenario(SCENARIOS / f"{name}.toml", ["safety.enabled=true"]))
+    off = evaluate(load_scenario(SCENARIOS / f"{name}.toml", ["safety.enabled=false"]))
+    assert on.report.filter_active == 0.0
+    assert not any(s.standoff or s.around for frame in on.trace.steps for s in frame)
+    assert np.array_equal(on.trace.robots, off.trace.robots)
+    assert np.array_equal(on.trace.commands, off.trace.commands)

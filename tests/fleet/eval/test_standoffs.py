@@ -1,5 +1,6 @@
-"""Stand-offs: the stuck detector of report.json, and the right-hand rule on a head-on pair and
-on a ring of robots that must swap sides (lockstep, the filter on, slots in list order)."""
+"""Stand-offs: the stuck detector of report.json, the right-hand rule on a head-on pair and on a
+ring of robots that must swap sides, and the around rule on robots whose slots are across a
+group (lockstep, the filter on, slots in list order)."""
 
 from __future__ import annotations
 
@@ -53,7 +54,33 @@ def ring_swap() -> Scenario:
     middle."""
     n = 6
     angles = [-2.0 * math.pi * (k + 1) / n for k in range(n)]
-    return ring_scenario("ring-swap", angles, [a + math.pi for a in angles], 1.5, 45.0)
+    # 60 s: going around the target on the lanes takes them about 25 s.
+    return ring_scenario("ring-swap", angles, [a + math.pi for a in angles], 1.5, 60.0)
+
+
+def group_swap() -> Scenario:
+    """Six robots 3 m out, in clockwise order while their slots go counter-clockwise, around
+    six people standing in a 3 x 2 grid 0.7 m apart (d = 1.2 m): each robot's slot is across
+    the group, and no gap between two people lets a robot through."""
+    n, radius = 6, 3.0
+    angles = [-2.0 * math.pi * (k + 1) / n for k in range(n)]
+    robots = "".join(
+        f'[[robots]]\nid = "r{k + 1}"\n'
+        f"pose = [{radius * math.cos(a)!r}, {radius * math.sin(a)!r}, {a + math.pi!r}]\n"
+        for k, a in enumerate(angles)
+    )
+    targets = "".join(
+        f'[[targets]]\nid = "t{3 * i + j + 1}"\n'
+        f"path = [[0, {0.7 * (j - 1)!r}, {0.7 * (i - 0.5)!r}]]\n"
+        for i in range(2)
+        for j in range(3)
+    )
+    text = (
+        f'name = "group-swap"\nduration = 60.0\nrate = {RATE}\n'
+        '[control]\nmethod = "clearance"\norder = "listed"\nd = 1.2\n'
+        f"[safety]\nenabled = true\n{robots}{targets}"
+    )
+    return decode_scenario(text, "group-swap.toml")
 
 
 def contacts(r: Report) -> int:
@@ -78,10 +105,29 @@ def test_without_the_rule_the_robots_stand_off_for_good_and_are_counted_stuck(
 ) -> None:
     assert callable(make)
     monkeypatch.setattr(agent, "stalled", lambda *_: False)  # the filter as it was
+    monkeypatch.setattr(agent, "group_between", lambda *_: False)
     r = evaluate(make()).report
     assert r.stuck_robots >= stuck
     assert r.stuck_s_max > 0.8 * r.duration  # still at the end of the run
     assert r.e_A_settled > 0.2
+    assert contacts(r) == 0
+
+
+def test_robots_whose_slots_are_across_the_group_go_around_it_with_no_contact() -> None:
+    r = evaluate(group_swap()).report
+    assert r.e_A_settled < 0.02
+    assert max(p.e_c_settled for p in r.per_robot.values()) < 0.02
+    assert (r.stuck_robots, contacts(r), r.collisions, r.robot_collisions) == (0, 0, 0, 0)
+
+
+def test_without_the_around_rule_robots_across_the_group_stay_stuck_at_it(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # The right-hand rule alone slides them into the notches between the people.
+    monkeypatch.setattr(agent, "group_between", lambda *_: False)
+    r = evaluate(group_swap()).report
+    assert r.stuck_robots >= 1
+    assert r.e_A_settled > 0.05
     assert contacts(r) == 0
 
 
