@@ -45,6 +45,8 @@ from fleet.control.standoff import (
     around_waypoint,
     goes_around,
     group_between,
+    keep_distance,
+    ring_point,
     stalled,
     toward,
     turn_right,
@@ -416,20 +418,23 @@ def make_agent_step(
         law_v, law_w = v, w
         distance = math.hypot(u[0], u[1])
         # Around the group (fleet.control.standoff): from when the group is in the way to the
-        # goal, until it no longer is and the goal is near along the ring.
-        keep = max(0.5 * d, safety.target_contact)
+        # goal's place on the ring, until it no longer is and the goal is near along the ring.
+        # Not for method = "center", whose fixed radius may put the goal in the group.
+        keep = keep_distance(d, safety.target_contact)
         sense = 0 if progress is None else progress.around
-        if sense and (
-            distance <= FAR_M or not goes_around(hull, center, robot, desired, keep, sense)
-        ):
-            sense, progress = 0, Progress(distance, stamp)  # the law again, from here and now
-        elif not sense and distance > FAR_M and group_between(hull, robot, desired, keep):
-            sense = around_sense(center, robot, desired)
-            progress = Progress(around_distance(center, robot, desired), stamp, sense)
+        if method != "center":
+            ring = ring_point(hull, center, desired, d, method == "clearance")
+            if sense and (
+                distance <= FAR_M or not goes_around(hull, center, robot, ring, keep, sense)
+            ):
+                sense, progress = 0, Progress(distance, stamp)  # the law again, from now
+            elif not sense and distance > FAR_M and group_between(hull, robot, ring, keep):
+                sense = around_sense(center, robot, ring)
+                progress = Progress(around_distance(center, robot, ring), stamp, sense)
         if sense:
             waypoint = around_waypoint(hull, center, robot, sense, d)
             v, w = toward(robot, theta, waypoint, kv, kw, v_max, w_max)
-            measured = around_distance(center, robot, desired)
+            measured = around_distance(center, robot, ring)
         else:
             measured = distance
         out = safety(v, w, robots, targets, present, ghosts, target_speeds)

@@ -40,7 +40,7 @@ import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
-from fleet.control.geometry import Point, distance_to_hull, grown_exit, segment_to_hull
+from fleet.control.geometry import Point, distance_to_hull, grown_exit, ray_exit, segment_to_hull
 from fleet.control.unicycle import unicycle_command
 
 STALL_S = 2.0  # s without progress before the rule acts
@@ -49,6 +49,7 @@ FAR_M = 0.3  # m: a robot nearer its goal than this is at it, not stalled (repor
 BIAS = math.pi / 4  # rad: the clockwise turn of the law's look-ahead velocity while stalled
 LANE_M = 0.7  # m from the ring at d: the lanes of robots going around the group
 NEAR_M = 1.0  # m along the ring: a robot nearer its goal than this goes straight to it
+CLEAR_M = 0.1  # m beyond keep the way must clear before a robot going around stops
 TURN_BACK = math.radians(20.0)  # rad past the half turn: a goal this far the other way ends it
 LOOK_M = 0.5  # m ahead along the ring: the waypoint of a robot going around the group
 
@@ -90,9 +91,33 @@ def turn_right(v: float, w: float, lookahead: float) -> tuple[float, float]:
 
 def group_between(hull: Sequence[Point], robot: Point, goal: Point, keep: float) -> bool:
     """Whether the straight way from ``robot`` to ``goal`` passes within ``keep`` m of the
-    group's hull while the goal itself does not: a goal within ``keep`` of the group (as the
-    fixed radius of ``method = "center"`` may put it) is not reached by going around."""
+    group's hull while the goal itself does not (a goal within ``keep`` of the group is not
+    reached by going around)."""
     return segment_to_hull(hull, robot, goal) < keep <= distance_to_hull(hull, goal)
+
+
+def ring_point(
+    hull: Sequence[Point], center: Point, goal: Point, d: float, clearance: bool
+) -> Point:
+    """The goal as it will be once the robot is in its slot: on the ray from ``center``
+    toward ``goal``, ``d`` from the hull (``clearance``, ``method = "clearance"``'s goal) or
+    ``d`` beyond where the ray leaves it (the paper's ``hull``). The law's goal itself moves
+    with the robot, since s_i is taken on the robot's own ray, and is there only in the slot."""
+    dx, dy = goal[0] - center[0], goal[1] - center[1]
+    if (dx, dy) == (0.0, 0.0):
+        dx, dy = 1.0, 0.0
+    if clearance:
+        return grown_exit(hull, center, (dx, dy), d)
+    ex, ey = ray_exit(hull, center, (dx, dy))
+    norm = math.hypot(dx, dy)
+    return ex + d * dx / norm, ey + d * dy / norm
+
+
+def keep_distance(d: float, contact: float) -> float:
+    """How near the hull (m) a robot's way may pass before the group is in it: d / 2, or the
+    contact distance of a target when that is more, but never more than 3/4 of d (the ring
+    itself must stay clear of it)."""
+    return min(max(0.5 * d, contact), 0.75 * d)
 
 
 def around_sense(center: Point, robot: Point, goal: Point) -> int:
@@ -151,7 +176,9 @@ def goes_around(
         ahead = math.atan2(rx * gy - ry * gx, rx * gx + ry * gy) * sense % (2.0 * math.pi)
         if ahead > math.pi + TURN_BACK:
             return False
-    return around_distance(center, robot, goal) > NEAR_M or group_between(hull, robot, goal, keep)
+    return around_distance(center, robot, goal) > NEAR_M or group_between(
+        hull, robot, goal, keep + CLEAR_M
+    )
 
 
 def toward(

@@ -23,7 +23,9 @@ from fleet.control.standoff import (
     around_waypoint,
     goes_around,
     group_between,
+    keep_distance,
     progress,
+    ring_point,
     stalled,
     toward,
     turn_right,
@@ -90,13 +92,36 @@ def test_a_contact_binds_when_the_filtered_command_is_on_its_line_and_not_when_i
 GRID: list[tuple[float, float]] = [(-0.7, -0.35), (0.7, -0.35), (0.7, 0.35), (-0.7, 0.35)]
 
 
-def test_the_group_is_between_when_the_way_passes_near_it_and_the_goal_does_not() -> None:
+def test_the_group_is_between_when_the_way_passes_within_keep_of_its_hull() -> None:
     keep = 0.6
     assert group_between(GRID, (-3.0, 0.0), (3.0, 0.0), keep)  # straight through it
     assert group_between(GRID, (-3.0, 0.9), (3.0, 0.9), keep)  # 0.55 m above its edge
     assert not group_between(GRID, (-3.0, 1.0), (3.0, 1.0), keep)  # 0.65 m above it
-    # A goal within keep of the group (method = "center" may put it there) is not gone round.
-    assert not group_between(GRID, (-3.0, 0.0), (1.0, 0.0), keep)
+
+
+def test_the_ring_point_is_the_goals_direction_at_d_from_the_hull_or_beyond_its_exit() -> None:
+    d = 1.2
+    point = ring_point(GRID, (0.0, 0.0), (0.1, 0.3), d, True)  # a goal moved into the group
+    assert distance_to_hull(GRID, point) == pytest.approx(d)
+    assert math.atan2(point[1], point[0]) == pytest.approx(math.atan2(0.3, 0.1))
+    # The paper's hull: d beyond where the ray leaves the hull (here its top edge, y = 0.35).
+    point = ring_point(GRID, (0.0, 0.0), (0.0, 5.0), d, False)
+    assert point == pytest.approx((0.0, 0.35 + d))
+    # A goal at the centre: a direction is chosen, the point is still on the ring.
+    assert distance_to_hull(GRID, ring_point(GRID, (0.0, 0.0), (0.0, 0.0), d, True)) == (
+        pytest.approx(d)
+    )
+
+
+def test_a_goal_within_keep_of_the_group_is_not_gone_round() -> None:
+    # method = "hull" on a line may put a goal that near the group: the law takes it there.
+    assert not group_between(GRID, (-3.0, 0.0), (1.0, 0.0), 0.6)
+
+
+def test_keep_is_half_of_d_or_a_targets_contact_but_leaves_the_ring_clear() -> None:
+    assert keep_distance(1.5, 0.54) == pytest.approx(0.75)
+    assert keep_distance(0.8, 0.54) == pytest.approx(0.54)
+    assert keep_distance(0.5, 0.54) == pytest.approx(0.375)  # 3/4 of d at most
 
 
 def test_the_sense_is_the_shorter_way_and_clockwise_straight_across() -> None:
