@@ -8,7 +8,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup run test lint bench clean
+.PHONY: setup run test lint bench mutants clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -36,5 +36,11 @@ test: lint
 bench: $(STAMP)
 	$(BIN)/fleet bench control
 
+# Mutation testing of the safety-critical code ([tool.mutmut] in pyproject.toml; a bench, not
+# CI: it takes long). The property tests draw CI's examples, so every mutant meets the same ones.
+mutants: $(STAMP)
+	FLEET_HYPOTHESIS_PROFILE=ci $(BIN)/mutmut run
+	$(BIN)/mutmut results
+
 clean:
-	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache .hypothesis
+	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache .hypothesis mutants

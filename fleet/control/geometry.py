@@ -198,6 +198,53 @@ def segment_to_hull(vertices: Sequence[Point], a: Point, b: Point) -> float:
     return best
 
 
+def segment_near_hull(vertices: Sequence[Point], a: Point, b: Point, keep: float) -> bool:
+    """Whether the segment ``a``-``b`` passes within ``keep`` of the hull polygon:
+    ``segment_to_hull(vertices, a, b) < keep``, decided with early exits and no calls, as the
+    around rule asks on every step (:mod:`fleet.control.standoff`)."""
+    n = len(vertices)
+    if n == 0:
+        raise ValueError("segment_near_hull: the hull has no vertices")
+    ax, ay = a
+    ex, ey = b[0] - ax, b[1] - ay
+    length2 = ex * ex + ey * ey
+    keep2 = keep * keep
+    # Each vertex's distance to the segment.
+    for vx, vy in vertices:
+        px, py = vx - ax, vy - ay
+        t = 0.0 if length2 == 0.0 else min(max((px * ex + py * ey) / length2, 0.0), 1.0)
+        dx, dy = px - t * ex, py - t * ey
+        if dx * dx + dy * dy < keep2:
+            return True
+    if n == 1:
+        return False
+    # Each end's distance to each edge, an end inside the hull, and a crossing of an edge.
+    edges = (
+        ((vertices[0], vertices[1]),)
+        if n == 2
+        else tuple((vertices[k - 1], vertices[k]) for k in range(n))
+    )
+    inside_a = inside_b = n > 2
+    for (ux, uy), (wx, wy) in edges:
+        fx, fy = wx - ux, wy - uy
+        edge2 = fx * fx + fy * fy
+        for qx, qy in (a, b):
+            px, py = qx - ux, qy - uy
+            t = 0.0 if edge2 == 0.0 else min(max((px * fx + py * fy) / edge2, 0.0), 1.0)
+            dx, dy = px - t * fx, py - t * fy
+            if dx * dx + dy * dy < keep2:
+                return True
+        ca = fx * (ay - uy) - fy * (ax - ux)  # which side of the edge each end is on
+        cb = fx * (b[1] - uy) - fy * (b[0] - ux)
+        inside_a = inside_a and ca > 0.0
+        inside_b = inside_b and cb > 0.0
+        cu = ex * (uy - ay) - ey * (ux - ax)  # which side of the segment each edge end is on
+        cw = ex * (wy - ay) - ey * (wx - ax)
+        if ca * cb < 0.0 and cu * cw < 0.0:
+            return True
+    return inside_a or inside_b
+
+
 def offset_curve(
     vertices: Sequence[Point], d: float, max_step: float = math.pi / 18
 ) -> list[Point]:

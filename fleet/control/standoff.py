@@ -40,7 +40,13 @@ import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
-from fleet.control.geometry import Point, distance_to_hull, grown_exit, ray_exit, segment_to_hull
+from fleet.control.geometry import (
+    Point,
+    distance_to_hull,
+    grown_exit,
+    ray_exit,
+    segment_near_hull,
+)
 from fleet.control.unicycle import unicycle_command
 
 STALL_S = 2.0  # s without progress before the rule acts
@@ -93,7 +99,7 @@ def group_between(hull: Sequence[Point], robot: Point, goal: Point, keep: float)
     """Whether the straight way from ``robot`` to ``goal`` passes within ``keep`` m of the
     group's hull while the goal itself does not (a goal within ``keep`` of the group is not
     reached by going around)."""
-    return segment_to_hull(hull, robot, goal) < keep <= distance_to_hull(hull, goal)
+    return segment_near_hull(hull, robot, goal, keep) and distance_to_hull(hull, goal) >= keep
 
 
 def ring_point(

@@ -295,3 +295,28 @@ def test_segment_to_hull_is_the_least_distance_of_points_along_the_segment(
     assert exact <= sampled + 1e-9
     # 400 samples of a segment at most ~14 m long: within half a step (~0.018 m) of the least.
     assert exact >= sampled - 0.5 * math.hypot(b[0] - a[0], b[1] - a[1]) / 400 - 1e-9
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.lists(st.tuples(st.floats(-3, 3), st.floats(-3, 3)), min_size=1, max_size=8),
+    st.tuples(st.floats(-5, 5), st.floats(-5, 5)),
+    st.tuples(st.floats(-5, 5), st.floats(-5, 5)),
+    st.floats(0.01, 2.0),
+)
+def test_segment_near_hull_says_what_segment_to_hull_measures(
+    points: list[Point], a: Point, b: Point, keep: float
+) -> None:
+    from fleet.control.geometry import segment_near_hull, segment_to_hull
+
+    hull = convex_hull(points)
+    gap = segment_to_hull(hull, a, b)
+    if abs(gap - keep) > 1e-9:  # a tie is rounding's to decide
+        assert segment_near_hull(hull, a, b, keep) == (gap < keep)
+
+
+def test_segment_near_hull_refuses_an_empty_hull() -> None:
+    from fleet.control.geometry import segment_near_hull
+
+    with pytest.raises(ValueError, match="no vertices"):
+        segment_near_hull([], (0.0, 0.0), (1.0, 0.0), 0.5)
