@@ -1,6 +1,7 @@
 """Shared helpers for tests that run real processes over Zenoh, on loopback only.
 
-- :func:`free_port`, :func:`wait_until` (a bounded wait on a condition, never a bare sleep);
+- :func:`free_port`, :func:`wait_until` (a bounded wait on a condition, never a bare sleep),
+  :func:`never_within` (a window of nothing, only beside a positive control);
 - ``zenoh_router`` (one per test session): a Zenoh router opened in the test process, listening
   on ``tcp/127.0.0.1:<free port>`` with multicast scouting off; ``router`` is its endpoint and
   ``bus`` its session, from which a test publishes and subscribes;
@@ -92,6 +93,21 @@ def wait_until(condition: Callable[[], bool], timeout: float, what: str) -> None
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
         time.sleep(0.01)
+
+
+def never_within(condition: Callable[[], bool], window: float, what: str) -> None:
+    """Poll ``condition`` for ``window`` s; AssertionError naming ``what`` as soon as it holds.
+
+    A window in which nothing may happen proves nothing unless the same test shows, in the same
+    run, that a window this long catches it when it does happen: pair it with a positive
+    control, a :func:`wait_until` of the allowed case bounded by the same ``window``."""
+    deadline = time.monotonic() + window
+    while time.monotonic() < deadline:
+        if condition():
+            raise AssertionError(f"{what} within the {window:g} s window")
+        time.sleep(0.01)
+    if condition():
+        raise AssertionError(f"{what} within the {window:g} s window")
 
 
 def router_config(endpoint: str) -> zenoh.Config:

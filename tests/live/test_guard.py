@@ -1,8 +1,10 @@
 """robot-guard over Zenoh on loopback: a router (the test's), one guard, a fake agent (a
 session holding the agent's token and putting commands, in the test or in a child to kill).
 
-Times printed here are single samples on a shared machine; the bounds are generous (the
-targets are 50 ms for a kill or an e-stop; the exact figures come from benchmarks)."""
+Times printed here are single samples on a shared machine. The tests time nothing: each waits
+for its zero with a generous bound and checks why the guard zeroed (the reason in the first
+GuardState it published after the event, so a zero that came from the timeout instead is told
+apart). The figures are the bench's (``fleet bench estop``, docs/reliability.md)."""
 
 from __future__ import annotations
 
@@ -34,7 +36,8 @@ PAIR = ROOT / "deploy" / "scenarios" / "pair.toml"  # 50 Hz
 ROBOT = "r1"
 RATE = 50.0  # Hz, the guard's rate with pair.toml at speed 1 (its heartbeat: RATE / 2)
 START = 60.0  # s, bound on a process's start-up
-BOUND_S = 0.15  # s: the 50 ms targets, with room for a loaded test machine
+REACT = 5.0  # s, bound on waiting for a zero the bench times in ms: only a hang fails it
+TIMEOUT = 0.25  # s, robot-guard's default --timeout
 ENC = zenoh.Encoding(ENCODING)
 
 
@@ -84,12 +87,26 @@ class Rig:
         zeros = [t for t, c in self.commands() if t >= at and c.v == 0.0 and c.w == 0.0]
         return min(zeros, default=None)
 
-    def wait_zero_after(self, at: float, what: str) -> float:
+    def wait_zero_after(self, at: float, what: str, timeout: float = REACT) -> float:
         """Seconds from ``at`` (wall) to the first zero at the base after it."""
-        wait_until(lambda: self.first_zero_after(at) is not None, 10.0, what)
+        wait_until(lambda: self.first_zero_after(at) is not None, timeout, what)
         zero = self.first_zero_after(at)
         assert zero is not None
         return zero - at
+
+    def first_zero_reason(self, at: float) -> str:
+        """Why the guard first zeroed after ``at``: the reason of the first GuardState it
+        published after it with a zero reason (it publishes on every change)."""
+        decoder = msgspec.msgpack.Decoder(GuardState)
+
+        def reason() -> str | None:
+            published = (decoder.decode(s.payload) for s in self.states.samples() if s.at >= at)
+            return next((str(st.zero) for st in published if st.zero), None)
+
+        wait_until(lambda: reason() is not None, REACT, "a GuardState with a zero reason")
+        found = reason()
+        assert found is not None
+        return found
 
     def drives(self, since: float) -> bool:
         return any(t >= since and c.v == 0.1 for t, c in self.commands())
@@ -152,16 +169,17 @@ def test_armed_it_forwards_and_the_agents_token_going_zeroes_at_once(
     agent.kill_group()  # kill -9: its link drops, and the token with it
     took = rig.wait_zero_after(killed, "a zero after the agent's kill -9")
     print(f"kill -9 of the agent -> zero at the base: {took * 1e3:.1f} ms")
-    assert took <= BOUND_S
+    assert rig.first_zero_reason(killed) == "no_agent"  # at once, not by the timeout
     assert rig.state().zero == "no_agent"
 
 
 def test_no_command_for_the_timeout_gives_zero(rig: Rig) -> None:
     with arm_with_agent(rig):
         last = time.time()
-        took = rig.wait_zero_after(last, "the timeout's zero")
+        took = rig.wait_zero_after(last, "the timeout's zero", TIMEOUT + REACT)
         print(f"last command -> timeout zero: {took * 1e3:.1f} ms (timeout 250 ms)")
-        assert 0.2 <= took <= 0.25 + BOUND_S
+        assert took >= TIMEOUT - 0.05  # not sooner (a loaded machine can only make it later)
+        assert rig.first_zero_reason(last) == "timeout"
         assert rig.state().zero == "timeout"
 
 
@@ -169,8 +187,8 @@ def test_a_malformed_command_gives_zero_and_is_counted(rig: Rig) -> None:
     with arm_with_agent(rig):
         at = time.time()
         rig.bus.put(keys.cmd(rig.fleet, ROBOT), b"\xc1 not msgpack", encoding=ENC)
-        took = rig.wait_zero_after(at, "the malformed command's zero")
-        assert took <= BOUND_S
+        rig.wait_zero_after(at, "the malformed command's zero")
+        assert rig.first_zero_reason(at) == "malformed"  # at once, not by the timeout
         state = rig.state()
         assert (state.zero, state.dropped) == ("malformed", 1)
 
@@ -180,7 +198,7 @@ def test_an_estop_zeroes_within_the_bound_is_latched_and_a_go_releases_it(rig: R
         sent = rig.estop(engaged=True)
         took = rig.wait_zero_after(sent, "the e-stop's zero")
         print(f"e-stop -> zero at the base: {took * 1e3:.1f} ms")
-        assert took <= BOUND_S
+        assert rig.first_zero_reason(sent) == "estopped"  # at once, not by the timeout
         for k in range(100, 110):  # commands keep coming: zeros still
             rig.cmd(k)
         wait_until(lambda: any(c.frame_seq == 109 for _, c in rig.commands()), 10.0, "answers")
@@ -236,17 +254,23 @@ def test_a_10khz_flood_of_commands_leaves_the_output_rate_bounded_and_counts_the
     wait_until(lambda: rig.drives(0.0), START, "the flood at the base")
     wait_until(lambda: rig.state().excess > 1000, 30.0, "the excess counted")
     start_state, start = rig.state(), time.time()
-    time.sleep(2.0)  # a window to count in, not a synchronisation
-    end_state, end = rig.state(), time.time()
+    wait_until(
+        lambda: sum(1 for t, _ in rig.commands() if t >= start) >= 100,
+        30.0,
+        "100 outputs at the base to count in",
+    )
+    end_state = rig.state()
     flood.kill_group()
-    sent = [t for t, _ in rig.commands() if start <= t <= end]
-    rate = len(sent) / (end - start)
+    # The guard's output rate by its own ``sent`` stamps (its clock, not delivery's jitter).
+    sent = sorted(c.sent for t, c in rig.commands() if t >= start)[:100]
+    rate = (len(sent) - 1) / (sent[-1] - sent[0])
     received = end_state.forwarded - start_state.forwarded
     excess = end_state.excess - start_state.excess
     print(
-        f"flood: base {rate:.0f} Hz, {received} forwarded, {excess} excess in {end - start:.1f} s"
+        f"flood: base {rate:.0f} Hz, {received} forwarded, {excess} excess in "
+        f"{sent[-1] - sent[0]:.1f} s"
     )
-    assert rate <= 2 * RATE * 1.1 + 5
+    assert rate <= 2 * RATE * 1.1 + 5  # an upper bound: a loaded machine only lowers it
     assert excess > 10 * received  # the flood was well above the output rate, and counted
 
 
@@ -261,13 +285,15 @@ def test_the_command_line_fleet_up_uses_works_and_speed_scales_the_rate(
         spawn([*argv, "--fleet", fleet_name, "--speed", "2"])
         wait_until(lambda: len(base) >= 50, START, "the guard's zeros")
         start = len(base)
-        first = base.samples()[-1].at
         wait_until(lambda: len(base) >= start + 200, 30.0, "200 more")
-        last = base.samples()[-1].at
-    rate = (len(base) - start) / (last - first)
+        decoder = msgspec.msgpack.Decoder(Command)
+        sent = [decoder.decode(s.payload).sent for s in base.samples()[start : start + 200]]
+    # By the guard's own ``sent`` stamps: its clock's rate, not the delivery's jitter.
+    rate = (len(sent) - 1) / (max(sent) - min(sent))
     heartbeat = 2 * RATE / HEARTBEAT_PERIODS
     print(f"--speed 2: heartbeat {rate:.1f} Hz (expected {heartbeat:g})")
-    assert heartbeat * 0.8 <= rate <= heartbeat * 1.2
+    # Generous below (a loaded machine makes the loop late), yet above --speed 1's 0.5x.
+    assert heartbeat * 0.7 <= rate <= heartbeat * 1.2
 
 
 @pytest.mark.parametrize("hosted", [[], ["--robot", "r2"]], ids=["alone", "hosted"])
