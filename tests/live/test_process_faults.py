@@ -11,8 +11,12 @@ driving) and leaves it so. The occlusion test has a chain of its own, fed by fra
 publishes on the bridge's ``sim`` source.
 
 Each test prints its figures on a line that starts with ``FIGURE`` (``pytest -s``). Times are
-single samples on a shared machine; the bounds are generous (targets in
-docs/reliability.md; exact figures come from ``fleet bench faults``).
+single samples on a shared machine, and no test times the system: each waits for what must
+happen with a generous bound, and checks why it happened (the reason in the first GuardState
+a guard published after the fault, frame time for the bridge's active set) instead of how fast.
+A window in which nothing may happen is counted in the outputs of the process watched (the
+guard's zeros), and the same stream shows the drive when it comes. The figures are the
+benches' (``fleet bench faults``, ``fleet bench estop``; docs/reliability.md).
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ import re
 import signal
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import msgspec
@@ -35,7 +39,6 @@ from fleet.wire import keys
 from fleet.wire.messages import ENCODING, Body, Command, Frame, GuardState, Telemetry, encode
 from fleet.wire.zsession import child_args, zenoh_config
 from robot_agent.controller import STALE_PERIODS
-from robot_guard.guard import DEFAULT_LINK_TIMEOUT
 from tests.conftest import Recorder, wait_until
 from tests.live.procs import ROOT, Process, Processes, free_port, open_when_up, unique_fleet
 
@@ -46,10 +49,14 @@ GUARD_TIMEOUT = 0.25  # s, robot-guard's default --timeout
 RATE = 50.0  # Hz, the chain's frame rate
 SIM_CMD_TIMEOUT = 0.5  # s of sim time, fleet-sim's default --cmd-timeout
 DROP_AFTER = 2.0  # s of frame time, the bridge's default --drop-after
-BOUND_S = 0.15  # s: room for a loaded test machine above each target
+REACT = 5.0  # s, bound on waiting for a reaction the benches time in ms: only a hang fails it
+WINDOW = 25  # base outputs after a zero that must all be zeros (0.5-1 s of the guard's output)
 START = 90.0  # s, bound on the chain's start-up (12 Python processes on 2 cores)
 SETTLE = 30.0  # s, bound on the chain coming back after a fault
 ENC = zenoh.Encoding(ENCODING)
+MOVES = 0.01  # m a driving robot covers in the sim before it counts as moving (0.26 m/s max)
+STILL = 0.5  # s of sim time without a change of pose: standing still (25 frames)
+Slots = dict[str, tuple[float, float]]  # robot -> its slot (desired x, y), m
 
 
 def long_scenario(tmp: Path, duration: float = 3600.0) -> Path:
@@ -84,6 +91,7 @@ class Chain:
         self.frames = Recorder(self.bus, keys.frame(self.fleet))
         self.truth = Recorder(self.bus, keys.truth(self.fleet))
         self.telemetry = Recorder(self.bus, keys.all_telemetry(self.fleet))
+        self.states = Recorder(self.bus, keys.all_guards(self.fleet))
         try:
             self.bridge = self.start_bridge()
             self.guards = {r: self.start_guard(r) for r in ROBOTS}
@@ -145,7 +153,7 @@ class Chain:
         assert not outcome.unconfirmed(), "\n".join(outcome.lines())
 
     def close(self) -> str:
-        for r in (self.bases, self.cmds, self.frames, self.truth, self.telemetry):
+        for r in (self.bases, self.cmds, self.frames, self.truth, self.telemetry, self.states):
             r.__exit__(None, None, None)
         self.bus.close()  # type: ignore[no-untyped-call]  # untyped in zenoh's stubs
         return self.procs.close()
@@ -200,12 +208,58 @@ class Chain:
     def first_zero_after(self, robot: str, at: float) -> float | None:
         return min((t for t, c in self.base(robot) if t >= at and is_zero(c)), default=None)
 
-    def zero_after(self, robot: str, at: float, what: str) -> float:
+    def zero_after(self, robot: str, at: float, what: str, timeout: float = REACT) -> float:
         """Seconds from ``at`` to the first zero at ``robot``'s base after it."""
-        wait_until(lambda: self.first_zero_after(robot, at) is not None, 10.0, what)
+        wait_until(lambda: self.first_zero_after(robot, at) is not None, timeout, what)
         zero = self.first_zero_after(robot, at)
         assert zero is not None
         return zero - at
+
+    def first_zero_reason(self, robot: str, at: float) -> str:
+        """Why ``robot``'s guard first zeroed after ``at``: the reason of the first GuardState
+        it published after it with a zero reason (a guard publishes on every change)."""
+        key = keys.guard(self.fleet, robot)
+        decoder = msgspec.msgpack.Decoder(GuardState)
+
+        def reason() -> str | None:
+            published = (
+                decoder.decode(s.payload)
+                for s in self.states.samples()
+                if s.key == key and s.at >= at
+            )
+            return next((str(st.zero) for st in published if st.zero), None)
+
+        wait_until(lambda: reason() is not None, REACT, f"{robot}'s GuardState with a zero")
+        found = reason()
+        assert found is not None
+        return found
+
+    def zeros_after(self, robot: str, at: float, count: int = WINDOW) -> list[Command]:
+        """The first ``count`` base outputs of ``robot`` from ``at`` on, waiting for them."""
+        wait_until(
+            lambda: len(self.base(robot, at)) >= count, SETTLE, f"{count} outputs at {robot}'s base"
+        )
+        return [c for _, c in self.base(robot, at)[:count]]
+
+    def poses(self, robot: str, since: float) -> list[tuple[float, tuple[float, float, float]]]:
+        """(sim time, pose) of ``robot`` in each ``sim/truth`` frame that arrived from ``since``."""
+        decoder = msgspec.msgpack.Decoder(Frame)
+        frames = [decoder.decode(s.payload) for s in self.truth.samples() if s.at >= since]
+        return [(f.stamp, pose_of(f, robot)) for f in frames]
+
+    def still_since(self, robot: str, since: float) -> float | None:
+        """Sim time from ``robot``'s last move in the truth frames since ``since`` to the newest
+        frame (how long it has stood still); None before two frames."""
+        poses = self.poses(robot, since)
+        if len(poses) < 2:
+            return None
+        moves = [b[0] for a, b in itertools.pairwise(poses) if a[1] != b[1]]
+        return poses[-1][0] - (moves[-1] if moves else poses[0][0])
+
+    def moved(self, robot: str, since: float) -> float:
+        """How far ``robot`` went (m, straight line) in the truth frames from ``since``."""
+        poses = self.poses(robot, since)
+        return math.dist(poses[0][1][:2], poses[-1][1][:2]) if len(poses) >= 2 else 0.0
 
     def drives(self, robot: str, since: float) -> bool:
         return any(t >= since and not is_zero(c) for t, c in self.base(robot))
@@ -254,6 +308,48 @@ def healthy(chain: Chain, request: pytest.FixtureRequest) -> Iterator[Chain]:
     chain.wait_healthy()
 
 
+def test_an_estop_for_one_driving_robot_stops_it_in_the_sim_and_the_others_drive_on(
+    healthy: Chain,
+) -> None:
+    """``fleet stop --robot r2`` (its publisher, :func:`fleet.live.estop.send`) while the
+    fleet drives in the real sim: r2's ground truth (``sim/truth``) stands still, the others'
+    keeps moving, and a ``fleet go`` for it sets it moving again. First in the module, while
+    the targets still walk (60 s of sim time), so every robot has somewhere to go."""
+    chain, robot = healthy, "r2"
+    others = [r for r in ROBOTS if r != robot]
+    began = time.time()
+    wait_until(  # the positive control: every robot, r2 included, moves in the sim
+        lambda: all(chain.moved(r, began) > MOVES for r in ROBOTS), SETTLE, "every robot moving"
+    )
+    sent = time.time()
+    outcome = send(chain.bus, chain.fleet, make_estop(True, (robot,), why="test"), timeout=20.0)
+    wait_until(
+        lambda: (chain.still_since(robot, sent) or 0.0) >= STILL,
+        SETTLE,
+        f"{robot} standing still in the sim for {STILL} s of sim time after its e-stop",
+    )
+    stood = time.time()
+    poses = chain.poses(robot, sent)
+    moves = [b[0] for a, b in itertools.pairwise(poses) if a[1] != b[1]]
+    coasted = (moves[-1] if moves else poses[0][0]) - poses[0][0]
+    wait_until(  # the others drive on, after r2 stood still
+        lambda: all(chain.moved(r, stood) > MOVES for r in others), SETTLE, "the others moving"
+    )
+    assert chain.moved(robot, stood) == 0.0, f"{robot} moved again while stopped"
+    assert outcome.confirmed() == [robot], "\n".join(outcome.lines())
+    state = chain.guard_state(robot)
+    assert state is not None
+    assert (state.armed, state.zero) == (False, "estopped")
+    assert all(is_zero(c) for c in chain.zeros_after(robot, stood))  # zeros from its guard
+    went = time.time()
+    chain.arm((robot,))
+    wait_until(lambda: chain.moved(robot, went) > MOVES, SETTLE, f"{robot} moving after its go")
+    print(
+        f"FIGURE e-stop of {robot} while driving: it moved {coasted:.2f} s of sim time after "
+        f"the stop was put, then stood still; the other {len(others)} drove on"
+    )
+
+
 def test_an_agent_killed_zeroes_its_base_at_once_leaves_active_and_rejoins_on_restart(
     healthy: Chain,
 ) -> None:
@@ -267,9 +363,8 @@ def test_an_agent_killed_zeroes_its_base_at_once_leaves_active_and_rejoins_on_re
     state = chain.guard_state(robot)
     assert state is not None
     assert state.zero == "no_agent"
-    time.sleep(0.5)  # a window in which the base must get nothing but zeros
-    after = [c for t, c in chain.base(robot) if t >= killed + took]
-    assert after
+    assert chain.first_zero_reason(robot, killed) == "no_agent"  # at once, not by the timeout
+    after = chain.zeros_after(robot, killed + took)  # the window: its next outputs
     assert all(is_zero(c) for c in after)
     since = time.time()
     wait_until(lambda: all(chain.drives(r, since) for r in others), 10.0, "the others driving")
@@ -285,7 +380,6 @@ def test_an_agent_killed_zeroes_its_base_at_once_leaves_active_and_rejoins_on_re
         f"active set after {left * 1e3:.0f} ms; restarted: active after {back:.1f} s, "
         f"driving after {drove:.1f} s (process start-up included)"
     )
-    assert took <= BOUND_S
 
 
 def test_an_agent_stopped_times_out_to_zero_and_resumes_without_a_jump(healthy: Chain) -> None:
@@ -297,10 +391,14 @@ def test_an_agent_stopped_times_out_to_zero_and_resumes_without_a_jump(healthy: 
     agent.signal(signal.SIGSTOP)
     try:
         last_cmd = max((t for t, _ in chain.agent_cmds(robot)), default=stopped)
-        took = chain.zero_after(robot, stopped, "the guard's timeout zero")
+        took = chain.zero_after(
+            robot, stopped, "the guard's timeout zero", timeout=GUARD_TIMEOUT + REACT
+        )
         state = chain.guard_state(robot)
         assert state is not None
         assert state.zero == "timeout"
+        assert chain.first_zero_reason(robot, stopped) == "timeout"
+        # The fault's length (under STAMP_JUMP), not a wait for something: a stop of 0.6 s.
         time.sleep(max(0.0, stopped + 0.6 - time.time()))
         after = [c for t, c in chain.base(robot) if t >= stopped + took]
         assert after
@@ -331,8 +429,7 @@ def test_an_agent_stopped_times_out_to_zero_and_resumes_without_a_jump(healthy: 
         f"{report.status}, pid_i = {report.pid_i}, pid_d = {report.pid_d}; first at the base "
         f"({first.v:.4f}, {first.w:.4f})"
     )
-    assert took <= GUARD_TIMEOUT + BOUND_S
-    assert since_last >= GUARD_TIMEOUT - 0.05  # it was the timeout, not something sooner
+    assert since_last >= GUARD_TIMEOUT - 0.05  # not sooner (load can only make it later)
     assert abs(first.v) <= V_MAX
     assert abs(first.w) <= W_MAX
     assert report.status == "ok"
@@ -359,7 +456,9 @@ def test_a_guard_killed_the_sim_stops_the_robot_and_a_restarted_guard_waits_for_
     chain.guards[robot].kill()
     wait_until(lambda: robot not in chain.active(), 10.0, f"{robot} to leave the active set")
     left = time.time() - killed
-    time.sleep(1.5)  # the sim's timeout (0.5 s of sim time), then still
+    wait_until(  # the sim's timeout (0.5 s of sim time), then still for 0.8 s of sim time
+        lambda: (chain.still_since(robot, killed) or 0.0) >= 0.8, SETTLE, f"{robot} still"
+    )
 
     decoder = msgspec.msgpack.Decoder(Frame)
     truth = [(s.at, decoder.decode(s.payload)) for s in chain.truth.samples() if s.at >= killed]
@@ -376,9 +475,10 @@ def test_a_guard_killed_the_sim_stops_the_robot_and_a_restarted_guard_waits_for_
     state = chain.guard_state(robot)
     assert state is not None
     assert (state.armed, state.zero) == (False, "disarmed")
-    wait_until(lambda: len(chain.base(robot, restarted)) > 0, 10.0, "the new guard's zeros")
-    time.sleep(1.0)
-    assert not chain.drives(robot, restarted), "a restarted guard drove before a go"
+    # The window: the new guard's first outputs (1 s of its heartbeat), all zeros; the same
+    # stream shows the drive after the go below.
+    first = chain.zeros_after(robot, restarted)
+    assert all(is_zero(c) for c in first), "a restarted guard drove before a go"
     assert robot not in chain.active()
     went = time.time()
     chain.arm((robot,))
@@ -399,12 +499,12 @@ def test_the_bridge_killed_the_agents_go_stale_and_send_zeros_and_resume_on_rest
     killed = time.time()
     chain.bridge.kill()
     zeros = {r: chain.zero_after(r, killed, f"{r}'s zero without frames") for r in ROBOTS}
-    time.sleep(1.0)
     for r in ROBOTS:
-        after = [c for t, c in chain.base(r) if t >= killed + zeros[r]]
-        assert len(after) >= 20, r
+        after = chain.zeros_after(r, killed + zeros[r], 20)  # the agents' stale zeros
         assert all(is_zero(c) for c in after), r
-        assert "stale" in chain.statuses(r, killed), r
+    wait_until(
+        lambda: all("stale" in chain.statuses(r, killed) for r in ROBOTS), SETTLE, "all stale"
+    )
     restarted = time.time()
     chain.bridge = chain.start_bridge()
     chain.wait_healthy(START)
@@ -416,7 +516,6 @@ def test_the_bridge_killed_the_agents_go_stale_and_send_zeros_and_resume_on_rest
         f"kill at worst (agents stale), zeros at 50 Hz meanwhile; restarted: every robot "
         f"active and driving {back:.1f} s later (process start-up included)"
     )
-    assert max(zeros.values()) <= 0.06 + BOUND_S
 
 
 def test_the_sim_killed_the_agents_go_stale_and_take_the_restarted_one(healthy: Chain) -> None:
@@ -424,8 +523,9 @@ def test_the_sim_killed_the_agents_go_stale_and_take_the_restarted_one(healthy: 
     killed = time.time()
     chain.sim.kill()
     zeros = {r: chain.zero_after(r, killed, f"{r}'s zero without frames") for r in ROBOTS}
-    time.sleep(1.0)
-    assert all("stale" in chain.statuses(r, killed) for r in ROBOTS)
+    wait_until(
+        lambda: all("stale" in chain.statuses(r, killed) for r in ROBOTS), SETTLE, "all stale"
+    )
     restarted = time.time()
     chain.sim = chain.start_sim()
     chain.wait_healthy(START)
@@ -438,7 +538,6 @@ def test_the_sim_killed_the_agents_go_stale_and_take_the_restarted_one(healthy: 
         f"{back:.1f} s later"
     )
     assert seqs[0] <= 5  # the restarted sim counts from 0 again, and the agents took it
-    assert max(zeros.values()) <= 0.06 + BOUND_S
 
 
 def test_the_recorder_killed_and_restarted_the_fleet_goes_on_and_it_records(
@@ -449,10 +548,16 @@ def test_the_recorder_killed_and_restarted_the_fleet_goes_on_and_it_records(
     wait_until(lambda: chain.recording(), START, "the first recorder's token")
     killed = time.time()
     first.kill()
-    time.sleep(1.0)
+    # The fleet goes on: a second's worth of commands (4 robots at 50 Hz) and every base driving.
+    wait_until(
+        lambda: (
+            sum(1 for s in chain.cmds.samples() if s.at >= killed) >= 4 * 50
+            and all(chain.drives(r, killed) for r in ROBOTS)
+        ),
+        SETTLE,
+        "200 agent commands and every base driving after the recorder's kill",
+    )
     cmds = sum(1 for s in chain.cmds.samples() if s.at >= killed)
-    for r in ROBOTS:
-        assert chain.drives(r, killed), r
     second = chain.start_recorder("second")
     wait_until(lambda: not chain.recording(), 10.0, "the first recorder's token to go")
     wait_until(lambda: chain.recording(), START, "the second recorder's token")
@@ -461,11 +566,9 @@ def test_the_recorder_killed_and_restarted_the_fleet_goes_on_and_it_records(
     assert second.stop() == 0
     stats = msgspec.json.decode((chain.tmp / "second.json").read_bytes())
     print(
-        f"FIGURE recorder kill -9: {cmds} agent commands in the 1 s after it (4 robots at "
-        f"50 Hz); the restarted recorder recorded {stats['frames']} frames, "
-        f"{stats['gaps']} missing"
+        f"FIGURE recorder kill -9: {cmds} agent commands after it, every base driving; the "
+        f"restarted recorder recorded {stats['frames']} frames, {stats['gaps']} missing"
     )
-    assert cmds >= 4 * 50 * 0.8
     assert stats["frames"] >= 80  # 2 s at 50 Hz, less what came before it subscribed
     assert stats["gaps"] == 0
 
@@ -484,12 +587,16 @@ def test_the_router_killed_the_guards_deadman_stops_every_robot_until_a_go(
     chain = healthy
     killed = time.time()
     chain.router.kill()
-    time.sleep(2.0)
-    window = time.time() - (killed + 0.5)
-    frames_during = chain.frames_since(killed + 0.5)
-    zero_at = {r: chain.first_zero_after(r, killed) for r in ROBOTS}
-    still = killed + DEFAULT_LINK_TIMEOUT + 0.5  # the deadman, with room for a loaded machine
-    driving_after = {r: chain.drives(r, still) for r in ROBOTS}
+    reasons = {r: chain.first_zero_reason(r, killed) for r in ROBOTS}  # the deadman's: "link"
+    zero_at = {r: killed + chain.zero_after(r, killed, f"{r}'s deadman zero") for r in ROBOTS}
+    # The frames go on without the router (peer to peer): a second's worth after the deadman.
+    fired = max(zero_at.values())
+    wait_until(lambda: chain.frames_since(fired) >= RATE, SETTLE, "a second of frames")
+    frames_during = chain.frames_since(killed)
+    window = time.time() - killed
+    # The window: each base's outputs after its deadman zero, all zeros.
+    after = {r: chain.zeros_after(r, t) for r, t in zero_at.items()}
+    driving_after = {r: not all(is_zero(c) for c in cs) for r, cs in after.items()}
     states = {r: chain.guard_state(r) for r in ROBOTS}
     restarted = time.time()
     chain.router = chain.start_router()
@@ -522,12 +629,11 @@ def test_the_router_killed_the_guards_deadman_stops_every_robot_until_a_go(
     print(
         f"FIGURE router kill -9: {frames_during} frames in {window:.1f} s while it was gone "
         f"({frames_during / window:.0f} Hz); bases zeroed "
-        f"{max((t or math.inf) - killed for t in zero_at.values()):.2f} s after it at the "
+        f"{max(zero_at.values()) - killed:.2f} s after it at the "
         f"latest; restarted: a new client connected after {opened:.1f} s and got frames "
         f"through it {through:.1f} s after the restart, tokens {sorted(robots)}"
     )
-    assert frames_during >= 0.8 * 50 * window
-    assert all(t is not None and t - killed <= still - killed for t in zero_at.values()), zero_at
+    assert reasons == dict.fromkeys(ROBOTS, "link"), reasons
     assert not any(driving_after.values()), driving_after
     assert all(s is not None and (s.armed, s.link) == (False, False) for s in states.values())
     assert all(s is not None and s.zero == "link" for s in states.values()), states
@@ -585,6 +691,8 @@ def start_bodies() -> list[Body]:
 def test_a_robot_occluded_for_5_s_leaves_the_active_set_and_comes_back(
     procs: Processes, tmp_path: Path
 ) -> None:
+    """Timed in frame time, by the stamps of the bridge's own frames (the feed's), not by the
+    wall clock: ``--drop-after`` counts frame time."""
     fleet = unique_fleet("occl")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     procs.start("-m", "fleet", "router", "--listen", endpoint, "--no-multicast-scouting")
@@ -593,6 +701,7 @@ def test_a_robot_occluded_for_5_s_leaves_the_active_set_and_comes_back(
     )
     common = child_args(endpoint, fleet)
     robot = "r3"
+    others = [r for r in ROBOTS if r != robot]
     with (
         open_when_up(config, timeout=30.0) as bus,
         Recorder(bus, keys.frame(fleet)) as frames,
@@ -606,49 +715,68 @@ def test_a_robot_occluded_for_5_s_leaves_the_active_set_and_comes_back(
         fdec = msgspec.msgpack.Decoder(Frame)
         tdec = msgspec.msgpack.Decoder(Telemetry)
 
+        def seen() -> list[Frame]:
+            return [fdec.decode(s.payload) for s in frames.samples()]
+
         def active() -> list[str] | None:
             samples = frames.samples()
             return fdec.decode(samples[-1].payload).active if samples else None
 
-        def desired(r: str, since: float) -> list[tuple[float, float]]:
-            key = keys.telemetry(fleet, r)
-            return [
-                tdec.decode(s.payload).desired
-                for s in telemetry.samples()
-                if s.key == key and s.at >= since and tdec.decode(s.payload).status == "ok"
-            ]
+        def slots(since: float) -> Slots | None:
+            """Each other robot's newest slot (``desired``, status ok) since ``since``, once
+            every one of them has one."""
+            found: Slots = {}
+            for s in telemetry.samples():
+                tel = tdec.decode(s.payload)
+                robot_of = keys.robot_of(s.key)
+                if s.at >= since and tel.status == "ok" and robot_of in others:
+                    found[str(robot_of)] = tel.desired
+            return found if len(found) == len(others) else None
+
+        def slots_when(since: float, test: Callable[[Slots], bool], what: str) -> Slots:
+            """The others' slots since ``since`` once ``test`` holds for them."""
+            wait_until(lambda: (now := slots(since)) is not None and test(now), 10.0, what)
+            now = slots(since)
+            assert now is not None
+            return now
+
+        def shift(a: Slots, b: Slots) -> float:
+            return max(math.dist(a[r], b[r]) for r in others)
 
         try:
             wait_until(lambda: active() == list(ROBOTS), START, "every robot active")
-            time.sleep(0.5)
-            others = [r for r in ROBOTS if r != robot]
-            before = {r: desired(r, time.time() - 0.3)[-1] for r in others}
-            hidden_at = time.time()
+            before = slots_when(time.time(), lambda _: True, "the others' slots")
             feed.hidden = {robot}
             wait_until(lambda: robot not in (active() or []), 10.0, f"{robot} out of the set")
-            left = time.time() - hidden_at
             out = active()
-            time.sleep(0.5)
-            during = {r: desired(r, time.time() - 0.3)[-1] for r in others}
-            wait_until(lambda: time.time() - hidden_at >= 5.0, 10.0, "5 s of occlusion")
-            shown_at = time.time()
+            during = slots_when(
+                time.time(), lambda d: shift(before, d) > 0.05, "the others' slots for 3"
+            )
+            hid = next(f.stamp for f in seen() if robot in {b.id for b in f.bodies if not b.valid})
+            wait_until(lambda: seen()[-1].stamp - hid >= 5.0, 20.0, "5 s (frame time) hidden")
             feed.hidden = set()
             wait_until(lambda: robot in (active() or []), 10.0, f"{robot} back in the set")
-            back = time.time() - shown_at
-            time.sleep(0.5)
-            after = {r: desired(r, time.time() - 0.3)[-1] for r in others}
+            after = slots_when(
+                time.time(), lambda d: shift(before, d) < 0.01, "the others' slots for 4"
+            )
         finally:
             feed.close()
-    moved = max(math.dist(before[r], during[r]) for r in others)
-    returned = max(math.dist(before[r], after[r]) for r in others)
-    print(
-        f"FIGURE occluded 5 s: {robot} left the active set {left:.2f} s after its first "
-        f"occluded frame (--drop-after {DROP_AFTER} s), active {out}; the others' slots "
-        f"moved up to {moved:.3f} m (formation of 3); back in the set {back * 1e3:.0f} ms after "
-        f"it was seen again, the slots back within {returned:.4f} m"
+    stream = seen()
+    gone = next(f.stamp for f in stream if f.active is not None and robot not in f.active)
+    shown = next(
+        f.stamp for f in stream if f.stamp > gone and robot in {b.id for b in f.bodies if b.valid}
     )
-    assert out == [r for r in ROBOTS if r != robot]
-    assert DROP_AFTER - 0.1 <= left <= DROP_AFTER + 0.5
+    came = next(f.stamp for f in stream if f.stamp >= shown and robot in (f.active or []))
+    left, back = gone - hid, came - shown
+    moved, returned = shift(before, during), shift(before, after)
+    print(
+        f"FIGURE occluded 5 s: {robot} left the active set {left:.2f} s (frame time) after its "
+        f"first occluded frame (--drop-after {DROP_AFTER} s), active {out}; the others' slots "
+        f"moved up to {moved:.3f} m (formation of 3); back in the set {back * 1e3:.0f} ms "
+        f"(frame time) after it was seen again, the slots back within {returned:.4f} m"
+    )
+    assert out == others
+    assert DROP_AFTER - 0.05 <= left <= DROP_AFTER + 0.1  # frame time: no load in it
     assert moved > 0.05  # the others re-formed without it
-    assert back <= 0.5
+    assert back <= 0.1  # frame time: within 5 frames of being seen again
     assert returned < 0.01
