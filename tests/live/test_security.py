@@ -63,7 +63,7 @@ from fleet.wire.messages import (
     encode,
 )
 from fleet.wire.zsession import matching, zenoh_config
-from tests.conftest import Recorder
+from tests.conftest import Recorder, never_within
 from tests.live.procs import (
     ROOT,
     Processes,
@@ -75,7 +75,9 @@ from tests.live.procs import (
 
 PAIR = ROOT / "deploy" / "scenarios" / "pair.toml"  # robots r1..r4
 START = 30.0  # s for a process to start and be seen (generous: 2 cores, other tests)
-QUIET = 0.8  # s a denied message is given to show up anyway
+# s a denied message is given to show up anyway: a window of nothing, so each test also shows,
+# in the same run, that an allowed message on the same way arrives within it (the control)
+QUIET = 2.0
 ARRIVES = 5.0  # s an allowed message is given to arrive
 MOVED = 0.005  # m: r1 driven at 0.1 m/s for the guard's 0.25 s goes ~25 mm in the sim
 
@@ -382,13 +384,16 @@ def test_agent_r2_cannot_command_r1(secured: Secured, variant: Variant) -> None:
     pose = truth.now()
     put(router.session(names.agent("r2")), keys.cmd(fleet, "r1"), driving(rogue_frame))
     if variant == "secured":
-        time.sleep(QUIET)
-        assert not seen(cmds, Command, rogue), "agent-r2's command reached a subscriber of r1/cmd"
+        never_within(
+            lambda: seen(cmds, Command, rogue) or seen(bases, Command, rogue),
+            QUIET,
+            "agent-r2's command reached a subscriber of r1/cmd or r1/base",
+        )
         assert current(secured, variant).forwarded == before, "the guard forwarded it"
         assert not seen(bases, Command, rogue), "the sim's subscription got it from the guard"
         assert truth.moved_from(pose) == 0.0, "r1 moved in the sim"
     else:  # the rule gone: the very same put drives r1's base, and r1 in the sim
-        wait_for(lambda: seen(bases, Command, rogue), ARRIVES, "agent-r2's command on r1/base")
+        wait_for(lambda: seen(bases, Command, rogue), QUIET, "agent-r2's command on r1/base")
         assert seen(cmds, Command, rogue)
         wait_for(lambda: truth.moved_from(pose) > MOVED, ARRIVES, "r1 moving in the sim")
 
@@ -397,7 +402,7 @@ def test_agent_r2_cannot_command_r1(secured: Secured, variant: Variant) -> None:
     own = own_frame[0]
     pose = truth.now()
     put(router.session(names.agent("r1")), keys.cmd(fleet, "r1"), driving(own_frame))
-    wait_for(lambda: seen(bases, Command, own), ARRIVES, "agent-r1's command on r1/base")
+    wait_for(lambda: seen(bases, Command, own), QUIET, "agent-r1's command on r1/base")
     assert current(secured, variant).forwarded > before
     wait_for(lambda: truth.moved_from(pose) > MOVED, ARRIVES, "r1 moving in the sim")
     if variant == "secured":  # and not merely late: still not there after the control's
@@ -427,14 +432,15 @@ def test_a_frame_from_anyone_but_the_bridge_never_reaches_an_agent(
     fake = 10 * int(time.time() * 100)  # newer than any frame the agent saw
     put(router.session(rogue), keys.frame(fleet), frame(fake))
     if variant == "secured":
-        time.sleep(QUIET)
-        assert not answered(telemetry, fake), f"robot-agent r2 answered {rogue}'s frame"
+        never_within(
+            lambda: answered(telemetry, fake), QUIET, f"robot-agent r2 answered {rogue}'s frame"
+        )
     else:
-        wait_for(lambda: answered(telemetry, fake), ARRIVES, f"r2's answer to {rogue}'s frame")
+        wait_for(lambda: answered(telemetry, fake), QUIET, f"r2's answer to {rogue}'s frame")
 
-    real = fake + 1  # the positive control: the bridge's frame is answered
+    real = fake + 1  # the positive control: the bridge's frame is answered within the window
     put(router.session(names.BRIDGE), keys.frame(fleet), frame(real))
-    wait_for(lambda: answered(telemetry, real), ARRIVES, "r2's answer to the bridge's frame")
+    wait_for(lambda: answered(telemetry, real), QUIET, "r2's answer to the bridge's frame")
     if variant == "secured":  # and not merely late
         assert not answered(telemetry, fake)
 
@@ -485,12 +491,21 @@ def test_only_the_operator_can_stop_the_fleet(secured: Secured, variant: Variant
     stop = EStop(seq=rogue, stamp=rogue / 1e9, engaged=True, why="rogue", sent=rogue / 1e9)
     put(router.session(names.BRIDGE), keys.estop(fleet), encode(stop))
     if variant == "secured":
-        time.sleep(QUIET)
-        state = current(secured, variant)
-        assert state.armed, f"the bridge's e-stop reached the guard: {state}"
-        assert state.estop_seq < rogue
+        never_within(
+            lambda: (
+                current(secured, variant).estop_seq >= rogue or not current(secured, variant).armed
+            ),
+            QUIET,
+            "the bridge's e-stop reached the guard",
+        )
+        # The control: the operator's own stop, put the same way, is applied within the window.
+        own = time.time_ns()
+        stop = EStop(seq=own, stamp=own / 1e9, engaged=True, why="operator", sent=own / 1e9)
+        put(router.session(names.OPERATOR), keys.estop(fleet), encode(stop))
+        wait_for(lambda: not current(secured, variant).armed, QUIET, "the operator's stop")
+        assert current(secured, variant).estop_seq == own
     else:
-        wait_for(lambda: not current(secured, variant).armed, ARRIVES, "the bridge's stop")
+        wait_for(lambda: not current(secured, variant).armed, QUIET, "the bridge's stop")
         assert current(secured, variant).estop_seq == rogue
 
     stopped = fleet_cli(router, fleet, "stop", "--why", "operator")  # the operator's
