@@ -38,6 +38,7 @@ RATE = 50.0  # Hz, the guard's rate with pair.toml at speed 1 (its heartbeat: RA
 START = 60.0  # s, bound on a process's start-up
 REACT = 5.0  # s, bound on waiting for a zero the bench times in ms: only a hang fails it
 TIMEOUT = 0.25  # s, robot-guard's default --timeout
+SLACK = 1.0  # s a timeout's zero may come late on a loaded machine (a 4x longer timeout fails)
 ENC = zenoh.Encoding(ENCODING)
 
 
@@ -176,7 +177,7 @@ def test_armed_it_forwards_and_the_agents_token_going_zeroes_at_once(
 def test_no_command_for_the_timeout_gives_zero(rig: Rig) -> None:
     with arm_with_agent(rig):
         last = time.time()
-        took = rig.wait_zero_after(last, "the timeout's zero", TIMEOUT + REACT)
+        took = rig.wait_zero_after(last, "the timeout's zero", TIMEOUT + SLACK)
         print(f"last command -> timeout zero: {took * 1e3:.1f} ms (timeout 250 ms)")
         assert took >= TIMEOUT - 0.05  # not sooner (a loaded machine can only make it later)
         assert rig.first_zero_reason(last) == "timeout"

@@ -50,6 +50,7 @@ RATE = 50.0  # Hz, the chain's frame rate
 SIM_CMD_TIMEOUT = 0.5  # s of sim time, fleet-sim's default --cmd-timeout
 DROP_AFTER = 2.0  # s of frame time, the bridge's default --drop-after
 REACT = 5.0  # s, bound on waiting for a reaction the benches time in ms: only a hang fails it
+SLACK = 1.0  # s a timeout's zero may come late on a loaded machine (a 4x longer timeout fails)
 WINDOW = 25  # base outputs after a zero that must all be zeros (0.5-1 s of the guard's output)
 START = 90.0  # s, bound on the chain's start-up (12 Python processes on 2 cores)
 SETTLE = 30.0  # s, bound on the chain coming back after a fault
@@ -392,7 +393,7 @@ def test_an_agent_stopped_times_out_to_zero_and_resumes_without_a_jump(healthy: 
     try:
         last_cmd = max((t for t, _ in chain.agent_cmds(robot)), default=stopped)
         took = chain.zero_after(
-            robot, stopped, "the guard's timeout zero", timeout=GUARD_TIMEOUT + REACT
+            robot, stopped, "the guard's timeout zero", timeout=GUARD_TIMEOUT + SLACK
         )
         state = chain.guard_state(robot)
         assert state is not None
