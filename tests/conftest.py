@@ -18,6 +18,11 @@ The property tests (hypothesis) have a ``thorough`` profile for a deeper search.
 
 Every test that starts processes (it uses ``spawn`` or ``procs``, or lives in ``tests/live/``) is
 marked ``live``, so ``pytest -m "not live"`` is the quick inner loop.
+
+No silent skips in CI: under ``FLEET_REQUIRE_NETNS=1`` (``.ci/run`` sets it; one variable for
+everything CI must run, namespaces first) every skip is a failure with its reason, whatever made
+it: ``pytest.skip``, ``importorskip`` (pybullet), a ``skipif`` mark (systemd-analyze), a fixture
+(Python 3.10 and 3.12), at collection too. Elsewhere a skip stays a skip; an xfail stays an xfail.
 """
 
 from __future__ import annotations
@@ -61,6 +66,18 @@ settings.register_profile("ci", derandomize=True, database=None)
 if os.environ.get("FLEET_HYPOTHESIS_PROFILE"):
     settings.load_profile(os.environ["FLEET_HYPOTHESIS_PROFILE"])
 T = TypeVar("T")
+
+
+def fail_skip_under_ci(report: pytest.TestReport | pytest.CollectReport) -> None:
+    """Under ``FLEET_REQUIRE_NETNS=1``, turn a skipped ``report`` into a failed one that says why
+    the test skipped (an xfail is left as it is); elsewhere do nothing."""
+    if not report.skipped or hasattr(report, "wasxfail") or not required():
+        return
+    longrepr = report.longrepr
+    reason = longrepr[2] if isinstance(longrepr, tuple) else str(longrepr)
+    reason = reason.removeprefix("Skipped: ")
+    report.outcome = "failed"
+    report.longrepr = f"{REQUIRE} is set (CI), so this skip is a failure: {reason}"
 
 
 def need_fifo(prio: int) -> None:
@@ -187,7 +204,18 @@ def pytest_runtest_makereport(
 ) -> Generator[None, pytest.TestReport, pytest.TestReport]:
     """Keep each phase's report on the item, so that ``spawn`` knows whether the test failed."""
     report = yield
+    fail_skip_under_ci(report)
     item.stash.setdefault(_REPORTS, {})[report.when] = report
+    return report
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_make_collect_report(
+    collector: pytest.Collector,
+) -> Generator[None, pytest.CollectReport, pytest.CollectReport]:
+    """A module skipped as it is collected (``importorskip`` at its top) fails under CI too."""
+    report = yield
+    fail_skip_under_ci(report)
     return report
 
 

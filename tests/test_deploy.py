@@ -185,6 +185,11 @@ def test_units_are_ordered_after_what_they_need_and_never_locked_out() -> None:
 
 ROBOT_UNITS = [u for u in UNITS if "@" in u.name and not u.name.startswith(ROS2DDS)]
 HARD = ("Requires", "Requisite", "BindsTo")  # a missing unit stops these from starting
+# A skip here, a failure in CI (FLEET_REQUIRE_NETNS=1: tests/conftest.py), which installs it.
+NEEDS_SYSTEMD_ANALYZE = pytest.mark.skipif(
+    shutil.which("systemd-analyze") is None,
+    reason="no systemd-analyze here (Debian's package systemd: .ci/run installs it)",
+)
 
 
 def test_no_robot_unit_needs_zenoh_bridge_ros2dds() -> None:
@@ -198,7 +203,7 @@ def test_no_robot_unit_needs_zenoh_bridge_ros2dds() -> None:
             assert not any(ROS2DDS in value for value in setting(unit, key)), (unit.name, key)
 
 
-@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="no systemd-analyze here")
+@NEEDS_SYSTEMD_ANALYZE
 def test_a_robots_units_start_where_no_zenoh_bridge_ros2dds_is_installed(tmp_path: Path) -> None:
     """A robot on rmw_zenoh: its units installed without zenoh-bridge-ros2dds@.service, systemd
     can still make each one's start job (``Requires=`` of a missing unit cannot)."""
@@ -228,7 +233,7 @@ def test_the_units_user_is_the_one_sysusers_creates() -> None:
     assert [(ln[0], ln[1]) for ln in lines] == [("u", "fleet")]
 
 
-@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="no systemd-analyze here")
+@NEEDS_SYSTEMD_ANALYZE
 def test_systemd_analyze_verify_finds_nothing_to_say(tmp_path: Path) -> None:
     """Every key is one systemd knows (the programs stand in for /usr/bin/true: they are not
     installed at /opt here)."""

@@ -55,8 +55,6 @@ PAGE = ROOT / "docs" / "hardware.md"
 HARDWARE = "# hardware only"
 OPERATOR_KEYS = "~/.fleet-keys"  # the operator's copy of their files, on the lab PC
 LONG_RUNNING = {"robot-agent", "robot-guard", "mocap-bridge", "fleet-sim", "router", "record", "up"}
-PENDING = {"check-rig", "status"}
-"""``fleet`` subcommands built on the other branches of issue 14: parsed once they exist."""
 
 Cli = Callable[[Sequence[str] | None], int]
 CLIS: dict[str, Cli] = {
@@ -164,13 +162,15 @@ def test_our_other_fleet_commands_parse(values: dict[str, str]) -> None:
         if isinstance(action, argparse._SubParsersAction)
         for name in action.choices
     }
+    parsed = set()
     for command in ours():
         words = command.words(values)
         if words[0] != "fleet" or words[1] in LONG_RUNNING or words[1:3] == ["keys", "init"]:
             continue
-        if words[1] in PENDING and words[1] not in known:
-            continue  # pytest shows nothing; the merge brings the subcommand and this parse
+        assert words[1] in known, f"{command.text}: fleet has no subcommand {words[1]!r}"
         parser.parse_args(words[1:])  # SystemExit(2) on a flag it does not take
+        parsed.add(words[1])
+    assert {"check-rig", "status", "go", "stop"} <= parsed
 
 
 def test_the_documented_config_writer_writes_the_shipped_configs(

@@ -6,10 +6,12 @@
 - The core alone, installed with pip into a fresh venv (no extras), runs ``robot-guard`` and
   ``robot-agent`` against frames put by this test: the agent answers with commands, the armed
   guard passes a non-zero one to the base and to ROS 2 cmd_vel. Once per interpreter found:
-  this one, and Python 3.10 (the oldest supported, ROS 2 Humble's) and 3.12 (Jazzy's) where
-  this machine has them. The venvs are built once per test session in a temporary folder
-  (pip's cache makes the next ones quick). Where the package index can't be reached the test
-  skips, unless ``FLEET_REQUIRE_NETNS=1`` (CI sets it) makes that a failure.
+  this one, and Python 3.10 (the oldest supported, ROS 2 Humble's) and 3.12 (Jazzy's), on PATH
+  or under pyenv (the machine image has both under ``~/.pyenv/versions``; Debian 12 packages
+  only 3.11). The venvs are built once per test session in a temporary folder (pip's cache
+  makes the next ones quick). Where the package index can't be reached, or Python 3.10 or 3.12
+  is missing, the test skips, unless ``FLEET_REQUIRE_NETNS=1`` (CI sets it) makes that a
+  failure (``tests/conftest.py``): CI proves the Humble and Jazzy claims every run.
 """
 
 from __future__ import annotations
@@ -55,8 +57,10 @@ ENC = zenoh.Encoding(ENCODING)
 PIP_TIMEOUT = 240.0  # s for one venv's pip install (about a minute with a cold cache)
 START = 60.0  # s for a process to come up
 # Besides this interpreter: the oldest supported Python (Ubuntu 22.04, ROS 2 Humble) and Ubuntu
-# 24.04's (ROS 2 Jazzy), each where this machine has it.
-OTHER_PYTHONS = ("python3.10", "python3.12")
+# 24.04's (ROS 2 Jazzy); one that is this interpreter's version is covered by this-python.
+OTHER_PYTHONS = tuple(
+    f"python{v}" for v in ("3.10", "3.12") if v != f"{sys.version_info[0]}.{sys.version_info[1]}"
+)
 # What the package is built from: pyproject.toml, its readme and the packages it includes
 SOURCES = (
     "pyproject.toml",
@@ -221,10 +225,8 @@ def core_venv(
         python = sys.executable
     else:
         version = request.param.removeprefix("python")
-        if f"{sys.version_info[0]}.{sys.version_info[1]}" == version:
-            pytest.skip(f"this interpreter is Python {version}: this-python covers it")
         found = find_python(version)
-        if found is None:
+        if found is None:  # a failure under FLEET_REQUIRE_NETNS=1 (tests/conftest.py)
             pytest.skip(f"no Python {version} on this machine (on PATH or under pyenv)")
         python = found
     venv = tmp_path_factory.mktemp(f"core-{request.param}")
