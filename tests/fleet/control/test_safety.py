@@ -3,12 +3,18 @@
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
+import numpy as np
 import pytest
-from hypothesis import given, settings
+import quadprog
+import scipy.optimize
+from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
-from fleet.control.robots import WAFFLE_PI
+from fleet.control.occlusion import Ghost
+from fleet.control.qp import HalfPlane
+from fleet.control.robots import BURGER, WAFFLE_PI
 from fleet.control.safety import SafetyFilter, SafetyParams
 from fleet.control.unicycle import Pose, integrate
 
@@ -60,18 +66,36 @@ def test_a_robot_driving_at_a_parked_one_stops_short_of_contact() -> None:
     assert _run_pair(600, 0.5, drive_b=False) >= 2 * R
 
 
-@pytest.mark.parametrize("speed", [0.0, 0.1, 0.2])
-def test_a_target_walking_into_a_robot_pushes_it_away_without_contact(speed: float) -> None:
+def _walk_at_a_robot(speed: float, start: float, filtered: bool) -> tuple[float, float]:
+    """A target walking along +x from ``(start, 0)`` at a robot standing at (1, 0) across its
+    way, whose controller says: stay. The nearest the two centres come, and how far the
+    robot ends up from where it stood."""
     f = _filter(1)
     robot = Pose(1.0, 0.0, math.pi / 2)
-    target = (-1.0, 0.0)
     nearest = math.inf
     for k in range(800):
-        target = (-1.0 + speed * DT * k, 0.0)
-        out = f(0.0, 0.0, [tuple(robot)], [target])  # the controller says: stay
-        robot = integrate(robot, *WAFFLE_PI.executed(out.v, out.w), DT)
+        target = (start + speed * DT * k, 0.0)
         nearest = min(nearest, math.dist(robot[:2], target))
-    assert nearest >= R + 0.22
+        out = f(0.0, 0.0, [tuple(robot)], [target]) if filtered else None
+        v, w = (out.v, out.w) if out is not None else (0.0, 0.0)
+        robot = integrate(robot, *WAFFLE_PI.executed(v, w), DT)
+    return nearest, math.dist(robot[:2], (1.0, 0.0))
+
+
+# A target standing 0.55 m away (the filter assumes it may walk at 0.3 m/s, so it backs off
+# to about 0.57 m between centres), or walkers from 2 m away.
+@pytest.mark.parametrize(("speed", "start"), [(0.0, 0.45), (0.1, -1.0), (0.2, -1.0)])
+def test_a_target_walking_into_a_robot_pushes_it_away_without_contact(
+    speed: float, start: float
+) -> None:
+    contact = R + 0.22
+    unfiltered, stayed = _walk_at_a_robot(speed, start, filtered=False)
+    assert stayed == 0.0  # without the filter the robot stays, ...
+    if speed > 0.0:
+        assert unfiltered < contact  # ... and a walker runs into it
+    nearest, moved = _walk_at_a_robot(speed, start, filtered=True)
+    assert nearest >= contact
+    assert moved >= 0.05  # the robot was pushed away (0.067, 0.15 and 1.24 m)
 
 
 def test_the_arena_wall_stops_a_robot_driving_at_it() -> None:
@@ -130,38 +154,222 @@ def test_a_target_walking_at_a_stopped_robot_against_a_wall_is_fled() -> None:
     assert nearest >= 2 * 0.22 + f.params.margin  # the contact distance held
 
 
-coord = st.floats(min_value=-3.0, max_value=3.0, allow_nan=False, allow_infinity=False)
-heading = st.floats(min_value=-math.pi, max_value=math.pi)
+# The filtered command against an independent oracle: every barrier recomputed here from the
+# geometry (docs/safety.md, as the module states them, over every body, none pruned), the QP
+# solved by quadprog and the least violation by scipy's HiGHS.
+
+
+class Scene(NamedTuple):
+    robots: list[tuple[float, float, float]]
+    radii: list[float]
+    index: int
+    limits: tuple[float, float]  # v_max, w_max of robot ``index``
+    present: list[bool] | None
+    targets: list[tuple[float, ...]]
+    target_speeds: list[float] | None
+    ghosts: list[Ghost]
+    params: SafetyParams
+    command: tuple[float, float]
+
+
+unit = st.floats(min_value=0.0, max_value=1.0)
+angle = st.floats(min_value=-math.pi, max_value=math.pi)
+
+
+@st.composite
+def scenes(draw: st.DrawFn) -> Scene:
+    """Robot ``index`` among 1-5 neighbours (one within 0.8 m), 1-3 targets, ghosts,
+    obstacles and walls, all within 0.3-1.8 m of it, driven at the nearest body (or any one)
+    forwards if it lies ahead, else reversing, turning either way; or driven anyhow."""
+    own = draw(st.sampled_from([WAFFLE_PI, BURGER]))
+    x0, y0 = draw(st.floats(-2.0, 2.0)), draw(st.floats(-2.0, 2.0))
+
+    def near(low: float, high: float) -> tuple[float, float]:
+        d, b = draw(st.floats(low, high)), draw(angle)
+        return x0 + d * math.cos(b), y0 + d * math.sin(b)
+
+    n = draw(st.integers(1, 5))
+    others = [(*near(0.3, 0.8 if k == 0 else 1.3), draw(angle)) for k in range(n)]
+    radii = [draw(st.sampled_from([WAFFLE_PI, BURGER])).body_radius for _ in range(n)]
+    index = draw(st.integers(0, n))
+    robots = [*others[:index], (x0, y0, draw(angle)), *others[index:]]
+    radii = [*radii[:index], own.body_radius, *radii[index:]]
+    present = draw(st.none() | st.lists(st.booleans(), min_size=n + 1, max_size=n + 1))
+    if present is not None:
+        present[index] = True
+    targets: list[tuple[float, ...]] = []
+    for _ in range(draw(st.integers(1, 3))):
+        x, y = near(0.6, 1.8)
+        radius = draw(st.none() | st.floats(0.1, 0.3))
+        targets.append((x, y) if radius is None else (x, y, radius))
+    speeds = st.lists(st.floats(0.0, 0.5), min_size=len(targets), max_size=len(targets))
+    target_speeds = draw(st.none() | speeds)
+    ghosts = [
+        Ghost(draw(st.integers(0, n)), *near(0.4, 1.5), draw(st.floats(0.1, 0.5)), draw(unit) * 0.3)
+        for _ in range(draw(st.integers(0, 2)))
+    ]
+    obstacles = tuple(
+        (*near(0.4, 1.3), draw(st.floats(0.05, 0.3))) for _ in range(draw(st.integers(0, 2)))
+    )
+    arena = None
+    if draw(st.booleans()):
+        room = [draw(st.floats(0.4, 2.0)) for _ in range(4)]
+        arena = (x0 - room[0], x0 + room[1], y0 - room[2], y0 + room[3])
+    params = SafetyParams(arena=arena, obstacles=obstacles)
+    # The command: at the nearest body or any one (forwards if it lies ahead, else reversing),
+    # or anything.
+    bodies = [r[:2] for j, r in enumerate(robots) if j != index] + [t[:2] for t in targets]
+    bodies += [o[:2] for o in obstacles]
+    nearest = min(bodies, key=lambda q: math.dist(q, (x0, y0)))
+    aim = nearest if draw(st.integers(0, 3)) else draw(st.sampled_from(bodies))
+    th = robots[index][2]
+    ahead = math.cos(th) * (aim[0] - x0) + math.sin(th) * (aim[1] - y0)
+    v = draw(st.floats(0.2, 1.0)) * own.v_max * (1.0 if ahead >= 0.0 else -1.0)
+    if draw(st.integers(0, 4)) == 0:
+        v = draw(st.floats(-own.v_max, own.v_max))
+    w = draw(st.floats(-own.w_max, own.w_max))
+    return Scene(
+        robots, radii, index, (own.v_max, own.w_max), present, targets, target_speeds,
+        ghosts, params, (v, w),
+    )  # fmt: skip
+
+
+def _oracle(scene: Scene) -> tuple[list[HalfPlane], list[HalfPlane], list[float]]:
+    """The actuator limits, and every contact's half-plane ``a . u <= b`` on the look-ahead
+    velocity with its weight (a robot pair 1, any other body 0.1), from the geometry."""
+    p, i = scene.params, scene.index
+    g, lk, m = p.gamma, p.lookahead, p.margin
+    x, y, th = scene.robots[i]
+    c, s = math.cos(th), math.sin(th)
+    px, py = x + lk * c, y + lk * s
+    own = scene.radii[i]
+    v_max, w_max = scene.limits
+    hard = [(c, s, v_max), (-c, -s, v_max), (-s, c, lk * w_max), (s, -c, lk * w_max)]
+    soft: list[HalfPlane] = []
+    weights: list[float] = []
+
+    def disc(q: tuple[float, float], contact: float, closing: float, share: float) -> None:
+        # h = |p - q|^2 - D^2; dh/dt = 2 (p - q) . u - closing >= -share gamma h.
+        dx, dy = px - q[0], py - q[1]
+        h = dx * dx + dy * dy - contact * contact
+        soft.append((-2.0 * dx, -2.0 * dy, share * g * h - closing))
+
+    for j, (xj, yj, thj) in enumerate(scene.robots):
+        if j == i or (scene.present is not None and not scene.present[j]):
+            continue
+        q = (xj + lk * math.cos(thj), yj + lk * math.sin(thj))
+        disc(q, own + scene.radii[j] + m + 2 * lk, 0.0, 0.5)  # this agent's half
+        weights.append(1.0)
+    for t, row in enumerate(scene.targets):
+        contact = own + (row[2] if len(row) > 2 else p.target_radius) + m + lk
+        vt = p.target_speed_max
+        if scene.target_speeds is not None:
+            vt = min(vt, scene.target_speeds[t])
+        disc(row[:2], contact, 2.0 * math.dist((px, py), row[:2]) * vt, 1.0)  # type: ignore[arg-type]
+        weights.append(0.1)
+    for ghost in scene.ghosts:
+        if ghost.robot != i:
+            contact = own + ghost.radius + m + lk
+            disc((ghost.x, ghost.y), contact, 2.0 * contact * ghost.growth, 1.0)
+            weights.append(0.1)
+    for ox, oy, r in p.obstacles:
+        disc((ox, oy), own + r + m + lk, 0.0, 1.0)
+        weights.append(0.1)
+    if p.arena is not None:
+        x_min, x_max, y_min, y_max = p.arena
+        wall = own + m + lk
+        for ax, ay, h in (
+            (1.0, 0.0, x_max - px - wall),
+            (-1.0, 0.0, px - x_min - wall),
+            (0.0, 1.0, y_max - py - wall),
+            (0.0, -1.0, py - y_min - wall),
+        ):
+            soft.append((ax, ay, g * h))  # d(room)/dt = -a . u >= -gamma room
+            weights.append(0.1)
+    return hard, soft, weights
+
+
+def _quadprog(u0: tuple[float, float], cons: list[HalfPlane]) -> tuple[float, float] | None:
+    a = np.array([[ax, ay] for ax, ay, _ in cons])
+    b = np.array([c for _, _, c in cons])
+    try:
+        u = quadprog.solve_qp(np.eye(2), np.asarray(u0), -a.T, -b, 0)[0]
+    except ValueError:  # "constraints are inconsistent, no solution"
+        return None
+    return float(u[0]), float(u[1])
+
+
+def _excess(u: tuple[float, float], h: HalfPlane) -> float:
+    """How far ``u`` lies beyond the half-plane ``h``, in units of ``u`` (< 0: inside)."""
+    return (h[0] * u[0] + h[1] * u[1] - h[2]) / math.hypot(h[0], h[1])
 
 
 @settings(max_examples=300, deadline=None)
-@given(
-    st.lists(st.tuples(coord, coord, heading), min_size=2, max_size=6),
-    st.lists(st.tuples(coord, coord), min_size=1, max_size=4),
-    st.floats(min_value=-V, max_value=V),
-    st.floats(min_value=-W, max_value=W),
-)
-def test_the_filtered_command_meets_every_constraint_and_the_limits(
-    robots: list[tuple[float, float, float]],
-    targets: list[tuple[float, float]],
-    v: float,
-    w: float,
-) -> None:
-    f = _filter(len(robots))
-    out = f(v, w, robots, targets)
-    assert abs(out.v) <= V + 1e-12
-    assert abs(out.w) <= W + 1e-12
-    th = robots[0][2]
-    lk = f.params.lookahead
-    ux = math.cos(th) * out.v - lk * math.sin(th) * out.w
-    uy = math.sin(th) * out.v + lk * math.cos(th) * out.w
-    # Every constraint met, or (infeasible) violated by no more than the slack reported.
-    assert out.slack >= 0.0
-    assert (out.slack > 0.0) <= out.infeasible
-    for ax, ay, b in f.constraints(robots, targets):
-        if (ax, ay) == (0.0, 0.0):
-            continue  # two bodies at one point: no command changes 0 <= b
-        allowed = out.slack * math.hypot(ax, ay)
-        assert ax * ux + ay * uy <= b + allowed + 1e-7 * (1.0 + abs(b))
+@given(scenes())
+def test_the_filtered_command_is_the_oracles_nearest_safe_command(scene: Scene) -> None:
+    v_max, w_max = scene.limits
+    f = SafetyFilter(scene.params, scene.radii, scene.index, v_max, w_max)
+    v, w = scene.command
+    args = (scene.robots, scene.targets, scene.present, scene.ghosts, scene.target_speeds)
+    out = f(v, w, *args)
+    assert abs(out.v) <= v_max
+    assert abs(out.w) <= w_max
+    lk = scene.params.lookahead
+    th = scene.robots[scene.index][2]
+    c, s = math.cos(th), math.sin(th)
+    u0 = (c * v - lk * s * w, s * v + lk * c * w)
+    u = (c * out.v - lk * s * out.w, s * out.v + lk * c * out.w)
+    hard, soft, weights = _oracle(scene)
+    # The least weighted violation sigma* of the contacts within the limits, by HiGHS.
+    rows = [[ax, ay, 0.0] for ax, ay, _ in hard]
+    rows += [[ax, ay, -wk * math.hypot(ax, ay)] for (ax, ay, _), wk in zip(soft, weights)]
+    lp = scipy.optimize.linprog(
+        [0.0, 0.0, 1.0],
+        A_ub=rows,
+        b_ub=[h[2] for h in hard + soft],
+        bounds=[(None, None), (None, None), (0.0, None)],
+    )
+    assert lp.status == 0
+    sigma = float(lp.fun)
+    for h in hard:
+        assert _excess(u, h) <= 1e-9
+    ours = max((_excess(u, h) / wk for h, wk in zip(soft, weights)), default=-math.inf)
+    if not out.infeasible:
+        event("feasible, changed" if out.active else "feasible, untouched")
+        assert sigma <= 1e-7  # the oracle finds a command that meets every constraint too
+        assert ours <= 1e-7  # and the filter's meets them all
+        assert out.slack == 0.0
+    else:
+        event("infeasible: least violation")
+        assert sigma > 0.0
+        assert ours == pytest.approx(sigma, abs=1e-6)  # it violates them least ...
+        worst = max(_excess(u, h) for h in soft)
+        assert out.slack == pytest.approx(max(worst, 0.0), abs=1e-9)  # ... as it reports
+    # Nearest the controller's command among those that violate no more than that: quadprog's
+    # optimum of the set relaxed by it, if notably nearer, must violate more (checked exactly
+    # here: where lines are nearly parallel, its rounding moves its point a long way).
+    relaxed = hard + [
+        (ax, ay, b + wk * math.hypot(ax, ay) * max(ours, 0.0))
+        for (ax, ay, b), wk in zip(soft, weights)
+    ]
+    best = _quadprog(u0, relaxed)
+    if best is not None and math.dist(u0, best) < math.dist(u0, u) - 1e-7:
+        theirs = max(_excess(best, h) / wk for h, wk in zip(soft, weights))
+        assert max(_excess(best, h) for h in hard) > 1e-12 or theirs > max(ours, 0.0) + 1e-12
     if not out.active:
         assert (out.v, out.w) == (v, w)
+        assert max((_excess(u0, h) for h in soft), default=-math.inf) <= 1e-9
+    else:
+        assert math.dist(u0, u) > 0.0 or (out.v, out.w) != (v, w)
+    # binds: whether a command is on (or beyond) some contact's line, by 1e-3 relative (the
+    # band around it is left out: the oracle keeps constraints the filter prunes).
+    for cv, cw in ((v, w), (out.v, out.w)):
+        uc = (c * cv - lk * s * cw, s * cv + lk * c * cw)
+        rel = [
+            (ax * uc[0] + ay * uc[1] - b) / (1.0 + abs(b)) for ax, ay, b in soft
+        ]
+        worst = max(rel, default=-math.inf)
+        if worst >= -0.5e-3:
+            assert f.binds(cv, cw, *args)
+        elif worst < -2e-3:
+            assert not f.binds(cv, cw, *args)
