@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 from fleet.control.qp import HalfPlane, least_violation, nearest_feasible
 
 num = st.floats(min_value=-5.0, max_value=5.0, allow_nan=False, allow_infinity=False)
+HIGHS_TIGHT = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
 half_planes = st.lists(st.tuples(num, num, num), min_size=1, max_size=12)
 
 
@@ -115,6 +116,12 @@ def _box(theta: float, v_max: float, lateral: float) -> list[HalfPlane]:
     st.lists(st.tuples(num, num, num), min_size=1, max_size=7),
     st.lists(st.sampled_from([1.0, 0.1]), min_size=7, max_size=7),
 )
+@example(  # a 6.1e-5 rad wedge: 1e-9 of relaxation moves its corner 3.3e-5 nearer u0
+    (0.0, 1.0), 0.0, [(1.0, 0.0, 0.0), (-1.0, 6.1e-05, 0.0)], [1.0] * 7
+)
+@example(  # infeasible by 2e-7 only: HiGHS's default tolerance calls it feasible
+    (0.0, 0.0), 0.0, [(3.0, 0.0, -1.192092896e-07), (-2.0, 0.0, 0.0)], [0.1] * 7
+)
 def test_least_violation_agrees_with_linprog_and_quadprog(
     u0: tuple[float, float], theta: float, soft: list[HalfPlane], weights: list[float]
 ) -> None:
@@ -132,8 +139,13 @@ def test_least_violation_agrees_with_linprog_and_quadprog(
         [ax, ay, -w * math.hypot(ax, ay)] for (ax, ay, _), w in zip(soft, weights, strict=True)
     ]
     rhs = [b for _, _, b in hard] + [b for _, _, b in soft]
+    # HiGHS's default feasibility tolerance (1e-7) reads a sigma of 2e-7 as 0: tightened.
     lp = scipy.optimize.linprog(
-        [0.0, 0.0, 1.0], A_ub=rows, b_ub=rhs, bounds=[(None, None), (None, None), (0.0, None)]
+        [0.0, 0.0, 1.0],
+        A_ub=rows,
+        b_ub=rhs,
+        bounds=[(None, None), (None, None), (0.0, None)],
+        options=HIGHS_TIGHT,
     )
     assert lp.status == 0
     assert sigma == pytest.approx(lp.fun, abs=1e-7)
@@ -142,15 +154,28 @@ def test_least_violation_agrees_with_linprog_and_quadprog(
         assert ax * x + ay * y <= b + 1e-8
     for (ax, ay, b), w in zip(soft, weights, strict=True):
         assert ax * x + ay * y <= b + w * math.hypot(ax, ay) * sigma + 1e-7 * (1.0 + abs(b))
-    # 2. Nearest u0 among those: quadprog on the problem relaxed by that sigma, and KKT.
+    # 2. Nearest u0 among those: quadprog on the problem relaxed by exactly what ours violates,
+    # and KKT. Where two lines are nearly parallel, a hair of relaxation (or of quadprog's own
+    # tolerance) opens their wedge a long way (6.1e-5 rad: 1e-9 moves the corner by 3e-5), so
+    # a point of quadprog's notably nearer u0 must be one that violates more, checked exactly.
+    ours = max(
+        0.0,
+        *(
+            (ax * x + ay * y - b) / (w * math.hypot(ax, ay))
+            for (ax, ay, b), w in zip(soft, weights, strict=True)
+        ),
+    )
     relaxed = hard + [
-        (ax, ay, b + w * math.hypot(ax, ay) * (sigma + 1e-9))
+        (ax, ay, b + w * math.hypot(ax, ay) * ours)
         for (ax, ay, b), w in zip(soft, weights, strict=True)
     ]
     theirs = _quadprog(u0, relaxed)
     if theirs is not None:  # None only at a single point, to quadprog's tolerance
         best = math.dist(u0, (float(theirs[0]), float(theirs[1])))
-        assert math.dist(u0, (x, y)) <= best + 1e-6 * (1.0 + best)
+        if math.dist(u0, (x, y)) > best + 1e-6 * (1.0 + best):
+            tx, ty = float(theirs[0]), float(theirs[1])
+            outside = max((ax * tx + ay * ty - b) / math.hypot(ax, ay) for ax, ay, b in relaxed)
+            assert outside > 1e-12, "a point nearer u0 violates no more than ours"
     gap = np.array([u0[0] - x, u0[1] - y])
     touching = [(ax, ay) for ax, ay, b in relaxed if ax * x + ay * y >= b - 1e-7 * (1.0 + abs(b))]
     if touching:

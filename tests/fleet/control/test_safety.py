@@ -162,7 +162,7 @@ def test_a_target_walking_at_a_stopped_robot_against_a_wall_is_fled() -> None:
 class Scene(NamedTuple):
     robots: list[tuple[float, float, float]]
     radii: list[float]
-    index: int
+    me: int  # the filtered robot
     limits: tuple[float, float]  # v_max, w_max of robot ``index``
     present: list[bool] | None
     targets: list[tuple[float, ...]]
@@ -237,7 +237,7 @@ def scenes(draw: st.DrawFn) -> Scene:
 def _oracle(scene: Scene) -> tuple[list[HalfPlane], list[HalfPlane], list[float]]:
     """The actuator limits, and every contact's half-plane ``a . u <= b`` on the look-ahead
     velocity with its weight (a robot pair 1, any other body 0.1), from the geometry."""
-    p, i = scene.params, scene.index
+    p, i = scene.params, scene.me
     g, lk, m = p.gamma, p.lookahead, p.margin
     x, y, th = scene.robots[i]
     c, s = math.cos(th), math.sin(th)
@@ -308,32 +308,35 @@ def _excess(u: tuple[float, float], h: HalfPlane) -> float:
 @given(scenes())
 def test_the_filtered_command_is_the_oracles_nearest_safe_command(scene: Scene) -> None:
     v_max, w_max = scene.limits
-    f = SafetyFilter(scene.params, scene.radii, scene.index, v_max, w_max)
+    f = SafetyFilter(scene.params, scene.radii, scene.me, v_max, w_max)
     v, w = scene.command
     args = (scene.robots, scene.targets, scene.present, scene.ghosts, scene.target_speeds)
     out = f(v, w, *args)
     assert abs(out.v) <= v_max
     assert abs(out.w) <= w_max
     lk = scene.params.lookahead
-    th = scene.robots[scene.index][2]
+    th = scene.robots[scene.me][2]
     c, s = math.cos(th), math.sin(th)
     u0 = (c * v - lk * s * w, s * v + lk * c * w)
     u = (c * out.v - lk * s * out.w, s * out.v + lk * c * out.w)
     hard, soft, weights = _oracle(scene)
     # The least weighted violation sigma* of the contacts within the limits, by HiGHS.
     rows = [[ax, ay, 0.0] for ax, ay, _ in hard]
-    rows += [[ax, ay, -wk * math.hypot(ax, ay)] for (ax, ay, _), wk in zip(soft, weights)]
+    rows += [
+        [ax, ay, -wk * math.hypot(ax, ay)] for (ax, ay, _), wk in zip(soft, weights, strict=True)
+    ]
     lp = scipy.optimize.linprog(
         [0.0, 0.0, 1.0],
         A_ub=rows,
         b_ub=[h[2] for h in hard + soft],
         bounds=[(None, None), (None, None), (0.0, None)],
+        options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10},
     )
     assert lp.status == 0
     sigma = float(lp.fun)
     for h in hard:
         assert _excess(u, h) <= 1e-9
-    ours = max((_excess(u, h) / wk for h, wk in zip(soft, weights)), default=-math.inf)
+    ours = max((_excess(u, h) / wk for h, wk in zip(soft, weights, strict=True)), default=-math.inf)
     if not out.infeasible:
         event("feasible, changed" if out.active else "feasible, untouched")
         assert sigma <= 1e-7  # the oracle finds a command that meets every constraint too
@@ -350,11 +353,11 @@ def test_the_filtered_command_is_the_oracles_nearest_safe_command(scene: Scene) 
     # here: where lines are nearly parallel, its rounding moves its point a long way).
     relaxed = hard + [
         (ax, ay, b + wk * math.hypot(ax, ay) * max(ours, 0.0))
-        for (ax, ay, b), wk in zip(soft, weights)
+        for (ax, ay, b), wk in zip(soft, weights, strict=True)
     ]
     best = _quadprog(u0, relaxed)
     if best is not None and math.dist(u0, best) < math.dist(u0, u) - 1e-7:
-        theirs = max(_excess(best, h) / wk for h, wk in zip(soft, weights))
+        theirs = max(_excess(best, h) / wk for h, wk in zip(soft, weights, strict=True))
         assert max(_excess(best, h) for h in hard) > 1e-12 or theirs > max(ours, 0.0) + 1e-12
     if not out.active:
         assert (out.v, out.w) == (v, w)
@@ -365,9 +368,7 @@ def test_the_filtered_command_is_the_oracles_nearest_safe_command(scene: Scene) 
     # band around it is left out: the oracle keeps constraints the filter prunes).
     for cv, cw in ((v, w), (out.v, out.w)):
         uc = (c * cv - lk * s * cw, s * cv + lk * c * cw)
-        rel = [
-            (ax * uc[0] + ay * uc[1] - b) / (1.0 + abs(b)) for ax, ay, b in soft
-        ]
+        rel = [(ax * uc[0] + ay * uc[1] - b) / (1.0 + abs(b)) for ax, ay, b in soft]
         worst = max(rel, default=-math.inf)
         if worst >= -0.5e-3:
             assert f.binds(cv, cw, *args)
