@@ -42,6 +42,19 @@ def test_a_neighbour_within_reach_adds_its_constraint() -> None:
     assert len(f.constraints([(0.0, 0.0, 0.0), (0.85, 0.0, 0.0)], [(9.0, 9.0)])) == 4
 
 
+def test_constraints_leave_out_an_absent_robot_and_use_a_targets_own_speed() -> None:
+    f = _filter(2)
+    robots = [(0.0, 0.0, 0.0), (0.7, 0.0, 0.0)]
+    assert len(f.constraints(robots, [(9.0, 9.0)], present=[True, False])) == 4
+    # A target 0.7 m ahead: its bound is gamma h - 2 rho v_t, with rho = 0.65 m from the
+    # look-ahead point and v_t its own speed (0.1 m/s) rather than the assumed 0.3.
+    contact = R + f.params.margin + f.params.lookahead + f.params.target_radius
+    h = 0.65**2 - contact**2
+    for speeds, vt in ((None, 0.3), ([0.1], 0.1)):
+        planes = f.constraints([(0.0, 0.0, 0.0)], [(0.7, 0.0)], target_speeds=speeds)
+        assert planes[-1] == pytest.approx((1.3, 0.0, f.params.gamma * h - 2 * 0.65 * vt))
+
+
 def _run_pair(steps: int, heading_b: float, drive_b: bool) -> float:
     """Two robots driven straight at each other (or at a parked one); smallest gap seen."""
     fa, fb = _filter(2, 0), _filter(2, 1)
