@@ -208,3 +208,15 @@ def test_the_lighter_weight_gives_way_less() -> None:
 def test_least_violation_names_a_bad_weight() -> None:
     with pytest.raises(ValueError, match="weights"):
         least_violation((0.0, 0.0), _box(0.0, 0.26, 0.09), [(1.0, 0.0, -1.0)], [0.0])
+
+
+def test_least_violation_names_a_count_mismatch() -> None:
+    with pytest.raises(ValueError, match="2 weights for 1 constraints"):
+        least_violation((0.0, 0.0), _box(0.0, 0.26, 0.09), [(1.0, 0.0, -1.0)], [1.0, 1.0])
+
+
+def test_a_feasible_problems_least_violation_is_exactly_its_nearest_point() -> None:
+    # Not the nearest point of the problem relaxed by a hair (as an infeasible one's is).
+    u0, hard, soft = (0.5, 0.3), _box(0.4, 0.26, 0.09), [(1.0, 0.2, 0.1), (0.3, -1.0, 0.02)]
+    out = least_violation(u0, hard, soft, [1.0, 0.1])
+    assert out == (nearest_feasible(u0, [*hard, *soft]), 0.0)
