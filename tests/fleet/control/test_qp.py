@@ -220,3 +220,13 @@ def test_a_feasible_problems_least_violation_is_exactly_its_nearest_point() -> N
     u0, hard, soft = (0.5, 0.3), _box(0.4, 0.26, 0.09), [(1.0, 0.2, 0.1), (0.3, -1.0, 0.02)]
     out = least_violation(u0, hard, soft, [1.0, 0.1])
     assert out == (nearest_feasible(u0, [*hard, *soft]), 0.0)
+
+
+def test_a_soft_constraint_with_a_zero_normal_bounds_the_slack_from_below() -> None:
+    # Two bodies at one point: 0 <= -0.5 holds for no u; by its weight 0.5 it needs
+    # sigma >= 1, under which the other constraint (u_x <= -0.1 + sigma) lets u0 through.
+    soft = [(0.0, 0.0, -0.5), (1.0, 0.0, -0.1)]
+    out = least_violation((0.1, 0.05), _box(0.0, 0.26, 0.09), soft, [0.5, 1.0])
+    assert out is not None
+    assert out[0] == pytest.approx((0.1, 0.05))
+    assert out[1] == pytest.approx(1.0)
