@@ -146,6 +146,15 @@ def test_conflicting_constraints_violate_least_and_keep_the_turn() -> None:
     assert out.slack == pytest.approx(-f.params.gamma * (rho**2 - contact**2) / 2 / (2 * rho))
 
 
+def test_two_robots_at_one_point_keep_the_command_and_report_the_conflict() -> None:
+    # Their pair constraint has no normal (0 <= gamma h / 2 < 0): no command helps, so the
+    # controller's goes out, flagged infeasible, and the slack (over constraints with a
+    # normal) is 0 rather than a division by zero.
+    f = _filter(2)
+    out = f(0.2, 0.5, [(0.0, 0.0, 0.3), (0.0, 0.0, 0.3)], [(9.0, 9.0)])
+    assert out == (0.2, 0.5, True, True, 0.0)
+
+
 def test_a_target_walking_at_a_stopped_robot_against_a_wall_is_fled() -> None:
     # The controller says: stand. A target walks at 0.08 m/s straight at the robot, whose back
     # is 0.2 m from a wall; the filter assumes every target may move at 0.3 m/s, faster than
