@@ -7,7 +7,7 @@ import itertools
 from typing import NamedTuple
 
 import pytest
-from hypothesis import example, given, settings
+from hypothesis import event, example, given, settings
 from hypothesis import strategies as st
 
 from fleet.wire.messages import Command, EStop
@@ -62,6 +62,21 @@ def test_a_go_for_another_robot_does_not_arm() -> None:
     assert (g.armed, g.estop_seq) == (False, -1)
     g.on_estop(estop(6, engaged=False, robots=["r2", "r1"]), 0.0)
     assert (g.armed, g.estop_seq) == (True, 6)
+
+
+def test_an_estop_for_another_robot_leaves_this_one_driving() -> None:
+    """A stop naming r2 only (or r2 and r3) changes nothing for r1: no output, still armed,
+    the same seq, and its next command drives; a stop naming r1 among others stops it."""
+    g = armed_guard()
+    assert g.on_command(cmd(1), 0.1) == ToBase(0.1, 0.2, 1, 0.02, "")
+    assert g.on_estop(estop(5, engaged=True, robots=["r2"]), 0.12) is None
+    assert g.on_estop(estop(6, engaged=True, robots=["r2", "r3"]), 0.13) is None
+    assert (g.armed, g.estopped, g.estop_seq, g.ignored_estops) == (True, False, 1, 0)
+    assert g.tick(0.13) is None  # nothing to send: the command still drives, no stop
+    assert g.on_command(cmd(2), 0.15) == ToBase(0.1, 0.2, 2, 0.04, "")
+    out = g.on_estop(estop(7, engaged=True, robots=["r2", "r1"]), 0.16)
+    assert out is not None
+    assert (out.zero, g.armed, g.estop_seq) == ("estopped", False, 7)
 
 
 def test_the_agent_going_away_zeroes_at_once_even_inside_the_slot() -> None:
@@ -235,7 +250,10 @@ def test_a_stop_inside_the_slot_answers_the_waiting_command() -> None:
 def test_the_final_zero_says_stopping() -> None:
     g = armed_guard()
     g.on_command(cmd(1), 1.0)
-    assert g.on_stop(1.001) == ToBase(0.0, 0.0, -1, 0.02, "stopping")
+    assert g.on_command(cmd(2), 1.001) is None  # waits for the slot
+    assert g.on_stop(1.002) == ToBase(0.0, 0.0, -1, 0.04, "stopping")
+    assert g.tick(1.0 + GAP) is None  # the waiting command never goes out after it
+    assert g.wake_at() == pytest.approx(1.002 + HEARTBEAT)
 
 
 def test_the_state_reports_what_the_guard_holds() -> None:
@@ -246,6 +264,16 @@ def test_the_state_reports_what_the_guard_holds() -> None:
     s = g.state(sent=123.0)
     assert (s.robot, s.armed, s.estop_seq, s.zero, s.agent_alive) == ("r1", True, 1, "", True)
     assert (s.v, s.w, s.forwarded, s.dropped, s.excess, s.sent) == (0.07, 0.2, 2, 1, 0, 123.0)
+    assert (s.why, s.zeros, s.link, s.clamped, s.refused) == (
+        "go",
+        4,
+        True,
+        0,
+        0,
+    )  # zeros: started, agent, go, malformed
+    g.on_command(cmd(3), 2.001)
+    g.on_command(cmd(4), 2.002)  # replaces 3 in the slot
+    assert g.state().excess == 1
 
 
 def test_bad_rate_or_timeout_is_refused() -> None:
@@ -259,14 +287,44 @@ def test_bad_rate_or_timeout_is_refused() -> None:
 
 Event = tuple[str, float, int]  # kind, time step (s), a number
 
+TARGETS: list[list[str]] = [["r1"], [], ["r3", "r1"], ["r2"], ["r3"], ["r2", "r3"], ["r2"], ["r4"]]
+"""The robots an e-stop event names, by its number: r1 alone, every robot, r1 among others, or
+(five in eight) only others (the guard is r1's)."""
+ARMED_START: list[Event] = [("alive", 0.0, 0), ("go", 0.0, 1), ("cmd", GAP, 0)]
+"""The agent up, a go for every robot, and a command a slot later: it drives at once."""
 
-events = st.lists(
+
+def names_r1(k: int) -> bool:
+    return not TARGETS[k] or "r1" in TARGETS[k]
+
+
+body = st.lists(
     st.tuples(
-        st.sampled_from(["cmd", "cmd", "cmd", "bad", "tick", "alive", "gone", "stop", "go"]),
+        st.sampled_from(
+            [
+                "cmd",
+                "cmd",
+                "cmd",
+                "cmd",
+                "bad",
+                "tick",
+                "tick",
+                "alive",
+                "gone",
+                "stop",
+                "stop",
+                "go",
+            ]
+        ),
         st.floats(min_value=0.0, max_value=0.05),
-        st.integers(min_value=0, max_value=3),
+        st.integers(min_value=0, max_value=len(TARGETS) - 1),
     ),
+    min_size=8,  # hypothesis draws lists of min_size + 5 on average at least: 13 at 0
     max_size=200,
+)
+# Three streams in four start armed and driving.
+events = st.builds(
+    lambda start, rest: [*start, *rest], st.sampled_from([ARMED_START] * 3 + [[]]), body
 )
 
 
@@ -279,15 +337,27 @@ class Sent(NamedTuple):
     repeat: bool  # a heartbeat
 
 
-def run(stream: list[Event]) -> tuple[Guard, list[Sent], dict[int, float]]:
-    """Feed ``stream`` to a guard: the guard, every output, and each command's v by frame."""
+class Run(NamedTuple):
+    guard: Guard
+    outs: list[Sent]  # every output
+    fed: dict[int, float]  # each command's v by frame
+    armed: list[tuple[bool, bool]]  # after each event: (the guard's armed, the model's)
+    others_driving: int  # e-stops and goes naming only others that came while it drove
+
+
+def run(stream: list[Event]) -> Run:
+    """Feed ``stream`` to a guard of r1. The model beside it: r1 is armed when the last e-stop
+    event naming it (or every robot) was a go; one naming only others changes nothing."""
     g = Guard("r1", rate=RATE, timeout=0.25, start=0.0)
     outs: list[Sent] = []
     fed: dict[int, float] = {}
+    armed: list[tuple[bool, bool]] = []
+    model = False
+    others_driving = 0
     now, seq, frame, repeats = 0.0, 0, 0, 0
     for kind, dt, k in stream:
         now += dt
-        out: ToBase | None
+        out: ToBase | None = None
         if kind == "cmd":
             frame += 1
             fed[frame] = 0.01 * (k + 1)
@@ -298,13 +368,17 @@ def run(stream: list[Event]) -> tuple[Guard, list[Sent], dict[int, float]]:
             out = g.tick(now)
         elif kind in ("alive", "gone"):
             out = g.on_agent(kind == "alive", now)
-        else:
+        elif kind in ("stop", "go"):
             seq += 1
-            out = g.on_estop(estop(seq, engaged=kind == "stop", robots=[] if k else ["r1"]), now)
+            others_driving += not names_r1(k) and g.zero == "" and g.forwarded > 0
+            out = g.on_estop(estop(seq, engaged=kind == "stop", robots=TARGETS[k]), now)
+            model = kind == "go" if names_r1(k) else model
+        # "wait": time passes, nothing happens
         if out is not None:
             outs.append(Sent(now, out, kind, g.armed, g.agent_alive, g.repeats > repeats))
         repeats = g.repeats
-    return g, outs, fed
+        armed.append((g.armed, model))
+    return Run(g, outs, fed, armed, others_driving)
 
 
 @settings(max_examples=300, deadline=None)
@@ -312,7 +386,12 @@ def run(stream: list[Event]) -> tuple[Guard, list[Sent], dict[int, float]]:
 def test_nothing_drives_unless_armed_with_an_agent_and_a_good_command(
     stream: list[Event],
 ) -> None:
-    g, outs, fed = run(stream)
+    g, outs, fed, armed, others_driving = run(stream)
+    drives = any(not sent.out.zero for sent in outs)
+    event("drives" if drives else "never drives")
+    others = any(kind in ("stop", "go") and not names_r1(k) for kind, _, k in stream)
+    event("an e-stop or go names only other robots" if others else "none names only others")
+    event("one of them came while it drove" if others_driving else "none came while it drove")
     for sent in outs:
         if sent.out.zero:
             assert (sent.out.v, sent.out.w) == (0.0, 0.0)
@@ -320,7 +399,22 @@ def test_nothing_drives_unless_armed_with_an_agent_and_a_good_command(
             assert sent.armed
             assert sent.agent
             assert sent.out.v == fed[sent.out.frame_seq]
+    assert all(guard == model for guard, model in armed), armed
     assert not (g.armed and g.estopped)
+
+
+@settings(max_examples=300, deadline=None)
+@given(events)
+def test_an_estop_or_go_naming_only_other_robots_changes_nothing(stream: list[Event]) -> None:
+    """The same stream with every e-stop and go that names only other robots turned into time
+    passing gives the very same outputs, at the same times."""
+    _, outs, _, _, _ = run(stream)
+    mine = [
+        (("wait", dt, k) if kind in ("stop", "go") and not names_r1(k) else (kind, dt, k))
+        for kind, dt, k in stream
+    ]
+    _, outs_mine, _, _, _ = run(mine)
+    assert [(s.at, s.out) for s in outs] == [(s.at, s.out) for s in outs_mine]
 
 
 @settings(max_examples=300, deadline=None)
@@ -328,7 +422,7 @@ def test_nothing_drives_unless_armed_with_an_agent_and_a_good_command(
 @example([("alive", 0.0, 0), ("go", 0.0, 0), ("cmd", 0.0, 0), ("tick", 0.0, 0)])  # back to driving
 @example([("alive", 0.0, 0), ("go", 0.0, 0), ("bad", 0.0, 0), ("tick", 0.0, 0)])  # zero to zero
 def test_outputs_keep_the_gap_except_for_stops_and_state_changes(stream: list[Event]) -> None:
-    _, outs, _ = run(stream)
+    _, outs, _, _, _ = run(stream)
     last: Sent | None = None
     for sent in outs:
         stop = sent.out.zero != "" and (last is None or last.out.zero == "")
@@ -343,7 +437,7 @@ def test_outputs_keep_the_gap_except_for_stops_and_state_changes(stream: list[Ev
 def test_a_heartbeat_comes_only_after_a_missed_period_and_only_from_the_clock(
     stream: list[Event],
 ) -> None:
-    _, outs, _ = run(stream)
+    _, outs, _, _, _ = run(stream)
     for last, sent in itertools.pairwise(outs):
         if sent.repeat:
             assert sent.kind == "tick"
@@ -354,7 +448,7 @@ def test_a_heartbeat_comes_only_after_a_missed_period_and_only_from_the_clock(
 @settings(max_examples=300, deadline=None)
 @given(events)
 def test_frames_go_out_in_order_and_only_fed_ones(stream: list[Event]) -> None:
-    g, outs, fed = run(stream)
+    g, outs, fed, _, _ = run(stream)
     frames = [s.out.frame_seq for s in outs if s.out.frame_seq >= 0]
     assert frames == sorted(frames)
     assert set(frames) <= set(fed)

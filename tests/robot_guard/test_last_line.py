@@ -108,6 +108,60 @@ def test_the_link_back_re_arms_under_the_same_go() -> None:
     assert out.zero == ""
 
 
+def test_a_second_gap_while_the_link_comes_back_starts_the_relink_afresh() -> None:
+    """Heard for less than RELINK, then nothing for longer than the link timeout (a second
+    freeze): the heartbeats before the gap do not count, the link comes back RELINK s after."""
+    g = linked_guard()
+    g.tick(1.0)  # the link went
+    beats(g, latch(go(10)), 2.0, 2.1)
+    assert not g.link
+    g.on_latch(latch(go(10)), 3.0)  # 0.85 s without a heartbeat
+    assert not g.link
+    beats(g, latch(go(10)), 3.05, 3.0 + RELINK)
+    assert (g.link, g.armed) == (True, True)
+
+
+def test_a_gap_of_exactly_the_link_timeout_is_no_gap_while_the_link_comes_back() -> None:
+    """As for the deadman (a loss only past ``link_timeout``), so for the relink window."""
+    g = linked_guard()
+    g.tick(1.0)
+    g.on_latch(latch(go(10)), 2.0)
+    g.on_latch(latch(go(10)), 2.0 + LINK)  # exactly LINK later: the window holds
+    assert (g.link, g.armed) == (True, True)
+
+
+def test_the_link_comes_back_at_relink_s_not_one_heartbeat_later() -> None:
+    g = Guard("r1", rate=RATE, start=0.0, link_timeout=0.1)
+    g.on_estop(go(10), 0.0)
+    g.on_latch(latch(go(10)), 0.0)
+    g.tick(0.15)  # the link went
+    for t in (0.25, 0.3, 0.35, 0.4):
+        g.on_latch(latch(go(10)), t)
+    assert not g.link
+    g.on_latch(latch(go(10)), 0.45)  # exactly RELINK after 0.25
+    assert (0.45 - 0.25, g.link) == (RELINK, True)
+
+
+def test_a_stop_from_the_latch_goes_out_at_once_after_a_zero() -> None:
+    """A change of the e-stop never waits for the slot, even when the base is at zero."""
+    g = linked_guard()
+    assert g.tick(1.0) is not None  # the link's zero, at 1.0
+    out = g.on_latch(latch(go(10), stop(20)), 1.001)
+    assert out is not None
+    assert (out.zero, g.estop_seq) == ("estopped", 20)
+
+
+def test_a_frame_heard_after_the_link_timeout_zeroes_at_once() -> None:
+    """Every event checks the deadman first, a mocap frame too; inside the slot of the last
+    output (a zero: no stop that would go out anyway), and the clock runs on after it."""
+    g = linked_guard()
+    assert g.on_command(None, 0.495) is not None  # a malformed zero at 0.495
+    out = g.on_frame(1, 0.02, 0.501)
+    assert out is not None
+    assert (out.zero, g.link, g.armed) == ("link", False, False)
+    assert g.tick(0.501 + 0.04) is not None  # its heartbeat, a missed period later
+
+
 def test_a_stop_missed_during_the_cut_is_applied_from_the_latch() -> None:
     g = linked_guard()
     g.tick(1.0)
@@ -131,7 +185,7 @@ def test_a_go_missed_during_the_cut_does_not_arm() -> None:
     g.tick(1.0)
     beats(g, latch(go(30)), 2.0, 2.0 + RELINK)  # a newer go this guard never confirmed
     assert (g.link, g.armed, g.zero) == (True, False, "disarmed")
-    assert "a new fleet go arms it" in g.why
+    assert g.why == "link lost; latch now at seq 30: a new fleet go arms it"
 
 
 def test_an_empty_latch_after_a_router_restart_does_not_arm() -> None:
@@ -139,6 +193,7 @@ def test_an_empty_latch_after_a_router_restart_does_not_arm() -> None:
     g.tick(1.0)
     beats(g, latch(), 2.0, 2.0 + RELINK)
     assert (g.link, g.armed) == (True, False)
+    assert g.why == "link lost; the latch holds no go for it: a new fleet go arms it"
 
 
 def test_the_latch_never_arms_a_guard_that_was_not_armed() -> None:
@@ -216,7 +271,7 @@ def frame_guard() -> Guard:
 
 def test_a_command_ahead_of_the_frames_is_refused_and_changes_nothing() -> None:
     g = frame_guard()
-    g.on_frame(100, 2.0, 0.0)
+    assert g.on_frame(100, 2.0, 0.0) is None  # a frame alone sends nothing
     driving = g.on_command(cmd(100, stamp=2.0), 0.01)
     assert driving is not None
     assert driving.zero == ""
