@@ -10,6 +10,7 @@ import os
 import signal
 import time
 from collections.abc import Iterator, Sequence
+from functools import partial
 
 import msgspec
 import pytest
@@ -56,7 +57,7 @@ class Rig:
         return guard
 
     def query(self) -> GuardState | None:
-        for reply in self.bus.get(keys.all_guards(self.fleet), timeout=0.5):
+        for reply in self.bus.get(keys.guard(self.fleet, ROBOT), timeout=0.5):  # r1 only
             if reply.ok is not None:
                 return msgspec.msgpack.decode(reply.ok.payload.to_bytes(), type=GuardState)
         return None
@@ -165,6 +166,44 @@ def test_no_command_for_the_timeout_gives_zero(rig: Rig) -> None:
         assert rig.state().zero == "timeout"
 
 
+@pytest.mark.parametrize("hosted", [[], ["--robot", "r2"]], ids=["alone", "hosted"])
+def test_the_timeout_flag_sets_how_long_a_command_drives(
+    spawn: Spawn, router: str, bus: zenoh.Session, fleet_name: str, hosted: list[str]
+) -> None:
+    """``robot-guard --timeout 0.05`` zeroes its base 0.05 s after the last command (the
+    default is 0.25 s); when it does, one with ``--timeout 3`` (the positive control, given a
+    last command at the same time) still drives, and it zeroes only 3 s after its own. Alone,
+    and hosted with r2's guard in one process (robot_guard/host.py)."""
+    short = Rig(spawn, router, bus, f"{fleet_name}-short", ["--timeout", "0.05", *hosted])
+    long = Rig(spawn, router, bus, f"{fleet_name}-long", ["--timeout", "3", *hosted])
+    try:
+        with arm_with_agent(long), arm_with_agent(short):
+            short.cmd(900)
+            long.cmd(900)
+            wait_until(
+                lambda: None not in (answered(short, 900), answered(long, 900)),
+                10.0,
+                "both bases to get frame 900",
+            )
+            short_at, long_at = answered(short, 900), answered(long, 900)
+            assert short_at is not None
+            assert long_at is not None
+            took_short = short.wait_zero_after(short_at, "the short timeout's zero")
+            zeroed = short_at + took_short
+            assert long.first_zero_after(long_at) is None  # still driving then
+            wait_until(lambda: long.drives(zeroed), 10.0, "the long one's base to drive on")
+            took_long = long.wait_zero_after(long_at, "the long timeout's zero")
+            print(f"--timeout 0.05 -> zero {took_short * 1e3:.0f} ms, 3 -> {took_long:.2f} s")
+            # Each from the base's first answer to frame 900 (a slot or more after the guard
+            # got it): a zero comes a little less than the timeout after it, never much less.
+            assert 0.0 < took_short <= 0.05 + BOUND_S
+            assert 3.0 - BOUND_S <= took_long <= 3.0 + 1.0
+            assert (short.state().zero, long.state().zero) == ("timeout", "timeout")
+    finally:
+        short.close()
+        long.close()
+
+
 def test_a_malformed_command_gives_zero_and_is_counted(rig: Rig) -> None:
     with arm_with_agent(rig):
         at = time.time()
@@ -199,9 +238,32 @@ def test_an_estop_zeroes_within_the_bound_is_latched_and_a_go_releases_it(rig: R
         wait_until(driving, 10.0, "the base to drive again")
 
 
+def answered(rig: Rig, k: int) -> float | None:
+    """The wall time the base first got frame ``k``'s answer, or None."""
+    return min((t for t, c in rig.commands() if c.frame_seq == k), default=None)
+
+
+def answers_after(rig: Rig, count: int) -> list[Command]:
+    """Commands put one by one until the base has answered ``count`` of them (each answer
+    waited for before the next command is put): those answers."""
+    answers: list[Command] = []
+    for k in range(10_001, 10_001 + count):
+        rig.cmd(k)
+        wait_until(partial(lambda k: answered(rig, k) is not None, k), 10.0, f"frame {k}")
+        answers.extend(c for _, c in rig.commands() if c.frame_seq == k)
+    return answers
+
+
 def test_an_estop_for_another_robot_does_nothing(rig: Rig) -> None:
     with arm_with_agent(rig):
+        seq = rig.state().estop_seq
         rig.estop(engaged=True, robots=("r2",))
+        # The commands after the stop for r2 still drive r1 (a guard that obeyed it would
+        # answer each with an "estopped" zero that keeps its frame).
+        answers = answers_after(rig, 5)
+        assert [(c.v, c.w) for c in answers] == [(0.1, 0.2)] * len(answers), answers
+        state = rig.state()
+        assert (state.armed, state.zero, state.estop_seq) == (True, "", seq)
         rig.estop(engaged=False, robots=("r2",))
         seq = rig.state().estop_seq
         rig.estop(engaged=True, robots=("r2", ROBOT))
