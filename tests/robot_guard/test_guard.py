@@ -105,6 +105,7 @@ def test_no_command_for_the_timeout_zeroes() -> None:
     out = g.tick(1.25)
     assert out is not None
     assert (out.v, out.w, out.zero, out.frame_seq) == (0.0, 0.0, "timeout", -1)
+    assert g.wake_at() == pytest.approx(1.25 + HEARTBEAT)  # not the timeout that passed
 
 
 def test_an_idle_guard_repeats_its_output_after_each_missed_period() -> None:
@@ -176,6 +177,15 @@ def test_the_timeout_deadline_is_a_wake_up() -> None:
     g.on_estop(estop(1, engaged=False), 0.0)
     g.on_command(cmd(1), 10.0)
     assert g.wake_at() == pytest.approx(10.25)
+
+
+def test_the_agent_coming_back_inside_the_slot_goes_out_at_once() -> None:
+    """A change of the agent's liveliness never waits, even from one zero to another."""
+    g = armed_guard()
+    assert g.on_agent(False, 1.0) is not None
+    out = g.on_agent(True, 1.001)
+    assert out is not None
+    assert (out.zero, g.agent_alive) == ("timeout", True)
 
 
 def test_a_malformed_command_zeroes_and_is_counted() -> None:

@@ -5,13 +5,14 @@ limits, and the commands that run ahead of the frames."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
 from fleet.wire.messages import Command, EStop, Latch
-from robot_guard.guard import RELINK, Guard
+from robot_guard.guard import HEARTBEAT_PERIODS, RELINK, Guard, ToBase
 
 RATE = 50.0
 LINK = 0.5  # s, the deadman's timeout in these tests
@@ -54,6 +55,7 @@ def beats(g: Guard, held: Latch, start: float, end: float, period: float = 0.05)
 def test_with_the_latch_heard_an_armed_guard_drives() -> None:
     g = linked_guard()
     beats(g, latch(go(10)), 0.05, 1.0)
+    assert (g.why, g.link, g.links_lost) == ("go", True, 0)  # the go's, nothing lost
     out = g.on_command(cmd(50), 1.0)
     assert out is not None
     assert (out.v, out.zero) == (0.1, "")
@@ -70,6 +72,48 @@ def test_no_latch_for_the_link_timeout_zeroes_and_disarms_from_the_clock() -> No
     assert (out.v, out.w, out.zero) == (0.0, 0.0, "link")
     assert (g.armed, g.link, g.links_lost) == (False, False, 1)
     assert "link lost" in g.why
+
+
+def test_the_deadman_is_a_wake_up() -> None:
+    g = Guard("r1", rate=1.0, start=0.0, link_timeout=LINK)  # heartbeat after 2 s
+    g.tick(0.0)
+    g.on_latch(latch(), 0.3)
+    assert g.wake_at() == pytest.approx(0.3 + LINK)
+
+
+def deadman_guard() -> Guard:
+    """Linked, armed, frames heard; its last output a zero (malformed) at 0.495, just before
+    its deadman (the latch last heard at 0)."""
+    g = Guard("r1", rate=RATE, start=0.0, link_timeout=LINK, frame_allowance=50)
+    g.on_agent(True, 0.0)
+    g.on_estop(go(10), 0.0)
+    g.on_latch(latch(go(10)), 0.0)
+    g.on_frame(100, 2.0, 0.0)
+    assert g.on_command(None, 0.495) is not None
+    return g
+
+
+@pytest.mark.parametrize(
+    "event",
+    [
+        lambda g, t: g.on_command(cmd(987654321, stamp=2.0), t),  # refused: ahead of frames
+        lambda g, t: g.on_agent(True, t),  # no change
+        lambda g, t: g.on_estop(stop(20, ["r2"]), t),  # another robot's
+        lambda g, t: g.on_estop(go(5), t),  # older than the last applied
+        lambda g, t: g.on_frame(101, 2.02, t),
+    ],
+    ids=["refused-command", "same-agent", "other-robot-estop", "old-estop", "frame"],
+)
+def test_every_event_checks_the_deadman_first_and_zeroes_at_once(
+    event: Callable[[Guard, float], ToBase | None],
+) -> None:
+    """Even one that changes nothing else, inside the slot of the last output (a zero, so no
+    stop that would go out anyway); the clock runs on after it."""
+    g = deadman_guard()
+    out = event(g, 0.501)
+    assert out is not None
+    assert (out.v, out.w, out.zero, g.link, g.armed) == (0.0, 0.0, "link", False, False)
+    assert g.tick(0.501 + HEARTBEAT_PERIODS / RATE) is not None  # its heartbeat
 
 
 def test_a_resumed_guard_zeroes_before_it_passes_a_queued_command() -> None:
@@ -292,6 +336,27 @@ def test_a_command_a_little_ahead_of_the_frames_heard_passes() -> None:
     assert out is not None
     assert out.zero == ""
     assert g.refused == 0
+
+
+def test_the_bound_is_inclusive_and_holds_from_frame_0() -> None:
+    g = frame_guard()
+    g.on_frame(0, 2.0, 0.0)
+    passed = g.on_command(cmd(50, stamp=3.0), 0.01)  # 50 frames and 1 s ahead: the allowance
+    assert passed is not None
+    assert passed.frame_seq == 50
+    assert g.on_command(cmd(51, stamp=2.5), 0.1) is None
+    assert g.on_command(cmd(40, stamp=3.0 + 1e-9), 0.2) is None
+    assert g.refused == 2
+
+
+def test_a_turn_beyond_w_max_slows_the_speed_on_the_same_arc() -> None:
+    g = Guard("r1", rate=RATE, start=0.0, v_max=V_MAX, w_max=W_MAX)
+    g.on_agent(True, 0.0)
+    g.on_estop(go(1), 0.0)
+    out = g.on_command(cmd(1, v=0.2, w=-20.0), 0.1)  # w is the one over its limit
+    assert out is not None
+    assert out.v == pytest.approx(0.2 * W_MAX / 20.0)
+    assert out.w == pytest.approx(-W_MAX)
 
 
 def test_before_any_frame_there_is_no_bound() -> None:
