@@ -240,12 +240,23 @@ def test_a_command_inside_the_slot_waits_and_the_newest_wins() -> None:
     g = armed_guard()
     assert g.on_command(cmd(1), 1.0) is not None  # at once
     assert g.on_command(cmd(2), 1.001) is None  # waits for the slot
+    assert g.excess == 0  # waiting is no excess
     assert g.on_command(cmd(3), 1.002) is None  # replaces 2
     assert g.excess == 1
     assert g.wake_at() == pytest.approx(1.0 + GAP)
     assert g.tick(1.0 + GAP - 1e-6) is None
     assert g.tick(1.0 + GAP) == ToBase(0.1, 0.2, 3, 0.06, "")
     assert g.forwarded == 2
+    g.on_command(cmd(4), 1.0 + GAP + 0.001)
+    g.on_command(cmd(5), 1.0 + GAP + 0.002)
+    g.on_command(cmd(6), 1.0 + GAP + 0.003)
+    assert g.excess == 3  # 4 and 5 replaced
+
+
+def test_a_command_for_frame_0_keeps_its_frame_after_a_waiting_zero() -> None:
+    g = armed_guard()  # its last output at 0
+    assert g.on_command(None, 0.001) is None  # a malformed zero waits for the slot
+    assert g.on_command(cmd(0), 0.02) == ToBase(0.1, 0.2, 0, 0.0, "")
 
 
 def test_a_stop_inside_the_slot_answers_the_waiting_command() -> None:

@@ -101,8 +101,9 @@ def deadman_guard() -> Guard:
         lambda g, t: g.on_estop(stop(20, ["r2"]), t),  # another robot's
         lambda g, t: g.on_estop(go(5), t),  # older than the last applied
         lambda g, t: g.on_frame(101, 2.02, t),
+        lambda g, t: g.tick(t),  # the clock
     ],
-    ids=["refused-command", "same-agent", "other-robot-estop", "old-estop", "frame"],
+    ids=["refused-command", "same-agent", "other-robot-estop", "old-estop", "frame", "tick"],
 )
 def test_every_event_checks_the_deadman_first_and_zeroes_at_once(
     event: Callable[[Guard, float], ToBase | None],
