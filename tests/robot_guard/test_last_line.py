@@ -67,6 +67,8 @@ def test_no_latch_for_the_link_timeout_zeroes_and_disarms_from_the_clock() -> No
     assert g.wake_at() <= LINK  # the clock loop wakes for the deadman
     g.tick(0.49)  # the command's timeout, not the deadman
     assert (g.armed, g.zero) == (True, "timeout")
+    g.tick(LINK)  # exactly the link timeout: not yet
+    assert (g.armed, g.link) == (True, True)
     out = g.tick(LINK + 0.01)
     assert out is not None
     assert (out.v, out.w, out.zero) == (0.0, 0.0, "link")
@@ -151,6 +153,8 @@ def test_the_link_back_re_arms_under_the_same_go() -> None:
     out = g.on_command(cmd(200), 2.3)
     assert out is not None
     assert out.zero == ""
+    g.tick(3.0)  # lost again: counted again
+    assert (g.link, g.links_lost) == (False, 2)
 
 
 def test_a_second_gap_while_the_link_comes_back_starts_the_relink_afresh() -> None:
