@@ -1,6 +1,7 @@
 """Shared helpers for tests that run real processes over Zenoh, on loopback only.
 
-- :func:`free_port`, :func:`wait_until` (a bounded wait on a condition, never a bare sleep);
+- :func:`free_port`, :func:`wait_until` (a bounded wait on a condition, never a bare sleep),
+  :func:`never_within` (a window of nothing, only beside a positive control);
 - ``zenoh_router`` (one per test session): a Zenoh router opened in the test process, listening
   on ``tcp/127.0.0.1:<free port>`` with multicast scouting off; ``router`` is its endpoint and
   ``bus`` its session, from which a test publishes and subscribes;
@@ -18,6 +19,11 @@ The property tests (hypothesis) have a ``thorough`` profile for a deeper search.
 
 Every test that starts processes (it uses ``spawn`` or ``procs``, or lives in ``tests/live/``) is
 marked ``live``, so ``pytest -m "not live"`` is the quick inner loop.
+
+No silent skips in CI: under ``FLEET_REQUIRE_NETNS=1`` (``.ci/run`` sets it; one variable for
+everything CI must run, namespaces first) every skip is a failure with its reason, whatever made
+it: ``pytest.skip``, ``importorskip`` (pybullet), a ``skipif`` mark (systemd-analyze), a fixture
+(Python 3.10 and 3.12), at collection too. Elsewhere a skip stays a skip; an xfail stays an xfail.
 """
 
 from __future__ import annotations
@@ -63,6 +69,18 @@ if os.environ.get("FLEET_HYPOTHESIS_PROFILE"):
 T = TypeVar("T")
 
 
+def fail_skip_under_ci(report: pytest.TestReport | pytest.CollectReport) -> None:
+    """Under ``FLEET_REQUIRE_NETNS=1``, turn a skipped ``report`` into a failed one that says why
+    the test skipped (an xfail is left as it is); elsewhere do nothing."""
+    if not report.skipped or hasattr(report, "wasxfail") or not required():
+        return
+    longrepr = report.longrepr
+    reason = longrepr[2] if isinstance(longrepr, tuple) else str(longrepr)
+    reason = reason.removeprefix("Skipped: ")
+    report.outcome = "failed"
+    report.longrepr = f"{REQUIRE} is set (CI), so this skip is a failure: {reason}"
+
+
 def need_fifo(prio: int) -> None:
     """Return if this process may run threads at SCHED_FIFO ``prio`` (``--realtime``); else skip
     the calling test, or fail it under ``FLEET_REQUIRE_NETNS=1``: CI runs as root (it makes
@@ -92,6 +110,21 @@ def wait_until(condition: Callable[[], bool], timeout: float, what: str) -> None
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
         time.sleep(0.01)
+
+
+def never_within(condition: Callable[[], bool], window: float, what: str) -> None:
+    """Poll ``condition`` for ``window`` s; AssertionError naming ``what`` as soon as it holds.
+
+    A window in which nothing may happen proves nothing unless the same test shows, in the same
+    run, that a window this long catches it when it does happen: pair it with a positive
+    control, a :func:`wait_until` of the allowed case bounded by the same ``window``."""
+    deadline = time.monotonic() + window
+    while time.monotonic() < deadline:
+        if condition():
+            raise AssertionError(f"{what} within the {window:g} s window")
+        time.sleep(0.01)
+    if condition():
+        raise AssertionError(f"{what} within the {window:g} s window")
 
 
 def router_config(endpoint: str) -> zenoh.Config:
@@ -187,7 +220,18 @@ def pytest_runtest_makereport(
 ) -> Generator[None, pytest.TestReport, pytest.TestReport]:
     """Keep each phase's report on the item, so that ``spawn`` knows whether the test failed."""
     report = yield
+    fail_skip_under_ci(report)
     item.stash.setdefault(_REPORTS, {})[report.when] = report
+    return report
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_make_collect_report(
+    collector: pytest.Collector,
+) -> Generator[None, pytest.CollectReport, pytest.CollectReport]:
+    """A module skipped as it is collected (``importorskip`` at its top) fails under CI too."""
+    report = yield
+    fail_skip_under_ci(report)
     return report
 
 

@@ -285,13 +285,8 @@ def test_the_state_reports_what_the_guard_holds() -> None:
     s = g.state(sent=123.0)
     assert (s.robot, s.armed, s.estop_seq, s.zero, s.agent_alive) == ("r1", True, 1, "", True)
     assert (s.v, s.w, s.forwarded, s.dropped, s.excess, s.sent) == (0.07, 0.2, 2, 1, 0, 123.0)
-    assert (s.why, s.zeros, s.link, s.clamped, s.refused) == (
-        "go",
-        4,
-        True,
-        0,
-        0,
-    )  # zeros: started, agent, go, malformed
+    # zeros: the start's, the agent's coming, the go's (no command yet), the malformed one's
+    assert (s.why, s.zeros, s.link, s.clamped, s.refused) == ("go", 4, True, 0, 0)
     g.on_command(cmd(3), 2.001)
     g.on_command(cmd(4), 2.002)  # replaces 3 in the slot
     assert g.state().excess == 1
@@ -322,20 +317,7 @@ def names_r1(k: int) -> bool:
 body = st.lists(
     st.tuples(
         st.sampled_from(
-            [
-                "cmd",
-                "cmd",
-                "cmd",
-                "cmd",
-                "bad",
-                "tick",
-                "tick",
-                "alive",
-                "gone",
-                "stop",
-                "stop",
-                "go",
-            ]
+            ["cmd"] * 4 + ["bad", "tick", "tick", "alive", "gone", "stop", "stop", "go"]
         ),
         st.floats(min_value=0.0, max_value=0.05),
         st.integers(min_value=0, max_value=len(TARGETS) - 1),
