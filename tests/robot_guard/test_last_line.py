@@ -5,13 +5,14 @@ limits, and the commands that run ahead of the frames."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
 from fleet.wire.messages import Command, EStop, Latch
-from robot_guard.guard import RELINK, Guard
+from robot_guard.guard import HEARTBEAT_PERIODS, RELINK, Guard, ToBase
 
 RATE = 50.0
 LINK = 0.5  # s, the deadman's timeout in these tests
@@ -54,6 +55,7 @@ def beats(g: Guard, held: Latch, start: float, end: float, period: float = 0.05)
 def test_with_the_latch_heard_an_armed_guard_drives() -> None:
     g = linked_guard()
     beats(g, latch(go(10)), 0.05, 1.0)
+    assert (g.why, g.link, g.links_lost) == ("go", True, 0)  # the go's, nothing lost
     out = g.on_command(cmd(50), 1.0)
     assert out is not None
     assert (out.v, out.zero) == (0.1, "")
@@ -65,11 +67,56 @@ def test_no_latch_for_the_link_timeout_zeroes_and_disarms_from_the_clock() -> No
     assert g.wake_at() <= LINK  # the clock loop wakes for the deadman
     g.tick(0.49)  # the command's timeout, not the deadman
     assert (g.armed, g.zero) == (True, "timeout")
+    g.tick(LINK)  # exactly the link timeout: not yet
+    assert (g.armed, g.link) == (True, True)
     out = g.tick(LINK + 0.01)
     assert out is not None
     assert (out.v, out.w, out.zero) == (0.0, 0.0, "link")
     assert (g.armed, g.link, g.links_lost) == (False, False, 1)
     assert "link lost" in g.why
+
+
+def test_the_deadman_is_a_wake_up() -> None:
+    g = Guard("r1", rate=1.0, start=0.0, link_timeout=LINK)  # heartbeat after 2 s
+    g.tick(0.0)
+    g.on_latch(latch(), 0.3)
+    assert g.wake_at() == pytest.approx(0.3 + LINK)
+
+
+def deadman_guard() -> Guard:
+    """Linked, armed, frames heard; its last output a zero (malformed) at 0.495, just before
+    its deadman (the latch last heard at 0)."""
+    g = Guard("r1", rate=RATE, start=0.0, link_timeout=LINK, frame_allowance=50)
+    g.on_agent(True, 0.0)
+    g.on_estop(go(10), 0.0)
+    g.on_latch(latch(go(10)), 0.0)
+    g.on_frame(100, 2.0, 0.0)
+    assert g.on_command(None, 0.495) is not None
+    return g
+
+
+@pytest.mark.parametrize(
+    "event",
+    [
+        lambda g, t: g.on_command(cmd(987654321, stamp=2.0), t),  # refused: ahead of frames
+        lambda g, t: g.on_agent(True, t),  # no change
+        lambda g, t: g.on_estop(stop(20, ["r2"]), t),  # another robot's
+        lambda g, t: g.on_estop(go(5), t),  # older than the last applied
+        lambda g, t: g.on_frame(101, 2.02, t),
+        lambda g, t: g.tick(t),  # the clock
+    ],
+    ids=["refused-command", "same-agent", "other-robot-estop", "old-estop", "frame", "tick"],
+)
+def test_every_event_checks_the_deadman_first_and_zeroes_at_once(
+    event: Callable[[Guard, float], ToBase | None],
+) -> None:
+    """Even one that changes nothing else, inside the slot of the last output (a zero, so no
+    stop that would go out anyway); the clock runs on after it."""
+    g = deadman_guard()
+    out = event(g, 0.501)
+    assert out is not None
+    assert (out.v, out.w, out.zero, g.link, g.armed) == (0.0, 0.0, "link", False, False)
+    assert g.tick(0.501 + HEARTBEAT_PERIODS / RATE) is not None  # its heartbeat
 
 
 def test_a_resumed_guard_zeroes_before_it_passes_a_queued_command() -> None:
@@ -106,6 +153,62 @@ def test_the_link_back_re_arms_under_the_same_go() -> None:
     out = g.on_command(cmd(200), 2.3)
     assert out is not None
     assert out.zero == ""
+    g.tick(3.0)  # lost again: counted again
+    assert (g.link, g.links_lost) == (False, 2)
+
+
+def test_a_second_gap_while_the_link_comes_back_starts_the_relink_afresh() -> None:
+    """Heard for less than RELINK, then nothing for longer than the link timeout (a second
+    freeze): the heartbeats before the gap do not count, the link comes back RELINK s after."""
+    g = linked_guard()
+    g.tick(1.0)  # the link went
+    beats(g, latch(go(10)), 2.0, 2.1)
+    assert not g.link
+    g.on_latch(latch(go(10)), 3.0)  # 0.85 s without a heartbeat
+    assert not g.link
+    beats(g, latch(go(10)), 3.05, 3.0 + RELINK)
+    assert (g.link, g.armed) == (True, True)
+
+
+def test_a_gap_of_exactly_the_link_timeout_is_no_gap_while_the_link_comes_back() -> None:
+    """As for the deadman (a loss only past ``link_timeout``), so for the relink window."""
+    g = linked_guard()
+    g.tick(1.0)
+    g.on_latch(latch(go(10)), 2.0)
+    g.on_latch(latch(go(10)), 2.0 + LINK)  # exactly LINK later: the window holds
+    assert (g.link, g.armed) == (True, True)
+
+
+def test_the_link_comes_back_at_relink_s_not_one_heartbeat_later() -> None:
+    g = Guard("r1", rate=RATE, start=0.0, link_timeout=0.1)
+    g.on_estop(go(10), 0.0)
+    g.on_latch(latch(go(10)), 0.0)
+    g.tick(0.15)  # the link went
+    for t in (0.25, 0.3, 0.35, 0.4):
+        g.on_latch(latch(go(10)), t)
+    assert not g.link
+    g.on_latch(latch(go(10)), 0.45)  # exactly RELINK after 0.25
+    assert (0.45 - 0.25, g.link) == (RELINK, True)
+
+
+def test_a_stop_from_the_latch_goes_out_at_once_after_a_zero() -> None:
+    """A change of the e-stop never waits for the slot, even when the base is at zero."""
+    g = linked_guard()
+    assert g.tick(1.0) is not None  # the link's zero, at 1.0
+    out = g.on_latch(latch(go(10), stop(20)), 1.001)
+    assert out is not None
+    assert (out.zero, g.estop_seq) == ("estopped", 20)
+
+
+def test_a_frame_heard_after_the_link_timeout_zeroes_at_once() -> None:
+    """Every event checks the deadman first, a mocap frame too; inside the slot of the last
+    output (a zero: no stop that would go out anyway), and the clock runs on after it."""
+    g = linked_guard()
+    assert g.on_command(None, 0.495) is not None  # a malformed zero at 0.495
+    out = g.on_frame(1, 0.02, 0.501)
+    assert out is not None
+    assert (out.zero, g.link, g.armed) == ("link", False, False)
+    assert g.tick(0.501 + 0.04) is not None  # its heartbeat, a missed period later
 
 
 def test_a_stop_missed_during_the_cut_is_applied_from_the_latch() -> None:
@@ -131,7 +234,7 @@ def test_a_go_missed_during_the_cut_does_not_arm() -> None:
     g.tick(1.0)
     beats(g, latch(go(30)), 2.0, 2.0 + RELINK)  # a newer go this guard never confirmed
     assert (g.link, g.armed, g.zero) == (True, False, "disarmed")
-    assert "a new fleet go arms it" in g.why
+    assert g.why == "link lost; latch now at seq 30: a new fleet go arms it"
 
 
 def test_an_empty_latch_after_a_router_restart_does_not_arm() -> None:
@@ -139,6 +242,7 @@ def test_an_empty_latch_after_a_router_restart_does_not_arm() -> None:
     g.tick(1.0)
     beats(g, latch(), 2.0, 2.0 + RELINK)
     assert (g.link, g.armed) == (True, False)
+    assert g.why == "link lost; the latch holds no go for it: a new fleet go arms it"
 
 
 def test_the_latch_never_arms_a_guard_that_was_not_armed() -> None:
@@ -216,7 +320,7 @@ def frame_guard() -> Guard:
 
 def test_a_command_ahead_of_the_frames_is_refused_and_changes_nothing() -> None:
     g = frame_guard()
-    g.on_frame(100, 2.0, 0.0)
+    assert g.on_frame(100, 2.0, 0.0) is None  # a frame alone sends nothing
     driving = g.on_command(cmd(100, stamp=2.0), 0.01)
     assert driving is not None
     assert driving.zero == ""
@@ -237,6 +341,27 @@ def test_a_command_a_little_ahead_of_the_frames_heard_passes() -> None:
     assert out is not None
     assert out.zero == ""
     assert g.refused == 0
+
+
+def test_the_bound_is_inclusive_and_holds_from_frame_0() -> None:
+    g = frame_guard()
+    g.on_frame(0, 2.0, 0.0)
+    passed = g.on_command(cmd(50, stamp=3.0), 0.01)  # 50 frames and 1 s ahead: the allowance
+    assert passed is not None
+    assert passed.frame_seq == 50
+    assert g.on_command(cmd(51, stamp=2.5), 0.1) is None
+    assert g.on_command(cmd(40, stamp=3.0 + 1e-9), 0.2) is None
+    assert g.refused == 2
+
+
+def test_a_turn_beyond_w_max_slows_the_speed_on_the_same_arc() -> None:
+    g = Guard("r1", rate=RATE, start=0.0, v_max=V_MAX, w_max=W_MAX)
+    g.on_agent(True, 0.0)
+    g.on_estop(go(1), 0.0)
+    out = g.on_command(cmd(1, v=0.2, w=-20.0), 0.1)  # w is the one over its limit
+    assert out is not None
+    assert out.v == pytest.approx(0.2 * W_MAX / 20.0)
+    assert out.w == pytest.approx(-W_MAX)
 
 
 def test_before_any_frame_there_is_no_bound() -> None:
