@@ -20,6 +20,8 @@ from fleet.control.geometry import (
     offset_curve,
     polygon_area,
     ray_exit,
+    segment_near_hull,
+    segment_to_hull,
 )
 
 SQUARE = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
@@ -320,3 +322,177 @@ def test_segment_near_hull_refuses_an_empty_hull() -> None:
 
     with pytest.raises(ValueError, match="no vertices"):
         segment_near_hull([], (0.0, 0.0), (1.0, 0.0), 0.5)
+
+
+# ---------------------------------------------------------------------------------------------
+# Against independent oracles (issue 24): Qhull's vertices and facet equations, distances and
+# side tests written out in NumPy, exact ties.
+
+spread = st.lists(st.tuples(coord, coord), min_size=3, max_size=30)
+
+
+def _qhull_inside(qhull: ConvexHull, p: Point, tol: float) -> bool:
+    """Whether ``p`` is in the hull by Qhull's facet equations (n . x + offset <= 0 inside)."""
+    return bool(np.all(qhull.equations[:, :2] @ p + qhull.equations[:, 2] <= tol))
+
+
+def _qhull_distance(qhull: ConvexHull, p: Point) -> float:
+    """Distance from ``p`` to Qhull's hull: 0 inside, else to the nearest facet (edge)."""
+    if _qhull_inside(qhull, p, 0.0):
+        return 0.0
+    pts = qhull.points
+    return min(_segment_distance(p, tuple(pts[i]), tuple(pts[j])) for i, j in qhull.simplices)
+
+
+@settings(max_examples=150, deadline=None)
+@given(spread)
+def test_hull_vertices_are_qhulls_in_counter_clockwise_order(points: list[Point]) -> None:
+    hull = convex_hull(points)
+    scale = 1.0 + max(abs(c) for p in points for c in p)
+    if len(hull) < 3 or polygon_area(hull) < 1e-3 * scale**2:
+        return  # nearly flat: Qhull and the monotone chain may differ on near-collinear points
+    qhull = ConvexHull(np.array(points))
+    # A strict left turn at every vertex: counter-clockwise, no repeated or collinear vertex.
+    for a, b, c in zip(hull, hull[1:] + hull[:1], hull[2:] + hull[:2], strict=True):
+        assert (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]) > 0.0
+    assert polygon_area(hull) == pytest.approx(qhull.volume, rel=1e-9)
+    assert polygon_area(hull[::-1]) == pytest.approx(-qhull.volume, rel=1e-9)
+    # Qhull merges vertices a rounding error apart (or off the line), which the chain keeps as
+    # strict turns; where it keeps as many, they are the same vertices, with the same mean.
+    if len(hull) == len(qhull.vertices):
+        for v in qhull.points[qhull.vertices]:  # each of Qhull's vertices is one of ours
+            assert min(math.dist(v, w) for w in hull) <= 1e-9 * scale
+        mean = qhull.points[qhull.vertices].mean(axis=0)
+        assert np.allclose(hull_center(hull), mean, rtol=0.0, atol=1e-9 * scale)
+
+
+@settings(max_examples=150, deadline=None)
+@given(spread, st.tuples(st.floats(-80.0, 80.0), st.floats(-80.0, 80.0)))
+def test_distance_to_hull_is_qhulls_distance(points: list[Point], p: Point) -> None:
+    hull = convex_hull(points)
+    scale = 1.0 + max(abs(c) for q in points for c in q)
+    if len(hull) < 3 or polygon_area(hull) < 1e-3 * scale**2:
+        return
+    qhull = ConvexHull(np.array(points))
+    expected = _qhull_distance(qhull, p)
+    assert distance_to_hull(hull, p) == pytest.approx(expected, rel=1e-9, abs=1e-9 * scale)
+
+
+@settings(max_examples=150, deadline=None)
+@given(spread, angles)
+def test_ray_exit_is_where_qhulls_inside_test_turns_false(
+    points: list[Point], angle: float
+) -> None:
+    hull = convex_hull(points)
+    scale = 1.0 + max(abs(c) for p in points for c in p)
+    if len(hull) < 3 or polygon_area(hull) < 1e-3 * scale**2:
+        return
+    qhull = ConvexHull(np.array(points))
+    origin = hull_center(hull)
+    direction = (math.cos(angle), math.sin(angle))
+    # Bisection on Qhull's inside test along the ray: the last t inside.
+    lo, hi = 0.0, 4.0 * scale
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        at = (origin[0] + mid * direction[0], origin[1] + mid * direction[1])
+        lo, hi = (mid, hi) if _qhull_inside(qhull, at, 0.0) else (lo, mid)
+    g = ray_exit(hull, origin, direction)
+    assert math.dist(g, origin) == pytest.approx(lo, abs=1e-9 * scale)
+
+
+def test_ray_exit_from_an_origin_off_centre_leaves_by_the_nearest_face() -> None:
+    # From (0.5, 0.25) in the square: right face at t = 0.5, top at t = 0.75.
+    assert ray_exit(SQUARE, (0.5, 0.25), (1.0, 1.0)) == pytest.approx((1.0, 0.75))
+    assert ray_exit(SQUARE, (0.5, 0.25), (-1.0, 1.0)) == pytest.approx((-0.25, 1.0))
+    assert ray_exit(SQUARE, (0.5, 0.25), (0.0, -2.0)) == pytest.approx((0.5, -1.0))
+    # A segment off its centre: the ray along it leaves at the end it points to.
+    segment = [(-1.0, 2.0), (3.0, 2.0)]
+    assert ray_exit(segment, (0.0, 2.0), (1.0, 0.0)) == pytest.approx((3.0, 2.0))
+    assert ray_exit(segment, (0.0, 2.0), (-3.0, 0.0)) == pytest.approx((-1.0, 2.0))
+
+
+def test_ray_exit_of_an_origin_just_outside_a_face_is_the_origin() -> None:
+    # A rounding error outside the right face, heading out: it exits at once, not behind.
+    assert ray_exit(SQUARE, (1.0 + 1e-12, 0.0), (1.0, 0.0)) == (1.0 + 1e-12, 0.0)
+    segment = [(-1.0, 0.0), (1.0, 0.0)]
+    assert ray_exit(segment, (1.0 + 1e-12, 0.0), (1.0, 0.0)) == (1.0 + 1e-12, 0.0)
+
+
+def test_segment_near_hull_of_a_segment_inside_a_triangle_is_true() -> None:
+    # Far from every edge and vertex: only "an end inside the hull" says it.
+    triangle: list[Point] = [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0)]
+    assert segment_to_hull(triangle, (0.2, 0.2), (0.3, 0.2)) == 0.0
+    assert segment_near_hull(triangle, (0.2, 0.2), (0.3, 0.2), 0.05)
+    big: list[Point] = [(0.0, 0.0), (40.0, 0.0), (0.0, 40.0)]
+    assert segment_near_hull(big, (5.0, 5.0), (6.0, 5.0), 0.5)
+    assert not segment_near_hull(triangle, (2.0, 2.0), (3.0, 2.0), 0.05)
+
+
+def test_segment_near_hull_is_strict_at_exactly_keep() -> None:
+    # segment_to_hull < keep: a gap of exactly keep is not near.
+    square: list[Point] = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]
+    # The corner (1, 1) is exactly 1 below the segment y = 2 ...
+    assert segment_to_hull(square, (-1.0, 2.0), (3.0, 2.0)) == 1.0
+    assert not segment_near_hull(square, (-1.0, 2.0), (3.0, 2.0), 1.0)
+    assert segment_near_hull(square, (-1.0, 2.0), (3.0, 2.0), 1.0 + 2**-20)
+    # ... and the end (0.5, 2) exactly 1 above the top edge, every corner farther.
+    assert segment_to_hull(square, (0.5, 2.0), (0.5, 3.0)) == 1.0
+    assert not segment_near_hull(square, (0.5, 2.0), (0.5, 3.0), 1.0)
+    assert segment_near_hull(square, (0.5, 2.0), (0.5, 3.0), 1.0 + 2**-20)
+
+
+def test_segment_near_hull_within_zero_is_never_true() -> None:
+    # keep = 0: nothing is nearer than 0, not even a segment through two corners. (A segment
+    # crossing an edge away from the corners still answers True at keep = 0; see issue 24.)
+    square: list[Point] = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]
+    assert segment_to_hull(square, (-1.0, -1.0), (2.0, 2.0)) == 0.0
+    assert not segment_near_hull(square, (-1.0, -1.0), (2.0, 2.0), 0.0)
+
+
+@settings(max_examples=150, deadline=None)
+@given(spread, st.floats(min_value=0.05, max_value=5.0), angles)
+def test_grown_exit_is_qhulls_distance_d_on_the_ray(
+    points: list[Point], d: float, angle: float
+) -> None:
+    hull = convex_hull(points)
+    scale = 1.0 + max(abs(c) for p in points for c in p) + d
+    if len(hull) < 3 or polygon_area(hull) < 1e-3 * scale**2:
+        return
+    qhull = ConvexHull(np.array(points))
+    origin = hull_center(hull)
+    direction = (math.cos(angle), math.sin(angle))
+    q = grown_exit(hull, origin, direction, d)
+    assert _qhull_distance(qhull, q) == pytest.approx(d, abs=1e-7 * scale)
+
+
+def test_offset_curve_samples_its_arcs_at_most_max_step_apart() -> None:
+    # A circle of radius 2 in steps of at most 0.1 rad: ceil(2 pi / 0.1) = 63 chords.
+    circle = offset_curve([(0.0, 0.0)], 2.0, max_step=0.1)
+    assert len(circle) == 63 + 1
+    chords = [math.dist(a, b) for a, b in itertools.pairwise(circle)]
+    assert max(chords) <= 2 * 2.0 * math.sin(0.1 / 2) + 1e-12
+    # A coarse step still gives at least 8 points round.
+    assert len(offset_curve([(0.0, 0.0)], 2.0, max_step=3.0)) == 8 + 1
+    # The square's corners turn by pi / 2: ceil((pi / 2) / 0.1) = 16 steps, 17 points each.
+    assert len(offset_curve(SQUARE, 0.5, max_step=0.1)) == 4 * 17 + 1
+
+
+def test_geometry_errors_name_the_function_and_what_is_wrong() -> None:
+    with pytest.raises(ValueError, match=r"^convex_hull: need at least one point, got none$"):
+        convex_hull([])
+    with pytest.raises(ValueError, match=r"^convex_hull: coordinates must be finite$"):
+        convex_hull([(0.0, 0.0), (1.0, math.inf)])
+    with pytest.raises(ValueError, match=r"^hull_center: the hull has no vertices$"):
+        hull_center([])
+    with pytest.raises(ValueError, match=r"^ray_exit: direction is the zero vector$"):
+        ray_exit(SQUARE, (0.0, 0.0), (0.0, 0.0))
+    with pytest.raises(ValueError, match=r"^segment_to_hull: the hull has no vertices$"):
+        segment_to_hull([], (0.0, 0.0), (1.0, 0.0))
+    with pytest.raises(ValueError, match=r"^segment_near_hull: the hull has no vertices$"):
+        segment_near_hull([], (0.0, 0.0), (1.0, 0.0), 0.5)
+    with pytest.raises(ValueError, match=r"^offset_curve: d must be > 0, got -0\.5$"):
+        offset_curve(SQUARE, -0.5)
+    with pytest.raises(ValueError, match=r"^grown_exit: d must be > 0, got 0\.0$"):
+        grown_exit(SQUARE, (0.0, 0.0), (1.0, 0.0), 0.0)
+    with pytest.raises(ValueError, match=r"^grown_exit: direction is the zero vector$"):
+        grown_exit(SQUARE, (0.0, 0.0), (0.0, 0.0), 1.0)
