@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from fleet.control.formation import (
@@ -128,19 +129,21 @@ def test_the_active_reference_needs_an_active_robot() -> None:
 small = st.floats(min_value=-20.0, max_value=20.0, allow_nan=False, allow_infinity=False)
 
 
-def _rot2(a_rot: float) -> np.ndarray:
+def _rot2(a_rot: float) -> NDArray[np.float64]:
     """rot_2D(a_rot) from scipy: the z-rotation's upper-left 2 x 2 block."""
-    return Rotation.from_euler("z", a_rot).as_matrix()[:2, :2]
+    return np.asarray(Rotation.from_euler("z", a_rot).as_matrix()[:2, :2], dtype=np.float64)
 
 
-def _fit_error(positions: np.ndarray, reference: np.ndarray, a_rot: float) -> float:
+def _fit_error(
+    positions: NDArray[np.float64], reference: NDArray[np.float64], a_rot: float
+) -> float:
     """sum ||(q_i - mean q) - R(a_rot) (q*_i - mean q*)||^2, the quantity Kabsch minimises."""
     q = positions - positions.mean(axis=0)
     c = reference - reference.mean(axis=0)
     return float(np.sum((q - c @ _rot2(a_rot).T) ** 2))
 
 
-def _scipy_kabsch(positions: np.ndarray, reference: np.ndarray) -> float:
+def _scipy_kabsch(positions: NDArray[np.float64], reference: NDArray[np.float64]) -> float:
     """The best rotation about z taking the centered reference onto the centered positions.
 
     The plane is embedded in 3-D with the z axis aligned exactly (an infinite weight), so scipy
@@ -286,3 +289,17 @@ def test_formation_errors_name_the_function_and_what_is_wrong() -> None:
         reference_positions(3, math.nan)
     with pytest.raises(ValueError, match=r"^reference_positions: need at least one robot, got -1$"):
         reference_positions(-1, 1.0)
+
+
+def test_the_aligner_refuses_a_short_row_and_a_reference_of_three_columns() -> None:
+    with pytest.raises(ValueError, match=r"^Aligner\.angle: expected shape \(1, 2\), got 1 rows$"):
+        Aligner(reference_positions(1, 1.0)).angle([[0.5]])
+    with pytest.raises(ValueError, match=r"^Aligner: expected shape \(n, 2\), got \(3, 3\)$"):
+        Aligner(np.zeros((3, 3)))
+
+
+def test_aligners_of_the_same_reference_share_a_key_whatever_its_dtype() -> None:
+    # fleet.control.shared computes one angle per key: an integer reference is the same one.
+    ints = np.array([[1, 0], [0, 1], [-1, 0]])
+    assert Aligner(ints).key == Aligner(ints.astype(np.float64)).key
+    assert Aligner(ints).reference.dtype == np.float64

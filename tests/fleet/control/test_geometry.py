@@ -496,3 +496,31 @@ def test_geometry_errors_name_the_function_and_what_is_wrong() -> None:
         grown_exit(SQUARE, (0.0, 0.0), (1.0, 0.0), 0.0)
     with pytest.raises(ValueError, match=r"^grown_exit: direction is the zero vector$"):
         grown_exit(SQUARE, (0.0, 0.0), (0.0, 0.0), 1.0)
+
+
+def test_ray_exit_along_a_slanted_segment_leaves_by_the_end_it_points_to() -> None:
+    # Segment (1, 2)-(4, 6): direction (3, 4), length 5. From a point on it, the ray along it
+    # leaves at that end; every other ray leaves at once (the segment has no width).
+    segment = convex_hull([(4.0, 6.0), (1.0, 2.0)])
+    for origin in [(2.5, 4.0), (1.6, 2.8)]:
+        assert ray_exit(segment, origin, (3.0, 4.0)) == pytest.approx((4.0, 6.0))
+        assert ray_exit(segment, origin, (-6.0, -8.0)) == pytest.approx((1.0, 2.0))
+        assert ray_exit(segment, origin, (4.0, -3.0)) == pytest.approx(origin)
+        assert ray_exit(segment, origin, (1.0, 0.0)) == pytest.approx(origin)
+
+
+def test_offset_curves_turn_counter_clockwise_with_the_area_of_their_chords() -> None:
+    # A circle sampled in 36 chords is a regular 36-gon: area 1/2 n d^2 sin(2 pi / n).
+    circle = offset_curve([(3.0, -1.0)], 2.0, max_step=2 * math.pi / 36)
+    assert len(circle) == 36 + 1
+    assert polygon_area(circle[:-1]) == pytest.approx(0.5 * 36 * 4.0 * math.sin(2 * math.pi / 36))
+    assert circle[0] == pytest.approx((5.0, -1.0))
+    # The square's rounded outline: its area (4 + 4 * 2 * 0.5 + pi 0.5^2) from below.
+    square = offset_curve(SQUARE, 0.5, max_step=math.pi / 720)
+    assert polygon_area(square[:-1]) == pytest.approx(4.0 + 4.0 + math.pi * 0.25, rel=1e-5)
+
+
+def test_offset_curve_turns_a_small_corner_in_one_step() -> None:
+    # A regular hexagon turns by pi / 3 < max_step at each corner: one chord, two points each.
+    hexagon = [(math.cos(k * math.pi / 3), math.sin(k * math.pi / 3)) for k in range(6)]
+    assert len(offset_curve(hexagon, 0.2, max_step=1.2)) == 6 * 2 + 1
