@@ -524,3 +524,11 @@ def test_offset_curve_turns_a_small_corner_in_one_step() -> None:
     # A regular hexagon turns by pi / 3 < max_step at each corner: one chord, two points each.
     hexagon = [(math.cos(k * math.pi / 3), math.sin(k * math.pi / 3)) for k in range(6)]
     assert len(offset_curve(hexagon, 0.2, max_step=1.2)) == 6 * 2 + 1
+
+
+def test_segment_near_hull_beyond_an_edge_pointing_at_it_is_not_near() -> None:
+    # x = 0.5 from y = 1.2 to 1.5: its line crosses the top edge, the segment stops 0.2 short.
+    square: list[Point] = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]
+    assert segment_to_hull(square, (0.5, 1.2), (0.5, 1.5)) == pytest.approx(0.2)
+    assert not segment_near_hull(square, (0.5, 1.2), (0.5, 1.5), 0.1)
+    assert segment_near_hull(square, (0.5, 1.2), (0.5, 1.5), 0.3)
