@@ -499,12 +499,12 @@ def test_geometry_errors_name_the_function_and_what_is_wrong() -> None:
 
 
 def test_ray_exit_along_a_slanted_segment_leaves_by_the_end_it_points_to() -> None:
-    # Segment (1, 2)-(4, 6): direction (3, 4), length 5. From a point on it, the ray along it
+    # Segment (2, 2)-(5, 6): direction (3, 4), length 5. From a point on it, the ray along it
     # leaves at that end; every other ray leaves at once (the segment has no width).
-    segment = convex_hull([(4.0, 6.0), (1.0, 2.0)])
-    for origin in [(2.5, 4.0), (1.6, 2.8)]:
-        assert ray_exit(segment, origin, (3.0, 4.0)) == pytest.approx((4.0, 6.0))
-        assert ray_exit(segment, origin, (-6.0, -8.0)) == pytest.approx((1.0, 2.0))
+    segment = convex_hull([(5.0, 6.0), (2.0, 2.0)])
+    for origin in [(3.5, 4.0), (2.6, 2.8)]:
+        assert ray_exit(segment, origin, (3.0, 4.0)) == pytest.approx((5.0, 6.0))
+        assert ray_exit(segment, origin, (-6.0, -8.0)) == pytest.approx((2.0, 2.0))
         assert ray_exit(segment, origin, (4.0, -3.0)) == pytest.approx(origin)
         assert ray_exit(segment, origin, (1.0, 0.0)) == pytest.approx(origin)
 
