@@ -499,12 +499,12 @@ def test_geometry_errors_name_the_function_and_what_is_wrong() -> None:
 
 
 def test_ray_exit_along_a_slanted_segment_leaves_by_the_end_it_points_to() -> None:
-    # Segment (1, 2)-(4, 6): direction (3, 4), length 5. From a point on it, the ray along it
+    # Segment (2, 2)-(5, 6): direction (3, 4), length 5. From a point on it, the ray along it
     # leaves at that end; every other ray leaves at once (the segment has no width).
-    segment = convex_hull([(4.0, 6.0), (1.0, 2.0)])
-    for origin in [(2.5, 4.0), (1.6, 2.8)]:
-        assert ray_exit(segment, origin, (3.0, 4.0)) == pytest.approx((4.0, 6.0))
-        assert ray_exit(segment, origin, (-6.0, -8.0)) == pytest.approx((1.0, 2.0))
+    segment = convex_hull([(5.0, 6.0), (2.0, 2.0)])
+    for origin in [(3.5, 4.0), (2.6, 2.8)]:
+        assert ray_exit(segment, origin, (3.0, 4.0)) == pytest.approx((5.0, 6.0))
+        assert ray_exit(segment, origin, (-6.0, -8.0)) == pytest.approx((2.0, 2.0))
         assert ray_exit(segment, origin, (4.0, -3.0)) == pytest.approx(origin)
         assert ray_exit(segment, origin, (1.0, 0.0)) == pytest.approx(origin)
 
@@ -524,3 +524,11 @@ def test_offset_curve_turns_a_small_corner_in_one_step() -> None:
     # A regular hexagon turns by pi / 3 < max_step at each corner: one chord, two points each.
     hexagon = [(math.cos(k * math.pi / 3), math.sin(k * math.pi / 3)) for k in range(6)]
     assert len(offset_curve(hexagon, 0.2, max_step=1.2)) == 6 * 2 + 1
+
+
+def test_segment_near_hull_beyond_an_edge_pointing_at_it_is_not_near() -> None:
+    # x = 0.5 from y = 1.2 to 1.5: its line crosses the top edge, the segment stops 0.2 short.
+    square: list[Point] = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]
+    assert segment_to_hull(square, (0.5, 1.2), (0.5, 1.5)) == pytest.approx(0.2)
+    assert not segment_near_hull(square, (0.5, 1.2), (0.5, 1.5), 0.1)
+    assert segment_near_hull(square, (0.5, 1.2), (0.5, 1.5), 0.3)
