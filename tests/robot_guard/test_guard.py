@@ -4,6 +4,8 @@ the latch, a go for some robots, e-stop ordering, pacing and its excess count, f
 from __future__ import annotations
 
 import itertools
+import math
+from collections.abc import Callable
 from typing import NamedTuple
 
 import pytest
@@ -47,6 +49,18 @@ def test_it_starts_disarmed_and_answers_commands_with_zero() -> None:
     assert g.forwarded == 0
 
 
+def test_before_its_first_output_it_says_disarmed_at_zero() -> None:
+    """What a query gets from a guard that has sent nothing yet; an agent that is not there
+    going away is no change."""
+    g = Guard("r1", rate=RATE, start=0.0)
+    s = g.state()
+    assert (s.armed, s.zero, s.v, s.w, s.agent_alive, s.sent) == (False, "disarmed", 0, 0, False, 0)
+    assert s.agent_alive is False
+    assert g.on_agent(False, 0.0) is None
+    g.on_agent(True, 0.0)
+    assert g.on_agent(True, 0.5) is None  # the same again: nothing to send
+
+
 def test_a_go_arms_and_the_next_command_drives_at_once() -> None:
     g = armed_guard()
     assert g.armed
@@ -76,7 +90,7 @@ def test_an_estop_for_another_robot_leaves_this_one_driving() -> None:
     assert g.on_command(cmd(2), 0.15) == ToBase(0.1, 0.2, 2, 0.04, "")
     out = g.on_estop(estop(7, engaged=True, robots=["r2", "r1"]), 0.16)
     assert out is not None
-    assert (out.zero, g.armed, g.estop_seq) == ("estopped", False, 7)
+    assert (out.zero, g.armed, g.estop_seq, g.why) == ("estopped", False, 7, "e-stop")
 
 
 def test_the_agent_going_away_zeroes_at_once_even_inside_the_slot() -> None:
@@ -292,11 +306,29 @@ def test_the_state_reports_what_the_guard_holds() -> None:
     assert g.state().excess == 1
 
 
-def test_bad_rate_or_timeout_is_refused() -> None:
-    with pytest.raises(ValueError, match="rate"):
-        Guard("r1", rate=0.0)
-    with pytest.raises(ValueError, match="timeout"):
-        Guard("r1", rate=RATE, timeout=float("nan"))
+@pytest.mark.parametrize(
+    ("make", "named"),
+    [
+        (lambda: Guard("r1", rate=0.0), "rate"),
+        (lambda: Guard("r1", rate=RATE, timeout=math.nan), "timeout"),
+        (lambda: Guard("r1", rate=RATE, timeout=math.inf), "timeout"),
+        (lambda: Guard("r1", rate=RATE, timeout=0.0), "timeout"),
+        (lambda: Guard("r1", rate=RATE, v_max=0.0), "v_max"),
+        (lambda: Guard("r1", rate=RATE, w_max=0.0), "w_max"),
+        (lambda: Guard("r1", rate=RATE, link_timeout=math.inf), "link_timeout"),
+        (lambda: Guard("r1", rate=RATE, link_timeout=0.0), "link_timeout"),
+    ],
+)
+def test_a_bad_rate_timeout_or_limit_is_refused_naming_it(
+    make: Callable[[], Guard], named: str
+) -> None:
+    with pytest.raises(ValueError, match=named):
+        make()
+
+
+def test_small_limits_and_timeouts_are_good() -> None:
+    g = Guard("r1", rate=RATE, timeout=0.01, v_max=0.05, w_max=0.5, link_timeout=0.01)
+    assert (g.timeout, g.v_max, g.w_max, g.link_timeout) == (0.01, 0.05, 0.5, 0.01)
 
 
 # -- properties over random event streams ----------------------------------------------------
