@@ -230,3 +230,13 @@ def test_a_soft_constraint_with_a_zero_normal_bounds_the_slack_from_below() -> N
     assert out is not None
     assert out[0] == pytest.approx((0.1, 0.05))
     assert out[1] == pytest.approx(1.0)
+
+
+def test_least_violation_with_only_a_zero_normal_keeps_u0_and_its_floor() -> None:
+    out = least_violation((0.1, 0.05), _box(0.0, 0.26, 0.09), [(0.0, 0.0, -0.5)], [0.5])
+    assert out == ((0.1, 0.05), 1.0)
+
+
+def test_least_violation_of_contradictory_hard_constraints_is_none() -> None:
+    hard = [(1.0, 0.0, -1.0), (-1.0, 0.0, -1.0), (0.0, 1.0, 1.0), (0.0, -1.0, 1.0)]
+    assert least_violation((0.0, 0.0), hard, [(1.0, 1.0, 0.0)], [1.0]) is None
