@@ -47,11 +47,20 @@ def test_nearest_feasible_agrees_with_quadprog(
     theirs = _quadprog(u0, cons)
     if theirs is None or ours is None:
         # Both must call it infeasible, except on the knife's edge of a feasible set with no
-        # interior, where the two solvers' tolerances may disagree.
+        # interior, where the two solvers' tolerances may disagree: the largest disc inside
+        # the set (HiGHS: max t s.t. a . u + |a| t <= b) has no radius to speak of. (A point
+        # on the boundary is no evidence: every optimum touches a constraint.)
         if ours is not None or theirs is not None:
-            point = ours if ours is not None else (float(theirs[0]), float(theirs[1]))  # type: ignore[index]
-            worst = max(ax * point[0] + ay * point[1] - b for ax, ay, b in cons)
-            assert abs(worst) < 1e-6
+            rows = [[ax, ay, math.hypot(ax, ay)] for ax, ay, _ in cons]
+            disc = scipy.optimize.linprog(
+                [0.0, 0.0, -1.0],
+                A_ub=rows,
+                b_ub=[b for _, _, b in cons],
+                bounds=[(None, None), (None, None), (None, 1.0)],
+                options=HIGHS_TIGHT,
+            )
+            assert disc.status == 0
+            assert -disc.fun < 1e-6, f"ours {ours}, quadprog's {theirs}: one calls it infeasible"
         return
     # Feasible (to the solver's tolerance) and no farther from u0 than quadprog's optimum: the
     # optimum of a strictly convex QP, however ill-conditioned. (Comparing the points instead
@@ -88,6 +97,21 @@ def test_two_violated_constraints_meet_at_their_corner() -> None:
     assert got == pytest.approx((1.0, 0.5))
 
 
+def test_a_violated_line_meets_a_met_one_at_the_optimum() -> None:
+    # x >= 1 (violated at u0) and x + y <= 0.5 (met there): the projection (1, 0) breaks the
+    # second, so the optimum is the corner of the two lines, found from the violated one.
+    assert nearest_feasible((0.0, 0.0), [(-1.0, 0.0, -1.0), (1.0, 1.0, 0.5)]) == pytest.approx(
+        (1.0, -0.5)
+    )
+
+
+def test_a_feasible_projection_is_not_replaced_by_a_farther_corner() -> None:
+    # x >= 0 projects u0 = (-0.5, 0) on (0, 0), which meets -x + y <= 0.2; the second line's
+    # corner with the first, (0, 0.2), is feasible too but farther.
+    got = nearest_feasible((-0.5, 0.0), [(-1.0, 0.0, 0.0), (-1.0, 1.0, 0.2)])
+    assert got == pytest.approx((0.0, 0.0))
+
+
 def test_conflicting_constraints_are_infeasible() -> None:
     assert nearest_feasible((0.0, 0.0), [(1.0, 0.0, -1.0), (-1.0, 0.0, -1.0)]) is None
     assert nearest_feasible((0.0, 0.0), [(0.0, 0.0, -1.0)]) is None
@@ -96,6 +120,8 @@ def test_conflicting_constraints_are_infeasible() -> None:
 def test_a_met_constraint_with_a_zero_normal_is_ignored() -> None:
     got = nearest_feasible((2.0, 0.0), [(0.0, 0.0, 1.0), (1.0, 0.0, 1.0)])
     assert got == pytest.approx((1.0, 0.0))
+    # 0 <= 0: just met (two bodies at one point, exactly on their contact distance's edge).
+    assert nearest_feasible((2.0, 0.0), [(0.0, 0.0, 0.0), (1.0, 0.0, 1.0)]) == (1.0, 0.0)
 
 
 def test_a_normal_too_small_to_square_counts_as_zero() -> None:
