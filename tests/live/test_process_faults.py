@@ -409,6 +409,11 @@ def test_an_agent_stopped_times_out_to_zero_and_resumes_without_a_jump(healthy: 
         agent.signal(signal.SIGCONT)
     wait_until(lambda: chain.drives(robot, resumed), 10.0, f"{robot} driving after SIGCONT")
     first = next(c for t, c in chain.base(robot) if t >= resumed and not is_zero(c))
+    wait_until(
+        lambda: any(t >= resumed and c.frame_seq >= 0 for t, c in chain.agent_cmds(robot)),
+        10.0,
+        f"{robot}'s agent commanding after SIGCONT",
+    )
     own = next(c for t, c in chain.agent_cmds(robot) if t >= resumed and c.frame_seq >= 0)
     key = keys.telemetry(chain.fleet, robot)
     decoder = msgspec.msgpack.Decoder(Telemetry)
@@ -763,7 +768,10 @@ def test_a_robot_occluded_for_5_s_leaves_the_active_set_and_comes_back(
         finally:
             feed.close()
     stream = seen()
-    gone = next(f.stamp for f in stream if f.active is not None and robot not in f.active)
+    # After its first occluded frame: before it, the robot may not have joined the set yet.
+    gone = next(
+        f.stamp for f in stream if f.stamp >= hid and f.active is not None and robot not in f.active
+    )
     shown = next(
         f.stamp for f in stream if f.stamp > gone and robot in {b.id for b in f.bodies if b.valid}
     )
