@@ -85,6 +85,49 @@ def test_a_silent_guard_is_named_with_what_the_latch_holds() -> None:
         ]
 
 
+def test_a_stop_for_some_robots_confirmed_by_all_is_ok_and_says_how_each_guard_is() -> None:
+    go = EStop(seq=5, stamp=0.0, engaged=False, robots=["r1", "r2"])
+    states = {"r1": _state("r1", True, 5), "r2": _state("r2", True, 6, "timeout")}
+    outcome = Outcome(go, states, ["r1", "r2"], team=TEAM, team_from="the fleet file")
+    assert outcome.ok()
+    assert outcome.lines() == ["r1: armed (guard: driving, 'w')", "r2: armed (guard: timeout, 'w')"]
+    assert outcome.notes() == []  # the team is known
+
+
+def test_a_silent_guard_is_held_only_by_a_latched_stop_that_names_it() -> None:
+    """The latch holds a stop naming r2 (and one older for every robot): r2 is held, r3 not."""
+    stop = EStop(seq=5, stamp=0.0, engaged=True, robots=["r2", "r3"])
+    held = Latch(
+        fleet="f",
+        stops=[
+            EStop(seq=1, stamp=0.0, engaged=True),
+            EStop(seq=5, stamp=0.0, engaged=True, robots=["r2"]),
+        ],
+    )
+    outcome = Outcome(stop, {}, ["r2", "r3"], team=TEAM, latch=held)
+    assert outcome.latched("r2")
+    assert not outcome.latched("r3")
+    assert outcome.lines()[:2] == [
+        "r2: NOT stopped: its guard did not answer (frozen, cut off or not running); the latch "
+        "holds the stop: it stays stopped when its guard is back",
+        "r3: NOT stopped: its guard did not answer (frozen, cut off or not running); the latch "
+        "holder does not hold this stop yet",
+    ]
+
+
+def test_no_guard_answering_a_fleet_heard_is_its_own_line() -> None:
+    outcome = Outcome(EStop(seq=5, stamp=0.0, engaged=True), {}, [], heard=True)
+    assert not outcome.ok()
+    assert outcome.lines() == [
+        "no guard answered at all: nothing confirmed (is any robot-guard running?)"
+    ]
+
+
+def test_nothing_heard_without_an_endpoint_names_the_router() -> None:
+    outcome = Outcome(EStop(seq=5, stamp=0.0, engaged=True), {}, [], heard=False, fleet="lab")
+    assert outcome.lines()[0].startswith("no fleet 'lab' heard at the router: ")
+
+
 def test_nothing_of_the_fleet_heard_is_its_own_line() -> None:
     outcome = Outcome(
         EStop(seq=5, stamp=0.0, engaged=True), {}, [], heard=False, fleet="lab", where="tcp/x:1"
