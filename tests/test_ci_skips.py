@@ -57,7 +57,12 @@ CONFTEST = "from tests.conftest import pytest_make_collect_report, pytest_runtes
 def _run(suite: Path, required: str | None) -> tuple[dict[str, int], str]:
     """The scratch suite's outcome counts (pytest's closing line) and its whole output, with
     ``FLEET_REQUIRE_NETNS`` set to ``required`` (None: unset)."""
-    environ = {k: v for k, v in os.environ.items() if k != REQUIRE} | {"PYTHONPATH": str(ROOT)}
+    # COLUMNS: pytest cuts the short summary's lines to the terminal's width, which differs
+    # between a terminal, this machine's runner and CI; wide enough, each line is whole.
+    environ = {k: v for k, v in os.environ.items() if k != REQUIRE} | {
+        "PYTHONPATH": str(ROOT),
+        "COLUMNS": "1000",
+    }
     if required is not None:
         environ[REQUIRE] = required
     done = subprocess.run(
@@ -90,7 +95,9 @@ def test_every_kind_of_skip_fails_under_ci_with_its_reason(suite: Path) -> None:
     for reason in ("body: nothing to run", "fixture: no tool here", "mark: no systemd-analyze"):
         assert f"{REQUIRE} is set (CI), so this skip is a failure: {reason}" in out, out
     # importorskip's reason names the module, in the test and at the module's top
-    assert out.count(f"so this skip is a failure: could not import '{MISSING}'") == 2, out
+    reason = f"{REQUIRE} is set (CI), so this skip is a failure: could not import '{MISSING}'"
+    for line in ("ERROR test_module_skip.py", "FAILED test_kinds.py::test_importorskip_in_the_body"):
+        assert re.search(rf"^{re.escape(line)} - {re.escape(reason)}", out, re.M), out
 
 
 def test_outside_ci_a_skip_stays_a_skip(suite: Path) -> None:
