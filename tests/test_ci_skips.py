@@ -96,7 +96,8 @@ def test_every_kind_of_skip_fails_under_ci_with_its_reason(suite: Path) -> None:
         assert f"{REQUIRE} is set (CI), so this skip is a failure: {reason}" in out, out
     # importorskip's reason names the module, in the test and at the module's top
     reason = f"{REQUIRE} is set (CI), so this skip is a failure: could not import '{MISSING}'"
-    for line in ("ERROR test_module_skip.py", "FAILED test_kinds.py::test_importorskip_in_the_body"):
+    in_the_body = "FAILED test_kinds.py::test_importorskip_in_the_body"
+    for line in ("ERROR test_module_skip.py", in_the_body):
         assert re.search(rf"^{re.escape(line)} - {re.escape(reason)}", out, re.M), out
 
 
