@@ -4,11 +4,11 @@
   unicycle) and the robot models; no I/O.
 - :mod:`fleet.config`: scenario, fleet and rig files (schema, TOML loading, target paths).
 - :mod:`fleet.wire`: key expressions, messages, the Zenoh session, ROS 2 cmd_vel, runtime pieces.
-- :mod:`fleet.eval`: the lockstep evaluator, metrics, Table II, run series.
-- :mod:`fleet.viz`: rerun recordings and summary pictures.
-- :mod:`fleet.live`: ``fleet up``, its monitor, the recorder, the router, progress lines.
-- :mod:`fleet.bench`: benchmarks that print their figures.
+- :mod:`lab.eval`: the lockstep evaluator, metrics, Table II, run series.
+- :mod:`lab.viz`: rerun recordings and summary pictures.
+- :mod:`lab.live`: ``fleet up``, its monitor, the recorder, the router, progress lines.
+- :mod:`lab.bench`: benchmarks that print their figures.
 
-:mod:`fleet.cli` is the ``fleet`` command. Lower layers never import higher ones
+:mod:`lab.cli` is the ``fleet`` command. Lower layers never import higher ones
 (``tests/fleet/test_layers.py`` checks what the pure ones may load).
 """

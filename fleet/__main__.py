@@ -2,6 +2,6 @@
 
 import sys
 
-from fleet.entry import cli
+from lab.entry import cli
 
 sys.exit(cli())

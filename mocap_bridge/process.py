@@ -28,10 +28,10 @@ Each source's library (rerun for a replay, libmotioncapture, qtm-rt) is imported
 source is chosen: ``--source sim`` starts without them.
 
 ``--dry-run`` checks everything a start would and says in one line what would run, without
-opening a session (:mod:`fleet.wire.dryrun`); every argument error is found before the session
+opening a session (:mod:`fleet.node.dryrun`); every argument error is found before the session
 opens, so it is exit 2 even with the router down.
 
-Exit status (:mod:`fleet.wire.exits`): OK (0) on SIGINT/SIGTERM or after a replay's last frame,
+Exit status (:mod:`fleet.node.exits`): OK (0) on SIGINT/SIGTERM or after a replay's last frame,
 FAILURE (1) when the Zenoh session cannot be opened, USAGE (2) for bad flags, files or sources.
 """
 
@@ -53,19 +53,20 @@ from fleet.config.digest import team_hash
 from fleet.config.loader import ConfigError, load_team
 from fleet.config.rig import Rig, load_rig, team_problem
 from fleet.config.schema import Team
-from fleet.extras import missing_extra
-from fleet.security import names
-from fleet.wire import dryrun, exits, keys
-from fleet.wire.argtypes import non_negative_float, positive_float
-from fleet.wire.messages import ENCODING, Frame, GuardState, Inbox, encode
-from fleet.wire.runtime import StopFlag, setup_logging
-from fleet.wire.silence import Silence
-from fleet.wire.zsession import (
+from fleet.node import dryrun, exits
+from fleet.node.argtypes import non_negative_float, positive_float
+from fleet.node.extras import missing_extra
+from fleet.node.loop import StopFlag, setup_logging
+from fleet.node.silence import Silence
+from fleet.node.zsession import (
     add_zenoh_args,
     config_from_args,
     open_session,
     wait_for_subscriber,
 )
+from fleet.security import names
+from fleet.wire import keys
+from fleet.wire.messages import ENCODING, Frame, GuardState, Inbox, encode
 from mocap_bridge.active import DEFAULT_DROP_AFTER, ActiveSet
 from mocap_bridge.sim_source import SimSource
 from mocap_bridge.source import Source, SourceError, ThreadSource

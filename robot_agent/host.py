@@ -38,11 +38,12 @@ import zenoh
 from fleet.config.schema import Team
 from fleet.control.occlusion import DROP_AFTER
 from fleet.control.shared import StepShare
-from fleet.wire import dryrun, exits, keys, realtime
+from fleet.node import dryrun, exits, realtime
+from fleet.node.loop import LatestSlot, StopFlag
+from fleet.node.robot_start import host_start
+from fleet.node.zsession import open_session
+from fleet.wire import keys
 from fleet.wire.messages import ENCODING, Frame, GuardState, Inbox, encode
-from fleet.wire.robot_start import host_start
-from fleet.wire.runtime import LatestSlot, StopFlag
-from fleet.wire.zsession import open_session
 from robot_agent.controller import Controller, Output
 from robot_agent.frames import SharedRead
 from robot_agent.process import GuardView, Summary, Work, _on_reply

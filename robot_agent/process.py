@@ -14,10 +14,10 @@ with status ``"estopped"`` and the PID starts over. An agent that never hears a 
 as in tests) drives as if armed.
 
 ``--dry-run`` checks everything a start would and says in one line what would run, without
-opening a session (:mod:`fleet.wire.dryrun`); every argument error is found before the session
+opening a session (:mod:`fleet.node.dryrun`); every argument error is found before the session
 opens, so it is exit 2 even with the router down.
 
-Exit status (:mod:`fleet.wire.exits`): OK (0) after a clean stop, FAILURE (1) when Zenoh fails,
+Exit status (:mod:`fleet.node.exits`): OK (0) after a clean stop, FAILURE (1) when Zenoh fails,
 USAGE (2) for a bad file, robot or flag.
 """
 
@@ -35,13 +35,14 @@ import zenoh
 
 from fleet.config.schema import Team
 from fleet.control.occlusion import DROP_AFTER
-from fleet.wire import dryrun, exits, keys, realtime
-from fleet.wire.argtypes import RobotsAction, non_negative_float, positive_float
+from fleet.node import dryrun, exits, realtime
+from fleet.node.argtypes import RobotsAction, non_negative_float, positive_float
+from fleet.node.loop import LatestSlot, StopFlag, Ticker, setup_logging
+from fleet.node.robot_start import robot_start
+from fleet.node.silence import Silence
+from fleet.node.zsession import add_zenoh_args, open_session
+from fleet.wire import keys
 from fleet.wire.messages import ENCODING, Frame, GuardState, Inbox, encode
-from fleet.wire.robot_start import robot_start
-from fleet.wire.runtime import LatestSlot, StopFlag, Ticker, setup_logging
-from fleet.wire.silence import Silence
-from fleet.wire.zsession import add_zenoh_args, open_session
 from robot_agent.controller import Controller, Output
 
 NAME = "robot-agent"
@@ -100,7 +101,7 @@ def main(
 ) -> Summary:
     """Run the agent of ``robot_id`` until ``stop`` is set (by default, SIGINT or SIGTERM);
     with ``realtime_priority``, the threads that answer frames at that SCHED_FIFO priority
-    (:mod:`fleet.wire.realtime`); ``drop_after``: how long (s of frame time) an occluded
+    (:mod:`fleet.node.realtime`); ``drop_after``: how long (s of frame time) an occluded
     teammate stays in this robot's safety filter (:mod:`fleet.control.occlusion`)."""
     stop = stop if stop is not None else StopFlag()
     controller = Controller(
@@ -226,7 +227,7 @@ class Work:
         self._ticker: Ticker | None = None  # the main loop's, while the inputs are stale
         self._stop = stop
         self._failed: list[BaseException] = []  # an error in the callback's thread
-        # Called first in each thread that answers (fleet.wire.realtime.Promoter: --realtime)
+        # Called first in each thread that answers (fleet.node.realtime.Promoter: --realtime)
         self._promote = promote
 
     def start(self, answer: Callable[[Frame, float], bool]) -> None:

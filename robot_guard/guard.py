@@ -20,7 +20,7 @@ What the base gets (:class:`ToBase`) is the agent's command, or zero with a
 An e-stop is applied only if it names this robot (``robots`` empty: every robot) and its
 ``seq`` (the sender's wall clock in ns) is newer than the last applied one's.
 
-The deadman (``link_timeout``, :mod:`fleet.live.latch`): the latch holder puts the latched
+The deadman (``link_timeout``, :mod:`lab.live.latch`): the latch holder puts the latched
 state at 20 Hz. An armed guard that hears none for ``link_timeout`` s disarms, and every event
 checks this first, so a guard that was frozen and resumes zeroes before it passes on any
 command it finds queued. It arms again only when the latch, heard again over

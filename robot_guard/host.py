@@ -29,9 +29,10 @@ from collections.abc import Callable, Sequence
 import zenoh
 
 from fleet.config.schema import Team
-from fleet.wire import dryrun, exits, keys, realtime, sdnotify
-from fleet.wire.robot_start import host_start
-from fleet.wire.runtime import StopFlag
+from fleet.node import dryrun, exits, realtime, sdnotify
+from fleet.node.loop import StopFlag
+from fleet.node.robot_start import host_start
+from fleet.wire import keys
 from robot_guard.guard import DEFAULT_LINK_TIMEOUT, DEFAULT_TIMEOUT
 from robot_guard.process import (
     MAX_WAIT,
@@ -50,7 +51,7 @@ HORIZON = 1.0  # s, the longest a guard's plan looks ahead (its state goes out e
 # A host that guards at least 1/WILDCARD_SHARE of the team takes every robot's commands on one
 # subscriber (and drops the others'): each subscriber of a session is a Python thread woken
 # per sample, and 25 of them cost 20-44 µs a command where one costs 6.5-11 (quiet and loaded,
-# 4,800 commands/s: python -m fleet.bench.subscribers), so one is cheaper whenever a third to a
+# 4,800 commands/s: python -m lab.bench.subscribers), so one is cheaper whenever a third to a
 # quarter of what it gets is for this host.
 WILDCARD_SHARE = 4
 _NO_TLS = (

@@ -15,7 +15,7 @@ heartbeats). SIGINT and SIGTERM stop it after one last zero.
 
 Under a watchdog (systemd's ``Type=notify`` with ``WatchdogSec=``, or ``fleet up``): ``READY=1``
 once its session and declarations are up, ``WATCHDOG=1`` from the clock loop itself
-(:class:`LoopClock`, :mod:`fleet.wire.sdnotify`), ``STOPPING=1`` on the way out; a loop that
+(:class:`LoopClock`, :mod:`fleet.node.sdnotify`), ``STOPPING=1`` on the way out; a loop that
 stops turning (a deadlock, a ``kill -STOP``) stops the keep-alives, and the watchdog kills and
 restarts the guard. Each ``GuardState`` carries the wall time of the loop's last turn
 (``clock``), so ``fleet status`` sees a stuck loop even while Zenoh's threads still answer.
@@ -23,10 +23,10 @@ restarts the guard. Each ``GuardState`` carries the wall time of the loop's last
 It imports zenoh and msgspec only; rosbags only when ROS 2 output is on.
 
 ``--dry-run`` checks everything a start would and says in one line what would run, without
-opening a session (:mod:`fleet.wire.dryrun`); every argument error is found before the session
+opening a session (:mod:`fleet.node.dryrun`); every argument error is found before the session
 opens, so it is exit 2 even with the router down.
 
-Exit status (:mod:`fleet.wire.exits`): OK (0) after a clean stop, FAILURE (1) when Zenoh fails,
+Exit status (:mod:`fleet.node.exits`): OK (0) after a clean stop, FAILURE (1) when Zenoh fails,
 USAGE (2) for a bad file, robot or flag.
 """
 
@@ -46,8 +46,13 @@ import zenoh
 
 from fleet.config.digest import team_hash
 from fleet.config.schema import Team
-from fleet.wire import dryrun, exits, keys, realtime, sdnotify
-from fleet.wire.argtypes import RobotsAction, positive_float
+from fleet.node import dryrun, exits, realtime, sdnotify
+from fleet.node.argtypes import RobotsAction, positive_float
+from fleet.node.loop import StopFlag, setup_logging
+from fleet.node.robot_start import robot_start
+from fleet.node.silence import Silence
+from fleet.node.zsession import add_zenoh_args, open_session, zenoh_config
+from fleet.wire import keys
 from fleet.wire.messages import (
     ENCODING,
     Command,
@@ -58,10 +63,6 @@ from fleet.wire.messages import (
     Latch,
     encode,
 )
-from fleet.wire.robot_start import robot_start
-from fleet.wire.runtime import StopFlag, setup_logging
-from fleet.wire.silence import Silence
-from fleet.wire.zsession import add_zenoh_args, open_session, zenoh_config
 from robot_guard.guard import (
     DEFAULT_LINK_TIMEOUT,
     DEFAULT_TIMEOUT,
@@ -144,7 +145,7 @@ class _Node:
         promote: Callable[[], None] | None = None,
     ) -> None:
         self.guard = guard
-        # Called first in each thread that runs the guard (fleet.wire.realtime.Promoter:
+        # Called first in each thread that runs the guard (fleet.node.realtime.Promoter:
         # --realtime): Zenoh's callback threads and the clock loop.
         self._promote = promote
         self._to_base = to_base
@@ -247,7 +248,7 @@ def main(
 ) -> Summary:
     """Guard ``robot_id``'s base until ``stop`` is set (by default, SIGINT or SIGTERM); with
     ``realtime_priority``, the threads that run the guard at that SCHED_FIFO priority
-    (:mod:`fleet.wire.realtime`); ``notifier``: its watchdog's (READY=1 once served,
+    (:mod:`fleet.node.realtime`); ``notifier``: its watchdog's (READY=1 once served,
     WATCHDOG=1 from the clock loop, STOPPING=1)."""
     stop = stop if stop is not None else StopFlag()
     notifier = notifier if notifier is not None else sdnotify.Notifier(None)

@@ -2,7 +2,7 @@
 
 Usage: .venv/bin/python scripts/ros2dds_configs.py FLEET_FILE DIR [--listen ENDPOINT]
 
-Writes DIR/<id>.json5 for every robot of FLEET_FILE (fleet.wire.ros2dds: only that robot's
+Writes DIR/<id>.json5 for every robot of FLEET_FILE (fleet.config.ros2dds: only that robot's
 /NAMESPACE/cmd_vel, listening on the robot's loopback only) and prints each path. Run it again
 after editing the fleet file's namespaces or [ros2]; copy DIR/rN.json5 to robot rN.
 """
@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 from fleet.config.loader import ConfigError, load_team
-from fleet.wire.ros2dds import DEFAULT_LISTEN, render
+from fleet.config.ros2dds import DEFAULT_LISTEN, render
 
 
 def main(argv: list[str] | None = None) -> int:

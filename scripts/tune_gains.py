@@ -16,8 +16,8 @@ from multiprocessing import Pool
 from pathlib import Path
 
 from fleet.config.loader import load_scenario
-from fleet.eval.evaluate import evaluate
-from fleet.eval.paper import TABLE_II
+from lab.eval.evaluate import evaluate
+from lab.eval.paper import TABLE_II
 
 FILES = sorted(Path(__file__).resolve().parent.parent.glob("deploy/scenarios/paper-*.toml"))
 

@@ -10,7 +10,7 @@ into a different executed command later). :func:`applied_command` is the one pla
 command becomes motion: the command timeout, then the robot model's base
 (:meth:`~fleet.control.robots.RobotModel.executed`: TurtleBot3's truncation to 0.01 m/s and 0.01
 rad/s and its per-model limits, burger 0.22 m/s and 2.84 rad/s, waffle and waffle_pi 0.26 m/s and
-1.82 rad/s), exactly as :func:`fleet.eval.evaluate.evaluate` applies it in lockstep.
+1.82 rad/s), exactly as :func:`lab.eval.evaluate.evaluate` applies it in lockstep.
 """
 
 from __future__ import annotations

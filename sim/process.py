@@ -23,10 +23,10 @@ zero (v = w = 0) still stops the robot, as a stop without a frame: a stop is nev
 only takes no place in the order.
 
 ``--dry-run`` checks everything a start would and says in one line what would run, without
-opening a session (:mod:`fleet.wire.dryrun`); every argument error is found before the session
+opening a session (:mod:`fleet.node.dryrun`); every argument error is found before the session
 opens, so it is exit 2 even with the router down.
 
-Exit status (:mod:`fleet.wire.exits`): OK (0) after the last frame or on SIGINT/SIGTERM, FAILURE
+Exit status (:mod:`fleet.node.exits`): OK (0) after the last frame or on SIGINT/SIGTERM, FAILURE
 (1) when the Zenoh session cannot be opened, USAGE (2) for a bad scenario or flags, NOT_ALIVE (3)
 when ``--start-when-alive`` gives up waiting.
 """
@@ -49,13 +49,14 @@ import zenoh
 from fleet.config.loader import ConfigError, load_scenario
 from fleet.config.paths import frame_count
 from fleet.config.schema import Scenario, Team
-from fleet.extras import missing_extra
+from fleet.node import dryrun, exits
+from fleet.node.argtypes import non_negative_float, positive_float, positive_int
+from fleet.node.extras import missing_extra
+from fleet.node.loop import StopFlag, Ticker, setup_logging
+from fleet.node.zsession import add_zenoh_args, config_from_args, wait_for_subscriber
 from fleet.security import names
-from fleet.wire import dryrun, exits, keys
-from fleet.wire.argtypes import non_negative_float, positive_float, positive_int
+from fleet.wire import keys
 from fleet.wire.messages import ENCODING, Command, Frame, Inbox, encode
-from fleet.wire.runtime import StopFlag, Ticker, setup_logging
-from fleet.wire.zsession import add_zenoh_args, config_from_args, wait_for_subscriber
 from sim.kinematics import DEFAULT_CMD_TIMEOUT, SimWorld
 
 if TYPE_CHECKING:

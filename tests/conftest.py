@@ -12,7 +12,7 @@
   test failed;
 - :class:`Recorder`: everything published on a key expression, with arrival times.
 
-Children connect with :func:`fleet.wire.zsession.child_args`: peers that join through the router
+Children connect with :func:`fleet.node.zsession.child_args`: peers that join through the router
 and listen on an ephemeral loopback port, multicast scouting off.
 
 The property tests (hypothesis) have a ``thorough`` profile for a deeper search.
@@ -48,9 +48,9 @@ import pytest
 import zenoh
 from hypothesis import settings
 
-from fleet.bench.transport import free_port
-from fleet.live import latch
-from fleet.wire import realtime
+from fleet.node import realtime
+from lab.bench.transport import free_port
+from lab.live import latch
 from tests.live.netns import REQUIRE, required
 
 if TYPE_CHECKING:

@@ -3,7 +3,7 @@ static data.
 
 Every function streams the file's first recording with :class:`rerun.chunk.RrdReader`. Entity
 paths are given and returned without the leading ``/`` (``robots/r1/e_g``), as
-:func:`fleet.viz.recording.entity_paths` lists them. Timeline queries look at the temporal chunks
+:func:`lab.viz.recording.entity_paths` lists them. Timeline queries look at the temporal chunks
 only (a static chunk, e.g. a series' style, has no ``frame`` column) and skip null cells (an
 entity without a row at some seq of a batch gets a null cell there).
 """

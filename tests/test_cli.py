@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from fleet.cli import cli
+from lab.cli import cli
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "deploy" / "scenarios"
 REQUIRED = {

@@ -1,7 +1,7 @@
 """``fleet --help``, ``fleet status``, ``fleet stop`` and ``fleet go`` run on the core install.
 
 Each case runs ``fleet`` in a fresh interpreter in which every module of an extra
-(:data:`fleet.extras.EXTRA_OF`: rerun, matplotlib, pybullet, ...) fails to import, as on a
+(:data:`fleet.node.extras.EXTRA_OF`: rerun, matplotlib, pybullet, ...) fails to import, as on a
 robot's computer or an operator's laptop with the core alone, and lists what got imported:
 numpy neither (the control law's, which the operator's tools do not need). A command that does
 need an extra still says which, in one line. tests/test_install.py runs the real core venv.
@@ -16,10 +16,10 @@ from pathlib import Path
 
 import pytest
 
-from fleet.bench.transport import free_port
-from fleet.cli import ENGINES, RRD_NAME
-from fleet.extras import EXTRA_OF
-from fleet.wire import exits
+from fleet.node import exits
+from fleet.node.extras import EXTRA_OF
+from lab.bench.transport import free_port
+from lab.cli import ENGINES, RRD_NAME
 from tests.conftest import ROOT
 
 _CORE = """
@@ -31,7 +31,7 @@ class Core(importlib.abc.MetaPathFinder):
             raise ModuleNotFoundError(f"No module named {{name!r}}", name=name)
         return None
 sys.meta_path.insert(0, Core())
-from fleet.entry import cli
+from lab.entry import cli
 try:
     code = cli({argv!r})
 except SystemExit as end:
@@ -100,16 +100,16 @@ def test_stop_runs_on_the_core() -> None:
 
 
 def test_the_parsers_constants_are_the_modules() -> None:
-    """fleet.cli spells these so that building the parser imports no numpy."""
-    from fleet.eval.evaluate import ENGINES as EVAL_ENGINES
-    from fleet.live.up import RRD_NAME as UP_RRD_NAME
+    """lab.cli spells these so that building the parser imports no numpy."""
+    from lab.eval.evaluate import ENGINES as EVAL_ENGINES
+    from lab.live.up import RRD_NAME as UP_RRD_NAME
 
     assert (ENGINES, RRD_NAME) == (EVAL_ENGINES, UP_RRD_NAME)
 
 
 def test_scenarios_random_runs_on_the_core(tmp_path: Path) -> None:
     """``fleet scenarios random`` is stdlib alone: it writes its files without numpy or an
-    extra (fleet.cli imports the generator only when the command runs)."""
+    extra (lab.cli imports the generator only when the command runs)."""
     code, out, err, modules = run_core(
         "scenarios", "random", "--seed", "1", "--count", "2", "--out", str(tmp_path)
     )

@@ -21,13 +21,13 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from fleet.cli import cli as fleet_cli
 from fleet.config.loader import load_team
 from fleet.config.rig import load_rig, team_problem
+from fleet.config.ros2dds import INTERFACE_KINDS, parse, render
 from fleet.security import keydir
+from fleet.security.names import tls_endpoint
 from fleet.wire.ros2 import cmd_vel_key
-from fleet.wire.ros2dds import INTERFACE_KINDS, parse, render
-from fleet.wire.zsession import tls_endpoint
+from lab.cli import cli as fleet_cli
 from mocap_bridge.process import cli as bridge_cli
 from robot_agent.process import build_parser as agent_parser
 from robot_agent.process import cli as agent_cli
@@ -299,7 +299,7 @@ def test_only_the_guard_unit_writes_to_the_base() -> None:
 def test_the_guard_runs_under_a_watchdog_as_fleet_up_runs_it() -> None:
     """Type=notify with a watchdog of fleet up's period, fed by the main process only; killed
     with SIGKILL (a stopped process takes no SIGABRT) and started again within half a second."""
-    from fleet.live.up import WATCHDOG_PERIOD
+    from lab.live.up import WATCHDOG_PERIOD
 
     guard = SYSTEMD / "fleet-guard@.service"
     assert setting(guard, "Type") == ["notify"]

@@ -31,9 +31,9 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from fleet.cli import build_parser as fleet_parser
 from fleet.config.loader import load_team
-from fleet.entry import cli as fleet_cli
+from lab.cli import build_parser as fleet_parser
+from lab.entry import cli as fleet_cli
 from mocap_bridge.process import build_parser as bridge_parser
 from mocap_bridge.process import cli as bridge_cli
 from robot_agent.process import build_parser as agent_parser

@@ -16,11 +16,11 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from fleet.bench.transport import free_port
-from fleet.cli import cli as fleet_cli
 from fleet.config.loader import load_scenario
+from fleet.node import realtime
 from fleet.security import keydir
-from fleet.wire import realtime
+from lab.bench.transport import free_port
+from lab.cli import cli as fleet_cli
 from mocap_bridge.process import cli as bridge_cli
 from robot_agent.process import cli as agent_cli
 from robot_guard.process import cli as guard_cli

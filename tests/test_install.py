@@ -37,11 +37,12 @@ import zenoh
 
 from fleet.config.loader import load_scenario
 from fleet.config.schema import Scenario
-from fleet.extras import EXTRA_OF
-from fleet.wire import exits, keys
+from fleet.node import exits
+from fleet.node.extras import EXTRA_OF
+from fleet.node.zsession import child_args
+from fleet.wire import keys
 from fleet.wire.messages import ENCODING, Body, Command, Frame, GuardState, encode
 from fleet.wire.ros2 import TWIST, TYPESTORE, cmd_vel_key
-from fleet.wire.zsession import child_args
 from tests.conftest import ROOT, Recorder, wait_until
 from tests.live.netns import REQUIRE, required
 
@@ -151,7 +152,7 @@ def test_the_agent_and_the_guard_import_nothing_from_the_extras() -> None:
 
 def test_the_probe_sees_an_extras_import() -> None:
     """The check above can fail: the same probe after importing the plots names matplotlib."""
-    loaded = loaded_after(f"{AGENT_AND_GUARD}\nimport fleet.viz.plots")
+    loaded = loaded_after(f"{AGENT_AND_GUARD}\nimport lab.viz.plots")
     assert {EXTRA_MODULES[m] for m in loaded if m in EXTRA_MODULES} == {"matplotlib"}
 
 
@@ -426,7 +427,7 @@ def test_without_an_extra_a_command_says_which_to_install(
 
 
 def test_each_extras_module_is_in_the_extra_it_names() -> None:
-    """fleet.extras.EXTRA_OF (what the one-line errors say) agrees with pyproject.toml."""
+    """fleet.node.extras.EXTRA_OF (what the one-line errors say) agrees with pyproject.toml."""
     extras = PYPROJECT["project"]["optional-dependencies"]
 
     def distributions(extra: str) -> set[str]:

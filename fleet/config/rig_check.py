@@ -1,6 +1,6 @@
 """The analysis behind ``fleet check-rig``: motions found in a body's mocap stream, and what they
 say about a rig's axes. Pure: samples in, verdicts out; the command's I/O is
-:mod:`fleet.live.check_rig`.
+:mod:`lab.live.check_rig`.
 
 The operator pushes a body along the lab's +x, then along +y, then turns it counter-clockwise
 (seen from above). Those three motions define the lab frame physically, whatever the mocap

@@ -498,7 +498,7 @@ class FleetFile(Table):
 
     name: str
     """The fleet's name: every process given this file joins ``fleet/NAME/`` unless ``--fleet``
-    names another (:func:`fleet.wire.zsession.resolve_fleet`)."""
+    names another (:func:`fleet.node.zsession.resolve_fleet`)."""
     description: str = ""
     rate: Positive
     """Mocap frame and control rate, Hz (> 0)."""

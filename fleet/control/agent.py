@@ -110,7 +110,7 @@ def step_numbers(result: StepResult) -> StepNumbers:
     """The one place a :class:`StepResult`'s fields are matched to the telemetry's.
 
     The robot-agent publishes them, and a lockstep run's recording logs the same numbers
-    (``fleet.viz.recording.log_trace``). ``velocity`` (v_i before the unicycle mapping) is not
+    (``lab.viz.recording.log_trace``). ``velocity`` (v_i before the unicycle mapping) is not
     in the telemetry.
     """
     pid = result.pid

@@ -12,7 +12,7 @@ agent's flag of the same name); then it is left out, as before.
 
 :class:`LastSeen` keeps the last valid pose of each robot and its frame stamp; the
 robot-agent's :class:`robot_agent.controller.Controller` and the lockstep evaluator
-(:mod:`fleet.eval.evaluate`) both run it on every frame, and give its ghosts to the step.
+(:mod:`lab.eval.evaluate`) both run it on every frame, and give its ghosts to the step.
 """
 
 from __future__ import annotations

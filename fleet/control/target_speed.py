@@ -21,7 +21,7 @@ window: it may speed up by ``allowance`` at once, or at ``allowance / window`` m
 the filter's only.
 
 :class:`TargetSpeeds` keeps the histories; the robot-agent's
-:class:`robot_agent.controller.Controller`, the lockstep evaluator (:mod:`fleet.eval.evaluate`)
+:class:`robot_agent.controller.Controller`, the lockstep evaluator (:mod:`lab.eval.evaluate`)
 and ``tests/agent_model.py`` run it on every frame, like
 :class:`fleet.control.occlusion.LastSeen`, and give its bounds to the step.
 """

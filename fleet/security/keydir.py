@@ -25,7 +25,6 @@ from fleet.config.loader import load_team
 from fleet.config.schema import Team
 from fleet.security import acl, certs, names
 from fleet.wire import keys
-from fleet.wire.zsession import DEFAULT_FLEET, tls_endpoint
 
 CA_CERT = "ca.pem"
 CA_KEY = "ca.key"
@@ -100,7 +99,7 @@ def listen_endpoint(team: Team, listen: str | None) -> str:
     ``tls/``, else ``tls/127.0.0.1:7447``."""
     chosen = listen or team.router or "tcp/127.0.0.1:7447"
     try:
-        return tls_endpoint(chosen)
+        return names.tls_endpoint(chosen)
     except ValueError as err:
         raise KeyDirError(f"router endpoint: {err}") from None
 
@@ -121,7 +120,7 @@ def init(
     fleet name the rules cover; None, the fleet file's name (what its processes join, unless
     given ``--fleet``), else ``default`` for a scenario."""
     team = load_team(team_file)
-    fleet = fleet if fleet is not None else team.fleet or DEFAULT_FLEET
+    fleet = fleet if fleet is not None else team.fleet or keys.DEFAULT_FLEET
     try:
         keys.check_name("fleet name", fleet)
     except ValueError as err:

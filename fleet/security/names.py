@@ -32,3 +32,12 @@ def members(robots: Sequence[str]) -> tuple[str, ...]:
     """Every common name of a fleet with these robots: the fixed members, then each robot's
     agent and guard."""
     return FIXED + tuple(cn for r in robots for cn in (agent(r), guard(r)))
+
+
+def tls_endpoint(endpoint: str) -> str:
+    """``endpoint`` on ``tls/``: ``tcp/HOST:PORT`` becomes ``tls/HOST:PORT``; a ``tls/`` one is
+    kept; any other protocol is a ValueError."""
+    protocol, sep, address = endpoint.partition("/")
+    if not sep or not address or protocol not in ("tcp", "tls"):
+        raise ValueError(f"expected a tcp/ or tls/ endpoint HOST:PORT, got {endpoint!r}")
+    return f"tls/{address}"

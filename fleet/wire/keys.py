@@ -20,6 +20,10 @@ from __future__ import annotations
 
 import re
 
+DEFAULT_FLEET = "default"
+"""The fleet of a process given no ``--fleet`` and no fleet file (a scenario has no fleet name:
+``fleet up`` runs it as this fleet unless told another)."""
+
 ROOT = "fleet"
 
 # One key chunk: no separators, wildcards or the characters Zenoh reserves in key expressions.

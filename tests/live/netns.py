@@ -1,6 +1,6 @@
 """Network namespaces for the multi-host tests, and what a test does where they can't be made.
 
-The namespaces themselves are :mod:`fleet.bench.netns` (shared with ``fleet bench multihost``).
+The namespaces themselves are :mod:`lab.bench.netns` (shared with ``fleet bench multihost``).
 Where they can't be made (not root, no iproute2, no permission), :func:`need_namespaces` skips
 the test with the reason; with ``FLEET_REQUIRE_NETNS=1`` in the environment (``.ci/run`` sets
 it) it fails instead, so that a CI machine without them cannot pass by skipping the only test
@@ -14,7 +14,7 @@ from collections.abc import Mapping
 
 import pytest
 
-from fleet.bench.netns import Hosts, unavailable
+from lab.bench.netns import Hosts, unavailable
 
 __all__ = ["REQUIRE", "Hosts", "need_namespaces", "required", "unavailable"]
 

@@ -21,8 +21,8 @@ from pathlib import Path
 
 import psutil  # type: ignore[import-untyped]  # pulled in by rerun-sdk; no stubs installed
 
-from fleet.bench.children import Child, open_when_up
-from fleet.bench.transport import free_port
+from lab.bench.children import Child, open_when_up
+from lab.bench.transport import free_port
 from tests.conftest import wait_until
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -13,9 +13,9 @@ import time
 import msgspec
 import zenoh
 
+from fleet.node.zsession import child_args
 from fleet.wire import keys
 from fleet.wire.messages import Command, GuardState
-from fleet.wire.zsession import child_args
 from tests.conftest import ROOT, Spawn, wait_until
 
 PAIR = ROOT / "deploy" / "scenarios" / "pair.toml"  # robots r1..r4; guards for r1, r2 here

@@ -18,10 +18,10 @@ import msgspec
 import pytest
 import zenoh
 
-from fleet.live.estop import make_estop
+from fleet.node.zsession import child_args
 from fleet.wire import keys
 from fleet.wire.messages import ENCODING, Command, Frame, GuardState, encode
-from fleet.wire.zsession import child_args
+from lab.live.estop import make_estop
 from robot_guard.guard import HEARTBEAT_PERIODS
 from tests.conftest import (
     ROOT,
@@ -163,7 +163,7 @@ def test_armed_it_forwards_and_the_agents_token_going_zeroes_at_once(
 ) -> None:
     rig.estop(engaged=False)
     wait_until(lambda: rig.state().armed, 10.0, "the go")
-    agent = spawn(["-m", "fleet.bench.fake_agent", router, rig.fleet, ROBOT, "50"])
+    agent = spawn(["-m", "lab.bench.fake_agent", router, rig.fleet, ROBOT, "50"])
     wait_until(lambda: rig.drives(0.0), START, "the fake agent's commands at the base")
     forwarded = [c for _, c in rig.commands() if c.v == 0.1]
     assert all((c.w, c.frame_seq > 0) == (0.2, True) for c in forwarded)
@@ -315,7 +315,7 @@ def test_a_10khz_flood_of_commands_leaves_the_output_rate_bounded_and_counts_the
 ) -> None:
     rig.estop(engaged=False)
     wait_until(lambda: rig.state().armed, 10.0, "the go")
-    flood = spawn(["-m", "fleet.bench.fake_agent", router, rig.fleet, ROBOT, "10000"])
+    flood = spawn(["-m", "lab.bench.fake_agent", router, rig.fleet, ROBOT, "10000"])
     wait_until(lambda: rig.drives(0.0), START, "the flood at the base")
     wait_until(lambda: rig.state().excess > 1000, 30.0, "the excess counted")
     start_state, start = rig.state(), time.time()

@@ -17,9 +17,9 @@ import msgspec
 import psutil  # type: ignore[import-untyped]  # pulled in by rerun-sdk; no stubs installed
 import zenoh
 
+from fleet.node.zsession import zenoh_config
 from fleet.wire import keys
 from fleet.wire.messages import Command, Frame
-from fleet.wire.zsession import zenoh_config
 from tests.live.procs import ROOT, Processes, free_port, unique_fleet, wait_for
 
 SCENARIO = ROOT / "deploy" / "scenarios" / "paper-test1.toml"

@@ -27,9 +27,9 @@ import psutil  # type: ignore[import-untyped]  # pulled in by rerun-sdk; no stub
 import pytest
 import zenoh
 
+from fleet.node.zsession import child_args
 from fleet.wire import keys
 from fleet.wire.messages import ENCODING, Body, Command, Frame, Telemetry, encode
-from fleet.wire.zsession import child_args
 from tests.agent_model import AgentModel, check_stream
 from tests.conftest import Recorder, Spawn, Spawned, wait_until
 from tests.live.watch import ROBOTS, Watch

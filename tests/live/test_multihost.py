@@ -1,7 +1,7 @@
 """Robots on their own computers, on one machine: each agent in its own network namespace.
 
 The router, the bridge and the sim run in a hub namespace; each agent runs in a namespace of
-its own whose only link is a veth pair to the hub (:class:`fleet.bench.multihost.CutLink`, the
+its own whose only link is a veth pair to the hub (:class:`lab.bench.multihost.CutLink`, the
 topology ``fleet bench multihost`` measures). The test watches through a veth of its own to the
 hub. Every process announces a 0.5 s link lease (``--lease``), so a cut link is noticed in about
 half a second instead of Zenoh's default 10 s. Skipped, with the reason, where network
@@ -10,7 +10,7 @@ namespaces can't be made, or failed there under ``FLEET_REQUIRE_NETNS=1`` (:mod:
 The robot whose link is cut is set up as on hardware (docs/hardware.md): its agent talks to a
 Zenoh router on its own computer (standing for the robot's zenoh-bridge-ros2dds), which is
 linked to the hub; its guard there sends ROS 2 cmd_vel, and a probe on that computer
-(:mod:`fleet.bench.probe`) stands for the base. Cut off from the hub, the agent still reaches
+(:mod:`lab.bench.probe`) stands for the base. Cut off from the hub, the agent still reaches
 its guard, and the guard its base: zero cmd_vel from then on, at the guard's steady rate.
 
 No figure is required here: how fast the token goes, the zero comes and the robot rejoins is
@@ -27,11 +27,11 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from fleet.bench.multihost import CMD_TIMEOUT, CUT, LEASE, CutLink, twists
 from fleet.config.loader import load_scenario
 from fleet.control.formation import reference_positions
-from fleet.eval.metrics import FrameMeter
 from fleet.wire.messages import Frame
+from lab.bench.multihost import CMD_TIMEOUT, CUT, LEASE, CutLink, twists
+from lab.eval.metrics import FrameMeter
 from tests.live.netns import Hosts, need_namespaces
 from tests.live.procs import ROOT, Processes, open_when_up, unique_fleet, wait_for
 from tests.live.watch import ROBOTS, Watch

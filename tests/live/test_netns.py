@@ -1,4 +1,4 @@
-"""fleet.bench.netns says why it can't make namespaces; tests.live.netns then skips, or fails
+"""lab.bench.netns says why it can't make namespaces; tests.live.netns then skips, or fails
 under FLEET_REQUIRE_NETNS=1."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import shutil
 
 import pytest
 
-from fleet.bench import netns as made
+from lab.bench import netns as made
 from tests.conftest import ROOT
 from tests.live import netns
 

@@ -14,8 +14,8 @@ import sys
 
 import zenoh
 
-from fleet.bench.transport import free_port
-from fleet.wire import dryrun
+from fleet.node import dryrun
+from lab.bench.transport import free_port
 from tests.conftest import ROOT, Spawn, wait_until
 from tests.live.test_estop import PAIR, START, states
 

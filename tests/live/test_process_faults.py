@@ -34,10 +34,10 @@ import msgspec
 import pytest
 import zenoh
 
-from fleet.live.estop import make_estop, send
+from fleet.node.zsession import child_args, zenoh_config
 from fleet.wire import keys
 from fleet.wire.messages import ENCODING, Body, Command, Frame, GuardState, Telemetry, encode
-from fleet.wire.zsession import child_args, zenoh_config
+from lab.live.estop import make_estop, send
 from robot_agent.controller import STALE_PERIODS
 from tests.conftest import Recorder, wait_until
 from tests.live.procs import ROOT, Process, Processes, free_port, open_when_up, unique_fleet
@@ -312,7 +312,7 @@ def healthy(chain: Chain, request: pytest.FixtureRequest) -> Iterator[Chain]:
 def test_an_estop_for_one_driving_robot_stops_it_in_the_sim_and_the_others_drive_on(
     healthy: Chain,
 ) -> None:
-    """``fleet stop --robot r2`` (its publisher, :func:`fleet.live.estop.send`) while the
+    """``fleet stop --robot r2`` (its publisher, :func:`lab.live.estop.send`) while the
     fleet drives in the real sim: r2's ground truth (``sim/truth``) stands still, the others'
     keeps moving, and a ``fleet go`` for it sets it moving again. First in the module, while
     the targets still walk (60 s of sim time), so every robot has somewhere to go."""
@@ -584,7 +584,7 @@ def test_the_router_killed_the_guards_deadman_stops_every_robot_until_a_go(
 ) -> None:
     """The children are peers that also listen on loopback (``child_args``): once the router
     has told them of each other, frames and commands go peer to peer, so a dead router stops
-    none of them. But the router holds the e-stop latch (fleet.live.latch), and a guard that
+    none of them. But the router holds the e-stop latch (lab.live.latch), and a guard that
     hears no latch for its ``--link-timeout`` (0.5 s) cannot know whether a stop was sent:
     it zeroes its base and disarms (the deadman; "losing the stop signal is itself a stop").
     The restarted router's latch is empty, so the guards hear it again but stay disarmed until

@@ -22,15 +22,15 @@ import numpy as np
 import pytest
 import zenoh
 
-from fleet.cli import cli as fleet_main
 from fleet.config.loader import load_scenario, load_team
 from fleet.config.paths import frame_count, robot_poses, target_positions
 from fleet.config.schema import Scenario
-from fleet.eval.series import RunSeries
-from fleet.viz.recording import entity_paths
+from fleet.node.zsession import child_args, zenoh_config
 from fleet.wire import keys
 from fleet.wire.messages import ENCODING, Body, Frame, Telemetry, encode
-from fleet.wire.zsession import child_args, zenoh_config
+from lab.cli import cli as fleet_main
+from lab.eval.series import RunSeries
+from lab.viz.recording import entity_paths
 from mocap_bridge.replay_source import read_rrd
 from tests import rrd
 from tests.agent_model import check_answers, check_stream

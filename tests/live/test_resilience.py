@@ -22,10 +22,10 @@ import zenoh
 from fleet.config.loader import load_scenario, load_team
 from fleet.control.agent import first_frame_slots, robot_step
 from fleet.control.pid import PidState
-from fleet.eval.evaluate import evaluate
+from fleet.node.zsession import child_args, zenoh_config
 from fleet.wire import keys
 from fleet.wire.messages import ENCODING, encode
-from fleet.wire.zsession import child_args, zenoh_config
+from lab.eval.evaluate import evaluate
 from tests.agent_model import AgentModel, check_stream
 from tests.live.procs import ROOT, Processes, free_port, open_when_up, unique_fleet, wait_for
 from tests.live.watch import ROBOTS, Watch

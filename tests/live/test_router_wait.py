@@ -1,7 +1,7 @@
 """A secured client started before its router waits for it (issue 22): ``robot-agent`` and
 ``robot-guard`` with ``--tls`` are Zenoh clients, which used to exit at once ("Unable to connect
 to any of ...") when the router was not up yet; now they try again for up to
-``fleet.wire.zsession.ROUTER_WAIT`` s, as a peer does, and SIGINT still stops them."""
+``fleet.node.zsession.ROUTER_WAIT`` s, as a peer does, and SIGINT still stops them."""
 
 from __future__ import annotations
 

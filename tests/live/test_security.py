@@ -48,7 +48,7 @@ import msgspec
 import pytest
 import zenoh
 
-from fleet.live.estop import make_estop, send
+from fleet.node.zsession import matching, zenoh_config
 from fleet.security import keydir, names
 from fleet.security.keydir import CA_CERT, ROUTER_CONFIG
 from fleet.security.member import MemberFiles, member_files
@@ -62,7 +62,7 @@ from fleet.wire.messages import (
     Telemetry,
     encode,
 )
-from fleet.wire.zsession import matching, zenoh_config
+from lab.live.estop import make_estop, send
 from tests.conftest import Recorder, never_within
 from tests.live.procs import (
     ROOT,

@@ -14,10 +14,10 @@ from pathlib import Path
 import msgspec
 import zenoh
 
-from fleet.live.status import CLEAR
+from fleet.node.zsession import child_args
 from fleet.wire import keys
 from fleet.wire.messages import Frame
-from fleet.wire.zsession import child_args
+from lab.live.status import CLEAR
 from tests.conftest import ROOT, Spawn, wait_until
 from tests.live.procs import Processes, free_port, unique_fleet
 from tests.live.test_estop import states

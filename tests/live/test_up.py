@@ -18,11 +18,11 @@ import pytest
 import zenoh
 
 from fleet.config.loader import apply_overrides, load_scenario
-from fleet.eval.evaluate import evaluate
-from fleet.eval.series import RunSeries
+from fleet.node.zsession import zenoh_config
 from fleet.wire import keys
 from fleet.wire.messages import Command, Frame, GuardState, Telemetry
-from fleet.wire.zsession import zenoh_config
+from lab.eval.evaluate import evaluate
+from lab.eval.series import RunSeries
 from tests import rrd
 from tests.live.procs import ROOT, Processes, free_port, pids_with, unique_fleet, wait_for
 

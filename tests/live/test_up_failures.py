@@ -26,9 +26,9 @@ import psutil  # type: ignore[import-untyped]  # pulled in by rerun-sdk; no stub
 import pytest
 import zenoh
 
+from fleet.node.zsession import zenoh_config
 from fleet.wire import keys
 from fleet.wire.messages import Command, Frame
-from fleet.wire.zsession import zenoh_config
 from tests.live.procs import (
     ROOT,
     Process,

@@ -17,11 +17,11 @@ from pathlib import Path
 import msgspec
 import zenoh
 
-from fleet.live.status import CLEAR
-from fleet.live.up import WATCHDOG_PERIOD
+from fleet.node.zsession import child_args, zenoh_config
 from fleet.wire import keys
 from fleet.wire.messages import Command
-from fleet.wire.zsession import child_args, zenoh_config
+from lab.live.status import CLEAR
+from lab.live.up import WATCHDOG_PERIOD
 from tests.conftest import ROOT, Spawn, wait_until
 from tests.live.procs import Processes, unique_fleet
 from tests.live.test_estop import states

@@ -14,9 +14,9 @@ import msgspec
 import pytest
 import zenoh
 
+from fleet.node.zsession import child_args
 from fleet.wire import keys
 from fleet.wire.messages import ENCODING, Body, Frame, GuardState, encode
-from fleet.wire.zsession import child_args
 from mocap_bridge.process import Forwarder
 from tests.conftest import Recorder, Spawn, Spawned, wait_until
 

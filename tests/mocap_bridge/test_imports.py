@@ -20,9 +20,9 @@ LIBRARIES = {
 _SCRIPT = """
 import importlib, json, sys
 
-from fleet.wire import exits
-from fleet.wire.runtime import StopFlag
-from fleet.wire.zsession import zenoh_config
+from fleet.node import exits
+from fleet.node.loop import StopFlag
+from fleet.node.zsession import zenoh_config
 from mocap_bridge.process import main
 
 LIBRARIES = {libraries!r}

@@ -12,9 +12,9 @@ import zenoh
 
 from fleet.config.loader import decode_team
 from fleet.config.rig import load_rig
+from fleet.node.zsession import child_args
 from fleet.wire import keys
 from fleet.wire.messages import Command, Frame
-from fleet.wire.zsession import child_args
 from mocap_bridge.motioncapture_source import (
     MotionCaptureSource,
     quaternion_forward,

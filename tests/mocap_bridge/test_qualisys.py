@@ -14,7 +14,11 @@ import pytest
 import qtm_rt
 import zenoh
 
-from fleet.bench.qtm_emulator import (
+from fleet.config.rig import Rig, load_rig
+from fleet.node.zsession import child_args
+from fleet.wire import keys
+from fleet.wire.messages import Command, Frame
+from lab.bench.qtm_emulator import (
     COMPONENT_6D,
     COMPONENT_6D_EULER,
     Y_UP,
@@ -25,11 +29,7 @@ from fleet.bench.qtm_emulator import (
     parameters_xml,
     rotation,
 )
-from fleet.bench.transport import free_port
-from fleet.config.rig import Rig, load_rig
-from fleet.wire import keys
-from fleet.wire.messages import Command, Frame
-from fleet.wire.zsession import child_args
+from lab.bench.transport import free_port
 from mocap_bridge.qualisys_source import (
     BACKOFF,
     MocapClock,

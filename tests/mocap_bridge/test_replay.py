@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 import zenoh
 
-from fleet.cli import cli as fleet_main
 from fleet.config.loader import decode_scenario
-from fleet.eval.evaluate import evaluate
+from fleet.node.zsession import child_args
 from fleet.wire import keys
 from fleet.wire.messages import Command, Frame
-from fleet.wire.zsession import child_args
+from lab.cli import cli as fleet_main
+from lab.eval.evaluate import evaluate
 from mocap_bridge.replay_source import ReplayError, ReplaySource, read_csv, read_rrd
 from tests.conftest import Recorder, Spawn, wait_until
 from tests.mocap_bridge.test_bridge import SCENARIO

@@ -12,8 +12,8 @@ from numpy.typing import NDArray
 
 from fleet.config.loader import load_scenario, load_team
 from fleet.config.schema import Scenario, Team
-from fleet.eval.evaluate import evaluate
 from fleet.wire.messages import Body, Frame, Kind
+from lab.eval.evaluate import evaluate
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / "deploy" / "scenarios" / "paper-test1.toml"  # order = listed, filter idle

@@ -15,9 +15,9 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from fleet.node.zsession import child_args
 from fleet.wire import keys
 from fleet.wire.messages import ENCODING, Command, Telemetry, encode
-from fleet.wire.zsession import child_args
 from robot_agent.process import cli
 from tests.conftest import Recorder, Spawn, wait_until
 from tests.robot_agent.helpers import SCENARIO, lockstep_run, make_frame

@@ -16,9 +16,10 @@ import zenoh
 
 from fleet.control.agent import first_frame_slots, robot_step
 from fleet.control.pid import PidState
-from fleet.wire import keys, realtime
+from fleet.node import realtime
+from fleet.node.zsession import child_args
+from fleet.wire import keys
 from fleet.wire.messages import ENCODING, Command, Frame, Telemetry, encode
-from fleet.wire.zsession import child_args
 from robot_agent.process import cli
 from tests.conftest import Recorder, Spawn, Spawned, need_fifo, thread_policies, wait_until
 from tests.robot_agent.helpers import SCENARIO, Run, make_frame, robot_rows, target_rows

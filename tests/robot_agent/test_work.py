@@ -10,8 +10,8 @@ import msgspec
 import pytest
 import zenoh
 
+from fleet.node.loop import LatestSlot, StopFlag
 from fleet.wire.messages import Command, Frame, Inbox
-from fleet.wire.runtime import LatestSlot, StopFlag
 from robot_agent.controller import Controller, Output
 from robot_agent.host import Hosted, host_answer
 from robot_agent.process import Work, one_answer

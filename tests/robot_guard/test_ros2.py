@@ -9,11 +9,11 @@ from typing import Any
 import pytest
 import zenoh
 
-from fleet.bench.transport import free_port
+from fleet.node.zsession import child_args
 from fleet.wire import keys
 from fleet.wire.messages import ENCODING, Command, EStop, encode
 from fleet.wire.ros2 import TWIST, TWIST_STAMPED, TYPESTORE, cmd_vel_key
-from fleet.wire.zsession import child_args
+from lab.bench.transport import free_port
 from tests.conftest import ROOT, Recorder, Spawn, router_config, wait_until
 
 PAIR = ROOT / "deploy" / "scenarios" / "pair.toml"

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from fleet.wire.runtime import StopFlag
-from fleet.wire.sdnotify import Notifier
+from fleet.node.loop import StopFlag
+from fleet.node.sdnotify import Notifier
 from robot_guard.guard import Guard
 from robot_guard.host import host_loop
 from robot_guard.process import LoopClock, Served, Summary, _loop, _Node

@@ -13,7 +13,7 @@ from fleet.config.paths import frame_count, target_positions
 from fleet.config.schema import Scenario
 from fleet.control.robots import BURGER, MODELS, WAFFLE, WAFFLE_PI
 from fleet.control.unicycle import Pose, integrate
-from fleet.eval.evaluate import evaluate
+from lab.eval.evaluate import evaluate
 from sim.kinematics import Held, SimWorld, applied_command
 
 SCENARIO = """

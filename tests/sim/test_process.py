@@ -17,9 +17,9 @@ import zenoh
 
 from fleet.config.loader import decode_scenario
 from fleet.control.unicycle import Pose, integrate
+from fleet.node.zsession import child_args
 from fleet.wire import keys
 from fleet.wire.messages import ENCODING, Command, Frame, encode
-from fleet.wire.zsession import child_args
 from sim.kinematics import SimWorld
 from sim.process import SimStats, _CommandSink
 from tests.conftest import Recorder, Spawn, Spawned, wait_until

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from fleet.cli import cli as fleet_cli
 from fleet.config.loader import ConfigError, decode_scenario, decode_team
+from lab.cli import cli as fleet_cli
 from robot_guard.process import cli as guard_cli
 
 SCENARIO = """\
@@ -108,7 +108,7 @@ def test_each_robot_overlaps_with_its_own_models_radius() -> None:
 
 
 def test_bodies_that_only_touch_are_accepted() -> None:
-    """Contact is a distance below r_i + r_j (fleet.eval.metrics): 0.44 m apart is not one."""
+    """Contact is a distance below r_i + r_j (lab.eval.metrics): 0.44 m apart is not one."""
     text = edit(FLEET, "[-1.0, -1.0, 0.0]", "[1.44, 0.0, 0.0]")
     assert decode_team(text).robots[2].pose[0] == 1.44
 

@@ -15,8 +15,8 @@ from cryptography import x509
 from cryptography.exceptions import InvalidSignature
 from cryptography.hazmat.primitives import serialization
 
-from fleet.cli import cli
 from fleet.security.keydir import CA_CERT, CA_KEY, META, ROUTER_CONFIG
+from lab.cli import cli
 
 LAB = Path(__file__).parents[3] / "deploy" / "fleets" / "lab.toml"
 ROBOTS = ("r1", "r2", "r3", "r4", "r5")

@@ -1,0 +1,86 @@
+"""The start-up a robot's processes share (``robot-agent``, ``robot-guard``): the team from FILE
+with its ``--set`` overrides, this robot in it, the fleet file's router unless the flags give
+one, its name as the fleet unless ``--fleet`` gives one, and the Zenoh config; each problem one
+line and exit status USAGE."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from collections.abc import Sequence
+from typing import Literal
+
+import zenoh
+
+from fleet.config.loader import ConfigError, load_team
+from fleet.config.schema import Team
+from fleet.node import exits
+from fleet.node.zsession import config_from_args, tls_dir
+from fleet.security import names
+from fleet.wire import keys
+
+
+def robot_start(
+    args: argparse.Namespace, log: logging.Logger, role: Literal["agent", "guard"]
+) -> tuple[Team, zenoh.Config] | int:
+    """The team and Zenoh config for ``args`` (``file``, ``overrides``, ``robot`` and the zenoh
+    flags) of the robot's ``role`` (its member name with ``--tls``), or exits.USAGE after
+    logging why."""
+    try:
+        team = load_team(args.file, args.overrides)
+    except ConfigError as err:
+        log.error(str(err))
+        return exits.USAGE
+    if args.robot not in team.ids:
+        log.error(f"{args.file}: no robot {args.robot!r} (robots: {', '.join(team.ids)})")
+        return exits.USAGE
+    if not args.connect and args.config is None and team.router is not None:
+        args.connect = [team.router]  # the fleet file's router, unless told otherwise
+    try:
+        keys.check_name("robot id", args.robot)
+        member = names.agent(args.robot) if role == "agent" else names.guard(args.robot)
+        config = config_from_args(args, member, team)
+    except (ValueError, zenoh.ZError) as err:
+        log.error(f"{args.file}: {err}")
+        return exits.USAGE
+    return team, config
+
+
+def host_start(
+    args: argparse.Namespace,
+    robots: Sequence[str],
+    log: logging.Logger,
+    role: Literal["agent", "guard"],
+    refusal: str,
+) -> tuple[Team, zenoh.Config, list[argparse.Namespace]] | int:
+    """:func:`robot_start` for a host of several ``robots`` (robot_agent/host.py,
+    robot_guard/host.py): the team, one Zenoh config for the host's one session, and each
+    robot's own ``args`` (its ``robot`` set); or exits.USAGE after logging why. A robot named
+    twice, and ``--tls`` or a fleet file's ``[security]`` (``refusal`` says why not), are
+    refused."""
+    if len(set(robots)) != len(robots):
+        log.error(f"{args.file}: a robot is given twice in --robot {' '.join(robots)}")
+        return exits.USAGE
+    if getattr(args, "tls", None) is not None:
+        log.error(refusal)
+        return exits.USAGE
+    config: zenoh.Config | None = None
+    team: Team | None = None
+    each: list[argparse.Namespace] = []
+    for robot in robots:
+        one = argparse.Namespace(**vars(args))
+        one.robot = robot
+        started = robot_start(one, log, role)
+        if isinstance(started, int):
+            return started
+        team, robot_config = started
+        if tls_dir(one, team) is not None:  # the fleet file's [security]
+            log.error(f"{args.file}: {refusal}")
+            return exits.USAGE
+        config = robot_config if config is None else config
+        args.connect = one.connect  # the fleet file's router, as robot_start chose it
+        args.fleet = one.fleet  # and its name, unless --fleet
+        each.append(one)
+    if config is None or team is None:  # no robot (the parsers require one)
+        return exits.USAGE
+    return team, config, each
