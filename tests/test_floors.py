@@ -7,11 +7,13 @@ takes another's private names; and the import graph has no circle. Read from the
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
-from scripts.import_graph import Edge, circles, graph, private_imports
+from scripts.import_graph import Edge, circles, graph, modules, private_imports
 
 # The core's layers, lowest first: a module imports only from its own package and lower layers.
 CORE = {
@@ -104,6 +106,29 @@ def test_every_package_is_on_a_floor(edges: list[Edge]) -> None:
     for e in edges:
         if e.source.startswith("fleet.") and layer(e.source) in ROOTS and e.source not in LAUNCHERS:
             pytest.fail(f"{e.source} is in no layer of the core")
+
+
+def _apps_loaded_after_importing(names: list[str]) -> list[str]:
+    """The app modules in ``sys.modules`` after a fresh interpreter imports ``names``."""
+    script = (
+        f"import importlib, sys\nfor name in {names!r}:\n    importlib.import_module(name)\n"
+        "print('\\n'.join(sorted(sys.modules)))\n"
+    )
+    run = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True
+    )
+    return [m for m in run.stdout.split() if m.split(".")[0] in APPS]
+
+
+def test_importing_every_core_module_loads_no_app() -> None:
+    """What the graph says, seen at run time: importing every core module (the agent and the
+    guard with it; a ``__main__`` runs a program, so it is left out) loads no app module; the
+    same probe with the ``fleet`` command's parser added sees it."""
+    core = sorted(m for m in modules() if layer(m) is not None and not m.endswith("__main__"))
+    assert "robot_agent.process" in core
+    assert "robot_guard.process" in core
+    assert _apps_loaded_after_importing(core) == []
+    assert "lab.cli" in _apps_loaded_after_importing([*core, "lab.cli"])
 
 
 # ---- each check catches its fault ---------------------------------------------------------
