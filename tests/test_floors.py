@@ -65,9 +65,6 @@ STILL_TO_GO_CIRCLES = [
     ["robot_guard.host", "robot_guard.process"],
 ]
 STILL_TO_GO_PRIVATE = [
-    "lab.bench.agent_profile:47 _open from lab.bench.transport",
-    "lab.bench.agent_profile:47 _single_agent_bodies from lab.bench.transport",
-    "lab.bench.agent_profile:47 _wait_listening from lab.bench.transport",
     "lab.bench.faults:90 _Bases from lab.bench.guard",
     "lab.bench.timing:44 _CommandSink from sim.process",
     "robot_agent.host:49 _on_reply from robot_agent.process",

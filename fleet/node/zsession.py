@@ -309,6 +309,7 @@ def wait_for_subscriber(publisher: zenoh.Publisher, timeout: float, stop: StopFl
 
 ROUTER_WAIT = 30.0  # s a client waits for its router at start-up before it gives up
 RETRY_FIRST, RETRY_MAX = 0.25, 2.0  # s between attempts: doubling from the first to the most
+QUICK = (0.1, 0.1)  # s: a router just started by the caller (fleet up, the benches, the tests)
 
 
 def open_session(
@@ -317,6 +318,8 @@ def open_session(
     *,
     wait: float = ROUTER_WAIT,
     log: Callable[[str], None] | None = None,
+    pauses: tuple[float, float] = (RETRY_FIRST, RETRY_MAX),
+    still: Callable[[], None] | None = None,
 ) -> zenoh.Session:
     """``zenoh.open(config)``, retried while the router is not up yet, as a peer does.
 
@@ -325,17 +328,23 @@ def open_session(
     0.25 s, then 0.5, 1, 2 s, for up to ``wait`` s; then the last ``zenoh.ZError`` is raised.
     ``log`` hears one line when the first attempt fails. Each attempt returns at once (a
     refused connection), and the waits between them are ``stop``'s: SIGINT or SIGTERM (a
-    ``StopFlag``) or Ctrl-C (without one) ends the wait with KeyboardInterrupt."""
+    ``StopFlag``) or Ctrl-C (without one) ends the wait with KeyboardInterrupt. ``pauses``: the
+    first and the longest wait between attempts (the benches and tests retry every 0.1 s);
+    ``still``, called after each failed attempt, may raise to give up at once (``fleet up``:
+    its router exited)."""
     deadline = time.monotonic() + wait
-    pause = RETRY_FIRST
+    first, most = pauses
+    pause = first
     while True:
         try:
             return zenoh.open(config)
         except zenoh.ZError:
+            if still is not None:
+                still()
             left = deadline - time.monotonic()
             if left <= 0.0:
                 raise
-            if log is not None and pause == RETRY_FIRST:
+            if log is not None and pause == first:
                 where = ", ".join(json.loads(config.get_json("connect/endpoints")) or ["-"])
                 log(f"no router answers at {where} yet: trying again for up to {wait:g} s")
             nap = min(pause, left)
@@ -344,4 +353,4 @@ def open_session(
                     raise KeyboardInterrupt from None
             else:
                 time.sleep(nap)  # Ctrl-C raises KeyboardInterrupt here
-            pause = min(2.0 * pause, RETRY_MAX)
+            pause = min(2.0 * pause, most)

@@ -44,12 +44,12 @@ from fleet.config.loader import load_team
 from fleet.node.zsession import child_args, matching, zenoh_config
 from fleet.wire import keys
 from fleet.wire.messages import Body, Frame, Inbox, encode
+from lab.bench.children import open_when_up
 from lab.bench.transport import (
-    _open,
-    _single_agent_bodies,
-    _wait_listening,
     free_port,
+    single_agent_bodies,
     team_scenario,
+    wait_listening,
 )
 from robot_agent.controller import Controller
 
@@ -87,7 +87,7 @@ def profile_stages(team_path: Path, hosted: int, frames: int, rate: float) -> di
     """Per-stage CPU and wall time per frame (µs, medians), of ``hosted`` agents (1: a
     separate agent) in this process, frames paced at ``rate``."""
     team = load_team(team_path)
-    bodies = _single_agent_bodies(team_path)
+    bodies = single_agent_bodies(team_path)
     ids = team.ids[:hosted]
     controllers = [Controller(team, rid, start=time.monotonic()) for rid in ids]
     if hosted > 1:
@@ -151,7 +151,7 @@ def profile_processes(team_path: Path, hosted: int, frames: int, rate: float) ->
     """The CPU (µs, user + system, every thread) the agent processes spend per frame and per
     agent: ``hosted`` separate processes, or (``host``) one process hosting them."""
     results: dict[str, object] = {}
-    bodies = _single_agent_bodies(team_path)
+    bodies = single_agent_bodies(team_path)
     team = load_team(team_path)
     ids = list(team.ids[:hosted])
     layouts = {"separate": [[rid] for rid in ids]}
@@ -169,7 +169,7 @@ def profile_processes(team_path: Path, hosted: int, frames: int, rate: float) ->
         )  # fmt: skip
         agents: list[subprocess.Popen[bytes]] = []
         try:
-            _wait_listening(port, 15.0)
+            wait_listening(port, 15.0)
             for group in groups:
                 flags = [f for rid in group for f in ("--robot", rid)]
                 agents.append(
@@ -188,7 +188,7 @@ def profile_processes(team_path: Path, hosted: int, frames: int, rate: float) ->
             )
             alive: set[str] = set()
             with (
-                _open(config) as session,
+                open_when_up(config) as session,
                 session.declare_publisher(keys.frame(name)) as pub,
                 session.liveliness().declare_subscriber(
                     keys.all_alive(name), _adder(alive), history=True

@@ -17,7 +17,7 @@ from typing import IO, Protocol, TypeVar
 
 import zenoh
 
-from fleet.node.zsession import zenoh_config
+from fleet.node.zsession import QUICK, open_session, zenoh_config
 from lab.live import latch
 
 T = TypeVar("T")
@@ -133,16 +133,9 @@ class Children:
 
 
 def open_when_up(config: zenoh.Config, timeout: float = 15.0) -> zenoh.Session:
-    """A session to a router just started, tried until it answers; the last error after
-    ``timeout`` s."""
-    deadline = time.monotonic() + timeout
-    while True:
-        try:
-            return zenoh.open(config)
-        except zenoh.ZError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.1)
+    """A session to a router just started, tried every 0.1 s until it answers; the last error
+    after ``timeout`` s."""
+    return open_session(config, wait=timeout, pauses=QUICK)
 
 
 @contextlib.contextmanager

@@ -43,6 +43,7 @@ from fleet.security import keydir, names
 from fleet.security.names import tls_endpoint
 from fleet.wire import keys
 from fleet.wire.messages import Body, Command, Frame, encode
+from lab.bench.children import open_when_up
 from lab.bench.pingpong import echo_keys
 from lab.live import up
 
@@ -70,7 +71,7 @@ SECURE_ROBOT = "r1"  # whose agent the secure ping-pong's echo joins as
 TARGET_SECURE_P50 = 1.3  # issue 13: fleet up p50 with TLS + ACL within 1.3x the plain run
 
 
-def _wait_listening(port: int, timeout: float) -> None:
+def wait_listening(port: int, timeout: float) -> None:
     """Wait until something accepts TCP connections on loopback ``port`` (the router)."""
     deadline = time.monotonic() + timeout
     while True:
@@ -82,18 +83,6 @@ def _wait_listening(port: int, timeout: float) -> None:
                 message = f"the router did not listen on port {port} in {timeout} s"
                 raise RuntimeError(message) from None
             time.sleep(0.05)
-
-
-def _open(config: zenoh.Config, timeout: float = 15.0) -> zenoh.Session:
-    """A session from ``config``, retried while the router is not yet reachable."""
-    deadline = time.monotonic() + timeout
-    while True:
-        try:
-            return zenoh.open(config)
-        except zenoh.ZError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.1)
 
 
 class _Path(NamedTuple):
@@ -186,7 +175,7 @@ def bench_pingpong(
         echo: subprocess.Popen[bytes] | None = None
         try:
             time.sleep(0.5)
-            _wait_listening(port, 15.0)
+            wait_listening(port, 15.0)
             echo = subprocess.Popen(
                 [sys.executable, "-m", "lab.bench.pingpong", *path.echo],
                 start_new_session=True,
@@ -212,8 +201,10 @@ def _ping(path: _Path, payload: bytes, samples: int, rate: float) -> list[float]
     got = threading.Event()
     rtts: list[float] = []
     with contextlib.ExitStack() as stack:
-        session = stack.enter_context(_open(path.ping))
-        listener = stack.enter_context(_open(path.pong)) if path.pong is not None else session
+        session = stack.enter_context(open_when_up(path.ping))
+        listener = (
+            stack.enter_context(open_when_up(path.pong)) if path.pong is not None else session
+        )
         pub = stack.enter_context(session.declare_publisher(path.ping_key))
         stack.enter_context(listener.declare_subscriber(path.pong_key, lambda _s: got.set()))
         deadline = time.monotonic() + 30.0
@@ -548,7 +539,7 @@ def bench_single_agent(
     rtts: list[float] = []
     sent = 0
     try:
-        _wait_listening(port, 15.0)
+        wait_listening(port, 15.0)
         agent = subprocess.Popen(
             [sys.executable, "-m", "robot_agent", str(team), "--robot", "r1",
              *child_args(endpoint, name), *flags(realtime)],
@@ -569,9 +560,9 @@ def bench_single_agent(
                 answered[seq] = time.perf_counter()
             got.set()
 
-        bodies = _single_agent_bodies(team)
+        bodies = single_agent_bodies(team)
         with (
-            _open(config) as session,
+            open_when_up(config) as session,
             session.declare_publisher(keys.frame(name)) as pub,
             session.declare_subscriber(keys.cmd(name, "r1"), on_cmd),
         ):
@@ -614,7 +605,7 @@ def bench_single_agent(
     }
 
 
-def _single_agent_bodies(team: Path) -> list[Body]:
+def single_agent_bodies(team: Path) -> list[Body]:
     """The bodies of :func:`team_scenario`'s start: its robots and targets where they begin."""
     from fleet.config.loader import load_scenario
 

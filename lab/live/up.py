@@ -57,8 +57,10 @@ from fleet.node import exits
 from fleet.node.loop import StopFlag
 from fleet.node.realtime import flags
 from fleet.node.zsession import (
+    QUICK,
     child_args,
     matching,
+    open_session,
     secure_files,
     zenoh_config,
 )
@@ -250,17 +252,13 @@ def _open_monitor(
         )
     else:
         config = zenoh_config(connect=[endpoint], tls=tls)
-    deadline = time.monotonic() + timeout
-    while True:
-        try:
-            return zenoh.open(config)
-        except zenoh.ZError:
-            code = None if router is None else router.poll()
-            if code is not None:
-                raise RouterDiedError(code) from None
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.1)
+
+    def still() -> None:
+        code = None if router is None else router.poll()
+        if code is not None:
+            raise RouterDiedError(code) from None
+
+    return open_session(config, wait=timeout, pauses=QUICK, still=still)
 
 
 def _wait(condition: Callable[[], bool], timeout: float, stop: StopFlag) -> bool:
