@@ -23,6 +23,8 @@ import os
 import socket
 from collections.abc import Mapping
 
+from fleet.node.closing import Closing
+
 log = logging.getLogger(__name__)
 
 NOTIFY_SOCKET = "NOTIFY_SOCKET"
@@ -63,7 +65,7 @@ def watchdog_interval(environ: Mapping[str, str], pid: int) -> float | None:
     return int(raw) / 2e6
 
 
-class Notifier:
+class Notifier(Closing):
     """Sends notify states to ``socket_address`` (None: every call does nothing).
 
     ``interval``: s between two keep-alives (:meth:`keepalive`), or None without a watchdog.
@@ -121,12 +123,6 @@ class Notifier:
         if self._sock is not None:
             self._sock.close()
             self._sock = None
-
-    def __enter__(self) -> Notifier:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 def from_env(environ: Mapping[str, str] | None = None, pid: int | None = None) -> Notifier:

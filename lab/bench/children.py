@@ -17,6 +17,7 @@ from typing import IO, Protocol, TypeVar
 
 import zenoh
 
+from fleet.node.closing import Closing
 from fleet.node.zsession import QUICK, open_session, zenoh_config
 from lab.live import latch
 
@@ -101,7 +102,7 @@ class Child:
         self._log.close()
 
 
-class Children:
+class Children(Closing):
     """Every process a benchmark started; a context manager that ends them, newest first."""
 
     def __init__(self) -> None:
@@ -124,12 +125,6 @@ class Children:
             child.stop()
             child.close()
         self.started.clear()
-
-    def __enter__(self) -> Children:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 def open_when_up(config: zenoh.Config, timeout: float = 15.0) -> zenoh.Session:

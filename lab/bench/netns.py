@@ -18,11 +18,12 @@ import random
 import shutil
 import subprocess
 import uuid
-from types import TracebackType
 from typing import TYPE_CHECKING
 
+from fleet.node.closing import Closing
+
 if TYPE_CHECKING:
-    from typing_extensions import Self  # typing.Self from Python 3.11
+    pass  # typing.Self from Python 3.11
 
 
 def _ip(*args: str) -> None:
@@ -46,7 +47,7 @@ def unavailable() -> str | None:
     return None
 
 
-class Hosts:
+class Hosts(Closing):
     """A hub namespace and ``n`` host namespaces joined to it by veth pairs (see module doc)."""
 
     def __init__(self, n: int) -> None:
@@ -133,14 +134,3 @@ class Hosts:
         while self._made:
             ns = self._made.pop()
             subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=10.0)
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()

@@ -48,8 +48,9 @@ import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
-from types import TracebackType
 from typing import TYPE_CHECKING, Literal
+
+from fleet.node.closing import Closing
 
 if TYPE_CHECKING:
     from typing_extensions import Self  # typing.Self from Python 3.11
@@ -219,7 +220,7 @@ def parameters_xml(names: Sequence[str], version: str = "1.25") -> str:
     )
 
 
-class QtmEmulator:
+class QtmEmulator(Closing):
     """The server, on its own thread with its own asyncio loop; a context manager.
 
     ``bodies`` are the 6DOF body names (the parameters' order, the data's order), ``motion``
@@ -298,14 +299,6 @@ class QtmEmulator:
 
     def __enter__(self) -> Self:
         return self.start()
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     # --- the server ------------------------------------------------------------------------
 

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fleet.node import sdnotify
+from fleet.node.closing import Closing
 
 log = logging.getLogger(__name__)
 
@@ -44,7 +45,7 @@ class _Watched:
     stopping: bool = False
 
 
-class Watchdog:
+class Watchdog(Closing):
     """Watches children by name (see the module doc); ``period``: s without a keep-alive
     before a ready child is overdue. A context manager that closes its sockets and folder."""
 
@@ -124,9 +125,3 @@ class Watchdog:
         self._watched.clear()
         with contextlib.suppress(OSError):
             self._folder.cleanup()
-
-    def __enter__(self) -> Watchdog:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
