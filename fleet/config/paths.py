@@ -8,13 +8,11 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-import numpy.typing as npt
 
 from fleet.config.schema import Scenario, Target
+from fleet.control.types import FloatArray
 
 __all__ = ["TargetPaths", "frame_count", "frame_times", "robot_poses", "target_positions"]
-
-FloatArray = npt.NDArray[np.float64]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -14,8 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fleet.control.geometry import Point
-
-FloatArray = NDArray[np.float64]
+from fleet.control.types import FloatArray
 
 
 def reference_positions(n_robots: int, d0: float) -> FloatArray:

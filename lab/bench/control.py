@@ -29,7 +29,6 @@ import time
 from collections.abc import Callable
 
 import numpy as np
-from numpy.typing import NDArray
 
 from fleet.control.agent import make_agent_step
 from fleet.control.formation import Aligner, Rows, reference_positions
@@ -38,8 +37,8 @@ from fleet.control.params import ControlParams
 from fleet.control.pid import PidState
 from fleet.control.robots import WAFFLE_PI
 from fleet.control.safety import SafetyFilter, SafetyParams
+from fleet.control.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 CONTROL_CASES: tuple[tuple[int, int], ...] = ((5, 4), (7, 5), (20, 20), (100, 100))
 _FRAMES = 500  # distinct frames per case, cycled
 _REPEATS = 3  # timed calls per frame

@@ -14,12 +14,10 @@ to it. Hulls of one or two vertices, rare, take the scalar functions.
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
 from fleet.control.agent import surface_point
 from fleet.control.geometry import Point, distance_to_hull
-
-FloatArray = NDArray[np.float64]
+from fleet.control.types import FloatArray
 
 
 def _edges(hull: list[Point]) -> tuple[FloatArray, FloatArray]:

@@ -20,9 +20,8 @@ from fleet.control.formation import active_reference
 from fleet.control.geometry import convex_hull, hull_center
 from fleet.control.robots import COLLISION_DISTANCE, WAFFLE_PI
 from fleet.control.standoff import FAR_M
+from fleet.control.types import FloatArray
 from lab.eval.hull_arrays import hull_distances, surface_points
-
-FloatArray = NDArray[np.float64]
 
 
 def pair_angles(

@@ -16,13 +16,11 @@ from pathlib import Path
 from typing import NamedTuple, TypedDict
 
 import numpy as np
-from numpy.typing import NDArray
 
 from fleet.config.schema import Safety, Scenario
 from fleet.control.robots import WAFFLE_PI
+from fleet.control.types import FloatArray
 from lab.eval.trace import Trace
-
-FloatArray = NDArray[np.float64]
 
 FILE_NAME = "series.npz"
 SUMMARY_NAME = "summary.png"

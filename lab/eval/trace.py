@@ -9,9 +9,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fleet.control.agent import StepResult
+from fleet.control.types import FloatArray
 from lab.eval.metrics import FrameMetrics
-
-FloatArray = NDArray[np.float64]
 
 
 class Trace(NamedTuple):

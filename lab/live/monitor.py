@@ -40,9 +40,10 @@ import numpy as np
 from fleet.config.schema import Scenario
 from fleet.control.agent import first_frame_slots
 from fleet.control.formation import reference_positions
+from fleet.control.types import FloatArray
 from fleet.wire.messages import Command, Frame, Inbox, Telemetry
 from lab.eval.metrics import Change, FrameMeter, Report, RunRecord, reformations, summarize
-from lab.eval.series import FloatArray, RunSeries, scene_fields, velocity_norm
+from lab.eval.series import RunSeries, scene_fields, velocity_norm
 from lab.live.spool import Spool
 
 _PEEK = msgspec.msgpack.Decoder(Frame)

@@ -28,12 +28,10 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 from matplotlib.typing import ColorType
-from numpy.typing import NDArray
 
 from fleet.control.geometry import convex_hull, offset_curve
+from fleet.control.types import FloatArray
 from lab.eval.series import RunSeries
-
-FloatArray = NDArray[np.float64]
 
 FIGSIZE = (18.0, 12.0)  # in
 DPI = 100  # so every picture is exactly 1800 x 1200 px

@@ -18,7 +18,6 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-from numpy.typing import NDArray
 
 from fleet.config.schema import Safety, Scenario, Team
 from fleet.control.agent import first_frame_slots, step_numbers
@@ -26,6 +25,7 @@ from fleet.control.formation import reference_positions
 from fleet.control.geometry import Point, convex_hull, hull_center, offset_curve
 from fleet.control.params import Order
 from fleet.control.robots import WAFFLE_PI
+from fleet.control.types import FloatArray
 from fleet.wire.messages import Telemetry
 from lab.eval.metrics import FrameMeter
 from lab.eval.trace import Trace
@@ -34,8 +34,6 @@ from lab.viz.rerun_log import import_rerun
 import_rerun()  # rerun's first import, with its write_footer warning filtered (rerun_log)
 import rerun as rr  # noqa: E402
 import rerun.blueprint as rrb  # noqa: E402
-
-FloatArray = NDArray[np.float64]
 
 APPLICATION = "encirclement-fleet"
 FRAME = "frame"  # timeline: the frame's seq

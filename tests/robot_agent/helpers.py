@@ -7,11 +7,9 @@ from collections.abc import Collection, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
-import numpy as np
-from numpy.typing import NDArray
-
 from fleet.config.loader import load_scenario, load_team
 from fleet.config.schema import Scenario, Team
+from fleet.control.types import FloatArray
 from fleet.wire.messages import Body, Frame, Kind
 from lab.eval.evaluate import evaluate
 
@@ -20,7 +18,6 @@ SCENARIO = ROOT / "deploy" / "scenarios" / "paper-test1.toml"  # order = listed,
 # order = angular; with the paper's law the filter changes about half of the commands
 LAB_ROOM = ROOT / "deploy" / "scenarios" / "lab-room.toml"
 LAB_ROOM_HULL = ("control.method=hull",)
-FloatArray = NDArray[np.float64]
 
 
 class Run(NamedTuple):

@@ -10,15 +10,13 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
-from numpy.typing import NDArray
 
 from fleet.control.agent import AgentStep, StepResult, make_agent_step
 from fleet.control.formation import hull_scale, reference_positions, rotation
 from fleet.control.geometry import Point, convex_hull, hull_center, ray_exit
 from fleet.control.params import ControlParams, Gains, Method
 from fleet.control.pid import PidState
-
-FloatArray = NDArray[np.float64]
+from fleet.control.types import FloatArray
 
 DT = 0.02  # s, frame period of the single-integrator simulation
 TWO_PI = 2.0 * math.pi

@@ -13,10 +13,11 @@ from hypothesis import strategies as st
 
 import fleet.control.agent as agent_module
 from fleet.control.agent import AgentStep, StepResult, make_agent_step
-from fleet.control.formation import Aligner, FloatArray, active_reference, reference_positions
+from fleet.control.formation import Aligner, active_reference, reference_positions
 from fleet.control.params import ControlParams, Method
 from fleet.control.pid import PidState
 from fleet.control.safety import SafetyParams
+from fleet.control.types import FloatArray
 
 TWO_PI = 2.0 * math.pi
 D = 1.5  # m

@@ -10,15 +10,13 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from numpy.typing import NDArray
 
 from fleet.control.formation import hull_scale, reference_positions, rotation
 from fleet.control.geometry import convex_hull, hull_center, ray_exit
 from fleet.control.robots import COLLISION_DISTANCE
+from fleet.control.types import FloatArray
 from lab.eval.metrics import FrameMeter, FrameMetrics, Report, RunRecord, pair_angles, record_run
 from lab.eval.metrics import summarize as _summarize
-
-FloatArray = NDArray[np.float64]
 
 SQUARE = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])  # q_c = (1, 1)
 CENTERED_SQUARE = SQUARE - 1.0  # q_c = (0, 0)

@@ -27,17 +27,16 @@ from __future__ import annotations
 import msgspec
 import numpy as np
 import pytest
-from numpy.typing import NDArray
 from scipy.spatial import ConvexHull
 
 from fleet.config.loader import load_scenario
 from fleet.config.schema import Scenario
+from fleet.control.types import FloatArray
 from lab.eval.evaluate import evaluate
 from lab.eval.metrics import Report
 from lab.eval.paper import TABLE_II
 from tests.lab.eval.paper_runs import SCENARIOS, paper_run
 
-FloatArray = NDArray[np.float64]
 DOC = SCENARIOS.parents[1] / "docs" / "control.md"
 DOC_HEADING = "### Table II's whole-run e_g"
 HULL = sorted(name for name, method in TABLE_II if method == "hull")

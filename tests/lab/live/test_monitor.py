@@ -24,10 +24,11 @@ from fleet.control.agent import first_frame_slots
 from fleet.control.formation import reference_positions
 from fleet.control.params import control_params
 from fleet.control.robots import WAFFLE_PI
+from fleet.control.types import FloatArray
 from fleet.wire import keys
 from fleet.wire.messages import Body, Command, Frame, Status, Telemetry, encode
 from lab.eval.metrics import FrameMeter, Report
-from lab.eval.series import FloatArray, RunSeries
+from lab.eval.series import RunSeries
 from lab.live import monitor
 from lab.live.monitor import FlowLog, LiveReport, frame_arrays, live_report
 
