@@ -68,15 +68,6 @@ class Geometry:
     def chassis_mass(self) -> float:
         return self.mass - 2 * self.wheel_mass - len(self.casters) * self.caster_mass
 
-    @property
-    def footprint_radius(self) -> float:
-        """Radius of the smallest circle about the axle's middle that holds the footprint."""
-        x_far = max(abs(self.chassis_x - self.length / 2), abs(self.chassis_x + self.length / 2))
-        return max(
-            math.hypot(x_far, self.chassis_width / 2),
-            math.hypot(self.wheel_radius, self.width / 2),
-        )
-
 
 GEOMETRIES: dict[str, Geometry] = {
     "burger": Geometry(

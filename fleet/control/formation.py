@@ -166,11 +166,6 @@ def center_scale(center_radius: float, reference_norm: float) -> float:
     return center_radius / reference_norm
 
 
-def desired_position(center: Point, s: float, rotated_offset: Point) -> Point:
-    """The robot's goal q_c - s_i R (q*_c - q*_i); ``rotated_offset`` is R (q*_c - q*_i)."""
-    return (center[0] - s * rotated_offset[0], center[1] - s * rotated_offset[1])
-
-
 def configuration_error(center: Point, robot: Point, s: float, rotated_offset: Point) -> Point:
     """u_i = (q_c - q_ri) - s_i R (q*_c - q*_i) (eq. 3): the goal minus the robot's position."""
     return (

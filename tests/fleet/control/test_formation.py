@@ -17,7 +17,6 @@ from fleet.control.formation import (
     active_reference,
     center_scale,
     configuration_error,
-    desired_position,
     hull_scale,
     reference_positions,
     rotate,
@@ -73,10 +72,9 @@ def test_configuration_error_points_from_robot_to_rotated_scaled_reference() -> 
     center, offset = (10.0, 20.0), (-1.0, 0.0)
     rotated = rotate(math.pi / 2, offset)
     assert rotated == pytest.approx((0.0, -1.0))
-    goal = desired_position(center, 2.0, rotated)
-    assert goal == pytest.approx((10.0, 22.0))
     u = configuration_error(center, (9.0, 21.0), 2.0, rotated)
     assert u == pytest.approx((1.0, 1.0))
+    assert (9.0 + u[0], 21.0 + u[1]) == pytest.approx((10.0, 22.0))  # the goal, as the step has it
 
 
 def test_subset_alignment_matches_full_alignment_and_ignores_absent_rows() -> None:
@@ -240,7 +238,6 @@ def test_goal_and_error_are_eq_3_written_out(
     offset: tuple[float, float],
 ) -> None:
     goal = np.subtract(center, s * np.asarray(offset))
-    assert np.allclose(desired_position(center, s, offset), goal, rtol=0.0, atol=1e-12)
     u = configuration_error(center, robot, s, offset)
     assert np.allclose(u, goal - np.asarray(robot), rtol=0.0, atol=1e-12)
 
