@@ -16,7 +16,7 @@ import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-import motioncapture
+import zenoh
 
 from fleet.config.rig import Rig
 from fleet.wire.messages import Frame, LogFn
@@ -25,9 +25,15 @@ from mocap_bridge.source import (
     RateMonitor,
     RawCallback,
     RawPose,
+    Source,
+    SourceError,
+    SourceOptions,
     ThreadSource,
+    Vendor,
+    needs,
     raw_pose,
     rig_body,
+    rig_where,
 )
 
 _RATE_WINDOW = 2.0  # s over which the frame rate is measured
@@ -95,6 +101,8 @@ class MotionCaptureSource(ThreadSource):
         self.rig = rig
         self._log = log
         self._raw = raw
+        import motioncapture  # libmotioncapture, from the mocap extra
+
         self._mocap = motioncapture.connect(kind, dict(options))
         self.frames = 0
         self._rate = RateMonitor(rig, kind, log, _RATE_WINDOW)
@@ -116,3 +124,40 @@ class MotionCaptureSource(ThreadSource):
             on_frame(rig_frame(self.rig, self.frames, now - start, {}, poses))
             self.frames += 1
             self._rate.tick(now)
+
+
+_NEEDS = "a TYPE (vicon, optitrack, qualisys, vrpn, mock, ...)"
+
+
+def _check(options: SourceOptions) -> str:
+    kind, rig = needs(options, "motioncapture", _NEEDS)
+    VENDOR.load("--source motioncapture")
+    return rig_where(f"motioncapture {kind!r}", rig)
+
+
+def _open(session: zenoh.Session | None, fleet: str, options: SourceOptions) -> Source:
+    kind, rig = needs(options, "motioncapture", _NEEDS)
+    try:
+        source = MotionCaptureSource(
+            kind, dict(options.mocap_options), rig, log=options.log, raw=options.raw
+        )
+    except RuntimeError as err:  # libmotioncapture: unknown type, unreachable system
+        raise SourceError(f"motioncapture: {err}") from err
+    if options.info is not None:
+        options.info(f"motioncapture {kind!r}: {len(rig.bodies)} bodies of rig {rig.name!r}")
+    return source
+
+
+VENDOR = Vendor(
+    kind="motioncapture",
+    rank=3,
+    arg="TYPE",
+    help="libmotioncapture: vicon, optitrack, qualisys, vrpn, mock, ...; needs --rig",
+    check=_check,
+    open=_open,
+    libraries=("motioncapture",),
+    extra="mocap",
+    rig_field="type",
+    rig_needs="a type (vicon, optitrack, ...)",
+    option_help="of the motioncapture connection, e.g. hostname=192.168.1.5",
+)

@@ -17,15 +17,13 @@ whose agent or guard runs another. Before its first frame the bridge waits, up t
 the tokens and guard states that exist are in (:func:`settle`): a bridge started or restarted
 beside running agents has them all in frame 0's active set.
 
-Sources (``--source NAME [ARG]``): ``sim`` (the simulator's truth), ``replay FILE`` (a recorded
-session), ``motioncapture TYPE --rig FILE`` (libmotioncapture) and ``qualisys HOST[:PORT] --rig
-FILE`` (QTM's real-time server through qtm-rt, port 22223 by default; it reconnects by itself).
-Without ``--source``, a rig file's ``[source]`` table names the source (``--mocap-option``
-flags over its ``options``), else it is ``sim``. ``--team FILE`` checks that the rig has a
-robot body for every robot of the fleet file (and the one its ``body`` names) before streaming.
-
-Each source's library (rerun for a replay, libmotioncapture, qtm-rt) is imported only when that
-source is chosen: ``--source sim`` starts without them.
+Sources (``--source NAME [ARG]``): one module each, found by :mod:`mocap_bridge.registry`
+(``sim``, ``replay FILE``, ``qualisys HOST[:PORT]``, ``motioncapture TYPE``, ``csv FILE``; the
+rig sources need ``--rig FILE``). Without ``--source``, a rig file's ``[source]`` table names the
+source (``--mocap-option`` flags over its ``options``), else it is ``sim``. ``--team FILE``
+checks that the rig has a robot body for every robot of the fleet file (and the one its ``body``
+names) before streaming. A source's library (rerun, libmotioncapture, qtm-rt) is imported only
+when that source is chosen: ``--source sim`` starts without them.
 
 ``--dry-run`` checks everything a start would and says in one line what would run, without
 opening a session (:mod:`fleet.node.dryrun`); every argument error is found before the session
@@ -43,19 +41,17 @@ import math
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from pathlib import Path
+from dataclasses import replace
 
 import msgspec
 import zenoh
 
 from fleet.config.digest import team_hash
 from fleet.config.loader import ConfigError, load_team
-from fleet.config.rig import Rig, load_rig, team_problem
+from fleet.config.rig import Rig, team_problem
 from fleet.config.schema import Team
 from fleet.node import dryrun, exits
 from fleet.node.argtypes import non_negative_float, positive_float
-from fleet.node.extras import missing_extra
 from fleet.node.loop import StopFlag, setup_logging
 from fleet.node.silence import Silence
 from fleet.node.zsession import (
@@ -67,105 +63,13 @@ from fleet.node.zsession import (
 from fleet.security import names
 from fleet.wire import keys
 from fleet.wire.messages import ENCODING, Frame, GuardState, Inbox, encode
+from mocap_bridge import registry
 from mocap_bridge.active import DEFAULT_DROP_AFTER, ActiveSet
-from mocap_bridge.sim_source import SimSource
-from mocap_bridge.source import Source, SourceError, ThreadSource
+from mocap_bridge.source import Source, SourceError, SourceOptions, ThreadSource
 
 NAME = "mocap-bridge"
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class SourceOptions:
-    """What ``--source NAME [ARG]`` and the source flags say, for the source factories."""
-
-    arg: str | None = None  # replay's FILE, motioncapture's TYPE, qualisys's HOST[:PORT]
-    replay_speed: float = 1.0
-    rig: Rig | None = None  # ``--rig FILE``, loaded
-    mocap_options: tuple[tuple[str, str], ...] = ()  # ``--mocap-option KEY=VALUE``
-
-
-SourceFactory = Callable[[zenoh.Session | None, str, SourceOptions], Source]
-"""Builds a source; only ``sim`` reads the fleet through the bridge's session, and the others
-are built before it opens (None), so their errors come first (exit 2 with the router down)."""
-
-# Each factory imports its source's module, and so its library, only when it is called.
-
-
-def _missing(err: ModuleNotFoundError, what: str) -> Exception:
-    """A SourceError naming the extra a source's library comes with, or ``err`` itself."""
-    line = missing_extra(err, what)
-    return err if line is None else SourceError(line)
-
-
-def _sim_source(session: zenoh.Session | None, fleet: str, options: SourceOptions) -> Source:
-    if session is None:
-        raise ValueError("the sim source reads the fleet: it needs the bridge's session")
-    return SimSource(session, fleet, log=log.warning)
-
-
-def _replay_source(session: zenoh.Session | None, fleet: str, options: SourceOptions) -> Source:
-    if options.arg is None:
-        raise SourceError("--source replay needs a FILE (.rrd or .csv)")
-    try:
-        from mocap_bridge.replay_source import ReplaySource  # rerun, pyarrow
-    except ModuleNotFoundError as err:
-        raise _missing(err, "--source replay") from err
-
-    source = ReplaySource.of(Path(options.arg), options.replay_speed)
-    log.info(f"replaying {len(source.frames)} frames of {options.arg} at x{options.replay_speed:g}")
-    return source
-
-
-def _motioncapture_source(
-    session: zenoh.Session | None, fleet: str, options: SourceOptions
-) -> Source:
-    if options.arg is None or options.rig is None:
-        raise SourceError(
-            "--source motioncapture needs a TYPE (vicon, optitrack, qualisys, "
-            "vrpn, mock, ...) and --rig FILE"
-        )
-    try:
-        from mocap_bridge.motioncapture_source import MotionCaptureSource  # libmotioncapture
-    except ModuleNotFoundError as err:
-        raise _missing(err, "--source motioncapture") from err
-
-    rig = options.rig
-    source = MotionCaptureSource(options.arg, dict(options.mocap_options), rig, log=log.warning)
-    log.info(f"motioncapture {options.arg!r}: {len(rig.bodies)} bodies of rig {rig.name!r}")
-    return source
-
-
-def _qualisys_source(session: zenoh.Session | None, fleet: str, options: SourceOptions) -> Source:
-    if options.arg is None or options.rig is None:
-        raise SourceError("--source qualisys needs a HOST[:PORT] (the QTM computer) and --rig FILE")
-    try:
-        from mocap_bridge.qualisys_source import QualisysSource, parse_address  # qtm-rt
-    except ModuleNotFoundError as err:
-        raise _missing(err, "--source qualisys") from err
-
-    host, port = parse_address(options.arg)
-    rig = options.rig
-    source = QualisysSource(host, port, rig, log=log.warning, options=dict(options.mocap_options))
-    log.info(
-        f"qualisys {host}:{port} ({source.frames_arg}): {len(rig.bodies)} bodies of rig "
-        f"{rig.name!r}, {rig.rate:g} Hz +- {100 * rig.rate_tolerance:g} %"
-    )
-    return source
-
-
-SOURCES: dict[str, SourceFactory] = {
-    "sim": _sim_source,
-    "replay": _replay_source,
-    "motioncapture": _motioncapture_source,
-    "qualisys": _qualisys_source,
-}
-"""Source name (``--source``) -> how to build it from the bridge's session, fleet, options."""
-
-_ENDS = frozenset({"replay"})
-"""Sources with a last frame: the bridge waits for a subscriber before the first (a recording
-has no second chance) and stops after the last."""
 
 
 _SUBSCRIBER_WAIT = 5.0  # s a replay waits for its first subscriber before frame 0
@@ -303,6 +207,26 @@ class Forwarder:
             self.forwarded += 1
 
 
+def _open_session(
+    config: zenoh.Config, stop: StopFlag, built: Source | None
+) -> zenoh.Session | int:
+    """The bridge's session; the exit status (``built`` closed) when it is stopped while it
+    waits for its router (OK) or cannot open (FAILURE)."""
+    error = None
+    try:
+        return open_session(config, stop, log=log.warning)
+    except KeyboardInterrupt:  # stopped while it waited for its router
+        pass
+    except zenoh.ZError as err:
+        error = err
+    if built is not None:
+        built.close()
+    if error is None:
+        return exits.OK
+    log.error(f"cannot open the zenoh session: {error}")
+    return exits.FAILURE
+
+
 def main(
     config: zenoh.Config,
     fleet: str,
@@ -319,26 +243,17 @@ def main(
     frame is out), each with the active robots of ``team`` (None: the frames' robots; with
     ``guards``, those whose guard is alive and armed), and ``team_hash`` (the hash of the fleet
     file of ``team``, :mod:`fleet.config.digest`); the process's exit status."""
-    make_source = SOURCES.get(source)
-    if make_source is None:
-        raise ValueError(f"unknown source {source!r}, expected one of {', '.join(SOURCES)}")
+    vendor = registry.require(source)
     options = options if options is not None else SourceOptions()
+    options = replace(options, log=options.log or log.warning, info=options.info or log.info)
     membership = Membership(ActiveSet(team, drop_after=drop_after, guards=guards))
     if stop is None:
         stop = StopFlag()
     # Every source but sim before the session: a bad file, type or address is said first.
-    built = None if source == "sim" else make_source(None, fleet, options)
-    try:
-        session = open_session(config, stop, log=log.warning)
-    except KeyboardInterrupt:  # stopped while it waited for its router
-        if built is not None:
-            built.close()
-        return exits.OK
-    except zenoh.ZError as err:
-        if built is not None:
-            built.close()
-        log.error(f"cannot open the zenoh session: {err}")
-        return exits.FAILURE
+    built = None if vendor.session else registry.open_source(source, None, fleet, options)
+    session = _open_session(config, stop, built)
+    if isinstance(session, int):
+        return session
     liveliness = session.liveliness()
     silence = Silence(
         fleet,
@@ -361,7 +276,9 @@ def main(
         session.declare_subscriber(keys.all_guards(fleet), membership.on_guard_state),
         session.declare_publisher(keys.frame(fleet), encoding=zenoh.Encoding(ENCODING)) as pub,
         # closed first: no forwarding after
-        built if built is not None else make_source(session, fleet, options) as frames,
+        built
+        if built is not None
+        else registry.open_source(source, session, fleet, options) as frames,
         silence.started(),  # one warning when no agent came in 5 s: a wrong fleet or router
     ):
         # the tokens and the guards' states so far; the subscribers have the changes from here on
@@ -374,13 +291,16 @@ def main(
                 "the first frames may leave robots out"
             )
         forwarder = Forwarder(pub, membership, team_hash)
-        ends = source in _ENDS
-        if ends and not wait_for_subscriber(pub, _SUBSCRIBER_WAIT, stop) and not stop.is_set():
+        if (
+            vendor.ends
+            and not wait_for_subscriber(pub, _SUBSCRIBER_WAIT, stop)
+            and not stop.is_set()
+        ):
             log.warning(f"nobody subscribes after {_SUBSCRIBER_WAIT:g} s: replaying anyway")
         frames.start(forwarder)
         log.info(f"forwarding frames from source {frames.name!r} to {keys.frame(fleet)}")
         while not stop.wait(0.1):
-            if ends and isinstance(frames, ThreadSource) and frames.finished:
+            if vendor.ends and isinstance(frames, ThreadSource) and frames.finished:
                 break
     log.info(
         f"forwarded {forwarder.forwarded} frames, dropped {frames.dropped} malformed, "
@@ -399,12 +319,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--source",
         nargs="+",
         metavar=("NAME", "FILE"),
-        help="where frames come from (default: the rig file's [source], else sim): sim (the "
-        "simulator's fleet/NAME/sim/truth), "
-        "replay FILE (a .rrd recording or a stamp,id,kind,x,y,yaw CSV), motioncapture TYPE "
-        "(libmotioncapture: vicon, optitrack, qualisys, vrpn, mock, ...; needs --rig), or "
-        "qualisys HOST[:PORT] (QTM's real-time server through qtm-rt, port 22223 by default; "
-        "needs --rig; reconnects by itself)",
+        help=registry.source_help(),
     )
     p.add_argument(
         "--rig", metavar="FILE", help="rig file: mocap bodies, transform, rate, and the source"
@@ -435,8 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="an option of the motioncapture connection, e.g. hostname=192.168.1.5, or of "
-        "qualisys: frames=allframes (default), frequency:N or frequencydivisor:N (repeatable)",
+        help=registry.option_help(),
     )
     p.add_argument(
         "--replay-speed",
@@ -453,45 +367,9 @@ def build_parser() -> argparse.ArgumentParser:
 def check_source(name: str, options: SourceOptions) -> str:
     """What source ``name`` would stream, checked as far as it can be without connecting to a
     mocap system or opening a session (SourceError, one line, if it cannot be used): the
-    bridge calls it before its session opens, so these are exit 2 even with the router down."""
-    rig = options.rig
-    if name == "sim":
-        return "the simulator's truth"
-    if name == "replay":
-        if options.arg is None:
-            raise SourceError("--source replay needs a FILE (.rrd or .csv)")
-        path = Path(options.arg)
-        if not path.is_file():
-            raise SourceError(f"--source replay: {path}: no such file")
-        try:
-            import mocap_bridge.replay_source  # noqa: F401  (rerun, pyarrow)
-        except ImportError as err:
-            raise SourceError(f"--source replay needs rerun-sdk ({err})") from None
-        return f"replay {path} at x{options.replay_speed:g}"
-    if name == "motioncapture":
-        if options.arg is None or rig is None:
-            raise SourceError(
-                "--source motioncapture needs a TYPE (vicon, optitrack, qualisys, "
-                "vrpn, mock, ...) and --rig FILE"
-            )
-        try:
-            import motioncapture  # noqa: F401
-        except ModuleNotFoundError as err:
-            raise _missing(err, "--source motioncapture") from None
-        where = f"motioncapture {options.arg!r}"
-    else:
-        if options.arg is None or rig is None:
-            raise SourceError(
-                "--source qualisys needs a HOST[:PORT] (the QTM computer) and --rig FILE"
-            )
-        try:
-            from mocap_bridge.qualisys_source import check_setup, parse_address  # qtm-rt
-        except ModuleNotFoundError as err:
-            raise _missing(err, "--source qualisys") from None
-        host, port = parse_address(options.arg)
-        frames = check_setup(rig, dict(options.mocap_options))
-        where = f"qualisys {host}:{port} (frames={frames})"
-    return f"{where}, {len(rig.bodies)} bodies of rig {rig.name} at {rig.rate:g} Hz"
+    bridge calls it before its session opens, so these are exit 2 even with the router down.
+    Each vendor's own check (:mod:`mocap_bridge.registry`)."""
+    return registry.check(name, options)
 
 
 def rate_problem(rig: Rig, team: Team) -> str | None:
@@ -517,7 +395,7 @@ def cli(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(NAME)
     try:
-        rig = load_rig(args.rig) if args.rig is not None else None
+        rig = registry.load_rig(args.rig) if args.rig is not None else None
         team = load_team(args.team) if args.team is not None else None
         if team is not None and rig is not None:
             problem = team_problem(rig, [(r.id, r.body) for r in team.robots])
@@ -531,14 +409,12 @@ def cli(argv: Sequence[str] | None = None) -> int:
     name: str
     rest: list[str]
     if from_rig is not None:
-        name, rest = from_rig.kind, [from_rig.arg]
+        name, rest = from_rig.kind, [registry.rig_arg(from_rig)]
     else:
         name, *rest = args.source or ["sim"]
-    if name not in SOURCES or len(rest) > 1 or (name == "sim" and rest):
-        log.error(
-            f"--source: expected sim, replay FILE, motioncapture TYPE or qualisys HOST[:PORT], "
-            f"got {' '.join([name, *rest])}"
-        )
+    vendor = registry.vendor(name)
+    if vendor is None or len(rest) > 1 or (vendor.arg is None and rest):
+        log.error(f"--source: expected {registry.usages()}, got {' '.join([name, *rest])}")
         return exits.USAGE
     pairs = [o.partition("=") for o in args.mocap_option]
     if any(not sep or not key for key, sep, _ in pairs):
@@ -584,9 +460,6 @@ def cli(argv: Sequence[str] | None = None) -> int:
             team_hash=team_hash(team) if team is not None else "",
             stop=stop,
         )
-    except (SourceError, ConfigError) as err:
+    except (SourceError, ConfigError) as err:  # a vendor's opener: its library, type, file
         log.error(str(err))
-        return exits.USAGE
-    except RuntimeError as err:  # libmotioncapture: unknown type, unreachable system
-        log.error(f"motioncapture: {err}")
         return exits.USAGE

@@ -44,9 +44,9 @@ import threading
 import time
 import xml.etree.ElementTree as ET
 from collections.abc import Awaitable, Callable, Mapping, Sequence
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
-import qtm_rt
+import zenoh
 
 from fleet.config.rig import Rig, RigBody
 from fleet.wire.messages import Frame, LogFn
@@ -55,11 +55,19 @@ from mocap_bridge.source import (
     RateMonitor,
     RawCallback,
     RawPose,
+    Source,
     SourceError,
+    SourceOptions,
     ThreadSource,
+    Vendor,
+    needs,
     raw_pose,
     rig_body,
+    rig_where,
 )
+
+if TYPE_CHECKING:
+    import qtm_rt  # imported where it is used, once the source is chosen (the mocap extra)
 
 DEFAULT_PORT = 22223  # QTM's little-endian RT port
 PROTOCOL_VERSION = "1.25"
@@ -390,6 +398,8 @@ class QualisysSource(ThreadSource):
     ) -> tuple[bool, str]:
         """One connection, from connect to its loss (or close): whether frames were streamed,
         and what ended it."""
+        import qtm_rt
+
         assert self._wake is not None
         where = f"{self.host}:{self.port} (attempt {self.attempts})"
         link = _Link(self._wake)
@@ -454,6 +464,8 @@ class QualisysSource(ThreadSource):
             stalled = quiet >= self.stall
 
     async def _hang_up(self, connection: qtm_rt.QRTConnection, link: _Link) -> None:
+        import qtm_rt
+
         if connection.has_transport():
             if not link.lost:
                 with contextlib.suppress(qtm_rt.QRTCommandException, asyncio.TimeoutError, OSError):
@@ -512,3 +524,44 @@ class QualisysSource(ThreadSource):
             self._rate.tick(now)
 
         return on_packet
+
+
+_NEEDS = "a HOST[:PORT] (the QTM computer)"
+
+
+def _check(options: SourceOptions) -> str:
+    address, rig = needs(options, "qualisys", _NEEDS)
+    VENDOR.load("--source qualisys")
+    host, port = parse_address(address)
+    frames = check_setup(rig, dict(options.mocap_options))
+    return rig_where(f"qualisys {host}:{port} (frames={frames})", rig)
+
+
+def _open(session: zenoh.Session | None, fleet: str, options: SourceOptions) -> Source:
+    address, rig = needs(options, "qualisys", _NEEDS)
+    host, port = parse_address(address)
+    source = QualisysSource(
+        host, port, rig, log=options.log, options=dict(options.mocap_options), raw=options.raw
+    )
+    if options.info is not None:
+        options.info(
+            f"qualisys {host}:{port} ({source.frames_arg}): {len(rig.bodies)} bodies of rig "
+            f"{rig.name!r}, {rig.rate:g} Hz +- {100 * rig.rate_tolerance:g} %"
+        )
+    return source
+
+
+VENDOR = Vendor(
+    kind="qualisys",
+    rank=2,
+    arg="HOST[:PORT]",
+    help="QTM's real-time server through qtm-rt, port 22223 by default; needs --rig; "
+    "reconnects by itself",
+    check=_check,
+    open=_open,
+    libraries=("qtm_rt",),
+    extra="mocap",
+    rig_field="address",
+    rig_needs="an address (HOST[:PORT] of QTM)",
+    option_help="of qualisys: frames=allframes (default), frequency:N or frequencydivisor:N",
+)

@@ -21,14 +21,24 @@ import math
 import time
 from collections import defaultdict
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import msgspec
-import pyarrow as pa
-from rerun.chunk import RrdReader
+import zenoh
 
 from fleet.wire.messages import Body, Frame
-from mocap_bridge.source import FrameCallback, SourceError, ThreadSource, repeated_ids
+from mocap_bridge.source import (
+    FrameCallback,
+    Source,
+    SourceError,
+    SourceOptions,
+    ThreadSource,
+    Vendor,
+    repeated_ids,
+)
+
+if TYPE_CHECKING:
+    import pyarrow as pa  # with rerun, imported once the source is chosen (the viz extra)
 
 CSV_HEADER = ["stamp", "id", "kind", "x", "y", "yaw"]
 
@@ -66,6 +76,8 @@ def _column(batch: pa.RecordBatch, name: str) -> list[Any] | None:
 
 def read_rrd(path: Path) -> list[Frame]:
     """The frames of a rerun recording made by this project (world/robots, world/targets)."""
+
+    from rerun.chunk import RrdReader
 
     robots: dict[int, list[Body]] = {}
     targets: dict[int, list[Body]] = {}
@@ -166,3 +178,41 @@ class ReplaySource(ThreadSource):
                 return
             on_frame(frame)
             self.played += 1
+
+
+def _check(options: SourceOptions) -> str:
+    if options.arg is None:
+        raise SourceError("--source replay needs a FILE (.rrd or .csv)")
+    path = Path(options.arg)
+    if not path.is_file():
+        raise SourceError(f"--source replay: {path}: no such file")
+    try:
+        import pyarrow  # noqa: F401
+        import rerun.chunk  # noqa: F401
+    except ImportError as err:
+        raise SourceError(f"--source replay needs rerun-sdk ({err})") from None
+    return f"replay {path} at x{options.replay_speed:g}"
+
+
+def _open(session: zenoh.Session | None, fleet: str, options: SourceOptions) -> Source:
+    if options.arg is None:
+        raise SourceError("--source replay needs a FILE (.rrd or .csv)")
+    source = ReplaySource.of(Path(options.arg), options.replay_speed)
+    if options.info is not None:
+        options.info(
+            f"replaying {len(source.frames)} frames of {options.arg} at x{options.replay_speed:g}"
+        )
+    return source
+
+
+VENDOR = Vendor(
+    kind="replay",
+    rank=1,
+    arg="FILE",
+    help="a .rrd recording or a stamp,id,kind,x,y,yaw CSV",
+    check=_check,
+    open=_open,
+    libraries=("rerun", "pyarrow"),
+    extra="viz",
+    ends=True,
+)

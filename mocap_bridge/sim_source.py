@@ -13,7 +13,7 @@ import zenoh
 
 from fleet.wire import keys
 from fleet.wire.messages import Frame, Inbox, LogFn
-from mocap_bridge.source import FrameCallback, repeated_ids
+from mocap_bridge.source import FrameCallback, Source, SourceOptions, Vendor, repeated_ids
 
 if TYPE_CHECKING:
     from typing_extensions import Self  # typing.Self from Python 3.11
@@ -99,3 +99,19 @@ class SimSource:
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+
+def _open(session: zenoh.Session | None, fleet: str, options: SourceOptions) -> Source:
+    if session is None:
+        raise ValueError("the sim source reads the fleet: it needs the bridge's session")
+    return SimSource(session, fleet, log=options.log)
+
+
+VENDOR = Vendor(
+    kind="sim",
+    rank=0,
+    help="the simulator's fleet/NAME/sim/truth",
+    check=lambda options: "the simulator's truth",
+    open=_open,
+    session=True,
+)

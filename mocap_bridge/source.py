@@ -6,10 +6,9 @@ the source's own thread, and ``close``-d at the end (idempotent; no callback run
 ``close`` returns). Sources are context managers that close on exit. ``dropped`` counts inputs
 the source could not turn into a frame.
 
-Sources today: ``sim`` (:mod:`mocap_bridge.sim_source`), ``replay``
-(:mod:`mocap_bridge.replay_source`), ``motioncapture`` (:mod:`mocap_bridge.motioncapture_source`)
-and ``qualisys`` (:mod:`mocap_bridge.qualisys_source`, through qtm-rt). What the rig sources
-share lives here: :func:`rig_body` (one rig body in the world frame, or ``valid = false``) and
+Each source is one ``mocap_bridge/*_source.py`` module whose :class:`Vendor` (``VENDOR``) says
+how to check and open it (:mod:`mocap_bridge.registry` finds them). What the rig sources share
+lives here: :func:`rig_body` (one rig body in the world frame, or ``valid = false``) and
 :class:`RateMonitor` (the warning when the frame rate leaves the rig's band). A rig source has
 each rig body once (the rig file refuses a repeated id); a source that hands on frames made
 elsewhere (``sim``, ``replay``) drops, and counts in ``dropped``, a frame in which an id
@@ -18,17 +17,21 @@ appears twice (:func:`repeated_ids`): it is never published.
 
 from __future__ import annotations
 
+import importlib
 import math
 import threading
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
 from types import TracebackType
-from typing import TYPE_CHECKING, NamedTuple, Protocol
+from typing import TYPE_CHECKING, Literal, NamedTuple, Protocol
 
 from fleet.config.rig import Rig, RigBody
+from fleet.node.extras import needs_extra
 from fleet.wire.messages import Body, Frame, LogFn
 
 if TYPE_CHECKING:
+    import zenoh
     from typing_extensions import Self  # typing.Self from Python 3.11
 
 FrameCallback = Callable[[Frame], None]
@@ -83,6 +86,78 @@ class Source(Protocol):
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None: ...
+
+
+@dataclass(frozen=True)
+class SourceOptions:
+    """What ``--source KIND [ARG]`` and the source flags (or a rig's ``[source]``) say, for a
+    vendor's check and opener."""
+
+    arg: str | None = None  # replay's FILE, motioncapture's TYPE, qualisys's HOST[:PORT], ...
+    replay_speed: float = 1.0
+    rig: Rig | None = None  # ``--rig FILE``, loaded
+    mocap_options: tuple[tuple[str, str], ...] = ()  # ``--mocap-option KEY=VALUE``
+    log: LogFn | None = None  # the source's warnings (the bridge's log.warning)
+    info: LogFn | None = None  # one line of what was opened (the bridge's log.info)
+    raw: RawCallback | None = None  # a rig source's poses before the transform (check-rig)
+
+
+Opener = Callable[["zenoh.Session | None", str, SourceOptions], "Source"]
+"""(the bridge's session, None before it opens; the fleet; the options) -> the source."""
+
+
+@dataclass(frozen=True)
+class Vendor:
+    """One mocap source, as its module's ``VENDOR`` declares it (:mod:`mocap_bridge.registry`).
+
+    ``check`` says in one line what the source would stream, or raises SourceError, without
+    connecting (the bridge runs it before its session opens); ``open`` builds it. A vendor
+    with a ``rig_field`` is a rig file's ``[source] kind``: that field (``address`` or
+    ``type``) holds its ARG, and ``rig_needs`` says what the field is when it is missing."""
+
+    kind: str  # ``--source KIND``, and ``kind`` in a rig's ``[source]``
+    rank: int  # where it is listed in the help and the errors, lowest first
+    help: str  # what ``--help`` says of it, in parentheses after ``KIND ARG``
+    check: Callable[[SourceOptions], str]
+    open: Opener
+    arg: str | None = None  # its ARG's metavar (FILE, TYPE, HOST[:PORT]); None: it takes none
+    libraries: tuple[str, ...] = ()  # the modules it imports once chosen, from ``extra``
+    extra: str | None = None  # the pyproject extra that installs ``libraries``
+    rig_field: Literal["address", "type"] | None = None
+    rig_needs: str = ""  # e.g. "an address (HOST[:PORT] of QTM)"
+    option_help: str = ""  # what ``--mocap-option``'s help says of its options
+    session: bool = False  # reads the fleet through the bridge's session (opened after it)
+    ends: bool = False  # has a last frame: the bridge waits for a subscriber, stops after it
+
+    @property
+    def usage(self) -> str:
+        """``KIND`` or ``KIND ARG``."""
+        return self.kind if self.arg is None else f"{self.kind} {self.arg}"
+
+    def load(self, what: str) -> None:
+        """Import the vendor's libraries; SourceError ``WHAT needs the [EXTRA] extra ...`` (one
+        line, :func:`fleet.node.extras.needs_extra`) when one of them is not installed."""
+        for library in self.libraries:
+            try:
+                importlib.import_module(library)
+            except ModuleNotFoundError as err:
+                missing = (err.name or "").partition(".")[0]
+                if self.extra is None or missing not in self.libraries:
+                    raise
+                raise SourceError(needs_extra(what, self.extra, missing)) from None
+
+
+def rig_where(where: str, rig: Rig) -> str:
+    """A rig source's check line: ``WHERE, N bodies of rig NAME at R Hz``."""
+    return f"{where}, {len(rig.bodies)} bodies of rig {rig.name} at {rig.rate:g} Hz"
+
+
+def needs(options: SourceOptions, kind: str, what: str) -> tuple[str, Rig]:
+    """The ARG and the rig of a rig source; SourceError ``--source KIND needs WHAT and --rig
+    FILE`` without either."""
+    if options.arg is None or options.rig is None:
+        raise SourceError(f"--source {kind} needs {what} and --rig FILE")
+    return options.arg, options.rig
 
 
 class ThreadSource(ABC):

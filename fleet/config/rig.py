@@ -17,7 +17,7 @@ id and kind, and sets the mocap-to-world transform and the expected frame rate::
     yaw_offset = 0.0             # rad, world rotation of the mocap frame (applied after the axes)
     # allow_mirror = false       # special cases only: accept a left-handed axis map
     [source]                     # optional: what ``mocap-bridge --rig FILE`` streams from
-    kind = "qualisys"            # "qualisys" (with address) or "motioncapture" (with type)
+    kind = "qualisys"            # a mocap source: "qualisys" (address), "motioncapture" (type), ...
     address = "192.168.1.20"     # qualisys: the QTM computer, HOST[:PORT]
     # type = "vicon"             # motioncapture: the libmotioncapture system type
     options = {}                 # the source's options, as --mocap-option KEY=VALUE
@@ -122,21 +122,14 @@ class Transform(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only
 
 
 class RigSource(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
-    kind: Literal["qualisys", "motioncapture"]
+    """``[source]``: ``kind`` names a mocap source of the apps' registry, which checks it and
+    which of ``address`` and ``type`` it needs (:func:`mocap_bridge.registry.load_rig`): the
+    core imports no app, so it reads the table's shape only."""
+
+    kind: str
     address: str | None = None
     type: str | None = None
     options: dict[str, str] = msgspec.field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        if self.kind == "qualisys" and not self.address:
-            raise _RigError("kind 'qualisys' needs an address (HOST[:PORT] of QTM)")
-        if self.kind == "motioncapture" and not self.type:
-            raise _RigError("kind 'motioncapture' needs a type (vicon, optitrack, ...)")
-
-    @property
-    def arg(self) -> str:
-        """What follows ``--source KIND`` on the command line: the address or the type."""
-        return str(self.address if self.kind == "qualisys" else self.type)
 
 
 class RigBody(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):

@@ -32,7 +32,13 @@ def missing_extra(err: ModuleNotFoundError, what: str) -> str | None:
     extra = EXTRA_OF.get(name)
     if extra is None:
         return None
+    return needs_extra(what, extra, name)
+
+
+def needs_extra(what: str, extra: str, module: str) -> str:
+    """The one line of :func:`missing_extra` for an extra and module named by the caller (a
+    mocap source declares its own, :class:`mocap_bridge.source.Vendor`)."""
     return (
-        f"{what} needs the [{extra}] extra (no module {name!r} here): "
+        f"{what} needs the [{extra}] extra (no module {module!r} here): "
         f"pip install '{PACKAGE}[{extra}]' (docs/install.md)"
     )

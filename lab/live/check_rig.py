@@ -26,7 +26,7 @@ from collections.abc import Callable, Sequence
 from typing import TextIO
 
 from fleet.config.loader import ConfigError
-from fleet.config.rig import Rig, RigBody, load_rig
+from fleet.config.rig import Rig, RigBody
 from fleet.config.rig_check import (
     PROMPTS,
     STEPS,
@@ -39,6 +39,7 @@ from fleet.config.rig_check import (
 )
 from fleet.node import exits
 from fleet.node.argtypes import positive_float
+from mocap_bridge import registry
 from mocap_bridge.source import RawCallback, RawPose, Source, SourceError
 
 NAME = "check-rig"
@@ -66,21 +67,14 @@ def pick_body(rig: Rig, name: str | None) -> int:
 
 
 def open_source(rig: Rig, raw: RawCallback, log: Callable[[str], None]) -> Source:
-    """The rig's ``[source]`` as the bridge builds it, with ``raw`` taking its poses."""
-    spec = rig.source
-    if spec is None:
+    """The rig's ``[source]`` as the bridge builds it (its vendor in
+    :mod:`mocap_bridge.registry`), with ``raw`` taking its poses."""
+    if rig.source is None:
         raise CheckError(
             f"rig {rig.name!r} has no [source]: check-rig reads the mocap through it "
             "(docs/rig-file.md)"
         )
-    if spec.kind == "qualisys":
-        from mocap_bridge.qualisys_source import QualisysSource, parse_address  # qtm-rt
-
-        host, port = parse_address(str(spec.address))
-        return QualisysSource(host, port, rig, log, options=dict(spec.options), raw=raw)
-    from mocap_bridge.motioncapture_source import MotionCaptureSource  # libmotioncapture
-
-    return MotionCaptureSource(str(spec.type), dict(spec.options), rig, log, raw=raw)
+    return registry.open_rig_source(rig, raw, log)
 
 
 class _Feed:
@@ -179,7 +173,7 @@ def main(
     out = sys.stdout if out is None else out
     err = sys.stderr if err is None else err
     try:
-        rig = load_rig(rig_path)
+        rig = registry.load_rig(rig_path)
         index = pick_body(rig, body_name)
         feed = _Feed(index)
         source = open_source(rig, feed, lambda line: print(f"[{NAME}] {line}", file=err))

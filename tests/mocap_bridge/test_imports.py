@@ -1,8 +1,9 @@
 """mocap-bridge loads a source's library only when that source is chosen.
 
-A fresh interpreter runs the bridge's ``main`` with the sim source (stopped at once) and lists
-which source libraries ended up in ``sys.modules``; then it imports the other sources' modules,
-which shows that the names looked for are the ones those modules load.
+A fresh interpreter runs the bridge's ``main`` with the sim source (stopped at once: the
+registry has imported every source module by then) and lists which source libraries ended up in
+``sys.modules``; then it loads the other sources' libraries as choosing them does (their
+vendor's ``load``), which shows that the names looked for are the ones those sources load.
 """
 
 from __future__ import annotations
@@ -18,11 +19,12 @@ LIBRARIES = {
 }
 
 _SCRIPT = """
-import importlib, json, sys
+import json, sys
 
 from fleet.node import exits
 from fleet.node.loop import StopFlag
 from fleet.node.zsession import zenoh_config
+from mocap_bridge import registry
 from mocap_bridge.process import main
 
 LIBRARIES = {libraries!r}
@@ -38,10 +40,11 @@ stop.set()
 config = zenoh_config(mode="peer", listen=["tcp/127.0.0.1:0"], multicast_scouting=False)
 status = main(config, "lazy-imports", source="sim", stop=stop)
 ran_sim = loaded()
+scanned = sorted(m for m in sys.modules if m.endswith("_source"))
 for source in LIBRARIES:
-    importlib.import_module(f"mocap_bridge.{{source}}_source")
+    registry.vendor(source).load(f"--source {{source}}")
 print(json.dumps({{"imported": imported, "ran_sim": ran_sim, "status": status,
-                  "ok": exits.OK, "all_sources": loaded()}}))
+                  "ok": exits.OK, "all_sources": loaded(), "scanned": scanned}}))
 """
 
 
@@ -57,4 +60,5 @@ def test_the_sim_source_runs_without_the_other_sources_libraries() -> None:
     assert seen["imported"] == []  # importing mocap_bridge.process
     assert seen["ran_sim"] == []  # building, starting and closing the sim source
     assert seen["status"] == seen["ok"]
-    assert seen["all_sources"] == sorted(LIBRARIES.values())  # what each source module loads
+    assert {f"mocap_bridge.{s}_source" for s in LIBRARIES} <= set(seen["scanned"])
+    assert seen["all_sources"] == sorted(LIBRARIES.values())  # what each source loads

@@ -140,14 +140,3 @@ def test_an_enum_in_a_list_of_tables_lists_its_values(tmp_path: Path) -> None:
     assert str(info.value) == (
         f"{path}: bodies[0].kind: expected one of 'robot', 'target', got 'robots'"
     )
-
-
-def test_a_rig_sources_problem_names_its_table_once(tmp_path: Path) -> None:
-    rig = (LAB.parents[1] / "rigs" / "qualisys-lab.toml").read_text()
-    path = tmp_path / "rig.toml"
-    path.write_text(rig.replace('address = "192.168.1.20"\n', "", 1))
-    with pytest.raises(ConfigError) as info:
-        load_rig(path)
-    assert (
-        str(info.value) == f"{path}: source: kind 'qualisys' needs an address (HOST[:PORT] of QTM)"
-    )

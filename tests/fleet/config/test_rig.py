@@ -73,9 +73,6 @@ def test_yaw_offset_rotates_positions_and_headings(tmp_path: Path) -> None:
         ),
         ("", "", "rate_tolerance = 2.0", "rate_tolerance must be in [0, 1)"),
         ("colour = 1", "", "", "transform.colour: unknown field"),
-        ("", "", '[source]\nkind = "qualisys"', "kind 'qualisys' needs an address"),
-        ("", "", '[source]\nkind = "motioncapture"', "kind 'motioncapture' needs a type"),
-        ("", "", '[source]\nkind = "vicon"', "source.kind: expected one of 'qualisys', "),
     ],
 )
 def test_a_bad_rig_is_one_line_naming_the_problem(
@@ -89,10 +86,14 @@ def test_a_bad_rig_is_one_line_naming_the_problem(
     assert message in text
 
 
-def test_the_shipped_rig_names_its_qualisys_source() -> None:
-    source = load_rig(DEPLOY / "qualisys-lab.toml").source
-    assert source is not None
-    assert (source.kind, source.arg) == ("qualisys", "192.168.1.20")
+def test_the_core_leaves_the_source_kind_to_the_apps_registry(tmp_path: Path) -> None:
+    """The core reads ``[source]``'s shape only: which kinds exist, and which field each needs,
+    is :mod:`mocap_bridge.registry`'s (tests/mocap_bridge/test_registry.py)."""
+    rig = load_rig(_rig(tmp_path, head='[source]\nkind = "any"\ntype = "t"'))
+    assert rig.source is not None
+    assert (rig.source.kind, rig.source.type, rig.source.address) == ("any", "t", None)
+    with pytest.raises(ConfigError, match=r"source\.colour: unknown field"):
+        load_rig(_rig(tmp_path, head='[source]\nkind = "any"\ncolour = 1'))
 
 
 def test_a_rig_serves_a_team_only_with_a_robot_body_for_every_robot(tmp_path: Path) -> None:
