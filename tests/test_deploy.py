@@ -22,13 +22,14 @@ import pytest
 import zenoh
 
 from fleet.config.loader import load_team
-from fleet.config.rig import load_rig, team_problem
+from fleet.config.rig import team_problem
 from fleet.config.ros2dds import INTERFACE_KINDS, parse, render
 from fleet.security import keydir
 from fleet.security.names import tls_endpoint
 from fleet.wire.ros2 import cmd_vel_key
 from lab.cli import cli as fleet_cli
 from mocap_bridge.process import cli as bridge_cli
+from mocap_bridge.registry import load_rig  # the core's, and its [source] kind checked
 from robot_agent.process import build_parser as agent_parser
 from robot_agent.process import cli as agent_cli
 from robot_guard.process import build_parser as guard_parser

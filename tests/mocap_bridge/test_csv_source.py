@@ -136,7 +136,7 @@ def _guided_stream(tmp_path: Path, rate: float = 100.0) -> Path:
     ("transform", "last"),
     [
         ("", "ok: the rig agrees with the lab"),
-        ('x_axis = "y"\ny_axis = "-x"', "fix: "),
+        ('x_axis = "y"\ny_axis = "-x"', "fix: x_axis looks swapped or rotated: the body moved"),
     ],
 )
 def test_check_rig_reads_a_csv_rig_source(

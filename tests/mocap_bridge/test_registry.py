@@ -3,13 +3,14 @@
 
 from __future__ import annotations
 
+import importlib.metadata
+import re
 import sys
 from pathlib import Path
 
 import pytest
 
 from fleet.config.loader import ConfigError
-from fleet.node.extras import EXTRA_OF
 from mocap_bridge import registry
 from mocap_bridge.process import build_parser
 from mocap_bridge.source import SourceError, SourceOptions
@@ -39,15 +40,39 @@ def test_every_source_module_is_a_vendor_in_rank_order() -> None:
     assert registry.rig_kinds() == ["qualisys", "motioncapture", "csv"]
 
 
-def test_each_vendors_extra_is_in_pyproject_and_names_its_libraries() -> None:
+def _distributions(extras: dict[str, list[str]], extra: str) -> set[str]:
+    """The distributions an extra installs, the extras it includes resolved."""
+    names: set[str] = set()
+    for requirement in extras[extra]:
+        inner = re.fullmatch(r"encirclement-fleet\[(.*)\]", requirement)
+        if inner is not None:
+            for each in inner.group(1).split(","):
+                names |= _distributions(extras, each.strip())
+        else:
+            name = re.match(r"[A-Za-z0-9][A-Za-z0-9._-]*", requirement)
+            assert name is not None, requirement
+            names.add(re.sub(r"[-_.]+", "-", name.group(0)).lower())
+    return names
+
+
+def test_each_vendors_libraries_come_with_the_extra_it_names() -> None:
+    """What ``--source KIND needs the [EXTRA] extra`` says is true of pyproject.toml."""
     extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"][
         "optional-dependencies"
     ]
+    installed = importlib.metadata.packages_distributions()
+    checked = 0
     for vendor in registry.vendors().values():
         assert (vendor.extra is None) == (not vendor.libraries), vendor.kind
-        if vendor.extra is not None:
-            assert vendor.extra in extras, vendor.kind
-            assert {EXTRA_OF[m] for m in vendor.libraries} == {vendor.extra}, vendor.kind
+        if vendor.extra is None:
+            continue
+        assert vendor.extra in extras, vendor.kind
+        for library in vendor.libraries:
+            dists = {re.sub(r"[-_.]+", "-", d).lower() for d in installed.get(library, [])}
+            assert dists, f"{library} is not installed here"
+            assert dists <= _distributions(extras, vendor.extra), (vendor.kind, library)
+            checked += 1
+    assert checked == 4  # rerun, pyarrow (replay); qtm_rt (qualisys); motioncapture
 
 
 @pytest.mark.parametrize(
