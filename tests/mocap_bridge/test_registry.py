@@ -36,8 +36,11 @@ def test_every_source_module_is_a_vendor_in_rank_order() -> None:
     modules = sorted(p.stem for p in (ROOT / "mocap_bridge").glob("*_source.py"))
     found = registry.vendors()
     assert sorted(f"{kind}_source" for kind in found) == modules
-    assert list(found) == ["sim", "replay", "qualisys", "motioncapture", "csv"]
-    assert registry.rig_kinds() == ["qualisys", "motioncapture", "csv"]
+    # the vendors of today, in this order (a new one may come anywhere: no edit here)
+    known = ["sim", "replay", "qualisys", "motioncapture", "csv"]
+    assert [kind for kind in found if kind in known] == known
+    assert [kind for kind in registry.rig_kinds() if kind in known] == known[2:]
+    assert all(found[kind].rig_field is None for kind in ("sim", "replay"))
 
 
 def _distributions(extras: dict[str, list[str]], extra: str) -> set[str]:
@@ -72,7 +75,7 @@ def test_each_vendors_libraries_come_with_the_extra_it_names() -> None:
             assert dists, f"{library} is not installed here"
             assert dists <= _distributions(extras, vendor.extra), (vendor.kind, library)
             checked += 1
-    assert checked == 4  # rerun, pyarrow (replay); qtm_rt (qualisys); motioncapture
+    assert checked >= 4  # rerun, pyarrow (replay); qtm_rt (qualisys); motioncapture
 
 
 @pytest.mark.parametrize(
@@ -110,10 +113,12 @@ def test_a_rig_sources_problem_names_its_table_once(tmp_path: Path) -> None:
 def test_an_unknown_rig_kind_lists_the_rig_vendors(tmp_path: Path) -> None:
     with pytest.raises(ConfigError) as info:
         registry.load_rig(_rig(tmp_path, '[source]\nkind = "vicon"'))
-    assert str(info.value) == (
-        f"{tmp_path / 'rig.toml'}: source.kind: expected one of 'qualisys', 'motioncapture', "
-        "'csv', got 'vicon'"
+    kinds = ", ".join(map(repr, registry.rig_kinds()))
+    assert (
+        str(info.value)
+        == f"{tmp_path / 'rig.toml'}: source.kind: expected one of {kinds}, got 'vicon'"
     )
+    assert kinds.startswith("'qualisys', 'motioncapture', 'csv'")
 
 
 def test_the_shipped_rig_names_its_qualisys_source() -> None:
@@ -135,7 +140,8 @@ def test_a_rig_source_s_argument_is_its_vendors_field(tmp_path: Path) -> None:
 
 def test_the_bridge_help_and_errors_list_every_vendor() -> None:
     usages = registry.usages()
-    assert usages == "sim, replay FILE, qualisys HOST[:PORT], motioncapture TYPE or csv FILE"
+    assert usages.startswith("sim, replay FILE, qualisys HOST[:PORT], motioncapture TYPE")
+    assert usages.endswith(f" or {list(registry.vendors().values())[-1].usage}")
     source = next(a for a in build_parser()._actions if "--source" in a.option_strings)
     assert source.help == registry.source_help()
     for vendor in registry.vendors().values():
