@@ -6,20 +6,20 @@ import contextlib
 import math
 import threading
 import time
-from types import TracebackType
 from typing import TYPE_CHECKING
 
 import zenoh
 
+from fleet.node.closing import Closing
 from fleet.wire import keys
 from fleet.wire.messages import Frame, Inbox, LogFn
 from mocap_bridge.source import FrameCallback, Source, SourceOptions, Vendor, repeated_ids
 
 if TYPE_CHECKING:
-    from typing_extensions import Self  # typing.Self from Python 3.11
+    pass  # typing.Self from Python 3.11
 
 
-class SimSource:
+class SimSource(Closing):
     """Subscribes ``keys.truth(fleet)`` on ``session``; hands each valid frame on, in order.
 
     The callback runs on the subscriber's thread; malformed payloads, and frames in which a
@@ -88,17 +88,6 @@ class SimSource:
         with self._lock:  # waits for a callback in progress
             self._closed = True
         self._resources.close()  # undeclares the subscriber; a no-op the second time
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 def _open(session: zenoh.Session | None, fleet: str, options: SourceOptions) -> Source:

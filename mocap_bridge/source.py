@@ -27,6 +27,7 @@ from types import TracebackType
 from typing import TYPE_CHECKING, Literal, NamedTuple, Protocol
 
 from fleet.config.rig import Rig, RigBody
+from fleet.node.closing import Closing
 from fleet.node.extras import needs_extra
 from fleet.wire.messages import Body, Frame, LogFn
 
@@ -160,7 +161,7 @@ def needs(options: SourceOptions, kind: str, what: str) -> tuple[str, Rig]:
     return options.arg, options.rig
 
 
-class ThreadSource(ABC):
+class ThreadSource(Closing, ABC):
     """A source that produces frames on a thread of its own: subclasses give ``name``,
     ``dropped`` and ``_run``, which returns when ``_stop`` is set (or when it has no more)."""
 
@@ -195,17 +196,6 @@ class ThreadSource(ABC):
         self._stop.set()
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(5.0)
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 def repeated_ids(bodies: Iterable[Body]) -> list[str]:
