@@ -16,7 +16,7 @@ from typing import Generic, TypeVar
 T = TypeVar("T")
 
 
-PACKAGES = ("fleet", "sim", "mocap_bridge", "robot_agent", "robot_guard", "__main__")
+PACKAGES = ("fleet", "lab", "sim", "mocap_bridge", "robot_agent", "robot_guard", "__main__")
 """The loggers ``setup_logging`` shows: the fleet's own top-level packages, and ``__main__``
 (the logger of a module run as ``python -m lab.bench.pingpong``)."""
 

@@ -12,7 +12,8 @@ import time
 import pytest
 
 from fleet.node import loop
-from fleet.node.loop import LatestSlot, StopFlag, Ticker
+from fleet.node.loop import PACKAGES, LatestSlot, StopFlag, Ticker
+from scripts.import_graph import PACKAGES as PROJECT
 
 # The main thread spends nearly all its time inside StopFlag.wait, which is where a handler
 # that takes the event's lock would deadlock.
@@ -157,3 +158,9 @@ def test_setup_logging_gives_todays_prefixed_lines_on_stderr() -> None:
         "[fleet-sim] a module run with python -m\n"
         "[robot-agent r1] two\nlines\n"
     )
+
+
+def test_every_package_of_the_project_has_its_log_lines_shown() -> None:
+    """A package left out of PACKAGES logs into nothing (``fleet up``'s own lines went silent
+    when the apps moved to lab/)."""
+    assert set(PROJECT) <= set(PACKAGES)
