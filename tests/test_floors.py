@@ -60,7 +60,6 @@ STILL_TO_GO_LAYERS = [
 ]
 STILL_TO_GO_CIRCLES = [
     ["robot_agent.host", "robot_agent.process"],
-    ["robot_guard.host", "robot_guard.process"],
 ]
 STILL_TO_GO_PRIVATE = [
     "lab.bench.agent_profile:47 _open from lab.bench.transport",

@@ -10,7 +10,8 @@ import zenoh
 from fleet.config.loader import decode_team
 from fleet.wire import keys
 from fleet.wire.messages import Command
-from robot_guard.process import Ros2Out, build_parser, ros2_out
+from robot_guard.base import Ros2Out
+from robot_guard.process import build_parser, ros2_out
 from tests.conftest import Recorder, Spawn, wait_until
 
 FLEET = """\

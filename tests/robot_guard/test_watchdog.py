@@ -8,7 +8,7 @@ from __future__ import annotations
 import socket
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -16,8 +16,8 @@ import pytest
 from fleet.node.loop import StopFlag
 from fleet.node.sdnotify import Notifier
 from robot_guard.guard import Guard
-from robot_guard.host import host_loop
-from robot_guard.process import LoopClock, Served, Summary, _loop, _Node
+from robot_guard.loop import clock_loop
+from robot_guard.node import LoopClock, Node
 
 INTERVAL = 0.02  # s between keep-alives (a watchdog of 40 ms)
 
@@ -43,25 +43,19 @@ def keepalives(sock: socket.socket, during: float) -> int:
     return count
 
 
-def node(robot: str) -> _Node:
+def node(robot: str) -> Node:
     guard = Guard(robot, rate=50.0, start=time.monotonic())
-    return _Node(guard, lambda v, w, f, s: None, lambda state: None)
+    return Node(guard, lambda v, w, f, s: None, lambda state: None)
 
 
-def _alone(nodes: list[_Node], stop: StopFlag) -> None:
-    _loop(nodes[0], stop)
+def _loop(nodes: list[Node], stop: StopFlag) -> None:
+    clock_loop(nodes, nodes[0].wake, stop)
 
 
-def _hosted(nodes: list[_Node], stop: StopFlag) -> None:
-    summary = Summary(0, 0, 0, 0)
-    served = [Served(n, lambda: None, lambda: summary) for n in nodes]
-    host_loop(served, nodes[0].wake, stop)
-
-
-@pytest.mark.parametrize(("loop", "count"), [(_alone, 1), (_hosted, 3)], ids=["alone", "hosted"])
+# alone: a host of one (robot-guard's one path, the --robot r1 on a robot's computer)
+@pytest.mark.parametrize("count", [1, 3], ids=["alone", "hosted"])
 def test_the_keepalive_is_the_clock_loops_and_stops_with_it(
     listener: tuple[str, socket.socket],
-    loop: Callable[[list[_Node], StopFlag], None],
     count: int,
 ) -> None:
     where, sock = listener
@@ -72,7 +66,7 @@ def test_the_keepalive_is_the_clock_loops_and_stops_with_it(
             n.clock = clock
             n.wake = nodes[0].wake  # a host's guards share one wake event
         stop = StopFlag(install=False)
-        runner = threading.Thread(target=loop, args=(nodes, stop), daemon=True)
+        runner = threading.Thread(target=_loop, args=(nodes, stop), daemon=True)
         runner.start()
         try:
             assert keepalives(sock, 0.3) >= 5  # 15 due at 20 ms

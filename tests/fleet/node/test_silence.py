@@ -21,7 +21,7 @@ from fleet.node.silence import AFTER, Silence
 from lab.bench.transport import free_port
 from mocap_bridge import process as bridge
 from robot_agent import process as agent
-from robot_guard import process as guard
+from robot_guard import host as guard
 from tests.conftest import wait_until
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -140,7 +140,9 @@ def test_an_agent_guard_and_bridge_that_hear_nothing_say_so(
         agent.main(team, "r1", _isolated(), fleet=fleet_name, stop=stop)
 
     def run_guard(stop: StopFlag) -> None:
-        guard.main(team, "r2", _isolated(), fleet=fleet_name, rate=team.rate, stop=stop)
+        guard.host_main(
+            team, [("r2", None)], _isolated(), fleet=fleet_name, rate=team.rate, stop=stop
+        )
 
     def run_bridge(stop: StopFlag) -> None:
         bridge.main(_isolated(), fleet_name, team=list(team.ids), stop=stop)
