@@ -8,13 +8,24 @@ sample (a malformed one is dropped and counted) and runs one event of the :class
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
+from typing import TypeVar
 
 import zenoh
 
 from fleet.wire.messages import ENCODING, Command, EStop, FrameHead, Inbox, Latch, encode
+from robot_guard.guard import Guard, ToBase
 from robot_guard.node import Node
 
 log = logging.getLogger(__name__)
+T = TypeVar("T", EStop, FrameHead, Latch)
+
+
+def _put(inbox: Inbox[T], sample: zenoh.Sample) -> T | None:
+    """The message a PUT ``sample`` carries, or None (a DELETE, or malformed: counted)."""
+    if sample.kind != zenoh.SampleKind.PUT:
+        return None
+    return inbox.decode(str(sample.key_expr), sample.payload.to_bytes())
 
 
 class Inputs:
@@ -51,39 +62,29 @@ class Inputs:
         self.node.handle(lambda now: guard.on_agent(alive, now))
 
     def on_estop(self, sample: zenoh.Sample) -> None:
-        if sample.kind != zenoh.SampleKind.PUT:
-            return
-        estop = self.estops.decode(str(sample.key_expr), sample.payload.to_bytes())
-        if estop is None:
-            return
-        guard = self.node.guard
-        before = guard.estop_seq
-        self.node.handle(lambda now: guard.on_estop(estop, now))
-        if guard.estop_seq != before:
+        estop = _put(self.estops, sample)
+        if estop is not None and self._moves_estop_seq(lambda g, now: g.on_estop(estop, now)):
             word = "e-stop engaged" if estop.engaged else "armed"
-            log.info(f"{self.robot}: {word} (seq {estop.seq}): {guard.why}")
+            log.info(f"{self.robot}: {word} (seq {estop.seq}): {self.node.guard.why}")
 
     def on_latch(self, sample: zenoh.Sample) -> None:
-        if sample.kind != zenoh.SampleKind.PUT:
-            return
-        latch = self.latches.decode(str(sample.key_expr), sample.payload.to_bytes())
-        if latch is None:
-            return
-        guard = self.node.guard
-        before = guard.estop_seq
-        self.node.handle(lambda now: guard.on_latch(latch, now))
-        if guard.estop_seq != before:
-            log.info(
-                f"{self.robot}: e-stop engaged from the latch (seq {guard.estop_seq}): {guard.why}"
-            )
+        latch = _put(self.latches, sample)
+        if latch is not None and self._moves_estop_seq(lambda g, now: g.on_latch(latch, now)):
+            g = self.node.guard
+            log.info(f"{self.robot}: e-stop engaged from the latch (seq {g.estop_seq}): {g.why}")
 
     def on_frame(self, sample: zenoh.Sample) -> None:
-        if sample.kind != zenoh.SampleKind.PUT:
-            return
-        head = self.frames.decode(str(sample.key_expr), sample.payload.to_bytes())
+        head = _put(self.frames, sample)
         if head is not None:
             guard = self.node.guard
             self.node.handle(lambda now: guard.on_frame(head.seq, head.stamp, now))
+
+    def _moves_estop_seq(self, event: Callable[[Guard, float], ToBase | None]) -> bool:
+        """Run ``event`` on the guard; whether it applied an e-stop or a go (a new seq)."""
+        guard = self.node.guard
+        before = guard.estop_seq
+        self.node.handle(lambda now: event(guard, now))
+        return guard.estop_seq != before
 
     def on_query(self, query: zenoh.Query) -> None:
         query.reply(self.state_key, encode(self.node.state()), encoding=self._encoding)
