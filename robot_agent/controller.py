@@ -24,6 +24,7 @@ import time
 from collections.abc import Callable
 from typing import NamedTuple
 
+from fleet.config.bind import body_radii, robot_params
 from fleet.config.digest import team_hash
 from fleet.config.schema import Team
 from fleet.control.agent import (
@@ -34,7 +35,6 @@ from fleet.control.agent import (
     step_numbers,
 )
 from fleet.control.occlusion import DROP_AFTER, LastSeen
-from fleet.control.params import control_params
 from fleet.control.pid import PidState
 from fleet.control.shared import StepShare
 from fleet.control.standoff import Progress
@@ -92,16 +92,12 @@ class Controller:
         # The same window in frame time (s of mocap/sim time): a resumed stream whose stamps
         # jumped further than this lost frames, and the PID restarts.
         self.stale_frame_time = STALE_PERIODS / team.rate
-        base = team.robots[self.reader.index].spec
-        self.params = control_params(team.control, base, team)
-        self.last_seen = LastSeen(
-            [control_params(team.control, r.spec, team).v_max for r in team.robots],
-            [r.spec.body_radius for r in team.robots],
-            drop_after,
-        )
+        per_robot = robot_params(team)  # the team's file bound once: the step takes these
+        self.params = per_robot[self.reader.index]
+        self._radii = body_radii(team)
+        self.last_seen = LastSeen([p.v_max for p in per_robot], self._radii, drop_after)
         # Each target's speed bound for the filter, from its last frames (the law never uses it).
         self.target_speeds = TargetSpeeds(team.safety.target_speed_max)
-        self._team = team
         self._share = share
         self.team_hash = team_hash(team)  # in every telemetry: which fleet file this agent runs
         self.slots: tuple[int, ...] | None = None  # formation slots in use (None: list order)
@@ -235,7 +231,7 @@ class Controller:
 
     def _build(self, slots: tuple[int, ...] | None) -> AgentStep:
         self.slots = slots
-        return robot_step(self._team, self.reader.index, slots, self._share)
+        return robot_step(self.params, self._radii, self.reader.index, slots, self._share)
 
     def on_stale(self, now: float, dropped: int = 0) -> Output:
         """A zero command because no new frame came within the window (``now`` monotonic)."""

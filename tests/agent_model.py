@@ -2,7 +2,7 @@
 
 :class:`AgentModel` follows :class:`robot_agent.controller.Controller` through the frames an
 agent answered, with nothing but the pure functions the controller calls:
-:func:`fleet.control.agent.robot_step` (the ``[control]`` table with the robot's own model
+:func:`fleet.config.bind.team_step` (the ``[control]`` table with the robot's own model
 limits, the safety filter of the team's ``[safety]``/``[arena]``/``[[obstacles]]``, the team's
 body radii, the slots) and :func:`fleet.control.agent.first_frame_slots`. With ``order =
 "listed"`` the step is the list order's from the start; with ``order = "angular"`` it is built
@@ -36,10 +36,10 @@ import math
 from collections.abc import Iterable, Mapping
 from typing import NamedTuple
 
+from fleet.config.bind import robot_params, team_step
 from fleet.config.schema import Team
-from fleet.control.agent import AgentStep, first_frame_slots, robot_step
+from fleet.control.agent import AgentStep, first_frame_slots
 from fleet.control.occlusion import LastSeen
-from fleet.control.params import control_params
 from fleet.control.pid import PidState
 from fleet.control.standoff import Progress
 from fleet.control.target_speed import TargetSpeeds
@@ -76,7 +76,7 @@ class AgentModel:
         self.slots: tuple[int, ...] | None = None
         # order = "angular": built at the first frame with every robot (see compute)
         self.step: AgentStep | None = (
-            robot_step(team, self.index, None) if self.order == "listed" else None
+            team_step(team, self.index, None) if self.order == "listed" else None
         )
         self.window = STALE_PERIODS / team.rate  # s of frame time
         self.pid = PidState()
@@ -86,7 +86,7 @@ class AgentModel:
         self.last_stamp = 0.0
         # Where each robot was last seen: the occluded ones are the step's ghosts.
         self.seen = LastSeen(
-            [control_params(team.control, r.spec, team).v_max for r in team.robots],
+            [p.v_max for p in robot_params(team)],
             [r.spec.body_radius for r in team.robots],
         )
         self.speeds = TargetSpeeds(team.safety.target_speed_max)
@@ -144,7 +144,7 @@ class AgentModel:
             if not all(present):
                 return zero
             slots = first_frame_slots(self.order, robots, targets)
-            step = robot_step(self.team, self.index, slots)
+            step = team_step(self.team, self.index, slots)
         pid, progress = (PidState(), None) if restart else (self.pid, self.progress)
         result, state = step(
             pid, frame.stamp, robots, targets, mask, active, ghosts, bounds, progress

@@ -55,9 +55,7 @@ def violations(edges: list[Edge]) -> list[str]:
 
 # What issue 25 has still to take apart; each line goes when its fix lands (the checks below
 # compare exactly, so a fixed one left here fails as surely as a new one).
-STILL_TO_GO_LAYERS = [
-    "fleet.control.params:17 (fleet.control) imports fleet.config.schema (fleet.config)"
-]
+STILL_TO_GO_LAYERS: list[str] = []
 STILL_TO_GO_CIRCLES = [
     ["robot_agent.host", "robot_agent.process"],
     ["robot_guard.host", "robot_guard.process"],

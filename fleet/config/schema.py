@@ -20,6 +20,7 @@ from typing import Annotated, Any, Literal, NamedTuple
 
 import msgspec
 
+from fleet.control.params import ControlParams, Method, Order, SafetyParams
 from fleet.control.robots import DEFAULT_MODEL, MODELS, ModelName, RobotModel
 
 if sys.version_info >= (3, 11):
@@ -27,18 +28,18 @@ if sys.version_info >= (3, 11):
 else:  # Python 3.10
     from typing_extensions import dataclass_transform
 
-# The same Literals as fleet.control.params.Method and .Order (test_schema_names.py holds them
-# equal), spelled here so that reading a file imports no numpy: params imports the safety
-# filter, which imports numpy, and robot-guard loads a fleet file with zenoh and msgspec only.
-Method = Literal["hull", "center", "clearance"]
-Order = Literal["angular", "listed"]
+# The Literals and defaults of [control] and [safety] are the control's own
+# (fleet.control.params, numpy-free): a field's default is read off its parameter type, e.g.
+# ``ControlParams.d0``, so a file that leaves a field out gets what the step defaults to.
 
 __all__ = [
     "Control",
     "Dropout",
     "FieldError",
+    "File",
     "FleetFile",
     "Method",
+    "Order",
     "Robot",
     "Ros2",
     "Scenario",
@@ -130,15 +131,15 @@ class Table(msgspec.Struct, metaclass=_TableMeta, frozen=True, forbid_unknown_fi
 class Control(Table):
     """``[control]``: controller settings. Gains left out are ``None`` (tuned defaults apply)."""
 
-    method: Method = "clearance"
+    method: Method = ControlParams.method
     """The goal law: ``"clearance"`` (the default), d from the targets' hull polygon along the
     paper's ray; ``"hull"``, the paper's law (the paper's eight files name it); ``"center"``,
     the fixed-radius baseline."""
     d: Positive
     """Social safety distance between each robot and the targets' convex hull, m (> 0)."""
-    d0: Positive = 1.0
+    d0: Positive = ControlParams.d0
     """Radius of the reference circle of the formation, m (> 0)."""
-    center_radius: Positive = 1.5
+    center_radius: Positive = ControlParams.center_radius
     """Fixed encirclement radius around the group centre for ``method = "center"``, m (> 0)."""
     kp: NonNegative | None = None
     ki: NonNegative | None = None
@@ -149,11 +150,11 @@ class Control(Table):
     """Anti-windup bound on the norm of the PID integral, m*s (> 0)."""
     d_tau: NonNegative | None = None
     """Time constant of the derivative's low-pass filter, s (>= 0; 0 means unfiltered)."""
-    v_max: Positive = 0.26
+    v_max: Positive = ControlParams.v_max
     """Linear speed limit, m/s (> 0); TurtleBot3 Waffle Pi."""
-    w_max: Positive = 1.82
+    w_max: Positive = ControlParams.w_max
     """Angular speed limit, rad/s (> 0); TurtleBot3 Waffle Pi."""
-    order: Order = "angular"
+    order: Order = ControlParams.order
     """Which formation slot each robot takes: ``"angular"``, in the cyclic order the robots
     stand around q_c at the first frame; ``"listed"``, in file order (the paper's)."""
 
@@ -230,14 +231,14 @@ class Safety(Table):
     """``[safety]``: the safety filter of every agent (docs/safety.md)."""
 
     enabled: bool = True
-    margin: NonNegative = 0.05
+    margin: NonNegative = SafetyParams.margin
     """Added to every contact distance, m (>= 0)."""
-    target_radius: Positive = 0.22
+    target_radius: Positive = SafetyParams.target_radius
     """Radius of a target body without its own ``radius``, m: a TurtleBot3 (the paper's
     targets); about 0.25 for a person."""
-    target_speed_max: NonNegative = 0.3
+    target_speed_max: NonNegative = SafetyParams.target_speed_max
     """The bound the filter assumes on every target's speed, m/s."""
-    gamma: Positive = 4.0
+    gamma: Positive = SafetyParams.gamma
     """Barrier gain, 1/s: how fast a robot may close in on a contact distance."""
 
 
@@ -397,11 +398,46 @@ class Dropout(Table):
         return self.start <= t and (self.end is None or t < self.end)
 
 
-class Scenario(Table, cache_hash=True):
-    """A whole scenario file."""
+class File(Table):
+    """The base of a scenario and a fleet file: the ``name`` and ``description`` they both
+    open with, and the checks of the team they share (:meth:`_check_team`). The other fields
+    each declares in its own order: a file's fields are listed in that order when one is
+    unknown (``known: ...``), and a base's fields always come first."""
 
     name: str
     description: str = ""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _non_empty("name", self.name)
+
+    @staticmethod
+    def _check_team(
+        robots: Sequence[Robot],
+        arena: Arena | None,
+        obstacles: Sequence[Obstacle],
+        targets: Sequence[Target] | None = None,
+        target_radius: float = 0.0,
+    ) -> None:
+        """At least 3 robots (and, for a scenario's ``targets``, 1 target), unique ids, every
+        body starting inside the arena and clear of the others, one robot per body and
+        namespace."""
+        if len(robots) < 3:
+            raise FieldError("robots", f"need at least 3 robots, got {len(robots)}")
+        if targets is not None and not targets:
+            raise FieldError("targets", "need at least 1 target, got 0")
+        taken: dict[str, str] = {}
+        _unique_ids("robots", [r.id for r in robots], taken)
+        _unique_ids("targets", [t.id for t in targets or ()], taken)
+        _unique_ids("obstacles", [o.id for o in obstacles], taken)
+        _check_room(robots, arena, obstacles)
+        _check_starts(robots, targets or (), target_radius)
+        _check_one_each(robots)
+
+
+class Scenario(File, cache_hash=True):
+    """A whole scenario file."""
+
     duration: Positive
     """Simulated time, s (> 0)."""
     rate: Positive
@@ -416,23 +452,14 @@ class Scenario(Table, cache_hash=True):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        _non_empty("name", self.name)
         if round(self.duration * self.rate) < 1:
             raise FieldError(
                 "duration",
                 f"too short for rate = {self.rate!r} Hz: duration * rate rounds to 0 frames",
             )
-        if len(self.robots) < 3:
-            raise FieldError("robots", f"need at least 3 robots, got {len(self.robots)}")
-        if not self.targets:
-            raise FieldError("targets", "need at least 1 target, got 0")
-        taken: dict[str, str] = {}
-        _unique_ids("robots", [r.id for r in self.robots], taken)
-        _unique_ids("targets", [t.id for t in self.targets], taken)
-        _unique_ids("obstacles", [o.id for o in self.obstacles], taken)
-        _check_room(self.robots, self.arena, self.obstacles)
-        _check_starts(self.robots, self.targets, self.safety.target_radius)
-        _check_one_each(self.robots)
+        self._check_team(
+            self.robots, self.arena, self.obstacles, self.targets, self.safety.target_radius
+        )
         ids = [r.id for r in self.robots]
         for k, drop in enumerate(self.dropouts):
             if drop.robot not in ids:
@@ -493,13 +520,11 @@ class Security(Table):
         _non_empty("dir", self.dir)
 
 
-class FleetFile(Table):
-    """A fleet file: a scenario without targets and duration, the team that runs live."""
+class FleetFile(File):
+    """A fleet file: a scenario without targets and duration, the team that runs live. Its
+    ``name`` is the fleet's: every process given this file joins ``fleet/NAME/`` unless
+    ``--fleet`` names another (:func:`fleet.node.zsession.resolve_fleet`)."""
 
-    name: str
-    """The fleet's name: every process given this file joins ``fleet/NAME/`` unless ``--fleet``
-    names another (:func:`fleet.node.zsession.resolve_fleet`)."""
-    description: str = ""
     rate: Positive
     """Mocap frame and control rate, Hz (> 0)."""
     router: str | None = None
@@ -516,19 +541,11 @@ class FleetFile(Table):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        _non_empty("name", self.name)
         if self.router is not None and not _ENDPOINT.fullmatch(self.router):
             raise FieldError(
                 "router", f"expected a Zenoh endpoint PROTOCOL/ADDRESS, got {self.router!r}"
             )
-        if len(self.robots) < 3:
-            raise FieldError("robots", f"need at least 3 robots, got {len(self.robots)}")
-        taken: dict[str, str] = {}
-        _unique_ids("robots", [r.id for r in self.robots], taken)
-        _unique_ids("obstacles", [o.id for o in self.obstacles], taken)
-        _check_room(self.robots, self.arena, self.obstacles)
-        _check_starts(self.robots)
-        _check_one_each(self.robots)
+        self._check_team(self.robots, self.arena, self.obstacles)
 
 
 class Team(NamedTuple):

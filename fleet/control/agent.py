@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, NamedTuple, Protocol, TypedDict
+from typing import NamedTuple, Protocol, TypedDict
 
 from fleet.control.formation import (
     Aligner,
@@ -32,8 +32,8 @@ from fleet.control.formation import (
 )
 from fleet.control.geometry import Point, convex_hull, grown_exit, hull_center, ray_exit
 from fleet.control.occlusion import Ghost
-from fleet.control.params import ControlParams, Order, control_params
-from fleet.control.pid import PidGains, PidState, PidTerms, pid_step
+from fleet.control.params import ControlParams, Order
+from fleet.control.pid import PidState, PidTerms, pid_step
 from fleet.control.robots import WAFFLE_PI
 from fleet.control.safety import SafetyFilter
 from fleet.control.shared import StepShare
@@ -53,9 +53,6 @@ from fleet.control.standoff import (
 )
 from fleet.control.standoff import progress as next_progress
 from fleet.control.unicycle import unicycle_command
-
-if TYPE_CHECKING:
-    from fleet.control.params import Room
 
 _NUMBER = (float, int)
 
@@ -318,11 +315,10 @@ def make_agent_step(
         float(ref_center[1] - reference[index, 1]),
     )  # q*_c - q*_i
     ref_norm = math.hypot(*offset)
-    g = params.gains
-    pid_gains = PidGains(g.kp, g.ki, g.kd, g.i_max, g.d_tau)
+    gains = params.gains
     method = params.method
     fixed_scale = center_scale(params.center_radius, ref_norm)
-    d, kv, kw, v_max, w_max = params.d, g.kv, g.kw, params.v_max, params.w_max
+    d, kv, kw, v_max, w_max = params.d, gains.kv, gains.kw, params.v_max, params.w_max
     radii = body_radii if body_radii is not None else [WAFFLE_PI.body_radius] * n_robots
     if len(radii) != n_robots:
         raise ValueError(f"make_agent_step: expected {n_robots} body radii, got {len(radii)}")
@@ -403,7 +399,7 @@ def make_agent_step(
         else:
             s = own_fixed
         u = configuration_error(center, robot, s, rotated)
-        velocity, terms, next_state = pid_step(pid_gains, state, u, stamp)
+        velocity, terms, next_state = pid_step(gains, state, u, stamp)
         v, w = unicycle_command(velocity, theta, kv, kw, v_max, w_max)
         desired = (x + u[0], y + u[1])
         if safety is None:
@@ -473,17 +469,18 @@ def make_agent_step(
 
 
 def robot_step(
-    room: Room, index: int, slots: Sequence[int] | None = None, share: StepShare | None = None
+    params: ControlParams,
+    body_radii: Sequence[float],
+    index: int,
+    slots: Sequence[int] | None = None,
+    share: StepShare | None = None,
 ) -> AgentStep:
-    """The step of robot ``index`` of a scenario, fleet file or team, as every agent runs it.
-
-    One place for what the lockstep evaluator and the robot-agent process each build: the
-    ``[control]`` table with the robot's own model limits, the safety filter from
-    ``[safety]``/``[arena]``/``[[obstacles]]`` (off with ``enabled = false``), the team's body
-    radii, and the ``slots`` (None: the list order; see :func:`first_frame_slots`); ``share``
-    as :func:`make_agent_step`'s.
+    """The step of robot ``index`` of a team whose bodies have ``body_radii`` (m), as every
+    agent runs it, from the robot's own ``params`` (:func:`fleet.config.bind.robot_params`
+    binds a file's once: the ``[control]`` table with the robot's model limits and the safety
+    filter); ``slots`` (None: the list order; see :func:`first_frame_slots`) and ``share`` as
+    :func:`make_agent_step`'s.
     """
-    robots = room.robots
-    params = control_params(room.control, robots[index].spec, room)
-    radii = [r.spec.body_radius for r in robots]
-    return make_agent_step(params, len(robots), index, slots=slots, body_radii=radii, share=share)
+    return make_agent_step(
+        params, len(body_radii), index, slots=slots, body_radii=body_radii, share=share
+    )

@@ -11,16 +11,9 @@ import math
 from typing import NamedTuple
 
 from fleet.control.geometry import Point
+from fleet.control.params import Gains
 
 _ZERO: Point = (0.0, 0.0)
-
-
-class PidGains(NamedTuple):
-    kp: float  # 1/s
-    ki: float  # 1/s^2
-    kd: float  # dimensionless
-    i_max: float  # m*s, bound on the integral's norm; math.inf for none
-    d_tau: float  # s, derivative filter time constant; 0 for the raw difference
 
 
 class PidState(NamedTuple):
@@ -41,9 +34,11 @@ class PidTerms(NamedTuple):
 
 
 def pid_step(
-    gains: PidGains, state: PidState, error: Point, stamp: float
+    gains: Gains, state: PidState, error: Point, stamp: float
 ) -> tuple[Point, PidTerms, PidState]:
-    """One PID update: returns v_i, its P/I/D terms and the next state.
+    """One PID update: returns v_i, its P/I/D terms and the next state. Of the ``gains`` it
+    reads ``kp``, ``ki``, ``kd``, ``i_max`` and ``d_tau`` (``kv`` and ``kw`` are the unicycle
+    mapping's).
 
     The time step is ``stamp - state.stamp``. The first call, or a frame that is not newer
     than the last (a duplicate or reordered frame), integrates and differentiates nothing

@@ -35,14 +35,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import NamedTuple
 
 from fleet.control.formation import Mask, Rows
 from fleet.control.occlusion import Ghost
+from fleet.control.params import SafetyParams
 from fleet.control.qp import HalfPlane, least_violation, nearest_feasible
 
-LOOKAHEAD = 0.05  # m, distance of the look-ahead point in front of the wheel axle's centre
 _ROUNDING = 1e-6  # m, kept on top of a bound that prunes without the exact distance
 # When the constraints conflict, each one may be violated by its weight times one slack (a
 # speed): a robot pair gives way first (the other robot's filter takes its half too), the
@@ -51,30 +50,6 @@ PAIR_WEIGHT = 1.0
 BODY_WEIGHT = 0.1
 _ACTUATOR = 4  # the first half-planes: the actuator limits, never relaxed
 _BINDS = 1e-3  # relative slack within which a command is on a constraint's line
-
-
-@dataclass(frozen=True)
-class SafetyParams:
-    """What the filter guarantees and assumes; lengths in m, speeds in m/s, ``gamma`` in 1/s."""
-
-    enabled: bool = True
-    margin: float = 0.05  # m, added to every contact distance
-    target_radius: float = 0.22  # m, radius of a target body without its own
-    target_speed_max: float = 0.3  # m/s, the bound assumed for every target's speed
-    gamma: float = 4.0  # 1/s, barrier gain: how fast a robot may close in on a contact
-    lookahead: float = LOOKAHEAD  # m
-    arena: tuple[float, float, float, float] | None = None  # x_min, x_max, y_min, y_max
-    obstacles: tuple[tuple[float, float, float], ...] = ()  # static discs (x, y, radius)
-
-    def __post_init__(self) -> None:
-        for name in ("margin", "target_speed_max"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"SafetyParams.{name} must be finite and >= 0, got {value}")
-        for name in ("target_radius", "gamma", "lookahead"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"SafetyParams.{name} must be finite and > 0, got {value}")
 
 
 class Filtered(NamedTuple):

@@ -34,10 +34,10 @@ from numpy.typing import NDArray
 from fleet.control.agent import make_agent_step
 from fleet.control.formation import Aligner, Rows, reference_positions
 from fleet.control.geometry import convex_hull, hull_center, ray_exit
-from fleet.control.params import ControlParams
+from fleet.control.params import ControlParams, SafetyParams
 from fleet.control.pid import PidState
 from fleet.control.robots import WAFFLE_PI
-from fleet.control.safety import SafetyFilter, SafetyParams
+from fleet.control.safety import SafetyFilter
 
 FloatArray = NDArray[np.float64]
 CONTROL_CASES: tuple[tuple[int, int], ...] = ((5, 4), (7, 5), (20, 20), (100, 100))
@@ -135,7 +135,7 @@ def _bench_case(
     robots: list[Rows] = robot_frames.tolist()  # the step takes rows
     radius = SafetyParams().target_radius
     targets: list[Rows] = [[[x, y, radius] for x, y in frame] for frame in target_frames.tolist()]
-    params = ControlParams(d=1.5, safety=SafetyParams() if safety else None)
+    params = ControlParams(d=1.5, method="hull", safety=SafetyParams() if safety else None)
     steps = [make_agent_step(params, n_r, i) for i in range(n_r)]
     states = [PidState()] * n_r
     clock = time.perf_counter_ns

@@ -25,12 +25,12 @@ from typing import Literal, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from fleet.config.bind import robot_params
 from fleet.config.paths import TargetPaths, frame_count, frame_times, robot_poses
 from fleet.config.schema import Scenario
 from fleet.control.agent import AgentStep, StepResult, first_frame_slots, robot_step
 from fleet.control.formation import reference_positions
 from fleet.control.occlusion import LastSeen
-from fleet.control.params import control_params
 from fleet.control.pid import PidState, PidTerms
 from fleet.control.standoff import Progress
 from fleet.control.target_speed import TargetSpeeds
@@ -104,7 +104,8 @@ def evaluate(
     the dynamic targets' positions are the engine's at each frame, and the report counts the
     frames with an engine contact (``physical_contacts``: robot-robot or robot-target;
     ``physical_scene_contacts``: robot-wall or robot-obstacle)."""
-    params = control_params(scenario.control, room=scenario)
+    per_robot = robot_params(scenario)  # bound once; only the speed limits differ by robot
+    params = per_robot[0]
     n_r = len(scenario.robots)
     steps = frame_count(scenario)
     dt = 1.0 / scenario.rate
@@ -114,15 +115,13 @@ def evaluate(
     poses = robot_poses(scenario).copy()
     times = frame_times(scenario)
     slots = first_frame_slots(params.order, poses.tolist(), paths.at(float(times[0])).tolist())
-    agents = [robot_step(scenario, k, slots) for k in range(n_r)]
+    agents = [robot_step(per_robot[k], radii, k, slots) for k in range(n_r)]
     states = [PidState() for _ in range(n_r)]
     # Each agent's stand-off state (fleet.control.standoff), carried as the agent carries it.
     progress: list[Progress | None] = [None] * n_r
     # The agents' memory of where each robot was last seen (fleet.control.occlusion): every
     # frame here has every robot, so it gives no ghost, but it is the robot-agent's path.
-    last_seen = LastSeen(
-        [control_params(scenario.control, base, scenario).v_max for base in bases], radii
-    )
+    last_seen = LastSeen([p.v_max for p in per_robot], radii)
     reference = reference_positions(n_r, params.d0)
     safety = scenario.safety
     # Each target's speed bound for the filters, from its last frames, as every agent's.

@@ -48,11 +48,11 @@ import msgspec
 import numpy as np
 import zenoh
 
+from fleet.config.bind import control_params
 from fleet.config.loader import load_scenario
 from fleet.config.paths import TargetPaths, frame_times, robot_poses
 from fleet.config.schema import Scenario
 from fleet.control.agent import first_frame_slots
-from fleet.control.params import control_params
 from fleet.node import exits
 from fleet.node.loop import StopFlag
 from fleet.node.realtime import flags

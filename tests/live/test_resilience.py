@@ -19,8 +19,9 @@ import numpy as np
 import pytest
 import zenoh
 
+from fleet.config.bind import team_step
 from fleet.config.loader import load_scenario, load_team
-from fleet.control.agent import first_frame_slots, robot_step
+from fleet.control.agent import first_frame_slots
 from fleet.control.pid import PidState
 from fleet.node.zsession import child_args, zenoh_config
 from fleet.wire import keys
@@ -120,7 +121,7 @@ def test_outside_tool_publishing_plain_msgpack_frames_drives_the_agents(
     expected = np.empty((len(ROBOTS), len(ks), 2))
     fresh = np.empty_like(expected)
     for i in range(len(ROBOTS)):
-        step = robot_step(team, i, slots)
+        step = team_step(team, i, slots)
         state = PidState()
         for j, k in enumerate(ks):
             poses, targets = robot_rows(settling, k), target_rows(settling, k)

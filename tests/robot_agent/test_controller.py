@@ -13,9 +13,10 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
+from fleet.config.bind import team_step
 from fleet.config.digest import team_hash
 from fleet.config.loader import load_team
-from fleet.control.agent import AgentStep, StepResult, first_frame_slots, robot_step, step_numbers
+from fleet.control.agent import AgentStep, StepResult, first_frame_slots, step_numbers
 from fleet.control.formation import Mask, Rows
 from fleet.control.occlusion import Ghost, occluded_body
 from fleet.control.pid import PidState, PidTerms
@@ -44,7 +45,7 @@ def controller(run: Run, robot: str = "r1", step: AgentStep | None = None) -> Co
 
 def agent_step(run: Run, robot: str = "r1", slots: tuple[int, ...] | None = None) -> AgentStep:
     """The step an agent of ``run``'s team builds (paper-test1: order = listed, slots None)."""
-    return robot_step(run.team, run.team.ids.index(robot), slots)
+    return team_step(run.team, run.team.ids.index(robot), slots)
 
 
 def step_on(
@@ -429,7 +430,7 @@ def test_the_controller_runs_the_safety_filter_and_reports_it(lab: Run) -> None:
     slots = first_frame_slots("angular", robot_rows(lab, K_LAB), target_rows(lab, K_LAB))
     step = agent_step(lab, "r1", slots)
     unfiltered_team = load_team(LAB_ROOM, [*LAB_ROOM_HULL, "safety.enabled=false"])
-    unfiltered = robot_step(unfiltered_team, 0, slots)
+    unfiltered = team_step(unfiltered_team, 0, slots)
     for k in range(K_LAB, K_LAB + 10):
         frame = make_frame(lab, k)
         out = ctl.on_frame(frame, now=0.0)

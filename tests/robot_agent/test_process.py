@@ -14,7 +14,8 @@ import msgspec
 import pytest
 import zenoh
 
-from fleet.control.agent import first_frame_slots, robot_step
+from fleet.config.bind import team_step
+from fleet.control.agent import first_frame_slots
 from fleet.control.pid import PidState
 from fleet.node import realtime
 from fleet.node.zsession import child_args
@@ -181,7 +182,7 @@ def test_a_frame_gives_the_command_of_the_pure_step(agent: Agent, run: Run) -> N
     command = agent.command_for(1000)
     robots, targets = robot_rows(run, LATE), target_rows(run, LATE)
     slots = first_frame_slots(run.team.control.order, robots, targets)  # its first frame
-    expected, _ = robot_step(run.team, 0, slots)(PidState(), frame.stamp, robots, targets)
+    expected, _ = team_step(run.team, 0, slots)(PidState(), frame.stamp, robots, targets)
     assert (command.v, command.w) == (expected.v, expected.w)
     assert command.v != 0.0
     assert command.stamp == frame.stamp

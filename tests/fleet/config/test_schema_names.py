@@ -1,5 +1,5 @@
-"""The schema spells the control's Literals itself (so reading a file imports no numpy): they
-must stay the same as the control's."""
+"""The schema's Literals are the control's (fleet.control.params, numpy-free): a file can name
+exactly the methods and orders the step runs."""
 
 from __future__ import annotations
 

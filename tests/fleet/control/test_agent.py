@@ -190,7 +190,7 @@ def test_pid_single_integrators_without_anti_windup_keep_a_rot_constant(
     """
     gains = Gains(kp=1.0, ki=0.5, kd=0.2, i_max=math.inf)
     n = len(scene.robots)
-    steps = _team_steps(ControlParams(d=scene.d, gains=gains), n)
+    steps = _team_steps(ControlParams(d=scene.d, method="hull", gains=gains), n)
     states = [PidState() for _ in range(n)]
     xy = scene.robots.copy()
     rho0 = rho_min = _alignment_norm(xy)
@@ -294,7 +294,7 @@ def test_translating_a_small_group_far_away_translates_its_center() -> None:
     shift = np.array([1e4, 1e4])
     robots = np.array([[2.0, 0.0, 0.0], [-1.0, 1.7, 0.0], [-1.0, -1.7, 0.0]])
     moved = robots + np.array([*shift, 0.0])
-    step = make_agent_step(ControlParams(d=1.0), 3, 0)
+    step = make_agent_step(ControlParams(d=1.0, method="hull"), 3, 0)
     near, _ = step(PidState(), 0.0, robots.tolist(), triangle.tolist())
     far, _ = step(PidState(), 0.0, moved.tolist(), (triangle + shift).tolist())
     assert near.center == pytest.approx((1.333333e-5, 0.833333e-5), rel=1e-5)
@@ -332,7 +332,7 @@ def desired_configurations(
     # Not two targets: a segment's g_i jumps from its midpoint to an end when the ray is on
     # its axis, and R q*_i a rounding error off the axis puts the robot exactly on it.
     targets = draw(polygon_groups(sizes=(1, 3, 4, 5, 6)))
-    params = ControlParams(d=draw(distances), d0=draw(st.floats(0.5, 3.0)))
+    params = ControlParams(d=draw(distances), method="hull", d0=draw(st.floats(0.5, 3.0)))
     headings = draw(hnp.arrays(np.float64, n, elements=angles))
     robots, exits = _desired_team(params, a, targets, headings)
     return params, a, robots, targets, exits
@@ -452,7 +452,7 @@ def test_frames_on_a_coarse_grid_give_finite_bounded_commands(
 
 
 def test_a_robot_on_q_c_takes_its_exit_point_along_its_own_goal_direction() -> None:
-    params = ControlParams(d=0.8)
+    params = ControlParams(d=0.8, method="hull")
     robots = _all_at(1.0, 1.0)  # a_rot = 0 for a team at one point
     ref = reference_positions(5, params.d0)
     hull = convex_hull(SQUARE.tolist())
@@ -468,7 +468,7 @@ FAR_TARGETS = np.array([[50.0, 0.0], [52.0, 0.0], [51.0, 2.0]])  # far along +x 
 
 
 def test_linear_speed_is_saturated_to_v_max() -> None:
-    params = ControlParams(d=1.0)
+    params = ControlParams(d=1.0, method="hull")
     robots = RING.copy()
     robots[:, 2] = 0.0  # every robot faces the far targets
     for result in _team_results(_team_steps(params, 5), robots, FAR_TARGETS):
@@ -477,7 +477,7 @@ def test_linear_speed_is_saturated_to_v_max() -> None:
 
 
 def test_reversing_speed_is_saturated_to_minus_v_max() -> None:
-    params = ControlParams(d=1.0)
+    params = ControlParams(d=1.0, method="hull")
     robots = RING.copy()
     robots[:, 2] = math.pi  # every robot faces away from the far targets
     for result in _team_results(_team_steps(params, 5), robots, FAR_TARGETS):
@@ -485,7 +485,7 @@ def test_reversing_speed_is_saturated_to_minus_v_max() -> None:
 
 
 def test_turn_rate_is_saturated_to_w_max() -> None:
-    params = ControlParams(d=1.0)
+    params = ControlParams(d=1.0, method="hull")
     robots = RING.copy()
     robots[:, 2] = -math.pi / 2  # the far targets are on every robot's left
     for result in _team_results(_team_steps(params, 5), robots, FAR_TARGETS):
@@ -493,7 +493,7 @@ def test_turn_rate_is_saturated_to_w_max() -> None:
 
 
 def test_small_errors_map_through_eq_13_unsaturated() -> None:
-    params = ControlParams(d=1.0, gains=Gains(kp=1.2, kv=1.0, kw=4.0))
+    params = ControlParams(d=1.0, method="hull", gains=Gains(kp=1.2, kv=1.0, kw=4.0))
     robots, _ = _desired_team(params, 0.4, SQUARE, _RING_ANGLES)
     robots[0, :2] += (0.01, 0.02)
     result, _ = make_agent_step(params, 5, 0)(PidState(), 0.0, robots.tolist(), SQUARE.tolist())
@@ -512,7 +512,7 @@ def test_small_errors_map_through_eq_13_unsaturated() -> None:
 def test_robots_of_the_wrong_shape_are_rejected_naming_the_shape(
     shape: tuple[int, ...],
 ) -> None:
-    step = make_agent_step(ControlParams(d=1.0), 5, 0)
+    step = make_agent_step(ControlParams(d=1.0, method="hull"), 5, 0)
     with pytest.raises(ValueError, match=r"robots must have shape \(5, 3\)"):
         step(PidState(), 0.0, np.zeros(shape).tolist(), SQUARE.tolist())
 
@@ -521,7 +521,7 @@ def test_robots_of_the_wrong_shape_are_rejected_naming_the_shape(
 def test_targets_of_the_wrong_shape_are_rejected_naming_the_shape(
     shape: tuple[int, ...],
 ) -> None:
-    step = make_agent_step(ControlParams(d=1.0), 5, 0)
+    step = make_agent_step(ControlParams(d=1.0, method="hull"), 5, 0)
     with pytest.raises(ValueError, match=r"targets must have shape \(n_t >= 1, 2\.\.3\)"):
         step(PidState(), 0.0, RING.tolist(), np.zeros(shape).tolist())
 
@@ -529,13 +529,13 @@ def test_targets_of_the_wrong_shape_are_rejected_naming_the_shape(
 @pytest.mark.parametrize("n", [-1, 0, 1, 2])
 def test_teams_of_fewer_than_three_robots_are_rejected(n: int) -> None:
     with pytest.raises(ValueError, match="at least 3 robots"):
-        make_agent_step(ControlParams(d=1.0), n, 0)
+        make_agent_step(ControlParams(d=1.0, method="hull"), n, 0)
 
 
 @pytest.mark.parametrize("index", [-1, 5, 6])
 def test_an_index_outside_the_team_is_rejected(index: int) -> None:
     with pytest.raises(ValueError, match=r"index must be in \[0, 5\)"):
-        make_agent_step(ControlParams(d=1.0), 5, index)
+        make_agent_step(ControlParams(d=1.0, method="hull"), 5, index)
 
 
 @pytest.mark.parametrize("frame", ["one target", "duplicate targets", "targets far away"])
@@ -547,7 +547,7 @@ def test_center_method_uses_the_fixed_scale_center_radius_over_d0(frame: str) ->
 
 
 def test_hull_method_scale_is_exit_distance_plus_d_over_d0() -> None:
-    params = ControlParams(d=0.8, d0=2.0)
+    params = ControlParams(d=0.8, method="hull", d0=2.0)
     robots = _with_robot(0, 1.0, -3.0)  # straight below q_c = (1, 1): exits at (1, 0)
     result, _ = make_agent_step(params, 5, 0)(PidState(), 0.0, robots.tolist(), SQUARE.tolist())
     assert result.g == pytest.approx((1.0, 0.0))
@@ -562,7 +562,7 @@ def _busy_state() -> PidState:
 
 
 def test_the_step_returns_identical_outputs_for_identical_inputs() -> None:
-    step = make_agent_step(ControlParams(d=0.8), 5, 2)
+    step = make_agent_step(ControlParams(d=0.8, method="hull"), 5, 2)
     first = step(_busy_state(), 1.1, RING.tolist(), SQUARE.tolist())
     step(PidState(), 7.0, _all_at(3.0, 3.0).tolist(), (SQUARE + 5.0).tolist())  # unrelated
     again = step(_busy_state(), 1.1, RING.tolist(), SQUARE.tolist())
@@ -571,7 +571,7 @@ def test_the_step_returns_identical_outputs_for_identical_inputs() -> None:
 
 def test_the_step_does_not_modify_its_input_rows() -> None:
     robots, targets = RING.tolist(), SQUARE.tolist()
-    step = make_agent_step(ControlParams(d=0.8), 5, 2)
+    step = make_agent_step(ControlParams(d=0.8, method="hull"), 5, 2)
     state = _busy_state()
     step(state, 1.1, robots, targets)
     assert np.array_equal(robots, RING)
@@ -582,6 +582,6 @@ def test_the_step_does_not_modify_its_input_rows() -> None:
 def test_the_step_accepts_read_only_rows() -> None:
     robots = tuple(tuple(row) for row in RING.tolist())
     targets = tuple(tuple(row) for row in SQUARE.tolist())
-    step = make_agent_step(ControlParams(d=0.8), 5, 2)
+    step = make_agent_step(ControlParams(d=0.8, method="hull"), 5, 2)
     result, _ = step(_busy_state(), 1.1, robots, targets)
     assert result == step(_busy_state(), 1.1, RING.tolist(), SQUARE.tolist())[0]

@@ -8,8 +8,9 @@ import math
 import pytest
 
 from fleet.control.occlusion import DROP_AFTER, LastSeen, occluded_body
+from fleet.control.params import SafetyParams
 from fleet.control.robots import WAFFLE_PI
-from fleet.control.safety import SafetyFilter, SafetyParams
+from fleet.control.safety import SafetyFilter
 from fleet.control.unicycle import Pose, integrate
 
 R = WAFFLE_PI.body_radius

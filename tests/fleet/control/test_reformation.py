@@ -14,9 +14,8 @@ from hypothesis import strategies as st
 import fleet.control.agent as agent_module
 from fleet.control.agent import AgentStep, StepResult, make_agent_step
 from fleet.control.formation import Aligner, FloatArray, active_reference, reference_positions
-from fleet.control.params import ControlParams, Method
+from fleet.control.params import ControlParams, Method, SafetyParams
 from fleet.control.pid import PidState
-from fleet.control.safety import SafetyParams
 
 TWO_PI = 2.0 * math.pi
 D = 1.5  # m
@@ -169,7 +168,7 @@ def test_a_cyclic_shift_of_the_ranks_gives_the_same_goals(
 
 
 def test_the_inactive_robots_do_not_move_the_active_ones_goals() -> None:
-    params = ControlParams(d=D)
+    params = ControlParams(d=D, method="hull")
     robots = ring(6, 2.0, 0.3)
     active = (True, True, False, True, True, True)
     steps = steps_of(params, 6)
@@ -180,7 +179,7 @@ def test_the_inactive_robots_do_not_move_the_active_ones_goals() -> None:
 
 
 def test_kabsch_takes_the_active_robots_that_are_present() -> None:
-    params = ControlParams(d=D)
+    params = ControlParams(d=D, method="hull")
     robots = ring(6, 2.0, 0.3)
     robots[4][0] += 0.4  # off the circle: the absent robot would move the rotation
     active = (True, True, False, True, True, True)
@@ -198,7 +197,7 @@ def test_kabsch_takes_the_active_robots_that_are_present() -> None:
 
 
 def test_two_active_robots_hold_opposite_points() -> None:
-    params = ControlParams(d=D)
+    params = ControlParams(d=D, method="hull")
     robots = [[D, 0.0, 0.0], [3.0, 4.0, 0.0], [-D, 0.0, math.pi]]
     active = (True, False, True)
     for j in (0, 2):
@@ -240,7 +239,7 @@ def test_one_robot_leaving_a_formation_moves_each_goal_at_most_the_bound(
     about q_c by at most pi (k - 1) / (n k); the bound is reached (the two goals beside the gap
     turn by it)."""
     j = data.draw(st.integers(0, n - 1))
-    params = ControlParams(d=d)
+    params = ControlParams(d=d, method="hull")
     steps, robots, targets = steps_of(params, n), ring(n, d, phase), [[0.0, 0.0]]
     active = tuple(i != j for i in range(n))
     jumps = [
@@ -266,7 +265,7 @@ def test_one_robot_coming_back_moves_each_goal_at_most_the_bound(
         robots[i] = [D * math.cos(a), D * math.sin(a), 0.0]
     gap = phase + TWO_PI * (j + 0.5) / k  # between ranks j - 1 and j (cyclically)
     robots[j] = [D * math.cos(gap), D * math.sin(gap), 0.0]
-    steps, targets = steps_of(ControlParams(d=D), n), [[0.0, 0.0]]
+    steps, targets = steps_of(ControlParams(d=D, method="hull"), n), [[0.0, 0.0]]
     active = tuple(i != j for i in range(n))
     jumps = [
         math.dist(goal(steps[i], robots, targets, active), goal(steps[i], robots, targets, None))
@@ -283,7 +282,7 @@ def test_one_robot_coming_back_moves_each_goal_at_most_the_bound(
 def test_an_inactive_robot_stays_in_the_safety_filter() -> None:
     """A stopped robot right ahead: the filter brakes for it, though it is not in the
     formation; the same frame without its body (absent) does not."""
-    params = ControlParams(d=D, safety=SafetyParams())
+    params = ControlParams(d=D, method="hull", safety=SafetyParams())
     robots = [[2.0, 0.0, math.pi / 2], [2.0, 0.5, 0.0], [-2.0, 0.0, 0.0], [0.0, -2.0, 0.0]]
     step = make_agent_step(params, 4, 0)
     state = PidState()
@@ -310,7 +309,7 @@ def test_the_formation_of_an_active_set_is_built_once(monkeypatch: pytest.Monkey
         return real(params, active, index, slots)
 
     monkeypatch.setattr(agent_module, "active_formation", counting)
-    step = make_agent_step(ControlParams(d=D), 5, 0)
+    step = make_agent_step(ControlParams(d=D, method="hull"), 5, 0)
     robots, targets = ring(5, 2.0, 0.1), [[0.0, 0.0]]
     one, other = (True, True, False, True, True), (True, False, True, True, True)
     for _ in range(10):
@@ -333,7 +332,7 @@ def test_the_cache_of_active_sets_is_bounded(monkeypatch: pytest.MonkeyPatch) ->
         return real(params, active, index, slots)
 
     monkeypatch.setattr(agent_module, "active_formation", counting)
-    step = make_agent_step(ControlParams(d=D), 5, 0)
+    step = make_agent_step(ControlParams(d=D, method="hull"), 5, 0)
     robots, targets = ring(5, 2.0, 0.1), [[0.0, 0.0]]
     sets = [tuple(k != j for k in range(5)) for j in (1, 2, 3)]
     for active in (*sets, sets[0]):
@@ -342,12 +341,12 @@ def test_the_cache_of_active_sets_is_bounded(monkeypatch: pytest.MonkeyPatch) ->
 
 
 def test_the_step_of_an_inactive_robot_is_refused() -> None:
-    step = make_agent_step(ControlParams(d=D), 4, 2)
+    step = make_agent_step(ControlParams(d=D, method="hull"), 4, 2)
     with pytest.raises(ValueError, match="robot 2 is not active"):
         step(PidState(), 0.0, ring(4, 2.0, 0.0), [[0.0, 0.0]], None, (True, True, False, True))
 
 
 def test_an_active_mask_of_the_wrong_length_is_refused() -> None:
-    step = make_agent_step(ControlParams(d=D), 4, 0)
+    step = make_agent_step(ControlParams(d=D, method="hull"), 4, 0)
     with pytest.raises(ValueError, match=r"active must have shape \(4,\), got 3"):
         step(PidState(), 0.0, ring(4, 2.0, 0.0), [[0.0, 0.0]], None, (True, True, False))

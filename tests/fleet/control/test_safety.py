@@ -13,9 +13,10 @@ from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
 from fleet.control.occlusion import Ghost
+from fleet.control.params import SafetyParams
 from fleet.control.qp import HalfPlane
 from fleet.control.robots import BURGER, WAFFLE_PI
-from fleet.control.safety import SafetyFilter, SafetyParams
+from fleet.control.safety import SafetyFilter
 from fleet.control.unicycle import Pose, integrate
 
 R = WAFFLE_PI.body_radius

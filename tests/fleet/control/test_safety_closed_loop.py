@@ -15,8 +15,9 @@ import math
 from hypothesis import assume, event, given, settings
 from hypothesis import strategies as st
 
+from fleet.control.params import SafetyParams
 from fleet.control.robots import BURGER, WAFFLE_PI, RobotModel
-from fleet.control.safety import SafetyFilter, SafetyParams
+from fleet.control.safety import SafetyFilter
 from fleet.control.unicycle import Pose, integrate
 
 DT = 0.02  # s, 50 Hz frames

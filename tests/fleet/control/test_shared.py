@@ -11,9 +11,8 @@ from hypothesis import strategies as st
 
 from fleet.control.agent import StepResult, make_agent_step
 from fleet.control.formation import Aligner, reference_positions
-from fleet.control.params import ControlParams, Method
+from fleet.control.params import ControlParams, Method, SafetyParams
 from fleet.control.pid import PidState
-from fleet.control.safety import SafetyParams
 from fleet.control.shared import StepShare
 from tests.fleet.control.test_reformation import frames as reformation_frames
 
@@ -65,7 +64,7 @@ def _bits(result: StepResult) -> str:
 
 def test_a_host_computes_the_hull_and_angle_once_a_frame() -> None:
     n = 5
-    params = ControlParams(d=1.5)
+    params = ControlParams(d=1.5, method="hull")
     share = StepShare()
     steps = [make_agent_step(params, n, i, share=share) for i in range(n)]
     targets = [[0.0, 0.0], [1.0, 0.2], [0.4, 0.9]]

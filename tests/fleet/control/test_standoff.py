@@ -8,7 +8,8 @@ import math
 import pytest
 
 from fleet.control.geometry import distance_to_hull, grown_exit
-from fleet.control.safety import LOOKAHEAD, SafetyFilter, SafetyParams
+from fleet.control.params import LOOKAHEAD, SafetyParams
+from fleet.control.safety import SafetyFilter
 from fleet.control.standoff import (
     BIAS,
     FAR_M,

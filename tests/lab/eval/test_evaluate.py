@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
+from fleet.config.bind import control_params
 from fleet.config.loader import decode_scenario
-from fleet.control.params import control_params
 from fleet.control.robots import BURGER
 from fleet.control.unicycle import Pose, integrate
 from lab.eval.evaluate import evaluate

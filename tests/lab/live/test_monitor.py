@@ -17,12 +17,12 @@ import msgspec
 import numpy as np
 import pytest
 
+from fleet.config.bind import control_params
 from fleet.config.loader import decode_scenario
 from fleet.config.paths import frame_count
 from fleet.config.schema import Scenario
 from fleet.control.agent import first_frame_slots
 from fleet.control.formation import reference_positions
-from fleet.control.params import control_params
 from fleet.control.robots import WAFFLE_PI
 from fleet.wire import keys
 from fleet.wire.messages import Body, Command, Frame, Status, Telemetry, encode
