@@ -58,13 +58,10 @@ def violations(edges: list[Edge]) -> list[str]:
 # What issue 25 has still to take apart; each line goes when its fix lands (the checks below
 # compare exactly, so a fixed one left here fails as surely as a new one).
 STILL_TO_GO_LAYERS: list[str] = []
-STILL_TO_GO_CIRCLES = [
-    ["robot_agent.host", "robot_agent.process"],
-]
+STILL_TO_GO_CIRCLES: list[list[str]] = []
 STILL_TO_GO_PRIVATE = [
     "lab.bench.faults:90 _Bases from lab.bench.guard",
     "lab.bench.timing:44 _CommandSink from sim.process",
-    "robot_agent.host:49 _on_reply from robot_agent.process",
 ]
 
 

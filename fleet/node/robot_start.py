@@ -1,23 +1,69 @@
-"""The start-up a robot's processes share (``robot-agent``, ``robot-guard``): the team from FILE
-with its ``--set`` overrides, this robot in it, the fleet file's router unless the flags give
-one, its name as the fleet unless ``--fleet`` gives one, and the Zenoh config; each problem one
+"""The start-up a robot's processes share (``robot-agent``, ``robot-guard``, each a host of
+N >= 1 robots): the CLI's tail (:func:`robot_cli`), the team from FILE with its ``--set``
+overrides, these robots in it, the fleet file's router unless the flags give one, its name as
+the fleet unless ``--fleet`` gives one, and the Zenoh config (:func:`start`); each problem one
 line and exit status USAGE."""
 
 from __future__ import annotations
 
 import argparse
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Literal
 
 import zenoh
 
 from fleet.config.loader import ConfigError, load_team
 from fleet.config.schema import Team
-from fleet.node import exits
+from fleet.node import exits, realtime
+from fleet.node.loop import setup_logging
 from fleet.node.zsession import config_from_args, tls_dir
 from fleet.security import names
 from fleet.wire import keys
+
+Started = tuple[Team, zenoh.Config, list[argparse.Namespace]]
+
+
+def robot_cli(
+    name: str,
+    parser: argparse.ArgumentParser,
+    argv: Sequence[str] | None,
+    log: logging.Logger,
+    run: Callable[[argparse.Namespace], int],
+) -> int:
+    """The tail of a robot process's ``cli``: parse ``argv``, name the log lines
+    ``[name r1,r2]``, refuse a ``--realtime`` that may not be had (USAGE), then ``run(args)``'s
+    exit status; a Zenoh error is FAILURE, Ctrl-C before the stop flag is installed OK."""
+    try:
+        args = parser.parse_args(argv)
+        setup_logging(f"{name} {','.join(args.robots)}")
+        if (refused := realtime.refused(args.realtime)) is not None:
+            log.error(refused)
+            return exits.USAGE
+        return run(args)
+    except zenoh.ZError as err:
+        log.error(f"zenoh: {err}")
+        return exits.FAILURE
+    except KeyboardInterrupt:  # Ctrl-C before the StopFlag was installed
+        return exits.OK
+
+
+def start(
+    args: argparse.Namespace,
+    log: logging.Logger,
+    role: Literal["agent", "guard"],
+    refusal: str,
+) -> Started | int:
+    """The start-up of a host of ``args.robots``: one robot is :func:`robot_start` (``--tls``
+    allowed), several :func:`host_start` (``refusal``: why not with ``--tls``). The team, the
+    Zenoh config and each robot's own ``args``; or exits.USAGE after logging why."""
+    if len(args.robots) > 1:
+        return host_start(args, args.robots, log, role, refusal)
+    started = robot_start(args, log, role)
+    if isinstance(started, int):
+        return started
+    team, config = started
+    return team, config, [args]
 
 
 def robot_start(
@@ -52,7 +98,7 @@ def host_start(
     log: logging.Logger,
     role: Literal["agent", "guard"],
     refusal: str,
-) -> tuple[Team, zenoh.Config, list[argparse.Namespace]] | int:
+) -> Started | int:
     """:func:`robot_start` for a host of several ``robots`` (robot_agent/host.py,
     robot_guard/host.py): the team, one Zenoh config for the host's one session, and each
     robot's own ``args`` (its ``robot`` set); or exits.USAGE after logging why. A robot named

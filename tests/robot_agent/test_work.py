@@ -10,17 +10,32 @@ import msgspec
 import pytest
 import zenoh
 
+from fleet.control.occlusion import DROP_AFTER
 from fleet.node.loop import LatestSlot, StopFlag
-from fleet.wire.messages import Command, Frame, Inbox
+from fleet.wire.messages import Command, Frame, Inbox, Telemetry
 from robot_agent.controller import Controller, Output
-from robot_agent.host import Hosted, host_answer
-from robot_agent.process import Work, one_answer
+from robot_agent.host import Hosted, host_answer, hosted_agents
+from robot_agent.work import Work
 from tests.robot_agent.helpers import Run, make_frame
 
 
-def _started(controller: Controller, slot: LatestSlot[Frame], sent: list[Output]) -> Work:
+class _Commands:
+    """A command publisher's stand-in: each command put, decoded (a telemetry one: ``None``)."""
+
+    def __init__(self, commands: list[Command] | None) -> None:
+        self.commands = commands
+
+    def put(self, payload: bytes) -> None:
+        if self.commands is not None:
+            self.commands.append(msgspec.msgpack.decode(payload, type=Command))
+
+
+def _started(controller: Controller, slot: LatestSlot[Frame], sent: list[Command]) -> Work:
+    """A host of one, as ``robot-agent FILE --robot r1`` runs it: its commands into ``sent``."""
+    agent = Hosted(controller, stamp_at_put=False)
+    agent.attach(cast(zenoh.Publisher, _Commands(sent)), cast(zenoh.Publisher, _Commands(None)))
     work = Work([controller], slot, StopFlag(install=False))
-    work.start(one_answer(work, controller, Inbox(Frame), lambda: None, sent.append))
+    work.start(host_answer(work, [agent], Inbox(Frame)))
     return work
 
 
@@ -28,11 +43,11 @@ class _Agent:
     def __init__(self, run: Run) -> None:
         self.controller = Controller(run.team, "r1", start=time.monotonic())
         self.slot: LatestSlot[Frame] = LatestSlot()
-        self.sent: list[Output] = []
+        self.sent: list[Command] = []
         self.work = _started(self.controller, self.slot, self.sent)
 
     def seqs(self) -> list[int]:
-        return [o.command.frame_seq for o in self.sent]
+        return [c.frame_seq for c in self.sent]
 
 
 def test_a_frame_in_step_is_answered_in_the_callback(run: Run) -> None:
@@ -149,12 +164,14 @@ def test_each_thread_that_answers_calls_promote_first(run: Run) -> None:
     slot: LatestSlot[Frame] = LatestSlot()
     stop = StopFlag(install=False)
     work = Work([controller], slot, stop, lambda: threads.append(threading.get_native_id()))
-    sent: list[Output] = []
-    work.start(one_answer(work, controller, Inbox(Frame), lambda: None, sent.append))
+    agent = Hosted(controller, stamp_at_put=False)
+    sent: list[Command] = []
+    agent.attach(cast(zenoh.Publisher, _Commands(sent)), cast(zenoh.Publisher, _Commands(None)))
+    work.start(host_answer(work, [agent], Inbox(Frame)))
     callback = threading.Thread(target=work.offer, args=(make_frame(run, 0),))
     callback.start()
     callback.join()
-    assert [o.command.frame_seq for o in sent] == [0]
+    assert [c.frame_seq for c in sent] == [0]
     assert threads == [callback.native_id]
 
     def main_loop() -> None:
@@ -165,3 +182,36 @@ def test_each_thread_that_answers_calls_promote_first(run: Run) -> None:
     loop.start()
     loop.join()
     assert threads == [callback.native_id, loop.native_id]
+
+
+class _Stamps:
+    """A publisher's stand-in: the ``sent`` of each message put (of type ``kind``)."""
+
+    def __init__(self, kind: type[Command] | type[Telemetry]) -> None:
+        self.kind = kind
+        self.sent: list[float] = []
+
+    def put(self, payload: bytes) -> None:
+        self.sent.append(msgspec.msgpack.decode(payload, type=self.kind).sent)
+
+
+@pytest.mark.parametrize("robots", [["r1"], ["r1", "r2"]])
+def test_alone_a_command_goes_with_its_steps_stamp_hosted_with_its_puts(
+    run: Run, robots: list[str]
+) -> None:
+    """On the wire an agent alone is as it always was: its command's ``sent`` is the step's
+    (its telemetry's); in a host of several each command is stamped at its put, after every
+    agent's step (so later than its telemetry's)."""
+    agents = hosted_agents(run.team, robots, 1.0, DROP_AFTER, threading.Lock())
+    puts = [(_Stamps(Command), _Stamps(Telemetry)) for _ in agents]
+    for agent, (cmd, tel) in zip(agents, puts, strict=True):
+        agent.attach(cast(zenoh.Publisher, cmd), cast(zenoh.Publisher, tel))
+    work = Work([a.controller for a in agents], LatestSlot(), StopFlag(install=False))
+    work.start(host_answer(work, agents, Inbox(Frame)))
+    work.offer(make_frame(run, 0))
+    for cmd, tel in puts:
+        assert len(cmd.sent) == len(tel.sent) == 1
+        if len(robots) == 1:
+            assert cmd.sent == tel.sent
+        else:
+            assert cmd.sent > tel.sent
