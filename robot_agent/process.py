@@ -19,10 +19,10 @@ import zenoh
 
 from fleet.config.schema import Team
 from fleet.control.occlusion import DROP_AFTER
-from fleet.node import dryrun, exits, realtime
+from fleet.node import dryrun, realtime
 from fleet.node.argtypes import RobotsAction, non_negative_float, positive_float
 from fleet.node.loop import StopFlag
-from fleet.node.robot_start import robot_cli, start
+from fleet.node.robot_start import robot_cli, say_or_run, start
 from fleet.node.zsession import add_zenoh_args
 from robot_agent.host import Summary, host_main
 
@@ -111,28 +111,28 @@ def cli(argv: Sequence[str] | None = None) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    """Start the agents of ``args.robots`` (or say what would run); the exit status."""
     started = start(args, log, "agent", _NO_TLS)
     if isinstance(started, int):
         return started
     team, config, _ = started
-    if args.dry_run:
-        several = " in one process" if len(args.robots) > 1 else ""
-        dryrun.say(
-            NAME,
-            f"{','.join(args.robots)} of team {team.name} ({len(team.robots)} robots){several}, "
-            f"fleet {args.fleet}, frames at {team.rate * args.speed:g} Hz"
-            f"{realtime.clause(args.realtime)}, {dryrun.session(config)}",
-        )
-        return exits.OK
-    stop = StopFlag()  # from here on SIGINT and SIGTERM stop the agents cleanly
-    host_main(
-        team,
-        args.robots,
-        config,
-        fleet=args.fleet,
-        speed=args.speed,
-        stop=stop,
-        realtime_priority=args.realtime,
-        drop_after=args.drop_after,
+    several = " in one process" if len(args.robots) > 1 else ""
+    line = (
+        f"{','.join(args.robots)} of team {team.name} ({len(team.robots)} robots){several}, "
+        f"fleet {args.fleet}, frames at {team.rate * args.speed:g} Hz"
+        f"{realtime.clause(args.realtime)}, {dryrun.session(config)}"
     )
-    return exits.OK
+
+    def run(stop: StopFlag) -> None:
+        host_main(
+            team,
+            args.robots,
+            config,
+            fleet=args.fleet,
+            speed=args.speed,
+            stop=stop,
+            realtime_priority=args.realtime,
+            drop_after=args.drop_after,
+        )
+
+    return say_or_run(NAME, args, line, run)

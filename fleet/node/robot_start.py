@@ -15,8 +15,8 @@ import zenoh
 
 from fleet.config.loader import ConfigError, load_team
 from fleet.config.schema import Team
-from fleet.node import exits, realtime
-from fleet.node.loop import setup_logging
+from fleet.node import dryrun, exits, realtime
+from fleet.node.loop import StopFlag, setup_logging
 from fleet.node.zsession import config_from_args, tls_dir
 from fleet.security import names
 from fleet.wire import keys
@@ -46,6 +46,19 @@ def robot_cli(
         return exits.FAILURE
     except KeyboardInterrupt:  # Ctrl-C before the StopFlag was installed
         return exits.OK
+
+
+def say_or_run(
+    name: str, args: argparse.Namespace, line: str, run: Callable[[StopFlag], object]
+) -> int:
+    """With ``--dry-run``, say ``line`` (what would run) and exit OK; else ``run(stop)`` until
+    ``stop`` is set, its StopFlag installed (from here on SIGINT and SIGTERM stop the process
+    cleanly), and exit OK."""
+    if args.dry_run:
+        dryrun.say(name, line)
+        return exits.OK
+    run(StopFlag())
+    return exits.OK
 
 
 def start(
