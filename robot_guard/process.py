@@ -18,8 +18,8 @@ import zenoh
 from fleet.config.schema import Team
 from fleet.node import dryrun, exits, realtime, sdnotify
 from fleet.node.argtypes import RobotsAction, positive_float
-from fleet.node.loop import StopFlag, setup_logging
-from fleet.node.robot_start import host_start, robot_start
+from fleet.node.loop import StopFlag
+from fleet.node.robot_start import robot_cli, say_or_run, start
 from fleet.node.zsession import add_zenoh_args
 from robot_guard.base import Ros2Out, ros2_config, ros2_line
 from robot_guard.guard import DEFAULT_LINK_TIMEOUT, DEFAULT_TIMEOUT, HEARTBEAT_PERIODS
@@ -161,28 +161,17 @@ def ros2_out(args: argparse.Namespace, team: Team) -> Ros2Out | None:
 def cli(argv: Sequence[str] | None = None) -> int:
     """``robot-guard``: parse, load the team, run :func:`robot_guard.host.host_main`; the exit
     status."""
-    try:
-        args = build_parser().parse_args(argv)
-        setup_logging(f"{NAME} {','.join(args.robots)}")
-        if (refused := realtime.refused(args.realtime)) is not None:
-            log.error(refused)
-            return exits.USAGE
-        try:  # a watchdog's variables (systemd's, fleet up's); none: no notifications
-            notifier = sdnotify.from_env()
-        except ValueError as err:
-            log.error(str(err))
-            return exits.USAGE
-        return _guard(args, notifier)
-    except zenoh.ZError as err:
-        log.error(f"zenoh: {err}")
-        return exits.FAILURE
-    except KeyboardInterrupt:  # Ctrl-C before the StopFlag was installed
-        return exits.OK
+    return robot_cli(NAME, build_parser(), argv, log, _guard)
 
 
-def _guard(args: argparse.Namespace, notifier: sdnotify.Notifier) -> int:
+def _guard(args: argparse.Namespace) -> int:
     """Start the host of ``args.robots``, every argument checked first (exit 2, not 1)."""
-    started = _start(args)
+    try:  # a watchdog's variables (systemd's, fleet up's); none: no notifications
+        notifier = sdnotify.from_env()
+    except ValueError as err:
+        log.error(str(err))
+        return exits.USAGE
+    started = start(args, log, "guard", _NO_TLS)
     if isinstance(started, int):
         return started
     team, config, each = started
@@ -190,38 +179,23 @@ def _guard(args: argparse.Namespace, notifier: sdnotify.Notifier) -> int:
     outputs = _outputs(each, team)
     if isinstance(outputs, int):
         return outputs
-    if args.dry_run:
-        dryrun.say(NAME, _dry_run_line(args, team, rate, config, outputs))
-        return exits.OK
-    stop = StopFlag()  # from here on SIGINT and SIGTERM stop the guards cleanly
-    host_main(
-        team,
-        [(robot, ros2) for robot, ros2, _ in outputs],
-        config,
-        fleet=args.fleet,
-        rate=rate,
-        timeout=args.timeout,
-        stop=stop,
-        realtime_priority=args.realtime,
-        link_timeout=args.link_timeout,
-        speed=args.speed,
-        notifier=notifier,
-    )
-    return exits.OK
 
+    def run(stop: StopFlag) -> None:
+        host_main(
+            team,
+            [(robot, ros2) for robot, ros2, _ in outputs],
+            config,
+            fleet=args.fleet,
+            rate=rate,
+            timeout=args.timeout,
+            stop=stop,
+            realtime_priority=args.realtime,
+            link_timeout=args.link_timeout,
+            speed=args.speed,
+            notifier=notifier,
+        )
 
-def _start(
-    args: argparse.Namespace,
-) -> tuple[Team, zenoh.Config, list[argparse.Namespace]] | int:
-    """The team, the Zenoh config and each robot's own ``args``, or exits.USAGE: one robot
-    starts as alone (``--tls`` allowed), several share one session (no ``--tls``)."""
-    if len(args.robots) > 1:
-        return host_start(args, args.robots, log, "guard", _NO_TLS)
-    started = robot_start(args, log, "guard")
-    if isinstance(started, int):
-        return started
-    team, config = started
-    return team, config, [args]
+    return say_or_run(NAME, args, _dry_run_line(args, team, rate, config, outputs), run)
 
 
 def _outputs(
