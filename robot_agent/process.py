@@ -20,9 +20,9 @@ import zenoh
 from fleet.config.schema import Team
 from fleet.control.occlusion import DROP_AFTER
 from fleet.node import dryrun, realtime
-from fleet.node.argtypes import RobotsAction, non_negative_float, positive_float
+from fleet.node.argtypes import non_negative_float, positive_float
 from fleet.node.loop import StopFlag
-from fleet.node.robot_start import robot_cli, say_or_run, start
+from fleet.node.robot_start import add_robot_args, robot_cli, say_or_run, start
 from fleet.node.zsession import add_zenoh_args
 from robot_agent.host import Summary, host_main
 
@@ -66,15 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog=NAME,
         description="One robot's encirclement controller: mocap frames in, commands out.",
     )
-    parser.add_argument("file", metavar="FILE", help="fleet file or scenario file (TOML)")
-    parser.add_argument(
-        "--robot",
-        required=True,
-        action=RobotsAction,
-        metavar="ID",
-        help="this robot's id in FILE; repeated, one process hosts the agents of several "
-        "robots (simulation: robot_agent/host.py; not with --tls)",
-    )
+    add_robot_args(parser, "agent")
     parser.add_argument(
         "--speed",
         type=positive_float,

@@ -17,9 +17,9 @@ import zenoh
 
 from fleet.config.schema import Team
 from fleet.node import dryrun, exits, realtime, sdnotify
-from fleet.node.argtypes import RobotsAction, positive_float
+from fleet.node.argtypes import positive_float
 from fleet.node.loop import StopFlag
-from fleet.node.robot_start import robot_cli, say_or_run, start
+from fleet.node.robot_start import add_robot_args, robot_cli, say_or_run, start
 from fleet.node.zsession import add_zenoh_args
 from robot_guard.base import Ros2Out, ros2_config, ros2_line
 from robot_guard.guard import DEFAULT_LINK_TIMEOUT, DEFAULT_TIMEOUT, HEARTBEAT_PERIODS
@@ -40,15 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="A robot's guard: the agent's commands in, the base's commands out; zero "
         "when the agent is gone, late or wrong, or the robot is e-stopped or not armed.",
     )
-    parser.add_argument("file", metavar="FILE", help="fleet file or scenario file (TOML)")
-    parser.add_argument(
-        "--robot",
-        required=True,
-        action=RobotsAction,
-        metavar="ID",
-        help="this robot's id in FILE; repeated, one process hosts the guards of several "
-        "robots (simulation: robot_guard/host.py; not with --tls)",
-    )
+    add_robot_args(parser, "guard")
     _add_guard_args(parser)
     parser.add_argument(
         "--set",

@@ -16,12 +16,27 @@ import zenoh
 from fleet.config.loader import ConfigError, load_team
 from fleet.config.schema import Team
 from fleet.node import dryrun, exits, realtime
+from fleet.node.argtypes import RobotsAction
 from fleet.node.loop import StopFlag, setup_logging
 from fleet.node.zsession import config_from_args, tls_dir
 from fleet.security import names
 from fleet.wire import keys
 
 Started = tuple[Team, zenoh.Config, list[argparse.Namespace]]
+
+
+def add_robot_args(parser: argparse.ArgumentParser, role: Literal["agent", "guard"]) -> None:
+    """FILE and ``--robot ID``, repeatable: the robots this process hosts (``args.robots``,
+    ``args.robot`` the first)."""
+    parser.add_argument("file", metavar="FILE", help="fleet file or scenario file (TOML)")
+    parser.add_argument(
+        "--robot",
+        required=True,
+        action=RobotsAction,
+        metavar="ID",
+        help=f"this robot's id in FILE; repeated, one process hosts the {role}s of several "
+        f"robots (simulation: robot_{role}/host.py; not with --tls)",
+    )
 
 
 def robot_cli(
