@@ -15,16 +15,13 @@ import argparse
 import logging
 from collections.abc import Sequence
 
-import zenoh
-
-from fleet.config.schema import Team
 from fleet.control.occlusion import DROP_AFTER
 from fleet.node import dryrun, realtime
 from fleet.node.argtypes import non_negative_float, positive_float
 from fleet.node.loop import StopFlag
 from fleet.node.robot_start import add_robot_args, robot_cli, say_or_run, start
 from fleet.node.zsession import add_zenoh_args
-from robot_agent.host import Summary, host_main
+from robot_agent.host import host_main
 
 NAME = "robot-agent"
 _NO_TLS = (
@@ -33,32 +30,6 @@ _NO_TLS = (
 )
 
 log = logging.getLogger(__name__)
-
-
-def main(
-    team: Team,
-    robot_id: str,
-    config: zenoh.Config,
-    *,
-    fleet: str,
-    speed: float = 1.0,
-    stop: StopFlag | None = None,
-    realtime_priority: int | None = None,
-    drop_after: float = DROP_AFTER,
-) -> Summary:
-    """Run the agent of ``robot_id`` until ``stop`` is set: a host of one
-    (:func:`robot_agent.host.host_main`, which says what the arguments are); its summary."""
-    (summary,) = host_main(
-        team,
-        [robot_id],
-        config,
-        fleet=fleet,
-        speed=speed,
-        stop=stop,
-        realtime_priority=realtime_priority,
-        drop_after=drop_after,
-    )
-    return summary
 
 
 def build_parser() -> argparse.ArgumentParser:

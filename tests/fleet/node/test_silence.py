@@ -20,7 +20,7 @@ from fleet.node.loop import StopFlag
 from fleet.node.silence import AFTER, Silence
 from lab.bench.transport import free_port
 from mocap_bridge import process as bridge
-from robot_agent import process as agent
+from robot_agent import host as agent
 from robot_guard import host as guard
 from tests.conftest import wait_until
 
@@ -137,7 +137,7 @@ def test_an_agent_guard_and_bridge_that_hear_nothing_say_so(
     team = load_team(PAIR)
 
     def run_agent(stop: StopFlag) -> None:
-        agent.main(team, "r1", _isolated(), fleet=fleet_name, stop=stop)
+        agent.host_main(team, ["r1"], _isolated(), fleet=fleet_name, stop=stop)
 
     def run_guard(stop: StopFlag) -> None:
         guard.host_main(
