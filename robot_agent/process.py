@@ -24,10 +24,6 @@ from fleet.node.zsession import add_zenoh_args
 from robot_agent.host import host_main
 
 NAME = "robot-agent"
-_NO_TLS = (
-    "--tls with several --robot: each agent is a member with its own certificate and a "
-    "session shows one; run one robot-agent per robot"
-)
 
 log = logging.getLogger(__name__)
 
@@ -75,7 +71,7 @@ def cli(argv: Sequence[str] | None = None) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     """Start the agents of ``args.robots`` (or say what would run); the exit status."""
-    started = start(args, log, "agent", _NO_TLS)
+    started = start(args, log, "agent")
     if isinstance(started, int):
         return started
     team, config, _ = started

@@ -26,10 +26,6 @@ from robot_guard.guard import DEFAULT_LINK_TIMEOUT, DEFAULT_TIMEOUT, HEARTBEAT_P
 from robot_guard.host import host_main
 
 NAME = "robot-guard"
-_NO_TLS = (
-    "--tls with several --robot: each guard is a member with its own certificate and a "
-    "session shows one; run one robot-guard per robot"
-)
 
 log = logging.getLogger(__name__)
 
@@ -163,7 +159,7 @@ def _guard(args: argparse.Namespace) -> int:
     except ValueError as err:
         log.error(str(err))
         return exits.USAGE
-    started = start(args, log, "guard", _NO_TLS)
+    started = start(args, log, "guard")
     if isinstance(started, int):
         return started
     team, config, each = started

@@ -39,6 +39,14 @@ def add_robot_args(parser: argparse.ArgumentParser, role: Literal["agent", "guar
     )
 
 
+def no_tls(role: Literal["agent", "guard"]) -> str:
+    """Why a host of several robots refuses ``--tls`` (docs/runtime.md)."""
+    return (
+        f"--tls with several --robot: each {role} is a member with its own certificate and a "
+        f"session shows one; run one robot-{role} per robot"
+    )
+
+
 def robot_cli(
     name: str,
     parser: argparse.ArgumentParser,
@@ -80,13 +88,12 @@ def start(
     args: argparse.Namespace,
     log: logging.Logger,
     role: Literal["agent", "guard"],
-    refusal: str,
 ) -> Started | int:
     """The start-up of a host of ``args.robots``: one robot is :func:`robot_start` (``--tls``
-    allowed), several :func:`host_start` (``refusal``: why not with ``--tls``). The team, the
+    allowed), several :func:`host_start` (not with ``--tls``). The team, the
     Zenoh config and each robot's own ``args``; or exits.USAGE after logging why."""
     if len(args.robots) > 1:
-        return host_start(args, args.robots, log, role, refusal)
+        return host_start(args, args.robots, log, role)
     started = robot_start(args, log, role)
     if isinstance(started, int):
         return started
@@ -125,18 +132,17 @@ def host_start(
     robots: Sequence[str],
     log: logging.Logger,
     role: Literal["agent", "guard"],
-    refusal: str,
 ) -> Started | int:
     """:func:`robot_start` for a host of several ``robots`` (robot_agent/host.py,
     robot_guard/host.py): the team, one Zenoh config for the host's one session, and each
     robot's own ``args`` (its ``robot`` set); or exits.USAGE after logging why. A robot named
-    twice, and ``--tls`` or a fleet file's ``[security]`` (``refusal`` says why not), are
+    twice, and ``--tls`` or a fleet file's ``[security]`` (:func:`no_tls` says why not), are
     refused."""
     if len(set(robots)) != len(robots):
         log.error(f"{args.file}: a robot is given twice in --robot {' '.join(robots)}")
         return exits.USAGE
     if getattr(args, "tls", None) is not None:
-        log.error(refusal)
+        log.error(no_tls(role))
         return exits.USAGE
     config: zenoh.Config | None = None
     team: Team | None = None
@@ -149,7 +155,7 @@ def host_start(
             return started
         team, robot_config = started
         if tls_dir(one, team) is not None:  # the fleet file's [security]
-            log.error(f"{args.file}: {refusal}")
+            log.error(f"{args.file}: {no_tls(role)}")
             return exits.USAGE
         config = robot_config if config is None else config
         args.connect = one.connect  # the fleet file's router, as robot_start chose it
