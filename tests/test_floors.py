@@ -60,7 +60,6 @@ def violations(edges: list[Edge]) -> list[str]:
 STILL_TO_GO_LAYERS: list[str] = []
 STILL_TO_GO_CIRCLES: list[list[str]] = []
 STILL_TO_GO_PRIVATE = [
-    "lab.bench.faults:90 _Bases from lab.bench.guard",
     "lab.bench.timing:44 _CommandSink from sim.process",
 ]
 

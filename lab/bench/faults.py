@@ -87,7 +87,7 @@ from fleet.node.zsession import child_args
 from fleet.wire import keys
 from fleet.wire.messages import ENCODING, Command, Frame, GuardState, encode
 from lab.bench.children import Child, Children, local_router, wait_for_value, wait_until
-from lab.bench.guard import _Bases, nice_prefix
+from lab.bench.guard import Bases, nice_prefix
 from lab.bench.transport import team_scenario
 from lab.eval.metrics import REFORMED_E_A, FrameMeter
 from lab.live.estop import make_estop, send
@@ -710,7 +710,7 @@ def bench_hung(
     ):
         path = Path(tmp) / "team.toml"
         path.write_text(team_scenario(n_robots, 60.0))
-        bases = _Bases(session, fleet)
+        bases = Bases(session, fleet)
         flags = child_args(endpoint, fleet)
         guards: dict[str, Child] = {}
 

@@ -45,7 +45,7 @@ from lab.live.estop import make_estop, send
 START = 60.0  # s, bound on a child's start-up
 
 
-class _Bases:
+class Bases:
     """Every base command heard, per robot: (arrival wall time, sent, v, w)."""
 
     def __init__(self, session: zenoh.Session, fleet: str) -> None:
@@ -76,7 +76,7 @@ class _Bases:
         return any(sent >= after and v != 0.0 for _, sent, v, _ in heard)
 
 
-def _wait_zeros(bases: _Bases, robots: Sequence[str], after: float) -> tuple[float, float, float]:
+def _wait_zeros(bases: Bases, robots: Sequence[str], after: float) -> tuple[float, float, float]:
     """Seconds from ``after`` to the last of the robots' first zeros: (sent, heard), and to the
     first robot's (sent): the spread between the two is the guards waiting for a core."""
     wait_until(
@@ -116,7 +116,7 @@ def bench_guard(
     ):
         path = Path(tmp) / "team.toml"
         path.write_text(team_scenario(robots, 60.0))
-        bases = _Bases(session, fleet)
+        bases = Bases(session, fleet)
         flags = child_args(endpoint, fleet)
         for robot in ids:
             kids.start(
