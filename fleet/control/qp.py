@@ -30,7 +30,7 @@ TOLERANCE = 1e-9
 """Slack allowed on a constraint, relative to its scale, when a candidate is checked."""
 
 
-_TINY = 1e-150  # a squared normal below this is taken as zero (far below any the filter makes)
+_TINY = 1e-150  # a squared normal at or below it counts as zero (far below any the filter makes)
 
 
 def _feasible(ux: float, uy: float, constraints: Sequence[HalfPlane]) -> bool:
@@ -42,25 +42,35 @@ def _feasible(ux: float, uy: float, constraints: Sequence[HalfPlane]) -> bool:
     return True
 
 
+def _lines(constraints: Sequence[HalfPlane]) -> list[HalfPlane] | None:
+    """The constraints with a normal; None if one without is a violated ``0 <= b``.
+
+    A normal too small to square safely (two bodies at one point) counts as zero, and its
+    ``0 <= b`` gets the slack of :func:`_feasible`.
+    """
+    lines: list[HalfPlane] = []
+    for h in constraints:
+        ax, ay, b = h
+        if ax * ax + ay * ay > _TINY:
+            lines.append(h)
+        elif b < -TOLERANCE * (1.0 + abs(b)):
+            return None  # a violated 0 <= b with b < 0: nothing satisfies it
+    return lines
+
+
 def nearest_feasible(u0: Point, constraints: Sequence[HalfPlane]) -> Point | None:
     """``argmin ||u - u0||`` subject to ``a . u <= b`` for every constraint; None if none holds.
 
-    A constraint with a zero normal (or one whose square is below 1e-150) is ``0 <= b``: it is
-    met or it makes the problem infeasible. ``u0`` itself is returned (the same tuple) when it
-    is feasible.
+    A constraint with a zero normal (or one whose square is at most 1e-150) is ``0 <= b``: it
+    is met or it makes the problem infeasible. ``u0`` itself is returned (the same tuple) when
+    it is feasible.
     """
     x0, y0 = u0
     if _feasible(x0, y0, constraints):
         return u0
-    # A normal too small to square safely (two bodies at one point) counts as zero.
-    lines: list[HalfPlane] = []
-    for h in constraints:
-        ax, ay, b = h
-        n2 = ax * ax + ay * ay
-        if n2 > _TINY:
-            lines.append(h)
-        elif b < -TOLERANCE * (1.0 + abs(b)):
-            return None  # a violated 0 <= b with b < 0: nothing satisfies it
+    lines = _lines(constraints)
+    if lines is None:
+        return None
     best: Point | None = None
     best_d2 = math.inf
     for k, (ax, ay, b) in enumerate(lines):
@@ -142,7 +152,9 @@ def least_violation(
             continue
         k = 1.0 / (w * norm)
         scaled.append((ax * k, ay * k, b * k))
-    lines = [h for h in hard if h[0] * h[0] + h[1] * h[1] > _TINY]
+    lines = _lines(hard)
+    if lines is None:
+        return None  # a hard 0 <= b with b < 0: the hard constraints have no point in common
     candidates: list[Point] = []
     n_h, n_s = len(lines), len(scaled)
     for i in range(n_h):  # corners of the hard polygon

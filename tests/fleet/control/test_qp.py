@@ -11,7 +11,7 @@ import scipy.optimize
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from fleet.control.qp import HalfPlane, least_violation, nearest_feasible
+from fleet.control.qp import TOLERANCE, HalfPlane, least_violation, nearest_feasible
 
 num = st.floats(min_value=-5.0, max_value=5.0, allow_nan=False, allow_infinity=False)
 HIGHS_TIGHT = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
@@ -37,6 +37,9 @@ def _quadprog(u0: tuple[float, float], cons: list[HalfPlane]) -> np.ndarray | No
 @example(  # a 3e-8 rad wedge: quadprog's point, 4e-9 outside it, is 4e-9 nearer than the optimum
     (1.0, 0.0), [(0.0, -2.0, 0.0), (7.185249468110096e-08, 2.25, 0.0)]
 )
+@example(  # a 2e-8 rad wedge whose corner lies at x = -4.9e7: quadprog calls it infeasible
+    (0.0, 0.0), [(0.0, -1.0, 0.0), (2.054797738960407e-08, 1.0, -1.0)]
+)
 def test_nearest_feasible_agrees_with_quadprog(
     u0: tuple[float, float], cons: list[HalfPlane]
 ) -> None:
@@ -45,12 +48,11 @@ def test_nearest_feasible_agrees_with_quadprog(
         return
     ours = nearest_feasible(u0, cons)
     theirs = _quadprog(u0, cons)
-    if theirs is None or ours is None:
-        # Both must call it infeasible, except on the knife's edge of a feasible set with no
-        # interior, where the two solvers' tolerances may disagree: the largest disc inside
-        # the set (HiGHS: max t s.t. a . u + |a| t <= b) has no radius to speak of. (A point
-        # on the boundary is no evidence: every optimum touches a constraint.)
-        if ours is not None or theirs is not None:
+    if ours is None:
+        # quadprog must call it infeasible too, except on the knife's edge of a feasible set
+        # with no interior, where the two solvers' tolerances may disagree: the largest disc
+        # inside the set (HiGHS: max t s.t. a . u + |a| t <= b) has no radius to speak of.
+        if theirs is not None:
             rows = [[ax, ay, math.hypot(ax, ay)] for ax, ay, _ in cons]
             disc = scipy.optimize.linprog(
                 [0.0, 0.0, -1.0],
@@ -60,7 +62,7 @@ def test_nearest_feasible_agrees_with_quadprog(
                 options=HIGHS_TIGHT,
             )
             assert disc.status == 0
-            assert -disc.fun < 1e-6, f"ours {ours}, quadprog's {theirs}: one calls it infeasible"
+            assert -disc.fun < 1e-6, f"quadprog's {theirs}: ours calls it infeasible"
         return
     # Feasible (to the solver's tolerance) and no farther from u0 than quadprog's optimum: the
     # optimum of a strictly convex QP, however ill-conditioned. (Comparing the points instead
@@ -77,6 +79,10 @@ def test_nearest_feasible_agrees_with_quadprog(
     else:
         residual = float(np.linalg.norm(gap))
     assert residual <= 1e-6 * (1.0 + float(np.linalg.norm(gap)))
+    if theirs is None:
+        # quadprog gave up on a feasible set (the far corner of a thin wedge, 4.9e7 away): our
+        # point, feasible and optimal by the checks above, is the evidence that it is not empty.
+        return
     # And no farther than quadprog's optimum, up to how far quadprog's own point may lie
     # outside a thin wedge (its tolerance; seen at 4e-9).
     best = math.dist(u0, (float(theirs[0]), float(theirs[1])))
@@ -266,3 +272,77 @@ def test_least_violation_with_only_a_zero_normal_keeps_u0_and_its_floor() -> Non
 def test_least_violation_of_contradictory_hard_constraints_is_none() -> None:
     hard = [(1.0, 0.0, -1.0), (-1.0, 0.0, -1.0), (0.0, 1.0, 1.0), (0.0, -1.0, 1.0)]
     assert least_violation((0.0, 0.0), hard, [(1.0, 1.0, 0.0)], [1.0]) is None
+
+
+def test_a_farther_violated_lines_projection_beats_a_nearer_lines_corner() -> None:
+    # u0 = 0 breaks y >= 0.1 (distance 0.1) and x + y >= 1 (distance 0.71). The nearer line's
+    # projection (0, 0.1) breaks the farther one, and its corner with it, (0.9, 0.1), is
+    # feasible; but the farther line's own projection (0.5, 0.5) is feasible and nearer u0:
+    # the optimum, whichever line comes first. (quadprog agrees.)
+    near, far = (0.0, -1.0, -0.1), (-1.0, -1.0, -1.0)
+    for cons in ([near, far], [far, near]):
+        got = nearest_feasible((0.0, 0.0), cons)
+        assert got == pytest.approx((0.5, 0.5))
+        theirs = _quadprog((0.0, 0.0), cons)
+        assert theirs is not None
+        assert got == pytest.approx((float(theirs[0]), float(theirs[1])))
+
+
+@pytest.mark.parametrize("angle", [1e-5, 1e-9])
+@pytest.mark.parametrize("scale", [1e-2, 1.0, 1e2])
+def test_a_thin_wedge_keeps_its_apex_whatever_the_scale_of_its_normals(
+    angle: float, scale: float
+) -> None:
+    # The wedge 0 <= y <= x tan(angle) lies in x >= 0 (y cos <= x sin with y >= 0), and its
+    # apex (0, 0) is its only point at x = 0: the nearest to u0 = (-1000, 0). Scaling a
+    # constraint's (a, b) by a positive factor leaves its half-plane as it is, so the answer
+    # may not depend on `scale`: the lines are parallel only when the angle between them is,
+    # not when their normals are short. (The projection on the slanted line, at y < 0, breaks
+    # y >= 0 by more than the tolerance even at 1e-9 rad, so the apex has to be found.)
+    s, c = math.sin(angle), math.cos(angle)
+    cons = [(-s * scale, c * scale, 0.0), (0.0, -scale, 0.0)]
+    for order in (cons, cons[::-1]):
+        assert nearest_feasible((-1000.0, 0.0), order) == pytest.approx((0.0, 0.0), abs=1e-12)
+
+
+def test_a_constraint_is_met_up_to_its_documented_slack_and_no_further() -> None:
+    # TOLERANCE is relative to the constraint's scale: a . u <= b + TOLERANCE (1 + |b| + |a|_1).
+    ax, ay, b = 1.0, 0.0, 0.5
+    edge = b + TOLERANCE * (1.0 + abs(b) + abs(ax) + abs(ay))
+    at_edge = (edge, 0.3)
+    assert nearest_feasible(at_edge, [(ax, ay, b)]) is at_edge
+    beyond = (math.nextafter(edge, math.inf), 0.3)
+    assert nearest_feasible(beyond, [(ax, ay, b)]) == pytest.approx((0.5, 0.3), abs=1e-15)
+
+
+def test_a_zero_normal_gets_the_same_slack_as_any_other_constraint() -> None:
+    # 0 <= b with b = -1e-9 is met within TOLERANCE (1 + |b|); b = -1.000000002e-9 is not.
+    # u0 = (2, 0) breaks x <= 1, so the zero normal is judged on the way to the projection.
+    inside, outside = -1e-9, -1.000000002e-9
+    assert inside + TOLERANCE * (1.0 + abs(inside)) >= 0.0  # the slack, as documented
+    assert outside + TOLERANCE * (1.0 + abs(outside)) < 0.0
+    assert nearest_feasible((2.0, 0.0), [(0.0, 0.0, inside), (1.0, 0.0, 1.0)]) == (1.0, 0.0)
+    assert nearest_feasible((2.0, 0.0), [(0.0, 0.0, outside), (1.0, 0.0, 1.0)]) is None
+    # And the same verdict when u0 itself is feasible otherwise (the first check).
+    u0 = (0.5, 0.0)
+    assert nearest_feasible(u0, [(0.0, 0.0, inside), (1.0, 0.0, 1.0)]) is u0
+
+
+@pytest.mark.parametrize("b", [0.0, -1e-9, -1.000000002e-9, -1.0])
+def test_a_hard_constraint_with_a_zero_normal_is_met_or_empties_the_hard_set(b: float) -> None:
+    # 0 <= b among the hard constraints: met (within the slack, as any constraint) it changes
+    # nothing; broken, no command meets the hard set (HiGHS agrees) and the answer is None,
+    # not a command that "violates nothing".
+    hard, soft, weights = _box(0.3, 0.26, 0.09), [(1.0, 0.0, 0.5), (-1.0, 0.2, -0.4)], [1.0, 0.1]
+    with_it = [*hard, (0.0, 0.0, b)]
+    lp = scipy.optimize.linprog(
+        [0.0, 0.0],
+        A_ub=[[ax, ay] for ax, ay, _ in with_it],
+        b_ub=[c for _, _, c in with_it],
+        bounds=[(None, None)] * 2,
+    )
+    met = b + TOLERANCE * (1.0 + abs(b)) >= 0.0
+    assert lp.status == (0 if met or b > -1e-7 else 2)  # HiGHS: 1e-7 feasibility tolerance
+    for u0 in [(0.1, 0.0), (0.9, 0.4)]:  # one feasible problem, one that is not
+        out = least_violation(u0, with_it, soft, weights)
+        assert out == (least_violation(u0, hard, soft, weights) if met else None)
