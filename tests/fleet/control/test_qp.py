@@ -346,3 +346,32 @@ def test_a_hard_constraint_with_a_zero_normal_is_met_or_empties_the_hard_set(b: 
     for u0 in [(0.1, 0.0), (0.9, 0.4)]:  # one feasible problem, one that is not
         out = least_violation(u0, with_it, soft, weights)
         assert out == (least_violation(u0, hard, soft, weights) if met else None)
+
+
+@pytest.mark.parametrize("at", [0, 1, 2])
+def test_a_zero_normal_soft_constraint_anywhere_leaves_the_others_counted(at: int) -> None:
+    # u_x <= -0.1 and u_x >= 0.1 need sigma >= 0.1 between them; a zero normal's 0 <= -0.05
+    # (weight 1) asks only sigma >= 0.05. Wherever it stands in the list, the pair still sets
+    # sigma: HiGHS, on the pair with sigma bounded below by the zero normal's -b / w, agrees.
+    pair = [(1.0, 0.0, -0.1), (-1.0, 0.2, -0.1)]
+    soft = [*pair]
+    soft.insert(at, (0.0, 0.0, -0.05))
+    hard = _box(0.0, 0.26, 0.09)
+    out = least_violation((0.0, 0.0), hard, soft, [1.0] * 3)
+    assert out is not None
+    (x, y), sigma = out
+    rows = [[ax, ay, 0.0] for ax, ay, _ in hard] + [
+        [ax, ay, -math.hypot(ax, ay)] for ax, ay, _ in pair
+    ]
+    lp = scipy.optimize.linprog(
+        [0.0, 0.0, 1.0],
+        A_ub=rows,
+        b_ub=[b for _, _, b in hard] + [b for _, _, b in pair],
+        bounds=[(None, None), (None, None), (0.05, None)],
+        options=HIGHS_TIGHT,
+    )
+    assert lp.status == 0
+    assert lp.fun > 0.06  # the pair, not the zero normal, sets it
+    assert sigma == pytest.approx(lp.fun, abs=1e-9)
+    for ax, ay, b in pair:
+        assert ax * x + ay * y <= b + math.hypot(ax, ay) * sigma + 1e-8
