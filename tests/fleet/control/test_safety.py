@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -25,6 +26,37 @@ DT = 0.02  # s, 50 Hz frames
 
 def _filter(n: int, index: int = 0, **params: object) -> SafetyFilter:
     return SafetyFilter(SafetyParams(**params), [R] * n, index, V, W)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("name", ["margin", "target_speed_max"])
+@pytest.mark.parametrize("value", [-0.01, math.nan, math.inf])
+def test_a_negative_or_non_finite_margin_or_target_speed_is_refused(
+    name: str, value: float
+) -> None:
+    with pytest.raises(
+        ValueError, match=rf"^SafetyParams\.{name} must be finite and >= 0, got {value}$"
+    ):
+        SafetyParams(**{name: value})  # type: ignore[arg-type]
+    assert getattr(SafetyParams(**{name: 0.0}), name) == 0.0  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("name", ["target_radius", "gamma", "lookahead"])
+@pytest.mark.parametrize("value", [0.0, -0.01, math.nan, math.inf])
+def test_a_radius_gain_or_lookahead_must_be_positive_and_finite(name: str, value: float) -> None:
+    with pytest.raises(
+        ValueError, match=rf"^SafetyParams\.{name} must be finite and > 0, got {value}$"
+    ):
+        SafetyParams(**{name: value})  # type: ignore[arg-type]
+    assert getattr(SafetyParams(**{name: 1e-3}), name) == 1e-3  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("index", [-1, 3])
+def test_a_filter_for_a_robot_outside_the_team_is_refused(index: int) -> None:
+    with pytest.raises(
+        ValueError, match=rf"^SafetyFilter: index must be in \[0, 3\), got {index}$"
+    ):
+        _filter(3, index)
+    assert _filter(3, 2).index == 2
 
 
 def test_far_from_everything_the_command_is_untouched() -> None:
@@ -174,6 +206,125 @@ def test_a_target_walking_at_a_stopped_robot_against_a_wall_is_fled() -> None:
         nearest = min(nearest, math.dist(robot[:2], target))
     assert conflicts > 0  # the constraints did conflict
     assert nearest >= 2 * 0.22 + f.params.margin  # the contact distance held
+
+
+# Pruning: a body is left out only where no command within the limits reaches its bound. Each
+# body below sits 3 mm inside the distance at which the fastest look-ahead velocity (the corner
+# of the actuator box, |u| = reach, pointed at it) meets its barrier's bound, that distance
+# solved here from the barrier itself (brentq); so the corner command violates it, and the
+# filter must keep the constraint and meet it.
+HEADING = 0.4
+
+
+class Band(NamedTuple):
+    robots: list[tuple[float, float, float]]
+    radii: list[float]
+    targets: list[tuple[float, ...]]
+    target_speeds: list[float] | None
+    ghosts: list[Ghost]
+    params: SafetyParams
+
+
+def _band(kind: str) -> tuple[Band, tuple[float, float], Callable[[tuple[float, float]], float]]:
+    """A scene of ``kind`` with one body just within binding reach of the fastest command, that
+    command, and the oracle: how far a look-ahead velocity lies beyond the body's bound."""
+    p0 = SafetyParams()
+    g, lk, m = p0.gamma, p0.lookahead, p0.margin
+    c, s = math.cos(HEADING), math.sin(HEADING)
+    corner = (c * V - lk * s * W, s * V + lk * c * W)
+    reach = math.hypot(*corner)
+    ux, uy = corner[0] / reach, corner[1] / reach  # the unit direction of the fastest velocity
+    px, py = lk * c, lk * s  # the filtered robot's centre at the origin: its look-ahead point
+    me = (0.0, 0.0, HEADING)
+
+    def inside(bound: Callable[[float], float]) -> float:
+        # The distance rho > D at which the corner's closing rate 2 rho reach meets the bound.
+        rho = scipy.optimize.brentq(lambda r: 2.0 * r * reach - bound(r), 0.3, 3.0)
+        return float(rho) - 0.003
+
+    robots, radii = [me], [R]
+    targets: list[tuple[float, ...]] = [(50.0, 50.0)]
+    speeds: list[float] | None = None
+    ghosts: list[Ghost] = []
+    params = p0
+    if kind == "wall":
+        # A wall across x: the largest x-component of a look-ahead velocity within the box is
+        # at (v_max, -w_max) for this heading, V cos th + lk W sin th; the wall's bound is
+        # a . u <= gamma room, with room the look-ahead point's distance to it less R + m + lk.
+        room = (V * c + lk * W * s) / g - 0.003
+        params = SafetyParams(arena=(-9.0, px + room + R + m + lk, -9.0, 9.0))
+
+        def wall(u: tuple[float, float]) -> float:
+            return u[0] - g * room
+
+        return Band(robots, radii, targets, speeds, ghosts, params), (V, -W), wall
+    if kind.startswith("robot"):
+        other = BURGER.body_radius if kind == "robot burger" else R
+        contact = R + other + m + 2 * lk
+        rho = inside(lambda r: 0.5 * g * (r * r - contact * contact))
+        qx, qy = px + rho * ux, py + rho * uy  # its look-ahead point, its centre lk beyond
+        heading = math.atan2(-uy, -ux)  # facing this robot: its centre is the farther point
+        robots.append((qx - lk * math.cos(heading), qy - lk * math.sin(heading), heading))
+        radii.append(other)
+        share, closing = 0.5, 0.0
+    elif kind.startswith("target"):
+        radius = 0.1 if kind == "target of its own radius" else p0.target_radius
+        vt = 0.1 if kind == "target of its own speed" else p0.target_speed_max
+        contact = R + radius + m + lk
+        rho = inside(lambda r: g * (r * r - contact * contact) - 2.0 * r * vt)
+        qx, qy = px + rho * ux, py + rho * uy
+        targets = [(qx, qy, radius) if kind == "target of its own radius" else (qx, qy)]
+        speeds = [vt] if kind == "target of its own speed" else None
+        share, closing = 1.0, 2.0 * rho * vt
+    elif kind == "ghost":
+        growth, radius = 0.26, 0.3
+        contact = R + radius + m + lk
+        rho = inside(lambda r: g * (r * r - contact * contact) - 2.0 * contact * growth)
+        qx, qy = px + rho * ux, py + rho * uy
+        robots.append((40.0, 40.0, 0.0))
+        radii.append(R)
+        ghosts = [Ghost(1, qx, qy, radius, growth)]
+        share, closing = 1.0, 2.0 * contact * growth
+    else:
+        assert kind == "obstacle"
+        contact = R + 0.15 + m + lk
+        rho = inside(lambda r: g * (r * r - contact * contact))
+        qx, qy = px + rho * ux, py + rho * uy
+        params = SafetyParams(obstacles=((qx, qy, 0.15),))
+        share, closing = 1.0, 0.0
+    bound = share * g * (rho * rho - contact * contact) - closing
+
+    def excess(u: tuple[float, float]) -> float:
+        return 2.0 * (qx - px) * u[0] + 2.0 * (qy - py) * u[1] - bound
+
+    return Band(robots, radii, targets, speeds, ghosts, params), (V, W), excess
+
+
+@pytest.mark.parametrize(
+    "kind",
+    [
+        "robot",
+        "robot burger",
+        "target",
+        "target of its own radius",
+        "target of its own speed",
+        "ghost",
+        "obstacle",
+        "wall",
+    ],
+)
+def test_a_body_just_within_reach_of_the_fastest_command_is_kept_and_met(kind: str) -> None:
+    band, (v, w), excess = _band(kind)
+    f = SafetyFilter(band.params, band.radii, 0, V, W)
+    lk = band.params.lookahead
+    c, s = math.cos(HEADING), math.sin(HEADING)
+    u0 = (c * v - lk * s * w, s * v + lk * c * w)
+    assert excess(u0) > 1e-3  # the positive control: the corner command crosses the bound
+    out = f(v, w, band.robots, band.targets, None, band.ghosts, band.target_speeds)
+    assert out.active
+    assert not out.infeasible
+    u = (c * out.v - lk * s * out.w, s * out.v + lk * c * out.w)
+    assert excess(u) <= 1e-9
 
 
 # The filtered command against an independent oracle: every barrier recomputed here from the
