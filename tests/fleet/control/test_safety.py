@@ -13,6 +13,7 @@ import scipy.optimize
 from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
+from fleet.control import safety
 from fleet.control.occlusion import Ghost
 from fleet.control.qp import HalfPlane
 from fleet.control.robots import BURGER, WAFFLE_PI
@@ -185,6 +186,31 @@ def test_two_robots_at_one_point_keep_the_command_and_report_the_conflict() -> N
     f = _filter(2)
     out = f(0.2, 0.5, [(0.0, 0.0, 0.3), (0.0, 0.0, 0.3)], [(9.0, 9.0)])
     assert out == (0.2, 0.5, True, True, 0.0)
+
+
+def test_with_no_least_violation_found_the_robot_brakes_and_keeps_its_turn(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # The last resort, were the least-violation solver ever to find nothing (it always finds a
+    # point of the actuator box): stand, keep the controller's turn, say it was infeasible.
+    monkeypatch.setattr(safety, "least_violation", lambda *_: None)
+    f = _filter(3)
+    robots = [(0.0, 0.0, 0.0), (0.3, 0.0, 0.0), (-0.3, 0.0, 0.0)]  # boxed in: infeasible
+    assert f(0.2, 0.7, robots, [(9.0, 9.0)]) == (0.0, 0.7, True, True, 0.0)
+
+
+@pytest.mark.parametrize(("share", "binds"), [(0.9, True), (1.1, False)])
+def test_binds_is_within_a_thousandth_of_the_walls_bound(share: float, binds: bool) -> None:
+    # Facing a wall along +x, its look-ahead point ``room`` short of its contact distance: the
+    # wall's bound is u_x <= gamma room (b = 0.25 m/s here). A command that reaches it to
+    # within ``share`` thousandths of (1 + |b|) lies on its line; one farther short does not.
+    p = SafetyParams()
+    b = 0.25
+    x_max = p.lookahead + b / p.gamma + R + p.margin + p.lookahead  # centre at 0, heading 0
+    f = _filter(1, arena=(-9.0, x_max, -9.0, 9.0))
+    v = b - share * 1e-3 * (1.0 + b)
+    assert f.binds(v, 0.0, [(0.0, 0.0, 0.0)], [(50.0, 50.0)]) is binds
+    assert not f.binds(0.0, 0.0, [(0.0, 0.0, 0.0)], [(50.0, 50.0)])  # standing: far from it
 
 
 def test_a_target_walking_at_a_stopped_robot_against_a_wall_is_fled() -> None:
