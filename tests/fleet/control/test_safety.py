@@ -251,9 +251,12 @@ class Band(NamedTuple):
     params: SafetyParams
 
 
-def _band(kind: str) -> tuple[Band, tuple[float, float], Callable[[tuple[float, float]], float]]:
-    """A scene of ``kind`` with one body just within binding reach of the fastest command, that
-    command, and the oracle: how far a look-ahead velocity lies beyond the body's bound."""
+def _band(
+    kind: str, offset: float = -0.003
+) -> tuple[Band, tuple[float, float], Callable[[tuple[float, float]], float]]:
+    """A scene of ``kind`` with one body ``offset`` (m) beyond the binding reach of the fastest
+    command (< 0: within it), that command, and the oracle: how far a look-ahead velocity lies
+    beyond the body's bound."""
     p0 = SafetyParams()
     g, lk, m = p0.gamma, p0.lookahead, p0.margin
     c, s = math.cos(HEADING), math.sin(HEADING)
@@ -266,7 +269,7 @@ def _band(kind: str) -> tuple[Band, tuple[float, float], Callable[[tuple[float, 
     def inside(bound: Callable[[float], float]) -> float:
         # The distance rho > D at which the corner's closing rate 2 rho reach meets the bound.
         rho = scipy.optimize.brentq(lambda r: 2.0 * r * reach - bound(r), 0.3, 3.0)
-        return float(rho) - 0.003
+        return float(rho) + offset
 
     robots, radii = [me], [R]
     targets: list[tuple[float, ...]] = [(50.0, 50.0)]
@@ -277,7 +280,7 @@ def _band(kind: str) -> tuple[Band, tuple[float, float], Callable[[tuple[float, 
         # A wall across x: the largest x-component of a look-ahead velocity within the box is
         # at (v_max, -w_max) for this heading, V cos th + lk W sin th; the wall's bound is
         # a . u <= gamma room, with room the look-ahead point's distance to it less R + m + lk.
-        room = (V * c + lk * W * s) / g - 0.003
+        room = (V * c + lk * W * s) / g + offset
         params = SafetyParams(arena=(-9.0, px + room + R + m + lk, -9.0, 9.0))
 
         def wall(u: tuple[float, float]) -> float:
@@ -351,6 +354,24 @@ def test_a_body_just_within_reach_of_the_fastest_command_is_kept_and_met(kind: s
     assert not out.infeasible
     u = (c * out.v - lk * s * out.w, s * out.v + lk * c * out.w)
     assert excess(u) <= 1e-9
+
+
+@pytest.mark.parametrize(
+    "kind", ["robot", "target", "target of its own radius", "obstacle", "wall"]
+)
+def test_a_body_just_beyond_reach_of_every_command_is_left_out(kind: str) -> None:
+    # 3 mm farther out no command within the limits reaches the bound: the constraint is left
+    # out (only the four actuator limits remain), and the command is untouched. (The cuts of a
+    # ghost, of a target with a speed of its own and of a robot narrower than the widest of the
+    # team are kept conservative, so they are not here.)
+    band, (v, w), excess = _band(kind, offset=0.003)
+    f = SafetyFilter(band.params, band.radii, 0, V, W)
+    lk = band.params.lookahead
+    c, s = math.cos(HEADING), math.sin(HEADING)
+    assert excess((c * v - lk * s * w, s * v + lk * c * w)) < 0.0  # the fastest falls short
+    args = (band.robots, band.targets, None, band.ghosts, band.target_speeds)
+    assert len(f.constraints(*args)) == 4
+    assert f(v, w, *args) == (v, w, False, False, 0.0)
 
 
 # The filtered command against an independent oracle: every barrier recomputed here from the
