@@ -21,7 +21,7 @@ import argparse
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import TYPE_CHECKING, NamedTuple
 
 import msgspec
@@ -189,6 +189,60 @@ class _Heard:
                 self.latch = latch
 
 
+def team_of(
+    file_team: tuple[str, ...] | None, frame_robots: tuple[str, ...] | None
+) -> tuple[tuple[str, ...] | None, str]:
+    """The team and where it came from: the fleet file's, else the robots of the bridge's
+    frames, else (None, "") when neither is known."""
+    if file_team is not None:
+        return file_team, "the fleet file"
+    return frame_robots, "the bridge's frames" if frame_robots is not None else ""
+
+
+def targets_of(
+    named: Sequence[str], team: tuple[str, ...] | None, guards: Iterable[str]
+) -> list[str]:
+    """The robots a stop or go must confirm: those ``named`` (once each, those of the team when
+    it is known), else every robot of ``team``, else every guard heard of, sorted."""
+    if named:
+        robots = list(dict.fromkeys(named))
+        return robots if team is None else [r for r in robots if r in team]
+    if team is not None:
+        return list(team)
+    return sorted(set(guards))
+
+
+class Rounds:
+    """When the guards heard are the fleet (pure: each round's targets and clock in).
+
+    With the team known, as soon as it has a target. Otherwise once the same targets were heard
+    for :data:`SETTLE` s and :data:`MIN_ROUNDS` rounds at least: a session just opened learns
+    the guards over its first rounds."""
+
+    def __init__(self, now: float) -> None:
+        self.rounds = 0
+        self.last: list[str] = []
+        self.since = now
+
+    def settled(self, targets: list[str], team_known: bool, now: float) -> bool:
+        """Count one round whose targets are ``targets`` at ``now``; whether they settled."""
+        self.rounds += 1
+        if targets != self.last:
+            self.last, self.since = targets, now
+        if team_known:  # the team is known: every target must answer
+            return bool(self.last)
+        return self.rounds >= MIN_ROUNDS and bool(self.last) and now - self.since >= SETTLE
+
+
+def next_wait(wait: float, replied: bool, left: float) -> float:
+    """The next round's query timeout: ``wait`` again after a round that heard a reply, else
+    twice it (the replies may come later than the queries waited), up to :data:`MAX_ROUND`
+    and the ``left`` s before the deadline (:data:`ROUND` at least)."""
+    if replied:
+        return wait
+    return min(2.0 * wait, MAX_ROUND, max(left, ROUND))
+
+
 def send(
     session: zenoh.Session,
     fleet: str,
@@ -214,28 +268,14 @@ def send(
     heard = _Heard()
     file_team = tuple(team) if team is not None else None
 
-    def known_team() -> tuple[tuple[str, ...] | None, str]:
-        if file_team is not None:
-            return file_team, "the fleet file"
-        with heard.lock:
-            robots = heard.robots
-        return robots, "the bridge's frames" if robots is not None else ""
-
     def outcome() -> Outcome:
-        members, source = known_team()
-        if estop.robots:
-            named = list(dict.fromkeys(estop.robots))
-            targets = named if members is None else [r for r in named if r in members]
-        elif members is not None:
-            targets = list(members)
-        else:
-            targets = sorted(alive | set(states))
         with heard.lock:
-            latch = heard.latch
+            robots, latch = heard.robots, heard.latch
+        members, source = team_of(file_team, robots)
         return Outcome(
             estop,
             dict(states),
-            targets,
+            targets_of(estop.robots, members, alive | set(states)),
             team=members,
             team_from=source,
             heard=bool(alive or states or members),
@@ -244,9 +284,7 @@ def send(
             where=where,
         )
 
-    rounds = 0
-    last: list[str] = []
-    last_since = time.monotonic()
+    rounds = Rounds(time.monotonic())
     wait = ROUND
     with (
         session.declare_publisher(keys.estop(fleet), encoding=encoding) as pub,
@@ -272,18 +310,13 @@ def send(
                     continue
                 states[state.robot] = state
             now_outcome = outcome()
-            rounds += 1
             # No guard heard yet is not a fleet of none: wait for one until the deadline.
-            now = time.monotonic()
-            if now_outcome.targets != last:
-                last, last_since = now_outcome.targets, now
-            settled = rounds >= MIN_ROUNDS and bool(last) and now - last_since >= SETTLE
-            if now_outcome.team is not None:  # the team is known: every target must answer
-                settled = bool(last)
+            settled = rounds.settled(
+                now_outcome.targets, now_outcome.team is not None, time.monotonic()
+            )
             if (settled and not now_outcome.unconfirmed()) or time.monotonic() >= deadline:
                 return now_outcome
-            if not replied:  # the replies may come later than the queries waited
-                wait = min(2.0 * wait, MAX_ROUND, max(deadline - time.monotonic(), ROUND))
+            wait = next_wait(wait, replied, deadline - time.monotonic())
 
 
 def _team(path: str | None) -> Team | None:

@@ -24,7 +24,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 
 import msgspec
@@ -119,6 +119,19 @@ class Holder:
             )
 
 
+def asked(key: str, fleets: Iterable[str]) -> list[str]:
+    """The fleets, of ``fleets``, whose latch key a query on ``key`` asks for."""
+    query = zenoh.KeyExpr(key)
+    return [f for f in fleets if query.intersects(zenoh.KeyExpr(keys.latch(f)))]
+
+
+def latched(fleet: str, estop: EStop) -> str:
+    """The log line of a stop or go the latch took."""
+    word = "stop" if estop.engaged else "go"
+    who = ", ".join(estop.robots) or "every robot"
+    return f"latched for fleet {fleet!r}: {word} (seq {estop.seq}) for {who}"
+
+
 @contextmanager
 def hold(session: zenoh.Session, rate: float = LATCH_RATE) -> Iterator[Holder]:
     """Hold every fleet's latch on ``session`` until the block ends: subscribe to
@@ -137,9 +150,7 @@ def hold(session: zenoh.Session, rate: float = LATCH_RATE) -> Iterator[Holder]:
         if fleet is None or estop is None:
             return
         if holder.on_estop(fleet, estop):
-            word = "stop" if estop.engaged else "go"
-            who = ", ".join(estop.robots) or "every robot"
-            log.info(f"latched for fleet {fleet!r}: {word} (seq {estop.seq}) for {who}")
+            log.info(latched(fleet, estop))
             put(fleet)  # at once: a guard that reconnects now hears it
 
     def on_guard(sample: zenoh.Sample) -> None:
@@ -148,11 +159,8 @@ def hold(session: zenoh.Session, rate: float = LATCH_RATE) -> Iterator[Holder]:
             put(fleet)
 
     def on_query(query: zenoh.Query) -> None:
-        asked = zenoh.KeyExpr(str(query.key_expr))
-        for fleet in holder.fleets():
-            key = keys.latch(fleet)
-            if asked.intersects(zenoh.KeyExpr(key)):
-                query.reply(key, encode(holder.latch(fleet)), encoding=encoding)
+        for fleet in asked(str(query.key_expr), holder.fleets()):
+            query.reply(keys.latch(fleet), encode(holder.latch(fleet)), encoding=encoding)
 
     def put(fleet: str) -> None:
         try:
