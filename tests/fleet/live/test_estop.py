@@ -641,9 +641,11 @@ def test_an_answer_that_is_not_a_guard_state_is_skipped(
 
 
 def _cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, list[str], list[str]]:
+    """Exit code, stdout lines, and the stderr lines of fleet stop/go ("fleet stop: ..."; not
+    the log lines of the test router's latch holder, in this process too)."""
     code = estop_main(list(argv))
     out, err = capsys.readouterr()
-    return code, out.splitlines(), err.splitlines()
+    return code, out.splitlines(), [e for e in err.splitlines() if e.startswith("fleet ")]
 
 
 def test_fleet_stop_and_go_print_each_robot_and_exit_0_when_all_confirmed(
