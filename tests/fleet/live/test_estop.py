@@ -37,7 +37,7 @@ from fleet.live.estop import (
 )
 from fleet.live.estop import main as estop_main
 from fleet.wire import exits, keys
-from fleet.wire.messages import Body, EStop, Frame, GuardState, Latch, ZeroReason, encode
+from fleet.wire.messages import ENCODING, Body, EStop, Frame, GuardState, Latch, ZeroReason, encode
 from tests.conftest import ROOT
 
 PAIR = ROOT / "deploy" / "scenarios" / "pair.toml"  # robots r1..r4
@@ -469,6 +469,7 @@ class _Guard:
         self.deaf = deaf
         self.state = GuardState(robot=robot, armed=False, why="guard started")
         self.heard: list[EStop] = []
+        self.encodings: list[str] = []
         self._lock = threading.Lock()
         self._stack = contextlib.ExitStack()
         key = keys.guard(fleet, robot)
@@ -480,6 +481,7 @@ class _Guard:
         estop = msgspec.msgpack.decode(sample.payload.to_bytes(), type=EStop)
         with self._lock:
             self.heard.append(estop)
+            self.encodings.append(str(sample.encoding))
             mine = not estop.robots or self.robot in estop.robots
             if mine and not self.deaf and estop.seq > self.state.estop_seq:
                 zero: ZeroReason = "estopped" if estop.engaged else "no_agent"
@@ -544,6 +546,7 @@ def test_a_stop_for_the_team_is_confirmed_by_each_guard_of_it(
     assert (outcome.fleet, outcome.where, outcome.estop) == (fleet_name, "here", stop)
     assert {r: g.state.why for r, g in guards.items()} == {"r1": "hands off", "r2": "hands off"}
     assert all(g.heard[0] == stop for g in guards.values())  # the message put, as it was made
+    assert guards["r1"].encodings[0] == str(zenoh.Encoding(ENCODING))
     assert outcome.lines() == [
         "r1: stopped (guard: estopped, 'hands off')",
         "r2: stopped (guard: estopped, 'hands off')",
@@ -686,9 +689,11 @@ def test_a_bad_robot_id_is_one_line_and_exit_2_with_nothing_sent(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
     code, out, err = _cli(capsys, "stop", "--robot", "r 1", "--connect", "tcp/127.0.0.1:1")
-    assert (code, out, len(err)) == (exits.USAGE, [], 1)
-    assert err[0].startswith("fleet stop: "), err
-    assert "'r 1'" in err[0], err
+    assert (code, out) == (exits.USAGE, [])
+    assert err == [
+        "fleet stop: robot id 'r 1' must be letters, digits, '_', '-' or '.' (it becomes a key "
+        "chunk)"
+    ]
 
 
 def test_a_router_that_is_not_there_is_one_line_and_exit_1(
@@ -737,3 +742,48 @@ def test_the_flags_of_stop_and_go() -> None:
         parser.parse_args(["go", "--why", "w"])  # a go gives no reason
     with pytest.raises(SystemExit):
         parser.parse_args(["stop", "--timeout", "0"])
+
+
+def test_fleet_stop_hands_send_its_timeout_team_and_router(
+    bus: zenoh.Session,
+    router: str,
+    fleet_name: str,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """What run gives send (the real one, called through): the --timeout, the --team file's
+    robots, the endpoint, and the message: a stop with its --why, the robots named."""
+    calls: list[dict[str, object]] = []
+
+    def spy(session: zenoh.Session, fleet: str, message: EStop, **kw: object) -> Outcome:
+        calls.append({"fleet": fleet, "message": message, **kw})
+        return send(session, fleet, message, **kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(estop_module, "send", spy)
+    at = ["--connect", router, "--fleet", fleet_name, "--team", str(PAIR), "--timeout", "4.5"]
+    with _guards(bus, fleet_name, ["r1", "r2", "r3", "r4"]):
+        code, out, _ = _cli(capsys, "stop", *at, "--robot", "r3", "--why", "w")
+    assert (code, out) == (0, ["r3: stopped (guard: estopped, 'w')"])
+    (call,) = calls
+    message = call.pop("message")
+    assert isinstance(message, EStop)
+    assert (message.engaged, message.robots, message.why) == (True, ["r3"], "w")
+    assert call == {
+        "fleet": fleet_name,
+        "timeout": 4.5,
+        "team": ("r1", "r2", "r3", "r4"),
+        "where": router,
+    }
+    calls.clear()
+    with _guards(bus, fleet_name, ["r1"]):
+        code, out, _ = _cli(capsys, "go", "--connect", router, "--fleet", fleet_name)
+    assert (calls[0]["timeout"], calls[0]["team"]) == (TIMEOUT, None)
+    message = calls[0]["message"]
+    assert isinstance(message, EStop)
+    assert (message.engaged, message.robots, message.why) == (False, [], "")
+
+
+def test_fleet_with_no_command_is_a_usage_error() -> None:
+    with pytest.raises(SystemExit) as exit_:
+        estop_main([])
+    assert exit_.value.code == 2
