@@ -11,6 +11,7 @@ import sys
 import threading
 import time
 from collections.abc import Iterator, Sequence
+from pathlib import Path
 
 import msgspec
 import pytest
@@ -783,7 +784,65 @@ def test_fleet_stop_hands_send_its_timeout_team_and_router(
     assert (message.engaged, message.robots, message.why) == (False, [], "")
 
 
-def test_fleet_with_no_command_is_a_usage_error() -> None:
+def test_fleet_with_no_command_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as exit_:
         estop_main([])
     assert exit_.value.code == 2
+    assert capsys.readouterr().err.startswith("usage: fleet [-h] {stop,go} ...")
+
+
+def test_the_team_files_router_and_name_are_where_it_goes_without_connect_or_fleet(
+    bus: zenoh.Session,
+    router: str,
+    fleet_name: str,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    team = tmp_path / "fleet.toml"
+    team.write_text(
+        f'name = "{fleet_name}"\nrate = 20.0\nrouter = "{router}"\n[control]\nd = 1.0\n'
+        + "".join(
+            f'[[robots]]\nid = "{r}"\npose = [{i}.0, 0.0, 0.0]\n' for i, r in enumerate("abc")
+        )
+    )
+    with _guards(bus, fleet_name, ["a", "b", "c"]):
+        code, out, err = _cli(capsys, "stop", "--team", str(team))
+    assert (code, err) == (0, [])
+    assert out == [f"{r}: stopped (guard: estopped, '')" for r in "abc"]
+
+
+def test_a_key_directory_without_the_operators_keys_is_one_line_and_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """fleet stop joins a secured fleet as the operator: its key files are looked for."""
+    code, out, err = _cli(capsys, "stop", "--tls", str(tmp_path), "--timeout", "0.2")
+    assert (code, out) == (exits.USAGE, [])
+    assert err == [
+        f"fleet stop: {tmp_path}/ca.pem is missing (fleet keys init writes it; copy it from the "
+        "operator's machine)"
+    ]
+
+
+def test_every_router_it_cannot_reach_is_named(capsys: pytest.CaptureFixture[str]) -> None:
+    one, two = (f"tcp/127.0.0.1:{free_port()}" for _ in range(2))
+    code, _, err = _cli(capsys, "go", "--connect", one, "--connect", two, "--timeout", "0.2")
+    assert code == exits.FAILURE
+    assert err[0].startswith(f"fleet go: cannot reach the router at {one}, {two}: "), err
+
+
+def test_a_zenoh_config_file_it_cannot_reach_is_the_configured_router(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    config = tmp_path / "zenoh.json5"
+    config.write_text(
+        json.dumps(
+            {
+                "mode": "client",
+                "connect": {"endpoints": [f"tcp/127.0.0.1:{free_port()}"]},
+                "scouting": {"multicast": {"enabled": False}},
+            }
+        )
+    )
+    code, _, err = _cli(capsys, "stop", "--config", str(config), "--timeout", "0.2")
+    assert code == exits.FAILURE
+    assert err[0].startswith("fleet stop: cannot reach the router at the configured router: ")

@@ -131,6 +131,7 @@ def test_a_message_naming_several_robots_is_in_the_stops_once() -> None:
 
 
 def test_the_holder_keeps_one_book_per_fleet_and_counts_its_beats() -> None:
+    assert Holder().holder == ""  # no holder id given
     holder = Holder("me")
     assert holder.fleets() == []
     assert holder.on_estop("a", estop(5, True))
@@ -217,7 +218,9 @@ def test_a_stop_is_latched_and_put_at_once(
     assert not any("seq 41" in m for m in caplog.messages)
 
 
-def test_what_is_not_an_estop_put_is_not_latched(local: zenoh.Session) -> None:
+def test_what_is_not_an_estop_put_is_not_latched(
+    local: zenoh.Session, caplog: pytest.LogCaptureFixture
+) -> None:
     with hold(local, rate=SLOW) as holder:
         local.delete(keys.estop("a"))  # a delete is no message: not even a bad one
         local.put(keys.estop("b"), b"\xc1")  # the positive control: a bad one is counted
@@ -226,6 +229,8 @@ def test_what_is_not_an_estop_put_is_not_latched(local: zenoh.Session) -> None:
         local.put(keys.estop("c"), encode(estop(1, True)))
         wait_until(lambda: "c" in holder.fleets(), 5.0, "fleet c latched")
         assert (holder.inbox.dropped, holder.fleets()) == (1, ["c"])
+    (warning,) = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert (warning.name, keys.estop("b") in warning.getMessage()) == ("fleet.live.latch", True)
 
 
 def test_a_fleet_is_learnt_from_its_guards_token_and_its_empty_latch_put(
