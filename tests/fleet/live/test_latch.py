@@ -106,6 +106,7 @@ def test_an_older_or_equal_stop_for_a_robot_is_no_change_and_a_newer_one_is() ->
     assert (held(book, "r1"), held(book, "r3")) == ((5, True), (4, False))
     assert book.apply(estop(5, False))  # the first all-robots one: it replaces those as old
     assert (held(book, "r1"), held(book, "r3")) == ((5, False), (5, False))
+    assert [(e.seq, e.engaged) for e in book.stops()] == [(5, False)]  # as old: dropped
     assert not book.apply(estop(5, True))  # the same seq again
     assert book.apply(estop(6, False))
     assert not book.apply(estop(6, True))  # the same seq again
@@ -140,6 +141,8 @@ def test_the_holder_keeps_one_book_per_fleet_and_counts_its_beats() -> None:
     assert not holder.learn("b")
     assert not holder.learn("a")  # learnt by its e-stop: its book is kept
     assert holder.fleets() == ["a", "b"]
+    assert holder.on_estop("b", estop(1, False, ["r1"]))  # b's book, empty until now
+    assert holder.latch("b").stops == [estop(1, False, ["r1"])]
     before = time.time()
     first = holder.latch("a")
     assert (first.fleet, first.seq, first.holder, [e.seq for e in first.stops]) == (
