@@ -617,6 +617,23 @@ def test_nothing_of_the_fleet_heard_ends_at_the_timeout_unheard(
     with _guards(local, "another", ["r1"]):
         outcome = send(local, fleet_name, make_estop(True), timeout=0.3)
     assert (outcome.heard, outcome.targets, outcome.states) == (False, [], {})
+    assert outcome.lines()[0].startswith(f"no fleet {fleet_name!r} heard at the router: ")
+
+
+def test_a_team_known_is_a_fleet_heard_even_when_no_guard_answers(
+    local: zenoh.Session, fleet_name: str
+) -> None:
+    outcome = send(local, fleet_name, make_estop(True), timeout=0.3, team=["r1"])
+    assert (outcome.heard, outcome.targets, outcome.unconfirmed()) == (True, ["r1"], ["r1"])
+
+
+def test_a_guard_heard_by_its_token_alone_is_a_fleet_heard(
+    local: zenoh.Session, fleet_name: str
+) -> None:
+    """r2 holds its token but answers nothing (frozen): the fleet is there, r2 is named."""
+    with local.liveliness().declare_token(keys.guard(fleet_name, "r2")):
+        outcome = send(local, fleet_name, make_estop(True), timeout=0.3)
+    assert (outcome.heard, outcome.targets, outcome.states) == (True, ["r2"], {})
 
 
 def test_a_guard_heard_only_by_its_token_is_a_target(local: zenoh.Session, fleet_name: str) -> None:
