@@ -274,6 +274,32 @@ def test_queries_that_hear_nothing_wait_longer_the_next_round() -> None:
     assert max(session.timeouts) <= MAX_ROUND
 
 
+class _TokensOnly(_SlowReplies):
+    """Guards r1 and r2 whose tokens answer at once and whose states never do (frozen): the
+    tokens are replies, so the queries need not wait longer."""
+
+    def __init__(self, fleet: str) -> None:
+        super().__init__(fleet)
+        self.tokens = _SlowFleet(fleet)
+        self.tokens.round = 2  # both known
+
+    def liveliness(self) -> _SlowFleet:
+        return self.tokens
+
+    def get(self, key: str, timeout: float) -> list[_Reply]:
+        self.timeouts.append(timeout)
+        return []
+
+
+def test_a_round_that_heard_only_tokens_does_not_wait_longer() -> None:
+    session = _TokensOnly("f")
+    session.tokens.applied = {"r1": make_estop(True)}  # so its get answers the tokens
+    outcome = send(session, "f", make_estop(True), timeout=0.5)  # type: ignore[arg-type]
+    assert (outcome.targets, outcome.confirmed()) == (["r1", "r2"], [])
+    assert len(session.timeouts) >= 2
+    assert set(session.timeouts) == {ROUND}
+
+
 class _LateFleet(_SlowFleet):
     """Guards r1 and r2 that a just-opened session hears of only from the 6th round on."""
 
