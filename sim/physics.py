@@ -33,10 +33,9 @@ import math
 import os
 import sys
 import tempfile
-from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -44,8 +43,7 @@ from numpy.typing import NDArray
 from fleet.config.paths import TargetPaths
 from fleet.config.schema import Scenario
 from fleet.control.unicycle import Pose
-from fleet.wire.messages import Body
-from sim.kinematics import DEFAULT_CMD_TIMEOUT, SimWorld, applied_command
+from sim.engine import Contact, Drive, FrameContacts, Truth, check_dt
 from sim.urdf import GEOMETRIES, MOTORS, WHEEL_JOINTS, wheel_speeds, write_urdf
 
 
@@ -100,40 +98,6 @@ def substeps_for(rate: float, physics_hz: float = PHYSICS_HZ) -> int:
     if not (math.isfinite(rate) and rate > 0 and math.isfinite(physics_hz) and physics_hz > 0):
         raise ValueError(f"rate and physics_hz must be finite and > 0, got {rate}, {physics_hz}")
     return max(1, math.ceil(physics_hz / rate - 1e-9))
-
-
-class Contact(NamedTuple):
-    """One engine contact point between two bodies of interest, at one physics step."""
-
-    kind: str  # "robot-robot", "robot-target", "robot-wall", "robot-obstacle"
-    a: str  # id of the first body (a robot)
-    b: str  # id of the other (a robot, target, obstacle, or "arena")
-    x: float  # m, the point on the first body
-    y: float
-
-
-@dataclass
-class FrameContacts:
-    """The contacts of one frame's physics steps: which kinds happened, and the points."""
-
-    points: list[Contact] = field(default_factory=list)
-
-    def has(self, kind: str) -> bool:
-        return any(c.kind == kind for c in self.points)
-
-    @property
-    def physical(self) -> bool:
-        """A contact between two robots or between a robot and a target."""
-        return any(c.kind in ("robot-robot", "robot-target") for c in self.points)
-
-    @property
-    def scene(self) -> bool:
-        """A contact between a robot and a wall or an obstacle."""
-        return any(c.kind in ("robot-wall", "robot-obstacle") for c in self.points)
-
-    def xy(self) -> FloatArray:
-        """The points' positions, (n, 2), m."""
-        return np.array([(c.x, c.y) for c in self.points], dtype=np.float64).reshape(-1, 2)
 
 
 def _yaw(q: Sequence[float]) -> float:
@@ -491,11 +455,6 @@ class PhysicsWorld:
                 out[k] = (x, y)
         return out
 
-    def body_heights(self) -> FloatArray:
-        """Each robot's base height, m (a tipped robot's is far from its resting value)."""
-        c = self._client
-        return np.array([c.getBasePositionAndOrientation(b)[0][2] for b in self._robots])
-
     def push(self, k: int, x: float, y: float, yaw: float) -> None:
         """Put robot ``k`` at ``(x, y, yaw)`` at rest (tests, and a live restart)."""
         c = self._client
@@ -520,57 +479,68 @@ class PhysicsWorld:
         self.close()
 
 
-class PhysicsSimWorld(SimWorld):
-    """:class:`sim.kinematics.SimWorld` with its robots and targets in a :class:`PhysicsWorld`:
-    the live sim's (``fleet-sim --engine pybullet``) world. Commands are held and time out as
-    in the kinematic world (the same :func:`~sim.kinematics.applied_command`); each
-    :meth:`step` hands every robot's command to its wheels and runs the engine for ``dt``.
-    ``physical_steps`` counts the physics steps with a robot-robot or robot-target contact."""
+class PybulletEngine:
+    """A :class:`PhysicsWorld` behind the engine interface (:class:`sim.engine.Engine`):
+    robots by id, each step's drives to their wheels (already executed by their bases).
 
-    def __init__(
-        self, scenario: Scenario, cmd_timeout: float = DEFAULT_CMD_TIMEOUT, gui: bool = False
-    ) -> None:
-        super().__init__(
-            [(r.id, Pose(*r.pose), r.spec) for r in scenario.robots],
-            TargetPaths.of(scenario),
-            cmd_timeout,
-        )
+    ``lockstep`` (``fleet eval``): every step is one frame period, run as the frame's
+    ``substeps`` physics steps with the targets blended along the frame
+    (:meth:`PhysicsWorld.step_frame`). Otherwise (``fleet-sim``, 4 steps of 5 ms a frame)
+    each step runs whole physics steps to this engine's clock (:meth:`PhysicsWorld.advance_to`):
+    the sim's steps are not the engine's. The robots are at their scenario poses until the
+    first step."""
+
+    name = "pybullet"
+    collides = True
+
+    def __init__(self, scenario: Scenario, *, lockstep: bool = False, gui: bool = False) -> None:
         self.physics = PhysicsWorld(scenario, gui=gui)
-        self._index = {rid: k for k, rid in enumerate(self.robot_ids)}
-        self.physical_steps = 0
-        self.scene_steps = 0
+        self.robot_ids = self.physics.robot_ids
+        self._lockstep = lockstep
+        self._frame = 1.0 / scenario.rate  # s, the one dt of a lockstep engine
+        self._paths = TargetPaths.of(scenario)
+        self._poses = {r.id: Pose(*r.pose) for r in scenario.robots}
+        self._contacts = self.physics.contacts  # the collision detection at t = 0
+        self._time = 0.0
 
-    def step(self, dt: float) -> None:
-        """Advance ``dt`` s: every robot's wheels run the command it holds at the start."""
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError(f"dt must be finite and > 0, got {dt!r}")
-        now = self._time
-        for robot, k in self._index.items():
-            v, w = applied_command(
-                self._live(robot, now), now, self.models[robot], self.cmd_timeout
+    @property
+    def time(self) -> float:
+        """Simulation time, s: the sum of the steps' dt (the engine's own clock is
+        :attr:`PhysicsWorld.time`, within half a physics step of it)."""
+        return self._time
+
+    def step(self, commands: Mapping[str, Drive], dt: float) -> Truth:
+        check_dt(dt)
+        if self._lockstep and dt != self._frame:
+            raise ValueError(
+                f"a lockstep pybullet engine steps 1/rate = {self._frame!r} s, got {dt!r}"
             )
-            self.physics.drive(k, v, w)  # already executed by applied_command
-        contacts = self.physics.advance_to(now + dt)  # on this world's clock, not the engine's
-        self.physical_steps += contacts.physical
-        self.scene_steps += contacts.scene
+        for k, robot in enumerate(self.robot_ids):
+            drive = commands.get(robot)
+            self.physics.drive(k, *((drive.v, drive.w) if drive is not None else (0.0, 0.0)))
+        if self._lockstep:
+            self.physics.step_frame()
+            self._contacts = self.physics.contacts
+        else:  # on this engine's clock, not the physics world's
+            self._contacts = self.physics.advance_to(self._time + dt)
         poses = self.physics.poses().tolist()
-        for robot, k in self._index.items():
-            self._poses[robot] = Pose(*poses[k])
-        self._time = now + dt
+        self._poses = {
+            robot: Pose(*pose) for robot, pose in zip(self.robot_ids, poses, strict=True)
+        }
+        self._time = self._time + dt
+        return self.truth()
 
-    def bodies(self, t: float | None = None) -> list[Body]:
-        """Robots at the engine's poses, then the targets: kinematic ones on their path at
-        ``t`` (default: now), dynamic ones where the engine has them."""
-        out = super().bodies(t)
-        n = len(self.robot_ids)
-        xy = self.physics.target_positions().tolist()
-        for j, dynamic in enumerate(self.physics.dynamic):
-            if dynamic:
-                tid = out[n + j].id
-                out[n + j] = Body(
-                    id=tid, kind="target", x=xy[j][0], y=xy[j][1], yaw=0.0, valid=True
-                )
-        return out
+    def truth(self, t: float | None = None) -> Truth:
+        """Kinematic targets on their paths at ``t`` (default: now), dynamic ones where the
+        engine has them."""
+        xy = self._paths.at(self._time if t is None else t)
+        if any(self.physics.dynamic):
+            engine = self.physics.target_positions()
+            for j, dynamic in enumerate(self.physics.dynamic):
+                if dynamic:
+                    xy[j] = engine[j]
+        at = self._time if t is None else t
+        return Truth(at, dict(self._poses), self._paths.ids, xy, self._contacts)
 
     def close(self) -> None:
         self.physics.close()

@@ -41,7 +41,6 @@ import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import msgspec
 import zenoh
@@ -57,14 +56,13 @@ from fleet.node.zsession import add_zenoh_args, config_from_args, wait_for_subsc
 from fleet.security import names
 from fleet.wire import keys
 from fleet.wire.messages import ENCODING, Command, Frame, Inbox, encode
-from sim.kinematics import DEFAULT_CMD_TIMEOUT, SimWorld
-
-if TYPE_CHECKING:
-    from sim.physics import PhysicsSimWorld
+from sim.world import DEFAULT_CMD_TIMEOUT, SimWorld
 
 NAME = "fleet-sim"
 INPUTS = {"base": keys.all_bases, "cmd": keys.all_cmds}
 """``--input``: which commands move the robots, the guards' (``base``) or the agents'."""
+ENGINES = ("kinematic", "pybullet")
+"""``--engine``: the engines (:mod:`sim.engine`) a live sim runs."""
 DEFAULT_SUBSTEPS = 4
 DEFAULT_ALIVE_TIMEOUT = 30.0  # s of wall time
 
@@ -102,9 +100,10 @@ class SimStats:
         )
 
 
-class _CommandSink:
+class CommandSink:
     """The ``robots/*/base`` (or ``cmd``) callback: decode, then hold the command at the
-    current sim time; a repeat of the held command renews the hold."""
+    current sim time; a repeat of the held command renews the hold. It also keeps the
+    answers each frame waits for (:meth:`wait_for`)."""
 
     def __init__(self, world: SimWorld, lock: threading.Lock, stats: SimStats) -> None:
         self._world = world
@@ -316,7 +315,7 @@ def run(
     speed: float,
     stop: StopFlag,
     stats: SimStats,
-    sink: _CommandSink | None = None,
+    sink: CommandSink | None = None,
     wait_for_commands: float = 0.0,
 ) -> None:
     """Publish frames 0 .. steps-1, integrating ``substeps`` steps between frames.
@@ -357,6 +356,17 @@ def run(
                 world.step(dt)
 
 
+@dataclass(frozen=True)
+class _Options:
+    """How :func:`main` runs the sim (the CLI's flags)."""
+
+    speed: float = 1.0
+    substeps: int = DEFAULT_SUBSTEPS
+    start_when_alive: bool = False
+    alive_timeout: float = DEFAULT_ALIVE_TIMEOUT
+    wait_for_commands: float = 0.0
+
+
 def main(
     scenario: Scenario,
     config: zenoh.Config,
@@ -374,8 +384,8 @@ def main(
     gui: bool = False,
 ) -> int:
     """Run ``scenario`` over a session opened from ``config``, moving the robots under the
-    commands of ``source`` (``base``: the guards', ``cmd``: the agents'); the process's exit
-    status."""
+    commands of ``source`` (``base``: the guards', ``cmd``: the agents') in the engine named
+    ``engine``; the process's exit status."""
     inputs = INPUTS.get(source)
     if inputs is None:
         raise ValueError(f"unknown input {source!r}, expected one of {', '.join(INPUTS)}")
@@ -383,21 +393,41 @@ def main(
         raise ValueError(f"speed must be finite and > 0, got {speed!r}")
     if substeps < 1:
         raise ValueError(f"substeps must be >= 1, got {substeps!r}")
-    if stop is None:
-        stop = StopFlag()
-    physics: PhysicsSimWorld | None = None
-    world: SimWorld
-    if engine == "pybullet":  # the physics world (sim/physics.py) only when asked for
-        from sim.physics import PhysicsSimWorld
-
-        world = physics = PhysicsSimWorld(scenario, cmd_timeout, gui=gui)
-    elif engine == "kinematic":
-        world = SimWorld.from_scenario(scenario, cmd_timeout)
-    else:
+    if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}, expected kinematic or pybullet")
+    options = _Options(speed, substeps, start_when_alive, alive_timeout, wait_for_commands)
+    # the physics world (sim/physics.py) only when asked for
+    world = SimWorld.from_scenario(scenario, cmd_timeout, engine=engine, gui=gui)
+    try:
+        return _serve(
+            scenario,
+            world,
+            config,
+            fleet=fleet,
+            commands=inputs(fleet),
+            options=options,
+            stop=stop or StopFlag(),
+        )
+    finally:
+        world.close()
+
+
+def _serve(
+    scenario: Scenario,
+    world: SimWorld,
+    config: zenoh.Config,
+    *,
+    fleet: str,
+    commands: str,
+    options: _Options,
+    stop: StopFlag,
+) -> int:
+    """Open the session and run the frames in ``world``, moved by the commands on the key
+    expression ``commands``; the exit status."""
+    truth = keys.truth(fleet)
     lock = threading.Lock()
     stats = SimStats()
-    sink = _CommandSink(world, lock, stats)
+    sink = CommandSink(world, lock, stats)
     try:
         session = zenoh.open(config)
     except zenoh.ZError as err:
@@ -406,15 +436,14 @@ def main(
     status = exits.OK
     with (
         session,
-        session.declare_subscriber(inputs(fleet), sink),
-        session.declare_publisher(keys.truth(fleet), encoding=zenoh.Encoding(ENCODING)) as pub,
+        session.declare_subscriber(commands, sink),
+        session.declare_publisher(truth, encoding=zenoh.Encoding(ENCODING)) as pub,
     ):
-        if start_when_alive:
-            missing = wait_alive(session, fleet, world.robot_ids, alive_timeout, stop)
+        if options.start_when_alive:
+            timeout = options.alive_timeout
+            missing = wait_alive(session, fleet, world.robot_ids, timeout, stop)
             if missing and not stop.is_set():
-                log.error(
-                    f"gave up after {alive_timeout:g} s: no agent alive for {', '.join(missing)}"
-                )
+                log.error(f"gave up after {timeout:g} s: no agent alive for {', '.join(missing)}")
                 status = exits.NOT_ALIVE
         if status == exits.OK and not stop.is_set():
             if not wait_for_subscriber(pub, _SUBSCRIBER_WAIT, stop) and not stop.is_set():
@@ -424,7 +453,7 @@ def main(
             steps = frame_count(scenario)
             log.info(
                 f"running {scenario.name!r}: {steps} frames at {scenario.rate:g} Hz, "
-                f"speed x{speed:g}, on {keys.truth(fleet)}, moved by {inputs(fleet)}"
+                f"speed x{options.speed:g}, on {truth}, moved by {commands}"
             )
             run(
                 world,
@@ -432,26 +461,29 @@ def main(
                 lock,
                 rate=scenario.rate,
                 steps=steps,
-                substeps=substeps,
-                speed=speed,
+                substeps=options.substeps,
+                speed=options.speed,
                 stop=stop,
                 stats=stats,
                 sink=sink,
-                wait_for_commands=wait_for_commands,
+                wait_for_commands=options.wait_for_commands,
             )
     if status == exits.OK:
-        with lock:
-            stats.malformed = sink.malformed
-            stats.timeouts = world.timeouts
-        log.info(stats.summary())
-        if physics is not None:
-            log.info(
-                f"pybullet: {physics.physical_steps} physics steps with a robot-robot or "
-                f"robot-target contact, {physics.scene_steps} with a wall or an obstacle"
-            )
-    if physics is not None:
-        physics.close()
+        _summary(world, sink, lock, stats)
     return status
+
+
+def _summary(world: SimWorld, sink: CommandSink, lock: threading.Lock, stats: SimStats) -> None:
+    """Log what the run did: the stats, and an engine's contact steps."""
+    with lock:
+        stats.malformed = sink.malformed
+        stats.timeouts = world.timeouts
+    log.info(stats.summary())
+    if world.engine.collides:
+        log.info(
+            f"{world.engine.name}: {world.physical_steps} physics steps with a robot-robot or "
+            f"robot-target contact, {world.scene_steps} with a wall or an obstacle"
+        )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -514,7 +546,7 @@ def build_parser() -> argparse.ArgumentParser:
     dryrun.add_dry_run(p)
     p.add_argument(
         "--engine",
-        choices=("kinematic", "pybullet"),
+        choices=ENGINES,
         default="kinematic",
         help="kinematic: exact unicycles (the default); pybullet: TurtleBot3 bodies with "
         "wheels and contacts (sim/physics.py, docs/physics.md)",

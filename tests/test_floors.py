@@ -65,7 +65,6 @@ STILL_TO_GO_CIRCLES = [
 ]
 STILL_TO_GO_PRIVATE = [
     "lab.bench.faults:90 _Bases from lab.bench.guard",
-    "lab.bench.timing:44 _CommandSink from sim.process",
     "robot_agent.host:49 _on_reply from robot_agent.process",
 ]
 

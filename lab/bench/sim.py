@@ -18,6 +18,7 @@ from fleet.config.loader import decode_scenario
 from fleet.config.schema import Scenario
 from lab.bench.transport import team_scenario
 from lab.eval.evaluate import Engine, evaluate
+from sim.world import SimWorld
 
 TEAMS = (5, 7, 24)
 
@@ -25,30 +26,19 @@ TEAMS = (5, 7, 24)
 def _world_rtf(s: Scenario, engine: Engine) -> float:
     """Simulated s per wall s of the world alone under fixed commands."""
     steps = round(s.duration * s.rate)
-    if engine == "pybullet":
-        from sim.physics import PhysicsWorld
-
-        with PhysicsWorld(s) as world:
-            start = time.perf_counter()
-            for _ in range(steps):
-                for k in range(len(s.robots)):
-                    world.command(k, 0.2, 0.3)
-                world.step_frame()
-                world.poses()
-                world.target_positions()
-            wall = time.perf_counter() - start
-        return s.duration / wall
-    from sim.kinematics import SimWorld
-
-    kin = SimWorld.from_scenario(s)
     dt = 1.0 / s.rate
-    start = time.perf_counter()
-    for _ in range(steps):
-        for r in s.robots:
-            kin.command(r.id, 0.2, 0.3)
-        kin.step(dt)
-        kin.bodies()
-    return s.duration / (time.perf_counter() - start)
+    world = SimWorld.from_scenario(s, engine=engine, lockstep=True)
+    try:
+        start = time.perf_counter()
+        for _ in range(steps):
+            for r in s.robots:
+                world.command(r.id, 0.2, 0.3)
+            world.step(dt)
+            world.bodies()
+        wall = time.perf_counter() - start
+    finally:
+        world.close()
+    return s.duration / wall
 
 
 def bench_sim(

@@ -10,7 +10,7 @@ Each figure is the median over ``repeats`` runs (every run's figure is printed t
   the router; ``killed_token_gone_s`` SIGKILL -> its token gone.
 - **sim** (``fleet-sim`` at 20 Hz, ``--speed 4``, 2 s of sim time): ``frame_period_ms`` from
   its own ``sent`` stamps, against the nominal 12.5 ms; ``frames`` received of 40.
-- **frame_wait**: the sim's wait for a late agent's command (``_CommandSink.wait_for`` with a
+- **frame_wait**: the sim's wait for a late agent's command (``CommandSink.wait_for`` with a
   50 ms timeout): how long it took, in ms.
 - **ticker**: :class:`fleet.node.loop.Ticker` at 10 ms, 200 ticks: the intervals' p50, p99
   and max; then, after falling 10 periods behind, the next two waits (a burst would give two
@@ -40,8 +40,8 @@ from fleet.wire import keys
 from fleet.wire.messages import Command, Frame
 from lab.bench.children import Children, local_router, wait_for_value
 from lab.bench.transport import team_scenario
-from sim.kinematics import SimWorld
-from sim.process import SimStats, _CommandSink
+from sim.process import CommandSink, SimStats
+from sim.world import SimWorld
 
 _BOUND = 60.0  # s: how long any one thing may take before the benchmark gives up
 
@@ -150,7 +150,7 @@ def _sim_run(router: str, session: zenoh.Session, scenario: Path, n: int) -> dic
 
 def _frame_wait_ms() -> float:
     text = team_scenario(3, 1.0, rate=20.0)
-    sink = _CommandSink(
+    sink = CommandSink(
         SimWorld.from_scenario(decode_scenario(text), 0.5), threading.Lock(), SimStats()
     )
     sink.answered("r1", 2)  # r1 is active and has not answered frame 3

@@ -1,10 +1,9 @@
 """Deterministic lockstep evaluation of a scenario in one process.
 
-Each frame: targets move along their paths, every agent runs the same step the robot-agent process
-runs, then every robot's base turns the command into what it runs (its model's 0.01 resolution and
-limits, :meth:`~fleet.control.robots.RobotModel.executed`, as the simulator does), holds it for one
-frame period, and is integrated exactly with the unicycle kinematics the simulator uses. Same file,
-same numbers.
+Each frame: every agent runs the same step the robot-agent process runs on the world's truth,
+then the world (:class:`sim.world.SimWorld`, the one ``fleet-sim`` drives, over the engine
+chosen by name) holds each command for one frame period, through the robot's base (its model's
+0.01 resolution and limits), and steps its engine. Same file, same numbers, by construction.
 
 A scenario's ``[[dropouts]]`` take robots out of the active set for a while: such a robot's
 command is zero (its guard's), its PID starts over (its agent's "inactive"), its body stays as
@@ -20,7 +19,8 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
-from typing import Literal, NamedTuple
+from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,7 +34,6 @@ from fleet.control.params import control_params
 from fleet.control.pid import PidState, PidTerms
 from fleet.control.standoff import Progress
 from fleet.control.target_speed import TargetSpeeds
-from fleet.control.unicycle import Pose, integrate
 from lab.eval.metrics import (
     Change,
     FrameMeter,
@@ -46,6 +45,8 @@ from lab.eval.metrics import (
     summarize,
 )
 from lab.eval.trace import Trace
+from sim.engine import EngineName, Truth
+from sim.world import SimWorld
 
 FloatArray = NDArray[np.float64]
 
@@ -57,8 +58,9 @@ class Evaluation(NamedTuple):
 
 
 FrameHook = Callable[[int, float, FrameMetrics], None]
-Engine = Literal["kinematic", "pybullet"]
+Engine = EngineName
 ENGINES: tuple[Engine, ...] = ("kinematic", "pybullet")
+"""The engines of ``fleet eval --engine`` (:data:`sim.engine.ENGINES` adds the trivial one)."""
 Mask = tuple[bool, ...] | None
 
 _STILL = PidTerms((0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
@@ -93,6 +95,177 @@ def goal_jump(
     return jump
 
 
+@dataclass
+class _Agents:
+    """Every robot's agent step and what it carries from frame to frame, as the robot-agent
+    process carries it."""
+
+    steps: list[AgentStep]
+    states: list[PidState]
+    # each agent's stand-off state (fleet.control.standoff)
+    progress: list[Progress | None]
+    # the agents' memory of where each robot was last seen (fleet.control.occlusion): every
+    # frame here has every robot, so it gives no ghost, but it is the robot-agent's path
+    last_seen: LastSeen
+    # each target's speed bound for the filters, from its last frames, as every agent's
+    target_speeds: TargetSpeeds
+
+    @classmethod
+    def of(cls, scenario: Scenario, slots: tuple[int, ...] | None) -> _Agents:
+        n_r = len(scenario.robots)
+        bases = [r.spec for r in scenario.robots]
+        radii = [base.body_radius for base in bases]
+        v_max = [control_params(scenario.control, base, scenario).v_max for base in bases]
+        return cls(
+            [robot_step(scenario, k, slots) for k in range(n_r)],
+            [PidState() for _ in range(n_r)],
+            [None] * n_r,
+            LastSeen(v_max, radii),
+            TargetSpeeds(scenario.safety.target_speed_max),
+        )
+
+    def step(
+        self, t: float, pose_rows: list[list[float]], target_rows: list[list[float]], mask: Mask
+    ) -> list[StepResult]:
+        """Every agent's step of the frame at ``t``; an inactive robot's is zero, and its PID
+        starts over when it is back."""
+        ghosts = self.last_seen.update(t, pose_rows, None)
+        speeds = self.target_speeds.update(t, target_rows)
+        results = []
+        for i, agent in enumerate(self.steps):
+            if mask is not None and not mask[i]:  # out: zero, and a fresh PID when back
+                result, self.states[i] = idle_result(pose_rows[i]), PidState()
+                self.progress[i] = None
+            else:
+                result, self.states[i] = agent(
+                    self.states[i],
+                    t,
+                    pose_rows,
+                    target_rows,
+                    None,
+                    mask,
+                    ghosts,
+                    speeds,
+                    self.progress[i],
+                )
+                self.progress[i] = result.progress
+            results.append(result)
+        return results
+
+
+@dataclass
+class _Log:
+    """What the run logs frame by frame, for the record, the report and the trace."""
+
+    robots: FloatArray
+    targets: FloatArray
+    commands: FloatArray
+    active: NDArray[np.bool_]
+    infeasible: NDArray[np.bool_]
+    slack: FloatArray
+    goal_distance: FloatArray  # m, each agent's |u_i|: NaN when out
+    in_set: NDArray[np.bool_] | None
+    physical: NDArray[np.bool_]
+    scene: NDArray[np.bool_]
+    contact_points: list[FloatArray] = field(default_factory=list)
+    internals: list[list[StepResult]] = field(default_factory=list)
+    frames: list[FrameMetrics] = field(default_factory=list)
+    changes: list[Change] = field(default_factory=list)
+
+    @classmethod
+    def empty(cls, steps: int, n_r: int, n_t: int, dropouts: bool) -> _Log:
+        return cls(
+            robots=np.empty((steps, n_r, 3)),
+            targets=np.empty((steps, n_t, 2)),
+            commands=np.empty((steps, n_r, 2)),
+            active=np.zeros((steps, n_r), dtype=bool),
+            infeasible=np.zeros((steps, n_r), dtype=bool),
+            slack=np.zeros((steps, n_r)),
+            goal_distance=np.full((steps, n_r), np.nan),
+            in_set=np.ones((steps, n_r), dtype=bool) if dropouts else None,
+            physical=np.zeros(steps, dtype=bool),
+            scene=np.zeros(steps, dtype=bool),
+        )
+
+    def world(self, k: int, truth: Truth) -> tuple[FloatArray, FloatArray]:
+        """Log frame ``k``'s world: its poses and targets, and the engine's contacts of the
+        physics steps that led to it; the poses and the targets."""
+        poses, targets = truth.poses(), truth.target_xy
+        self.robots[k] = poses
+        self.targets[k] = targets
+        if truth.contacts is not None:
+            self.physical[k], self.scene[k] = truth.contacts.physical, truth.contacts.scene
+            self.contact_points.append(truth.contacts.xy())
+        return poses, targets
+
+    def results(self, k: int, results: list[StepResult], mask: Mask) -> None:
+        """Frame ``k``'s agents' results."""
+        for i, result in enumerate(results):
+            if mask is None or mask[i]:
+                self.goal_distance[k, i] = math.hypot(*result.u)
+            self.commands[k, i] = (result.v, result.w)
+            self.active[k, i] = result.safety_active
+            self.infeasible[k, i] = result.safety_infeasible
+            self.slack[k, i] = result.safety_slack
+        self.internals.append(results)
+
+
+def _meter(scenario: Scenario, slots: tuple[int, ...] | None) -> FrameMeter:
+    params = control_params(scenario.control, room=scenario)
+    reference = reference_positions(len(scenario.robots), params.d0)
+    return FrameMeter(
+        reference if slots is None else reference[list(slots)],
+        params.d,
+        d0=params.d0,
+        slots=slots,
+        body_radii=np.asarray([r.spec.body_radius for r in scenario.robots]),
+        target_radius=scenario.safety.target_radius,
+        arena=None if scenario.arena is None else scenario.arena.bounds,
+        obstacles=tuple((o.center[0], o.center[1], o.radius) for o in scenario.obstacles),
+    )
+
+
+def _run(scenario: Scenario, world: SimWorld, on_frame: FrameHook | None) -> _Log:
+    """Every frame of ``scenario`` in ``world``: measure, step the agents, step the world."""
+    params = control_params(scenario.control, room=scenario)
+    n_r, steps, dt = len(scenario.robots), frame_count(scenario), 1.0 / scenario.rate
+    times = frame_times(scenario)
+    start = TargetPaths.of(scenario).at(float(times[0])).tolist()  # on the paths, any engine
+    slots = first_frame_slots(params.order, robot_poses(scenario).tolist(), start)
+    agents = _Agents.of(scenario, slots)
+    meter = _meter(scenario, slots)
+    radius = scenario.safety.target_radius
+    target_radii = np.array(
+        [t.radius if t.radius is not None else radius for t in scenario.targets]
+    )
+    radius_column = target_radii.tolist()
+    log = _Log.empty(steps, n_r, len(scenario.targets), bool(scenario.dropouts))
+    previous: Mask = None
+    for k in range(steps):
+        t = float(times[k])
+        poses, targets = log.world(k, world.truth(t))
+        mask = scenario.active_at(t)
+        if log.in_set is not None and mask is not None:
+            log.in_set[k] = mask
+        log.frames.append(meter(poses, targets, target_radii, mask))
+        if on_frame is not None:
+            on_frame(k, t, log.frames[-1])
+        # The step takes Python rows: one conversion per frame, shared by every agent.
+        pose_rows = poses.tolist()
+        target_rows = [[x, y, r] for (x, y), r in zip(targets.tolist(), radius_column, strict=True)]
+        if mask != previous:
+            jump = goal_jump(agents.steps, agents.states, t, pose_rows, target_rows, previous, mask)
+            log.changes.append(Change(k, mask if mask is not None else (True,) * n_r, jump))
+            previous = mask
+        log.results(k, agents.step(t, pose_rows, target_rows, mask), mask)
+        if k == steps - 1:
+            break  # the last frame's commands act on no frame
+        for robot, (v, w) in zip(world.robot_ids, log.commands[k].tolist(), strict=True):
+            world.command(robot, v, w)
+        world.step(dt)
+    return log
+
+
 def evaluate(
     scenario: Scenario, on_frame: FrameHook | None = None, engine: Engine = "kinematic"
 ) -> Evaluation:
@@ -100,161 +273,52 @@ def evaluate(
     frame is measured (progress lines).
 
     ``engine = "pybullet"`` runs the same agents' steps in the physics world
-    (:class:`sim.physics.PhysicsWorld`) instead of the exact unicycle: the robots' poses and
+    (:class:`sim.physics.PybulletEngine`) instead of the exact unicycle: the robots' poses and
     the dynamic targets' positions are the engine's at each frame, and the report counts the
     frames with an engine contact (``physical_contacts``: robot-robot or robot-target;
     ``physical_scene_contacts``: robot-wall or robot-obstacle)."""
-    params = control_params(scenario.control, room=scenario)
-    n_r = len(scenario.robots)
-    steps = frame_count(scenario)
-    dt = 1.0 / scenario.rate
-    bases = [r.spec for r in scenario.robots]
-    radii = [base.body_radius for base in bases]
-    paths = TargetPaths.of(scenario)
-    poses = robot_poses(scenario).copy()
-    times = frame_times(scenario)
-    slots = first_frame_slots(params.order, poses.tolist(), paths.at(float(times[0])).tolist())
-    agents = [robot_step(scenario, k, slots) for k in range(n_r)]
-    states = [PidState() for _ in range(n_r)]
-    # Each agent's stand-off state (fleet.control.standoff), carried as the agent carries it.
-    progress: list[Progress | None] = [None] * n_r
-    # The agents' memory of where each robot was last seen (fleet.control.occlusion): every
-    # frame here has every robot, so it gives no ghost, but it is the robot-agent's path.
-    last_seen = LastSeen(
-        [control_params(scenario.control, base, scenario).v_max for base in bases], radii
-    )
-    reference = reference_positions(n_r, params.d0)
-    safety = scenario.safety
-    # Each target's speed bound for the filters, from its last frames, as every agent's.
-    target_speeds = TargetSpeeds(safety.target_speed_max)
-    meter = FrameMeter(
-        reference if slots is None else reference[list(slots)],
-        params.d,
-        d0=params.d0,
-        slots=slots,
-        body_radii=np.asarray(radii),
-        target_radius=safety.target_radius,
-        arena=None if scenario.arena is None else scenario.arena.bounds,
-        obstacles=tuple((o.center[0], o.center[1], o.radius) for o in scenario.obstacles),
-    )
-    target_radii = np.array(
-        [t.radius if t.radius is not None else safety.target_radius for t in scenario.targets]
-    )
-    radius_column = target_radii.tolist()
-
-    world = None
-    if engine == "pybullet":
-        from sim.physics import PhysicsWorld  # the physics engine only when asked for
-
-        world = PhysicsWorld(scenario)
-    elif engine != "kinematic":
-        raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
-    physical = np.zeros(steps, dtype=bool)
-    scene = np.zeros(steps, dtype=bool)
-    contact_points: list[FloatArray] = []
-
-    robots_log = np.empty((steps, n_r, 3))
-    targets_log = np.empty((steps, len(scenario.targets), 2))
-    commands = np.empty((steps, n_r, 2))
-    active = np.zeros((steps, n_r), dtype=bool)
-    infeasible = np.zeros((steps, n_r), dtype=bool)
-    slack = np.zeros((steps, n_r))
-    goal_distance = np.full((steps, n_r), np.nan)  # m, each agent's |u_i|: NaN when out
-    in_set = np.ones((steps, n_r), dtype=bool) if scenario.dropouts else None
-    internals: list[list[StepResult]] = []
-    frames: list[FrameMetrics] = []
-    changes: list[Change] = []
-    previous: Mask = None
-    for k in range(steps):
-        t = float(times[k])
-        if world is None:
-            targets = paths.at(t)
-        else:  # the contacts of the physics steps that led to this frame
-            targets = world.target_positions()
-            physical[k], scene[k] = world.contacts.physical, world.contacts.scene
-            contact_points.append(world.contacts.xy())
-        robots_log[k] = poses
-        targets_log[k] = targets
-        mask = scenario.active_at(t)
-        if in_set is not None and mask is not None:
-            in_set[k] = mask
-        frames.append(meter(poses, targets, target_radii, mask))
-        if on_frame is not None:
-            on_frame(k, t, frames[-1])
-        # The step takes Python rows: one conversion per frame, shared by every agent.
-        pose_rows = poses.tolist()
-        target_rows = [[x, y, r] for (x, y), r in zip(targets.tolist(), radius_column, strict=True)]
-        if mask != previous:
-            jump = goal_jump(agents, states, t, pose_rows, target_rows, previous, mask)
-            changes.append(Change(k, mask if mask is not None else (True,) * n_r, jump))
-            previous = mask
-        ghosts = last_seen.update(t, pose_rows, None)
-        speeds = target_speeds.update(t, target_rows)
-        results = []
-        for i, agent in enumerate(agents):
-            if mask is not None and not mask[i]:  # out: zero, and a fresh PID when back
-                result, states[i] = idle_result(pose_rows[i]), PidState()
-                progress[i] = None
-            else:
-                result, states[i] = agent(
-                    states[i], t, pose_rows, target_rows, None, mask, ghosts, speeds, progress[i]
-                )
-                progress[i] = result.progress
-                goal_distance[k, i] = math.hypot(*result.u)
-            results.append(result)
-            commands[k, i] = (result.v, result.w)
-            active[k, i] = result.safety_active
-            infeasible[k, i] = result.safety_infeasible
-            slack[k, i] = result.safety_slack
-        internals.append(results)
-        if world is not None:
-            for i, (v, w) in enumerate(commands[k].tolist()):
-                world.command(i, v, w)  # the base's executed command, as below
-            world.step_frame()
-            poses = world.poses()
-            continue
-        poses = np.array(
-            [
-                integrate(Pose(*pose_rows[i]), *bases[i].executed(float(v), float(w)), dt)
-                for i, (v, w) in enumerate(commands[k])
-            ]
-        )
-    if world is not None:
+    world = SimWorld.from_scenario(scenario, engine=engine, lockstep=True)
+    try:
+        log = _run(scenario, world, on_frame)
+    finally:
         world.close()
+    collides = world.engine.collides
+    params = control_params(scenario.control, room=scenario)
+    robot_ids = [r.id for r in scenario.robots]
     record = record_run(
-        frames,
-        commands,
+        log.frames,
+        log.commands,
         scenario.rate,
-        active,
-        infeasible,
-        slack,
-        robots_log[..., :2],
-        goal_distance,
+        log.active,
+        log.infeasible,
+        log.slack,
+        log.robots[..., :2],
+        log.goal_distance,
     )
     report = summarize(
         record,
         scenario=scenario.name,
         method=params.method,
-        robot_ids=[r.id for r in scenario.robots],
+        robot_ids=robot_ids,
         n_t=len(scenario.targets),
         d=params.d,
         duration=scenario.duration,
         gains=dataclasses.asdict(params.gains),
         order=params.order,
         safety=params.safety is not None,
-        reformation=reformations(changes, record, [r.id for r in scenario.robots]),
+        reformation=reformations(log.changes, record, robot_ids),
         engine=engine,
-        physical_contacts=None if world is None else int(physical.sum()),
-        physical_scene_contacts=None if world is None else int(scene.sum()),
+        physical_contacts=int(log.physical.sum()) if collides else None,
+        physical_scene_contacts=int(log.scene.sum()) if collides else None,
     )
     trace = Trace(
-        times,
-        robots_log,
-        targets_log,
-        commands,
-        internals,
-        frames,
-        contacts=None if world is None else contact_points,
-        active=in_set,
+        frame_times(scenario),
+        log.robots,
+        log.targets,
+        log.commands,
+        log.internals,
+        log.frames,
+        contacts=log.contact_points if collides else None,
+        active=log.in_set,
     )
     return Evaluation(report, trace, record)

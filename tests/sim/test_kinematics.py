@@ -14,7 +14,7 @@ from fleet.config.schema import Scenario
 from fleet.control.robots import BURGER, MODELS, WAFFLE, WAFFLE_PI
 from fleet.control.unicycle import Pose, integrate
 from lab.eval.evaluate import evaluate
-from sim.kinematics import Held, SimWorld, applied_command
+from sim.world import Held, SimWorld, applied_command
 
 SCENARIO = """
 name = "kin"

@@ -165,12 +165,14 @@ pose = [0.0, -1.0, 0.0]
 
 
 def test_the_live_world_runs_the_lockstep_worlds_physics_in_other_steps() -> None:
-    from sim.physics import PhysicsSimWorld
+    from sim.physics import PybulletEngine
+    from sim.world import SimWorld
 
     s = scenario(THREE, FAR_TARGET)
     commands = [(0.26, 0.0), (0.1, 1.0), (0.15, -0.8)]
     with PhysicsWorld(s) as lockstep:
-        live = PhysicsSimWorld(s)
+        engine = PybulletEngine(s)  # fleet-sim's: not lockstep
+        live = SimWorld(engine, {r.id: r.spec for r in s.robots})
         try:
             for _ in range(50):
                 for k, (v, w) in enumerate(commands):
@@ -179,7 +181,7 @@ def test_the_live_world_runs_the_lockstep_worlds_physics_in_other_steps() -> Non
                 lockstep.step_frame()
                 for _ in range(4):  # fleet-sim's 4 substeps of 5 ms a frame
                     live.step(0.005)
-            assert live.physics.time == pytest.approx(1.0)  # 250 engine steps, not 200
+            assert engine.physics.time == pytest.approx(1.0)  # 250 engine steps, not 200
             got = np.array([[b.x, b.y, b.yaw] for b in live.bodies()[:3]])
             assert np.allclose(got, lockstep.poses(), atol=2e-3)
             assert live.bodies()[3].id == "t1"

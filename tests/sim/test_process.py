@@ -20,8 +20,8 @@ from fleet.control.unicycle import Pose, integrate
 from fleet.node.zsession import child_args
 from fleet.wire import keys
 from fleet.wire.messages import ENCODING, Command, Frame, encode
-from sim.kinematics import SimWorld
-from sim.process import SimStats, _CommandSink
+from sim.process import CommandSink, SimStats
+from sim.world import SimWorld
 from tests.conftest import Recorder, Spawn, Spawned, wait_until
 
 RATE = 20.0  # Hz
@@ -286,9 +286,9 @@ def test_a_bad_scenario_is_one_line_and_exit_2(
 PRODUCED = 10  # the frame the unit tests' sinks have produced: their commands are not ahead
 
 
-def _sink() -> _CommandSink:
+def _sink() -> CommandSink:
     scenario = decode_scenario(SCENARIO.format(duration=1.0, rate=20.0), "s.toml", [])
-    sink = _CommandSink(SimWorld.from_scenario(scenario, 0.5), threading.Lock(), SimStats())
+    sink = CommandSink(SimWorld.from_scenario(scenario, 0.5), threading.Lock(), SimStats())
     sink.produced(PRODUCED, PRODUCED / 20.0)
     return sink
 
@@ -378,11 +378,11 @@ def _held_v(world: SimWorld, robot: str = "r1") -> float | None:
     return None if held is None else held.v
 
 
-def _world_sink(cmd_timeout: float = 0.5) -> tuple[_CommandSink, SimWorld, SimStats]:
+def _world_sink(cmd_timeout: float = 0.5) -> tuple[CommandSink, SimWorld, SimStats]:
     scenario = decode_scenario(SCENARIO.format(duration=1.0, rate=20.0), "s.toml", [])
     world = SimWorld.from_scenario(scenario, cmd_timeout)
     stats = SimStats()
-    sink = _CommandSink(world, threading.Lock(), stats)
+    sink = CommandSink(world, threading.Lock(), stats)
     sink.produced(PRODUCED, PRODUCED / 20.0)
     return sink, world, stats
 
@@ -451,7 +451,7 @@ def test_a_command_for_the_newest_frame_is_taken_and_one_for_the_next_refused() 
     sink.take(R1, Command(seq=0, stamp=PRODUCED / 20.0, frame_seq=PRODUCED, v=0.1, w=0.0))
     assert _held_v(world) == 0.1
     assert (stats.commands, stats.refused) == (1, 1)
-    before = _CommandSink(world, threading.Lock(), SimStats())  # no frame produced yet
+    before = CommandSink(world, threading.Lock(), SimStats())  # no frame produced yet
     assert before.ahead(_cmd(0))
     assert not before.ahead(_cmd(-1))
 
