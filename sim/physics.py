@@ -1,4 +1,4 @@
-"""The physics world (PyBullet): the same role as :class:`sim.kinematics.SimWorld`, with bodies.
+"""The physics world (PyBullet) and its engine: TurtleBot3 bodies, wheels and contacts.
 
 Robots are TurtleBot3 bodies (:mod:`sim.urdf`) at the scenario's start poses whose two wheel
 joints are velocity-controlled: a command goes through the robot model's base first

@@ -72,29 +72,6 @@ def idle_result(pose: list[float]) -> StepResult:
     return StepResult(0.0, 0.0, (0.0, 0.0), (0.0, 0.0), 0.0, here, here, here, 0.0, _STILL)
 
 
-def goal_jump(
-    agents: list[AgentStep],
-    states: list[PidState],
-    t: float,
-    robots: list[list[float]],
-    targets: list[list[float]],
-    before: Mask,
-    after: Mask,
-) -> float:
-    """The largest distance (m) between a robot's goal under ``before`` and under ``after``,
-    on the same frame, over the robots active in both (0 when none is)."""
-    n = len(agents)
-    old = before if before is not None else (True,) * n
-    new = after if after is not None else (True,) * n
-    jump = 0.0
-    for i, agent in enumerate(agents):
-        if old[i] and new[i]:
-            a = agent(states[i], t, robots, targets, None, before)[0].desired
-            b = agent(states[i], t, robots, targets, None, after)[0].desired
-            jump = max(jump, float(np.hypot(b[0] - a[0], b[1] - a[1])))
-    return jump
-
-
 @dataclass
 class _Agents:
     """Every robot's agent step and what it carries from frame to frame, as the robot-agent
@@ -123,6 +100,27 @@ class _Agents:
             LastSeen(v_max, radii),
             TargetSpeeds(scenario.safety.target_speed_max),
         )
+
+    def goal_jump(
+        self,
+        t: float,
+        robots: list[list[float]],
+        targets: list[list[float]],
+        before: Mask,
+        after: Mask,
+    ) -> float:
+        """The largest distance (m) between a robot's goal under ``before`` and under
+        ``after``, on the same frame, over the robots active in both (0 when none is)."""
+        n = len(self.steps)
+        old = before if before is not None else (True,) * n
+        new = after if after is not None else (True,) * n
+        jump = 0.0
+        for i, agent in enumerate(self.steps):
+            if old[i] and new[i]:
+                a = agent(self.states[i], t, robots, targets, None, before)[0].desired
+                b = agent(self.states[i], t, robots, targets, None, after)[0].desired
+                jump = max(jump, float(np.hypot(b[0] - a[0], b[1] - a[1])))
+        return jump
 
     def step(
         self, t: float, pose_rows: list[list[float]], target_rows: list[list[float]], mask: Mask
@@ -254,7 +252,7 @@ def _run(scenario: Scenario, world: SimWorld, on_frame: FrameHook | None) -> _Lo
         pose_rows = poses.tolist()
         target_rows = [[x, y, r] for (x, y), r in zip(targets.tolist(), radius_column, strict=True)]
         if mask != previous:
-            jump = goal_jump(agents.steps, agents.states, t, pose_rows, target_rows, previous, mask)
+            jump = agents.goal_jump(t, pose_rows, target_rows, previous, mask)
             log.changes.append(Change(k, mask if mask is not None else (True,) * n_r, jump))
             previous = mask
         log.results(k, agents.step(t, pose_rows, target_rows, mask), mask)
