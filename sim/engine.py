@@ -15,14 +15,12 @@ from dataclasses import dataclass, field
 from typing import Literal, NamedTuple, Protocol
 
 import numpy as np
-from numpy.typing import NDArray
 
 from fleet.config.paths import TargetPaths
 from fleet.config.schema import Scenario
+from fleet.control.types import FloatArray
 from fleet.control.unicycle import Pose
 from fleet.wire.messages import Body
-
-FloatArray = NDArray[np.float64]
 
 EngineName = Literal["kinematic", "pybullet", "none"]
 ENGINES: tuple[EngineName, ...] = ("kinematic", "pybullet", "none")

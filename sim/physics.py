@@ -38,10 +38,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from fleet.config.paths import TargetPaths
 from fleet.config.schema import Scenario
+from fleet.control.types import FloatArray
 from fleet.control.unicycle import Pose
 from sim.engine import Contact, Drive, FrameContacts, Truth, check_dt
 from sim.urdf import GEOMETRIES, MOTORS, WHEEL_JOINTS, wheel_speeds, write_urdf
@@ -69,8 +69,6 @@ def _stdout_silenced() -> Iterator[None]:
 with _stdout_silenced():
     import pybullet
     from pybullet_utils import bullet_client
-
-FloatArray = NDArray[np.float64]
 
 PHYSICS_HZ = 240.0  # the default physics rate: the step is at most 1/240 s
 WHEEL_FRICTION = 0.8  # rubber tyre on a hard floor (dry rubber on concrete 0.6-0.85)

@@ -34,6 +34,7 @@ from fleet.control.params import control_params
 from fleet.control.pid import PidState, PidTerms
 from fleet.control.standoff import Progress
 from fleet.control.target_speed import TargetSpeeds
+from fleet.control.types import FloatArray
 from lab.eval.metrics import (
     Change,
     FrameMeter,
@@ -47,8 +48,6 @@ from lab.eval.metrics import (
 from lab.eval.trace import Trace
 from sim.engine import EngineName, Truth
 from sim.world import SimWorld
-
-FloatArray = NDArray[np.float64]
 
 
 class Evaluation(NamedTuple):
