@@ -52,9 +52,10 @@ class KinematicEngine:
                 self._runs.pop(robot, None)
                 continue
             run = self._runs.get(robot)
-            if run is None or run[1:3] != (drive, dt):
-                run = (pose, drive, dt, 0)
-            start, n = run[0], run[3] + 1
+            if run is None or run[1] != drive or run[2] != dt:
+                start, n = pose, 1
+            else:
+                start, n = run[0], run[3] + 1
             # n * dt: exact for n a power of two (the default 4 substeps per frame)
             self._poses[robot] = integrate(start, drive.v, drive.w, n * dt)
             self._runs[robot] = (start, drive, dt, n)

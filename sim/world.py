@@ -91,6 +91,7 @@ class SimWorld:
         self.scene_steps = 0  # steps with a robot-wall or robot-obstacle engine contact
         self._held: dict[str, Held] = {}
         self._since: dict[str, float] = {}  # robot -> when it began to run the held command
+        self._drives: dict[str, tuple[Held, Drive]] = {}  # robot -> its held command's drive
         self._truth = engine.truth()
 
     @classmethod
@@ -162,9 +163,17 @@ class SimWorld:
         drives: dict[str, Drive] = {}
         for robot, model in self.models.items():
             held = self._live(robot, now)
-            if held is not None:
-                v, w = applied_command(held, now, model, self.cmd_timeout)
-                drives[robot] = Drive(v, w, self._since[robot])
+            if held is None:
+                continue
+            known = self._drives.get(robot)
+            if known is None or known[0] is not held:  # what the base runs changes only
+                # with the held command (applied_command's timeout is _live's, above)
+                known = (
+                    held,
+                    Drive(*applied_command(held, now, model, self.cmd_timeout), self._since[robot]),
+                )
+                self._drives[robot] = known
+            drives[robot] = known[1]
         truth = self._truth = self.engine.step(drives, dt)
         if truth.contacts is not None:
             self.physical_steps += truth.contacts.physical
