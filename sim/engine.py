@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Literal, NamedTuple, Protocol
+from typing import Literal, NamedTuple, Protocol, TypeVar
 
 import numpy as np
 
@@ -150,38 +150,54 @@ def check_dt(dt: float) -> None:
         raise ValueError(f"dt must be finite and > 0, got {dt!r}")
 
 
-class NoneEngine:
+_E = TypeVar("_E", bound="PathEngine")
+
+
+class PathEngine:
+    """What the kinematic and the none engines share: robot poses by id that the engine keeps
+    itself, targets on their paths, nothing that collides."""
+
+    name: str  # each engine's, in ENGINES
+    collides = False
+
+    def __init__(self, robots: Sequence[tuple[str, Pose]], paths: TargetPaths) -> None:
+        self.robot_ids: tuple[str, ...] = tuple(robot for robot, _ in robots)
+        self._poses: dict[str, Pose] = {robot: Pose(*pose) for robot, pose in robots}
+        self._paths = paths
+        self._time = 0.0
+
+    @classmethod
+    def from_scenario(cls: type[_E], s: Scenario) -> _E:
+        """The robots at their initial poses, at t = 0."""
+        return cls([(r.id, Pose(*r.pose)) for r in s.robots], TargetPaths.of(s))
+
+    @property
+    def time(self) -> float:
+        """Simulation time, s."""
+        return self._time
+
+    def truth(self, t: float | None = None) -> Truth:
+        """The robots' poses now; the targets on their paths at ``t`` (default: now)."""
+        at = self._time if t is None else t
+        return Truth(at, dict(self._poses), self._paths.ids, self._paths.at(at))
+
+    def close(self) -> None:
+        pass
+
+
+class NoneEngine(PathEngine):
     """The trivial engine, for tests (Crazyswarm2's ``none`` backend): robots stay at their
     start poses whatever they are commanded, targets follow their paths, nothing collides.
     :attr:`last` holds the commands of the last step, as the engine was given them."""
 
     name = "none"
-    collides = False
 
     def __init__(self, robots: Sequence[tuple[str, Pose]], paths: TargetPaths) -> None:
-        self.robot_ids: tuple[str, ...] = tuple(robot for robot, _ in robots)
-        self._poses = {robot: Pose(*pose) for robot, pose in robots}
-        self._paths = paths
-        self._time = 0.0
+        super().__init__(robots, paths)
         self.last: dict[str, Drive] = {}
-
-    @classmethod
-    def from_scenario(cls, s: Scenario) -> NoneEngine:
-        return cls([(r.id, Pose(*r.pose)) for r in s.robots], TargetPaths.of(s))
-
-    @property
-    def time(self) -> float:
-        return self._time
 
     def step(self, commands: Mapping[str, Drive], dt: float) -> Truth:
         check_dt(dt)
         self.last = {robot: d for robot, d in commands.items() if robot in self._poses}
         self._time = self._time + dt
         return self.truth()
-
-    def truth(self, t: float | None = None) -> Truth:
-        at = self._time if t is None else t
-        return Truth(at, dict(self._poses), self._paths.ids, self._paths.at(at))
-
-    def close(self) -> None:
-        pass

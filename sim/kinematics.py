@@ -13,34 +13,19 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 from fleet.config.paths import TargetPaths
-from fleet.config.schema import Scenario
 from fleet.control.unicycle import Pose, integrate
-from sim.engine import Drive, Truth, check_dt
+from sim.engine import Drive, PathEngine, Truth, check_dt
 
 
-class KinematicEngine:
+class KinematicEngine(PathEngine):
     """Robot poses by id and the targets' paths, at one simulation time. Not thread-safe."""
 
     name = "kinematic"
-    collides = False
 
     def __init__(self, robots: Sequence[tuple[str, Pose]], paths: TargetPaths) -> None:
-        self.robot_ids: tuple[str, ...] = tuple(robot for robot, _ in robots)
-        self._poses: dict[str, Pose] = {robot: Pose(*pose) for robot, pose in robots}
+        super().__init__(robots, paths)
         # robot -> (pose where its current run began, the run's Drive and step dt, steps so far)
         self._runs: dict[str, tuple[Pose, Drive, float, int]] = {}
-        self._paths = paths
-        self._time = 0.0
-
-    @classmethod
-    def from_scenario(cls, s: Scenario) -> KinematicEngine:
-        """The robots at their initial poses, at t = 0."""
-        return cls([(r.id, Pose(*r.pose)) for r in s.robots], TargetPaths.of(s))
-
-    @property
-    def time(self) -> float:
-        """Simulation time, s."""
-        return self._time
 
     def step(self, commands: Mapping[str, Drive], dt: float) -> Truth:
         """Advance ``dt`` s: every robot in ``commands`` runs its drive (a zero one too, as the
@@ -61,11 +46,3 @@ class KinematicEngine:
             self._runs[robot] = (start, drive, dt, n)
         self._time = self._time + dt
         return self.truth()
-
-    def truth(self, t: float | None = None) -> Truth:
-        """The robots' poses now; the targets on their paths at ``t`` (default: now)."""
-        at = self._time if t is None else t
-        return Truth(at, dict(self._poses), self._paths.ids, self._paths.at(at))
-
-    def close(self) -> None:
-        pass
