@@ -59,9 +59,7 @@ def violations(edges: list[Edge]) -> list[str]:
 # compare exactly, so a fixed one left here fails as surely as a new one).
 STILL_TO_GO_LAYERS: list[str] = []
 STILL_TO_GO_CIRCLES: list[list[str]] = []
-STILL_TO_GO_PRIVATE = [
-    "lab.bench.timing:44 _CommandSink from sim.process",
-]
+STILL_TO_GO_PRIVATE: list[str] = []
 
 
 @pytest.fixture(scope="module")
