@@ -3,12 +3,13 @@
 #   make run    set up, then the main job: fleet eval on the paper's scenarios, then the live
 #               fleet (router, sim, bridge, one agent per robot) on paper-test5
 #   make test   set up, then run the whole test suite (ruff, mypy --strict, pytest)
+#   make test-fast   the quick inner loop: pytest -m "not live" (no processes started)
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup run test lint bench mutants clean
+.PHONY: setup run test test-fast lint bench mutants clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -30,8 +31,16 @@ lint: $(STAMP)
 	$(BIN)/mypy                      # as Python 3.10 (pyproject): no newer stdlib API
 	$(BIN)/mypy --python-version 3.12  # where the zenoh stubs' typing.Self keeps its type
 
+# pytest-xdist: WORKERS workers, each test file with a fixture wider than a test's (a fleet
+# started once for the file) whole on one worker (tests/conftest.py: xdist_group).
+WORKERS ?= 2
+XDIST   := -n $(WORKERS) --dist loadgroup
+
 test: lint
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q $(XDIST)
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q $(XDIST) -m "not live"
 
 bench: $(STAMP)
 	$(BIN)/fleet bench control

@@ -203,15 +203,37 @@ _REPORTS = pytest.StashKey[dict[str, pytest.TestReport]]()
 
 
 _STARTS_PROCESSES = frozenset({"spawn", "procs"})
+# pytest-xdist (`make test`: -n 2 --dist loadgroup) runs a module-, package- or session-scoped
+# fixture once per worker that needs it: a fleet started for a module, the paper's scenarios
+# run once, three venvs built. So each test that uses one of a file's own goes in its file's
+# group, which one worker runs whole; the shared router is per worker, and cheap.
+_PER_WORKER = frozenset({"zenoh_router"})
+
+
+def xdist_group(item: pytest.Item) -> str | None:
+    """The group pytest-xdist runs ``item`` in (on one worker, one test after another): its
+    file's, if it uses a wider-scoped fixture (see above); else None, any worker."""
+    info = getattr(item, "_fixtureinfo", None)
+    if info is None:
+        return None
+    for name, defs in info.name2fixturedefs.items():
+        ours = [d for d in defs if d.baseid]  # a plugin's (tmp_path_factory) has none
+        if name not in _PER_WORKER and any(d.scope != "function" for d in ours):
+            return item.path.relative_to(ROOT).as_posix()
+    return None
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Mark ``live`` every test that starts processes, so the mark cannot be forgotten."""
+    """Mark ``live`` every test that starts processes, so the mark cannot be forgotten; put in
+    its xdist group every test that has one (:func:`xdist_group`) and names none itself."""
     live_dir = ROOT / "tests" / "live"
     for item in items:
         fixtures = set(getattr(item, "fixturenames", ()))
         if fixtures & _STARTS_PROCESSES or live_dir in item.path.parents:
             item.add_marker(pytest.mark.live)
+        group = xdist_group(item)
+        if group is not None and item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group(group))
 
 
 @pytest.hookimpl(wrapper=True)

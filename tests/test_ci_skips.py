@@ -3,7 +3,7 @@ suite uses fails with its reason (``tests/conftest.py``: :func:`fail_skip_under_
 each stays a skip. Checked on a scratch suite run by a real pytest with this repository's hooks,
 one test per kind: ``pytest.skip`` in a test and in a fixture, a ``skipif`` mark, ``importorskip``
 in a test and at a module's top (a collection error then); a passing test and an xfail are the
-controls that the hooks leave alone.
+controls that the hooks leave alone. The same holds in pytest-xdist's workers (``make test``).
 """
 
 from __future__ import annotations
@@ -54,9 +54,12 @@ ARGS = ("--continue-on-collection-errors",)
 CONFTEST = "from tests.conftest import pytest_make_collect_report, pytest_runtest_makereport\n"
 
 
-def _run(suite: Path, required: str | None) -> tuple[dict[str, int], str]:
+def _run(
+    suite: Path, required: str | None, workers: tuple[str, ...] = ()
+) -> tuple[dict[str, int], str]:
     """The scratch suite's outcome counts (pytest's closing line) and its whole output, with
-    ``FLEET_REQUIRE_NETNS`` set to ``required`` (None: unset)."""
+    ``FLEET_REQUIRE_NETNS`` set to ``required`` (None: unset), and pytest's ``workers`` flags
+    (``-n 2``: in two pytest-xdist workers)."""
     # COLUMNS: pytest cuts the short summary's lines to the terminal's width, which differs
     # between a terminal, this machine's runner and CI; wide enough, each line is whole.
     environ = {k: v for k, v in os.environ.items() if k != REQUIRE} | {
@@ -66,7 +69,18 @@ def _run(suite: Path, required: str | None) -> tuple[dict[str, int], str]:
     if required is not None:
         environ[REQUIRE] = required
     done = subprocess.run(
-        [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-rA", "-q", *ARGS, str(suite)],
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-p",
+            "no:cacheprovider",
+            "-rA",
+            "-q",
+            *ARGS,
+            *workers,
+            str(suite),
+        ],
         cwd=suite,
         env=environ,
         capture_output=True,
@@ -87,8 +101,11 @@ def suite(tmp_path: Path) -> Path:
     return tmp_path
 
 
-def test_every_kind_of_skip_fails_under_ci_with_its_reason(suite: Path) -> None:
-    counts, out = _run(suite, "1")
+@pytest.mark.parametrize("workers", [(), ("-n", "2")], ids=["serial", "xdist"])
+def test_every_kind_of_skip_fails_under_ci_with_its_reason(
+    suite: Path, workers: tuple[str, ...]
+) -> None:
+    counts, out = _run(suite, "1", workers)
     # a skip in a test's setup (a fixture, a mark) or at collection fails as an error
     assert counts == {"passed": 1, "failed": 2, "errors": 3, "xfailed": 1}, out
     assert "skipped" not in counts, out

@@ -47,11 +47,55 @@ from lab.bench.children import open_when_up
 from lab.bench.pingpong import echo_keys
 from lab.live import up
 
+# Under pytest-xdist each worker (PYTEST_XDIST_WORKER=gwN) draws its ports from a block of its
+# own below the kernel's ephemeral range (32768 and up on Linux): the kernel's choice of a free
+# port (bind to port 0, then close) races between workers, and with any outgoing connection,
+# which may take it as its own ephemeral port before the router binds it.
+_WORKER_PORTS = range(20000, 32000)
+_BLOCK = 1000
+_drawing = threading.Lock()
+_last: int | None = None  # the port this process drew last from its worker's block
+
+
+def _worker_block(worker: str) -> range | None:
+    """The ports of xdist worker ``worker`` (``gw0``, ``gw1``, ...); None outside xdist."""
+    if not (worker.startswith("gw") and worker[2:].isdigit()):
+        return None
+    blocks = len(_WORKER_PORTS) // _BLOCK
+    start = _WORKER_PORTS.start + (int(worker[2:]) % blocks) * _BLOCK
+    return range(start, start + _BLOCK)
+
+
+def _bindable(port: int) -> bool:
+    with socket.socket() as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+        return True
+
 
 def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+    """A loopback TCP port that nothing holds now, for a router (or a fake server) to listen on.
+
+    Outside pytest-xdist, the kernel's choice. Under it, the next port of this worker's block
+    that binds, in turn from a start set by this process's id (a bench that a test starts is a
+    process of the same worker: it starts elsewhere in the block), so that a process draws no
+    port twice until its block wraps."""
+    global _last
+    block = _worker_block(os.environ.get("PYTEST_XDIST_WORKER", ""))
+    if block is None:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            return int(s.getsockname()[1])
+    with _drawing:
+        first = (os.getpid() * 7919) if _last is None else (_last - block.start + 1)
+        for k in range(len(block)):
+            port = block[(first + k) % len(block)]
+            if _bindable(port):
+                _last = port
+                return port
+    raise RuntimeError(f"no free port in {block.start}-{block.stop - 1} (xdist worker block)")
 
 
 def _frame_payload(bodies: int) -> bytes:

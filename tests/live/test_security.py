@@ -187,7 +187,10 @@ def _copy(source: Path, target: Path, port: int, edit: dict[str, object]) -> Pat
 
 def _start_router(procs: Processes, directory: Path, port: int) -> Router:
     endpoint = f"tls/127.0.0.1:{port}"
-    procs.start("-m", "fleet", "router", "--tls", str(directory), "--listen", endpoint)
+    procs.start(
+        "-m", "fleet", "router", "--tls", str(directory), "--listen", endpoint,
+        "--no-multicast-scouting",  # DIR/router.json5 leaves it on: off beside other tests
+    )  # fmt: skip
     return Router(directory, endpoint)
 
 
