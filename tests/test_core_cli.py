@@ -19,7 +19,7 @@ import pytest
 from fleet.node import exits
 from fleet.node.extras import EXTRA_OF
 from lab.bench.transport import free_port
-from lab.cli import ENGINES, RRD_NAME
+from lab.cli import ENGINES, HELP_ELSEWHERE, RRD_NAME
 from tests.conftest import ROOT
 
 _CORE = """
@@ -105,6 +105,26 @@ def test_the_parsers_constants_are_the_modules() -> None:
     from lab.live.up import RRD_NAME as UP_RRD_NAME
 
     assert (ENGINES, RRD_NAME) == (EVAL_ENGINES, UP_RRD_NAME)
+
+
+def test_the_help_lines_lab_cli_spells_are_the_modules() -> None:
+    """lab.cli spells these so that ``fleet --help`` imports neither zenoh nor the registry."""
+    from lab.live import check_rig, estop, status
+
+    assert HELP_ELSEWHERE == {**estop.HELP, "status": status.HELP, "check-rig": check_rig.HELP}
+
+
+def test_importing_lab_cli_imports_no_command_s_modules() -> None:
+    """``import lab.cli`` builds no command's flags: no zenoh, msgspec, config or live module
+    (each subcommand's modules come when it is parsed or runs)."""
+    script = "import sys, lab.cli; print(' '.join(sorted(sys.modules)))"
+    run = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, cwd=ROOT, timeout=60
+    )
+    loaded = run.stdout.split()
+    assert "lab.cli" in loaded, run.stdout + run.stderr
+    heavy = ("zenoh", "msgspec", "numpy", "fleet.config", "fleet.node.zsession", "lab.live")
+    assert [m for m in loaded if m.startswith(heavy)] == []
 
 
 def test_scenarios_random_runs_on_the_core(tmp_path: Path) -> None:

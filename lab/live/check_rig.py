@@ -211,16 +211,23 @@ def main(
             return exits.INTERRUPTED
 
 
+HELP = "check a rig's axes against the live mocap: push +x, push +y, turn ccw"
+"""Its line in ``fleet --help`` (lab.cli spells it too; tests/test_core_cli.py)."""
+
+
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """``fleet check-rig``'s arguments, on the ``fleet`` command's subparsers."""
-    p = sub.add_parser(
-        NAME,
-        help="check a rig's axes against the live mocap: push +x, push +y, turn ccw",
-        description="Stream one body from the rig's [source] (no bridge, no Zenoh) and guide "
+    add_args(sub.add_parser(NAME, help=HELP))
+
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    """``fleet check-rig``'s description and flags, on ``p``."""
+    p.description = (
+        "Stream one body from the rig's [source] (no bridge, no Zenoh) and guide "
         "three motions: push the body along the lab's +x, then +y (0.3 m or more each), then "
         "turn it counter-clockwise (45 deg or more). Reports each axis sign, the handedness, "
         "the heading sign and where the body stands; exit 0 when the rig agrees, 1 with the "
-        "one line of what to fix. See docs/rig-file.md.",
+        "one line of what to fix. See docs/rig-file.md."
     )
     p.add_argument("rig", metavar="RIG", help="the rig file (TOML) with a [source]")
     p.add_argument(

@@ -334,18 +334,25 @@ def run(args: argparse.Namespace) -> int:
     return exits.OK if outcome.ok() else exits.FAILURE
 
 
+HELP = {"stop": "e-stop robots (latched until fleet go)", "go": "arm robots (release)"}
+"""Each command's line in ``fleet --help`` (lab.cli spells them too: tests/test_core_cli.py)."""
+
+
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str) -> None:
     """``fleet stop`` (``name`` "stop") or ``fleet go``, as a subcommand of ``sub``."""
+    add_args(sub.add_parser(name, help=HELP[name]), name)
+
+
+def add_args(p: argparse.ArgumentParser, name: str) -> None:
+    """``fleet stop``'s (``name`` "stop") or ``fleet go``'s description and flags, on ``p``."""
     engaged = name == "stop"
-    p = sub.add_parser(
-        name,
-        help="e-stop robots (latched until fleet go)" if engaged else "arm robots (release)",
-        description="Send an EStop on fleet/NAME/estop and wait for each robot of the team "
+    p.description = (
+        "Send an EStop on fleet/NAME/estop and wait for each robot of the team "
         "(or each --robot) to confirm it; exit 0 when all did, 1 naming each that did not and "
         "why: not in the team, its guard silent (a stop stays latched at the router for it), "
         "or no such fleet heard. A client of the router it is pointed at, with no multicast "
         "scouting: without --connect, the --team file's router, else the router of a fleet up "
-        f"on this machine ({DEFAULT_ROUTER}).",
+        f"on this machine ({DEFAULT_ROUTER})."
     )
     p.add_argument(
         "--robot",

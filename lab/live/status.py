@@ -170,18 +170,27 @@ def run(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
     return exits.OK
 
 
+HELP = (
+    "one screen of a live fleet: each robot's agent, guard, e-stop, mocap, formation, "
+    "command, latency and fleet file; the bridge, sim and recorder"
+)
+"""Its line in ``fleet --help`` (lab.cli spells it too; tests/test_core_cli.py)."""
+
+
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """``fleet status``, as a subcommand of ``sub``."""
-    p = sub.add_parser(
-        "status",
-        help="one screen of a live fleet: each robot's agent, guard, e-stop, mocap, formation, "
-        "command, latency and fleet file; the bridge, sim and recorder",
-        description="Listen to the fleet for --wait s and print one line per robot (! marks one "
+    add_args(sub.add_parser("status", help=HELP))
+
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    """``fleet status``'s description and flags, on ``p``."""
+    p.description = (
+        "Listen to the fleet for --wait s and print one line per robot (! marks one "
         "flagged, the reasons last) and one per process; exit 0 when nothing is flagged, 1 when "
         "something is. With --watch, redraw every --interval s until Ctrl-C. Joins as the "
         "operator (its --tls files). Without --connect, a client (no multicast scouting) of the "
         "--team file's router, else of the router of a fleet up on this machine "
-        f"({DEFAULT_ROUTER}). The fleet is --fleet, else the --team fleet file's name.",
+        f"({DEFAULT_ROUTER}). The fleet is --fleet, else the --team fleet file's name."
     )
     p.add_argument("--watch", action="store_true", help="redraw until Ctrl-C")
     p.add_argument(
