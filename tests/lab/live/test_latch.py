@@ -268,8 +268,10 @@ def test_the_holder_answers_each_fleet_asked_for_without_counting_a_beat(
         every = list(local.get(keys.ALL_LATCHES, timeout=2.0))
     answers = [decoder.decode(r.ok.payload.to_bytes()) for r in one if r.ok is not None]
     assert [(a.fleet, [e.seq for e in a.stops], a.seq) for a in answers] == [("a", [5], 0)]
-    assert str(one[0].ok.key_expr) == keys.latch("a")
-    assert str(one[0].ok.encoding).startswith("application/msgpack")
+    first = one[0].ok
+    assert first is not None
+    assert str(first.key_expr) == keys.latch("a")
+    assert str(first.encoding).startswith("application/msgpack")
     fleets = sorted(decoder.decode(r.ok.payload.to_bytes()).fleet for r in every if r.ok)
     assert fleets == ["a", "b"]
 
