@@ -276,17 +276,31 @@ def _band(
     speeds: list[float] | None = None
     ghosts: list[Ghost] = []
     params = p0
-    if kind == "wall":
-        # A wall across x: the largest x-component of a look-ahead velocity within the box is
-        # at (v_max, -w_max) for this heading, V cos th + lk W sin th; the wall's bound is
-        # a . u <= gamma room, with room the look-ahead point's distance to it less R + m + lk.
-        room = (V * c + lk * W * s) / g + offset
-        params = SafetyParams(arena=(-9.0, px + room + R + m + lk, -9.0, 9.0))
+    if kind.startswith("wall"):
+        # A wall with outward normal n: the largest n-component of a look-ahead velocity
+        # u = v e + lk w e' within the box (e the heading, e' its left) is V |n.e| + lk W |n.e'|,
+        # at v = V sign(n.e), w = W sign(n.e'); the wall's bound is n . u <= gamma room, with
+        # room the look-ahead point's distance to it less R + m + lk.
+        nx, ny = {"+x": (1.0, 0.0), "-x": (-1.0, 0.0), "+y": (0.0, 1.0), "-y": (0.0, -1.0)}[
+            kind[5:]
+        ]
+        along, left = nx * c + ny * s, -nx * s + ny * c
+        room = (V * abs(along) + lk * W * abs(left)) / g + offset
+        if offset > 0.0:  # beyond: farther than the fastest look-ahead speed can reach
+            room = reach / g + offset
+        reach_n = room + R + m + lk  # from the look-ahead point to the wall
+        x_min, x_max, y_min, y_max = -9.0, 9.0, -9.0, 9.0
+        if nx:
+            x_min, x_max = (x_min, px + reach_n) if nx > 0 else (px - reach_n, x_max)
+        else:
+            y_min, y_max = (y_min, py + reach_n) if ny > 0 else (py - reach_n, y_max)
+        params = SafetyParams(arena=(x_min, x_max, y_min, y_max))
 
         def wall(u: tuple[float, float]) -> float:
-            return u[0] - g * room
+            return nx * u[0] + ny * u[1] - g * room
 
-        return Band(robots, radii, targets, speeds, ghosts, params), (V, -W), wall
+        command = (math.copysign(V, along), math.copysign(W, left))
+        return Band(robots, radii, targets, speeds, ghosts, params), command, wall
     if kind.startswith("robot"):
         other = BURGER.body_radius if kind == "robot burger" else R
         contact = R + other + m + 2 * lk
@@ -339,7 +353,10 @@ def _band(
         "target of its own speed",
         "ghost",
         "obstacle",
-        "wall",
+        "wall +x",
+        "wall -x",
+        "wall +y",
+        "wall -y",
     ],
 )
 def test_a_body_just_within_reach_of_the_fastest_command_is_kept_and_met(kind: str) -> None:
@@ -353,11 +370,23 @@ def test_a_body_just_within_reach_of_the_fastest_command_is_kept_and_met(kind: s
     assert out.active
     assert not out.infeasible
     u = (c * out.v - lk * s * out.w, s * out.v + lk * c * out.w)
-    assert excess(u) <= 1e-9
+    # On its bound: the one constraint the command crosses is met, and no more than met (the
+    # nearest point of a convex set to a point outside one of its half-planes is on its line).
+    assert excess(u) == pytest.approx(0.0, abs=1e-9)
 
 
 @pytest.mark.parametrize(
-    "kind", ["robot", "target", "target of its own radius", "obstacle", "wall"]
+    "kind",
+    [
+        "robot",
+        "target",
+        "target of its own radius",
+        "obstacle",
+        "wall +x",
+        "wall -x",
+        "wall +y",
+        "wall -y",
+    ],
 )
 def test_a_body_just_beyond_reach_of_every_command_is_left_out(kind: str) -> None:
     # 3 mm farther out no command within the limits reaches the bound: the constraint is left
