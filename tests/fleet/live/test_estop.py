@@ -300,6 +300,37 @@ def test_a_round_that_heard_only_tokens_does_not_wait_longer() -> None:
     assert set(session.timeouts) == {ROUND}
 
 
+class _Failed:
+    """A reply that is an error (a guard's queryable that failed): no ``ok``."""
+
+    ok = None
+
+
+class _NoTokens(_SlowReplies):
+    """Guards r1 and r2 whose states answer at once, each after an error reply and an answer
+    that is no guard state, and that hold no token (an older guard)."""
+
+    def liveliness(self) -> _NoTokens:
+        return _Silent()  # type: ignore[return-value]
+
+    def get(self, key: str, timeout: float) -> list[_Reply]:
+        self.timeouts.append(timeout)
+        bad = _Reply(keys.guard(self.fleet, "r9"), b"\xc1")
+        return [_Failed(), bad, *_SlowFleet.get(self, key, timeout)]  # type: ignore[list-item]
+
+
+class _Silent:
+    def get(self, key: str, timeout: float) -> list[_Reply]:
+        return []
+
+
+def test_error_and_undecodable_answers_are_skipped_and_the_rest_read() -> None:
+    session = _NoTokens("f")
+    outcome = send(session, "f", make_estop(True), timeout=3.0)  # type: ignore[arg-type]
+    assert (outcome.targets, outcome.confirmed()) == (["r1", "r2"], ["r1", "r2"])
+    assert set(session.timeouts) == {ROUND}  # the states were replies: no longer waits
+
+
 class _LateFleet(_SlowFleet):
     """Guards r1 and r2 that a just-opened session hears of only from the 6th round on."""
 
@@ -559,7 +590,9 @@ def test_a_stop_for_the_team_is_confirmed_by_each_guard_of_it(
 ) -> None:
     with _guards(local, fleet_name, ["r1", "r2"]) as guards:
         stop = make_estop(True, (), "hands off")
+        start = time.monotonic()
         outcome = send(local, fleet_name, stop, timeout=5.0, team=["r1", "r2"], where="here")
+        took = time.monotonic() - start
     assert (outcome.targets, outcome.confirmed(), outcome.ok()) == (
         ["r1", "r2"],
         ["r1", "r2"],
@@ -572,6 +605,8 @@ def test_a_stop_for_the_team_is_confirmed_by_each_guard_of_it(
     )
     assert (outcome.fleet, outcome.where, outcome.estop) == (fleet_name, "here", stop)
     assert {r: g.state.why for r, g in guards.items()} == {"r1": "hands off", "r2": "hands off"}
+    # done as soon as the team confirmed: the SETTLE s of a team unknown are not waited
+    assert took < SETTLE, took
     assert all(g.heard[0] == stop for g in guards.values())  # the message put, as it was made
     assert guards["r1"].encodings[0] == str(zenoh.Encoding(ENCODING))
     assert outcome.lines() == [
