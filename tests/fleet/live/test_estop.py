@@ -331,6 +331,27 @@ def test_error_and_undecodable_answers_are_skipped_and_the_rest_read() -> None:
     assert set(session.timeouts) == {ROUND}  # the states were replies: no longer waits
 
 
+class _Deaf(_SlowReplies):
+    """No guard ever answers; each query takes 10 ms."""
+
+    def get(self, key: str, timeout: float) -> list[_Reply]:
+        self.timeouts.append(timeout)
+        time.sleep(0.01)
+        return []
+
+
+def test_the_queries_wait_no_longer_than_the_time_left() -> None:
+    session = _Deaf("f")
+    start = time.monotonic()
+    outcome = send(session, "f", make_estop(True), timeout=0.3)  # type: ignore[arg-type]
+    took = time.monotonic() - start
+    assert (outcome.heard, outcome.targets) == (False, [])
+    assert session.timeouts[:4] == [0.1, 0.1, 0.2, 0.2]  # doubled: nothing heard
+    assert max(session.timeouts) <= 0.3  # then the time left, never the doubled 0.4
+    assert min(session.timeouts[4:]) == ROUND  # a round at least, at the end
+    assert 0.3 <= took < 3.0, took
+
+
 class _LateFleet(_SlowFleet):
     """Guards r1 and r2 that a just-opened session hears of only from the 6th round on."""
 
