@@ -19,7 +19,10 @@ half_planes = st.lists(st.tuples(num, num, num), min_size=1, max_size=12)
 
 
 def _quadprog(u0: tuple[float, float], cons: list[HalfPlane]) -> np.ndarray | None:
-    """min 1/2 |u|^2 - u0 . u subject to -A u >= -b, as quadprog states it."""
+    """min 1/2 |u|^2 - u0 . u subject to -A u >= -b, as quadprog states it. Each constraint once:
+    quadprog can cycle for ever on a repeated row (a CI run hung on two copies of one line), and
+    the repeat leaves the set the same."""
+    cons = list(dict.fromkeys(cons))
     a = np.array([[ax, ay] for ax, ay, _ in cons])
     b = np.array([c for _, _, c in cons])
     try:
