@@ -540,6 +540,9 @@ def _oracle(scene: Scene) -> tuple[list[HalfPlane], list[HalfPlane], list[float]
 
 
 def _quadprog(u0: tuple[float, float], cons: list[HalfPlane]) -> tuple[float, float] | None:
+    """quadprog's nearest point, each constraint once: a repeated row can make it cycle for ever
+    (tests/fleet/control/test_qp.py)."""
+    cons = list(dict.fromkeys(cons))
     a = np.array([[ax, ay] for ax, ay, _ in cons])
     b = np.array([c for _, _, c in cons])
     try:
