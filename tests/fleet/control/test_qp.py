@@ -375,3 +375,30 @@ def test_a_zero_normal_soft_constraint_anywhere_leaves_the_others_counted(at: in
     assert sigma == pytest.approx(lp.fun, abs=1e-9)
     for ax, ay, b in pair:
         assert ax * x + ay * y <= b + math.hypot(ax, ay) * sigma + 1e-8
+
+
+def test_three_soft_constraints_that_meet_inside_the_limits_give_way_equally_there() -> None:
+    # Three unit normals 120 degrees apart, each asking u to lie 0.05 beyond c = (0.05, 0.02)
+    # on its side: no u meets all three, and the least largest violation, 0.05, is at c
+    # itself, inside the actuator box and on none of its lines (HiGHS agrees).
+    c = (0.05, 0.02)
+    soft: list[HalfPlane] = []
+    for deg in (90.0, 210.0, 330.0):
+        nx, ny = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+        soft.append((nx, ny, nx * c[0] + ny * c[1] - 0.05))
+    hard = _box(0.0, 0.26, 0.09)
+    out = least_violation((0.2, -0.08), hard, soft, [1.0] * 3)
+    assert out is not None
+    (x, y), sigma = out
+    rows = [[ax, ay, 0.0] for ax, ay, _ in hard] + [[ax, ay, -1.0] for ax, ay, _ in soft]
+    lp = scipy.optimize.linprog(
+        [0.0, 0.0, 1.0],
+        A_ub=rows,
+        b_ub=[b for _, _, b in hard] + [b for _, _, b in soft],
+        bounds=[(None, None), (None, None), (0.0, None)],
+        options=HIGHS_TIGHT,
+    )
+    assert lp.status == 0
+    assert sigma == pytest.approx(lp.fun, abs=1e-9)
+    assert sigma == pytest.approx(0.05)
+    assert (x, y) == pytest.approx(c, abs=1e-6)
