@@ -326,6 +326,12 @@ def test_a_zero_normal_gets_the_same_slack_as_any_other_constraint() -> None:
     # And the same verdict when u0 itself is feasible otherwise (the first check).
     u0 = (0.5, 0.0)
     assert nearest_feasible(u0, [(0.0, 0.0, inside), (1.0, 0.0, 1.0)]) is u0
+    assert nearest_feasible(u0, [(0.0, 0.0, outside), (1.0, 0.0, 1.0)]) is None
+    # At the slack's very edge, b = -TOLERANCE (1 + |b|) to the last bit, both checks meet it.
+    edge = -1.0000000010000002e-09
+    assert edge == -TOLERANCE * (1.0 + abs(edge))
+    assert nearest_feasible(u0, [(0.0, 0.0, edge), (1.0, 0.0, 1.0)]) is u0
+    assert nearest_feasible((2.0, 0.0), [(0.0, 0.0, edge), (1.0, 0.0, 1.0)]) == (1.0, 0.0)
 
 
 @pytest.mark.parametrize("b", [0.0, -1e-9, -1.000000002e-9, -1.0])
