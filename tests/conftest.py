@@ -225,13 +225,17 @@ def xdist_group(item: pytest.Item) -> str | None:
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     """Mark ``live`` every test that starts processes, so the mark cannot be forgotten; put in
-    its xdist group every test that has one (:func:`xdist_group`) and names none itself."""
+    its xdist group every test that has one (:func:`xdist_group`) and names none itself. Every
+    live test is in one group, ``live``: one worker runs them one after another, so two fleets
+    never share the 2 cores (each counts on its sim keeping near real time), while the other
+    worker runs the rest."""
     live_dir = ROOT / "tests" / "live"
     for item in items:
         fixtures = set(getattr(item, "fixturenames", ()))
-        if fixtures & _STARTS_PROCESSES or live_dir in item.path.parents:
+        live = bool(fixtures & _STARTS_PROCESSES) or live_dir in item.path.parents
+        if live:
             item.add_marker(pytest.mark.live)
-        group = xdist_group(item)
+        group = "live" if live else xdist_group(item)
         if group is not None and item.get_closest_marker("xdist_group") is None:
             item.add_marker(pytest.mark.xdist_group(group))
 
