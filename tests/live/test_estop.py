@@ -130,7 +130,9 @@ def test_a_stop_that_a_frozen_guard_missed_holds_it_when_it_resumes(
             try:
                 stop = fleet(router, fleet_name, "stop", "--team", str(PAIR), "--why", "freeze")
             finally:
-                resumed = time.monotonic()
+                # The guard stamps each base command with the wall time it sent it; one sent
+                # before the freeze may still sit in its Zenoh queue and arrive after this.
+                resumed = time.time()
                 os.kill(guards["r2"].pid, signal.SIGCONT)
             assert stop.returncode == 1, stop.stdout
             lines = stop.stdout.splitlines()
@@ -153,7 +155,7 @@ def test_a_stop_that_a_frozen_guard_missed_holds_it_when_it_resumes(
         driver.join(5.0)
         for token in tokens:
             token.undeclare()  # type: ignore[no-untyped-call]  # untyped in zenoh's stubs
-    after = [c for at, c in bases if at >= resumed]
+    after = [c for _, c in bases if c.sent >= resumed]
     assert after, "r2's base heard nothing after the resume"
     assert [c for c in after if c.v != 0.0 or c.w != 0.0] == []
     assert states(bus, fleet_name)["r2"].why == "freeze"
