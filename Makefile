@@ -37,7 +37,7 @@ WORKERS ?= 2
 XDIST   := -n $(WORKERS) --dist loadgroup
 
 test: lint
-	$(BIN)/python -m pytest -q $(XDIST)
+	$(BIN)/python -m pytest -q $(XDIST) --durations=30
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q $(XDIST) -m "not live"
