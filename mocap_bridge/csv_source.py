@@ -20,7 +20,6 @@ from pathlib import Path
 import zenoh
 
 from fleet.config.rig import Rig
-from fleet.wire.messages import Frame
 from mocap_bridge.motioncapture_source import quaternion_forward
 from mocap_bridge.source import (
     FrameCallback,
@@ -32,8 +31,8 @@ from mocap_bridge.source import (
     ThreadSource,
     Vendor,
     needs,
+    pose_frame,
     raw_pose,
-    rig_body,
     rig_where,
 )
 
@@ -112,8 +111,7 @@ class CsvSource(ThreadSource):
             poses = [seen.get(spec.name) for spec in self.rig.bodies]
             if self._raw is not None:
                 self._raw(t, poses)
-            bodies = [rig_body(self.rig, s, p) for s, p in zip(self.rig.bodies, poses, strict=True)]
-            on_frame(Frame(seq=seq, stamp=t, bodies=bodies))
+            on_frame(pose_frame(self.rig, self.rig.bodies, poses, seq, t))
             self.played += 1
 
 

@@ -31,8 +31,8 @@ from mocap_bridge.source import (
     ThreadSource,
     Vendor,
     needs,
+    pose_frame,
     raw_pose,
-    rig_body,
     rig_where,
 )
 
@@ -77,8 +77,7 @@ def rig_frame(
     """One frame of the rig's bodies from libmotioncapture's ``rigidBodies`` (or from their
     ``poses``, :func:`rig_poses`, when given)."""
     poses = rig_poses(rig, bodies) if poses is None else poses
-    out = [rig_body(rig, spec, pose) for spec, pose in zip(rig.bodies, poses, strict=True)]
-    return Frame(seq=seq, stamp=stamp, bodies=out)
+    return pose_frame(rig, rig.bodies, poses, seq, stamp)
 
 
 class MotionCaptureSource(ThreadSource):

@@ -61,8 +61,8 @@ from mocap_bridge.source import (
     ThreadSource,
     Vendor,
     needs,
+    pose_frame,
     raw_pose,
-    rig_body,
     rig_where,
 )
 
@@ -209,8 +209,7 @@ def qtm_frame(
     """One frame of the rig's bodies from the 6D bodies of a QTM packet (in QTM's order), or
     from their ``poses`` (:func:`qtm_poses`) when given."""
     poses = qtm_poses(slots, bodies) if poses is None else poses
-    out = [rig_body(rig, spec, pose) for (spec, _), pose in zip(slots, poses, strict=True)]
-    return Frame(seq=seq, stamp=stamp, bodies=out, mocap_frame=mocap_frame)
+    return pose_frame(rig, (spec for spec, _ in slots), poses, seq, stamp, mocap_frame)
 
 
 class MocapClock:

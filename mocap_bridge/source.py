@@ -229,6 +229,20 @@ def rig_body(rig: Rig, spec: RigBody, pose: RawPose | None) -> Body:
     return Body(id=spec.id, kind=spec.kind, x=wx, y=wy, yaw=wyaw)
 
 
+def pose_frame(
+    rig: Rig,
+    specs: Iterable[RigBody],
+    poses: Iterable[RawPose | None],
+    seq: int,
+    stamp: float,
+    mocap_frame: int = -1,
+) -> Frame:
+    """One frame of rig bodies ``specs`` at their mocap ``poses`` (:func:`rig_body`, in order):
+    what every rig source sends."""
+    bodies = [rig_body(rig, spec, pose) for spec, pose in zip(specs, poses, strict=True)]
+    return Frame(seq=seq, stamp=stamp, bodies=bodies, mocap_frame=mocap_frame)
+
+
 class RateMonitor:
     """The frame rate measured over ``window`` s at a time, and a warning (counted in
     ``warnings``, logged as ``WHAT: R Hz, outside RATE Hz +- T %``) each window it is outside
