@@ -53,7 +53,7 @@ from fleet.config.schema import Team
 from fleet.node import dryrun, exits
 from fleet.node.argtypes import non_negative_float, positive_float
 from fleet.node.loop import StopFlag, setup_logging
-from fleet.node.silence import Silence
+from fleet.node.silence import from_now
 from fleet.node.zsession import (
     add_zenoh_args,
     config_from_args,
@@ -255,13 +255,7 @@ def main(
     if isinstance(session, int):
         return session
     liveliness = session.liveliness()
-    silence = Silence(
-        fleet,
-        f"an agent's token on {keys.all_alive(fleet)}",
-        dryrun.session(config),
-        log=log,
-        start=time.monotonic(),
-    )
+    silence = from_now(fleet, f"an agent's token on {keys.all_alive(fleet)}", config, log)
 
     def on_agent(sample: zenoh.Sample) -> None:
         silence.hear()

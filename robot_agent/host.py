@@ -23,9 +23,9 @@ import zenoh
 from fleet.config.schema import Team
 from fleet.control.occlusion import DROP_AFTER
 from fleet.control.shared import StepShare
-from fleet.node import dryrun, realtime
+from fleet.node import realtime
 from fleet.node.loop import LatestSlot, StopFlag
-from fleet.node.silence import Silence
+from fleet.node.silence import from_now
 from fleet.node.zsession import open_session
 from fleet.wire import keys
 from fleet.wire.messages import ENCODING, Frame, Inbox, encode
@@ -125,13 +125,7 @@ def host_main(
     slot: LatestSlot[Frame] = LatestSlot()
     promote = realtime.promoter(realtime_priority, log.warning)
     work = Work([a.controller for a in agents], slot, stop, promote)
-    silence = Silence(
-        fleet,
-        f"a frame on {keys.frame(fleet)}",
-        dryrun.session(config),
-        log=log,
-        start=time.monotonic(),
-    )
+    silence = from_now(fleet, f"a frame on {keys.frame(fleet)}", config, log)
 
     def on_sample(sample: zenoh.Sample) -> None:
         if sample.kind != zenoh.SampleKind.PUT:

@@ -11,15 +11,14 @@ from __future__ import annotations
 import contextlib
 import logging
 import threading
-import time
 from collections.abc import Callable, Sequence
 
 import zenoh
 
 from fleet.config.schema import Team
-from fleet.node import dryrun, realtime, sdnotify
+from fleet.node import realtime, sdnotify
 from fleet.node.loop import StopFlag
-from fleet.node.silence import Silence
+from fleet.node.silence import Silence, from_now
 from fleet.node.zsession import open_session
 from fleet.wire import keys
 from robot_guard.base import Ros2Out
@@ -98,12 +97,11 @@ def _feed(session: zenoh.Session, extra: contextlib.ExitStack, fleet: str, feeds
 
 def _silence(fleet: str, guard: Guard, config: zenoh.Config) -> Silence:
     """The one warning of a guard that hears nothing of its fleet (:mod:`fleet.node.silence`)."""
-    return Silence(
+    return from_now(
         fleet,
         f"its agent ({keys.alive(fleet, guard.robot)}) or an e-stop on {keys.estop(fleet)}",
-        dryrun.session(config),
-        log=log,
-        start=time.monotonic(),
+        config,
+        log,
         heard=lambda: (
             guard.agent_alive
             or guard.link  # the router's e-stop latch

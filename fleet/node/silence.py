@@ -15,6 +15,12 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from typing import TYPE_CHECKING
+
+from fleet.node import dryrun
+
+if TYPE_CHECKING:
+    import zenoh
 
 AFTER = 5.0  # s after start with nothing heard before the warning
 _SLACK = 0.05  # s the timer waits past it, so that its check is never a hair early
@@ -89,3 +95,17 @@ class Silence:
             yield self
         finally:
             timer.cancel()
+
+
+def from_now(
+    fleet: str,
+    listening: str,
+    config: zenoh.Config,
+    log: logging.Logger,
+    heard: Callable[[], bool] | None = None,
+) -> Silence:
+    """A :class:`Silence` from now of a process whose session opens from ``config`` (where it
+    joins: :func:`fleet.node.dryrun.session`)."""
+    return Silence(
+        fleet, listening, dryrun.session(config), log=log, start=time.monotonic(), heard=heard
+    )
