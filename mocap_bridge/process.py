@@ -103,18 +103,18 @@ class Membership:
         return self._states.dropped + self._mismatched
 
     def on_agent(self, sample: zenoh.Sample) -> None:
-        robot = keys.robot_of(str(sample.key_expr))
-        if robot is not None:
-            with self._lock:
-                self._last_token = time.monotonic()
-                self._active.agent_token(robot, sample.kind == zenoh.SampleKind.PUT)
+        self._token(sample, self._active.agent_token)
 
     def on_guard_token(self, sample: zenoh.Sample) -> None:
+        self._token(sample, self._active.guard_token)
+
+    def _token(self, sample: zenoh.Sample, mark: Callable[[str, bool], None]) -> None:
+        """A liveliness token of a robot's agent or guard came (PUT) or went: ``mark`` it."""
         robot = keys.robot_of(str(sample.key_expr))
         if robot is not None:
             with self._lock:
                 self._last_token = time.monotonic()
-                self._active.guard_token(robot, sample.kind == zenoh.SampleKind.PUT)
+                mark(robot, sample.kind == zenoh.SampleKind.PUT)
 
     def on_guard_state(self, sample: zenoh.Sample) -> None:
         if sample.kind != zenoh.SampleKind.PUT:
