@@ -19,7 +19,7 @@ from fleet.control.occlusion import DROP_AFTER
 from fleet.node import dryrun, realtime
 from fleet.node.argtypes import non_negative_float, positive_float
 from fleet.node.loop import StopFlag
-from fleet.node.robot_start import add_robot_args, robot_cli, say_or_run, start
+from fleet.node.robot_start import add_overrides, add_robot_args, robot_cli, say_or_run, start
 from fleet.node.zsession import add_zenoh_args
 from robot_agent.host import host_main
 
@@ -41,14 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="K",
         help="simulation time factor: frames come at rate * K per wall second (default: 1)",
     )
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a field of FILE, e.g. control.d=1.2 (repeatable)",
-    )
+    add_overrides(parser, "control.d=1.2")
     parser.add_argument(
         "--drop-after",
         type=non_negative_float,

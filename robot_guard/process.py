@@ -19,7 +19,7 @@ from fleet.config.schema import Team
 from fleet.node import dryrun, exits, realtime, sdnotify
 from fleet.node.argtypes import positive_float
 from fleet.node.loop import StopFlag
-from fleet.node.robot_start import add_robot_args, robot_cli, say_or_run, start
+from fleet.node.robot_start import add_overrides, add_robot_args, robot_cli, say_or_run, start
 from fleet.node.zsession import add_zenoh_args
 from robot_guard.base import Ros2Out, ros2_config, ros2_line
 from robot_guard.guard import DEFAULT_LINK_TIMEOUT, DEFAULT_TIMEOUT, HEARTBEAT_PERIODS
@@ -38,14 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_robot_args(parser, "guard")
     _add_guard_args(parser)
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a field of FILE, e.g. rate=20 (repeatable)",
-    )
+    add_overrides(parser, "rate=20")
     _add_ros2_args(parser)
     realtime.add_realtime_arg(
         parser, "the threads that run the guard (commands, e-stops, its clock)"

@@ -39,6 +39,18 @@ def add_robot_args(parser: argparse.ArgumentParser, role: Literal["agent", "guar
     )
 
 
+def add_overrides(parser: argparse.ArgumentParser, example: str) -> None:
+    """``--set KEY=VALUE``, repeatable: fields of FILE overridden (``args.overrides``)."""
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help=f"override a field of FILE, e.g. {example} (repeatable)",
+    )
+
+
 def no_tls(role: Literal["agent", "guard"]) -> str:
     """Why a host of several robots refuses ``--tls`` (docs/runtime.md)."""
     return (
