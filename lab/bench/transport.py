@@ -239,6 +239,17 @@ def bench_pingpong(
     }
 
 
+def _subscribed(pub: zenoh.Publisher, who: str, seconds: float) -> None:
+    """Wait for ``who`` to subscribe to ``pub`` (RuntimeError after ``seconds``), then 0.5 s
+    more, for its other declarations to arrive too."""
+    deadline = time.monotonic() + seconds
+    while not matching(pub):
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"{who} did not subscribe in {seconds:g} s")
+        time.sleep(0.05)
+    time.sleep(0.5)
+
+
 def _ping(path: _Path, payload: bytes, samples: int, rate: float) -> list[float]:
     """Put ``samples`` + 20 pings at ``rate``, each after the last one's pong or a 1 s wait;
     the round trips (s) of those answered."""
@@ -251,12 +262,7 @@ def _ping(path: _Path, payload: bytes, samples: int, rate: float) -> list[float]
         )
         pub = stack.enter_context(session.declare_publisher(path.ping_key))
         stack.enter_context(listener.declare_subscriber(path.pong_key, lambda _s: got.set()))
-        deadline = time.monotonic() + 30.0
-        while not matching(pub):
-            if time.monotonic() > deadline:
-                raise RuntimeError("the echo process did not subscribe in 30 s")
-            time.sleep(0.05)
-        time.sleep(0.5)
+        _subscribed(pub, "the echo process", 30.0)
         period = 1.0 / rate
         for _ in range(samples + 20):
             got.clear()
@@ -610,12 +616,7 @@ def bench_single_agent(
             session.declare_publisher(keys.frame(name)) as pub,
             session.declare_subscriber(keys.cmd(name, "r1"), on_cmd),
         ):
-            deadline = time.monotonic() + 60.0
-            while not matching(pub):
-                if time.monotonic() > deadline:
-                    raise RuntimeError("the agent did not subscribe in 60 s")
-                time.sleep(0.05)
-            time.sleep(0.5)
+            _subscribed(pub, "the agent", 60.0)
             period = 1.0 / rate
             for seq in range(samples + 20):
                 payload = encode(
