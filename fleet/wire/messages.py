@@ -218,6 +218,15 @@ def encode(message: Frame | Command | Telemetry | EStop | GuardState | Latch) ->
     return _ENCODER.encode(message)
 
 
+def decoded(decoder: msgspec.msgpack.Decoder[M], payload: bytes) -> M | None:
+    """``payload`` decoded, or None when it is not a well-formed message of ``decoder``'s type:
+    for a listener that skips what it cannot read (:class:`Inbox` also counts it and says so)."""
+    try:
+        return decoder.decode(payload)
+    except (msgspec.DecodeError, msgspec.ValidationError):
+        return None
+
+
 class Inbox(Generic[M]):
     """Decodes one message type; counts what fails and says so to ``log`` (the process's module
     logger's ``warning``) at most once per key per second; silent without ``log``.

@@ -85,7 +85,7 @@ from fleet.control.agent import first_frame_slots
 from fleet.control.formation import reference_positions
 from fleet.node.zsession import child_args
 from fleet.wire import keys
-from fleet.wire.messages import ENCODING, Command, Frame, GuardState, encode
+from fleet.wire.messages import ENCODING, Command, Frame, GuardState, decoded, encode
 from lab.bench.children import Child, Children, local_router, wait_for_value, wait_until
 from lab.bench.guard import Bases, nice_prefix
 from lab.bench.transport import team_scenario
@@ -198,9 +198,8 @@ class _Watch:
         def on_base(s: zenoh.Sample) -> None:
             heard = time.time()
             robot = keys.robot_of(str(s.key_expr))
-            try:
-                cmd = commands.decode(s.payload.to_bytes())
-            except (msgspec.DecodeError, msgspec.ValidationError):
+            cmd = decoded(commands, s.payload.to_bytes())
+            if cmd is None:
                 self.malformed += 1
                 return
             with self._lock:
@@ -211,9 +210,8 @@ class _Watch:
                         self.drives[robot].append(heard)
 
         def on_truth(s: zenoh.Sample) -> None:
-            try:
-                f = frames.decode(s.payload.to_bytes())
-            except (msgspec.DecodeError, msgspec.ValidationError):
+            f = decoded(frames, s.payload.to_bytes())
+            if f is None:
                 self.malformed += 1
                 return
             with self._lock:
@@ -225,9 +223,8 @@ class _Watch:
 
         def on_frame(s: zenoh.Sample) -> None:
             heard = time.time()
-            try:
-                f = frames.decode(s.payload.to_bytes())
-            except (msgspec.DecodeError, msgspec.ValidationError):
+            f = decoded(frames, s.payload.to_bytes())
+            if f is None:
                 self.malformed += 1
                 return
             if f.active is None:
@@ -562,9 +559,8 @@ class _Tracks:
         commands = msgspec.msgpack.Decoder(Command)
 
         def on_truth(s: zenoh.Sample) -> None:
-            try:
-                f = frames.decode(s.payload.to_bytes())
-            except (msgspec.DecodeError, msgspec.ValidationError):
+            f = decoded(frames, s.payload.to_bytes())
+            if f is None:
                 return
             with self._lock:
                 for b in f.bodies:
@@ -573,9 +569,8 @@ class _Tracks:
 
         def on_base(s: zenoh.Sample) -> None:
             robot = keys.robot_of(str(s.key_expr))
-            try:
-                c = commands.decode(s.payload.to_bytes())
-            except (msgspec.DecodeError, msgspec.ValidationError):
+            c = decoded(commands, s.payload.to_bytes())
+            if c is None:
                 return
             if robot in self._speeds and 0 <= c.frame_seq < FORGED_SEQ:
                 with self._lock:

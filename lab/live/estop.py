@@ -32,7 +32,7 @@ from fleet.node.argtypes import positive_float
 from fleet.node.zsession import DEFAULT_ROUTER, add_zenoh_args, operator_config
 from fleet.security import names
 from fleet.wire import keys
-from fleet.wire.messages import ENCODING, EStop, Frame, GuardState, Latch, encode
+from fleet.wire.messages import ENCODING, EStop, Frame, GuardState, Latch, decoded, encode
 
 if TYPE_CHECKING:
     from fleet.config.schema import Team
@@ -173,17 +173,15 @@ class _Heard:
         self._latches = msgspec.msgpack.Decoder(Latch)
 
     def on_frame(self, sample: zenoh.Sample) -> None:
-        try:
-            frame = self._frames.decode(sample.payload.to_bytes())
-        except (msgspec.DecodeError, msgspec.ValidationError):
+        frame = decoded(self._frames, sample.payload.to_bytes())
+        if frame is None:
             return
         with self.lock:
             self.robots = tuple(b.id for b in frame.bodies if b.kind == "robot")
 
     def on_latch(self, sample: zenoh.Sample) -> None:
-        try:
-            latch = self._latches.decode(sample.payload.to_bytes())
-        except (msgspec.DecodeError, msgspec.ValidationError):
+        latch = decoded(self._latches, sample.payload.to_bytes())
+        if latch is None:
             return
         with self.lock:
             if self.latch is None or latch.seq >= self.latch.seq:
@@ -305,9 +303,8 @@ def send(
                 if reply.ok is None:
                     continue
                 replied = True
-                try:
-                    state = decoder.decode(reply.ok.payload.to_bytes())
-                except (msgspec.DecodeError, msgspec.ValidationError):
+                state = decoded(decoder, reply.ok.payload.to_bytes())
+                if state is None:
                     continue
                 states[state.robot] = state
             now_outcome = outcome()
