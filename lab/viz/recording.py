@@ -131,8 +131,8 @@ def blueprint(robot_ids: Sequence[str]) -> rrb.Blueprint:
         rrb.Horizontal(
             rrb.Spatial2DView(name="world", origin="world"),
             rrb.Tabs(
-                rrb.Vertical(*_paper_views(per_robot), name="paper (Fig. 4)"),
-                rrb.Vertical(*_safety_views(per_robot), name="safety"),
+                rrb.Vertical(*_views(per_robot, _PAPER_VIEWS), name="paper (Fig. 4)"),
+                rrb.Vertical(*_views(per_robot, _SAFETY_VIEWS), name="safety"),
                 active_tab=0,
             ),
             column_shares=[3, 2],
@@ -142,49 +142,36 @@ def blueprint(robot_ids: Sequence[str]) -> rrb.Blueprint:
     )
 
 
-def _paper_views(per_robot: Sequence[str]) -> list[rrb.TimeSeriesView]:
-    return [
-        rrb.TimeSeriesView(
-            name="angular errors e_A, e_Amax (rad)",
-            origin="metrics",
-            contents=["metrics/e_A", "metrics/e_Amax"],
-        ),
-        rrb.TimeSeriesView(name="a_rot (rad)", origin="metrics", contents=["metrics/a_rot"]),
-        rrb.TimeSeriesView(
-            name="velocity norms V_i (m/s)",
-            origin="robots",
-            contents=[f"{p}/V" for p in per_robot],
-        ),
-        rrb.TimeSeriesView(
-            name="distance to the target hull (m)",
-            origin="/",
-            contents=[*(f"{p}/clearance" for p in per_robot), "metrics/min_clearance"],
-        ),
-    ]
+# A time series view: its name, origin, the per-robot entity leaf it shows for every robot
+# (None: none) and the fixed entities after those.
+_View = tuple[str, str, str | None, tuple[str, ...]]
+_PAPER_VIEWS: tuple[_View, ...] = (
+    ("angular errors e_A, e_Amax (rad)", "metrics", None, ("metrics/e_A", "metrics/e_Amax")),
+    ("a_rot (rad)", "metrics", None, ("metrics/a_rot",)),
+    ("velocity norms V_i (m/s)", "robots", "V", ()),
+    ("distance to the target hull (m)", "/", "clearance", ("metrics/min_clearance",)),
+)
+_SAFETY_VIEWS: tuple[_View, ...] = (
+    (
+        "closest robot pair, closest robot to a target (m)",
+        "metrics",
+        None,
+        ("metrics/min_robot_distance", "metrics/min_target_distance"),
+    ),
+    ("safety filter: v correction dv (m/s)", "robots", "safety/dv", ()),
+    ("safety filter: w correction dw (rad/s)", "robots", "safety/dw", ()),
+    ("safety filter active (1) or not (0)", "robots", "safety/active", ()),
+)
 
 
-def _safety_views(per_robot: Sequence[str]) -> list[rrb.TimeSeriesView]:
+def _views(per_robot: Sequence[str], views: Sequence[_View]) -> list[rrb.TimeSeriesView]:
     return [
         rrb.TimeSeriesView(
-            name="closest robot pair, closest robot to a target (m)",
-            origin="metrics",
-            contents=["metrics/min_robot_distance", "metrics/min_target_distance"],
-        ),
-        rrb.TimeSeriesView(
-            name="safety filter: v correction dv (m/s)",
-            origin="robots",
-            contents=[f"{p}/safety/dv" for p in per_robot],
-        ),
-        rrb.TimeSeriesView(
-            name="safety filter: w correction dw (rad/s)",
-            origin="robots",
-            contents=[f"{p}/safety/dw" for p in per_robot],
-        ),
-        rrb.TimeSeriesView(
-            name="safety filter active (1) or not (0)",
-            origin="robots",
-            contents=[f"{p}/safety/active" for p in per_robot],
-        ),
+            name=name,
+            origin=origin,
+            contents=[*(f"{p}/{leaf}" for p in per_robot if leaf is not None), *fixed],
+        )
+        for name, origin, leaf, fixed in views
     ]
 
 
