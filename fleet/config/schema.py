@@ -577,21 +577,7 @@ class Team(NamedTuple):
 
     @classmethod
     def of(cls, spec: Scenario | FleetFile) -> Team:
-        if isinstance(spec, FleetFile):
-            return cls(
-                spec.name,
-                spec.rate,
-                spec.control,
-                spec.robots,
-                spec.router,
-                spec.ros2,
-                safety=spec.safety,
-                arena=spec.arena,
-                obstacles=spec.obstacles,
-                security_dir=spec.security.dir if spec.security is not None else None,
-                fleet=spec.name,
-            )
-        return cls(
+        team = cls(
             spec.name,
             spec.rate,
             spec.control,
@@ -599,5 +585,14 @@ class Team(NamedTuple):
             safety=spec.safety,
             arena=spec.arena,
             obstacles=spec.obstacles,
-            target_radii=tuple((t.id, t.radius) for t in spec.targets if t.radius is not None),
+        )
+        if isinstance(spec, FleetFile):
+            return team._replace(
+                router=spec.router,
+                ros2=spec.ros2,
+                security_dir=spec.security.dir if spec.security is not None else None,
+                fleet=spec.name,
+            )
+        return team._replace(
+            target_radii=tuple((t.id, t.radius) for t in spec.targets if t.radius is not None)
         )
