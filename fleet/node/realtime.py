@@ -27,6 +27,8 @@ import os
 import threading
 from collections.abc import Callable
 
+from fleet.node.argtypes import parsed
+
 MIN_PRIORITY = 1
 MAX_PRIORITY = 99  # sched_get_priority_max(SCHED_FIFO) on Linux
 CAP_SYS_NICE = 23  # the capability's bit in /proc/self/status CapEff
@@ -34,10 +36,7 @@ CAP_SYS_NICE = 23  # the capability's bit in /proc/self/status CapEff
 
 def priority(text: str) -> int:
     """``--realtime``'s value: an integer from 1 to 99."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    value = parsed(text, int, "an integer")
     if not MIN_PRIORITY <= value <= MAX_PRIORITY:
         raise argparse.ArgumentTypeError(
             f"a SCHED_FIFO priority is {MIN_PRIORITY} to {MAX_PRIORITY}, got {text}"

@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING
 
 import zenoh
 
+from fleet.node.argtypes import parsed
 from fleet.node.loop import StopFlag
 from fleet.security.names import tls_endpoint
 from fleet.wire.keys import DEFAULT_FLEET, check_name
@@ -102,10 +103,7 @@ def _fleet_name(text: str) -> str:
 
 
 def _lease(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    value = parsed(text, float, "seconds")
     if not MIN_LEASE <= value <= MAX_LEASE:
         raise argparse.ArgumentTypeError(f"must be in [{MIN_LEASE:g}, {MAX_LEASE:g}] s, got {text}")
     return value
