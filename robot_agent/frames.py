@@ -106,11 +106,52 @@ class FrameReader:
     def read(self, frame: Frame) -> Inputs | Rejected:
         """The step's inputs from ``frame``, or why it can't drive this robot.
 
-        This robot's own checks on the frame's :meth:`scan`: made here when alone (one agent
-        per process, as on hardware), else the host's one scan of the frame, shared
+        Alone (one agent per process, as on hardware) in one pass, as it always was; shared,
+        from the host's one :meth:`scan` of the frame and this robot's own checks
         (``tests/robot_agent/test_frames.py`` checks that both give the same)."""
-        scan = self.scan(frame) if self._shared is None else self._shared.scan(self, frame)
-        return self._own(scan, frame)
+        if self._shared is not None:
+            return self._own(self._shared.scan(self, frame), frame)
+        n = len(self.ids)
+        robots: list[tuple[float, float, float]] = [_ABSENT] * n
+        present = [False] * n
+        seen: set[str] = set()
+        own_seen = False
+        targets: list[tuple[float, ...]] = []
+        target_ids: list[str] = []
+        radius = self._radius
+        for body in frame.bodies:
+            if body.id in seen:
+                return Rejected("invalid", f"frame {frame.seq}: body id {body.id!r} appears twice")
+            seen.add(body.id)
+            if body.kind == "target":
+                if body.valid:
+                    target_ids.append(body.id)
+                    if radius is None:
+                        targets.append((body.x, body.y))
+                    else:
+                        targets.append((body.x, body.y, self._radii.get(body.id, radius)))
+                continue
+            k = self._slot.get(body.id)
+            if k is None:
+                continue
+            if k == self.index:
+                own_seen = True
+            if body.valid:
+                robots[k] = (body.x, body.y, body.yaw)
+                present[k] = True
+        if not own_seen:
+            return Rejected("missing", f"frame {frame.seq} has no body {self.own!r}")
+        if not present[self.index]:
+            return Rejected("invalid", f"frame {frame.seq}: body {self.own!r} is not valid")
+        if not targets:
+            return Rejected("no_targets", f"frame {frame.seq} has no valid target")
+        return Inputs(
+            robots,
+            None if all(present) else tuple(present),
+            targets,
+            self.active_mask(frame.active),
+            tuple(target_ids),
+        )
 
     def _own(self, scan: Scan | Rejected, frame: Frame) -> Inputs | Rejected:
         """This robot's checks on a team-wide :meth:`scan`, in :meth:`read`'s order."""
