@@ -53,7 +53,7 @@ from fleet.config.schema import Team
 from fleet.node import dryrun, exits
 from fleet.node.argtypes import non_negative_float, positive_float
 from fleet.node.loop import StopFlag, setup_logging
-from fleet.node.silence import Silence
+from fleet.node.silence import from_now
 from fleet.node.zsession import (
     add_zenoh_args,
     config_from_args,
@@ -103,18 +103,18 @@ class Membership:
         return self._states.dropped + self._mismatched
 
     def on_agent(self, sample: zenoh.Sample) -> None:
-        robot = keys.robot_of(str(sample.key_expr))
-        if robot is not None:
-            with self._lock:
-                self._last_token = time.monotonic()
-                self._active.agent_token(robot, sample.kind == zenoh.SampleKind.PUT)
+        self._token(sample, self._active.agent_token)
 
     def on_guard_token(self, sample: zenoh.Sample) -> None:
+        self._token(sample, self._active.guard_token)
+
+    def _token(self, sample: zenoh.Sample, mark: Callable[[str, bool], None]) -> None:
+        """A liveliness token of a robot's agent or guard came (PUT) or went: ``mark`` it."""
         robot = keys.robot_of(str(sample.key_expr))
         if robot is not None:
             with self._lock:
                 self._last_token = time.monotonic()
-                self._active.guard_token(robot, sample.kind == zenoh.SampleKind.PUT)
+                mark(robot, sample.kind == zenoh.SampleKind.PUT)
 
     def on_guard_state(self, sample: zenoh.Sample) -> None:
         if sample.kind != zenoh.SampleKind.PUT:
@@ -255,13 +255,7 @@ def main(
     if isinstance(session, int):
         return session
     liveliness = session.liveliness()
-    silence = Silence(
-        fleet,
-        f"an agent's token on {keys.all_alive(fleet)}",
-        dryrun.session(config),
-        log=log,
-        start=time.monotonic(),
-    )
+    silence = from_now(fleet, f"an agent's token on {keys.all_alive(fleet)}", config, log)
 
     def on_agent(sample: zenoh.Sample) -> None:
         silence.hear()
