@@ -61,7 +61,7 @@ FrameHook = Callable[[int, float, FrameMetrics], None]
 Engine = EngineName
 ENGINES: tuple[Engine, ...] = ("kinematic", "pybullet")
 """The engines of ``fleet eval --engine`` (:data:`sim.engine.ENGINES` adds the trivial one)."""
-Mask = tuple[bool, ...] | None
+ActiveFlags = tuple[bool, ...] | None  # which robots are in the active set (None: all)
 
 _STILL = PidTerms((0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
 
@@ -106,8 +106,8 @@ class _Agents:
         t: float,
         robots: list[list[float]],
         targets: list[list[float]],
-        before: Mask,
-        after: Mask,
+        before: ActiveFlags,
+        after: ActiveFlags,
     ) -> float:
         """The largest distance (m) between a robot's goal under ``before`` and under
         ``after``, on the same frame, over the robots active in both (0 when none is)."""
@@ -123,7 +123,11 @@ class _Agents:
         return jump
 
     def step(
-        self, t: float, pose_rows: list[list[float]], target_rows: list[list[float]], mask: Mask
+        self,
+        t: float,
+        pose_rows: list[list[float]],
+        target_rows: list[list[float]],
+        mask: ActiveFlags,
     ) -> list[StepResult]:
         """Every agent's step of the frame at ``t``; an inactive robot's is zero, and its PID
         starts over when it is back."""
@@ -196,7 +200,7 @@ class _Log:
             self.contact_points.append(truth.contacts.xy())
         return poses, targets
 
-    def results(self, k: int, results: list[StepResult], mask: Mask) -> None:
+    def results(self, k: int, results: list[StepResult], mask: ActiveFlags) -> None:
         """Frame ``k``'s agents' results."""
         for i, result in enumerate(results):
             if mask is None or mask[i]:
@@ -243,7 +247,7 @@ def _run(
     )
     radius_column = target_radii.tolist()
     log = _Log.empty(steps, n_r, len(scenario.targets), bool(scenario.dropouts))
-    previous: Mask = None
+    previous: ActiveFlags = None
     for k in range(steps):
         t = float(times[k])
         poses, targets = log.world(k, world.truth(t))
