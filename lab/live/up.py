@@ -213,6 +213,7 @@ def _hosts(
     ids: Sequence[str],
     per_process: int,
     scenario_path: str,
+    *,
     speed: float,
     common: Sequence[str],
 ) -> dict[str, Child]:
@@ -313,18 +314,7 @@ def main(
     :mod:`fleet.node.realtime`; the caller checks that it is allowed).
     """
     scenario = load_scenario(scenario_path)
-    if not speed > 0.0:
-        raise ValueError(f"--speed must be > 0, got {speed}")
-    if per_process < 1:
-        raise ValueError(f"--agents-per-process must be >= 1, got {per_process}")
-    guards_k = per_process if guards_per_process is None else guards_per_process
-    if guards_k < 1:
-        raise ValueError(f"guards_per_process must be >= 1, got {guards_k}")
-    if max(per_process, guards_k) > 1 and secure:
-        raise ValueError(
-            "--agents-per-process > 1 with --secure: each agent and guard is a member with its "
-            "own certificate, and a process shows one"
-        )
+    guards_k = _checked(speed, per_process, guards_per_process, secure)
     endpoint = tls_endpoint(listen) if secure else listen
     cause = cannot_listen(endpoint)
     if cause is not None:  # before anything starts: no run, no report
@@ -341,23 +331,41 @@ def main(
                 )
             )
             secured = _make_keys(folder, scenario_path, fleet_name, listen)
-        return _main(
-            scenario_path,
-            scenario,
-            speed,
-            out,
-            listen,
-            fleet_name,
-            restart,
-            viewer,
-            arm,
-            secured,
-            engine,
-            per_process,
-            guards_k,
-            command_wait,
-            realtime,
+        options = _Options(
+            scenario_path=scenario_path,
+            scenario=scenario,
+            speed=speed,
+            out=out,
+            listen=listen,
+            fleet_name=fleet_name,
+            restart=restart,
+            viewer=viewer,
+            arm=arm,
+            secured=secured,
+            engine=engine,
+            per_process=per_process,
+            guards_per_process=guards_k,
+            command_wait=command_wait,
+            realtime=realtime,
         )
+        return _main(options)
+
+
+def _checked(speed: float, per_process: int, guards_per_process: int | None, secure: bool) -> int:
+    """Check :func:`main`'s options (ValueError); the guards' group size."""
+    if not speed > 0.0:
+        raise ValueError(f"--speed must be > 0, got {speed}")
+    if per_process < 1:
+        raise ValueError(f"--agents-per-process must be >= 1, got {per_process}")
+    guards_k = per_process if guards_per_process is None else guards_per_process
+    if guards_k < 1:
+        raise ValueError(f"guards_per_process must be >= 1, got {guards_k}")
+    if max(per_process, guards_k) > 1 and secure:
+        raise ValueError(
+            "--agents-per-process > 1 with --secure: each agent and guard is a member with its "
+            "own certificate, and a process shows one"
+        )
+    return guards_k
 
 
 def _make_keys(folder: Path, scenario_path: str, fleet_name: str, listen: str) -> Secured:
@@ -384,39 +392,50 @@ class Secured:
     operator: MemberFiles
 
 
-def _main(
-    scenario_path: str,
-    scenario: Scenario,
-    speed: float,
-    out: Path | None,
-    listen: str,
-    fleet_name: str,
-    restart: str,
-    viewer: Sequence[str],
-    arm: bool,
-    secured: Secured | None,
-    engine: str = "kinematic",
-    per_process: int = 1,
-    guards_per_process: int = 1,
-    command_wait: float = _COMMAND_WAIT,
-    realtime: int | None = None,
-) -> int:
-    stop = StopFlag()
+@dataclass(frozen=True)
+class _Options:
+    """One run's options, as :func:`main` checked them (its parameters; ``secured``: the keys
+    of a ``--secure`` run, None otherwise; ``guards_per_process``: the guards' group size)."""
+
+    scenario_path: str
+    scenario: Scenario
+    speed: float
+    out: Path | None
+    listen: str
+    fleet_name: str
+    restart: str
+    viewer: Sequence[str]
+    arm: bool
+    secured: Secured | None
+    engine: str = "kinematic"
+    per_process: int = 1
+    guards_per_process: int = 1
+    command_wait: float = _COMMAND_WAIT
+    realtime: int | None = None
+
+
+@dataclass(frozen=True)
+class _Children:
+    """The processes of one run (``agents`` and ``guards``: robot id -> its process) and the
+    :class:`Fleet` that watches the started ones."""
+
+    fleet: Fleet
+    router: Child
+    bridge: Child
+    agents: dict[str, Child]
+    guards: dict[str, Child]
+    sim: Child
+    recorder: Child | None
+
+
+def _children(options: _Options, common: Sequence[str], watchdog: Watchdog) -> _Children:
+    """Every process of the run, not started yet, each child joining with ``common``."""
+    secured = options.secured
+    scenario_path, speed = options.scenario_path, options.speed
     if secured is None:
-        common = child_args(listen, fleet_name)
-        router_flags = ["--listen", listen]
-        endpoint = listen
+        router_flags = ["--listen", options.listen]
     else:
-        common = [
-            "--tls",
-            str(secured.folder),
-            "--connect",
-            secured.endpoint,
-            "--fleet",
-            fleet_name,
-        ]
         router_flags = ["--tls", str(secured.folder), "--listen", secured.endpoint]
-        endpoint = secured.endpoint
     router = Child(
         "router",
         _python("fleet", "router", *router_flags, "--no-multicast-scouting"),
@@ -427,12 +446,26 @@ def _main(
         _python("mocap_bridge", "--source", "sim", "--team", scenario_path, *common),
         essential=True,
     )
-    ids = [r.id for r in scenario.robots]
+    ids = [r.id for r in options.scenario.robots]
     agents = _hosts(
-        "agent", "robot_agent", ids, per_process, scenario_path, speed, [*common, *flags(realtime)]
+        "agent",
+        "robot_agent",
+        ids,
+        options.per_process,
+        scenario_path,
+        speed=speed,
+        common=[*common, *flags(options.realtime)],
     )
-    guards = _hosts("guard", "robot_guard", ids, guards_per_process, scenario_path, speed, common)
-    wait = command_wait  # by default _COMMAND_WAIT, docs/runtime.md: measured at --speed 4
+    guards = _hosts(
+        "guard",
+        "robot_guard",
+        ids,
+        options.guards_per_process,
+        scenario_path,
+        speed=speed,
+        common=common,
+    )
+    wait = options.command_wait  # by default _COMMAND_WAIT, docs/runtime.md: measured at --speed 4
     sim = Child(
         "sim",
         _python(
@@ -444,37 +477,66 @@ def _main(
             "--wait-for-commands",
             f"{wait:.6f}",
             "--engine",
-            engine,
+            options.engine,
             *common,
         ),
         essential=True,
     )
-    recorder = None
-    if out is not None:
-        recorder = Child(
-            "recorder",
-            _python(
-                "fleet",
-                "record",
-                "--team",
-                scenario_path,
-                "--out",
-                str(out / RRD_NAME),
-                "--stats",
-                str(out / RECORD_STATS_NAME),
-                *viewer,
-                *common,
-            ),
-            essential=True,
-            grace=_RECORDER_GRACE,
-        )
-    watchdog = Watchdog(WATCHDOG_PERIOD)
+    recorder = None if options.out is None else _recorder(options, common)
     for child in _unique(guards):
         child.watchdog = watchdog
     fleet = Fleet([router], watchdog)
+    return _Children(fleet, router, bridge, agents, guards, sim, recorder)
+
+
+def _recorder(options: _Options, common: Sequence[str]) -> Child:
+    """The run's ``fleet record``, writing under ``options.out``."""
+    assert options.out is not None
+    out = options.out
+    return Child(
+        "recorder",
+        _python(
+            "fleet",
+            "record",
+            "--team",
+            options.scenario_path,
+            "--out",
+            str(out / RRD_NAME),
+            "--stats",
+            str(out / RECORD_STATS_NAME),
+            *options.viewer,
+            *common,
+        ),
+        essential=True,
+        grace=_RECORDER_GRACE,
+    )
+
+
+def _main(options: _Options) -> int:
+    """Start, watch and stop one checked run (:func:`main`); its exit status."""
+    stop = StopFlag()
+    secured, fleet_name = options.secured, options.fleet_name
+    if secured is None:
+        common = child_args(options.listen, fleet_name)
+        endpoint = options.listen
+    else:
+        common = [
+            "--tls",
+            str(secured.folder),
+            "--connect",
+            secured.endpoint,
+            "--fleet",
+            fleet_name,
+        ]
+        endpoint = secured.endpoint
+    watchdog = Watchdog(WATCHDOG_PERIOD)
+    procs = _children(options, common, watchdog)
+    router, fleet, recorder = procs.router, procs.fleet, procs.recorder
     flow = FlowLog()
-    if out is not None:
-        flow.measure(scenario, out)  # each frame's row spooled under out/ until the report
+    if options.out is not None:
+        flow.measure(
+            options.scenario, options.out
+        )  # each frame's row spooled under out/ until the report
     ending = _DONE
     router.start()
     try:
@@ -487,23 +549,7 @@ def _main(
                 control = sessions.enter_context(
                     _open_monitor(endpoint, 15.0, secured.operator, router)
                 )
-            ending = _run(
-                scenario,
-                session,
-                control,
-                flow,
-                fleet,
-                bridge,
-                agents,
-                guards,
-                sim,
-                recorder,
-                stop,
-                fleet_name,
-                speed,
-                restart,
-                arm,
-            )
+            ending = _run(options, session, control, flow, procs, stop)
             time.sleep(0.2)  # the last commands in flight
     except RouterDiedError as died:
         ending = Ending.failed(f"router exited with status {died.args[0]} before it listened")
@@ -514,34 +560,50 @@ def _main(
     finally:
         last = [recorder] if recorder is not None else []
         # the guards after the agents (each sends its base a last zero), with the recorder
-        fleet.stop([[sim], [bridge, *_unique(agents)], [*_unique(guards), *last], [router]])
+        fleet.stop(
+            [
+                [procs.sim],
+                [procs.bridge, *_unique(procs.agents)],
+                [*_unique(procs.guards), *last],
+                [router],
+            ]
+        )
         watchdog.close()
     flow.settle()
+    scenario = options.scenario
     ran = f" after {flow.frames_span / scenario.rate:.1f} of {scenario.duration:g} s of sim time"
     head = f"{ending.why} (exit {ending.code}){ran if flow.frames_span else ''}"
     tail = ""
-    if flow.frames_received and out is not None:
-        report, series = live_report(
-            scenario,
-            dataclasses.asdict(control_params(scenario.control).gains),
-            flow,
-            speed=speed,
-            restarts={rid: a.restarts for rid, a in agents.items()},
-            secure=secured is not None,
-            ended=ending.why,
-            exit_code=ending.code,
-        )
-        report = msgspec.structs.replace(report, engine=engine)  # contacts: the sim's log
-        _write(report, out / "report.json")
-        series.save(out / SERIES_NAME)
-        summary_figure(series, out / SUMMARY_NAME)
-        tail = (
-            f"; wrote {out / 'report.json'}: e_g settled {report.e_g_settled:.4f} m, latency "
-            f"p50 {report.latency_ms_p50:.2f} ms, p99 {report.latency_ms_p99:.2f} ms, "
-            f"{_lost(report)}; {out / RRD_NAME}, {out / SUMMARY_NAME}"
-        )
+    if flow.frames_received and options.out is not None:
+        tail = _report(options, ending, flow, procs.agents)
     _say_end(ending, head + tail)
     return ending.code
+
+
+def _report(options: _Options, ending: Ending, flow: FlowLog, agents: dict[str, Child]) -> str:
+    """Write report.json, series.npz and summary.png under ``options.out``; the last line's
+    words about them."""
+    assert options.out is not None
+    out, scenario = options.out, options.scenario
+    report, series = live_report(
+        scenario,
+        dataclasses.asdict(control_params(scenario.control).gains),
+        flow,
+        speed=options.speed,
+        restarts={rid: a.restarts for rid, a in agents.items()},
+        secure=options.secured is not None,
+        ended=ending.why,
+        exit_code=ending.code,
+    )
+    report = msgspec.structs.replace(report, engine=options.engine)  # contacts: the sim's log
+    _write(report, out / "report.json")
+    series.save(out / SERIES_NAME)
+    summary_figure(series, out / SUMMARY_NAME)
+    return (
+        f"; wrote {out / 'report.json'}: e_g settled {report.e_g_settled:.4f} m, latency "
+        f"p50 {report.latency_ms_p50:.2f} ms, p99 {report.latency_ms_p99:.2f} ms, "
+        f"{_lost(report)}; {out / RRD_NAME}, {out / SUMMARY_NAME}"
+    )
 
 
 def _lost(report: LiveReport) -> str:
@@ -571,22 +633,17 @@ def _write(report: LiveReport, path: Path) -> None:
 
 
 def _run(
-    scenario: Scenario,
+    options: _Options,
     session: zenoh.Session,
     control: zenoh.Session,
     flow: FlowLog,
-    fleet: Fleet,
-    bridge: Child,
-    agents: dict[str, Child],
-    guards: dict[str, Child],
-    sim: Child,
-    recorder: Child | None,
+    procs: _Children,
     stop: StopFlag,
-    fleet_name: str,
-    speed: float,
-    restart: str,
-    arm: bool,
 ) -> Ending:
+    """Start the children, arm the fleet and start the sim once they are up, then watch the
+    run (:func:`_watch`); how it ended."""
+    fleet_name = options.fleet_name
+    fleet, agents, guards, recorder = procs.fleet, procs.agents, procs.guards, procs.recorder
     alive: set[str] = set()
     guarded: set[str] = set()
     recording: list[bool] = []
@@ -633,95 +690,153 @@ def _run(
         control.declare_publisher(keys.truth(fleet_name)) as truth_probe,
     ):
         first = [recorder] if recorder is not None else []
-        for child in (*first, bridge, *_unique(agents), *_unique(guards)):
+        for child in (*first, procs.bridge, *_unique(agents), *_unique(guards)):
             fleet.children.append(child)
             child.start()
 
-        def starting(condition: Callable[[], bool], what: str) -> Ending | None:
-            """None once ``condition`` holds; else how the start ended: interrupted, an
-            essential process dead (at once, not after the wait), or ``what`` timed out."""
-            if _wait(lambda: condition() or fleet.dead() is not None, _START_WAIT, stop):
-                died = fleet.dead()
-                if died is None:
-                    return None
-                return _died(died)
-            if stop.is_set():
-                return _STOPPED
-            log.error(what)
-            return Ending.failed(what)
-
-        ended = starting(
-            lambda: matching(truth_probe),
-            f"the bridge did not subscribe to the sim's truth in {_START_WAIT:g} s",
+        ended = _bring_up(
+            options, procs, control, truth_probe, _Seen(alive, guarded, recording), stop
         )
-        if ended is None:
-            ended = starting(
-                lambda: alive >= set(agents),
-                f"agents not alive after {_START_WAIT:g} s: {_missing(agents, alive)}",
-            )
-        if ended is None:
-            ended = starting(
-                lambda: guarded >= set(guards),
-                f"guards not alive after {_START_WAIT:g} s: {_missing(guards, guarded)}",
-            )
         if ended is not None:
             return ended
-        if arm:
-            unarmed = _arm(control, fleet_name, list(guards), stop)
-            if stop.is_set():
-                return _STOPPED
-            if unarmed:
-                what = f"guards not armed after {_ARM_TIMEOUT:g} s: {', '.join(unarmed)}"
-                log.error(what)
-                return Ending.failed(what)
-            log.info(f"armed {len(guards)} guards")
-        else:
-            log.info("not armed (--no-arm): the robots stay stopped until fleet go")
-        if recorder is not None:
-            ended = starting(
-                lambda: bool(recording and recording[-1]),
-                f"the recorder did not subscribe in {_START_WAIT:g} s",
-            )
-            if ended is not None:
-                return ended
-        fleet.children.append(sim)
-        sim.start()
-        log.info(
-            f"{scenario.name}: {len(agents)} agents, {scenario.duration:.0f} s of sim "
-            f"time at {speed:g}x",
+        return _watch(options, flow, procs, stop)
+
+
+@dataclass(frozen=True)
+class _Seen:
+    """What the run's liveliness subscribers hold: the robots whose agent and whose guard is
+    alive, and the recorder's token, each put (True) or deleted (False)."""
+
+    alive: set[str]
+    guarded: set[str]
+    recording: list[bool]
+
+
+def _bring_up(
+    options: _Options,
+    procs: _Children,
+    control: zenoh.Session,
+    truth_probe: zenoh.Publisher,
+    seen: _Seen,
+    stop: StopFlag,
+) -> Ending | None:
+    """Wait for the started children to come up, in turn (the bridge on the truth, the agents,
+    the guards), arm the fleet, then wait for the recorder; then start the sim (None), or how
+    the start ended."""
+    fleet, agents, guards, recorder = procs.fleet, procs.agents, procs.guards, procs.recorder
+    alive, guarded, recording = seen.alive, seen.guarded, seen.recording
+    ended = _starting(
+        fleet,
+        stop,
+        lambda: matching(truth_probe),
+        f"the bridge did not subscribe to the sim's truth in {_START_WAIT:g} s",
+    )
+    if ended is None:
+        ended = _starting(
+            fleet,
+            stop,
+            lambda: alive >= set(agents),
+            f"agents not alive after {_START_WAIT:g} s: {_missing(agents, alive)}",
         )
-        deadline = time.monotonic() + scenario.duration / speed + 60.0
-        progress = Progress()
-        meter = run_meter(scenario, _start_slots(scenario))
-        dropouts = Dropouts(scenario, agents)
-        while True:
-            flow.pump()
-            newest = flow.newest_frame()
-            if newest is not None:
-                dropouts.at(newest.stamp)
-            if progress.enabled:
-                _show(progress, scenario, flow, meter, list(agents))
-            if stop.wait(0.05):
-                progress.done()
-                log.warning("interrupted: stopping everything")
-                return _STOPPED
-            code = sim.poll()
-            if code is not None:
-                progress.done()
-                if code == exits.OK:
-                    return _DONE
-                return _died(sim)
-            fleet.kill_hung(restart)
-            for child in fleet.children:
-                code = child.poll()
-                if code is None or child is sim:
-                    continue
-                if child.essential:
-                    return _died(child)
-                _robot_process_exited(child, code, restart)
-            if time.monotonic() > deadline:
-                log.error("the sim did not finish in time: stopping everything")
-                return Ending.failed("the sim did not finish in time")
+    if ended is None:
+        ended = _starting(
+            fleet,
+            stop,
+            lambda: guarded >= set(guards),
+            f"guards not alive after {_START_WAIT:g} s: {_missing(guards, guarded)}",
+        )
+    if ended is None:
+        ended = _arm_at_start(options, control, list(guards), stop)
+    if ended is None and recorder is not None:
+        ended = _starting(
+            fleet,
+            stop,
+            lambda: bool(recording and recording[-1]),
+            f"the recorder did not subscribe in {_START_WAIT:g} s",
+        )
+    if ended is not None:
+        return ended
+    fleet.children.append(procs.sim)
+    procs.sim.start()
+    log.info(
+        f"{options.scenario.name}: {len(agents)} agents, {options.scenario.duration:.0f} s "
+        f"of sim time at {options.speed:g}x",
+    )
+    return None
+
+
+def _starting(
+    fleet: Fleet, stop: StopFlag, condition: Callable[[], bool], what: str
+) -> Ending | None:
+    """None once ``condition`` holds; else how the start ended: interrupted, an essential
+    process dead (at once, not after the wait), or ``what`` timed out."""
+    if _wait(lambda: condition() or fleet.dead() is not None, _START_WAIT, stop):
+        died = fleet.dead()
+        if died is None:
+            return None
+        return _died(died)
+    if stop.is_set():
+        return _STOPPED
+    log.error(what)
+    return Ending.failed(what)
+
+
+def _arm_at_start(
+    options: _Options, control: zenoh.Session, guards: list[str], stop: StopFlag
+) -> Ending | None:
+    """With ``options.arm``, arm the ``guards``' robots (:func:`_arm`): None once they all are,
+    else how the start ended; without, say that they stay stopped."""
+    if not options.arm:
+        log.info("not armed (--no-arm): the robots stay stopped until fleet go")
+        return None
+    unarmed = _arm(control, options.fleet_name, guards, stop)
+    if stop.is_set():
+        return _STOPPED
+    if unarmed:
+        what = f"guards not armed after {_ARM_TIMEOUT:g} s: {', '.join(unarmed)}"
+        log.error(what)
+        return Ending.failed(what)
+    log.info(f"armed {len(guards)} guards")
+    return None
+
+
+def _watch(options: _Options, flow: FlowLog, procs: _Children, stop: StopFlag) -> Ending:
+    """Watch the started run until the sim ends, it is stopped, an essential process dies or
+    the sim overruns its time: the dropouts played, the progress line drawn, hung guards
+    killed and exited robot processes restarted as ``options.restart`` says; how it ended."""
+    scenario, fleet, sim = options.scenario, procs.fleet, procs.sim
+    deadline = time.monotonic() + scenario.duration / options.speed + 60.0
+    progress = Progress()
+    meter = run_meter(scenario, _start_slots(scenario))
+    dropouts = Dropouts(scenario, procs.agents)
+    while True:
+        flow.pump()
+        newest = flow.newest_frame()
+        if newest is not None:
+            dropouts.at(newest.stamp)
+        if progress.enabled:
+            _show(progress, scenario, flow, meter, list(procs.agents))
+        if stop.wait(0.05):
+            progress.done()
+            log.warning("interrupted: stopping everything")
+            return _STOPPED
+        code = sim.poll()
+        if code is not None:
+            progress.done()
+            if code == exits.OK:
+                return _DONE
+            return _died(sim)
+        fleet.kill_hung(options.restart)
+        for child in fleet.children:
+            code = child.poll()
+            if code is None or child is sim:
+                continue
+            if child.essential:
+                return _died(child)
+            _robot_process_exited(child, code, options.restart)
+        if time.monotonic() > deadline:
+            log.error("the sim did not finish in time: stopping everything")
+            return Ending.failed("the sim did not finish in time")
 
 
 def _died(child: Child) -> Ending:

@@ -24,7 +24,7 @@ def _robots(argv: list[str]) -> list[str]:
     ],
 )
 def test_robots_go_k_to_a_process_in_team_order(k: int, groups: list[list[str]]) -> None:
-    children = _hosts("agent", "robot_agent", IDS, k, "s.toml", 2.0, ["--fleet", "f"])
+    children = _hosts("agent", "robot_agent", IDS, k, "s.toml", speed=2.0, common=["--fleet", "f"])
     procs = _unique(children)
     assert [_robots(p.argv) for p in procs] == groups
     assert [p.name for p in procs] == [f"agent {','.join(g)}" for g in groups]
@@ -37,6 +37,6 @@ def test_robots_go_k_to_a_process_in_team_order(k: int, groups: list[list[str]])
 
 
 def test_a_guard_host_is_named_so_that_its_restart_says_it_is_disarmed() -> None:
-    (child,) = _unique(_hosts("guard", "robot_guard", IDS[:2], 2, "s.toml", 1.0, []))
+    (child,) = _unique(_hosts("guard", "robot_guard", IDS[:2], 2, "s.toml", speed=1.0, common=[]))
     assert child.name.startswith("guard ")
     assert child.argv[1:3] == ["-m", "robot_guard"]
