@@ -204,6 +204,7 @@ def qtm_frame(
     stamp: float,
     mocap_frame: int,
     bodies: Sequence[QtmBody],
+    *,
     poses: Sequence[RawPose | None] | None = None,
 ) -> Frame:
     """One frame of the rig's bodies from the 6D bodies of a QTM packet (in QTM's order), or
@@ -512,7 +513,7 @@ class QualisysSource(ThreadSource):
                 stamp = self._clock.stamp(packet.timestamp, now)
                 poses = qtm_poses(slots, qtm_bodies)
                 frame = qtm_frame(
-                    self.rig, slots, self.frames, stamp, packet.framenumber, qtm_bodies, poses
+                    self.rig, slots, self.frames, stamp, packet.framenumber, qtm_bodies, poses=poses
                 )
             except (struct.error, ValueError, IndexError, TypeError) as err:
                 self._drop(f"frame {getattr(packet, 'framenumber', '?')}: {err}")

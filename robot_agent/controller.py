@@ -199,9 +199,9 @@ class Controller:
                 inputs.targets,
                 inputs.present,
                 inputs.active,
-                ghosts,
-                speeds,
-                self._progress,
+                ghosts=ghosts,
+                target_speeds=speeds,
+                progress=self._progress,
             )
         except (ValueError, ArithmeticError) as err:
             return self._fault(frame, f"step failed: {err}", dropped)

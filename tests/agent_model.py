@@ -147,7 +147,15 @@ class AgentModel:
             step = team_step(self.team, self.index, slots)
         pid, progress = (PidState(), None) if restart else (self.pid, self.progress)
         result, state = step(
-            pid, frame.stamp, robots, targets, mask, active, ghosts, bounds, progress
+            pid,
+            frame.stamp,
+            robots,
+            targets,
+            mask,
+            active,
+            ghosts=ghosts,
+            target_speeds=bounds,
+            progress=progress,
         )
         return Expected(
             float(result.v),

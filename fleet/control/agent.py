@@ -145,6 +145,7 @@ class AgentStep(Protocol):
         targets: Rows,
         present: Mask | None = None,
         active: Mask | None = None,
+        *,
         ghosts: Sequence[Ghost] = (),
         target_speeds: Sequence[float] | None = None,
         progress: Progress | None = None,
@@ -350,6 +351,7 @@ def make_agent_step(
         targets: Rows,
         present: Mask | None = None,
         active: Mask | None = None,
+        *,
         ghosts: Sequence[Ghost] = (),
         target_speeds: Sequence[float] | None = None,
         progress: Progress | None = None,
@@ -429,20 +431,24 @@ def make_agent_step(
                 progress = Progress(around_distance(center, robot, ring), stamp, sense)
         if sense:
             waypoint = around_waypoint(hull, center, robot, sense, d)
-            v, w = toward(robot, theta, waypoint, kv, kw, v_max, w_max)
+            v, w = toward(robot, theta, waypoint, kv=kv, kw=kw, v_max=v_max, w_max=w_max)
             measured = around_distance(center, robot, ring)
         else:
             measured = distance
-        out = safety(v, w, robots, targets, present, ghosts, target_speeds)
+        out = safety(v, w, robots, targets, present, ghosts, target_speeds=target_speeds)
         moved = next_progress(progress, stamp, measured)
         turned = (
             out.active
             and stalled(moved, stamp, distance)
-            and safety.binds(out.v, out.w, robots, targets, present, ghosts, target_speeds)
+            and safety.binds(
+                out.v, out.w, robots, targets, present, ghosts, target_speeds=target_speeds
+            )
         )
         if turned:  # a stand-off: the right-hand rule (fleet.control.standoff)
             turned_v, turned_w = turn_right(v, w, safety.params.lookahead)
-            out = safety(turned_v, turned_w, robots, targets, present, ghosts, target_speeds)
+            out = safety(
+                turned_v, turned_w, robots, targets, present, ghosts, target_speeds=target_speeds
+            )
         result = StepResult(
             out.v,
             out.w,

@@ -133,7 +133,9 @@ class SafetyFilter:
         ``target_speed_max`` for every one."""
         th = robots[self.index][2]
         c, s = math.cos(th), math.sin(th)
-        return self._half_planes(robots, targets, present, c, s, ghosts, target_speeds)[0]
+        return self._half_planes(
+            robots, targets, present, c, s, ghosts, target_speeds=target_speeds
+        )[0]
 
     def _half_planes(
         self,
@@ -235,6 +237,7 @@ class SafetyFilter:
         targets: Rows,
         present: Mask | None = None,
         ghosts: Sequence[Ghost] = (),
+        *,
         target_speeds: Sequence[float] | None = None,
     ) -> bool:
         """Whether the command ``(v, w)`` lies on (or beyond) the line of some contact's
@@ -245,7 +248,9 @@ class SafetyFilter:
         th = robots[self.index][2]
         c, s = math.cos(th), math.sin(th)
         ux, uy = c * v - lk * s * w, s * v + lk * c * w
-        planes, _ = self._half_planes(robots, targets, present, c, s, ghosts, target_speeds)
+        planes, _ = self._half_planes(
+            robots, targets, present, c, s, ghosts, target_speeds=target_speeds
+        )
         # The first four are the actuator limits (see _half_planes).
         return any(
             ax * ux + ay * uy >= b - _BINDS * (1.0 + abs(b)) for ax, ay, b in planes[_ACTUATOR:]
@@ -259,6 +264,7 @@ class SafetyFilter:
         targets: Rows,
         present: Mask | None = None,
         ghosts: Sequence[Ghost] = (),
+        *,
         target_speeds: Sequence[float] | None = None,
     ) -> Filtered:
         """The command nearest ``(v, w)`` (in look-ahead velocity) that meets every constraint;
@@ -267,7 +273,9 @@ class SafetyFilter:
         c, s = math.cos(th), math.sin(th)
         lk = self.params.lookahead
         u0 = (c * v - lk * s * w, s * v + lk * c * w)
-        planes, pairs_end = self._half_planes(robots, targets, present, c, s, ghosts, target_speeds)
+        planes, pairs_end = self._half_planes(
+            robots, targets, present, c, s, ghosts, target_speeds=target_speeds
+        )
         u = nearest_feasible(u0, planes)
         if u is u0:
             return Filtered(v, w, False, False)

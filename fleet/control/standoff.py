@@ -188,7 +188,7 @@ def goes_around(
 
 
 def toward(
-    robot: Point, theta: float, point: Point, kv: float, kw: float, v_max: float, w_max: float
+    robot: Point, theta: float, point: Point, *, kv: float, kw: float, v_max: float, w_max: float
 ) -> tuple[float, float]:
     """The unicycle command that drives a robot at ``robot`` heading ``theta`` toward
     ``point`` at its full speed: the planar velocity of speed ``v_max / kv`` toward it, mapped

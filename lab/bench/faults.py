@@ -365,6 +365,7 @@ def bench_faults(
     n_robots: int = 7,
     seed: int = 1,
     progress: Callable[[str], None] | None = None,
+    *,
     guard_nice: int | None = None,
     stop_trials: int = 30,
 ) -> dict[str, object]:
@@ -850,8 +851,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.robots,
         args.seed,
         say if args.verbose else None,
-        args.guard_nice,
-        args.stop_trials,
+        guard_nice=args.guard_nice,
+        stop_trials=args.stop_trials,
     )
     print(json.dumps(result, indent=2))
     return 0

@@ -142,9 +142,9 @@ class _Agents:
                     target_rows,
                     None,
                     mask,
-                    ghosts,
-                    speeds,
-                    self.progress[i],
+                    ghosts=ghosts,
+                    target_speeds=speeds,
+                    progress=self.progress[i],
                 )
                 self.progress[i] = result.progress
             results.append(result)
@@ -294,10 +294,10 @@ def evaluate(
         log.commands,
         scenario.rate,
         log.active,
-        log.infeasible,
-        log.slack,
-        log.robots[..., :2],
-        log.goal_distance,
+        filter_infeasible=log.infeasible,
+        filter_slack=log.slack,
+        positions=log.robots[..., :2],
+        goal_distance=log.goal_distance,
     )
     report = summarize(
         record,

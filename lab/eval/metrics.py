@@ -361,6 +361,7 @@ def record_run(
     commands: FloatArray,
     rate: float,
     filter_active: NDArray[np.bool_] | None = None,
+    *,
     filter_infeasible: NDArray[np.bool_] | None = None,
     filter_slack: FloatArray | None = None,
     positions: FloatArray | None = None,

@@ -384,8 +384,8 @@ class RunLogger:
             xy,
             [color(k) for k in seen],
             [self.ids[k] for k in seen],
-            [self.body_radii[k] for k in seen],
-            heading,
+            radius=[self.body_radii[k] for k in seen],
+            heading=heading,
         )
         t_xy = [(float(x), float(y)) for x, y in targets]
         if target_ids is None and len(self.target_ids) == len(t_xy):
@@ -522,6 +522,7 @@ class RunLogger:
         xy: Sequence[Point],
         colors: Sequence[tuple[int, int, int]],
         labels: Sequence[str] = (),
+        *,
         radius: float | Sequence[float] = 0.06,
         heading: Sequence[tuple[float, float]] = (),
     ) -> None:

@@ -283,12 +283,21 @@ class Spoiled:
         targets: Rows,
         present: Mask | None = None,
         active: Mask | None = None,
+        *,
         ghosts: Sequence[Ghost] = (),
         target_speeds: Sequence[float] | None = None,
         progress: Progress | None = None,
     ) -> tuple[StepResult, PidState]:
         result, next_state = self.real(
-            state, stamp, robots, targets, present, active, ghosts, target_speeds, progress
+            state,
+            stamp,
+            robots,
+            targets,
+            present,
+            active,
+            ghosts=ghosts,
+            target_speeds=target_speeds,
+            progress=progress,
         )
         if self.field is None:
             return result, next_state
@@ -526,12 +535,23 @@ def test_an_occluded_teammate_reaches_the_step_as_a_ghost_until_drop_after(run: 
         targets: Rows,
         present: Mask | None = None,
         active: Mask | None = None,
+        *,
         ghosts: Sequence[Ghost] = (),
         target_speeds: Sequence[float] | None = None,
         progress: Progress | None = None,
     ) -> tuple[StepResult, PidState]:
         seen.append(tuple(ghosts))
-        return real(state, stamp, robots, targets, present, active, ghosts, target_speeds, progress)
+        return real(
+            state,
+            stamp,
+            robots,
+            targets,
+            present,
+            active,
+            ghosts=ghosts,
+            target_speeds=target_speeds,
+            progress=progress,
+        )
 
     ctl = Controller(run.team, "r1", start=0.0, step=step, drop_after=0.1, wall=lambda: WALL)
     ctl.on_frame(make_frame(run, LATE), now=0.0)

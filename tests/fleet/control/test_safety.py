@@ -367,7 +367,7 @@ def test_a_body_just_within_reach_of_the_fastest_command_is_kept_and_met(kind: s
     c, s = math.cos(HEADING), math.sin(HEADING)
     u0 = (c * v - lk * s * w, s * v + lk * c * w)
     assert excess(u0) > 1e-3  # the positive control: the corner command crosses the bound
-    out = f(v, w, band.robots, band.targets, None, band.ghosts, band.target_speeds)
+    out = f(v, w, band.robots, band.targets, None, band.ghosts, target_speeds=band.target_speeds)
     assert out.active
     assert not out.infeasible
     u = (c * out.v - lk * s * out.w, s * out.v + lk * c * out.w)
@@ -399,9 +399,9 @@ def test_a_body_just_beyond_reach_of_every_command_is_left_out(kind: str) -> Non
     lk = band.params.lookahead
     c, s = math.cos(HEADING), math.sin(HEADING)
     assert excess((c * v - lk * s * w, s * v + lk * c * w)) < 0.0  # the fastest falls short
-    args = (band.robots, band.targets, None, band.ghosts, band.target_speeds)
-    assert len(f.constraints(*args)) == 4
-    assert f(v, w, *args) == (v, w, False, False, 0.0)
+    args = (band.robots, band.targets, None, band.ghosts)
+    assert len(f.constraints(*args, band.target_speeds)) == 4
+    assert f(v, w, *args, target_speeds=band.target_speeds) == (v, w, False, False, 0.0)
 
 
 # The filtered command against an independent oracle: every barrier recomputed here from the
@@ -563,8 +563,9 @@ def test_the_filtered_command_is_the_oracles_nearest_safe_command(scene: Scene) 
     v_max, w_max = scene.limits
     f = SafetyFilter(scene.params, scene.radii, scene.me, v_max, w_max)
     v, w = scene.command
-    args = (scene.robots, scene.targets, scene.present, scene.ghosts, scene.target_speeds)
-    out = f(v, w, *args)
+    args = (scene.robots, scene.targets, scene.present, scene.ghosts)
+    speeds = scene.target_speeds
+    out = f(v, w, *args, target_speeds=speeds)
     assert abs(out.v) <= v_max
     assert abs(out.w) <= w_max
     lk = scene.params.lookahead
@@ -624,6 +625,6 @@ def test_the_filtered_command_is_the_oracles_nearest_safe_command(scene: Scene) 
         rel = [(ax * uc[0] + ay * uc[1] - b) / (1.0 + abs(b)) for ax, ay, b in soft]
         worst = max(rel, default=-math.inf)
         if worst >= -0.5e-3:
-            assert f.binds(cv, cw, *args)
+            assert f.binds(cv, cw, *args, target_speeds=speeds)
         elif worst < -2e-3:
-            assert not f.binds(cv, cw, *args)
+            assert not f.binds(cv, cw, *args, target_speeds=speeds)

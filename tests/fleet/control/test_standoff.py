@@ -168,12 +168,15 @@ def test_going_around_goes_on_while_the_goal_is_far_along_the_ring_and_ends_past
 
 
 def test_toward_drives_at_full_speed_to_a_point_ahead_and_turns_to_one_beside() -> None:
-    v, w = toward((0.0, 0.0), 0.0, (1.0, 0.0), 1.0, 2.0, V_MAX, W_MAX)
+    v, w = toward((0.0, 0.0), 0.0, (1.0, 0.0), kv=1.0, kw=2.0, v_max=V_MAX, w_max=W_MAX)
     assert (v, w) == pytest.approx((V_MAX, 0.0))
-    v, w = toward((0.0, 0.0), 0.0, (0.0, 1.0), 1.0, 2.0, V_MAX, W_MAX)
+    v, w = toward((0.0, 0.0), 0.0, (0.0, 1.0), kv=1.0, kw=2.0, v_max=V_MAX, w_max=W_MAX)
     assert v == pytest.approx(0.0, abs=1e-12)
     assert w == pytest.approx(2.0 * V_MAX)
-    assert toward((1.0, 1.0), 0.3, (1.0, 1.0), 1.0, 2.0, V_MAX, W_MAX) == (0.0, 0.0)
+    assert toward((1.0, 1.0), 0.3, (1.0, 1.0), kv=1.0, kw=2.0, v_max=V_MAX, w_max=W_MAX) == (
+        0.0,
+        0.0,
+    )
 
 
 def test_progress_keeps_the_sense_it_goes_around_in() -> None:
