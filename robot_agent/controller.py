@@ -144,7 +144,10 @@ class Controller:
         return now - self._last_arrival > self.stale_after
 
     def on_frame(self, frame: Frame, now: float, dropped: int = 0) -> Output:
-        """Run the step on ``frame`` (received at monotonic time ``now``)."""
+        """Run the step on ``frame`` (received at monotonic time ``now``). Long because it is
+        the agent's per-frame path, read top to bottom: the staleness and PID restarts, the
+        frame's inputs, each reason to answer zero, the step, and the command with its
+        telemetry."""
         gap = frame.stamp - self._last_stamp
         # Stale also when no stale tick came (the process was stopped, SIGSTOP, and resumed):
         # the window is the wall clock's, whether or not ``on_stale`` ran in it.

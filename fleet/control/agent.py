@@ -297,6 +297,9 @@ def make_agent_step(
     ``share`` (a host's agents, robot_agent/host.py): the hull, q_c and the formation's Kabsch
     angle are taken from it, as the first of the host's agents to step on a frame computed
     them; the same numbers, bit for bit, as computed here.
+
+    Long because the step is a closure over what is bound here: it reads the parameters as
+    local names, with no attribute look-up or call to unpack them on each frame.
     """
     if n_robots < 3:
         raise ValueError(f"make_agent_step: the formation needs at least 3 robots, got {n_robots}")
@@ -356,6 +359,9 @@ def make_agent_step(
         target_speeds: Sequence[float] | None = None,
         progress: Progress | None = None,
     ) -> tuple[StepResult, PidState]:
+        """One frame of the law, the filter and the stand-off rule (see above). Long because
+        it runs on every frame of every agent: one flat body, no call per stage beyond the
+        law's own functions (``fleet bench control`` measures it)."""
         _check_rows("robots", robots, 3, n_robots)
         _check_rows("targets", targets, 2, None, extra=1)
         if share is None:

@@ -133,6 +133,9 @@ def least_violation(
     for the filter's ``m`` of 1-5, and it runs only on a step whose constraints conflict.
     A soft constraint with a zero normal (two bodies at one point) cannot be helped by any
     ``u``: it bounds ``sigma`` from below by ``-b / w``.
+
+    Long because the enumeration is one piece: the scaling, the candidate vertices of each
+    kind and their scores read in the order of the argument above, on local lists.
     """
     if len(weights) != len(soft):
         raise ValueError(f"least_violation: {len(weights)} weights for {len(soft)} constraints")

@@ -145,13 +145,15 @@ class SafetyFilter:
         c: float,
         s: float,
         ghosts: Sequence[Ghost] = (),
+        *,
         target_speeds: Sequence[float] | None = None,
     ) -> tuple[list[HalfPlane], int]:
         """:meth:`constraints`, with ``(c, s)`` the cos and sin of this robot's heading, and
         where the robot pairs' half-planes end in the list (they start after the actuators').
 
         Every neighbour costs a squared distance against a squared cut radius computed
-        beforehand; only those within it cost more."""
+        beforehand; only those within it cost more. Long because it runs on every filtered
+        step, once per body: one loop per kind of body, inline, no call per neighbour."""
         p = self.params
         g, lk = p.gamma, p.lookahead
         index = self.index
