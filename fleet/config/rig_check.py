@@ -267,6 +267,24 @@ def _setting(rig: Rig, implied: Axes | None) -> str:
     return setting
 
 
+def _judge_turn(rig: Rig, motions: Motions, lines: list[StepVerdict], problems: list[str]) -> int:
+    """The sign of the ccw turn's heading change through the rig's axes (0: too small to
+    judge); its line appended to ``lines`` and what is wrong with it to ``problems``."""
+    t = rig.transform
+    turn = turn_about(motions.ccw.path, AXES[t.x_axis], AXES[t.y_axis])
+    heading_sign = 0 if abs(turn) < MIN_TURN else (1 if turn > 0 else -1)
+    turn_text = f"turn ccw: the heading changed by {math.degrees(turn):+.0f} deg"
+    if heading_sign == 1:
+        lines.append(StepVerdict("ccw", True, f"{turn_text}: ok"))
+    elif heading_sign == -1:
+        lines.append(StepVerdict("ccw", False, f"{turn_text}: the heading turns the wrong way"))
+        problems.append("the heading fell when the body turned counter-clockwise")
+    else:
+        lines.append(StepVerdict("ccw", False, f"{turn_text} (turn 45 deg or more)"))
+        problems.append("the turn was too small to judge; run the check again")
+    return heading_sign
+
+
 def judge(rig: Rig, motions: Motions) -> Verdict:
     """Compare the three motions, through the rig's transform, with the lab's axes."""
     t = rig.transform
@@ -311,17 +329,7 @@ def judge(rig: Rig, motions: Motions) -> Verdict:
         problems.append(
             f"{axis} {what}: the body moved along world {seen} when pushed along {step}"
         )
-    turn = turn_about(motions.ccw.path, AXES[t.x_axis], AXES[t.y_axis])
-    heading_sign = 0 if abs(turn) < MIN_TURN else (1 if turn > 0 else -1)
-    turn_text = f"turn ccw: the heading changed by {math.degrees(turn):+.0f} deg"
-    if heading_sign == 1:
-        lines.append(StepVerdict("ccw", True, f"{turn_text}: ok"))
-    elif heading_sign == -1:
-        lines.append(StepVerdict("ccw", False, f"{turn_text}: the heading turns the wrong way"))
-        problems.append("the heading fell when the body turned counter-clockwise")
-    else:
-        lines.append(StepVerdict("ccw", False, f"{turn_text} (turn 45 deg or more)"))
-        problems.append("the turn was too small to judge; run the check again")
+    heading_sign = _judge_turn(rig, motions, lines, problems)
     hand = 0
     if signs["+x"] and signs["+y"]:
         dx, dy = directions["+x"], directions["+y"]

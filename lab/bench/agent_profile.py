@@ -170,16 +170,7 @@ def profile_processes(team_path: Path, hosted: int, frames: int, rate: float) ->
         agents: list[subprocess.Popen[bytes]] = []
         try:
             wait_listening(port, 15.0)
-            for group in groups:
-                flags = [f for rid in group for f in ("--robot", rid)]
-                agents.append(
-                    subprocess.Popen(
-                        [sys.executable, "-m", "robot_agent", str(team_path), *flags,
-                         *child_args(endpoint, name)],
-                        start_new_session=True,
-                        stderr=subprocess.DEVNULL,
-                    )
-                )  # fmt: skip
+            _start_agents(agents, team_path, groups, endpoint, name)
             config = zenoh_config(
                 mode="peer",
                 connect=[endpoint],
@@ -220,15 +211,41 @@ def profile_processes(team_path: Path, hosted: int, frames: int, rate: float) ->
                 "cpu_share_of_a_core": round(spent / (frames / rate), 3),
             }
         finally:
-            for proc in (*agents, router):
-                if proc.poll() is None:
-                    os.killpg(proc.pid, signal.SIGINT)
-                    try:
-                        proc.wait(5.0)
-                    except subprocess.TimeoutExpired:
-                        os.killpg(proc.pid, signal.SIGKILL)
-                        proc.wait(5.0)
+            _end([*agents, router])
     return results
+
+
+def _start_agents(
+    agents: list[subprocess.Popen[bytes]],
+    team_path: Path,
+    groups: list[list[str]],
+    endpoint: str,
+    name: str,
+) -> None:
+    """Start one agent process per group of robot ids, each appended to ``agents`` at once
+    (so that a failed start still ends the ones before it)."""
+    for group in groups:
+        flags = [f for rid in group for f in ("--robot", rid)]
+        agents.append(
+            subprocess.Popen(
+                [sys.executable, "-m", "robot_agent", str(team_path), *flags,
+                 *child_args(endpoint, name)],
+                start_new_session=True,
+                stderr=subprocess.DEVNULL,
+            )
+        )  # fmt: skip
+
+
+def _end(procs: list[subprocess.Popen[bytes]]) -> None:
+    """SIGINT to each process still running, SIGKILL after 5 s, in order."""
+    for proc in procs:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGINT)
+            try:
+                proc.wait(5.0)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(5.0)
 
 
 def _adder(into: set[str]) -> Callable[[zenoh.Sample], None]:

@@ -635,10 +635,21 @@ def bench_single_agent(
                     rtts.append(t1 - t0)
                 time.sleep(max(period - (time.perf_counter() - t0), 0.0))
     finally:
-        for proc in (agent, router):
-            if proc is not None and proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGINT)
-                proc.wait(5.0)
+        _interrupt(agent, router)
+    return _round_trips(rtts, sent)
+
+
+def _interrupt(*procs: subprocess.Popen[bytes] | None) -> None:
+    """SIGINT to each of ``procs`` still running, then wait for it (5 s at most)."""
+    for proc in procs:
+        if proc is not None and proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGINT)
+            proc.wait(5.0)
+
+
+def _round_trips(rtts: list[float], sent: int) -> dict[str, float]:
+    """:func:`bench_single_agent`'s figures from its round trips (s) of ``sent`` frames, the
+    first 20 of which were warm-up."""
     if not rtts:
         raise RuntimeError("the agent answered no frame")
     return {

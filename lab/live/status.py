@@ -112,22 +112,34 @@ def listen(
         live.declare_subscriber(keys.all_guards(fleet), guard_token, history=True),
         live.declare_subscriber(keys.recorder_alive(fleet), on_recorder, history=True),
     ):
-        # Every guard is asked every POLL s, each answer passed on as it comes (no
-        # consolidation, which would hold them all back for a guard that does not answer): a
-        # guard whose token is there but that stops answering is HUNG within a second.
-        due = clock()
-        while not until():
-            now = clock()
-            if now >= due:
-                tracker.on_query(now)
-                session.get(
-                    keys.all_guards(fleet),
-                    on_reply,
-                    timeout=ANSWER_WAIT,
-                    consolidation=zenoh.ConsolidationMode.NONE,
-                )
-                due = now + POLL
-            time.sleep(0.05)
+        _poll(session, fleet, tracker, until, clock, on_reply)
+
+
+def _poll(
+    session: zenoh.Session,
+    fleet: str,
+    tracker: Tracker,
+    until: Callable[[], bool],
+    clock: Callable[[], float],
+    on_reply: Callable[[zenoh.Reply], None],
+) -> None:
+    """:func:`listen`'s loop, until ``until()`` says stop: the guards' states asked for."""
+    # Every guard is asked every POLL s, each answer passed on as it comes (no
+    # consolidation, which would hold them all back for a guard that does not answer): a
+    # guard whose token is there but that stops answering is HUNG within a second.
+    due = clock()
+    while not until():
+        now = clock()
+        if now >= due:
+            tracker.on_query(now)
+            session.get(
+                keys.all_guards(fleet),
+                on_reply,
+                timeout=ANSWER_WAIT,
+                consolidation=zenoh.ConsolidationMode.NONE,
+            )
+            due = now + POLL
+        time.sleep(0.05)
 
 
 def _team(args: argparse.Namespace) -> Team | None:

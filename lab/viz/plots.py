@@ -226,13 +226,11 @@ def _draw_space(
     ``fixed``: keep ``limits`` exactly (panels to be compared) and put the legend outside, on
     the right; otherwise widen the limits to fill the panel and let the legend find room inside.
     """
-    colors = _robot_colors(len(series.robot_ids))
     (x0, x1), (y0, y1) = limits
     arrow = 0.025 * max(x1 - x0, y1 - y0)
     frames = _snapshot_frames(len(series.times))
     alphas = _snapshot_alphas(len(frames))
-    single = len(series.times) == 1
-    body, target_body = series.robot_radii(), series.target_body_radii()
+    target_body = series.target_body_radii()
 
     _draw_scene(ax, series)
     for t in range(series.targets.shape[1]):
@@ -255,6 +253,32 @@ def _draw_space(
             seen[:, 0], seen[:, 1], ls="none", marker="s", ms=6, color=TARGET_COLOR, alpha=alpha
         )
         _draw_bodies(ax, series.targets[k], target_body, TARGET_COLOR, alpha)
+    _draw_robots(ax, series, frames, alphas, arrow)
+    if fixed:
+        ax.set_xlim(x0, x1)
+        ax.set_ylim(y0, y1)
+        ax.set_aspect("equal", adjustable="box")
+    else:  # fixed limits and adjustable data limits do not mix: let autoscaling widen them
+        ax.margins(0.06)
+        ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    if fixed:
+        _legend(ax, tall=14, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    else:
+        _legend(ax, tall=14, loc="best")
+
+
+def _draw_robots(
+    ax: Axes, series: RunSeries, frames: Sequence[int], alphas: Sequence[float], arrow: float
+) -> None:
+    """:func:`_draw_space`'s robots: each one's path, its pose, heading and body at the
+    ``frames`` (with their ``alphas``), and its id at its end."""
+    colors = _robot_colors(len(series.robot_ids))
+    single = len(series.times) == 1
+    body = series.robot_radii()
     for i, (rid, color) in enumerate(zip(series.robot_ids, colors, strict=True)):
         path = series.robots[:, i]
         ax.plot(
@@ -291,21 +315,6 @@ def _draw_space(
                 fontsize=11,
                 fontweight="bold",
             )
-    if fixed:
-        ax.set_xlim(x0, x1)
-        ax.set_ylim(y0, y1)
-        ax.set_aspect("equal", adjustable="box")
-    else:  # fixed limits and adjustable data limits do not mix: let autoscaling widen them
-        ax.margins(0.06)
-        ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_title(title)
-    ax.grid(True, alpha=0.3)
-    if fixed:
-        _legend(ax, tall=14, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    else:
-        _legend(ax, tall=14, loc="best")
 
 
 def _line(
