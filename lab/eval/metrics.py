@@ -399,6 +399,38 @@ def record_run(
     )
 
 
+def _stuck(run: RunRecord, n_r: int) -> FloatArray:
+    """Each robot's stuck span (s, :func:`stuck_spans`); zeros without the stuck series."""
+    if run.positions is None or run.goal_distance is None:
+        return np.zeros(n_r)
+    return stuck_spans(run.positions, run.goal_distance, run.rate)
+
+
+def _per_robot(
+    run: RunRecord,
+    robot_ids: list[str],
+    settled: slice,
+    V: FloatArray,
+    turns: FloatArray,
+    stuck: FloatArray,
+) -> dict[str, RobotReport]:
+    """:func:`summarize`'s figures of each robot: ``settled`` its settled frames, ``V``
+    (steps, n_r) the speeds, ``turns`` and ``stuck`` (n_r) the settled turns and stuck spans."""
+    return {
+        rid: RobotReport(
+            e_g=_mean(run.g_error[:, k]),
+            e_g_settled=_mean(run.g_error[settled, k]),
+            mean_V=float(V[:, k].mean()),
+            min_clearance=_min(run.clearance[:, k]),
+            turns_settled=float(turns[k]),
+            e_c=_mean(run.c_error[:, k]),
+            e_c_settled=_mean(run.c_error[settled, k]),
+            stuck_s=float(stuck[k]),
+        )
+        for k, rid in enumerate(robot_ids)
+    }
+
+
 def summarize(
     run: RunRecord,
     *,
@@ -429,24 +461,8 @@ def summarize(
     V = np.sqrt(v**2 + (characteristic_radius * w) ** 2)  # (steps, n_r)
     turns = np.abs(w[settled]).sum(axis=0) / run.rate / (2.0 * math.pi)
     n_r = len(robot_ids)
-    stuck = (
-        np.zeros(n_r)
-        if run.positions is None or run.goal_distance is None
-        else stuck_spans(run.positions, run.goal_distance, run.rate)
-    )
-    per_robot = {
-        rid: RobotReport(
-            e_g=_mean(run.g_error[:, k]),
-            e_g_settled=_mean(run.g_error[settled, k]),
-            mean_V=float(V[:, k].mean()),
-            min_clearance=_min(run.clearance[:, k]),
-            turns_settled=float(turns[k]),
-            e_c=_mean(run.c_error[:, k]),
-            e_c_settled=_mean(run.c_error[settled, k]),
-            stuck_s=float(stuck[k]),
-        )
-        for k, rid in enumerate(robot_ids)
-    }
+    stuck = _stuck(run, n_r)
+    per_robot = _per_robot(run, robot_ids, settled, V, turns, stuck)
     return Report(
         scenario=scenario,
         method=method,

@@ -33,16 +33,26 @@ from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import msgspec
 import numpy as np
+from numpy.typing import NDArray
 
 from fleet.config.schema import Scenario
 from fleet.control.agent import first_frame_slots
 from fleet.control.formation import reference_positions
 from fleet.control.types import FloatArray
 from fleet.wire.messages import Command, Frame, Inbox, Telemetry
-from lab.eval.metrics import Change, FrameMeter, Report, RunRecord, reformations, summarize
+from lab.eval.metrics import (
+    Change,
+    FrameMeter,
+    Reformation,
+    Report,
+    RunRecord,
+    reformations,
+    summarize,
+)
 from lab.eval.series import RunSeries, scene_fields, velocity_norm
 from lab.live.spool import Spool
 
@@ -513,45 +523,10 @@ def live_report(
     finally:
         measure.spool.remove()
     ids = measure.ids
-    if flow.late:
-        log.warning(
-            f"{flow.late} messages came more than {flow.hold:g} s after their frame's first "
-            "and were not counted (their frames count as missed)"
-        )
-    if flow.refused:
-        log.warning(
-            f"{flow.refused} commands or telemetry ran more than {AHEAD} frames ahead of the "
-            "newest frame and were refused"
-        )
+    _warn_uncounted(flow)
     lost = flow.frames_lost
-    record = RunRecord(
-        e_A=col["e_A"],
-        e_Amax=col["e_Amax"],
-        g_error=col["g_error"],
-        clearance=col["clearance"],
-        min_robot_distance=col["min_robot_distance"],
-        min_target_distance=col["min_target_distance"],
-        commands=col["commands"],
-        rate=scenario.rate,
-        c_error=col["c_error"],
-        contacts=col["contacts"],
-        filter_active=col["filter_active"],
-        filter_infeasible=col["filter_infeasible"],
-        filter_slack=col["filter_slack"],
-        positions=col["robots"][..., :2],
-        goal_distance=col["goal_distance"],
-    )
-    reformation = [
-        msgspec.structs.replace(
-            r,
-            t=float(col["times"][c.frame]),
-            reform_s=None
-            if r.reform_s is None
-            else float(col["times"][c.frame + round(r.reform_s * scenario.rate)])
-            - float(col["times"][c.frame]),
-        )
-        for c, r in zip(measure.changes, reformations(measure.changes, record, ids), strict=True)
-    ]  # the times of the measured rows: frames not measured are not counted as time
+    record = _run_record(col, scenario.rate)
+    reformation = _reformation(measure.changes, record, ids, col, scenario.rate)
     base = summarize(
         record,
         scenario=scenario.name,
@@ -594,7 +569,68 @@ def live_report(
         refused_messages=flow.refused,
         late_messages=flow.late,
     )
-    series = RunSeries(
+    return report, _run_series(scenario, ids, col, record)
+
+
+Columns = dict[str, NDArray[Any]]  # the spool's columns, (rows, *shape) each
+
+
+def _reformation(
+    changes: list[Change], record: RunRecord, ids: list[str], col: Columns, rate: float
+) -> list[Reformation]:
+    """Each change of the active set's re-formation, at the times of the measured rows:
+    frames not measured are not counted as time."""
+    return [
+        msgspec.structs.replace(
+            r,
+            t=float(col["times"][c.frame]),
+            reform_s=None
+            if r.reform_s is None
+            else float(col["times"][c.frame + round(r.reform_s * rate)])
+            - float(col["times"][c.frame]),
+        )
+        for c, r in zip(changes, reformations(changes, record, ids), strict=True)
+    ]
+
+
+def _warn_uncounted(flow: FlowLog) -> None:
+    """Say how many messages came too late or too early to be counted."""
+    if flow.late:
+        log.warning(
+            f"{flow.late} messages came more than {flow.hold:g} s after their frame's first "
+            "and were not counted (their frames count as missed)"
+        )
+    if flow.refused:
+        log.warning(
+            f"{flow.refused} commands or telemetry ran more than {AHEAD} frames ahead of the "
+            "newest frame and were refused"
+        )
+
+
+def _run_record(col: Columns, rate: float) -> RunRecord:
+    """The per-frame series of the spool's columns ``col``, for :func:`summarize`."""
+    return RunRecord(
+        e_A=col["e_A"],
+        e_Amax=col["e_Amax"],
+        g_error=col["g_error"],
+        clearance=col["clearance"],
+        min_robot_distance=col["min_robot_distance"],
+        min_target_distance=col["min_target_distance"],
+        commands=col["commands"],
+        rate=rate,
+        c_error=col["c_error"],
+        contacts=col["contacts"],
+        filter_active=col["filter_active"],
+        filter_infeasible=col["filter_infeasible"],
+        filter_slack=col["filter_slack"],
+        positions=col["robots"][..., :2],
+        goal_distance=col["goal_distance"],
+    )
+
+
+def _run_series(scenario: Scenario, ids: list[str], col: Columns, record: RunRecord) -> RunSeries:
+    """The figures' per-frame series of the measured frames."""
+    return RunSeries(
         scenario=scenario.name,
         method=scenario.control.method,
         d=scenario.control.d,
@@ -610,7 +646,6 @@ def live_report(
         V=velocity_norm(record.commands),
         **scene_fields(scenario),
     )
-    return report, series
 
 
 def _spread(angles: list[float]) -> float:
