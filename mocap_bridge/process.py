@@ -5,32 +5,7 @@ Every frame a :class:`~mocap_bridge.source.Source` produces is published on
 (wall clock at publication) and ``active``, straight from the source's callback: no queue, no
 extra thread.
 
-``active`` is the team's robots that are in the formation (:mod:`mocap_bridge.active`): agent
-and guard alive (their liveliness tokens, with history, so tokens declared before the bridge
-count), the guard's newest ``GuardState`` armed (asked once at start with a query on
-``robots/*/guard``, then followed by subscription; a malformed one is counted and dropped), and
-the body valid in mocap, or invalid for less than ``--drop-after`` s of frame time. The team is
-``--team FILE``'s robots, else the robot bodies of the frames; ``--no-guards`` leaves the guard
-conditions out (agents run without guards). With ``--team``, each frame also carries the hash
-of that fleet file (``team_hash``, :mod:`fleet.config.digest`): ``fleet status`` flags a robot
-whose agent or guard runs another. Before its first frame the bridge waits, up to 2 s, until
-the tokens and guard states that exist are in (:func:`settle`): a bridge started or restarted
-beside running agents has them all in frame 0's active set.
-
-Sources (``--source NAME [ARG]``): one module each, found by :mod:`mocap_bridge.registry`
-(``sim``, ``replay FILE``, ``qualisys HOST[:PORT]``, ``motioncapture TYPE``, ``csv FILE``; the
-rig sources need ``--rig FILE``). Without ``--source``, a rig file's ``[source]`` table names the
-source (``--mocap-option`` flags over its ``options``), else it is ``sim``. ``--team FILE``
-checks that the rig has a robot body for every robot of the fleet file (and the one its ``body``
-names) before streaming. A source's library (rerun, libmotioncapture, qtm-rt) is imported only
-when that source is chosen: ``--source sim`` starts without them.
-
-``--dry-run`` checks everything a start would and says in one line what would run, without
-opening a session (:mod:`fleet.node.dryrun`); every argument error is found before the session
-opens, so it is exit 2 even with the router down.
-
-Exit status (:mod:`fleet.node.exits`): OK (0) on SIGINT/SIGTERM or after a replay's last frame,
-FAILURE (1) when the Zenoh session cannot be opened, USAGE (2) for bad flags, files or sources.
+The details are in docs/protocol.md, "The mocap bridge".
 """
 
 from __future__ import annotations

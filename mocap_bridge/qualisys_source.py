@@ -1,36 +1,6 @@
 """The ``qualisys`` source: QTM's real-time server through Qualisys' own asyncio SDK, ``qtm-rt``.
 
-The source's thread runs an asyncio loop (``asyncio.run``) that connects to QTM (protocol
-version :data:`PROTOCOL_VERSION`), reads the 6DOF body names from ``GetParameters 6D`` (their
-order is the order of the bodies in every data frame) and streams the ``6D`` component:
-position in mm and the 3x3 rotation matrix of each body. ``6D`` rather than ``6DEuler``: the
-matrix means one thing in every QTM project, while the Euler angles follow the project's own
-angle definitions (order, axes, signs), which a rig file cannot see; the heading in the ground
-plane is read off the matrix directly (:func:`matrix_yaw`).
-
-Each data packet becomes one frame with every body of the rig, in the rig's order, moved into
-the world frame by the rig's transform (``units`` must be ``"mm"``: QTM streams millimetres).
-A body QTM reports with NaN (occluded, not tracked) is sent ``valid = false``, never dropped; so
-is a rig body QTM does not have at all (one warning at each connect); QTM bodies the rig does not
-list are ignored (said once at each connect). A packet that cannot be read (truncated, a body
-count that does not match the parameters, no 6D component) is counted in ``dropped`` and
-skipped; a packet that qtm-rt itself cannot parse makes qtm-rt close the connection, which is
-counted the same way and then reconnected.
-
-Numbers: ``seq`` counts the frames of this bridge run (0, 1, 2, ... across reconnects);
-``mocap_frame`` is QTM's frame number; ``stamp`` is QTM's clock in seconds since the first frame
-of the run: QTM's microsecond timestamp differences within a connection, and across a reconnect
-(or whenever QTM's timestamp goes back, as when a new measurement starts) the bridge's monotonic
-time between the two frames, so that it never goes back and a gap in the stream is a gap in
-``stamp`` (:class:`MocapClock`).
-
-Connection: the source connects by itself and reconnects by itself after a disconnect, with one
-log line per failed attempt or lost connection (``...; next attempt in N s``) and a backoff
-doubling from :data:`BACKOFF` [0] to [1] s (back to [0] after a connection that streamed);
-``close`` stops it promptly (from any wait) and sends ``StreamFrames Stop`` when it is
-connected. The measured rate is checked against the rig's band every ``rate_window`` s
-(:class:`~mocap_bridge.source.RateMonitor`); a stream that stops while the connection stays up
-(QTM stopped measuring) is said once per stall.
+The details are in docs/hardware.md, "The qualisys source".
 """
 
 from __future__ import annotations

@@ -2,56 +2,7 @@
 and ticks in; what the base gets out. No Zenoh, no clock of its own (every call takes ``now``,
 monotonic seconds).
 
-What the base gets (:class:`ToBase`) is the agent's command, or zero with a
-:data:`~fleet.wire.messages.ZeroReason`, chosen in this order:
-
-1. ``"estopped"``: an engaged :class:`~fleet.wire.messages.EStop` naming this robot (or every
-   robot) was applied, from the operator's put or from the latch, and no release since: the
-   stop is latched;
-2. ``"link"``: the guard was armed and then heard no latch for ``link_timeout`` s (the
-   deadman), or it is armed and the latch is not heard yet;
-3. ``"disarmed"``: the guard has not been armed since it started (a release arms it);
-4. ``"no_agent"``: the agent's liveliness token is not there (zero at once when it goes);
-5. ``"malformed"``: the agent's last command did not decode, or was not finite (counted);
-6. ``"timeout"``: no command for ``timeout`` s (or none since the agent came or the robot was
-   armed);
-7. otherwise ``""``: the agent's last command drives, scaled into ``v_max`` and ``w_max``.
-
-An e-stop is applied only if it names this robot (``robots`` empty: every robot) and its
-``seq`` (the sender's wall clock in ns) is newer than the last applied one's.
-
-The deadman (``link_timeout``, :mod:`lab.live.latch`): the latch holder puts the latched
-state at 20 Hz. An armed guard that hears none for ``link_timeout`` s disarms, and every event
-checks this first, so a guard that was frozen and resumes zeroes before it passes on any
-command it finds queued. It arms again only when the latch, heard again over
-:data:`RELINK` s (so a burst of heartbeats queued during a freeze does not count), says the
-robot is armed under the very ``seq`` it was armed under. A newer engaged stop in the latch is
-applied; a newer go that the guard missed does not arm it (``fleet go`` reported it
-unconfirmed), and nor does the latch ever arm a guard that was not armed. A missed stop is
-never a silent go.
-
-The last line: a command beyond ``v_max`` or ``w_max`` is scaled down, both speeds by one
-factor so the robot keeps its arc (counted in ``clamped``). Once the guard has heard a frame,
-a command whose ``frame_seq`` runs more than ``frame_allowance`` frames, or whose stamp more
-than ``stamp_allowance`` s, ahead of the newest frame heard is refused: counted in
-``refused`` and dropped, the output unchanged (a forged ``frame_seq`` neither drives nor
-stops the robot). Before its first frame the guard has no bound: the agent has no frame to
-answer either.
-
-Pacing: a fresh agent command goes out at once, but outputs are at least ``1 / (2 rate)`` s
-apart: a command that comes sooner waits for the slot, and a newer one replaces it (each
-replaced command counts in ``excess``). A stop (the output turns from driving to zero) and a
-change of the e-stop, the link or the agent's liveliness never wait.
-
-Heartbeat: when no output went out for :data:`HEARTBEAT_PERIODS` periods (``2 / rate`` s), the
-current output is repeated, and again every ``2 / rate`` s while nothing fresh comes: the
-heartbeat a base that keeps its last command needs (it is told zero again and again). It waits
-for a missed period, not one period, because the agent's commands come at the rate with
-jitter: a heartbeat at ``1 / rate`` fired whenever a command was a little late, just before it,
-and doubled the traffic to the base (at 50 Hz, nearly one repeat per command).
-
-A zero that answers an agent command (disarmed, e-stopped) keeps its ``frame_seq``, so a
-lockstep simulator can count answers; other zeros carry ``frame_seq = -1``.
+The details are in docs/reliability.md, "The guard's rules".
 """
 
 from __future__ import annotations

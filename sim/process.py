@@ -1,34 +1,6 @@
 """``fleet-sim``: the kinematic simulator as a Zenoh process.
 
-It publishes the scenario's ground truth, one :class:`~fleet.wire.messages.Frame` per frame tick on
-``fleet/{fleet}/sim/truth``, and moves each robot under the newest command it received on
-``fleet/{fleet}/robots/{id}/base``: what the robot's guard passes to its base, as on the
-hardware (``--input cmd``: the agents' own ``robots/{id}/cmd``, for runs without guards).
-Simulation time runs at ``--speed`` times the wall clock; every result depends on simulation
-time only, so a faster run gives the same trajectories for the same commands at the same
-simulation times.
-
-A guard repeats its newest command (the same ``frame_seq``) as a heartbeat when it sent nothing
-for two frame periods (``robot_guard.guard.HEARTBEAT_PERIODS``): a repeat only renews the hold,
-in the same integration run, so it neither moves the robot differently nor counts as a new
-answer; a command for an older frame than one already taken (overtaken on the way) is ignored.
-
-A command for a frame the sim has not produced yet (its ``frame_seq`` above the newest frame's
-``seq``, or its ``stamp`` above that frame's ``stamp`` by more than :data:`STAMP_SLACK`) is
-refused: counted (``refused ahead`` in the summary), logged once per robot, and dropped, so one
-forged message with a huge ``frame_seq`` cannot make every later command look overtaken (which
-would stall the robot). No allowance in frames is needed: the sim notes each frame as produced
-before it publishes it, so no honest answer can be ahead of it. A refused command that is a
-zero (v = w = 0) still stops the robot, as a stop without a frame: a stop is never refused, it
-only takes no place in the order.
-
-``--dry-run`` checks everything a start would and says in one line what would run, without
-opening a session (:mod:`fleet.node.dryrun`); every argument error is found before the session
-opens, so it is exit 2 even with the router down.
-
-Exit status (:mod:`fleet.node.exits`): OK (0) after the last frame or on SIGINT/SIGTERM, FAILURE
-(1) when the Zenoh session cannot be opened, USAGE (2) for a bad scenario or flags, NOT_ALIVE (3)
-when ``--start-when-alive`` gives up waiting.
+The details are in docs/runtime.md, "The simulator process (`fleet-sim`)".
 """
 
 from __future__ import annotations

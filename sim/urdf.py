@@ -4,30 +4,7 @@ pybullet_data ships no TurtleBot3, and ROBOTIS' own description uses STL meshes;
 two cylinder wheels and sphere casters with the published dimensions and masses are all the
 physics world needs (it measures contacts and drives the wheels), and they load anywhere.
 
-Sources of the figures (kept in :data:`GEOMETRIES` and :data:`MOTORS`):
-
-* ROBOTIS e-manual, TurtleBot3 "Features" (specifications table): size L x W x H, Burger
-  138 x 178 x 192 mm, Waffle and Waffle Pi 281 x 306 x 141 mm; weight (with SBC, battery and
-  sensors) 1 kg and 1.8 kg; wheel radius 33 mm; maximum speeds 0.22 / 0.26 m/s and 2.84 /
-  1.82 rad/s (the limits of :mod:`fleet.control.robots`).
-* ROBOTIS turtlebot3 repository, ``turtlebot3_bringup/param/{burger,waffle,waffle_pi}.yaml``
-  (``wheels.separation`` 0.160 and 0.287 m, ``wheels.radius`` 0.033 m,
-  ``motors.profile_acceleration: 0.0``: no acceleration profile in the firmware, so the
-  acceleration is the motors' and the floor's) and
-  ``turtlebot3_description/urdf/turtlebot3_{burger,waffle_pi}.urdf.xacro``: the wheel axle is
-  the base frame's origin (the point the mocap and the unicycle model call the robot's
-  position), the chassis' centre lies 0.032 m (Burger) and 0.064 m (Waffle) behind it, the
-  wheels are 18 mm wide and 28.5 g, and the ball casters sit at x = -0.081 m (Burger, one) and
-  x = -0.177 m, y = +-0.064 m (Waffle, two).
-* ROBOTIS e-manual, DYNAMIXEL XL430-W250 (Burger) and XM430-W210 (Waffle, Waffle Pi): stall
-  torque 1.5 and 3.0 N m, no-load speed 61 and 77 rev/min, both at 12.0 V. 77 rev/min on a
-  33 mm wheel is 0.266 m/s, the Waffle's 0.26 m/s limit.
-
-The chassis is a box of the published length and of the width between the wheels (the
-published width is over the wheels' outer faces), from 10 mm above the floor (the URDF's
-``base_joint``) to the published height, holding all the mass but the wheels' and casters'.
-Its centre of mass is the box's centre, so the casters carry the share the lever gives them
-(Waffle: 0.064 / 0.177, 36 %).
+The details are in docs/physics.md, "TurtleBot3 bodies as URDF".
 """
 
 from __future__ import annotations

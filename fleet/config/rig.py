@@ -1,38 +1,6 @@
 """Rig files: how a motion-capture system's bodies and axes map onto the fleet's world.
 
-The format, field by field, with the handedness rule, a Z-up (Qualisys) and a Y-up (OptiTrack)
-example and the ``fleet check-rig`` procedure, is in ``docs/rig-file.md``. In short, a rig file
-(TOML, ``deploy/rigs/*.toml``) names the mocap bodies the bridge publishes, gives each its fleet
-id and kind, and sets the mocap-to-world transform and the expected frame rate::
-
-    name = "qualisys-lab"
-    rate = 100.0                 # Hz the mocap system should stream at
-    rate_tolerance = 0.2         # warn when the measured rate leaves rate x (1 +- 0.2)
-    [transform]
-    units = "mm"                 # "m" or "mm": the mocap's length unit
-    x_axis = "x"                 # which mocap axis is world +x: "x", "-x", "y", "-y", "z", "-z"
-    y_axis = "y"                 # which mocap axis is world +y (another one)
-    up_axis = "z"                # which mocap axis points up ("y" for a Y-up OptiTrack)
-    offset = [0.0, 0.0]          # m, world position of the mocap origin
-    yaw_offset = 0.0             # rad, world rotation of the mocap frame (applied after the axes)
-    # allow_mirror = false       # special cases only: accept a left-handed axis map
-    [source]                     # optional: what ``mocap-bridge --rig FILE`` streams from
-    kind = "qualisys"            # a mocap source: "qualisys" (address), "motioncapture" (type), ...
-    address = "192.168.1.20"     # qualisys: the QTM computer, HOST[:PORT]
-    # type = "vicon"             # motioncapture: the libmotioncapture system type
-    options = {}                 # the source's options, as --mocap-option KEY=VALUE
-    [[bodies]]
-    name = "tb3_1"               # the body's name in the mocap software
-    id = "r1"                    # its fleet id (a robot of the fleet file, or a target)
-    kind = "robot"               # "robot" or "target"
-
-The handedness rule: world x, y and up must be a proper rotation of the mocap's axes (the
-determinant of the axis map is +1). A left-handed map (a mirror, such as ``y_axis = "-y"`` on a
-Z-up system) is refused unless ``allow_mirror = true``: a mirror makes every robot turn the
-other way from what its heading says, and the heading control diverges.
-
-A bad file gets the scenarios' one-line error (``file: field: problem``, exit 2).
-:func:`team_problem` says whether a rig and a fleet file agree on the robots' bodies.
+The details are in docs/rig-file.md, "Rig files in the code".
 """
 
 from __future__ import annotations

@@ -1,34 +1,6 @@
 """The safety filter: the command nearest the controller's that keeps every contact away.
 
-One agent's filter changes its robot's unicycle command ``(v, w)`` as little as it can so that
-its body stays clear of the other robots, the targets, the arena's walls and the obstacles. It
-is a control barrier function (Ames et al.; Wang, Ames and Egerstedt, T-RO 2017) on the robot's
-look-ahead point ``p = x + l (cos th, sin th)``, whose velocity ``u`` maps one to one to the
-unicycle command (``v = [cos th, sin th] . u``, ``w = [-sin th, cos th] . u / l``), as in
-Robotarium's unicycle barrier certificates, but solved per robot, in each agent:
-
-- each barrier is ``h = |p - q|^2 - D^2`` (a wall: ``h = distance to the wall - D``), with ``D``
-  the contact distance grown by the margin and by the look-ahead ``l`` (``|x - q| >=
-  |p - q| - l``, so ``h >= 0`` keeps the body itself clear), and the constraint is
-  ``dh/dt >= -gamma h``;
-- a robot pair's constraint is split half and half: each agent takes ``-gamma h / 2`` of it, from
-  the same frame, so the pair is safe when both filter and still safe when one stands still;
-- a target moves with unknown velocity of speed at most ``target_speed_max``: its constraint
-  holds against the worst one, ``dh/dt >= 2 (p - q) . u - 2 |p - q| v_t``;
-- the actuator limits ``|v| <= v_max`` and ``|w| <= w_max`` are constraints too, so the result
-  is what the base runs;
-- an occluded robot (a :class:`~fleet.control.occlusion.Ghost`: its last valid centre, its
-  radius growing at its ``v_max``) is a disc whose ``D`` grows: ``dh/dt = 2 (p - q) . u -
-  2 D v_j``, all of it this agent's (the occluded robot's own filter has no frame to run on);
-- neighbours whose constraint cannot bind for any command within the limits are left out.
-
-The quadratic program (2 variables) is solved exactly by :func:`fleet.control.qp.nearest_feasible`.
-When the constraints conflict, the actuator limits stay hard and the others are relaxed by one
-slack, each by its weight (:data:`PAIR_WEIGHT` for a robot pair, :data:`BODY_WEIGHT` for the
-bodies that do not filter): the command that violates them least, then nearest the
-controller's, :func:`fleet.control.qp.least_violation` (3 variables, exact). A target's speed
-bound is ``target_speed_max``, or its own estimate (:mod:`fleet.control.target_speed`) when the
-step gives one. Pure: numbers in, numbers out.
+The details are in docs/safety.md, "The filter in the code".
 """
 
 from __future__ import annotations

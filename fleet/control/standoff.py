@@ -1,37 +1,6 @@
 """Stand-offs of the safety filter, and the rule that ends them (pure: numbers in, numbers out).
 
-Two robots that face each other across their pair constraints (docs/safety.md) can stand still
-for good: each one's command is projected on the line of the pair's half-plane, which is
-square to the line joining them, and nothing pushes either sideways. A ring of robots that must
-swap sides meets the same in the middle. The filter alone cannot tell a stand-off from a robot
-that waits for a good reason, so the rule looks at the robot's own progress:
-
-- :class:`Progress` is the little state one agent keeps: the distance to its goal (|u_i|, the
-  law's error, eq. 3) when it last came :data:`PROGRESS_M` nearer, and the frame stamp of then;
-  :func:`progress` updates it on every filtered step (a pure function: the caller carries it,
-  as it carries the PID state and :class:`fleet.control.occlusion.LastSeen`);
-- a robot is *stalled* (:func:`stalled`) when that was :data:`STALL_S` s ago or more and it is
-  still more than :data:`FAR_M` from its goal;
-- when a stalled robot's filtered command lies on a robot-pair half-plane (the pair binds), the
-  filter runs again on the law's look-ahead velocity turned by :data:`BIAS` clockwise
-  (:func:`turn_right`): the right-hand rule, the same handedness for every robot. A robot that
-  meets another head-on slides to its right, the other to its own right, and they pass left
-  side to left side; a ring's robots turn the middle into a roundabout.
-
-A robot whose way to its goal runs through the group (its goal across the group, as the
-paper's list order sends some) is stopped by the targets' constraints, not by a robot, and
-turning right only slides it into the notch between two targets. For it the *around* rule
-comes first: when a stalled robot's filtered command lies on a contact's line and the segment
-to its goal passes within ``keep`` of the group's hull (:func:`group_between`), it goes around
-the group instead, the shorter way (:func:`around_sense`), on a lane :data:`LANE_M` outside the
-ring at ``d`` (:func:`around_waypoint`, :data:`LOOK_M` ahead of it along the ring). Its progress
-is then measured along the ring (:func:`around_distance`), and it takes the law's command again
-as soon as the segment to its goal clears the group. A robot parked in its slot on the ring is
-passed on the outer lane; two that meet on the lane keep to their right as above.
-
-The rule changes the law's command, never a constraint: the filter's guarantees
-(docs/safety.md) hold as they are. It acts only while the filter has already changed the command
-and progress has stopped, so a run whose filter never acts (the paper's eight) is unchanged.
+The details are in docs/safety.md, "Stand-offs and the rule that ends them".
 """
 
 from __future__ import annotations

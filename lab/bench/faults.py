@@ -1,59 +1,6 @@
 """``fleet bench faults [--trials N] [--reform-trials R]``: what a dead or frozen agent costs.
 
-A live fleet on loopback, run as the hardware runs it: a Zenoh router in this process, and as
-its clients ``mocap-bridge --source sim``, ``fleet-sim --start-when-alive`` (driven by the
-guards' ``robots/{id}/base``), one ``robot-guard`` and one ``robot-agent`` per robot. Once every
-guard answers, they are armed (an EStop release, as ``fleet up`` sends it) and the team forms.
-Then, ``trials`` times each:
-
-- **kill**: ``kill -9`` of a random agent.
-  ``kill_to_zero_ms``: to the first zero (v = w = 0) its guard sent on ``robots/{id}/base``, by
-  that command's ``sent`` stamp (the guard's clock; one machine, one clock);
-  ``kill_to_zero_heard_ms`` the same by its arrival here; ``kill_to_token_gone_ms`` to this
-  process (the router) seeing the agent's token go, the part of the zero that is not the guard.
-  ``kill_to_still_ms``: to the first ``sim/truth`` frame (by its ``sent`` stamp) in which the
-  robot did not move.
-  On the first ``reform_trials`` kills also ``reform_s``: to the first frame whose active set
-  is the robots left and whose e_A (eq. 28, :class:`lab.eval.metrics.FrameMeter` for an
-  active set, in the agents' slots) is ≤ 0.02 rad. The agent is then restarted; the trial goes
-  on once the robot is in ``Frame.active`` and drives again (and, on reform trials, once the
-  whole team re-formed: ``rejoin_s``).
-- **missed stop** (``--stop-trials``, after the rest): ``SIGSTOP`` of a random robot's
-  *guard*, ``fleet stop`` of every robot while it is frozen (it must be named, unconfirmed and
-  latched), ``SIGCONT`` after 1.5 s (beyond its ``--link-timeout``): its guard must come back
-  e-stopped (``missed_stop_to_estopped_s``), and its base must get no non-zero command in the
-  next second while its agent commands all along (``missed_stop_drove``: target 0); then a
-  go for all, confirmed.
-- **freeze**: ``SIGSTOP`` of a random agent. ``freeze_to_zero_ms``: to the first zero at its
-  base (the guard's ``--timeout``, 0.25 s by default); then ``SIGCONT`` and the wait until it
-  drives again.
-
-- **hung** (``--case hung``, :func:`bench_hung`): ``SIGSTOP`` of a random guard run under the
-  watchdog ``fleet up`` runs its guards under (:class:`lab.live.watchdog.Watchdog`, the
-  period the guard unit's ``WatchdogSec``), each guard with a 50 Hz
-  :mod:`lab.bench.fake_agent` and armed, its base driving. The watchdog finds it silent, the
-  bench kills it by pid and starts it again at once (``Restart=always``), and
-  ``hung_to_zero_ms`` is the hang to the first zero on ``robots/{id}/base`` (the new guard's
-  first output: it starts disarmed), by its ``sent`` stamp; ``hung_to_kill_ms`` the part that
-  is the watchdog's. Target (issue 22): ≤ ``WatchdogSec`` + 0.5 s, worst of 30.
-
-It prints JSON: ``{"trials", "kill_to_zero_ms": {"p50", "max"}, "freeze_to_zero_ms",
-"kill_to_still_ms", "reform_s", ...}`` and then the arrival-based figures, the p90s, how many
-trials missed the targets, the robot count, the reform trials done and the run's length.
-Targets (issue 12): kill -9 -> zero ≤ 50 ms and freeze -> zero ≤ timeout + 50 ms, worst of 100
-trials; re-formation ≤ 15 s.
-
-``fleet bench faults --case forged-frame-seq`` (:func:`bench_forged`, 30 trials by default):
-the same fleet (3 robots), and in each trial one forged ``Command`` for a random robot, its
-``frame_seq`` 987654321 + trial (the stamp the newest frame's, v = 0.05 m/s), put on
-``robots/{id}/cmd`` (even trials: a member's own key, passed on by its guard) or
-``robots/{id}/base`` (odd trials: straight to the sim). ``frames_lost``: the ``sim/truth``
-frames of the :data:`FORGED_WINDOW` s after it over which that robot moved less than half of
-what its guard's later base commands say (:func:`frames_lost`: it was not moved by them; before
-issue 22 a forged ``frame_seq`` made the sim take every later command as overtaken, so it
-crept at the forged 0.05 m/s, then stopped at the sim's command timeout for good);
-``lost_before`` the same count over the window before it, the baseline. Target (issue 22): 0
-frames lost in each of 30 trials.
+The details are in docs/runtime.md, "What `fleet bench faults` measures".
 """
 
 from __future__ import annotations

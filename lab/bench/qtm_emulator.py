@@ -2,40 +2,7 @@
 
 For the qualisys source's tests and ``fleet bench qualisys``.
 
-Written from Qualisys' published description of the QTM RT protocol (docs.qualisys.com
-/qtm-rt-protocol), little-endian port. Every packet is ``size`` (uint32, the whole packet with
-this 8-byte header) and ``type`` (uint32: Error 0, Command 1, XML 2, Data 3, NoMoreData 4,
-C3D 5, Event 6, Discover 7, QTMFile 8), then the payload; strings (commands, replies, errors,
-XML) end with a NUL that ``size`` counts.
-
-The server greets each client with the command string ``QTM RT Interface connected`` and
-answers ``Version 1.xx`` (``Version set to 1.xx``), ``QTMVersion``, ``ByteOrder``,
-``GetParameters 6D`` (the XML ``<QTM_Parameters_Ver_1.xx><The_6D><Body><Name>...``),
-``GetCurrentFrame 6D|6DEuler`` and ``StreamFrames AllFrames|Frequency:N|FrequencyDivisor:N
-6D|6DEuler`` (no reply: data packets follow) and ``StreamFrames Stop``; anything else is an
-Error packet. Commands are case-insensitive, as QTM's are.
-
-A Data packet is: timestamp (int64, microseconds), frame number (uint32), component count
-(uint32), then each component: size (uint32, with this header), type (uint32: 6D 5, 6D Euler
-6), body count (uint32), 2D drop rate (uint16), out-of-sync rate (uint16), then per body x, y,
-z (float32 mm) and either the 3x3 rotation matrix (9 float32, column by column: r11 r21 r31
-r12 ...) or the three Euler angles (float32 degrees, QTM's default roll, pitch, yaw). An
-occluded body is all NaN.
-
-QTM's clock runs whether or not anyone listens: frame ``k`` is due at ``k / rate`` s after
-:meth:`QtmEmulator.start`, so a client that reconnects sees the frame numbers jump by the
-frames it missed. :meth:`QtmEmulator.drop` closes every connection (the server keeps
-accepting); :meth:`QtmEmulator.corrupt` has one frame sent malformed: ``"truncate"``, a 6D
-component one body short (its count says more bodies than it carries; the sizes stay
-consistent, the body data is cut), or ``"bad-type"``, a component of an unknown type (99).
-While :attr:`QtmEmulator.holding` is set no frame goes out and the connections stay up.
-
-``axes`` (a 3x3 matrix, rows: mocap = axes @ lab) streams the poses in another frame than the
-lab's Z-up one: :data:`Y_UP` as an OptiTrack (or a Y-up Vicon) would (the floor is the x-z
-plane), :data:`MIRROR_Y` as a left-handed system would; rotations become axes R axes^T, so a
-body keeps its own axes along the lab's at rest, as a body defined in the mocap software does.
-:class:`GuidedMotion` scripts what ``fleet check-rig`` asks of an operator: a body at rest, pushed
-along lab +x, then +y, then turned counter-clockwise.
+The details are in docs/runtime.md, "The QTM emulator".
 """
 
 from __future__ import annotations

@@ -1,32 +1,6 @@
 """``fleet up``: the whole fleet as separate processes on one machine, for one scenario.
 
-Starts a Zenoh router, the recorder (``fleet record``), the mocap bridge, one robot agent and
-one robot guard per robot and the kinematic simulator, each its own process talking only over
-Zenoh (peers that join through the router, scouting off): the chain the hardware runs, the sim
-moved by what each guard passes to its base (``robots/{id}/base``) and the bridge's frames
-carrying the active set. Once every agent and guard holds its token it arms the fleet (one
-``EStop`` release, ``why = "fleet up"``, and waits until every guard says it is armed; with
-``--no-arm`` the robots stay stopped until ``fleet go``), then starts the sim. It watches them;
-ends everything cleanly when the scenario is over, on Ctrl-C or SIGTERM (exit INTERRUPTED,
-130), or when the router, sim, bridge or recorder dies (exit FAILURE, 1, naming it); reports an
-agent or guard that dies (and restarts it with ``--restart on-failure``: a restarted guard
-comes back disarmed, until ``fleet go``); runs each guard under a watchdog as its systemd unit
-does (:mod:`lab.live.watchdog`: a guard whose clock loop sends no keep-alive for
-:data:`WATCHDOG_PERIOD` s is hung, killed by pid and logged, and with ``--restart on-failure``
-started again at once); and writes ``DIR/run.rrd``, ``DIR/report.json``,
-``DIR/series.npz`` and ``DIR/summary.png``.
-
-Before it starts anything it checks that its router can listen at ``--listen`` (a moment's
-bind, :func:`lab.live.router.cannot_listen`) and exits FAILURE at once, in one line, when it
-cannot (``Address already in use``); a router that dies before it listens ends the run at once
-too. Its last line says how the run ended (``completed``, ``interrupted`` or ``failed: <what
-died>``, and the exit status) before any figure, and report.json says it too (``ended``,
-``exit_code``; its ``duration`` is the sim time that ran).
-
-With ``--secure`` every link is mutual TLS under the router's access control: a fresh ``fleet
-keys init`` in ``DIR/keys`` (a temporary folder without ``DIR``), the router started with
-``--tls``, and each child a client of it with its own certificate (docs/security.md). ``fleet
-up`` itself watches as ``recorder`` (it only subscribes) and arms as ``operator``.
+The details are in docs/runtime.md, "What `fleet up` runs".
 """
 
 from __future__ import annotations
