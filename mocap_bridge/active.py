@@ -1,26 +1,6 @@
 """The active set: which robots of the team are in the formation, frame by frame (pure).
 
-A robot is **active** when all four hold:
-
-- its agent's liveliness token (``robots/{id}/alive``) exists;
-- its guard's liveliness token (``robots/{id}/guard``) exists;
-- its guard's newest :class:`~fleet.wire.messages.GuardState` says ``armed``;
-- its body is valid in mocap, with a grace: a body invalid or missing for less than
-  ``drop_after`` s of frame time keeps the robot in (its agent already stops it and every
-  agent leaves it out of the alignment); longer, and it leaves; valid again, and it is back.
-
-Without guards (``guards=False``, the bridge's ``--no-guards``, for setups that run agents
-without them) the two guard conditions are left out.
-
-Frame time is the frames' ``stamp``: a robot's time unseen grows by each frame's stamp step
-from the frame before (a step back, as when a source restarts, counts as zero) and starts over
-at zero with a valid body. So a rig that pauses does not count the pause, and the figures are
-those of the mocap clock, whatever the load of the machine. Nothing here reads a clock: the
-bridge feeds the token events, the guard states and each frame, and publishes the result.
-
-The team is the fleet file's robots, in its order; without one (``team=None``) it is every
-robot body the frames have shown, in the order they first appeared (the simulator lists them
-in scenario order). The first body with a robot's id counts, as an agent reads a frame.
+The details are in docs/protocol.md, "`mocap_bridge/active.py`".
 """
 
 from __future__ import annotations

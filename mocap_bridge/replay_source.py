@@ -1,17 +1,6 @@
 """The ``replay`` source: the frames of a recorded session, re-published on their own clock.
 
-Two kinds of file:
-
-- a rerun recording (``.rrd``) written by ``fleet up`` or ``fleet eval`` (docs/recording.md):
-  each row of ``world/robots`` (positions, labels and heading arrows) and ``world/targets`` on
-  the ``frame`` timeline becomes one frame with that seq and the row's ``sim_time`` as stamp;
-  targets, which the recording does not label, are named ``t1``, ``t2``, ... in their order;
-- a CSV with the header ``stamp,id,kind,x,y,yaw`` (s, -, robot|target, m, m, rad): the rows
-  of one stamp make one frame, numbered from 0 in stamp order.
-
-Frames go out at their recorded spacing divided by ``speed``, on the source's own thread, and
-the source stops after the last one. A CSV row that cannot be read, and a frame in which a
-body id appears twice (left out, never played), are counted in ``dropped``.
+The details are in docs/rig-file.md, "`mocap_bridge/replay_source.py`".
 """
 
 from __future__ import annotations

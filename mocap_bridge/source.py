@@ -6,13 +6,7 @@ the source's own thread, and ``close``-d at the end (idempotent; no callback run
 ``close`` returns). Sources are context managers that close on exit. ``dropped`` counts inputs
 the source could not turn into a frame.
 
-Each source is one ``mocap_bridge/*_source.py`` module whose :class:`Vendor` (``VENDOR``) says
-how to check and open it (:mod:`mocap_bridge.registry` finds them). What the rig sources share
-lives here: :func:`rig_body` (one rig body in the world frame, or ``valid = false``) and
-:class:`RateMonitor` (the warning when the frame rate leaves the rig's band). A rig source has
-each rig body once (the rig file refuses a repeated id); a source that hands on frames made
-elsewhere (``sim``, ``replay``) drops, and counts in ``dropped``, a frame in which an id
-appears twice (:func:`repeated_ids`): it is never published.
+The details are in docs/rig-file.md, "`mocap_bridge/source.py`".
 """
 
 from __future__ import annotations

@@ -6,15 +6,7 @@ command whenever the inputs are stale; every call returns the :class:`Command` t
 :class:`Telemetry` that explains it. Nothing non-finite ever comes out: a step that yields a
 non-finite number gives a zero command with status ``"fault"``.
 
-Times: ``now`` arguments are the process's monotonic clock (s), used only to tell staleness;
-``sent`` fields are the wall clock (``time.time()``); command and telemetry stamps are frame
-stamps. After any interruption (stale inputs, an unusable frame, a fault) the PID restarts from
-its initial state, so no integral or derivative is carried across the gap; a stream that was
-only late by the wall clock (its stamps show no lost frame, as when a loaded machine runs a
-sped-up simulation) keeps its PID state: the robot was stopped meanwhile, nothing was missed.
-A live stream whose stamps jump (back, or on by more than ``STAMP_JUMP``) restarts the PID too:
-the source's clock jumped, and the PID would otherwise integrate the whole jump at once (+10 s
-winds the integral up to its bound) or freeze until the stamps pass the old ones (-10 s).
+The details are in docs/runtime.md, "`robot_agent/controller.py`".
 """
 
 from __future__ import annotations

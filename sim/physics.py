@@ -1,28 +1,6 @@
 """The physics world (PyBullet) and its engine: TurtleBot3 bodies, wheels and contacts.
 
-Robots are TurtleBot3 bodies (:mod:`sim.urdf`) at the scenario's start poses whose two wheel
-joints are velocity-controlled: a command goes through the robot model's base first
-(:meth:`~fleet.control.robots.RobotModel.executed`, the 0.01 truncation and the limits, as in
-the kinematic world), then the differential-drive inverse gives each wheel's target speed, and
-the wheel's motor reaches it with at most the torque its DYNAMIXEL gives at that speed
-(:meth:`sim.urdf.Motor.max_torque`, set once per frame). So a command no longer happens at
-once: the base accelerates, its wheels may slip, and bodies collide and push.
-
-Targets are upright cylinders of their own radius moving along their scenario paths:
-
-* ``physics = "kinematic"`` (the default): a static body placed on its path at every physics
-  step; it pushes and cannot be pushed, and the agents see it on its path, exactly.
-* ``physics = "dynamic"``: a free body (1.8 kg, a TurtleBot3, for a radius up to 0.22 m; 70 kg,
-  a person, above), frictionless on the floor, driven along its path by a force
-  ``m (kp (p_path - p) + kd (v_path - v))`` bounded by ``m a_max``
-  (:data:`TARGET_KP`, :data:`TARGET_KD`, :data:`TARGET_ACCEL`); a robot can push it off its
-  path, and the agents see where it really is.
-
-The scenario's ``[arena]`` walls (boxes outside the rectangle) and ``[[obstacles]]`` (cylinders)
-are static bodies. Each frame is ``substeps`` fixed physics steps of ``1 / (rate * substeps)``
-s, the fewest that make the step no longer than 1/240 s (:func:`substeps_for`). After every
-physics step the engine's contact points (distance <= 0) are collected;
-:attr:`PhysicsWorld.contacts` holds those of the last frame's steps.
+The details are in docs/physics.md, "`sim/physics.py`".
 """
 
 from __future__ import annotations

@@ -7,9 +7,7 @@ validated :class:`~fleet.config.schema.Team`, not of the file's text: formatting
 order of tables and ``1`` against ``1.0`` do not change it, while any setting does (a gain, a
 limit, a robot's pose or model, the rate, the safety filter, the arena, a ``--set``).
 
-Left out: where a process connects (``router``) and where it finds its keys (``[security]
-dir``): both are about the machine, and legitimately differ between the lab PC and a robot.
-Pure: no I/O.
+The details are in docs/protocol.md, "`fleet/config/digest.py`".
 """
 
 from __future__ import annotations

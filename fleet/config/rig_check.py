@@ -2,14 +2,7 @@
 say about a rig's axes. Pure: samples in, verdicts out; the command's I/O is
 :mod:`lab.live.check_rig`.
 
-The operator pushes a body along the lab's +x, then along +y, then turns it counter-clockwise
-(seen from above). Those three motions define the lab frame physically, whatever the mocap
-streams: x and y on the floor, up such that x, y, up is right-handed (a counter-clockwise turn
-takes +x towards +y). :class:`MotionDetector` finds each motion in the stream (at rest, moving,
-at rest again), and :func:`judge` compares the motions, seen through the rig's transform, with
-what they should be: +x along world +x, +y along world +y, the heading growing. It also reads
-the axis map the motions imply straight from the mocap's own axes (:func:`implied_axes`), so a
-wrong rig gets the fields to set.
+The details are in docs/rig-file.md, "`fleet/config/rig_check.py`".
 """
 
 from __future__ import annotations

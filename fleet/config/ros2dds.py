@@ -1,21 +1,6 @@
 """A robot's zenoh-bridge-ros2dds configuration: only its own cmd_vel, on loopback only.
 
-Written for **zenoh-bridge-ros2dds 1.x** (checked against the keys of its ``DEFAULT_CONFIG.json5``
-in the 1.x series; the fleet runs zenoh 1.10, and bridge and guard must share zenoh's major
-version). By default the bridge routes every ROS 2 topic, service and action it discovers: the
-Waffle Pi's camera and lidar would go over the lab Wi-Fi. Here it allows one interface, the
-ROS 2 subscriber of ``/NAMESPACE/cmd_vel`` (the base's), which it serves from the Zenoh key
-``NAMESPACE/cmd_vel`` that the robot's guard puts (:func:`fleet.wire.ros2.cmd_vel_key`). An
-empty list allows nothing of that kind (the bridge's rule), so the robot sends nothing out.
-
-It runs in router mode, listening on the robot's loopback only and connected to nothing, with
-scouting off: the guard joins it with ``robot-guard --ros2-connect tcp/127.0.0.1:7448``, over
-a link that a lost Wi-Fi does not touch, and nothing outside the robot reaches it (docs/security
-.md: under the lab router's access control it must not be linked to that router).
-
-``scripts/ros2dds_configs.py FLEET_FILE DIR`` writes ``DIR/<id>.json5`` for every robot;
-``deploy/zenoh-bridge-ros2dds/`` holds those of ``deploy/fleets/lab.toml``
-(``tests/test_deploy.py`` checks that they match).
+The details are in docs/hardware.md, "`fleet/config/ros2dds.py`".
 """
 
 from __future__ import annotations

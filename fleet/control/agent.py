@@ -7,10 +7,7 @@ command as little as it can to keep every contact away. It is a pure function of
 frame): the lockstep evaluator and the robot-agent process call exactly this code, each agent
 with its own s_i and PID state and the R it computes from the same frame as every other agent.
 
-The paper's law (``method = "hull"``, slots in list order, filter off) is unchanged by the
-additions: the filter is a separate stage after it, the slots only permute the reference, and
-an active set (re-formation: the robots that form the formation, :func:`active_formation`)
-changes nothing when it is None or holds every robot.
+The details are in docs/control.md, "`fleet/control/agent.py`".
 """
 
 from __future__ import annotations

@@ -1,18 +1,7 @@
 """Where an occluded teammate may be: its last valid pose, its body grown by how far it could
 have driven since (pure: numbers in, numbers out).
 
-While a robot's body is ``valid = false`` in the frames, no agent knows where it is. Its own
-agent sends zeros from its first invalid frame (docs/reliability.md), but nothing says it
-stopped at once, or that its base obeyed: all that is known is that it was at its last valid
-pose ``age`` s of frame time ago and drives no faster than its ``v_max``. So every other agent
-keeps it in its safety filter (:class:`fleet.control.safety.SafetyFilter`) as a disc at that
-pose whose radius is the body's plus ``v_max * age``, growing at ``v_max``, for up to
-``drop_after`` s (the bridge's ``--drop-after``, after which it leaves the active set, and the
-agent's flag of the same name); then it is left out, as before.
-
-:class:`LastSeen` keeps the last valid pose of each robot and its frame stamp; the
-robot-agent's :class:`robot_agent.controller.Controller` and the lockstep evaluator
-(:mod:`lab.eval.evaluate`) both run it on every frame, and give its ghosts to the step.
+The details are in docs/safety.md, "`fleet/control/occlusion.py`".
 """
 
 from __future__ import annotations

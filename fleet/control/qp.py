@@ -1,19 +1,6 @@
 """The safety filter's quadratic program, solved exactly: the point nearest ``u0`` in a polygon.
 
-Each agent's filter minimises ``||u - u0||^2`` over the velocity ``u`` of its look-ahead point
-(2 variables) subject to a handful of half-planes ``a . u <= b``. For two variables the optimum
-is found exactly by enumeration, in plain Python (no compiled solver on a robot's computer):
-
-- if ``u0`` is feasible it is the optimum;
-- otherwise the optimum lies on the boundary of at least one constraint that ``u0`` violates
-  (``u0 - u*`` is a non-negative combination of the active normals, so some active constraint
-  has ``a . u0 > b``); it is either the projection of ``u0`` on that constraint's line, or the
-  corner of that line with one other constraint's line. Every such candidate is checked for
-  feasibility and the nearest feasible one wins.
-
-With ``m`` constraints of which ``k`` are violated this costs O(k m^2); ``k`` is 1 or 2 in
-practice and ``m`` about ten. ``tests/fleet/control/test_qp.py`` checks it against quadprog (a
-maintained Goldfarb-Idnani solver) on random instances.
+The details are in docs/safety.md, "`fleet/control/qp.py`".
 """
 
 from __future__ import annotations

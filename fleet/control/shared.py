@@ -1,18 +1,6 @@
 """What the agents of one host compute alike from a frame, made once and reused by the others.
 
-Every agent of a team builds the hull of the same targets, the same q_c and, with every robot
-in the formation, the same Kabsch angle: its reference is the team's, in the slots every agent
-takes from the same first frame. Alone (one agent per process, as on hardware) an agent
-computes them itself. In a host (robot_agent/host.py) the agents read the frame once
-(robot_agent.frames.SharedRead hands each of them the same row lists), and a
-:class:`StepShare` keeps the first agent's results for the others: for 50 agents it saves 49
-hulls and 49 O(n) alignments a frame.
-
-The memo is by identity: the rows of the frame last seen, held here so that they stay alive
-(no other list can take their id) and compared with ``is``. The frame's rows are not changed
-after they are made, so the same lists hold the same numbers; anything else (new lists, even
-equal) is computed afresh. The results are the same floats as computed alone, bit for bit
-(tests/robot_agent/test_host.py).
+The details are in docs/runtime.md, "`fleet/control/shared.py`".
 """
 
 from __future__ import annotations

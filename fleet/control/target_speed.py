@@ -1,29 +1,7 @@
 """How fast each target may move, from how it moved in the last frames (pure: numbers in,
 numbers out).
 
-The safety filter (:class:`fleet.control.safety.SafetyFilter`) keeps every robot clear of every
-target against any target velocity up to a speed bound. One worst case for every target
-(``target_speed_max``, 0.3 m/s) is faster than a TurtleBot3 flees (0.26 m/s): near a target, no
-command meets it. People in a group mostly stand or walk slowly (0.02-0.3 m/s in the paper), so
-each target gets its own bound, from its motion:
-
-- ``v = |q_now - q_old| / (t_now - t_old) + allowance``, with ``q_old`` its position in the
-  newest frame at least ``window`` s older than this one (the chord of its path over about one
-  window: its mean speed there, which the frames' noise barely moves), capped at ``speed_max``;
-- a target without ``window`` s of unbroken history (just appeared, or back after it was
-  invalid or missing from a frame) gets ``speed_max``;
-- stamps that go back (a restarted source) forget every history.
-
-The bound holds while the target's speed stays within ``allowance`` of its mean over the last
-window: it may speed up by ``allowance`` at once, or at ``allowance / window`` m/s^2 for good
-(0.2 m/s^2 with the defaults). A faster change takes the robot by surprise for up to one window
-(docs/safety.md says what that costs). The paper's law never uses target velocities: this is
-the filter's only.
-
-:class:`TargetSpeeds` keeps the histories; the robot-agent's
-:class:`robot_agent.controller.Controller`, the lockstep evaluator (:mod:`lab.eval.evaluate`)
-and ``tests/agent_model.py`` run it on every frame, like
-:class:`fleet.control.occlusion.LastSeen`, and give its bounds to the step.
+The details are in docs/safety.md, "`fleet/control/target_speed.py`".
 """
 
 from __future__ import annotations

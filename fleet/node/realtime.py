@@ -1,23 +1,6 @@
 """Real-time priority (Linux ``SCHED_FIFO``) for the threads that answer frames.
 
-On a loaded machine a thread that has a frame to answer waits in the kernel's run queue behind
-every other runnable thread, its own process's Zenoh threads included: on the 2-core
-development VM, with 50 agents at 100 Hz, a host's answer took 2.5 ms of CPU and, at the 90th
-percentile, 8 ms more of waiting to run, and frames were missed (docs/runtime.md). Lowering the
-priority of the other processes did not help; raising the answering threads' did. A thread at
-``SCHED_FIFO`` runs as soon as it is runnable, ahead of every normal thread, until it blocks.
-It is what ros2_control does for its update loop, with the same permissions.
-
-``--realtime PRIO`` asks for it: priority 1 to 99, and the process must be allowed, as root,
-with ``CAP_SYS_NICE``, or with an rtprio limit of at least PRIO (``ulimit -r``; systemd
-``LimitRTPRIO=``; ``/etc/security/limits.conf``: ``@realtime - rtprio 20``). :func:`refusal`
-says before any session why it would not be, so a command line that asks for what it cannot
-have fails at once (exit 2). The kernel's real-time throttling (``sched_rt_runtime_us``, 95 %
-of each second by default) keeps a runaway thread from taking a core for good.
-
-Only the threads that answer frames are raised (:class:`Promoter`, called in each of them):
-Zenoh's callback thread and the main loop. The rest of the process, Zenoh's own threads
-included, keeps its normal priority.
+The details are in docs/runtime.md, "`fleet/node/realtime.py`".
 """
 
 from __future__ import annotations

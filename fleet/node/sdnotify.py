@@ -1,19 +1,6 @@
 """The systemd notify protocol, on a plain socket: ``READY=1``, ``WATCHDOG=1``, ``STOPPING=1``.
 
-A service run with ``Type=notify`` (and ``WatchdogSec=``) finds in its environment
-``NOTIFY_SOCKET`` (an AF_UNIX datagram socket: a path, or ``@name`` in the abstract namespace)
-and ``WATCHDOG_USEC`` (the watchdog's timeout, µs; with ``WATCHDOG_PID``, the pid it is meant
-for). Each state is one datagram of ``KEY=VALUE`` lines (``sd_notify(3)``). Without
-``NOTIFY_SOCKET`` every call is a no-op, so a program run by hand, under ``Type=exec`` or in a
-test behaves as before. ``fleet up`` gives its guards the same two variables and watches them
-itself (:mod:`lab.live.watchdog`).
-
-:class:`Notifier` sends; :meth:`Notifier.keepalive` sends ``WATCHDOG=1`` at most every
-:attr:`Notifier.interval` s (half the timeout, as ``sd_watchdog_enabled(3)`` advises). Call it
-from the loop whose turning is what "alive" means (robot-guard: its clock loop), never from a
-thread of its own, or a stuck loop would still look alive.
-
-Standard library only: the robot installs nothing more for it.
+The details are in docs/hardware.md, "`fleet/node/sdnotify.py`".
 """
 
 from __future__ import annotations

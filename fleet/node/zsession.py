@@ -4,18 +4,7 @@ Flags (as zenoh-python's examples/common.py): ``--mode``, ``--connect``, ``--lis
 ``--config FILE`` (JSON5), ``--no-multicast-scouting``, ``--lease S`` (how soon a lost link is
 noticed), the fleet's ``--fleet NAME`` and ``--tls DIR``.
 
-With ``--tls DIR`` (or a fleet file's ``[security] dir``) the process joins the fleet's secured
-router: as a client (peers that reach each other directly would bypass the router's access
-control, zenoh issue #2137), over ``tls/`` (a ``tcp/`` endpoint becomes ``tls/``), showing its
-own certificate ``DIR/<cn>.pem`` (mutual TLS), with multicast scouting off. docs/security.md.
-With no flags a process is a Zenoh peer with Zenoh's defaults, which finds the others on the
-same machine by multicast scouting; ``fleet up`` instead starts a router and has every child
-join through it (``child_args``) with multicast scouting off. The operator's tools (``fleet
-stop``, ``go``, ``status``, ``record``) are clients instead, with no multicast scouting, of the
-router they are pointed at (:func:`operator_config`): a stop must reach that fleet and no other.
-
-The fleet name is ``--fleet``, else the fleet file's ``name``, else :data:`DEFAULT_FLEET`
-(:func:`resolve_fleet`, which :func:`config_from_args` applies).
+The details are in docs/protocol.md, "`fleet/node/zsession.py`".
 """
 
 from __future__ import annotations

@@ -5,24 +5,7 @@ name, :func:`members`) gets a list of :class:`Grant` (:func:`grants`); :func:`ro
 turns them into Zenoh 1.x ``access_control`` rules, subjects (by ``cert_common_names``) and
 policies under ``default_permission: "deny"``, beside the router's TLS settings.
 
-A grant is one of seven actions on one key expression, each the Zenoh messages it needs, seen from
-the router (``ingress``: from the member; ``egress``: to it):
-
-- ``put``: ingress ``put``;
-- ``subscribe``: ingress ``declare_subscriber``, egress ``put`` (the samples it receives);
-- ``token``: ingress ``liveliness_token`` (hold a liveliness token);
-- ``watch``: ingress ``declare_liveliness_subscriber`` and ``liveliness_query``, egress
-  ``liveliness_token`` (see tokens appear and go);
-- ``serve``: ingress ``declare_queryable`` and ``reply`` (answer queries);
-- ``asked``: egress ``query`` (be sent the queries on a key; a guard is asked on every guard's
-  key, ``robots/*/guard``, since that is what the operator asks, and a query carries no data);
-- ``query``: ingress ``query``, egress ``reply``.
-
-A member that puts also gets egress ``declare_subscriber`` on the whole fleet (and on the keys
-it puts outside it: a guard's ROS 2 cmd_vel), and one that queries egress
-``declare_queryable``: a client sends a put or a query only where it knows of a subscriber or
-a queryable (without these rules nothing arrives; tried with zenoh 1.10), and knowing who
-listens gives no data away.
+The details are in docs/security.md, "`fleet/security/acl.py`".
 """
 
 from __future__ import annotations

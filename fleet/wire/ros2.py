@@ -1,16 +1,6 @@
 """ROS 2 velocity commands for real robots: ``cmd_vel`` as CDR, on the Zenoh key a bridge maps.
 
-A TurtleBot3 listens on ``/NS/cmd_vel`` for ``geometry_msgs/msg/Twist`` (or ``TwistStamped`` on
-recent distributions). Over Zenoh that topic is reached in one of two ways:
-
-- ``zenoh-bridge-ros2dds`` on the robot maps the DDS topic ``/NS/cmd_vel`` to the key
-  ``NS/cmd_vel`` (``key_format = "bridge"``, the default);
-- ``rmw_zenoh`` names it ``DOMAIN/NS/cmd_vel/geometry_msgs::msg::dds_::Twist_/RIHS01_<hash>``
-  (``key_format = "rmw_zenoh"``; the hashes are those rosidl computes for the types).
-
-Messages are serialized with rosbags' typestore (pure Python; CDR little endian, as ROS 2
-sends them). :class:`CmdVelStopper` holds the rule a robot base that keeps its last command
-needs: when the agent's inputs go stale, or it stops, send one zero, then nothing.
+The details are in docs/hardware.md, "`fleet/wire/ros2.py`".
 """
 
 from __future__ import annotations

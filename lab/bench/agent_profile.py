@@ -1,24 +1,7 @@
 """``python -m lab.bench.agent_profile``: what one frame costs an agent, stage by stage, and
 what a whole agent process costs per frame, separate and hosted.
 
-Two parts, printed as JSON:
-
-- ``stages``: in this process, frames paced at the team's rate (the agent's real rhythm: code
-  that sat idle for a frame period runs from cold caches, docs/runtime.md), each frame through
-  the agent's own pieces, each timed in CPU (``time.thread_time``) and wall time: ``decode``
-  (the frame's msgpack to a ``Frame``), ``step`` (:meth:`Controller.on_frame`: the frame's
-  rows, the control step with the safety filter, the command and telemetry built), ``encode``
-  (both messages to msgpack) and ``put`` (the two puts on a Zenoh session's publishers; no
-  subscriber, so this is the Python side of a put). Medians in µs per frame. With
-  ``--hosted K`` also the same for a host of K agents, per agent: one decode (and one scan of
-  the frame) for all K.
-- ``processes``: the real processes on loopback: a router, and either K separate
-  ``robot-agent`` processes or one host of K (``--robot`` repeated), fed F frames at the rate by
-  this process; each process's CPU time (user + system, from the kernel: its Zenoh threads
-  included) over the frames, per frame and per agent, in µs.
-
-Usage: ``python -m lab.bench.agent_profile [--robots N] [--rate HZ] [--frames F]
-[--hosted K] [--no-processes]``.
+The details are in docs/runtime.md, "`lab/bench/agent_profile.py`".
 """
 
 from __future__ import annotations

@@ -1,25 +1,6 @@
 """Benchmarks that print figures; speed targets are met here, never in timed unit tests.
 
-``fleet bench control`` times one agent's full step on a stream of distinct frames (robots and
-targets jittered and drifting, so hull membership changes), each frame three times with the
-same state. Every team size runs twice on the same frames: with the safety filter off
-(``"safety": false``, the paper's step) and on (``"safety": true``, :class:`SafetyParams`'
-defaults). The robots are packed around the targets, each at 0.66-0.74 m from the body it
-was placed beside and never nearer than 0.66 m to another robot or 0.6 m to a target, so
-that with the filter on its neighbours really are within its cut radius and its constraints
-really bind: each case with the filter on reports the fraction of calls in which the filter
-changed the command (``filter_active``), in which it braked (``filter_infeasible``) and the
-mean number of neighbour constraints in its QP (``constraints_mean``, besides the four
-actuator limits). The agent timed changes from frame to frame (frame ``k``, agent
-``k mod n_r``, each with its own PID state), so the figures are over the whole team's
-neighbourhoods, not one robot's.
-
-The frames are Python rows, as the step takes them (the lockstep evaluator converts each frame
-once, targets with their radius), so converting is not timed. It reports the raw per-call
-percentiles and, per frame, the fastest of the three: the step's own cost for that frame, free
-of what this shared VM adds on top. The VM's own noise is measured in the same run by a spin
-loop (``noise``): on the 2-core development VM about a thousand interruptions per second of
-10-200 us each, which land in ~1 % of 12 us calls and so set the raw p99.
+The details are in docs/control.md, "`lab/bench/control.py`".
 """
 
 from __future__ import annotations

@@ -1,21 +1,6 @@
 """``fleet bench groups``: the safety filter on many groups (issue 23's targets; not in CI).
 
-Every shipped scenario (``deploy/scenarios/*.toml``) and ``--count`` random groups of ``--seed``
-(:mod:`lab.eval.groups`, the files ``fleet scenarios random`` writes) run in lockstep
-(:func:`lab.eval.evaluate.evaluate`, in-process, on at most 2 worker processes) with the
-filter on, in 4 configurations: ``order`` angular and listed, each with ``method`` hull and
-clearance, overriding the files. Per configuration and set (shipped, random) it prints:
-
-- ``groups`` and ``groups_with_contact``: runs with any contact frame, robot-target,
-  robot-robot, arena wall or obstacle (the report's ``target_contacts``, ``robot_contacts``,
-  ``arena_violations``, ``obstacle_contacts``), and those frames summed per kind;
-- the worst (smallest) ``min_robot_target_distance`` and ``min_robot_distance`` over the set,
-  m between centres, and the group where each was;
-- ``stuck_robots`` (summed) and ``stuck_s_max`` (the largest) when the reports have them, else
-  null; ``filter_infeasible`` summed and ``filter_slack_max`` likewise;
-- ``contacts_in`` and ``stuck_in``: the groups with a contact or a stuck robot.
-
-A run's own row is :func:`run_row`; the aggregate, :func:`summarize_rows`, is pure.
+The details are in docs/scenarios.md, "`lab/bench/groups.py`".
 """
 
 from __future__ import annotations

@@ -1,21 +1,6 @@
 """``python -m lab.bench.guard [--robots N] [--trials T]``: how fast the guards zero the bases.
 
-On loopback, a router in this process and N ``robot-guard`` children (a team of N robots at
-50 Hz); each robot's agent is a :mod:`lab.bench.fake_agent` child (50 Hz commands, its
-liveliness token). Every figure is the time from the event to the first zero (v = w = 0) the
-guard sent on ``robots/{id}/base`` after it, by that command's ``sent`` stamp (the guard's
-output, one machine so one clock), in ms; ``*_heard_ms`` the same by its arrival here:
-
-- ``estop_to_zero_ms``: an ``EStop`` for every robot put -> the last robot's zero (the worst of
-  the N per trial), then a go and the bases driving again before the next trial;
-- ``kill_to_zero_ms``: ``kill -9`` of one agent (a different one each trial) -> its base's zero,
-  the agent then restarted.
-
-It prints JSON: ``{"robots", "trials", "estop_to_zero_ms": {"p50", "max"}, "kill_to_zero_ms":
-{"p50", "max"}, "estop_heard_ms": ..., "kill_heard_ms": ..., "estop_first_zero_ms": ...}``
-(``estop_first_zero_ms``: to the first robot's zero, so the spread to the last one shows the
-guards waiting for a core). The targets (issue 12): 50 ms
-for both, worst of the trials.
+The details are in docs/runtime.md, "`lab/bench/guard.py`".
 """
 
 from __future__ import annotations

@@ -1,29 +1,6 @@
 """``fleet bench multihost``: how fast a cut link is noticed and healed, agents on their own hosts.
 
-The topology (:class:`CutLink`, shared with ``tests/live/test_multihost.py``) is built with
-Linux network namespaces (:mod:`lab.bench.netns`: root and iproute2): the router, the bridge
-and the sim in a hub namespace, each of 5 agents in a namespace of its own whose only link is a
-veth to the hub, every process at ``--lease 0.5``. The cut robot (r3) is set up as on hardware
-(docs/hardware.md): its agent and its guard are clients of a router on its own host (the
-robot's zenoh-bridge-ros2dds), and the guard sends ROS 2 cmd_vel, which :mod:`lab.bench.probe`
-there (the base) prints. Every robot has its guard beside its agent; the fleet is armed
-(:meth:`CutLink.arm`) once they are up. An observer (a Zenoh client on its own veth to the
-hub) watches tokens, commands and the sim's truth.
-
-Once the team has run 10 s of sim time, r3's link is cut and brought back ``repeats`` times.
-Each time it measures (wall s unless said):
-
-- ``token_gone_s``: cut -> r3's liveliness token gone at the observer (the lease);
-- ``zero_at_base_s``: cut -> the zero cmd_vel heard at r3's base (the agent's stale window,
-  passed on by its guard);
-- ``standstill_sim_s``: sim s from the cut to r3's last movement in the truth (the sim's
-  ``--cmd-timeout``, 0.5 s of sim time);
-- ``token_back_s``: link up -> the token back at the observer;
-- ``commands_back_s``: link up -> r3's first command for a frame at the observer;
-- ``cut_command_s``, ``up_command_s``: how long ``ip link set`` took to return (each figure
-  above counts from that return, when the link is down or up).
-
-It prints the median of each over the repetitions, and every repetition's figures.
+The details are in docs/runtime.md, "`lab/bench/multihost.py`".
 """
 
 from __future__ import annotations

@@ -1,17 +1,6 @@
 """``fleet bench qualisys``: how fast the qualisys source reconnects, backs off and stops.
 
-Against the QTM RT protocol emulator (:mod:`lab.bench.qtm_emulator`, 50 Hz, on loopback),
-with the real qtm-rt client inside :class:`mocap_bridge.qualisys_source.QualisysSource`. Each
-figure is the median over ``repeats`` runs (every run's figures are printed too):
-
-- ``reconnect_s``: QTM drops the connection -> the first frame of the next one (the source's
-  first back-off, :data:`~mocap_bridge.qualisys_source.BACKOFF` [0], is part of it);
-- ``close_streaming_ms``: ``close`` while frames flow -> its thread ended;
-- ``close_waiting_ms``: ``close`` in the middle of a 5 s back-off -> its thread ended;
-- ``backoff_overshoot_ms``: against a port nobody listens on, with back-off 0.1 to 0.4 s,
-  how much later than the wait it announced each next attempt came (the worst of 4 gaps);
-- ``bridge_sigterm_s``: ``mocap-bridge --source qualisys`` retrying an unreachable QTM,
-  SIGTERM -> exit.
+The details are in docs/runtime.md, "`lab/bench/qualisys.py`".
 """
 
 from __future__ import annotations

@@ -7,8 +7,7 @@ samples after the warm-up, with its RSS at the start and the end of that window.
 issue's target: every process under 20 MB/h, 7 robots at 50 Hz for 30 minutes (paper-test3,
 the default).
 
-The stretch keeps the targets moving as in the file: each target's path runs forward, then
-back, then forward again, ... until the new duration (:func:`stretch`).
+The details are in docs/runtime.md, "`lab/bench/soak.py`".
 """
 
 from __future__ import annotations

@@ -1,21 +1,7 @@
 """``python -m lab.bench.subscribers``: what one received sample costs a process, by how it
 subscribes. The measure behind robot_guard.host.WILDCARD_SHARE.
 
-A publisher process puts small samples (60 bytes, a command's size) on N keys
-``bench/r{k}/cmd``, N at a time every ``1 / rate`` s; this process receives them on the same
-loopback link in one of three ways, for ``--seconds`` each, and prints its CPU time (user +
-system, every thread: Zenoh's too) per sample received:
-
-- ``per_key``: N subscribers, one per key, with Python callbacks (zenoh-python runs each
-  subscriber's callbacks in a Python thread of its own: ``Callback(indirect=True)``, the default);
-- ``wildcard``: one subscriber on ``bench/*/cmd``, one callback thread;
-- ``direct``: N subscribers whose callbacks run in Zenoh's own receiving thread
-  (``Callback(indirect=False)``: no thread hop, but each sample takes the GIL from a thread
-  that is not Python's).
-
-Prints JSON: ``{"keys", "samples_per_s", "cpu_us_per_sample": {"per_key", "wildcard",
-"direct"}, "load_average_1m"}``. Usage: ``python -m lab.bench.subscribers [--keys N]
-[--rate HZ] [--seconds S]``.
+The details are in docs/runtime.md, "`lab/bench/subscribers.py`".
 """
 
 from __future__ import annotations

@@ -1,20 +1,7 @@
 """``fleet bench timing``: the processes' wall-clock figures, which the tests check only as
 behaviour (it stops, it ticks, it waits), never as a time.
 
-Each figure is the median over ``repeats`` runs (every run's figure is printed too):
-
-- **agent** (a ``robot-agent`` child on a router in this process, no frames sent):
-  ``start_s`` spawn -> its liveliness token; ``stale_period_ms`` the median gap between the
-  zero commands it sends while it has no frames (its ticker, one frame period: 20 ms at the
-  scenario's 50 Hz); ``stop_s`` SIGINT -> exit; ``token_gone_s`` SIGINT -> its token gone at
-  the router; ``killed_token_gone_s`` SIGKILL -> its token gone.
-- **sim** (``fleet-sim`` at 20 Hz, ``--speed 4``, 2 s of sim time): ``frame_period_ms`` from
-  its own ``sent`` stamps, against the nominal 12.5 ms; ``frames`` received of 40.
-- **frame_wait**: the sim's wait for a late agent's command (``CommandSink.wait_for`` with a
-  50 ms timeout): how long it took, in ms.
-- **ticker**: :class:`fleet.node.loop.Ticker` at 10 ms, 200 ticks: the intervals' p50, p99
-  and max; then, after falling 10 periods behind, the next two waits (a burst would give two
-  near-zero waits; skipping gives at most a period, then a period).
+The details are in docs/runtime.md, "`lab/bench/timing.py`".
 """
 
 from __future__ import annotations

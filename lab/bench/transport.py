@@ -6,13 +6,7 @@ transport's own round trip, the same two links as frame -> agent -> command; (2)
 with 7 agents at 50 Hz and (3) with 20 agents at 50 Hz, whose report gives frame-to-command
 latency and frames missed.
 
-With ``--secure`` (issue 13), the same run also measures the cost of mutual TLS and the
-router's access control, side by side: the ping-pong on the fleet's own keys three ways
-(peers as above; plain clients of the router, the topology access control imposes, which
-separates the routing's cost from TLS's; TLS + ACL clients with the members' certificates),
-and each ``fleet up`` plain then ``--secure``, with the ratios secure / plain of p50 and p99
-and the target: p50 within 1.3x. A plain ``fleet up``'s frames and commands go peer to peer;
-a secure one's through the router, so its ratio holds both costs.
+The details are in docs/runtime.md, "`lab/bench/transport.py`".
 """
 
 from __future__ import annotations

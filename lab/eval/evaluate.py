@@ -5,13 +5,7 @@ then the world (:class:`sim.world.SimWorld`, the one ``fleet-sim`` drives, over 
 chosen by name) holds each command for one frame period, through the robot's base (its model's
 0.01 resolution and limits), and steps its engine. Same file, same numbers, by construction.
 
-A scenario's ``[[dropouts]]`` take robots out of the active set for a while: such a robot's
-command is zero (its guard's), its PID starts over (its agent's "inactive"), its body stays as
-an obstacle, and the others' steps take the active mask (the bridge's ``Frame.active``) and
-re-form without it. The metrics of those frames are taken against the active set's reference,
-and each change of the set is reported (:class:`~lab.eval.metrics.Reformation`): the largest
-jump of a goal, measured on the frame of the change as the goal under the new set minus the
-goal under the old one, the time to re-form, and the contacts until the next change.
+The details are in docs/runtime.md, "`lab/eval/evaluate.py`".
 """
 
 from __future__ import annotations

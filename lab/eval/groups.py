@@ -6,20 +6,7 @@
 ``scripts/safety_scenarios.py``. Pure: no I/O, no numpy (``fleet scenarios`` runs on the core
 install); the command writes the files.
 
-What a group is (every range is a test's, ``tests/lab/eval/test_groups.py``):
-
-- 1 to 8 targets (people, ``[safety] target_radius``), centres at least
-  :data:`TARGET_SPACING` apart, inside a rectangle of sides ``length`` and ``width``, bodies
-  included, along a random axis: ``aspect = length / width`` from 1 (compact) to 6
-  (elongated), and the bodies' own extent along that axis is at most 6:1 too;
-- they drift together at a common velocity and, from ``split_s`` on, the two halves (split
-  across the long axis) walk apart: every target's speed is at most :data:`SPEED_MAX`;
-- 3 to 10 robots (Waffle Pi) anywhere on a ring around the group's centre at t = 0, outside
-  every target by at least :data:`RING_CLEAR`, at least :data:`ROBOT_SPACING` apart, with
-  random headings, listed in a random order;
-- ``d`` from 0.7 to 1.5 m, 60 s at 50 Hz; the file names no ``method`` and no ``order``, so
-  the defaults run (``clearance``, ``angular``); ``fleet eval --method`` and
-  ``--set control.order=listed`` change them.
+The details are in docs/scenarios.md, "`lab/eval/groups.py`".
 """
 
 from __future__ import annotations

@@ -1,14 +1,6 @@
 """The target surface for every robot of a frame at once, in NumPy (pure): the metrics' view.
 
-An agent's step asks :mod:`fleet.control.geometry` one point at a time, in plain floats, which
-is the fastest for one robot. A frame's metrics ask it for every robot, 100 times a second in
-the live monitor and in the recorder: :func:`surface_points` and :func:`hull_distances` are
-the same arithmetic as :func:`fleet.control.agent.surface_point` and
-:func:`fleet.control.geometry.distance_to_hull`, operation for operation on arrays of robots ×
-edges (no fused multiply-add, the same order of operations), so each surface point is the same
-float as the scalar function's, and each distance too but for its last bit (NumPy's hypot is
-the C library's, ``math.hypot`` Python's own); tests/lab/eval/test_hull_arrays.py holds them
-to it. Hulls of one or two vertices, rare, take the scalar functions.
+The details are in docs/control.md, "`lab/eval/hull_arrays.py`".
 """
 
 from __future__ import annotations

@@ -1,18 +1,6 @@
 """``fleet check-rig RIG``: a guided check of a rig's axes against the live mocap.
 
-It streams from the rig's ``[source]`` through the bridge's own source classes (no Zenoh, no
-bridge running), takes one body's poses before the transform (the sources' ``raw`` callback)
-and asks the operator for three motions: push the body along the lab's +x, along +y, then turn
-it counter-clockwise. Each is found in the stream (:class:`~fleet.config.rig_check.
-MotionDetector`: at rest, moving, at rest again) and judged through the rig's transform
-(:func:`~fleet.config.rig_check.judge`): one line per step, the axes' signs, the handedness,
-the heading sign, where the body stood, and the one line of what to fix.
-
-Interactive by default: each step waits for Enter, then for the motion (the body's last
-``--settle`` s before Enter count, so a body at rest can be pushed right after Enter).
-``--no-prompt`` waits for each motion straight away (scripted runs, tests against the QTM
-emulator); ``--timeout`` bounds each step either way. Exit 0 when the rig agrees with the lab,
-1 when it does not (or a step timed out), 2 for a bad rig file, body or source.
+The details are in docs/rig-file.md, "`lab/live/check_rig.py`".
 """
 
 from __future__ import annotations

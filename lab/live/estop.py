@@ -1,18 +1,7 @@
 """``fleet stop`` and ``fleet go``: send an :class:`EStop`, then ask the guards until each
 targeted one confirms it.
 
-The stop is held by the robots' guards (``robot-guard``), not here: this sends one message on
-``fleet/{fleet}/estop`` with ``seq`` = the wall clock in ns, and queries
-``robots/*/guard`` until every targeted guard says it applied it (its ``estop_seq`` is at least
-``seq`` and its ``armed`` matches) or ``timeout`` s pass. Until then it puts the same message
-again every round: a guard ignores a ``seq`` it has applied, so a repeat only reaches guards
-that missed the first (a session just opened may put before the guards' subscriptions reached
-it). With no ``--robot``, the targets are every robot of the team: the ``--team`` file's,
-else the robot bodies of the bridge's frames, else (neither known) every guard that holds its
-liveliness token or answers. Every robot that did not confirm is named, with why: an id not
-in the team, a guard that did not answer (for a stop, whether the latch holds it stopped: the
-router's latch, :mod:`lab.live.latch`, which a guard that missed the put learns on its
-return), or no fleet of that name heard at all.
+The details are in docs/protocol.md, "`lab/live/estop.py`".
 """
 
 from __future__ import annotations

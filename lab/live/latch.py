@@ -1,22 +1,6 @@
 """The e-stop latch holder: where a guard that missed a stop learns it.
 
-``fleet stop`` and ``fleet go`` put one :class:`~fleet.wire.messages.EStop` and wait for the
-guards that answer. A guard that is frozen or cut off at that moment misses the put. So the
-router process (``fleet router``, which every ``fleet up`` and every lab runs) also holds the
-latch. It subscribes to every fleet's ``estop``, and keeps for every robot the newest stop or
-go that names it. For every fleet it has had an e-stop for, or whose guards' liveliness tokens
-it sees (an empty latch until the first e-stop), it puts that state
-(:class:`~fleet.wire.messages.Latch`) on ``fleet/{fleet}/estop/latch`` at
-:data:`~fleet.wire.messages.LATCH_RATE` Hz, and answers a query on that key.
-
-The heartbeat is the guards' deadman. An armed guard that hears no latch for ``--link-timeout``
-zeroes its base and disarms. It arms again only when the latch, heard again, says that the
-robot is armed under the very ``seq`` it was armed under (robot_guard/guard.py). A guard that
-hears a newer engaged stop in the latch applies it. So a missed stop is never a silent go. The
-router's in-process session is not under its own access control, so the holder needs no grant.
-
-The latch is held in memory. After a router restart it is empty, the guards find no ``seq`` to
-arm under, and they stay disarmed until a new ``fleet go``: the fail-safe side.
+The details are in docs/protocol.md, "`lab/live/latch.py`".
 """
 
 from __future__ import annotations

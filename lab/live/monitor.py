@@ -7,20 +7,7 @@ the same metrics as ``fleet eval`` plus transport figures: latency from a frame'
 by the bridge (its ``sent`` stamp) to the moment the last agent's command for that frame
 arrives here, and frames each agent missed.
 
-The metrics are those of the measured frames (every robot and a target seen), as the lockstep
-evaluator takes them: contacts with each body's own radius, the arena and the obstacles of the
-scenario, e_c, and e_A against the reference in the slots the agents use, which for ``order =
-"angular"`` come from the first measured frame (:func:`fleet.control.agent.first_frame_slots`:
-the first frame with every robot, the one each agent builds its step at). The safety filter's
-figures come from the agents' telemetry of those frames.
-
-What the monitor cannot count is counted as such, never as nothing: a command or telemetry for
-a frame more than :data:`AHEAD` seqs beyond the newest frame that arrived is refused (counted
-in ``refused_messages``; one forged ``frame_seq`` of 987654321 would otherwise make every later
-message "late"); a message for a frame already measured is late (``late_messages``); a frame
-of the run (between the first and the newest seq that arrived) that was never measured is
-lost (``frames_lost``) and counts as missed for every robot, since none of its commands could
-be counted either.
+The details are in docs/runtime.md, "`lab/live/monitor.py`".
 """
 
 from __future__ import annotations

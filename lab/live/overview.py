@@ -5,24 +5,7 @@ arrival time on this process's monotonic clock) and gives a :class:`Snapshot` at
 :func:`robot_rows` and :func:`process_rows` judge a snapshot, :func:`lines` renders it. No Zenoh,
 no clock of its own.
 
-What flags a robot (:func:`robot_rows`, in this order of reasons): its agent's liveliness token
-is gone; its guard's is (``LOST`` when it had stopped answering before its token went: hung,
-or cut off; else ``DEAD``); its guard is ``HUNG`` (its token is there, but it has not answered
-for :data:`HUNG_AFTER` s while ``fleet status`` asks it every :data:`POLL` s, or its state says
-its clock loop has not turned for that long: the token outlives a frozen process by the Zenoh
-lease, 10 s by default); its guard says it is not armed (e-stopped, with the operator's why, or
-not yet armed); its guard gave no state; its body is not in the latest frame, or occluded
-(``valid = false``); it is not in the frame's ``active`` list; no command came from its agent for
-:data:`STALE_COMMAND` s; its agent's newest telemetry says it stops (``stale``, ``missing``,
-``invalid``, ``no_targets``, ``fault``, ``stopped``); its agent's or guard's fleet-file hash
-differs from the bridge's (or, when the bridge gives none, from ``--team``'s, else from each
-other). A process is flagged when the bridge sends no frames; a missing sim or recorder is only
-shown (a lab with real mocap has no sim, and a fleet need not be recorded).
-
-Latency is a robot's newest command's ``sent`` minus the ``sent`` of the frame it answers (its
-``frame_seq``): from the bridge's publication to the agent's, as ``fleet up`` measures it. Both
-are wall clocks, of the bridge's machine and of the robot's: across machines it holds only as
-well as their clocks agree (chrony: docs/hardware.md), and a negative latency shows a clock off.
+The details are in docs/runtime.md, "`lab/live/overview.py`".
 """
 
 from __future__ import annotations

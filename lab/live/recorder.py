@@ -1,20 +1,6 @@
 """``fleet record``: every signal of a live fleet into rerun (a .rrd file, a viewer, or both).
 
-Subscribes to the fleet's frames, commands and telemetry and the agents' liveliness, and logs
-them with :class:`lab.viz.recording.RunLogger`. Samples wait in FIFO channels (nothing is
-dropped, and no Python code runs per sample on Zenoh's threads); the main loop drains them
-every ``_DRAIN`` s and logs in batches. The file has no rerun footer (the manifest of every
-chunk, which rerun's file sink holds in memory until the end), so memory stays flat over hours
-(docs/runtime.md, Memory). Once subscribed it holds the liveliness token
-``fleet/{fleet}/recorder/alive``, which ``fleet up`` waits for before the sim starts, so the
-recording has every frame. SIGINT or SIGTERM flushes and closes the file.
-
-Commands are read from the agents' telemetry, which carries each command's ``v``, ``w``,
-``frame_seq`` and ``sent`` (the agent publishes both together): not subscribing to
-``robots/*/cmd`` as well halves the samples this process receives, which on the 2-core test
-machine is most of its CPU cost (``fleet bench record``). ``robots/{id}/latency_ms`` is that
-``sent`` minus its frame's ``sent`` (wall clocks stamped by the publishers): how long after the
-frame left the bridge the agent's command left the agent, independent of this process's load.
+The details are in docs/recording.md, "`lab/live/recorder.py`".
 """
 
 from __future__ import annotations

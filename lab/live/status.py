@@ -7,8 +7,7 @@ exits (0 when nothing is flagged, 1 when something is, 2 for bad flags or files)
 ``--watch`` redrawn every ``--interval`` s (ANSI clear and home; no curses) until Ctrl-C (exit 0),
 the first screen after the guards had :data:`QUERY_WAIT` s (or ``--wait``, if shorter) to answer.
 
-It joins as the ``operator`` (the member ``fleet stop`` / ``fleet go`` are, on the same machine
-and with the same key files): it reads and queries, and puts nothing, holds no token.
+The details are in docs/runtime.md, "`lab/live/status.py`".
 """
 
 from __future__ import annotations

@@ -1,18 +1,6 @@
 """A systemd-style watchdog for the processes ``fleet up`` (and ``fleet bench faults``) start.
 
-Each watched child gets a ``NOTIFY_SOCKET`` of its own (an AF_UNIX datagram socket in a private
-0700 folder that :class:`Watchdog` listens on) and ``WATCHDOG_USEC``, as systemd gives a
-``Type=notify`` unit with ``WatchdogSec=`` (:meth:`Watchdog.env`). The child says ``READY=1``
-once it is up and ``WATCHDOG=1`` from its own loop (:mod:`fleet.node.sdnotify`). From its
-first ``READY=1`` on, a child that sends nothing for ``period`` s is *overdue*:
-:meth:`Watchdog.poll` names it once, and the caller kills it by pid (SIGKILL, as systemd's
-``WatchdogSignal=SIGKILL``) and starts it again or reports it (:meth:`Watchdog.started` then
-waits for the new one's ``READY=1``).
-
-No thread: :meth:`Watchdog.poll`, called from the caller's loop (every 50 ms in ``fleet up``),
-reads what arrived on every socket without blocking. A datagram counts when it is read, so a
-keep-alive is late by at most the caller's period, never early: a child is killed at the
-earliest ``period`` s after the last keep-alive it sent.
+The details are in docs/reliability.md, "`lab/live/watchdog.py`".
 """
 
 from __future__ import annotations

@@ -1,17 +1,6 @@
 """The pictures of a run, from its :class:`~lab.eval.series.RunSeries` (PNG, 1800 x 1200 px).
 
-- :func:`summary_figure`: one run, laid out like the paper's Figs. 3 and 4: the trajectories
-  with the target hull, the hull grown by d and the bodies' contact circles at four instants
-  (and the arena and obstacles, if any), the angular error e_A (eq. 28), the optimal rotation
-  angle a_rot (eq. 8), the velocity norms V_i, each robot's clearance to the target hull
-  against the safety distance d, and the closest robot-robot and robot-target distances
-  against the distances at which bodies touch;
-- :func:`compare_figure`: two runs of a scenario side by side (e.g. method "hull" against
-  "center", the paper's Fig. 3 A/B): both trajectory panels on the same limits, and the time
-  series of both runs overlaid.
-
-Figures are built as :class:`matplotlib.figure.Figure` objects on an Agg canvas, never through
-pyplot, so no display, no global figure registry and nothing left open between calls.
+The details are in docs/recording.md, "`lab/viz/plots.py`".
 """
 
 from __future__ import annotations
