@@ -1,13 +1,6 @@
 """The key directory ``fleet keys init`` writes and ``fleet keys add`` extends (an interface):
-
-- ``ca.pem``: the fleet's CA certificate (every machine); ``ca.key``: its key, 0600, which
-  never leaves the operator's machine;
-- ``<cn>.pem`` and ``<cn>.key`` (0600) per member: ``router``, ``bridge``, ``sim``,
-  ``recorder``, ``operator``, ``agent-<id>`` and ``guard-<id>`` for each robot;
-- ``router.json5``: the secured router's Zenoh config (:func:`fleet.security.acl.router_config`),
-  written as plain JSON, which is JSON5 too;
-- ``keys.json``: what ``keys add`` needs to write ``router.json5`` again: the fleet file, the
-  fleet name, the listen endpoint and the robots with keys.
+the fleet's CA, each member's certificate and key, the secured router's ``router.json5`` and
+``keys.json``, file by file in docs/security.md, "`fleet/security/keydir.py`".
 
 Generation is in :mod:`.certs` and :mod:`.acl`; this module only lays the files out.
 """
