@@ -19,6 +19,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 
@@ -321,14 +322,7 @@ def bench_faults(
     ``stop_trials``: missed-stop trials (a guard frozen during fleet stop), after the rest."""
     robots = [f"r{k}" for k in range(1, n_robots + 1)]
     rng = random.Random(seed)
-    kill_zero: list[float] = []
-    kill_heard: list[float] = []
-    kill_gone: list[float] = []
-    kill_still: list[float] = []
-    freeze_zero: list[float] = []
-    freeze_heard: list[float] = []
-    reform: list[float] = []
-    rejoin: list[float] = []
+    t = _Times()
     fleet = f"faults{os.getpid()}"
     began = time.monotonic()
     # The targets walk for as long as the run may last (sim time = wall time at speed 1).
@@ -343,120 +337,42 @@ def bench_faults(
         path.write_text(team_scenario(n_robots, duration))
         watch = _Watch(session, fleet, TeamAngle(load_scenario(path)))
         common = ["--connect", endpoint, "--fleet", fleet, *_CLIENT]
-
-        def start_agent(robot: str) -> Child:
-            return kids.start("-m", "robot_agent", str(path), "--robot", robot, *common)
-
-        kids.start("-m", "mocap_bridge", "--source", "sim", "--team", str(path), *common)
-        agents: dict[str, Child] = {}
-        guards: dict[str, Child] = {}
-        for r in robots:
-            guards[r] = kids.start(
-                "-m", "robot_guard", str(path), "--robot", r, *common,
-                prefix=nice_prefix(guard_nice),
-            )  # fmt: skip
-            agents[r] = start_agent(r)
-        kids.start("-m", "sim", str(path), "--start-when-alive", *common)
+        agents, guards, start_agent = _start_fleet(kids, path, common, robots, guard_nice)
         _arm(session, fleet, robots)
-        everyone = tuple(robots)
-
-        def ready(robot: str, what: str) -> None:
-            """Wait until ``robot`` is active and its base drives (so a zero is news)."""
-            wait_until(lambda: watch.is_active(robot), START, f"{robot} active ({what})")
-            since = time.time()
-            wait_until(lambda: watch.driving(robot, since), START, f"{robot} driving ({what})")
-
+        live = _Faulted(session, fleet, watch, robots, agents, guards, start_agent)
         watch.measuring = True
         start = time.time()
-        wait_for_value(lambda: watch.reformed(start, everyone), START, "the first formation")
+        wait_for_value(lambda: watch.reformed(start, tuple(robots)), START, "the first formation")
         for trial in range(trials):
             measure = trial < reform_trials
-            victim = rng.choice(robots)
-            watch.mark()
-            watch.measuring = measure
-            ready(victim, "before the kill")
-            at = time.time()
-            agents[victim].signal(signal.SIGKILL)
-            sent, heard = wait_for_value(
-                partial(watch.first_zero, victim, at), 10.0, f"{victim}'s zero after the kill"
-            )
-            still = wait_for_value(
-                partial(watch.first_still, victim, at), 10.0, f"{victim} still after the kill"
-            )
-            gone = wait_for_value(
-                partial(watch.first_gone, victim, at), 10.0, f"{victim}'s token gone"
-            )
-            kill_zero.append((sent - at) * 1e3)
-            kill_heard.append((heard - at) * 1e3)
-            kill_gone.append((gone - at) * 1e3)
-            kill_still.append((still - at) * 1e3)
-            rest = tuple(r for r in robots if r != victim)
-            if measure:
-                back = wait_for_value(
-                    partial(watch.reformed, at, rest), REFORM, f"re-formation without {victim}"
-                )
-                reform.append(back - at)
-            agents[victim].proc.wait(5.0)
-            agents[victim] = start_agent(victim)
-            again = time.time()
-            ready(victim, "after the restart")
-            if measure:
-                joined = wait_for_value(
-                    partial(watch.reformed, again, everyone), REFORM, f"re-formation with {victim}"
-                )
-                rejoin.append(joined - again)
-            watch.measuring = False
-            victim = rng.choice(robots)
-            watch.mark()
-            ready(victim, "before the freeze")
-            at = time.time()
-            agents[victim].signal(signal.SIGSTOP)
-            try:
-                sent, heard = wait_for_value(
-                    partial(watch.first_zero, victim, at), 10.0, f"{victim}'s zero after SIGSTOP"
-                )
-            finally:
-                agents[victim].signal(signal.SIGCONT)
-            freeze_zero.append((sent - at) * 1e3)
-            freeze_heard.append((heard - at) * 1e3)
-            resumed = time.time()
-            wait_until(partial(watch.driving, victim, resumed), START, f"{victim} driving again")
+            _kill_trial(live, t, rng.choice(robots), measure)
+            _freeze_trial(live, t, rng.choice(robots))
             if progress is not None:
                 progress(
-                    f"trial {trial + 1}/{trials}: kill {kill_zero[-1]:.1f} ms, still "
-                    f"{kill_still[-1]:.1f} ms, freeze {freeze_zero[-1]:.1f} ms"
-                    + (f", reform {reform[-1]:.2f} s, rejoin {rejoin[-1]:.2f} s" if measure else "")
+                    f"trial {trial + 1}/{trials}: kill {t.kill_zero[-1]:.1f} ms, still "
+                    f"{t.kill_still[-1]:.1f} ms, freeze {t.freeze_zero[-1]:.1f} ms"
+                    + (
+                        f", reform {t.reform[-1]:.2f} s, rejoin {t.rejoin[-1]:.2f} s"
+                        if measure
+                        else ""
+                    )
                 )
-        missed: list[MissedStop] = []
-        for trial in range(stop_trials):
-            victim = rng.choice(robots)
-            watch.mark()
-            ready(victim, "before the missed stop")
-            missed.append(missed_stop_trial(session, fleet, robots, victim, guards[victim], watch))
-            _arm(session, fleet, robots)
-            ready(victim, "after the go")
-            if progress is not None:
-                m = missed[-1]
-                progress(
-                    f"missed stop {trial + 1}/{stop_trials} ({victim}): named "
-                    f"{m.unconfirmed}, latched {m.latched}, e-stopped {m.to_estopped:.2f} s "
-                    f"after the resume, drove {m.drove}"
-                )
+        missed = _missed_stops(live, rng, stop_trials, progress)
     return summary(
         trials,
-        kill_zero,
-        freeze_zero,
-        kill_still,
-        reform,
-        kill_to_zero_heard_ms=figures(kill_heard),
-        freeze_to_zero_heard_ms=figures(freeze_heard),
-        kill_to_token_gone_ms=figures(kill_gone),
-        rejoin_s=figures(rejoin, 2),
-        kill_to_zero_ms_p90=percentile(kill_zero, 90),
-        freeze_to_zero_ms_p90=percentile(freeze_zero, 90),
-        kill_over_50_ms=sum(v > 50.0 for v in kill_zero),
-        freeze_over_timeout_50_ms=sum(v > timeout * 1e3 + 50.0 for v in freeze_zero),
-        reform_trials=len(reform),
+        t.kill_zero,
+        t.freeze_zero,
+        t.kill_still,
+        t.reform,
+        kill_to_zero_heard_ms=figures(t.kill_heard),
+        freeze_to_zero_heard_ms=figures(t.freeze_heard),
+        kill_to_token_gone_ms=figures(t.kill_gone),
+        rejoin_s=figures(t.rejoin, 2),
+        kill_to_zero_ms_p90=percentile(t.kill_zero, 90),
+        freeze_to_zero_ms_p90=percentile(t.freeze_zero, 90),
+        kill_over_50_ms=sum(v > 50.0 for v in t.kill_zero),
+        freeze_over_timeout_50_ms=sum(v > timeout * 1e3 + 50.0 for v in t.freeze_zero),
+        reform_trials=len(t.reform),
         robots=n_robots,
         guard_nice=guard_nice,
         missed_stop_trials=len(missed),
@@ -467,6 +383,157 @@ def bench_faults(
         malformed=watch.malformed,
         wall_s=round(time.monotonic() - began, 1),
     )
+
+
+@dataclass
+class _Times:
+    """What :func:`bench_faults` measured, trial by trial (ms, but ``reform`` and ``rejoin``:
+    s); the lists grow as the trials run."""
+
+    kill_zero: list[float] = field(default_factory=list)
+    kill_heard: list[float] = field(default_factory=list)
+    kill_gone: list[float] = field(default_factory=list)
+    kill_still: list[float] = field(default_factory=list)
+    freeze_zero: list[float] = field(default_factory=list)
+    freeze_heard: list[float] = field(default_factory=list)
+    reform: list[float] = field(default_factory=list)
+    rejoin: list[float] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class _Faulted:
+    """The live fleet :func:`bench_faults` runs its trials on: its session and name, the
+    watch, the robots, each one's agent and guard (an agent restarted takes its place in
+    ``agents``) and how to start an agent."""
+
+    session: zenoh.Session
+    fleet: str
+    watch: _Watch
+    robots: list[str]
+    agents: dict[str, Child]
+    guards: dict[str, Child]
+    start_agent: Callable[[str], Child]
+
+    def ready(self, robot: str, what: str) -> None:
+        """Wait until ``robot`` is active and its base drives (so a zero is news)."""
+        watch = self.watch
+        wait_until(lambda: watch.is_active(robot), START, f"{robot} active ({what})")
+        since = time.time()
+        wait_until(lambda: watch.driving(robot, since), START, f"{robot} driving ({what})")
+
+
+def _start_fleet(
+    kids: Children,
+    path: Path,
+    common: Sequence[str],
+    robots: list[str],
+    guard_nice: int | None,
+) -> tuple[dict[str, Child], dict[str, Child], Callable[[str], Child]]:
+    """Start :func:`bench_faults`'s fleet of the scenario at ``path``: the bridge, each robot's
+    guard and agent, the sim; the agents and the guards by robot, and how to start an agent."""
+
+    def start_agent(robot: str) -> Child:
+        return kids.start("-m", "robot_agent", str(path), "--robot", robot, *common)
+
+    kids.start("-m", "mocap_bridge", "--source", "sim", "--team", str(path), *common)
+    agents: dict[str, Child] = {}
+    guards: dict[str, Child] = {}
+    for r in robots:
+        guards[r] = kids.start(
+            "-m", "robot_guard", str(path), "--robot", r, *common,
+            prefix=nice_prefix(guard_nice),
+        )  # fmt: skip
+        agents[r] = start_agent(r)
+    kids.start("-m", "sim", str(path), "--start-when-alive", *common)
+    return agents, guards, start_agent
+
+
+def _kill_trial(live: _Faulted, t: _Times, victim: str, measure: bool) -> None:
+    """``kill -9`` of ``victim``'s agent, to its zero, its robot still and its token gone;
+    with ``measure``, the others' re-formation without it and the team's with it again once
+    it is restarted."""
+    watch, robots, agents = live.watch, live.robots, live.agents
+    watch.mark()
+    watch.measuring = measure
+    live.ready(victim, "before the kill")
+    at = time.time()
+    agents[victim].signal(signal.SIGKILL)
+    sent, heard = wait_for_value(
+        partial(watch.first_zero, victim, at), 10.0, f"{victim}'s zero after the kill"
+    )
+    still = wait_for_value(
+        partial(watch.first_still, victim, at), 10.0, f"{victim} still after the kill"
+    )
+    gone = wait_for_value(partial(watch.first_gone, victim, at), 10.0, f"{victim}'s token gone")
+    t.kill_zero.append((sent - at) * 1e3)
+    t.kill_heard.append((heard - at) * 1e3)
+    t.kill_gone.append((gone - at) * 1e3)
+    t.kill_still.append((still - at) * 1e3)
+    rest = tuple(r for r in robots if r != victim)
+    if measure:
+        back = wait_for_value(
+            partial(watch.reformed, at, rest), REFORM, f"re-formation without {victim}"
+        )
+        t.reform.append(back - at)
+    agents[victim].proc.wait(5.0)
+    agents[victim] = live.start_agent(victim)
+    again = time.time()
+    live.ready(victim, "after the restart")
+    if measure:
+        joined = wait_for_value(
+            partial(watch.reformed, again, tuple(robots)), REFORM, f"re-formation with {victim}"
+        )
+        t.rejoin.append(joined - again)
+    watch.measuring = False
+
+
+def _freeze_trial(live: _Faulted, t: _Times, victim: str) -> None:
+    """``SIGSTOP`` of ``victim``'s agent, to its zero; then ``SIGCONT`` and the wait until it
+    drives again."""
+    watch, agents = live.watch, live.agents
+    watch.mark()
+    live.ready(victim, "before the freeze")
+    at = time.time()
+    agents[victim].signal(signal.SIGSTOP)
+    try:
+        sent, heard = wait_for_value(
+            partial(watch.first_zero, victim, at), 10.0, f"{victim}'s zero after SIGSTOP"
+        )
+    finally:
+        agents[victim].signal(signal.SIGCONT)
+    t.freeze_zero.append((sent - at) * 1e3)
+    t.freeze_heard.append((heard - at) * 1e3)
+    resumed = time.time()
+    wait_until(partial(watch.driving, victim, resumed), START, f"{victim} driving again")
+
+
+def _missed_stops(
+    live: _Faulted,
+    rng: random.Random,
+    stop_trials: int,
+    progress: Callable[[str], None] | None,
+) -> list[MissedStop]:
+    """``stop_trials`` missed-stop trials (:func:`missed_stop_trial`) on random robots, each
+    followed by a go for all."""
+    session, fleet, robots = live.session, live.fleet, live.robots
+    missed: list[MissedStop] = []
+    for trial in range(stop_trials):
+        victim = rng.choice(robots)
+        live.watch.mark()
+        live.ready(victim, "before the missed stop")
+        missed.append(
+            missed_stop_trial(session, fleet, robots, victim, live.guards[victim], live.watch)
+        )
+        _arm(session, fleet, robots)
+        live.ready(victim, "after the go")
+        if progress is not None:
+            m = missed[-1]
+            progress(
+                f"missed stop {trial + 1}/{stop_trials} ({victim}): named "
+                f"{m.unconfirmed}, latched {m.latched}, e-stopped {m.to_estopped:.2f} s "
+                f"after the resume, drove {m.drove}"
+            )
+    return missed
 
 
 FORGED = "forged-frame-seq"  # ``fleet bench faults --case``
