@@ -711,10 +711,7 @@ def bench_hung(
     robots = [f"r{k}" for k in range(1, n_robots + 1)]
     rng = random.Random(seed)
     fleet = f"hung{os.getpid()}"
-    to_zero: list[float] = []
-    to_zero_heard: list[float] = []
-    to_kill: list[float] = []
-    restart: list[float] = []  # the kill to the new guard's zero: its start-up
+    t = _HungTimes()
     false_kills = 0
     began = time.monotonic()
     with (
@@ -736,15 +733,6 @@ def bench_hung(
                 prefix=nice_prefix(guard_nice), env=dog.env(robot),
             )  # fmt: skip
 
-        def arm(robot: str) -> None:
-            """The go, until every guard confirmed it; then ``robot``'s base drives."""
-            deadline = time.monotonic() + START
-            while send(session, fleet, make_estop(False, robots, "bench hung")).unconfirmed():
-                if time.monotonic() > deadline:
-                    raise TimeoutError("the guards did not confirm the go")
-            since = time.time()
-            wait_until(lambda: bases.driving(robot, since), START, f"{robot} driving")
-
         def ready(robot: str) -> bool:
             """Whether ``robot``'s guard said READY=1 (what arrived is read first)."""
             nonlocal false_kills
@@ -757,17 +745,10 @@ def bench_hung(
         wait_until(lambda: all(ready(r) for r in robots), START, "every guard ready")
         for trial in range(trials):
             victim = rng.choice(robots)
-            arm(victim)
+            _go(session, fleet, robots, bases, victim)
             at = time.time()
             guards[victim].signal(signal.SIGSTOP)
-            while True:
-                overdue = dog.poll(time.monotonic())
-                false_kills += sum(r != victim for r in overdue)  # a guard that was not hung
-                if victim in overdue:
-                    break
-                if time.time() - at > period + START:
-                    raise TimeoutError(f"the watchdog did not find {victim} hung")
-                time.sleep(0.005)
+            false_kills += _until_hung(dog, victim, at, period)
             killed = time.time()
             guards[victim].signal(signal.SIGKILL)  # by its pid (its group's): it is stopped
             guards[victim].proc.wait(5.0)
@@ -775,31 +756,79 @@ def bench_hung(
             sent, heard = wait_for_value(
                 partial(bases.first_zero, victim, at), START, f"{victim}'s zero after the hang"
             )
-            to_kill.append((killed - at) * 1e3)
-            to_zero.append((sent - at) * 1e3)
-            to_zero_heard.append((heard - at) * 1e3)
-            restart.append((sent - killed) * 1e3)
+            t.to_kill.append((killed - at) * 1e3)
+            t.to_zero.append((sent - at) * 1e3)
+            t.to_zero_heard.append((heard - at) * 1e3)
+            t.restart.append((sent - killed) * 1e3)
             wait_until(partial(ready, victim), START, f"{victim} ready again")
             if progress is not None:
                 progress(
                     f"trial {trial + 1}/{trials}: {victim} hung, killed after "
-                    f"{to_kill[-1]:.0f} ms, zero after {to_zero[-1]:.0f} ms"
+                    f"{t.to_kill[-1]:.0f} ms, zero after {t.to_zero[-1]:.0f} ms"
                 )
-    target = (period + HUNG_SLACK) * 1e3
-    return {
-        "trials": trials,
-        "watchdog_s": period,
-        "hung_to_zero_ms": figures(to_zero),
-        "hung_to_zero_heard_ms": figures(to_zero_heard),
-        "hung_to_kill_ms": figures(to_kill),
-        "kill_to_zero_ms": figures(restart),
-        "target_ms": round(target),
-        "over_target": sum(v > target for v in to_zero),
-        "false_kills": false_kills,
-        "robots": n_robots,
-        "guard_nice": guard_nice,
-        "wall_s": round(time.monotonic() - began, 1),
-    }
+    return t.result(trials, period, false_kills, n_robots, guard_nice, began)
+
+
+@dataclass
+class _HungTimes:
+    """What :func:`bench_hung` measured, trial by trial (ms): the hang to the zero (by its
+    ``sent`` stamp and by its arrival), to the kill, and the kill to the new guard's zero (its
+    start-up); the lists grow as the trials run."""
+
+    to_zero: list[float] = field(default_factory=list)
+    to_zero_heard: list[float] = field(default_factory=list)
+    to_kill: list[float] = field(default_factory=list)
+    restart: list[float] = field(default_factory=list)
+
+    def result(
+        self,
+        trials: int,
+        period: float,
+        false_kills: int,
+        n_robots: int,
+        guard_nice: int | None,
+        began: float,
+    ) -> dict[str, object]:
+        """:func:`bench_hung`'s printed result (``began``: its start, monotonic s)."""
+        target = (period + HUNG_SLACK) * 1e3
+        return {
+            "trials": trials,
+            "watchdog_s": period,
+            "hung_to_zero_ms": figures(self.to_zero),
+            "hung_to_zero_heard_ms": figures(self.to_zero_heard),
+            "hung_to_kill_ms": figures(self.to_kill),
+            "kill_to_zero_ms": figures(self.restart),
+            "target_ms": round(target),
+            "over_target": sum(v > target for v in self.to_zero),
+            "false_kills": false_kills,
+            "robots": n_robots,
+            "guard_nice": guard_nice,
+            "wall_s": round(time.monotonic() - began, 1),
+        }
+
+
+def _go(session: zenoh.Session, fleet: str, robots: list[str], bases: Bases, robot: str) -> None:
+    """The go, until every guard confirmed it; then ``robot``'s base drives."""
+    deadline = time.monotonic() + START
+    while send(session, fleet, make_estop(False, robots, "bench hung")).unconfirmed():
+        if time.monotonic() > deadline:
+            raise TimeoutError("the guards did not confirm the go")
+    since = time.time()
+    wait_until(lambda: bases.driving(robot, since), START, f"{robot} driving")
+
+
+def _until_hung(dog: Watchdog, victim: str, at: float, period: float) -> int:
+    """Poll ``dog`` until it finds ``victim`` (stopped at ``at``) hung; how many other guards it
+    found silent meanwhile (none was hung: each a false kill)."""
+    false_kills = 0
+    while True:
+        overdue = dog.poll(time.monotonic())
+        false_kills += sum(r != victim for r in overdue)  # a guard that was not hung
+        if victim in overdue:
+            return false_kills
+        if time.time() - at > period + START:
+            raise TimeoutError(f"the watchdog did not find {victim} hung")
+        time.sleep(0.005)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
