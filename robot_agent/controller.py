@@ -6,15 +6,7 @@ command whenever the inputs are stale; every call returns the :class:`Command` t
 :class:`Telemetry` that explains it. Nothing non-finite ever comes out: a step that yields a
 non-finite number gives a zero command with status ``"fault"``.
 
-Times: ``now`` arguments are the process's monotonic clock (s), used only to tell staleness;
-``sent`` fields are the wall clock (``time.time()``); command and telemetry stamps are frame
-stamps. After any interruption (stale inputs, an unusable frame, a fault) the PID restarts from
-its initial state, so no integral or derivative is carried across the gap; a stream that was
-only late by the wall clock (its stamps show no lost frame, as when a loaded machine runs a
-sped-up simulation) keeps its PID state: the robot was stopped meanwhile, nothing was missed.
-A live stream whose stamps jump (back, or on by more than ``STAMP_JUMP``) restarts the PID too:
-the source's clock jumped, and the PID would otherwise integrate the whole jump at once (+10 s
-winds the integral up to its bound) or freeze until the stamps pass the old ones (-10 s).
+The details are in docs/runtime.md, "`robot_agent/controller.py`".
 """
 
 from __future__ import annotations
@@ -144,7 +136,10 @@ class Controller:
         return now - self._last_arrival > self.stale_after
 
     def on_frame(self, frame: Frame, now: float, dropped: int = 0) -> Output:
-        """Run the step on ``frame`` (received at monotonic time ``now``)."""
+        """Run the step on ``frame`` (received at monotonic time ``now``). Long because it is
+        the agent's per-frame path, read top to bottom: the staleness and PID restarts, the
+        frame's inputs, each reason to answer zero, the step, and the command with its
+        telemetry."""
         gap = frame.stamp - self._last_stamp
         # Stale also when no stale tick came (the process was stopped, SIGSTOP, and resumed):
         # the window is the wall clock's, whether or not ``on_stale`` ran in it.
@@ -199,9 +194,9 @@ class Controller:
                 inputs.targets,
                 inputs.present,
                 inputs.active,
-                ghosts,
-                speeds,
-                self._progress,
+                ghosts=ghosts,
+                target_speeds=speeds,
+                progress=self._progress,
             )
         except (ValueError, ArithmeticError) as err:
             return self._fault(frame, f"step failed: {err}", dropped)

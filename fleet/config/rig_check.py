@@ -2,14 +2,7 @@
 say about a rig's axes. Pure: samples in, verdicts out; the command's I/O is
 :mod:`lab.live.check_rig`.
 
-The operator pushes a body along the lab's +x, then along +y, then turns it counter-clockwise
-(seen from above). Those three motions define the lab frame physically, whatever the mocap
-streams: x and y on the floor, up such that x, y, up is right-handed (a counter-clockwise turn
-takes +x towards +y). :class:`MotionDetector` finds each motion in the stream (at rest, moving,
-at rest again), and :func:`judge` compares the motions, seen through the rig's transform, with
-what they should be: +x along world +x, +y along world +y, the heading growing. It also reads
-the axis map the motions imply straight from the mocap's own axes (:func:`implied_axes`), so a
-wrong rig gets the fields to set.
+The details are in docs/rig-file.md, "`fleet/config/rig_check.py`".
 """
 
 from __future__ import annotations
@@ -267,6 +260,24 @@ def _setting(rig: Rig, implied: Axes | None) -> str:
     return setting
 
 
+def _judge_turn(rig: Rig, motions: Motions, lines: list[StepVerdict], problems: list[str]) -> int:
+    """The sign of the ccw turn's heading change through the rig's axes (0: too small to
+    judge); its line appended to ``lines`` and what is wrong with it to ``problems``."""
+    t = rig.transform
+    turn = turn_about(motions.ccw.path, AXES[t.x_axis], AXES[t.y_axis])
+    heading_sign = 0 if abs(turn) < MIN_TURN else (1 if turn > 0 else -1)
+    turn_text = f"turn ccw: the heading changed by {math.degrees(turn):+.0f} deg"
+    if heading_sign == 1:
+        lines.append(StepVerdict("ccw", True, f"{turn_text}: ok"))
+    elif heading_sign == -1:
+        lines.append(StepVerdict("ccw", False, f"{turn_text}: the heading turns the wrong way"))
+        problems.append("the heading fell when the body turned counter-clockwise")
+    else:
+        lines.append(StepVerdict("ccw", False, f"{turn_text} (turn 45 deg or more)"))
+        problems.append("the turn was too small to judge; run the check again")
+    return heading_sign
+
+
 def judge(rig: Rig, motions: Motions) -> Verdict:
     """Compare the three motions, through the rig's transform, with the lab's axes."""
     t = rig.transform
@@ -311,17 +322,7 @@ def judge(rig: Rig, motions: Motions) -> Verdict:
         problems.append(
             f"{axis} {what}: the body moved along world {seen} when pushed along {step}"
         )
-    turn = turn_about(motions.ccw.path, AXES[t.x_axis], AXES[t.y_axis])
-    heading_sign = 0 if abs(turn) < MIN_TURN else (1 if turn > 0 else -1)
-    turn_text = f"turn ccw: the heading changed by {math.degrees(turn):+.0f} deg"
-    if heading_sign == 1:
-        lines.append(StepVerdict("ccw", True, f"{turn_text}: ok"))
-    elif heading_sign == -1:
-        lines.append(StepVerdict("ccw", False, f"{turn_text}: the heading turns the wrong way"))
-        problems.append("the heading fell when the body turned counter-clockwise")
-    else:
-        lines.append(StepVerdict("ccw", False, f"{turn_text} (turn 45 deg or more)"))
-        problems.append("the turn was too small to judge; run the check again")
+    heading_sign = _judge_turn(rig, motions, lines, problems)
     hand = 0
     if signs["+x"] and signs["+y"]:
         dx, dy = directions["+x"], directions["+y"]

@@ -7,10 +7,7 @@ command as little as it can to keep every contact away. It is a pure function of
 frame): the lockstep evaluator and the robot-agent process call exactly this code, each agent
 with its own s_i and PID state and the R it computes from the same frame as every other agent.
 
-The paper's law (``method = "hull"``, slots in list order, filter off) is unchanged by the
-additions: the filter is a separate stage after it, the slots only permute the reference, and
-an active set (re-formation: the robots that form the formation, :func:`active_formation`)
-changes nothing when it is None or holds every robot.
+The details are in docs/control.md, "`fleet/control/agent.py`".
 """
 
 from __future__ import annotations
@@ -145,6 +142,7 @@ class AgentStep(Protocol):
         targets: Rows,
         present: Mask | None = None,
         active: Mask | None = None,
+        *,
         ghosts: Sequence[Ghost] = (),
         target_speeds: Sequence[float] | None = None,
         progress: Progress | None = None,
@@ -296,6 +294,9 @@ def make_agent_step(
     ``share`` (a host's agents, robot_agent/host.py): the hull, q_c and the formation's Kabsch
     angle are taken from it, as the first of the host's agents to step on a frame computed
     them; the same numbers, bit for bit, as computed here.
+
+    Long because the step is a closure over what is bound here: it reads the parameters as
+    local names, with no attribute look-up or call to unpack them on each frame.
     """
     if n_robots < 3:
         raise ValueError(f"make_agent_step: the formation needs at least 3 robots, got {n_robots}")
@@ -350,10 +351,14 @@ def make_agent_step(
         targets: Rows,
         present: Mask | None = None,
         active: Mask | None = None,
+        *,
         ghosts: Sequence[Ghost] = (),
         target_speeds: Sequence[float] | None = None,
         progress: Progress | None = None,
     ) -> tuple[StepResult, PidState]:
+        """One frame of the law, the filter and the stand-off rule (see above). Long because
+        it runs on every frame of every agent: one flat body, no call per stage beyond the
+        law's own functions (``fleet bench control`` measures it)."""
         _check_rows("robots", robots, 3, n_robots)
         _check_rows("targets", targets, 2, None, extra=1)
         if share is None:
@@ -429,20 +434,24 @@ def make_agent_step(
                 progress = Progress(around_distance(center, robot, ring), stamp, sense)
         if sense:
             waypoint = around_waypoint(hull, center, robot, sense, d)
-            v, w = toward(robot, theta, waypoint, kv, kw, v_max, w_max)
+            v, w = toward(robot, theta, waypoint, kv=kv, kw=kw, v_max=v_max, w_max=w_max)
             measured = around_distance(center, robot, ring)
         else:
             measured = distance
-        out = safety(v, w, robots, targets, present, ghosts, target_speeds)
+        out = safety(v, w, robots, targets, present, ghosts, target_speeds=target_speeds)
         moved = next_progress(progress, stamp, measured)
         turned = (
             out.active
             and stalled(moved, stamp, distance)
-            and safety.binds(out.v, out.w, robots, targets, present, ghosts, target_speeds)
+            and safety.binds(
+                out.v, out.w, robots, targets, present, ghosts, target_speeds=target_speeds
+            )
         )
         if turned:  # a stand-off: the right-hand rule (fleet.control.standoff)
             turned_v, turned_w = turn_right(v, w, safety.params.lookahead)
-            out = safety(turned_v, turned_w, robots, targets, present, ghosts, target_speeds)
+            out = safety(
+                turned_v, turned_w, robots, targets, present, ghosts, target_speeds=target_speeds
+            )
         result = StepResult(
             out.v,
             out.w,

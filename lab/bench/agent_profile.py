@@ -1,24 +1,7 @@
 """``python -m lab.bench.agent_profile``: what one frame costs an agent, stage by stage, and
 what a whole agent process costs per frame, separate and hosted.
 
-Two parts, printed as JSON:
-
-- ``stages``: in this process, frames paced at the team's rate (the agent's real rhythm: code
-  that sat idle for a frame period runs from cold caches, docs/runtime.md), each frame through
-  the agent's own pieces, each timed in CPU (``time.thread_time``) and wall time: ``decode``
-  (the frame's msgpack to a ``Frame``), ``step`` (:meth:`Controller.on_frame`: the frame's
-  rows, the control step with the safety filter, the command and telemetry built), ``encode``
-  (both messages to msgpack) and ``put`` (the two puts on a Zenoh session's publishers; no
-  subscriber, so this is the Python side of a put). Medians in µs per frame. With
-  ``--hosted K`` also the same for a host of K agents, per agent: one decode (and one scan of
-  the frame) for all K.
-- ``processes``: the real processes on loopback: a router, and either K separate
-  ``robot-agent`` processes or one host of K (``--robot`` repeated), fed F frames at the rate by
-  this process; each process's CPU time (user + system, from the kernel: its Zenoh threads
-  included) over the frames, per frame and per agent, in µs.
-
-Usage: ``python -m lab.bench.agent_profile [--robots N] [--rate HZ] [--frames F]
-[--hosted K] [--no-processes]``.
+The details are in docs/runtime.md, "`lab/bench/agent_profile.py`".
 """
 
 from __future__ import annotations
@@ -170,16 +153,7 @@ def profile_processes(team_path: Path, hosted: int, frames: int, rate: float) ->
         agents: list[subprocess.Popen[bytes]] = []
         try:
             wait_listening(port, 15.0)
-            for group in groups:
-                flags = [f for rid in group for f in ("--robot", rid)]
-                agents.append(
-                    subprocess.Popen(
-                        [sys.executable, "-m", "robot_agent", str(team_path), *flags,
-                         *child_args(endpoint, name)],
-                        start_new_session=True,
-                        stderr=subprocess.DEVNULL,
-                    )
-                )  # fmt: skip
+            _start_agents(agents, team_path, groups, endpoint, name)
             config = zenoh_config(
                 mode="peer",
                 connect=[endpoint],
@@ -220,15 +194,41 @@ def profile_processes(team_path: Path, hosted: int, frames: int, rate: float) ->
                 "cpu_share_of_a_core": round(spent / (frames / rate), 3),
             }
         finally:
-            for proc in (*agents, router):
-                if proc.poll() is None:
-                    os.killpg(proc.pid, signal.SIGINT)
-                    try:
-                        proc.wait(5.0)
-                    except subprocess.TimeoutExpired:
-                        os.killpg(proc.pid, signal.SIGKILL)
-                        proc.wait(5.0)
+            _end([*agents, router])
     return results
+
+
+def _start_agents(
+    agents: list[subprocess.Popen[bytes]],
+    team_path: Path,
+    groups: list[list[str]],
+    endpoint: str,
+    name: str,
+) -> None:
+    """Start one agent process per group of robot ids, each appended to ``agents`` at once
+    (so that a failed start still ends the ones before it)."""
+    for group in groups:
+        flags = [f for rid in group for f in ("--robot", rid)]
+        agents.append(
+            subprocess.Popen(
+                [sys.executable, "-m", "robot_agent", str(team_path), *flags,
+                 *child_args(endpoint, name)],
+                start_new_session=True,
+                stderr=subprocess.DEVNULL,
+            )
+        )  # fmt: skip
+
+
+def _end(procs: list[subprocess.Popen[bytes]]) -> None:
+    """SIGINT to each process still running, SIGKILL after 5 s, in order."""
+    for proc in procs:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGINT)
+            try:
+                proc.wait(5.0)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(5.0)
 
 
 def _adder(into: set[str]) -> Callable[[zenoh.Sample], None]:

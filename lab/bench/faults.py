@@ -1,59 +1,6 @@
 """``fleet bench faults [--trials N] [--reform-trials R]``: what a dead or frozen agent costs.
 
-A live fleet on loopback, run as the hardware runs it: a Zenoh router in this process, and as
-its clients ``mocap-bridge --source sim``, ``fleet-sim --start-when-alive`` (driven by the
-guards' ``robots/{id}/base``), one ``robot-guard`` and one ``robot-agent`` per robot. Once every
-guard answers, they are armed (an EStop release, as ``fleet up`` sends it) and the team forms.
-Then, ``trials`` times each:
-
-- **kill**: ``kill -9`` of a random agent.
-  ``kill_to_zero_ms``: to the first zero (v = w = 0) its guard sent on ``robots/{id}/base``, by
-  that command's ``sent`` stamp (the guard's clock; one machine, one clock);
-  ``kill_to_zero_heard_ms`` the same by its arrival here; ``kill_to_token_gone_ms`` to this
-  process (the router) seeing the agent's token go, the part of the zero that is not the guard.
-  ``kill_to_still_ms``: to the first ``sim/truth`` frame (by its ``sent`` stamp) in which the
-  robot did not move.
-  On the first ``reform_trials`` kills also ``reform_s``: to the first frame whose active set
-  is the robots left and whose e_A (eq. 28, :class:`lab.eval.metrics.FrameMeter` for an
-  active set, in the agents' slots) is ≤ 0.02 rad. The agent is then restarted; the trial goes
-  on once the robot is in ``Frame.active`` and drives again (and, on reform trials, once the
-  whole team re-formed: ``rejoin_s``).
-- **missed stop** (``--stop-trials``, after the rest): ``SIGSTOP`` of a random robot's
-  *guard*, ``fleet stop`` of every robot while it is frozen (it must be named, unconfirmed and
-  latched), ``SIGCONT`` after 1.5 s (beyond its ``--link-timeout``): its guard must come back
-  e-stopped (``missed_stop_to_estopped_s``), and its base must get no non-zero command in the
-  next second while its agent commands all along (``missed_stop_drove``: target 0); then a
-  go for all, confirmed.
-- **freeze**: ``SIGSTOP`` of a random agent. ``freeze_to_zero_ms``: to the first zero at its
-  base (the guard's ``--timeout``, 0.25 s by default); then ``SIGCONT`` and the wait until it
-  drives again.
-
-- **hung** (``--case hung``, :func:`bench_hung`): ``SIGSTOP`` of a random guard run under the
-  watchdog ``fleet up`` runs its guards under (:class:`lab.live.watchdog.Watchdog`, the
-  period the guard unit's ``WatchdogSec``), each guard with a 50 Hz
-  :mod:`lab.bench.fake_agent` and armed, its base driving. The watchdog finds it silent, the
-  bench kills it by pid and starts it again at once (``Restart=always``), and
-  ``hung_to_zero_ms`` is the hang to the first zero on ``robots/{id}/base`` (the new guard's
-  first output: it starts disarmed), by its ``sent`` stamp; ``hung_to_kill_ms`` the part that
-  is the watchdog's. Target (issue 22): ≤ ``WatchdogSec`` + 0.5 s, worst of 30.
-
-It prints JSON: ``{"trials", "kill_to_zero_ms": {"p50", "max"}, "freeze_to_zero_ms",
-"kill_to_still_ms", "reform_s", ...}`` and then the arrival-based figures, the p90s, how many
-trials missed the targets, the robot count, the reform trials done and the run's length.
-Targets (issue 12): kill -9 -> zero ≤ 50 ms and freeze -> zero ≤ timeout + 50 ms, worst of 100
-trials; re-formation ≤ 15 s.
-
-``fleet bench faults --case forged-frame-seq`` (:func:`bench_forged`, 30 trials by default):
-the same fleet (3 robots), and in each trial one forged ``Command`` for a random robot, its
-``frame_seq`` 987654321 + trial (the stamp the newest frame's, v = 0.05 m/s), put on
-``robots/{id}/cmd`` (even trials: a member's own key, passed on by its guard) or
-``robots/{id}/base`` (odd trials: straight to the sim). ``frames_lost``: the ``sim/truth``
-frames of the :data:`FORGED_WINDOW` s after it over which that robot moved less than half of
-what its guard's later base commands say (:func:`frames_lost`: it was not moved by them; before
-issue 22 a forged ``frame_seq`` made the sim take every later command as overtaken, so it
-crept at the forged 0.05 m/s, then stopped at the sim's command timeout for good);
-``lost_before`` the same count over the window before it, the baseline. Target (issue 22): 0
-frames lost in each of 30 trials.
+The details are in docs/runtime.md, "What `fleet bench faults` measures".
 """
 
 from __future__ import annotations
@@ -72,6 +19,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 
@@ -362,6 +310,7 @@ def bench_faults(
     n_robots: int = 7,
     seed: int = 1,
     progress: Callable[[str], None] | None = None,
+    *,
     guard_nice: int | None = None,
     stop_trials: int = 30,
 ) -> dict[str, object]:
@@ -370,14 +319,7 @@ def bench_faults(
     ``stop_trials``: missed-stop trials (a guard frozen during fleet stop), after the rest."""
     robots = [f"r{k}" for k in range(1, n_robots + 1)]
     rng = random.Random(seed)
-    kill_zero: list[float] = []
-    kill_heard: list[float] = []
-    kill_gone: list[float] = []
-    kill_still: list[float] = []
-    freeze_zero: list[float] = []
-    freeze_heard: list[float] = []
-    reform: list[float] = []
-    rejoin: list[float] = []
+    t = _Times()
     fleet = f"faults{os.getpid()}"
     began = time.monotonic()
     # The targets walk for as long as the run may last (sim time = wall time at speed 1).
@@ -392,120 +334,42 @@ def bench_faults(
         path.write_text(team_scenario(n_robots, duration))
         watch = _Watch(session, fleet, TeamAngle(load_scenario(path)))
         common = ["--connect", endpoint, "--fleet", fleet, *_CLIENT]
-
-        def start_agent(robot: str) -> Child:
-            return kids.start("-m", "robot_agent", str(path), "--robot", robot, *common)
-
-        kids.start("-m", "mocap_bridge", "--source", "sim", "--team", str(path), *common)
-        agents: dict[str, Child] = {}
-        guards: dict[str, Child] = {}
-        for r in robots:
-            guards[r] = kids.start(
-                "-m", "robot_guard", str(path), "--robot", r, *common,
-                prefix=nice_prefix(guard_nice),
-            )  # fmt: skip
-            agents[r] = start_agent(r)
-        kids.start("-m", "sim", str(path), "--start-when-alive", *common)
+        agents, guards, start_agent = _start_fleet(kids, path, common, robots, guard_nice)
         _arm(session, fleet, robots)
-        everyone = tuple(robots)
-
-        def ready(robot: str, what: str) -> None:
-            """Wait until ``robot`` is active and its base drives (so a zero is news)."""
-            wait_until(lambda: watch.is_active(robot), START, f"{robot} active ({what})")
-            since = time.time()
-            wait_until(lambda: watch.driving(robot, since), START, f"{robot} driving ({what})")
-
+        live = _Faulted(session, fleet, watch, robots, agents, guards, start_agent)
         watch.measuring = True
         start = time.time()
-        wait_for_value(lambda: watch.reformed(start, everyone), START, "the first formation")
+        wait_for_value(lambda: watch.reformed(start, tuple(robots)), START, "the first formation")
         for trial in range(trials):
             measure = trial < reform_trials
-            victim = rng.choice(robots)
-            watch.mark()
-            watch.measuring = measure
-            ready(victim, "before the kill")
-            at = time.time()
-            agents[victim].signal(signal.SIGKILL)
-            sent, heard = wait_for_value(
-                partial(watch.first_zero, victim, at), 10.0, f"{victim}'s zero after the kill"
-            )
-            still = wait_for_value(
-                partial(watch.first_still, victim, at), 10.0, f"{victim} still after the kill"
-            )
-            gone = wait_for_value(
-                partial(watch.first_gone, victim, at), 10.0, f"{victim}'s token gone"
-            )
-            kill_zero.append((sent - at) * 1e3)
-            kill_heard.append((heard - at) * 1e3)
-            kill_gone.append((gone - at) * 1e3)
-            kill_still.append((still - at) * 1e3)
-            rest = tuple(r for r in robots if r != victim)
-            if measure:
-                back = wait_for_value(
-                    partial(watch.reformed, at, rest), REFORM, f"re-formation without {victim}"
-                )
-                reform.append(back - at)
-            agents[victim].proc.wait(5.0)
-            agents[victim] = start_agent(victim)
-            again = time.time()
-            ready(victim, "after the restart")
-            if measure:
-                joined = wait_for_value(
-                    partial(watch.reformed, again, everyone), REFORM, f"re-formation with {victim}"
-                )
-                rejoin.append(joined - again)
-            watch.measuring = False
-            victim = rng.choice(robots)
-            watch.mark()
-            ready(victim, "before the freeze")
-            at = time.time()
-            agents[victim].signal(signal.SIGSTOP)
-            try:
-                sent, heard = wait_for_value(
-                    partial(watch.first_zero, victim, at), 10.0, f"{victim}'s zero after SIGSTOP"
-                )
-            finally:
-                agents[victim].signal(signal.SIGCONT)
-            freeze_zero.append((sent - at) * 1e3)
-            freeze_heard.append((heard - at) * 1e3)
-            resumed = time.time()
-            wait_until(partial(watch.driving, victim, resumed), START, f"{victim} driving again")
+            _kill_trial(live, t, rng.choice(robots), measure)
+            _freeze_trial(live, t, rng.choice(robots))
             if progress is not None:
                 progress(
-                    f"trial {trial + 1}/{trials}: kill {kill_zero[-1]:.1f} ms, still "
-                    f"{kill_still[-1]:.1f} ms, freeze {freeze_zero[-1]:.1f} ms"
-                    + (f", reform {reform[-1]:.2f} s, rejoin {rejoin[-1]:.2f} s" if measure else "")
+                    f"trial {trial + 1}/{trials}: kill {t.kill_zero[-1]:.1f} ms, still "
+                    f"{t.kill_still[-1]:.1f} ms, freeze {t.freeze_zero[-1]:.1f} ms"
+                    + (
+                        f", reform {t.reform[-1]:.2f} s, rejoin {t.rejoin[-1]:.2f} s"
+                        if measure
+                        else ""
+                    )
                 )
-        missed: list[MissedStop] = []
-        for trial in range(stop_trials):
-            victim = rng.choice(robots)
-            watch.mark()
-            ready(victim, "before the missed stop")
-            missed.append(missed_stop_trial(session, fleet, robots, victim, guards[victim], watch))
-            _arm(session, fleet, robots)
-            ready(victim, "after the go")
-            if progress is not None:
-                m = missed[-1]
-                progress(
-                    f"missed stop {trial + 1}/{stop_trials} ({victim}): named "
-                    f"{m.unconfirmed}, latched {m.latched}, e-stopped {m.to_estopped:.2f} s "
-                    f"after the resume, drove {m.drove}"
-                )
+        missed = _missed_stops(live, rng, stop_trials, progress)
     return summary(
         trials,
-        kill_zero,
-        freeze_zero,
-        kill_still,
-        reform,
-        kill_to_zero_heard_ms=figures(kill_heard),
-        freeze_to_zero_heard_ms=figures(freeze_heard),
-        kill_to_token_gone_ms=figures(kill_gone),
-        rejoin_s=figures(rejoin, 2),
-        kill_to_zero_ms_p90=percentile(kill_zero, 90),
-        freeze_to_zero_ms_p90=percentile(freeze_zero, 90),
-        kill_over_50_ms=sum(v > 50.0 for v in kill_zero),
-        freeze_over_timeout_50_ms=sum(v > timeout * 1e3 + 50.0 for v in freeze_zero),
-        reform_trials=len(reform),
+        t.kill_zero,
+        t.freeze_zero,
+        t.kill_still,
+        t.reform,
+        kill_to_zero_heard_ms=figures(t.kill_heard),
+        freeze_to_zero_heard_ms=figures(t.freeze_heard),
+        kill_to_token_gone_ms=figures(t.kill_gone),
+        rejoin_s=figures(t.rejoin, 2),
+        kill_to_zero_ms_p90=percentile(t.kill_zero, 90),
+        freeze_to_zero_ms_p90=percentile(t.freeze_zero, 90),
+        kill_over_50_ms=sum(v > 50.0 for v in t.kill_zero),
+        freeze_over_timeout_50_ms=sum(v > timeout * 1e3 + 50.0 for v in t.freeze_zero),
+        reform_trials=len(t.reform),
         robots=n_robots,
         guard_nice=guard_nice,
         missed_stop_trials=len(missed),
@@ -516,6 +380,157 @@ def bench_faults(
         malformed=watch.malformed,
         wall_s=round(time.monotonic() - began, 1),
     )
+
+
+@dataclass
+class _Times:
+    """What :func:`bench_faults` measured, trial by trial (ms, but ``reform`` and ``rejoin``:
+    s); the lists grow as the trials run."""
+
+    kill_zero: list[float] = field(default_factory=list)
+    kill_heard: list[float] = field(default_factory=list)
+    kill_gone: list[float] = field(default_factory=list)
+    kill_still: list[float] = field(default_factory=list)
+    freeze_zero: list[float] = field(default_factory=list)
+    freeze_heard: list[float] = field(default_factory=list)
+    reform: list[float] = field(default_factory=list)
+    rejoin: list[float] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class _Faulted:
+    """The live fleet :func:`bench_faults` runs its trials on: its session and name, the
+    watch, the robots, each one's agent and guard (an agent restarted takes its place in
+    ``agents``) and how to start an agent."""
+
+    session: zenoh.Session
+    fleet: str
+    watch: _Watch
+    robots: list[str]
+    agents: dict[str, Child]
+    guards: dict[str, Child]
+    start_agent: Callable[[str], Child]
+
+    def ready(self, robot: str, what: str) -> None:
+        """Wait until ``robot`` is active and its base drives (so a zero is news)."""
+        watch = self.watch
+        wait_until(lambda: watch.is_active(robot), START, f"{robot} active ({what})")
+        since = time.time()
+        wait_until(lambda: watch.driving(robot, since), START, f"{robot} driving ({what})")
+
+
+def _start_fleet(
+    kids: Children,
+    path: Path,
+    common: Sequence[str],
+    robots: list[str],
+    guard_nice: int | None,
+) -> tuple[dict[str, Child], dict[str, Child], Callable[[str], Child]]:
+    """Start :func:`bench_faults`'s fleet of the scenario at ``path``: the bridge, each robot's
+    guard and agent, the sim; the agents and the guards by robot, and how to start an agent."""
+
+    def start_agent(robot: str) -> Child:
+        return kids.start("-m", "robot_agent", str(path), "--robot", robot, *common)
+
+    kids.start("-m", "mocap_bridge", "--source", "sim", "--team", str(path), *common)
+    agents: dict[str, Child] = {}
+    guards: dict[str, Child] = {}
+    for r in robots:
+        guards[r] = kids.start(
+            "-m", "robot_guard", str(path), "--robot", r, *common,
+            prefix=nice_prefix(guard_nice),
+        )  # fmt: skip
+        agents[r] = start_agent(r)
+    kids.start("-m", "sim", str(path), "--start-when-alive", *common)
+    return agents, guards, start_agent
+
+
+def _kill_trial(live: _Faulted, t: _Times, victim: str, measure: bool) -> None:
+    """``kill -9`` of ``victim``'s agent, to its zero, its robot still and its token gone;
+    with ``measure``, the others' re-formation without it and the team's with it again once
+    it is restarted."""
+    watch, robots, agents = live.watch, live.robots, live.agents
+    watch.mark()
+    watch.measuring = measure
+    live.ready(victim, "before the kill")
+    at = time.time()
+    agents[victim].signal(signal.SIGKILL)
+    sent, heard = wait_for_value(
+        partial(watch.first_zero, victim, at), 10.0, f"{victim}'s zero after the kill"
+    )
+    still = wait_for_value(
+        partial(watch.first_still, victim, at), 10.0, f"{victim} still after the kill"
+    )
+    gone = wait_for_value(partial(watch.first_gone, victim, at), 10.0, f"{victim}'s token gone")
+    t.kill_zero.append((sent - at) * 1e3)
+    t.kill_heard.append((heard - at) * 1e3)
+    t.kill_gone.append((gone - at) * 1e3)
+    t.kill_still.append((still - at) * 1e3)
+    rest = tuple(r for r in robots if r != victim)
+    if measure:
+        back = wait_for_value(
+            partial(watch.reformed, at, rest), REFORM, f"re-formation without {victim}"
+        )
+        t.reform.append(back - at)
+    agents[victim].proc.wait(5.0)
+    agents[victim] = live.start_agent(victim)
+    again = time.time()
+    live.ready(victim, "after the restart")
+    if measure:
+        joined = wait_for_value(
+            partial(watch.reformed, again, tuple(robots)), REFORM, f"re-formation with {victim}"
+        )
+        t.rejoin.append(joined - again)
+    watch.measuring = False
+
+
+def _freeze_trial(live: _Faulted, t: _Times, victim: str) -> None:
+    """``SIGSTOP`` of ``victim``'s agent, to its zero; then ``SIGCONT`` and the wait until it
+    drives again."""
+    watch, agents = live.watch, live.agents
+    watch.mark()
+    live.ready(victim, "before the freeze")
+    at = time.time()
+    agents[victim].signal(signal.SIGSTOP)
+    try:
+        sent, heard = wait_for_value(
+            partial(watch.first_zero, victim, at), 10.0, f"{victim}'s zero after SIGSTOP"
+        )
+    finally:
+        agents[victim].signal(signal.SIGCONT)
+    t.freeze_zero.append((sent - at) * 1e3)
+    t.freeze_heard.append((heard - at) * 1e3)
+    resumed = time.time()
+    wait_until(partial(watch.driving, victim, resumed), START, f"{victim} driving again")
+
+
+def _missed_stops(
+    live: _Faulted,
+    rng: random.Random,
+    stop_trials: int,
+    progress: Callable[[str], None] | None,
+) -> list[MissedStop]:
+    """``stop_trials`` missed-stop trials (:func:`missed_stop_trial`) on random robots, each
+    followed by a go for all."""
+    session, fleet, robots = live.session, live.fleet, live.robots
+    missed: list[MissedStop] = []
+    for trial in range(stop_trials):
+        victim = rng.choice(robots)
+        live.watch.mark()
+        live.ready(victim, "before the missed stop")
+        missed.append(
+            missed_stop_trial(session, fleet, robots, victim, live.guards[victim], live.watch)
+        )
+        _arm(session, fleet, robots)
+        live.ready(victim, "after the go")
+        if progress is not None:
+            m = missed[-1]
+            progress(
+                f"missed stop {trial + 1}/{stop_trials} ({victim}): named "
+                f"{m.unconfirmed}, latched {m.latched}, e-stopped {m.to_estopped:.2f} s "
+                f"after the resume, drove {m.drove}"
+            )
+    return missed
 
 
 FORGED = "forged-frame-seq"  # ``fleet bench faults --case``
@@ -691,10 +706,7 @@ def bench_hung(
     robots = [f"r{k}" for k in range(1, n_robots + 1)]
     rng = random.Random(seed)
     fleet = f"hung{os.getpid()}"
-    to_zero: list[float] = []
-    to_zero_heard: list[float] = []
-    to_kill: list[float] = []
-    restart: list[float] = []  # the kill to the new guard's zero: its start-up
+    t = _HungTimes()
     false_kills = 0
     began = time.monotonic()
     with (
@@ -716,15 +728,6 @@ def bench_hung(
                 prefix=nice_prefix(guard_nice), env=dog.env(robot),
             )  # fmt: skip
 
-        def arm(robot: str) -> None:
-            """The go, until every guard confirmed it; then ``robot``'s base drives."""
-            deadline = time.monotonic() + START
-            while send(session, fleet, make_estop(False, robots, "bench hung")).unconfirmed():
-                if time.monotonic() > deadline:
-                    raise TimeoutError("the guards did not confirm the go")
-            since = time.time()
-            wait_until(lambda: bases.driving(robot, since), START, f"{robot} driving")
-
         def ready(robot: str) -> bool:
             """Whether ``robot``'s guard said READY=1 (what arrived is read first)."""
             nonlocal false_kills
@@ -737,17 +740,10 @@ def bench_hung(
         wait_until(lambda: all(ready(r) for r in robots), START, "every guard ready")
         for trial in range(trials):
             victim = rng.choice(robots)
-            arm(victim)
+            _go(session, fleet, robots, bases, victim)
             at = time.time()
             guards[victim].signal(signal.SIGSTOP)
-            while True:
-                overdue = dog.poll(time.monotonic())
-                false_kills += sum(r != victim for r in overdue)  # a guard that was not hung
-                if victim in overdue:
-                    break
-                if time.time() - at > period + START:
-                    raise TimeoutError(f"the watchdog did not find {victim} hung")
-                time.sleep(0.005)
+            false_kills += _until_hung(dog, victim, at, period)
             killed = time.time()
             guards[victim].signal(signal.SIGKILL)  # by its pid (its group's): it is stopped
             guards[victim].proc.wait(5.0)
@@ -755,31 +751,79 @@ def bench_hung(
             sent, heard = wait_for_value(
                 partial(bases.first_zero, victim, at), START, f"{victim}'s zero after the hang"
             )
-            to_kill.append((killed - at) * 1e3)
-            to_zero.append((sent - at) * 1e3)
-            to_zero_heard.append((heard - at) * 1e3)
-            restart.append((sent - killed) * 1e3)
+            t.to_kill.append((killed - at) * 1e3)
+            t.to_zero.append((sent - at) * 1e3)
+            t.to_zero_heard.append((heard - at) * 1e3)
+            t.restart.append((sent - killed) * 1e3)
             wait_until(partial(ready, victim), START, f"{victim} ready again")
             if progress is not None:
                 progress(
                     f"trial {trial + 1}/{trials}: {victim} hung, killed after "
-                    f"{to_kill[-1]:.0f} ms, zero after {to_zero[-1]:.0f} ms"
+                    f"{t.to_kill[-1]:.0f} ms, zero after {t.to_zero[-1]:.0f} ms"
                 )
-    target = (period + HUNG_SLACK) * 1e3
-    return {
-        "trials": trials,
-        "watchdog_s": period,
-        "hung_to_zero_ms": figures(to_zero),
-        "hung_to_zero_heard_ms": figures(to_zero_heard),
-        "hung_to_kill_ms": figures(to_kill),
-        "kill_to_zero_ms": figures(restart),
-        "target_ms": round(target),
-        "over_target": sum(v > target for v in to_zero),
-        "false_kills": false_kills,
-        "robots": n_robots,
-        "guard_nice": guard_nice,
-        "wall_s": round(time.monotonic() - began, 1),
-    }
+    return t.result(trials, period, false_kills, n_robots, guard_nice, began)
+
+
+@dataclass
+class _HungTimes:
+    """What :func:`bench_hung` measured, trial by trial (ms): the hang to the zero (by its
+    ``sent`` stamp and by its arrival), to the kill, and the kill to the new guard's zero (its
+    start-up); the lists grow as the trials run."""
+
+    to_zero: list[float] = field(default_factory=list)
+    to_zero_heard: list[float] = field(default_factory=list)
+    to_kill: list[float] = field(default_factory=list)
+    restart: list[float] = field(default_factory=list)
+
+    def result(
+        self,
+        trials: int,
+        period: float,
+        false_kills: int,
+        n_robots: int,
+        guard_nice: int | None,
+        began: float,
+    ) -> dict[str, object]:
+        """:func:`bench_hung`'s printed result (``began``: its start, monotonic s)."""
+        target = (period + HUNG_SLACK) * 1e3
+        return {
+            "trials": trials,
+            "watchdog_s": period,
+            "hung_to_zero_ms": figures(self.to_zero),
+            "hung_to_zero_heard_ms": figures(self.to_zero_heard),
+            "hung_to_kill_ms": figures(self.to_kill),
+            "kill_to_zero_ms": figures(self.restart),
+            "target_ms": round(target),
+            "over_target": sum(v > target for v in self.to_zero),
+            "false_kills": false_kills,
+            "robots": n_robots,
+            "guard_nice": guard_nice,
+            "wall_s": round(time.monotonic() - began, 1),
+        }
+
+
+def _go(session: zenoh.Session, fleet: str, robots: list[str], bases: Bases, robot: str) -> None:
+    """The go, until every guard confirmed it; then ``robot``'s base drives."""
+    deadline = time.monotonic() + START
+    while send(session, fleet, make_estop(False, robots, "bench hung")).unconfirmed():
+        if time.monotonic() > deadline:
+            raise TimeoutError("the guards did not confirm the go")
+    since = time.time()
+    wait_until(lambda: bases.driving(robot, since), START, f"{robot} driving")
+
+
+def _until_hung(dog: Watchdog, victim: str, at: float, period: float) -> int:
+    """Poll ``dog`` until it finds ``victim`` (stopped at ``at``) hung; how many other guards it
+    found silent meanwhile (none was hung: each a false kill)."""
+    false_kills = 0
+    while True:
+        overdue = dog.poll(time.monotonic())
+        false_kills += sum(r != victim for r in overdue)  # a guard that was not hung
+        if victim in overdue:
+            return false_kills
+        if time.time() - at > period + START:
+            raise TimeoutError(f"the watchdog did not find {victim} hung")
+        time.sleep(0.005)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -845,8 +889,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.robots,
         args.seed,
         say if args.verbose else None,
-        args.guard_nice,
-        args.stop_trials,
+        guard_nice=args.guard_nice,
+        stop_trials=args.stop_trials,
     )
     print(json.dumps(result, indent=2))
     return 0

@@ -6,13 +6,7 @@ transport's own round trip, the same two links as frame -> agent -> command; (2)
 with 7 agents at 50 Hz and (3) with 20 agents at 50 Hz, whose report gives frame-to-command
 latency and frames missed.
 
-With ``--secure`` (issue 13), the same run also measures the cost of mutual TLS and the
-router's access control, side by side: the ping-pong on the fleet's own keys three ways
-(peers as above; plain clients of the router, the topology access control imposes, which
-separates the routing's cost from TLS's; TLS + ACL clients with the members' certificates),
-and each ``fleet up`` plain then ``--secure``, with the ratios secure / plain of p50 and p99
-and the target: p50 within 1.3x. A plain ``fleet up``'s frames and commands go peer to peer;
-a secure one's through the router, so its ratio holds both costs.
+The details are in docs/runtime.md, "`lab/bench/transport.py`".
 """
 
 from __future__ import annotations
@@ -636,10 +630,21 @@ def bench_single_agent(
                     rtts.append(t1 - t0)
                 time.sleep(max(period - (time.perf_counter() - t0), 0.0))
     finally:
-        for proc in (agent, router):
-            if proc is not None and proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGINT)
-                proc.wait(5.0)
+        _interrupt(agent, router)
+    return _round_trips(rtts, sent)
+
+
+def _interrupt(*procs: subprocess.Popen[bytes] | None) -> None:
+    """SIGINT to each of ``procs`` still running, then wait for it (5 s at most)."""
+    for proc in procs:
+        if proc is not None and proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGINT)
+            proc.wait(5.0)
+
+
+def _round_trips(rtts: list[float], sent: int) -> dict[str, float]:
+    """:func:`bench_single_agent`'s figures from its round trips (s) of ``sent`` frames, the
+    first 20 of which were warm-up."""
     if not rtts:
         raise RuntimeError("the agent answered no frame")
     return {

@@ -7,8 +7,7 @@ exits (0 when nothing is flagged, 1 when something is, 2 for bad flags or files)
 ``--watch`` redrawn every ``--interval`` s (ANSI clear and home; no curses) until Ctrl-C (exit 0),
 the first screen after the guards had :data:`QUERY_WAIT` s (or ``--wait``, if shorter) to answer.
 
-It joins as the ``operator`` (the member ``fleet stop`` / ``fleet go`` are, on the same machine
-and with the same key files): it reads and queries, and puts nothing, holds no token.
+The details are in docs/runtime.md, "`lab/live/status.py`".
 """
 
 from __future__ import annotations
@@ -112,22 +111,34 @@ def listen(
         live.declare_subscriber(keys.all_guards(fleet), guard_token, history=True),
         live.declare_subscriber(keys.recorder_alive(fleet), on_recorder, history=True),
     ):
-        # Every guard is asked every POLL s, each answer passed on as it comes (no
-        # consolidation, which would hold them all back for a guard that does not answer): a
-        # guard whose token is there but that stops answering is HUNG within a second.
-        due = clock()
-        while not until():
-            now = clock()
-            if now >= due:
-                tracker.on_query(now)
-                session.get(
-                    keys.all_guards(fleet),
-                    on_reply,
-                    timeout=ANSWER_WAIT,
-                    consolidation=zenoh.ConsolidationMode.NONE,
-                )
-                due = now + POLL
-            time.sleep(0.05)
+        _poll(session, fleet, tracker, until, clock, on_reply)
+
+
+def _poll(
+    session: zenoh.Session,
+    fleet: str,
+    tracker: Tracker,
+    until: Callable[[], bool],
+    clock: Callable[[], float],
+    on_reply: Callable[[zenoh.Reply], None],
+) -> None:
+    """:func:`listen`'s loop, until ``until()`` says stop: the guards' states asked for."""
+    # Every guard is asked every POLL s, each answer passed on as it comes (no
+    # consolidation, which would hold them all back for a guard that does not answer): a
+    # guard whose token is there but that stops answering is HUNG within a second.
+    due = clock()
+    while not until():
+        now = clock()
+        if now >= due:
+            tracker.on_query(now)
+            session.get(
+                keys.all_guards(fleet),
+                on_reply,
+                timeout=ANSWER_WAIT,
+                consolidation=zenoh.ConsolidationMode.NONE,
+            )
+            due = now + POLL
+        time.sleep(0.05)
 
 
 def _team(args: argparse.Namespace) -> Team | None:
