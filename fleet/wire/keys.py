@@ -10,6 +10,9 @@ Everything of one fleet lives under ``fleet/{fleet}/``:
 - ``robots/{id}/base``: the command the robot's guard passes to its base (the only writer)
 - ``robots/{id}/guard``: the guard's ``GuardState`` (published on change, and answered to a
   query), and the liveliness token the guard holds while it runs
+- ``robots/{id}/scan``: one sweep of the robot's range sensor (``Scan``)
+- ``robots/{id}/tracks``: the targets the robot's tracker follows (``Tracks``)
+- ``robots/{id}/view``: the robot's own picture, a ``Frame`` whose targets are its estimates
 - ``estop``: the operator's ``EStop`` (``fleet stop`` / ``fleet go``)
 - ``estop/latch``: the latched e-stop state (``Latch``), put by the latch holder (``fleet
   router``) as a heartbeat and answered to a query: the guards' deadman
@@ -75,6 +78,24 @@ def base(fleet: str, robot: str) -> str:
 def guard(fleet: str, robot: str) -> str:
     """The guard's state key and, in the liveliness space, its token."""
     return f"{prefix(fleet)}/robots/{check_name('robot id', robot)}/guard"
+
+
+def scan(fleet: str, robot: str) -> str:
+    return f"{prefix(fleet)}/robots/{check_name('robot id', robot)}/scan"
+
+
+def tracks(fleet: str, robot: str) -> str:
+    return f"{prefix(fleet)}/robots/{check_name('robot id', robot)}/tracks"
+
+
+def view(fleet: str, robot: str) -> str:
+    """The robot's view: a ``Frame`` of the bridge's robots and its tracker's fused targets."""
+    return f"{prefix(fleet)}/robots/{check_name('robot id', robot)}/view"
+
+
+def all_tracks(fleet: str) -> str:
+    """Every robot's tracks: what a tracker that shares subscribes to."""
+    return f"{prefix(fleet)}/robots/*/tracks"
 
 
 def estop(fleet: str) -> str:

@@ -48,10 +48,15 @@ class Body(msgspec.Struct, frozen=True, kw_only=True):
     y: float  # m
     yaw: float = 0.0  # rad, heading from +x
     valid: bool = True
+    # m, the std dev of an estimated position (a tracker's view); 0 for a measured body
+    # (mocap, the sim's truth). Added later, so defaulted and last.
+    sigma: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.valid and not math.isfinite(self.x + self.y + self.yaw):
-            _finite("body", x=self.x, y=self.y, yaw=self.yaw)
+        if self.valid and not math.isfinite(self.x + self.y + self.yaw + self.sigma):
+            _finite("body", x=self.x, y=self.y, yaw=self.yaw, sigma=self.sigma)
+        if self.sigma < 0.0:
+            raise ValueError(f"body.sigma must be >= 0, got {self.sigma}")
 
 
 class Frame(msgspec.Struct, frozen=True, kw_only=True):
@@ -207,14 +212,104 @@ class Latch(msgspec.Struct, frozen=True, kw_only=True):
 LATCH_RATE = 20.0  # Hz, the latch holder's heartbeat
 
 
-M = TypeVar("M", Frame, FrameHead, Command, Telemetry, EStop, GuardState, Latch)
+class Scan(msgspec.Struct, frozen=True, kw_only=True):
+    """``fleet/{fleet}/robots/{id}/scan``: one sweep of a robot's planar range sensor.
+
+    Beam ``k`` points at ``yaw + angle_min + k * angle_increment`` (rad, world frame) from the
+    sensor at (``x``, ``y``); ``ranges[k]`` is its first return in m, ``inf`` for none (nothing
+    within ``range_max``, or nearer than ``range_min``). A NaN range is refused."""
+
+    robot: str
+    seq: int
+    stamp: float  # s, sensor (or simulation) time of the sweep
+    x: float  # m, the sensor's pose in the world frame
+    y: float  # m
+    yaw: float  # rad
+    angle_min: float  # rad, the first beam's angle from the sensor's heading
+    angle_increment: float  # rad, > 0, counter-clockwise
+    range_min: float  # m
+    range_max: float  # m
+    ranges: list[float]
+    sent: float = 0.0  # s, wall clock when published
+    schema: int = SCHEMA
+
+    def __post_init__(self) -> None:
+        pose = self.x + self.y + self.yaw
+        beams = self.angle_min + self.angle_increment + self.range_min + self.range_max
+        if not math.isfinite(self.stamp + pose + beams + self.sent):
+            _finite(
+                "scan",
+                stamp=self.stamp,
+                x=self.x,
+                y=self.y,
+                yaw=self.yaw,
+                angle_min=self.angle_min,
+                angle_increment=self.angle_increment,
+                range_min=self.range_min,
+                range_max=self.range_max,
+                sent=self.sent,
+            )
+        if not self.angle_increment > 0.0:
+            raise ValueError(f"scan.angle_increment must be > 0, got {self.angle_increment}")
+        if not 0.0 <= self.range_min < self.range_max:
+            raise ValueError(
+                f"scan needs 0 <= range_min < range_max, got {self.range_min}, {self.range_max}"
+            )
+        if any(r != r for r in self.ranges):  # NaN is the one float not equal to itself
+            raise ValueError(f"scan.ranges[{_first_nan(self.ranges)}] must not be NaN")
+
+
+def _first_nan(values: list[float]) -> int:
+    return next(k for k, v in enumerate(values) if v != v)
+
+
+class Track(msgspec.Struct, frozen=True, kw_only=True):
+    """One tracked target in a :class:`Tracks`: its state and its position's covariance.
+
+    ``cov`` is the symmetric 2x2 position covariance as ``[xx, xy, yy]`` (m^2): positive
+    ``xx`` and ``yy`` and ``xx * yy >= xy^2``."""
+
+    id: int  # the tracker's own id, unique per tracker and never reused
+    x: float  # m, world frame
+    y: float  # m
+    vx: float  # m/s
+    vy: float  # m/s
+    cov: tuple[float, float, float]  # m^2: xx, xy, yy
+
+    def __post_init__(self) -> None:
+        xx, xy, yy = self.cov
+        if not math.isfinite(self.x + self.y + self.vx + self.vy + xx + xy + yy):
+            _finite("track", x=self.x, y=self.y, vx=self.vx, vy=self.vy, xx=xx, xy=xy, yy=yy)
+        if not (xx > 0.0 and yy > 0.0 and xx * yy >= xy * xy):
+            raise ValueError(f"track.cov must be positive definite, got {list(self.cov)}")
+
+
+class Tracks(msgspec.Struct, frozen=True, kw_only=True):
+    """``fleet/{fleet}/robots/{id}/tracks``: the targets a robot's tracker follows, at the
+    stamp of the scan it last took in."""
+
+    robot: str
+    seq: int
+    stamp: float  # s, the time the tracks are predicted to
+    tracks: list[Track]
+    sent: float = 0.0
+    schema: int = SCHEMA
+
+    def __post_init__(self) -> None:
+        if not math.isfinite(self.stamp + self.sent):
+            _finite("tracks", stamp=self.stamp, sent=self.sent)
+
+
+M = TypeVar("M", Frame, FrameHead, Command, Telemetry, EStop, GuardState, Latch, Scan, Tracks)
 LogFn = Callable[[str], None]
 """Where a component says something: a logger's method (``log.warning``), or a test's list."""
 
 _ENCODER = msgspec.msgpack.Encoder()
 
 
-def encode(message: Frame | Command | Telemetry | EStop | GuardState | Latch) -> bytes:
+def encode(
+    message: Frame | Command | Telemetry | EStop | GuardState | Latch | Scan | Tracks,
+) -> bytes:
     return _ENCODER.encode(message)
 
 
@@ -227,10 +322,10 @@ class Inbox(Generic[M]):
     The default is the kind's limit: :attr:`MAX_FRAME_BYTES` for a :class:`Frame`, none for the
     others (their size is bounded by their fields)."""
 
-    MAX_FRAME_BYTES = 64 * 1024
+    MAX_FRAME_BYTES = 72 * 1024
     """A frame's limit (docs/protocol.md): 500 bodies with 32-character ids, every robot of
-    them in ``active``, and every other field at its longest, encode to 62,668 bytes
-    (``tests/fleet/wire/test_messages.py``)."""
+    them in ``active``, and every other field at its longest, encode to 70,168 bytes
+    (``tests/fleet/wire/test_messages.py``; 62,668 before ``Body.sigma``, under 64 KiB)."""
 
     def __init__(
         self,

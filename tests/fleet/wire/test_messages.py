@@ -125,6 +125,7 @@ def test_messages_travel_as_msgpack_maps_with_field_names() -> None:
         "y": -2.0,
         "yaw": 0.5,
         "valid": True,
+        "sigma": 0.0,
     }
     cmd = msgspec.msgpack.decode(encode(Command(seq=1, stamp=0.1, frame_seq=5, v=0.1, w=-0.2)))
     assert set(cmd) == {"seq", "stamp", "frame_seq", "v", "w", "sent", "schema"}
@@ -409,8 +410,8 @@ def _widest_frame(n_bodies: int, id_chars: int = 32) -> Frame:
 
 def test_the_frame_size_limit_covers_500_bodies() -> None:
     size = len(encode(_widest_frame(500)))
-    assert size == 62_668  # the figure quoted in messages.py and docs/protocol.md
-    assert size <= Inbox.MAX_FRAME_BYTES == 64 * 1024
+    assert size == 70_168  # the figure quoted in messages.py and docs/protocol.md
+    assert size <= Inbox.MAX_FRAME_BYTES == 72 * 1024
     inbox: Inbox[Frame] = Inbox(Frame)
     assert inbox.decode("k", encode(_widest_frame(500))) == _widest_frame(500)
     assert inbox.dropped == 0
@@ -428,12 +429,12 @@ class _Spy:
 def test_a_frame_over_the_limit_is_counted_and_dropped_before_decoding() -> None:
     said: list[str] = []
     inbox: Inbox[Frame] = Inbox(Frame, log=said.append)
-    big = encode(_widest_frame(600))
+    big = encode(_widest_frame(600))  # 84,168 bytes
     assert len(big) > Inbox.MAX_FRAME_BYTES  # well-formed, only too long
     assert inbox.decode("fleet/x/mocap/frame", big) is None
     assert (inbox.dropped, inbox.oversized) == (1, 1)
     assert said
-    assert f"{len(big)} bytes, over the limit of 65536" in said[0]
+    assert f"{len(big)} bytes, over the limit of 73728" in said[0]
     spy = _Spy()
     inbox._decoder = spy  # type: ignore[assignment]
     inbox.decode("k", big)
