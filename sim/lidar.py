@@ -21,7 +21,7 @@ class LidarSpec:
     """A scanner's beams and limits; the defaults are a TurtleBot3's LDS-01."""
 
     rate: float = 5.0  # Hz, sweeps per second
-    beams: int = 360  # per sweep, evenly over a full turn
+    beams: int = 360  # per sweep, evenly over a full turn (a beam every angle_increment)
     range_min: float = 0.12  # m, nearer returns are none (inf)
     range_max: float = 3.5  # m, farther returns are none (inf)
     noise: float = 0.01  # m, std dev of each range (Gaussian)
@@ -54,45 +54,68 @@ def arena_walls(bounds: tuple[float, float, float, float]) -> FloatArray:
     )
 
 
-def _disc_hits(ox: float, oy: float, c: FloatArray, s: FloatArray, discs: FloatArray) -> FloatArray:
-    """(beams,) the nearest entry into any disc along each beam (direction cos c, sin s); a
-    disc the sensor is inside is not seen (its own body)."""
-    if len(discs) == 0:
-        return np.full(c.shape, np.inf)
-    rx, ry, r = discs[:, 0] - ox, discs[:, 1] - oy, discs[:, 2]
-    b = c[:, None] * rx + s[:, None] * ry  # (beams, n): along-beam distance to each centre
-    outside = rx * rx + ry * ry - r * r  # (n,) > 0 when the sensor is outside the disc
-    disc = b * b - outside
-    with np.errstate(invalid="ignore"):
-        t = b - np.sqrt(disc)
-    hit = (disc >= 0.0) & (t > 0.0) & (outside > 0.0)
-    return np.where(hit, t, np.inf).min(axis=1)
+def _disc_hits(
+    pose: tuple[float, float, float], spec: LidarSpec, dirs: FloatArray, discs: FloatArray
+) -> FloatArray:
+    """(beams,) the nearest entry into any disc along each beam (``dirs``: (beams, 2) unit
+    vectors). Each disc is tried only on the beams within its angular half-width
+    asin(r / d) of its bearing (every such beam, disc pair at once), so the cost is the beams
+    that can hit, not beams x discs; a disc the sensor is inside is not seen (its own body)."""
+    ranges = np.full(spec.beams, np.inf)
+    x, y, yaw = pose
+    rx, ry, r = discs[:, 0] - x, discs[:, 1] - y, discs[:, 2]
+    d = np.hypot(rx, ry)
+    seen = d > r
+    rx, ry, r, d = rx[seen], ry[seen], r[seen], d[seen]
+    inc = spec.angle_increment
+    bearing = np.mod(np.arctan2(ry, rx) - yaw - spec.angle_min, 2.0 * math.pi)
+    half = np.arcsin(r / d)
+    # the window about the bearing, and a turn either side of it (a disc across beam 0)
+    centre = np.concatenate((bearing - 2.0 * math.pi, bearing, bearing + 2.0 * math.pi))
+    wide = np.tile(half, 3)
+    lo = np.maximum(np.ceil((centre - wide) / inc), 0).astype(np.int64)
+    hi = np.minimum(np.floor((centre + wide) / inc), spec.beams - 1).astype(np.int64)
+    counts = np.maximum(hi - lo + 1, 0)
+    total = int(counts.sum())
+    if total == 0:
+        return ranges
+    which = np.repeat(np.tile(np.arange(len(r)), 3), counts)
+    first = np.repeat(np.cumsum(counts) - counts, counts)
+    beam = np.repeat(lo, counts) + (np.arange(total) - first)
+    cx, cy, cr = rx[which], ry[which], r[which]
+    along = dirs[beam, 0] * cx + dirs[beam, 1] * cy
+    across = dirs[beam, 0] * cy - dirs[beam, 1] * cx
+    inside = cr * cr - across * across
+    t = along - np.sqrt(np.maximum(inside, 0.0))
+    hit = (inside >= 0.0) & (t > 0.0)
+    np.minimum.at(ranges, beam[hit], t[hit])
+    return ranges
 
 
 def _segment_hits(
-    ox: float, oy: float, c: FloatArray, s: FloatArray, segments: FloatArray
+    pose: tuple[float, float, float], dirs: FloatArray, segments: FloatArray
 ) -> FloatArray:
-    """(beams,) the nearest crossing of any segment along each beam."""
+    """(beams,) the nearest crossing of any segment along each beam (beams x segments)."""
+    c, s = dirs[:, 0:1], dirs[:, 1:2]
     if len(segments) == 0:
-        return np.full(c.shape, np.inf)
-    px, py = segments[:, 0] - ox, segments[:, 1] - oy
+        return np.full(len(dirs), np.inf)
+    px, py = segments[:, 0] - pose[0], segments[:, 1] - pose[1]
     ex, ey = segments[:, 2] - segments[:, 0], segments[:, 3] - segments[:, 1]
-    denom = c[:, None] * ey - s[:, None] * ex  # cross(d, e), (beams, m)
+    denom = c * ey - s * ex  # cross(d, e), (beams, m)
     with np.errstate(divide="ignore", invalid="ignore"):
         t = (px * ey - py * ex) / denom  # cross(p, e) / cross(d, e)
-        u = (px * s[:, None] - py * c[:, None]) / denom  # cross(p, d) / cross(d, e)
+        u = (px * s - py * c) / denom  # cross(p, d) / cross(d, e)
     hit = (denom != 0.0) & (t > 0.0) & (u >= 0.0) & (u <= 1.0)
     return np.where(hit, t, np.inf).min(axis=1)
 
 
-def cast(pose: tuple[float, float, float], angles: FloatArray, scene: Scene) -> FloatArray:
-    """(beams,) m, each beam's exact distance to its first hit from the sensor at ``pose``
-    (x, y, yaw; ``angles`` from the heading), ``inf`` where it hits nothing."""
-    x, y, yaw = pose
-    world = angles + yaw
-    c, s = np.cos(world), np.sin(world)
+def cast(pose: tuple[float, float, float], spec: LidarSpec, scene: Scene) -> FloatArray:
+    """(beams,) m, each of ``spec``'s beams' exact distance to its first hit from the sensor
+    at ``pose`` (x, y, yaw), ``inf`` where it hits nothing (the limits are :func:`sense`'s)."""
+    world = spec.angles() + pose[2]
+    dirs = np.column_stack((np.cos(world), np.sin(world)))
     return np.minimum(
-        _disc_hits(x, y, c, s, scene.discs), _segment_hits(x, y, c, s, scene.segments)
+        _disc_hits(pose, spec, dirs, scene.discs), _segment_hits(pose, dirs, scene.segments)
     )
 
 
@@ -101,7 +124,7 @@ def sense(
 ) -> FloatArray:
     """(beams,) m, one sweep as the sensor reports it: each first hit plus Gaussian noise of
     ``spec.noise``, ``inf`` where that is beyond ``range_max`` or below ``range_min``."""
-    exact = cast(pose, spec.angles(), scene)
+    exact = cast(pose, spec, scene)
     noisy = exact + rng.normal(0.0, spec.noise, size=exact.shape) if spec.noise > 0 else exact
     return np.where((noisy >= spec.range_min) & (noisy <= spec.range_max), noisy, np.inf)
 

@@ -45,17 +45,18 @@ def _reference(pose: tuple[float, float, float], angles: FloatArray, scene: Scen
 
 def test_a_disc_straight_ahead_returns_its_near_surface() -> None:
     scene = Scene(discs=np.array([[2.0, 0.0, 0.25]]), segments=NO_SEGMENTS)
-    ranges = cast((0.0, 0.0, 0.0), np.array([0.0, math.pi / 2, math.pi]), scene)
+    ranges = cast((0.0, 0.0, 0.0), LidarSpec(beams=4), scene)
     assert ranges[0] == pytest.approx(1.75)
     assert np.isinf(ranges[1:]).all()
     # turned to face it, from elsewhere
-    turned = cast((2.0, -1.0, math.pi / 2), np.array([0.0]), scene)
+    turned = cast((2.0, -1.0, math.pi / 2), LidarSpec(beams=4), scene)
     assert turned[0] == pytest.approx(0.75)
 
 
 def test_a_nearer_body_hides_the_one_behind() -> None:
     scene = Scene(discs=np.array([[3.0, 0.0, 0.5], [1.0, 0.0, 0.1]]), segments=NO_SEGMENTS)
-    ranges = cast((0.0, 0.0, 0.0), np.array([0.0, 0.13]), scene)
+    ranges = cast((0.0, 0.0, 0.0), LidarSpec(beams=4), scene)
+    ranges[1] = cast((0.0, 0.0, 0.0), LidarSpec(beams=1, angle_min=0.13), scene)[0]
     assert ranges[0] == pytest.approx(0.9)  # the far disc is behind the near one
     assert 2.5 < ranges[1] < 3.0  # past the near disc's edge, the far one is seen
 
@@ -63,33 +64,32 @@ def test_a_nearer_body_hides_the_one_behind() -> None:
 def test_a_wall_is_hit_where_the_beam_crosses_it() -> None:
     walls = arena_walls((-2.0, 3.0, -1.0, 1.0))
     scene = Scene(discs=NO_DISCS, segments=walls)
-    angles = np.array([0.0, math.pi / 2, math.pi, -math.pi / 2, math.pi / 4])
-    ranges = cast((0.0, 0.0, 0.0), angles, scene)
-    assert ranges == pytest.approx([3.0, 1.0, 2.0, 1.0, math.sqrt(2.0)])
+    ranges = cast((0.0, 0.0, 0.0), LidarSpec(beams=8), scene)  # every 45 degrees from +x
+    root2 = math.sqrt(2.0)
+    assert ranges == pytest.approx([3.0, root2, 1.0, root2, 2.0, root2, 1.0, root2])
 
 
 def test_the_sensors_own_body_is_not_seen() -> None:
     scene = Scene(discs=np.array([[0.0, 0.0, 0.1], [1.0, 0.0, 0.1]]), segments=NO_SEGMENTS)
-    ranges = cast((0.0, 0.0, 0.0), np.array([0.0, math.pi]), scene)
+    ranges = cast((0.0, 0.0, 0.0), LidarSpec(beams=2), scene)
     assert ranges[0] == pytest.approx(0.9)
     assert np.isinf(ranges[1])
 
 
 def test_returns_beyond_the_limits_are_no_returns() -> None:
     spec = LidarSpec(beams=4, noise=0.0)  # beams at 0, 90, 180, 270 degrees
-    discs = np.array([[0.2, 0.0, 0.1], [0.0, 3.3, 0.1], [-4.0, 0.0, 0.1], [0.0, -3.6, 0.1]])
+    discs = np.array([[0.2, 0.0, 0.1], [0.0, 3.3, 0.1], [-4.0, 0.0, 0.1], [0.0, -3.62, 0.1]])
     ranges = sense((0.0, 0.0, 0.0), Scene(discs, NO_SEGMENTS), spec, np.random.default_rng(0))
     assert np.isinf(ranges[0])  # 0.1 m: under range_min
     assert ranges[1] == pytest.approx(3.2)
-    assert np.isinf(ranges[2:]).all()  # 3.9 m and 3.5 m + a hair: over range_max
+    assert np.isinf(ranges[2:]).all()  # 3.9 m and 3.52 m: over range_max
 
 
 def test_the_range_noise_has_the_spec_std_dev_and_no_bias() -> None:
     scene = Scene(discs=NO_DISCS, segments=np.array([[2.0, -50.0, 2.0, 50.0]]))
     spec = LidarSpec(beams=3600, noise=0.01)
     rng = np.random.default_rng(7)
-    angles = spec.angles()
-    exact = cast((0.0, 0.0, 0.0), angles, scene)
+    exact = cast((0.0, 0.0, 0.0), spec, scene)
     ranges = sense((0.0, 0.0, 0.0), scene, spec, rng)
     seen = np.isfinite(exact) & (exact < 3.4)
     error = ranges[seen] - exact[seen]
@@ -105,11 +105,13 @@ def test_the_vectorised_cast_equals_a_per_beam_reference(seed: int) -> None:
     rng = np.random.default_rng(seed)
     n = int(rng.integers(0, 25))
     discs = np.column_stack((rng.uniform(-3, 3, (n, 2)), rng.uniform(0.03, 0.4, n)))
+    if seed == 0:  # discs across beam 0 and about the sensor, and one it is inside
+        discs = np.array([[1.0, 0.0, 0.2], [1.5, -0.01, 0.3], [-0.5, 0.0, 0.1], [0.0, 0.0, 0.1]])
     segments = np.vstack((arena_walls((-4.0, 4.0, -3.5, 3.5)), rng.uniform(-3, 3, (3, 4))))
     scene = Scene(discs=discs, segments=segments)
     pose = (float(rng.uniform(-1, 1)), float(rng.uniform(-1, 1)), float(rng.uniform(-4, 4)))
-    angles = LidarSpec(beams=360).angles()
-    assert np.allclose(cast(pose, angles, scene), _reference(pose, angles, scene))
+    spec = LidarSpec(beams=360, angle_min=float(rng.uniform(-1, 1)))
+    assert np.allclose(cast(pose, spec, scene), _reference(pose, spec.angles(), scene))
 
 
 def test_legs_are_square_to_the_walk_and_swing_about_the_body() -> None:
