@@ -106,7 +106,8 @@ def _segment_hits(
         t = (px * ey - py * ex) / denom  # cross(p, e) / cross(d, e)
         u = (px * s - py * c) / denom  # cross(p, d) / cross(d, e)
     hit = (denom != 0.0) & (t > 0.0) & (u >= 0.0) & (u <= 1.0)
-    return np.where(hit, t, np.inf).min(axis=1)
+    nearest: FloatArray = np.where(hit, t, np.inf).min(axis=1)
+    return nearest
 
 
 def cast(pose: tuple[float, float, float], spec: LidarSpec, scene: Scene) -> FloatArray:
