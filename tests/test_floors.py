@@ -19,6 +19,7 @@ from scripts.import_graph import Edge, circles, graph, modules, private_imports
 CORE = {
     "fleet.control": 0,  # the paper's law: pure functions
     "fleet.wire": 0,  # key expressions, messages, ROS 2 cmd_vel
+    "fleet.perception": 1,  # targets from a robot's scans: detection, tracking, fusion
     "fleet.config": 1,  # the files: schema, loader, rig
     "fleet.security": 2,  # keys, certificates, access control
     "fleet.node": 3,  # what every process shares: session, start-up, loop, exits

@@ -20,6 +20,7 @@ EXTRA_OF: Final = {
     "motioncapture": "mocap",
     "psutil": "sim",
     "pybullet": "sim",
+    "scipy": "tracking",
 }
 """Top-level module -> the extra that installs it (tests/test_install.py holds it to
 ``pyproject.toml``)."""

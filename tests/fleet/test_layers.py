@@ -1,4 +1,5 @@
-"""The layers hold: the control law and the file schema load no transport, viewer or plotting.
+"""The layers hold: the control law, the file schema and the perception load no transport,
+viewer or plotting.
 
 Each check imports every module of a package in a fresh interpreter, so nothing another test
 imported earlier can hide an import, and lists what ended up in ``sys.modules``.
@@ -14,9 +15,14 @@ import pytest
 
 import fleet.config
 import fleet.control
+import fleet.perception
 
 HEAVY = ("zenoh", "rerun", "matplotlib")
-PACKAGES = {"fleet.control": fleet.control.__path__, "fleet.config": fleet.config.__path__}
+PACKAGES = {
+    "fleet.control": fleet.control.__path__,
+    "fleet.config": fleet.config.__path__,
+    "fleet.perception": fleet.perception.__path__,
+}
 
 
 def _loaded_after_importing(package: str) -> list[str]:
