@@ -267,7 +267,8 @@ def bench_args(bench: argparse.ArgumentParser) -> None:
         "lockstep evaluation and of the world alone, 5, 7 and 24 robots (--engine); groups: the "
         "safety filter on every shipped scenario and --count random groups, order angular and "
         "listed, method hull and clearance: contacts, closest distances, stuck robots "
-        "(in-process lockstep, not in CI)",
+        "(in-process lockstep, not in CI); tracker: a robot's LiDAR sweep and its tracker's "
+        "step (detect and track) per scan, 5 and 20 walking persons, 360 beams",
     )
     _bench_run_args(bench)
     _bench_fault_args(bench)
@@ -318,7 +319,11 @@ def _bench_run_args(bench: argparse.ArgumentParser) -> None:
     )
     realtime.add_realtime_arg(bench, "transport --cases: the agents' frame-answering threads")
     bench.add_argument(
-        "--iterations", type=int, default=3000, help="frames per case (each timed 3 times)"
+        "--iterations",
+        type=int,
+        default=None,
+        help="control: frames per case, each timed 3 times (default 3000); tracker: scans per "
+        "robot per case (default 200)",
     )
     bench.add_argument(
         "--repeats",
@@ -384,7 +389,11 @@ def _bench_group_args(bench: argparse.ArgumentParser) -> None:
         help="groups: random groups (default 200), besides the shipped scenarios",
     )
     bench.add_argument(
-        "--seed", type=int, default=0, metavar="S", help="groups: the random groups' seed"
+        "--seed",
+        type=int,
+        default=0,
+        metavar="S",
+        help="groups: the random groups' seed; tracker: the scene's and the noise's",
     )
     bench.add_argument(
         "--workers",

@@ -88,56 +88,86 @@ def unknown(xy: FloatArray, known: Known, margin: float) -> NDArray[np.bool_]:
     return keep
 
 
-def clusters(scan: Scan, xy: FloatArray, beam: IntArray, params: DetectParams) -> list[IntArray]:
-    """The points' indices cut into clusters: runs of returns in beam order whose neighbours
-    are within ``break_distance + break_beams * r * angle_increment``; on a full turn the
-    last cluster joins the first when they meet across beam 0."""
-    if len(xy) == 0:
-        return []
+class Clusters(NamedTuple):
+    """Each point's cluster ``label`` (k,), and each cluster's ``first`` and ``last`` point
+    in beam order (c,): a cluster across beam 0 runs from the last beams to the first."""
+
+    label: IntArray
+    first: IntArray
+    last: IntArray
+
+
+def clusters(scan: Scan, xy: FloatArray, params: DetectParams) -> Clusters:
+    """The points (in beam order) cut into clusters: runs whose neighbours are within
+    ``break_distance + break_beams * r * angle_increment``; on a full turn the last run joins
+    the first when they meet across beam 0."""
+    k = len(xy)
     r = np.hypot(xy[:, 0] - scan.x, xy[:, 1] - scan.y)
     step = np.hypot(*np.diff(xy, axis=0).T)
-    limit = params.break_distance + params.break_beams * scan.angle_increment * np.minimum(
-        r[1:], r[:-1]
+    spacing = params.break_beams * scan.angle_increment
+    cut = step > params.break_distance + spacing * np.minimum(r[1:], r[:-1])
+    label = np.concatenate(([0], np.cumsum(cut))).astype(np.intp)
+    starts = np.concatenate(([0], np.flatnonzero(cut) + 1)).astype(np.intp)
+    ends = np.concatenate((starts[1:] - 1, [k - 1])).astype(np.intp)
+    full = len(scan.ranges) * scan.angle_increment >= 2.0 * math.pi - 1e-9
+    if full and len(starts) > 1:
+        gap = float(np.hypot(*(xy[0] - xy[-1])))
+        if gap <= params.break_distance + spacing * min(r[0], r[-1]):
+            label[label == len(starts) - 1] = 0
+            starts, ends = np.concatenate(([starts[-1]], starts[1:-1])), ends[:-1]
+    return Clusters(label, starts, ends)
+
+
+def _behind(origin: FloatArray, rel: FloatArray, label: IntArray, radius: FloatArray) -> FloatArray:
+    """(c, 2) the centre of each cluster's disc of ``radius`` (c,) whose near side its
+    returns are (``rel`` (k, 2) from the sensor at ``origin``): on the returns' mean bearing u,
+    at the mean over them of the distance that puts each one on the circle,
+    p.u + sqrt(radius^2 - (p x u)^2)."""
+    n = len(radius)
+    count = np.bincount(label, minlength=n)
+    mean = (
+        np.column_stack((np.bincount(label, rel[:, 0], n), np.bincount(label, rel[:, 1], n)))
+        / count[:, None]
     )
-    runs = np.split(np.arange(len(xy)), np.flatnonzero(step > limit) + 1)
-    beams = len(scan.ranges)
-    full = beams * scan.angle_increment >= 2.0 * math.pi - 1e-9
-    if full and len(runs) > 1:
-        first, last = runs[0][0], runs[-1][-1]
-        gap = float(np.hypot(*(xy[first] - xy[last])))
-        if gap <= params.break_distance + params.break_beams * scan.angle_increment * min(
-            r[first], r[last]
-        ):
-            runs = [np.concatenate((runs[-1], runs[0])), *runs[1:-1]]
-    return runs
-
-
-def _behind(scan: Scan, xy: FloatArray, radius: float) -> FloatArray:
-    """The centre of a disc of ``radius`` whose near side the returns ``xy`` (k, 2) are: on
-    the returns' mean bearing u from the sensor, at the mean over the returns of the
-    distance that puts each one on the circle (p.u + sqrt(radius^2 - (p x u)^2))."""
-    rel = xy - np.array([scan.x, scan.y])
-    mean = rel.mean(axis=0)
-    u = mean / max(float(np.hypot(*mean)), 1e-9)
-    along = rel @ u
-    across = rel[:, 0] * u[1] - rel[:, 1] * u[0]
-    d = float(np.mean(along + np.sqrt(np.maximum(radius * radius - across * across, 0.0))))
-    centre: FloatArray = np.array([scan.x, scan.y]) + d * u
+    u = mean / np.maximum(np.hypot(mean[:, 0], mean[:, 1]), 1e-9)[:, None]
+    up = u[label]
+    along = np.sum(rel * up, axis=1)
+    across = rel[:, 0] * up[:, 1] - rel[:, 1] * up[:, 0]
+    R = radius[label]
+    d = np.bincount(label, along + np.sqrt(np.maximum(R * R - across * across, 0.0)), n) / count
+    centre: FloatArray = origin + d[:, None] * u
     return centre
 
 
-def _disc_centre(scan: Scan, xy: FloatArray, radius: float) -> FloatArray:
-    """A round cluster's centre: the fitted circle's (Kasa's algebraic fit) when the arc is
-    long enough to fit (at least 5 returns) and the fit's radius is within 30 % of
-    ``radius``; else the returns pushed back by ``radius`` (:func:`_behind`)."""
-    if len(xy) >= 5:
-        A = np.column_stack((2.0 * xy, np.ones(len(xy))))
-        sol = np.linalg.lstsq(A, np.sum(xy * xy, axis=1), rcond=None)[0]
-        fitted = math.sqrt(max(float(sol[2] + sol[0] ** 2 + sol[1] ** 2), 0.0))
-        if abs(fitted - radius) <= 0.3 * radius:
-            centre: FloatArray = sol[:2]
-            return centre
-    return _behind(scan, xy, radius)
+def _circle_fits(rel: FloatArray, label: IntArray, n: int) -> tuple[FloatArray, FloatArray]:
+    """Kasa's algebraic circle fit of every cluster at once, about each one's centroid:
+    centres (n, 2) relative to the sensor and radii (n,); NaN where the points are too few or
+    in a line."""
+    count = np.bincount(label, minlength=n).astype(np.float64)
+    centroid = (
+        np.column_stack((np.bincount(label, rel[:, 0], n), np.bincount(label, rel[:, 1], n)))
+        / np.maximum(count, 1.0)[:, None]
+    )
+    q = rel - centroid[label]
+    x, y = q[:, 0], q[:, 1]
+    s = x * x + y * y
+
+    def total(v: FloatArray) -> FloatArray:
+        summed: FloatArray = np.bincount(label, v, n).astype(np.float64)
+        return summed
+
+    sxx, sxy, syy = total(x * x), total(x * y), total(y * y)
+    # about the centroid, sum x = sum y = 0: the normal equations split into a 2x2 for the
+    # centre (a, b) and c = mean(s) for the rest
+    bx, by = 0.5 * total(x * s), 0.5 * total(y * s)
+    det = sxx * syy - sxy * sxy
+    ok = (count >= 5) & (det > 1e-12)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a = np.where(ok, (syy * bx - sxy * by) / det, np.nan)
+        b = np.where(ok, (sxx * by - sxy * bx) / det, np.nan)
+        c = total(s) / np.maximum(count, 1.0)
+        radius = np.sqrt(np.maximum(c + a * a + b * b, 0.0))
+    return centroid + np.column_stack((a, b)), radius
 
 
 def _pair(legs: FloatArray, reach: float) -> tuple[list[tuple[int, int]], list[int]]:
@@ -159,31 +189,49 @@ def _pair(legs: FloatArray, reach: float) -> tuple[list[tuple[int, int]], list[i
     return pairs, np.flatnonzero(~used).tolist()
 
 
+def _persons(origin: FloatArray, legs: FloatArray, params: DetectParams) -> Detections:
+    """Persons from leg centres (n, 2): each pair's midpoint; a lone leg's person
+    ``hidden_leg`` farther along its bearing (the other leg behind it)."""
+    pairs, single = _pair(legs, params.pair_distance)
+    i, j = np.array(pairs, dtype=np.intp).reshape(-1, 2).T
+    lone = legs[single] - origin
+    lone_at = origin + lone * (1.0 + params.hidden_leg / np.hypot(*lone.T).reshape(-1, 1))
+    xy = np.concatenate((0.5 * (legs[i] + legs[j]), lone_at))
+    sigma = np.concatenate(
+        (np.full(len(i), params.sigma_person), np.full(len(single), params.sigma_leg))
+    )
+    return Detections(xy.reshape(-1, 2), sigma)
+
+
 def detect(scan: Scan, known: Known, params: DetectParams = DetectParams()) -> Detections:
-    """The targets in ``scan`` (docs/sensing.md, "The detector")."""
-    xy, beam = scan_points(scan)
-    keep = unknown(xy, known, params.margin)
-    xy, beam = xy[keep], beam[keep]
-    found: list[FloatArray] = []
-    sigma: list[float] = []
-    legs: list[FloatArray] = []
-    for run in clusters(scan, xy, beam, params):
-        points = xy[run]
-        width = float(np.hypot(*(points[-1] - points[0])))
-        if params.legs and width <= params.leg_width:
-            legs.append(_behind(scan, points, params.leg_radius))
-        elif params.legs and width <= params.pair_distance:  # two legs in one cluster
-            found.append(_behind(scan, points.mean(axis=0, keepdims=True), params.leg_radius))
-            sigma.append(params.sigma_person)
-        else:
-            found.append(_disc_centre(scan, points, params.target_radius))
-            sigma.append(params.sigma_disc)
-    leg_xy = np.array(legs).reshape(-1, 2)
-    pairs, single = _pair(leg_xy, params.pair_distance)
-    for i, j in pairs:
-        found.append(0.5 * (leg_xy[i] + leg_xy[j]))
-        sigma.append(params.sigma_person)
-    for i in single:
-        found.append(_behind(scan, leg_xy[i : i + 1], params.hidden_leg))
-        sigma.append(params.sigma_leg)
-    return Detections(np.array(found).reshape(-1, 2), np.array(sigma, dtype=np.float64))
+    """The targets in ``scan`` (docs/sensing.md, "The detector"), every cluster at once."""
+    xy, _ = scan_points(scan)
+    xy = xy[unknown(xy, known, params.margin)]
+    if len(xy) == 0:
+        return Detections(np.empty((0, 2)), np.empty(0))
+    origin = np.array([scan.x, scan.y])
+    rel = xy - origin
+    label, first, last = clusters(scan, xy, params)
+    n = len(first)
+    width = np.hypot(*(xy[last] - xy[first]).T)
+    leg = params.legs & (width <= params.leg_width)
+    merged = params.legs & ~leg & (width <= params.pair_distance)  # two legs in one cluster
+    disc = ~(leg | merged)
+    centre = _behind(origin, rel, label, np.where(leg, params.leg_radius, params.target_radius))
+    fitted, radius = _circle_fits(rel, label, n)
+    good_fit = disc & (np.abs(radius - params.target_radius) <= 0.3 * params.target_radius)
+    centre[good_fit] = origin + fitted[good_fit]
+    centroid = _behind(origin, rel, label, np.zeros(n))  # the points' mean bearing, mean range
+    push = centroid - origin
+    centroid += params.leg_radius * push / np.maximum(np.hypot(*push.T), 1e-9)[:, None]
+    persons = _persons(origin, centre[leg], params)
+    return Detections(
+        np.concatenate((centroid[merged], centre[disc], persons.xy)),
+        np.concatenate(
+            (
+                np.full(int(merged.sum()), params.sigma_person),
+                np.full(int(disc.sum()), params.sigma_disc),
+                persons.sigma,
+            )
+        ),
+    )

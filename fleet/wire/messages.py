@@ -255,12 +255,12 @@ class Scan(msgspec.Struct, frozen=True, kw_only=True):
             raise ValueError(
                 f"scan needs 0 <= range_min < range_max, got {self.range_min}, {self.range_max}"
             )
-        if any(r != r for r in self.ranges):  # NaN is the one float not equal to itself
+        if any(map(math.isnan, self.ranges)):
             raise ValueError(f"scan.ranges[{_first_nan(self.ranges)}] must not be NaN")
 
 
 def _first_nan(values: list[float]) -> int:
-    return next(k for k, v in enumerate(values) if v != v)
+    return next(k for k, v in enumerate(values) if math.isnan(v))
 
 
 class Track(msgspec.Struct, frozen=True, kw_only=True):

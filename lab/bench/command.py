@@ -144,7 +144,16 @@ def _estop(args: argparse.Namespace) -> Outcome:
 def _control(args: argparse.Namespace) -> Outcome:
     from lab.bench.control import bench_control
 
-    return bench_control(iterations=args.iterations)
+    return bench_control(iterations=3000 if args.iterations is None else args.iterations)
+
+
+def _tracker(args: argparse.Namespace) -> Outcome:
+    from lab.bench.tracker import bench_tracker
+
+    scans = 200 if args.iterations is None else args.iterations
+    if scans < 1:
+        return _refuse("tracker", "--iterations must be >= 1")
+    return bench_tracker(scans=scans, seed=args.seed)
 
 
 BENCHES: dict[str, Callable[[argparse.Namespace], Outcome]] = {
@@ -159,6 +168,7 @@ BENCHES: dict[str, Callable[[argparse.Namespace], Outcome]] = {
     "estop": _estop,
     "sim": _sim,
     "groups": _groups,
+    "tracker": _tracker,
 }
 """Each ``fleet bench WHAT``: ``--help``'s choices, in this order."""
 

@@ -94,9 +94,12 @@ def test_a_cluster_across_beam_zero_is_one_cluster() -> None:
     xy, beam = scan_points(scan)
     assert beam[0] == 0  # it spans the first and the last beams
     assert beam[-1] == 359
-    runs = clusters(scan, xy, beam, DetectParams())
-    assert len(runs) == 1
-    assert len(runs[0]) == len(xy)
+    cut = clusters(scan, xy, DetectParams())
+    assert cut.label.tolist() == [0] * len(xy)
+    assert (cut.first.tolist(), cut.last.tolist()) == (
+        [int(np.argmax(beam > 180))],
+        [int(np.argmax(beam > 180)) - 1],
+    )
     found = detect(scan, NOTHING, DetectParams(legs=False, target_radius=0.2))
     assert np.allclose(found.xy, [[1.0, 0.0]], atol=0.01)
 
