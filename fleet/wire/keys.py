@@ -10,9 +10,7 @@ Everything of one fleet lives under ``fleet/{fleet}/``:
 - ``robots/{id}/base``: the command the robot's guard passes to its base (the only writer)
 - ``robots/{id}/guard``: the guard's ``GuardState`` (published on change, and answered to a
   query), and the liveliness token the guard holds while it runs
-- ``robots/{id}/scan``: one sweep of the robot's range sensor (``Scan``)
-- ``robots/{id}/tracks``: the targets the robot's tracker follows (``Tracks``)
-- ``robots/{id}/view``: the robot's own picture, a ``Frame`` whose targets are its estimates
+- ``robots/{id}/scan``, ``tracks``, ``view``: its sweeps, its tracker's tracks, its ``Frame``
 - ``estop``: the operator's ``EStop`` (``fleet stop`` / ``fleet go``)
 - ``estop/latch``: the latched e-stop state (``Latch``), put by the latch holder (``fleet
   router``) as a heartbeat and answered to a query: the guards' deadman
