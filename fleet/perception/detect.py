@@ -218,15 +218,18 @@ def detect(scan: Scan, known: Known, params: DetectParams = DetectParams()) -> D
     merged = params.legs & ~leg & (width <= params.pair_distance)  # two legs in one cluster
     disc = ~(leg | merged)
     centre = _behind(origin, rel, label, np.where(leg, params.leg_radius, params.target_radius))
-    fitted, radius = _circle_fits(rel, label, n)
-    good_fit = disc & (np.abs(radius - params.target_radius) <= 0.3 * params.target_radius)
-    centre[good_fit] = origin + fitted[good_fit]
-    centroid = _behind(origin, rel, label, np.zeros(n))  # the points' mean bearing, mean range
-    push = centroid - origin
-    centroid += params.leg_radius * push / np.maximum(np.hypot(*push.T), 1e-9)[:, None]
+    if disc.any():
+        fitted, radius = _circle_fits(rel, label, n)
+        good_fit = disc & (np.abs(radius - params.target_radius) <= 0.3 * params.target_radius)
+        centre[good_fit] = origin + fitted[good_fit]
+    if merged.any():  # the points' centroid (mean bearing, mean range), a leg's radius on
+        centroid = _behind(origin, rel, label, np.zeros(n))
+        push = centroid - origin
+        away = push / np.maximum(np.hypot(*push.T), 1e-9)[:, None]
+        centre[merged] = (centroid + params.leg_radius * away)[merged]
     persons = _persons(origin, centre[leg], params)
     return Detections(
-        np.concatenate((centroid[merged], centre[disc], persons.xy)),
+        np.concatenate((centre[merged], centre[disc], persons.xy)),
         np.concatenate(
             (
                 np.full(int(merged.sum()), params.sigma_person),

@@ -28,6 +28,7 @@ TRACKER_CASES: tuple[tuple[int, int, int], ...] = ((5, 360, 6), (20, 360, 8))
 _WARMUP = 10  # scans per robot before the timed ones (the tracks are born)
 _ROBOT_RADIUS = 0.105  # m, a TurtleBot3 burger
 _GAP = 0.5  # m, the least distance between two persons' centres
+_SPEED = 0.2  # m/s, the group's walk
 
 
 def _group(n: int, rng: np.random.Generator) -> FloatArray:
@@ -45,6 +46,13 @@ def _ring(n: int, radius: float) -> FloatArray:
     """(n, 3) robot poses on a ring of ``radius`` m, each facing the centre."""
     angle = 2.0 * math.pi * np.arange(n) / n
     return np.column_stack((radius * np.cos(angle), radius * np.sin(angle), angle + math.pi))
+
+
+def _walk(t: float) -> tuple[FloatArray, float]:
+    """The group's offset (2,) and heading at ``t`` s: round a circle of 1.5 m at 0.2 m/s."""
+    w = _SPEED / 1.5
+    offset = 1.5 * np.array([math.sin(w * t), 1.0 - math.cos(w * t)])
+    return offset, w * t
 
 
 def _scan(robot: int, k: int, pose: FloatArray, spec: LidarSpec, ranges: FloatArray) -> Scan:
@@ -73,23 +81,23 @@ def bench_case(
     """One case: every robot's sweeps and tracker steps timed, ``scans`` per robot."""
     spec = LidarSpec(beams=beams)
     start = _group(targets, rng)
-    drift = np.array([0.2, 0.05])  # m/s, the group's walk
-    sway = rng.normal(0.0, 0.03, (targets, 2))  # m/s, each person's own
-    velocity = drift + sway
-    heading = np.arctan2(velocity[:, 1], velocity[:, 0])
+    phase = rng.uniform(0.0, 2.0 * math.pi, targets)
     ring = 0.35 * math.sqrt(targets) + 1.3
-    walls = arena_walls((-ring - 2.0, ring + 2.0, -ring - 2.0, ring + 2.0))
+    walls = arena_walls((-ring - 3.0, ring + 3.0, -ring - 3.0, ring + 3.0))
     trackers = [Tracker() for _ in range(robots)]
     times: dict[str, list[int]] = {"scan": [], "track": [], "scan_cpu": [], "track_cpu": []}
     confirmed: list[int] = []
     clock, cpu = time.perf_counter_ns, time.thread_time_ns
     for k in range(scans + _WARMUP):
         t = k / spec.rate
-        xy = start + velocity * t
+        centre, heading = _walk(t)
+        # each person sways about its place in the group, 0.05 m either way
+        sway = 0.05 * np.column_stack((np.sin(0.5 * t + phase), np.cos(0.7 * t + phase)))
+        xy = start + centre + sway
         poses = _ring(robots, ring)
-        poses[:, :2] += drift * t  # the ring follows the group
+        poses[:, :2] += centre  # the ring follows the group
         robot_discs = np.column_stack((poses[:, :2], np.full(robots, _ROBOT_RADIUS)))
-        legs = person_legs(xy, heading, np.hypot(*velocity.T) * t)
+        legs = person_legs(xy, np.full(targets, heading), np.full(targets, _SPEED * t))
         scene = Scene(np.concatenate((robot_discs, legs)), walls)
         known = Known(robots=robot_discs, walls=walls, obstacles=np.empty((0, 3)))
         for i in range(robots):
