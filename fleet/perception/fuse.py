@@ -30,23 +30,31 @@ class TrackView(NamedTuple):
     sources: tuple[str, ...]
 
 
+def _information(P: FloatArray) -> tuple[float, float, float]:
+    """The inverse of the 2x2 covariance ``P`` as (xx, xy, yy)."""
+    a, b, d = float(P[0, 0]), float(P[0, 1]), float(P[1, 1])
+    det = a * d - b * b
+    return d / det, -b / det, a / det
+
+
 def covariance_intersection(
     a: TrackView, b: TrackView, criterion: Criterion = "trace"
 ) -> tuple[TrackView, float]:
     """The CI fusion of ``a`` and ``b``: P^-1 = ω Pa^-1 + (1 - ω) Pb^-1 and
-    x = P (ω Pa^-1 xa + (1 - ω) Pb^-1 xb), with ω in [0, 1] chosen to minimise the trace (or
-    the determinant) of P. Returns the fused view and ω."""
-    Ia, Ib = np.linalg.inv(a.P), np.linalg.inv(b.P)
+    x = P (ω Pa^-1 xa + (1 - ω) Pb^-1 xb), with ω in [0, 1] chosen by
+    ``minimize_scalar`` to minimise the trace (or the determinant) of P, in closed form for a
+    2x2 (trace P = (i_xx + i_yy) / det I, det P = 1 / det I). Returns the fused view and ω."""
+    ia, ib = _information(a.P), _information(b.P)
 
     def size(w: float) -> float:
-        P = np.linalg.inv(w * Ia + (1.0 - w) * Ib)
-        return float(np.trace(P) if criterion == "trace" else np.linalg.det(P))
+        xx, xy, yy = (w * p + (1.0 - w) * q for p, q in zip(ia, ib, strict=True))
+        det = xx * yy - xy * xy
+        return (xx + yy) / det if criterion == "trace" else 1.0 / det
 
-    best = minimize_scalar(size, bounds=(0.0, 1.0), method="bounded", options={"xatol": 1e-4})
-    w = float(best.x)
-    for edge in (0.0, 1.0):  # the bounded search never tries its ends
-        if size(edge) < size(w):
-            w = edge
+    best = minimize_scalar(size, bounds=(0.0, 1.0), method="bounded", options={"xatol": 1e-3})
+    w = min((float(best.x), 0.0, 1.0), key=size)  # the bounded search never tries its ends
+    Ia = np.array([[ia[0], ia[1]], [ia[1], ia[2]]])
+    Ib = np.array([[ib[0], ib[1]], [ib[1], ib[2]]])
     P = np.linalg.inv(w * Ia + (1.0 - w) * Ib)
     xy = P @ (w * Ia @ a.xy + (1.0 - w) * Ib @ b.xy)
     v = w * a.v + (1.0 - w) * b.v
@@ -56,11 +64,17 @@ def covariance_intersection(
 def _distances(a: Sequence[TrackView], b: Sequence[TrackView]) -> FloatArray:
     """(len a, len b) squared Mahalanobis distances between the views' positions, with the
     sum of their covariances (the most a pair's difference spreads, errors uncorrelated)."""
-    out = np.empty((len(a), len(b)))
-    for i, x in enumerate(a):
-        for j, y in enumerate(b):
-            d = x.xy - y.xy
-            out[i, j] = float(d @ np.linalg.solve(x.P + y.P, d))
+    if not a or not b:
+        return np.empty((len(a), len(b)))
+    xa, xb = np.array([v.xy for v in a]), np.array([v.xy for v in b])
+    Pa, Pb = np.array([v.P for v in a]), np.array([v.P for v in b])
+    d = xa[:, None, :] - xb[None, :, :]
+    S = Pa[:, None] + Pb[None, :]
+    sxx, sxy, syy = S[..., 0, 0], S[..., 0, 1], S[..., 1, 1]
+    dx, dy = d[..., 0], d[..., 1]
+    out: FloatArray = (syy * dx * dx - 2.0 * sxy * dx * dy + sxx * dy * dy) / (
+        sxx * syy - sxy * sxy
+    )
     return out
 
 
