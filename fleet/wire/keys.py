@@ -1,20 +1,8 @@
-"""Key expressions of the fleet protocol, built in one place (see docs/protocol.md).
+"""Key expressions of the fleet protocol, built in one place: one function per key, each
+checking the names it puts in (fleet, robot ids).
 
-Everything of one fleet lives under ``fleet/{fleet}/``:
-
-- ``mocap/frame``: one frame per mocap tick with every body (the bridge publishes it)
-- ``sim/truth``: the simulator's ground truth, which the bridge's ``sim`` source reads
-- ``robots/{id}/cmd``: the unicycle command an agent computed from a frame
-- ``robots/{id}/telemetry``: the agent's internals for that frame
-- ``robots/{id}/alive``: liveliness token held while the agent runs
-- ``robots/{id}/base``: the command the robot's guard passes to its base (the only writer)
-- ``robots/{id}/guard``: the guard's ``GuardState`` (published on change, and answered to a
-  query), and the liveliness token the guard holds while it runs
-- ``robots/{id}/scan``, ``tracks``, ``view``: its sweeps, its tracker's tracks, its ``Frame``
-- ``estop``: the operator's ``EStop`` (``fleet stop`` / ``fleet go``)
-- ``estop/latch``: the latched e-stop state (``Latch``), put by the latch holder (``fleet
-  router``) as a heartbeat and answered to a query: the guards' deadman
-- ``recorder/alive``: liveliness token held by ``fleet record`` once it subscribes
+Everything of one fleet lives under ``fleet/{fleet}/``; docs/protocol.md ("Key expressions")
+lists every key, who puts it and what it carries.
 """
 
 from __future__ import annotations
