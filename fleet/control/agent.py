@@ -39,17 +39,22 @@ from fleet.control.safety import SafetyFilter
 from fleet.control.shared import StepShare
 from fleet.control.standoff import (
     FAR_M,
+    YIELD_S,
     Progress,
     around_distance,
     around_sense,
     around_waypoint,
+    away,
+    giving_way,
     goes_around,
     group_between,
+    in_notch,
     keep_distance,
     ring_point,
     stalled,
     toward,
     turn_right,
+    yields_to,
 )
 from fleet.control.standoff import progress as next_progress
 from fleet.control.unicycle import unicycle_command
@@ -435,14 +440,39 @@ def make_agent_step(
             measured = distance
         out = safety(v, w, robots, targets, present, ghosts, target_speeds)
         moved = next_progress(progress, stamp, measured)
-        turned = (
-            out.active
-            and stalled(moved, stamp, distance)
-            and safety.binds(out.v, out.w, robots, targets, present, ghosts, target_speeds)
-        )
-        if turned:  # a stand-off: the right-hand rule (fleet.control.standoff)
-            turned_v, turned_w = turn_right(v, w, safety.params.lookahead)
+        if moved.away_from is not None and giving_way(moved, stamp):
+            # Giving way or backing out of a notch (fleet.control.standoff): straight away
+            # from the point, for YIELD_S from when it began.
+            point = away(robot, moved.away_from)
+            turned_v, turned_w = toward(robot, theta, point, kv, kw, v_max, w_max)
             out = safety(turned_v, turned_w, robots, targets, present, ghosts, target_speeds)
+            turned = True
+        else:
+            turned = (
+                out.active
+                and stalled(moved, stamp, distance)
+                and safety.binds(out.v, out.w, robots, targets, present, ghosts, target_speeds)
+            )
+            if turned:  # a stand-off (fleet.control.standoff)
+                others, bodies = safety.bound(
+                    out.v, out.w, robots, targets, present, ghosts, target_speeds
+                )
+                start: Point | None = None
+                if in_notch(bodies):  # back out of the notch between two targets
+                    start = (
+                        sum(targets[t][0] for t in bodies) / len(bodies),
+                        sum(targets[t][1] for t in bodies) / len(bodies),
+                    )
+                elif not bodies and yields_to(index, others):  # give way: robots only
+                    first = robots[min(others)]
+                    start = (first[0], first[1])
+                if start is not None:
+                    moved = moved._replace(away_from=start, until=stamp + YIELD_S)
+                    point = away(robot, start)
+                    turned_v, turned_w = toward(robot, theta, point, kv, kw, v_max, w_max)
+                else:  # the right-hand rule
+                    turned_v, turned_w = turn_right(v, w, safety.params.lookahead)
+                out = safety(turned_v, turned_w, robots, targets, present, ghosts, target_speeds)
         result = StepResult(
             out.v,
             out.w,

@@ -251,6 +251,50 @@ class SafetyFilter:
             ax * ux + ay * uy >= b - _BINDS * (1.0 + abs(b)) for ax, ay, b in planes[_ACTUATOR:]
         )
 
+    def bound(
+        self,
+        v: float,
+        w: float,
+        robots: Rows,
+        targets: Rows,
+        present: Mask | None = None,
+        ghosts: Sequence[Ghost] = (),
+        target_speeds: Sequence[float] | None = None,
+    ) -> tuple[list[int], list[int]]:
+        """The robots and the targets (their indices) whose half-plane the command ``(v, w)``
+        lies on (or beyond), within :meth:`binds`'s tolerance. Only the stand-off rule asks
+        (:func:`fleet.control.standoff.yields_to`, :func:`~fleet.control.standoff.in_notch`),
+        and only while the robot is stalled."""
+        lk = self.params.lookahead
+        th = robots[self.index][2]
+        c, s = math.cos(th), math.sin(th)
+        ux, uy = c * v - lk * s * w, s * v + lk * c * w
+        px, py = robots[self.index][0] + lk * c, robots[self.index][1] + lk * s
+        planes, pairs_end = self._half_planes(robots, targets, present, c, s, ghosts, target_speeds)
+        others, bodies = [], []
+        for k in range(_ACTUATOR, len(planes)):
+            ax, ay, b = planes[k]
+            if ax * ux + ay * uy < b - _BINDS * (1.0 + abs(b)):
+                continue
+            # A body's normal is 2 (q - p): q is its centre (a robot's: its look-ahead point).
+            qx, qy = px + 0.5 * ax, py + 0.5 * ay
+            if k < pairs_end:
+                others.append(
+                    min(
+                        (j for j in range(len(robots)) if j != self.index),
+                        key=lambda j: (
+                            (robots[j][0] + lk * math.cos(robots[j][2]) - qx) ** 2
+                            + (robots[j][1] + lk * math.sin(robots[j][2]) - qy) ** 2
+                        ),
+                    )
+                )
+            else:
+                for t, row in enumerate(targets):
+                    if abs(row[0] - qx) + abs(row[1] - qy) < 1e-9 * (1.0 + abs(qx) + abs(qy)):
+                        bodies.append(t)
+                        break
+        return others, bodies
+
     def __call__(
         self,
         v: float,

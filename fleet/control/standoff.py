@@ -29,8 +29,14 @@ is then measured along the ring (:func:`around_distance`), and it takes the law'
 as soon as the segment to its goal clears the group. A robot parked in its slot on the ring is
 passed on the outer lane; two that meet on the lane keep to their right as above.
 
-The rule changes the law's command, never a constraint: the filter's guarantees
-(docs/safety.md) hold as they are. It acts only while the filter has already changed the command
+Turning right fails in two more stand-offs, and two rules take its place there, each for
+:data:`YIELD_S` s from when it begins (kept in :class:`Progress`, :func:`giving_way`): a robot
+bound to robot pairs only, one of them before it in the robot list, gives way (:func:`yields_to`),
+straight away from that robot (:func:`away`); a robot bound to two targets or more is in a notch
+between two people (:func:`in_notch`) and backs out, away from their mean.
+
+The rules change the law's command, never a constraint: the filter's guarantees
+(docs/safety.md) hold as they are. Each starts only while the filter has already changed the command
 and progress has stopped, so a run whose filter never acts (the paper's eight) is unchanged.
 """
 
@@ -50,6 +56,7 @@ from fleet.control.geometry import (
 from fleet.control.unicycle import unicycle_command
 
 STALL_S = 2.0  # s without progress before the rule acts
+YIELD_S = 1.0  # s a stalled robot gives way for: it drives away from the robot it yields to
 PROGRESS_M = 0.05  # m nearer the goal that counts as progress
 FAR_M = 0.3  # m: a robot nearer its goal than this is at it, not stalled (report's stuck too)
 BIAS = math.pi / 4  # rad: the clockwise turn of the law's look-ahead velocity while stalled
@@ -67,6 +74,10 @@ class Progress(NamedTuple):
     distance: float
     since: float
     around: int = 0  # going around the group: +1 counter-clockwise, -1 clockwise; 0 not
+    # giving way (:func:`yields_to`, :func:`in_notch`): the point it drives straight away
+    # from, until the frame stamp ``until`` (s); None: not
+    away_from: tuple[float, float] | None = None
+    until: float = 0.0
 
 
 def progress(state: Progress | None, stamp: float, distance: float) -> Progress:
@@ -75,8 +86,10 @@ def progress(state: Progress | None, stamp: float, distance: float) -> Progress:
     :data:`PROGRESS_M` nearer than it was then. The sense it goes around in is kept."""
     if state is None:
         return Progress(distance, stamp)
-    if stamp < state.since or distance <= state.distance - PROGRESS_M:
+    if stamp < state.since:
         return Progress(distance, stamp, state.around)
+    if distance <= state.distance - PROGRESS_M:
+        return state._replace(distance=distance, since=stamp)
     return state
 
 
@@ -93,6 +106,40 @@ def turn_right(v: float, w: float, lookahead: float) -> tuple[float, float]:
     cb, sb = math.cos(BIAS), math.sin(BIAS)
     lw = lookahead * w
     return cb * v + sb * lw, (-sb * v + cb * lw) / lookahead
+
+
+def giving_way(state: Progress, stamp: float) -> bool:
+    """Whether the robot still gives way at ``stamp`` (:func:`yields_to`): from the stamp it
+    began, for :data:`YIELD_S` s."""
+    return state.away_from is not None and stamp < state.until
+
+
+def in_notch(bound_targets: Sequence[int]) -> bool:
+    """Whether a stalled robot whose filtered command lies on the half-planes of the targets
+    ``bound_targets`` is in a notch: between two of them (or more). Turning right only slides
+    it deeper; it backs out, straight away from their mean, for :data:`YIELD_S` s."""
+    return len(bound_targets) >= 2
+
+
+def yields_to(index: int, bound: Sequence[int]) -> bool:
+    """Whether robot ``index``, stalled with its filtered command on the pair half-planes of the
+    robots ``bound`` (and on no target's: the agent asks only then, so that giving way never
+    drives a robot into the group), gives way: when one of them comes first in the robot list.
+    Two stalled robots that press each other both see the same pair, so exactly one of them
+    gives way (the later one), for :data:`YIELD_S` s straight away from where the other stood,
+    and the first keeps the right-hand rule. Turning right alone fails when the two meet offset
+    to their right (each has the other ahead and to its right): both turn into each other."""
+    return any(j < index for j in bound)
+
+
+def away(robot: Point, other: Point, step: float = 0.5) -> Point:
+    """The point ``step`` m from ``robot`` straight away from ``other`` (a robot it gives way
+    to); +x when they coincide."""
+    dx, dy = robot[0] - other[0], robot[1] - other[1]
+    norm = math.hypot(dx, dy)
+    if norm == 0.0:
+        return robot[0] + step, robot[1]
+    return robot[0] + step * dx / norm, robot[1] + step * dy / norm
 
 
 def group_between(hull: Sequence[Point], robot: Point, goal: Point, keep: float) -> bool:

@@ -18,18 +18,23 @@ from fleet.control.standoff import (
     NEAR_M,
     PROGRESS_M,
     STALL_S,
+    YIELD_S,
     Progress,
     around_distance,
     around_sense,
     around_waypoint,
+    away,
+    giving_way,
     goes_around,
     group_between,
+    in_notch,
     keep_distance,
     progress,
     ring_point,
     stalled,
     toward,
     turn_right,
+    yields_to,
 )
 
 V_MAX, W_MAX = 0.26, 1.82
@@ -180,3 +185,59 @@ def test_progress_keeps_the_sense_it_goes_around_in() -> None:
     state = Progress(2.0, 1.0, -1)
     assert progress(state, 2.0, 2.0 - PROGRESS_M) == Progress(2.0 - PROGRESS_M, 2.0, -1)
     assert progress(None, 2.0, 1.0).around == 0
+
+
+# ---- giving way and backing out of a notch -------------------------------------------------
+
+
+def test_progress_keeps_the_point_given_way_from_until_its_end() -> None:
+    state = Progress(1.0, 3.0, 0, (2.0, 0.0), 3.0 + YIELD_S)
+    assert giving_way(state, 3.0)
+    assert giving_way(state, 3.0 + 0.99 * YIELD_S)
+    assert not giving_way(state, 3.0 + YIELD_S)
+    assert not giving_way(Progress(1.0, 3.0), 3.0)
+    # Progress while giving way keeps it; a stamp that goes back ends it.
+    nearer = progress(state, 3.5, 1.0 - PROGRESS_M)
+    assert nearer == Progress(1.0 - PROGRESS_M, 3.5, 0, (2.0, 0.0), 3.0 + YIELD_S)
+    assert progress(state, 1.0, 1.0).away_from is None
+
+
+def test_of_two_stalled_robots_bound_to_each_other_only_the_later_gives_way() -> None:
+    assert yields_to(4, [3])
+    assert not yields_to(3, [4])
+    assert yields_to(5, [7, 2])
+    assert not yields_to(0, [1, 2])
+    assert not yields_to(2, [])
+
+
+def test_a_robot_bound_to_two_targets_or_more_is_in_a_notch() -> None:
+    assert in_notch([0, 3])
+    assert in_notch([1, 2, 5])
+    assert not in_notch([])
+    assert not in_notch([2])
+
+
+def test_the_way_away_is_straight_from_the_point() -> None:
+    assert away((1.0, 1.0), (1.0, 0.0)) == pytest.approx((1.0, 1.5))
+    assert away((0.0, 0.0), (3.0, 4.0), 1.0) == pytest.approx((-0.6, -0.8))
+    assert away((1.0, 1.0), (1.0, 1.0)) == pytest.approx((1.5, 1.0))
+
+
+def test_the_filter_names_the_robots_and_targets_a_command_is_bound_to() -> None:
+    params = SafetyParams()
+    filt = SafetyFilter(params, [0.22, 0.22, 0.22, 0.22], 0, V_MAX, W_MAX)
+    # Robot 0 faces robot 2 head-on; robot 1 and the targets are far, then target 1 is where
+    # robot 2 was (robot 2 absent).
+    robots = [[0.0, 0.0, 0.0], [0.0, 3.0, 0.0], [0.70, 0.0, math.pi], [0.0, -3.0, 0.0]]
+    targets = [[5.0, 5.0], [0.70, 0.0]]
+    out = filt(0.2, 0.0, robots, targets[:1])
+    assert filt.bound(out.v, out.w, robots, targets[:1]) == ([2], [])
+    assert filt.bound(-0.1, 0.0, robots, targets[:1]) == ([], [])
+    present = [True, True, False, True]
+    out = filt(0.2, 0.0, robots, targets, present)
+    assert filt.bound(out.v, out.w, robots, targets, present) == ([], [1])
+    # Between two targets, 0.55 m either side: driving on binds both.
+    pair = [[0.3, 0.55], [0.3, -0.55]]
+    out = filt(0.2, 0.0, robots, pair, present)
+    assert out.active
+    assert filt.bound(out.v, out.w, robots, pair, present) == ([], [0, 1])

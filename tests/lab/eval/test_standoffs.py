@@ -125,6 +125,8 @@ def test_without_the_around_rule_robots_across_the_group_stay_stuck_at_it(
 ) -> None:
     # The right-hand rule alone slides them into the notches between the people.
     monkeypatch.setattr(agent, "group_between", lambda *_: False)
+    monkeypatch.setattr(agent, "yields_to", lambda *_: False)
+    monkeypatch.setattr(agent, "in_notch", lambda *_: False)
     r = evaluate(group_swap()).report
     assert r.stuck_robots >= 1
     assert r.e_A_settled > 0.05
@@ -161,3 +163,73 @@ def test_a_robot_at_its_goal_or_without_one_is_never_stuck() -> None:
 def test_stuck_spans_refuse_positions_of_another_shape() -> None:
     with pytest.raises(ValueError, match=r"positions must have shape \(10, 2, 2\)"):
         stuck_spans(np.zeros((10, 3, 2)), np.zeros((10, 2)), 50.0)
+
+
+# ---- giving way: two robots that meet offset to their right ---------------------------------
+
+# Random group 18 of seed 23 (`fleet scenarios random --seed 23`) as its file gives it, with the
+# paper's hull and listed slots: 8 people drifting at 0.01 m/s, 10 robots 3.7 m out, d = 0.8 m.
+# r4 and r5 must swap places on the ring's west side, r5 inside r4 and ahead of it: each has
+# the other ahead and to its right, so turning right presses them together (both stood 35 s).
+OFFSET_SWAP_ROBOTS = [
+    (3.215, -3.680, -2.282),
+    (3.827, -1.226, -2.086),
+    (-0.760, 1.932, -2.286),
+    (-2.388, -4.246, -2.353),
+    (-3.478, -1.263, 0.053),
+    (-2.426, 0.972, -1.305),
+    (-1.909, -4.641, -2.996),
+    (-0.718, -5.180, -1.226),
+    (3.813, -2.129, 2.527),
+    (1.882, 1.633, 0.645),
+]
+OFFSET_SWAP_TARGETS = [
+    ((0.257, -1.026), (-0.139, -0.785)),
+    ((0.997, -0.592), (0.601, -0.351)),
+    ((1.298, -1.439), (0.902, -1.199)),
+    ((0.366, -1.995), (-0.030, -1.755)),
+    ((0.311, -3.216), (-0.085, -2.976)),
+    ((-0.852, -2.776), (-1.248, -2.535)),
+    ((-0.729, -1.555), (-1.126, -1.315)),
+    ((-0.237, -0.350), (-0.634, -0.109)),
+]
+
+
+def offset_swap() -> Scenario:
+    robots = "".join(
+        f'[[robots]]\nid = "r{k + 1}"\npose = [{x!r}, {y!r}, {h!r}]\n'
+        for k, (x, y, h) in enumerate(OFFSET_SWAP_ROBOTS)
+    )
+    targets = "".join(
+        f'[[targets]]\nid = "t{k + 1}"\n'
+        f"path = [[0, {a[0]!r}, {a[1]!r}], [60, {b[0]!r}, {b[1]!r}]]\n"
+        for k, (a, b) in enumerate(OFFSET_SWAP_TARGETS)
+    )
+    text = (
+        f'name = "offset-swap"\nduration = 60.0\nrate = {RATE}\n'
+        '[control]\nmethod = "hull"\norder = "listed"\nd = 0.8\n'
+        f"[safety]\nenabled = true\n{robots}{targets}"
+    )
+    return decode_scenario(text, "offset-swap.toml")
+
+
+def test_of_two_robots_offset_to_their_right_the_later_gives_way_and_both_reach_their_slots() -> (
+    None
+):
+    r = evaluate(offset_swap()).report
+    assert r.e_A_settled < 0.02
+    assert (r.stuck_robots, contacts(r), r.collisions, r.robot_collisions) == (0, 0, 0, 0)
+    assert r.stuck_s_max < STUCK_S
+
+
+def test_without_giving_way_two_robots_offset_to_their_right_stay_stuck(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # The rules as they were: the right-hand rule turns each into the other.
+    monkeypatch.setattr(agent, "yields_to", lambda *_: False)
+    monkeypatch.setattr(agent, "in_notch", lambda *_: False)
+    r = evaluate(offset_swap()).report
+    assert r.stuck_robots >= 2
+    assert r.stuck_s_max > 30.0
+    assert r.e_A_settled > 0.1
+    assert contacts(r) == 0
