@@ -50,6 +50,7 @@ from fleet.control.standoff import (
     group_between,
     in_notch,
     keep_distance,
+    on_the_right,
     ring_point,
     stalled,
     toward,
@@ -465,7 +466,11 @@ def make_agent_step(
                     )
                 elif not bodies and yields_to(index, others):  # give way: robots only
                     first = robots[min(others)]
-                    start = (first[0], first[1])
+                    lk = safety.params.lookahead
+                    c, s_th = math.cos(theta), math.sin(theta)
+                    way = (c * v - lk * s_th * w, s_th * v + lk * c * w)
+                    if on_the_right(way, (first[0] - x, first[1] - y)):
+                        start = (first[0], first[1])
                 if start is not None:
                     moved = moved._replace(away_from=start, until=stamp + YIELD_S)
                     point = away(robot, start)

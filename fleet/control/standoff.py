@@ -31,7 +31,8 @@ passed on the outer lane; two that meet on the lane keep to their right as above
 
 Turning right fails in two more stand-offs, and two rules take its place there, each for
 :data:`YIELD_S` s from when it begins (kept in :class:`Progress`, :func:`giving_way`): a robot
-bound to robot pairs only, one of them before it in the robot list, gives way (:func:`yields_to`),
+bound to robot pairs only, one of them before it in the robot list and to the right of its way
+(:func:`on_the_right`), gives way (:func:`yields_to`),
 straight away from that robot (:func:`away`); a robot bound to two targets or more is in a notch
 between two people (:func:`in_notch`) and backs out, away from their mean.
 
@@ -57,6 +58,8 @@ from fleet.control.unicycle import unicycle_command
 
 STALL_S = 2.0  # s without progress before the rule acts
 YIELD_S = 1.0  # s a stalled robot gives way for: it drives away from the robot it yields to
+# A robot whose bearing from the way ahead has a sine this far negative or more is to the right.
+RIGHT_SIN = math.sin(math.radians(15.0))
 PROGRESS_M = 0.05  # m nearer the goal that counts as progress
 FAR_M = 0.3  # m: a robot nearer its goal than this is at it, not stalled (report's stuck too)
 BIAS = math.pi / 4  # rad: the clockwise turn of the law's look-ahead velocity while stalled
@@ -130,6 +133,17 @@ def yields_to(index: int, bound: Sequence[int]) -> bool:
     and the first keeps the right-hand rule. Turning right alone fails when the two meet offset
     to their right (each has the other ahead and to its right): both turn into each other."""
     return any(j < index for j in bound)
+
+
+def on_the_right(way: Point, other: Point) -> bool:
+    """Whether ``other`` (a robot's position less this one's) lies to the right of ``way`` (the
+    look-ahead velocity this robot is driven along) by :data:`RIGHT_SIN` (the sine of its
+    bearing) or more: the offset in which turning right presses two robots together. A robot
+    dead ahead, or no way, is not."""
+    speed, norm = math.hypot(way[0], way[1]), math.hypot(other[0], other[1])
+    if speed == 0.0 or norm == 0.0:
+        return False
+    return (way[0] * other[1] - way[1] * other[0]) / (speed * norm) <= -RIGHT_SIN
 
 
 def away(robot: Point, other: Point, step: float = 0.5) -> Point:

@@ -29,6 +29,7 @@ from fleet.control.standoff import (
     group_between,
     in_notch,
     keep_distance,
+    on_the_right,
     progress,
     ring_point,
     stalled,
@@ -241,3 +242,14 @@ def test_the_filter_names_the_robots_and_targets_a_command_is_bound_to() -> None
     out = filt(0.2, 0.0, robots, pair, present)
     assert out.active
     assert filt.bound(out.v, out.w, robots, pair, present) == ([], [0, 1])
+
+
+def test_a_robot_to_the_right_of_the_way_is_on_the_right_and_one_dead_ahead_is_not() -> None:
+    way = (0.0, 0.2)  # north
+    assert on_the_right(way, (0.3, 0.5))  # ahead and to the right (north-east)
+    assert not on_the_right(way, (-0.3, 0.5))  # to the left
+    assert not on_the_right(way, (0.05, 0.6))  # within 15 degrees of dead ahead
+    assert not on_the_right((0.0, 0.0), (0.3, 0.5))  # no way
+    # Two robots that meet offset to their right see each other so: both are to the right.
+    assert on_the_right((0.05, 0.27), (0.35, 0.5))
+    assert on_the_right((0.01, -0.09), (-0.35, -0.5))
