@@ -19,6 +19,9 @@ from fleet.control.geometry import (
 from fleet.control.unicycle import unicycle_command
 
 STALL_S = 2.0  # s without progress before the rule acts
+YIELD_S = 1.0  # s a stalled robot gives way for: it drives away from the robot it yields to
+# A robot whose bearing from the way ahead has a sine this far negative or more is to the right.
+RIGHT_SIN = math.sin(math.radians(15.0))
 PROGRESS_M = 0.05  # m nearer the goal that counts as progress
 FAR_M = 0.3  # m: a robot nearer its goal than this is at it, not stalled (report's stuck too)
 BIAS = math.pi / 4  # rad: the clockwise turn of the law's look-ahead velocity while stalled
@@ -36,6 +39,10 @@ class Progress(NamedTuple):
     distance: float
     since: float
     around: int = 0  # going around the group: +1 counter-clockwise, -1 clockwise; 0 not
+    # giving way (:func:`yields_to`, :func:`in_notch`): the point it drives straight away
+    # from, until the frame stamp ``until`` (s); None: not
+    away_from: tuple[float, float] | None = None
+    until: float = 0.0
 
 
 def progress(state: Progress | None, stamp: float, distance: float) -> Progress:
@@ -44,8 +51,10 @@ def progress(state: Progress | None, stamp: float, distance: float) -> Progress:
     :data:`PROGRESS_M` nearer than it was then. The sense it goes around in is kept."""
     if state is None:
         return Progress(distance, stamp)
-    if stamp < state.since or distance <= state.distance - PROGRESS_M:
+    if stamp < state.since:
         return Progress(distance, stamp, state.around)
+    if distance <= state.distance - PROGRESS_M:
+        return state._replace(distance=distance, since=stamp)
     return state
 
 
@@ -62,6 +71,51 @@ def turn_right(v: float, w: float, lookahead: float) -> tuple[float, float]:
     cb, sb = math.cos(BIAS), math.sin(BIAS)
     lw = lookahead * w
     return cb * v + sb * lw, (-sb * v + cb * lw) / lookahead
+
+
+def giving_way(state: Progress, stamp: float) -> bool:
+    """Whether the robot still gives way at ``stamp`` (:func:`yields_to`): from the stamp it
+    began, for :data:`YIELD_S` s."""
+    return state.away_from is not None and stamp < state.until
+
+
+def in_notch(bound_targets: Sequence[int]) -> bool:
+    """Whether a stalled robot whose filtered command lies on the half-planes of the targets
+    ``bound_targets`` is in a notch: between two of them (or more). Turning right only slides
+    it deeper; it backs out, straight away from their mean, for :data:`YIELD_S` s."""
+    return len(bound_targets) >= 2
+
+
+def yields_to(index: int, bound: Sequence[int]) -> bool:
+    """Whether robot ``index``, stalled with its filtered command on the pair half-planes of the
+    robots ``bound`` (and on no target's: the agent asks only then, so that giving way never
+    drives a robot into the group), gives way: when one of them comes first in the robot list.
+    Two stalled robots that press each other both see the same pair, so exactly one of them
+    gives way (the later one), for :data:`YIELD_S` s straight away from where the other stood,
+    and the first keeps the right-hand rule. Turning right alone fails when the two meet offset
+    to their right (each has the other ahead and to its right): both turn into each other."""
+    return any(j < index for j in bound)
+
+
+def on_the_right(way: Point, other: Point) -> bool:
+    """Whether ``other`` (a robot's position less this one's) lies to the right of ``way`` (the
+    look-ahead velocity this robot is driven along) by :data:`RIGHT_SIN` (the sine of its
+    bearing) or more: the offset in which turning right presses two robots together. A robot
+    dead ahead, or no way, is not."""
+    speed, norm = math.hypot(way[0], way[1]), math.hypot(other[0], other[1])
+    if speed == 0.0 or norm == 0.0:
+        return False
+    return (way[0] * other[1] - way[1] * other[0]) / (speed * norm) <= -RIGHT_SIN
+
+
+def away(robot: Point, other: Point, step: float = 0.5) -> Point:
+    """The point ``step`` m from ``robot`` straight away from ``other`` (a robot it gives way
+    to); +x when they coincide."""
+    dx, dy = robot[0] - other[0], robot[1] - other[1]
+    norm = math.hypot(dx, dy)
+    if norm == 0.0:
+        return robot[0] + step, robot[1]
+    return robot[0] + step * dx / norm, robot[1] + step * dy / norm
 
 
 def group_between(hull: Sequence[Point], robot: Point, goal: Point, keep: float) -> bool:
