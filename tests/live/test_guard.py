@@ -403,14 +403,28 @@ def test_a_command_beyond_the_limits_reaches_the_base_clamped_and_counted(rig: R
 
 def test_a_command_ahead_of_the_frames_is_refused_and_the_robot_drives_on(rig: Rig) -> None:
     """One forged frame_seq far ahead of the frames heard neither drives nor stops the robot."""
-    frame = Frame(seq=100, stamp=2.0, bodies=[])
-    rig.bus.put(keys.frame(rig.fleet), encode(frame), encoding=ENC)
     token = arm_with_agent(rig)  # its commands (frame_seq 1, 2, ...) are behind frame 100
+    frame = encode(Frame(seq=100, stamp=2.0, bodies=[]))
     try:
+        # Until the guard has heard frame 100 it has nothing to refuse against, and Zenoh
+        # orders samples per key, not across keys (a fresh clone's CI run forwarded the forged
+        # command): so the frame and a still probe far ahead, until a probe is refused.
+        probe = 987654000
+
+        def frame_heard() -> bool:
+            nonlocal probe
+            probe += 1
+            rig.bus.put(keys.frame(rig.fleet), frame, encoding=ENC)
+            still = Command(seq=1, stamp=2.0, frame_seq=probe, v=0.0, w=0.0)
+            rig.bus.put(keys.cmd(rig.fleet, ROBOT), encode(still), encoding=ENC)
+            time.sleep(0.05)
+            return rig.state().refused >= 1
+
+        wait_until(frame_heard, 10.0, "the guard to hear frame 100")
+        refused = rig.state().refused
         forged = Command(seq=1, stamp=2.0, frame_seq=987654321, v=0.2, w=0.0)
         rig.bus.put(keys.cmd(rig.fleet, ROBOT), encode(forged), encoding=ENC)
-        wait_until(lambda: rig.state().refused == 1, 10.0, "the forged command refused")
-        assert not any(c.frame_seq == 987654321 for _, c in rig.commands())
+        wait_until(lambda: rig.state().refused > refused, 10.0, "the forged command refused")
         since = time.time()
         k = 50
 
@@ -421,5 +435,7 @@ def test_a_command_ahead_of_the_frames_is_refused_and_the_robot_drives_on(rig: R
             return rig.drives(since)
 
         wait_until(driving_on, 10.0, "the base to drive on after the forged command")
+        # The later commands came after the forged one on its key, so it has been judged.
+        assert not any(c.frame_seq == 987654321 for _, c in rig.commands())
     finally:
         token.undeclare()  # type: ignore[no-untyped-call]  # untyped in zenoh's stubs
